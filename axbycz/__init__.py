@@ -1,0 +1,19 @@
+"""axbycz: simultaneous hand-eye (X), robot-robot (Y) and tool-flange (Z) calibration.
+
+Solves ``A_i X B_i = Y C_i Z`` (and the special cases AX=XB, AX=YB) as a maximum-likelihood
+estimate on a GTSAM factor graph.  Frames: A_i = base1->flange1, X = flange1->sensor,
+B_i = sensor->tool, Y = base1->base2, C_i = base2->flange2, Z = flange2->tool; metres and
+radians.  Covariances: 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
+``T Exp(xi)``, ``xi = [rot; trans]``).
+"""
+from axbycz.calibrate import calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.errors import ConvergenceError, DegenerateDataError
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "calibrate", "calibrate_axxb", "calibrate_axyb",
+    "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
+    "DegenerateDataError", "ConvergenceError", "__version__",
+]

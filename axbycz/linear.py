@@ -1,0 +1,237 @@
+"""Linear (algebraic) solvers: the seed paper's method and classical closed forms.
+
+All functions are vectorized over measurements and take (N, 3, 3) rotation and (N, 3)
+translation arrays (metres, radians).  Frames as in the README: A_i X B_i = Y C_i Z.
+
+References: Wang, Wu, Meng, Ren (2014), "Towards Simultaneous Coordinate Calibrations for
+Cooperative Multiple Robots", eqs. (2)-(27); eq. (23) is used corrected,
+``p = -t_A - R_A R_X t_B + R_Y t_C``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+__all__ = [
+    "project_to_so3", "chordal_mean", "paper_rotations", "paper_translations",
+    "rotation_cost", "kronecker_rotations", "RotationSolution",
+    "axxb_closed_form", "axxb_translation", "axyb_closed_form", "axyb_translations",
+]
+
+
+def project_to_so3(M: np.ndarray) -> np.ndarray:
+    """Nearest rotation(s) in the Frobenius norm to 3x3 matrix/matrices M (det forced to +1)."""
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt))
+    d = np.where(d == 0, 1.0, d)
+    S = np.ones(U.shape[:-2] + (3,))
+    S[..., 2] = d
+    return (U * S[..., None, :]) @ Vt
+
+
+def chordal_mean(R: np.ndarray) -> np.ndarray:
+    """Chordal L2 mean of rotations (N, 3, 3): the projection of their sum onto SO(3)."""
+    return project_to_so3(R.sum(axis=0))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """Batched cross-product matrices [v]^ of vectors (..., 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices of rotation vectors (..., 3), by GTSAM's Rot3.Expmap."""
+    flat = w.reshape(-1, 3)
+    out = np.stack([gtsam.Rot3.Expmap(v).matrix() for v in flat])
+    return out.reshape(w.shape[:-1] + (3, 3))
+
+
+def rotation_cost(RA, RB, RC, RX, RY, RZ) -> np.ndarray:
+    """Sum over measurements of ||R_A R_X R_B - R_Y R_C R_Z||_F^2 (broadcast over leading axes)."""
+    D = RA @ RX[..., None, :, :] @ RB - RY[..., None, :, :] @ RC @ RZ[..., None, :, :]
+    return np.einsum("...nij,...nij->...", D, D)
+
+
+@dataclass
+class RotationSolution:
+    """Result of the paper's rotation iteration (one or several seeds)."""
+
+    RX: np.ndarray
+    RY: np.ndarray
+    RZ: np.ndarray
+    cost: np.ndarray
+    iterations: int
+    converged: np.ndarray
+
+
+def paper_rotations(RA, RB, RC, RX0, RZ0, RY0=None, *, max_iterations: int = 100,
+                    tol: float = 1e-13) -> RotationSolution:
+    """The paper's linear-approximation iteration for R_X, R_Y, R_Z (eqs. 7-19).
+
+    Each step solves ``F dr = q`` (eqs. 11-18) in least squares for the left
+    perturbations ``R <- Exp(dr) R`` (eq. 19).  Vectorized over measurements and over
+    seeds: RX0, RZ0 (and RY0) may be (3, 3) or (S, 3, 3).  Without RY0, R_Y starts at the
+    chordal mean of ``R_A R_X R_B R_Z^T R_C^T`` over all measurements (eq. 2 uses a single
+    one; the mean is less noisy).  Stops when ``|dr| < tol`` for every seed.
+    """
+    RX = np.array(RX0, dtype=float)
+    RZ = np.array(RZ0, dtype=float)
+    single = RX.ndim == 2 and RZ.ndim == 2
+    RX, RZ = RX.reshape(-1, 3, 3), RZ.reshape(-1, 3, 3)
+    S = max(len(RX), len(RZ))
+    RX, RZ = np.broadcast_to(RX, (S, 3, 3)).copy(), np.broadcast_to(RZ, (S, 3, 3)).copy()
+    if RY0 is None:
+        RCt = np.swapaxes(RC, 1, 2)
+        RY = project_to_so3(np.stack([np.sum(RA @ rx @ RB @ rz.T @ RCt, axis=0) for rx, rz in zip(RX, RZ)]))
+    else:
+        RY = np.broadcast_to(np.asarray(RY0, dtype=float).reshape(-1, 3, 3), (S, 3, 3)).copy()
+    n = len(RA)
+    converged = np.zeros(S, dtype=bool)
+    it = 0
+    for it in range(1, max_iterations + 1):
+        M = RX[:, None] @ RB                              # R_X R_B        (S, n, 3, 3)
+        Q = RY[:, None] @ RC                              # R_Y R_C
+        P = Q @ RZ[:, None]                               # R_Y R_C R_Z
+        F = np.empty((S, n, 3, 3, 9))                     # (seed, meas, column k, row, unknown)
+        Mk = np.swapaxes(M, -1, -2)                       # Mk[..., k, :] = k-th column
+        Pk = np.swapaxes(P, -1, -2)
+        F[..., 0:3] = -(RA[None, :, None] @ _skew(Mk))
+        F[..., 3:6] = _skew(Pk)
+        F[..., 6:9] = Q[:, :, None] @ _skew(np.swapaxes(RZ, -1, -2))[:, None]
+        q = Pk - Mk @ np.swapaxes(RA, 1, 2)[None, :]      # row k: column k of (P - R_A M)
+        F = F.reshape(S, 9 * n, 9)
+        q = q.reshape(S, 9 * n)
+        Ft = np.swapaxes(F, 1, 2)
+        FtF = Ft @ F
+        Ftq = (Ft @ q[..., None])[..., 0]
+        dr = _batched_solve(FtF, Ftq)
+        dr[converged] = 0.0
+        RX = _exp_so3(dr[:, 0:3]) @ RX
+        RY = _exp_so3(dr[:, 3:6]) @ RY
+        RZ = _exp_so3(dr[:, 6:9]) @ RZ
+        converged |= np.linalg.norm(dr, axis=1) < tol
+        if converged.all():
+            break
+    cost = rotation_cost(RA, RB, RC, RX, RY, RZ)
+    if single:
+        return RotationSolution(RX[0], RY[0], RZ[0], cost[0], it, converged[0])
+    return RotationSolution(RX, RY, RZ, cost, it, converged)
+
+
+def _batched_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Least-squares solutions of the (S, 9, 9) normal equations, robust to singular ones."""
+    try:
+        return np.linalg.solve(A, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.stack([np.linalg.lstsq(a, v, rcond=None)[0] for a, v in zip(A, b)])
+
+
+def paper_translations(RA, tA, RB, tB, RC, tC, RX, RY) -> tuple:
+    """Translations t_X, t_Y, t_Z by least squares on eq. (3) (eqs. 20-27, eq. 23 corrected).
+
+    ``[R_A, -I, -R_Y R_C] [t_X; t_Y; t_Z] = -t_A - R_A R_X t_B + R_Y t_C`` stacked over all
+    measurements.
+    """
+    n = len(RA)
+    J = np.empty((n, 3, 9))
+    J[:, :, 0:3] = RA
+    J[:, :, 3:6] = -np.eye(3)
+    J[:, :, 6:9] = -RY @ RC
+    p = -tA - np.einsum("nij,jk,nk->ni", RA, RX, tB) + np.einsum("ij,nj->ni", RY, tC)
+    t = np.linalg.lstsq(J.reshape(3 * n, 9), p.reshape(3 * n), rcond=None)[0]
+    return t[0:3], t[3:6], t[6:9]
+
+
+def kronecker_rotations(RA, RB, RC) -> tuple:
+    """Closed-form R_X, R_Y, R_Z from the lifted linear system (needs N >= 10).
+
+    ``vec(R_A R_X R_B) = vec(R_Y R_C R_Z)`` is linear in ``x = vec(R_X)`` and
+    ``w = vec(R_Z^T (x) R_Y)``: ``(R_B^T (x) R_A) x - (vec(R_C)^T (x) I_9) w = 0``
+    (column-major vec).  The null vector of the 9N x 90 system (smallest eigenvector of its
+    normal matrix) is split into x and w; w is factored by the rank-1 rearrangement of
+    Van Loan and Pitsianis; each factor is scaled to det +1 and projected onto SO(3).
+    R_Y is then the chordal mean of eq. (2).  Returns (RX, RY, RZ, smallest singular value
+    ratio), the last a quality measure (0 on noise-free data).
+    """
+    n = len(RA)
+    if n < 10:
+        raise ValueError(f"the Kronecker closed form needs at least 10 measurements, got {n}")
+    K = np.empty((n, 9, 90))
+    K[:, :, :9] = np.einsum("nlk,nij->nkilj", RB, RA).reshape(n, 9, 9)  # kron(R_B^T, R_A)
+    vecC = np.swapaxes(RC, 1, 2).reshape(n, 9)                            # column-major vec
+    K[:, :, 9:] = -np.einsum("na,ij->niaj", vecC, np.eye(9)).reshape(n, 9, 81)
+    K = K.reshape(9 * n, 90)
+    w, V = np.linalg.eigh(K.T @ K)
+    v = V[:, 0]
+    quality = float(np.sqrt(max(w[0], 0.0) / max(w[1], 1e-300)))
+    Xm = v[:9].reshape(3, 3, order="F")
+    s = np.cbrt(np.linalg.det(Xm))
+    if s == 0:
+        raise np.linalg.LinAlgError("degenerate Kronecker null vector")
+    RX = project_to_so3(Xm / s)
+    W = v[9:].reshape(9, 9, order="F") / s                              # = kron(R_Z^T, R_Y)
+    rearranged = W.reshape(3, 3, 3, 3).transpose(0, 2, 1, 3).reshape(9, 9)  # rows (i,j) = vec(block)
+    U, sig, Vt = np.linalg.svd(rearranged)
+    P = U[:, 0].reshape(3, 3)                                            # ~ R_Z^T up to scale
+    P = P / np.cbrt(np.linalg.det(P))
+    RZ = project_to_so3(P.T)
+    RY = chordal_mean(RA @ RX @ RB @ RZ.T @ np.swapaxes(RC, 1, 2))
+    return RX, RY, RZ, quality
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Rotation R minimizing sum |dst_i - R src_i|^2 for vectors (N, 3)."""
+    return project_to_so3(dst.T @ src)
+
+
+def axxb_closed_form(RA, tA, RB, tB) -> tuple:
+    """Closed-form A_i X = X B_i (relative motions): rotation axes aligned by Procrustes
+    (Park and Martin 1994, ``alpha_i = R_X beta_i`` for the rotation vectors), translation by
+    least squares ``(R_A - I) t_X = R_X t_B - t_A``.  Returns (R_X, t_X)."""
+    alpha = np.stack([gtsam.Rot3.Logmap(gtsam.Rot3(R)) for R in RA])
+    beta = np.stack([gtsam.Rot3.Logmap(gtsam.Rot3(R)) for R in RB])
+    RX = _kabsch(beta, alpha)
+    return RX, axxb_translation(RA, tA, tB, RX)
+
+
+def axxb_translation(RA, tA, tB, RX) -> np.ndarray:
+    """t_X of A_i X = X B_i by least squares ``(R_A - I) t_X = R_X t_B - t_A``."""
+    J = (RA - np.eye(3)).reshape(-1, 3)
+    p = (np.einsum("ij,nj->ni", RX, tB) - tA).reshape(-1)
+    return np.linalg.lstsq(J, p, rcond=None)[0]
+
+
+def axyb_closed_form(RA, tA, RB, tB) -> tuple:
+    """Closed-form A_i X = Y B_i (absolute poses), Kronecker form (cf. Li et al. 2010,
+    Shah 2013): ``(I (x) R_A) vec(R_X) - (R_B^T (x) I) vec(R_Y) = 0``, null vector scaled to
+    det +1 and projected onto SO(3); then ``R_A t_X - t_Y = R_Y t_B - t_A`` by least squares.
+    Returns (R_X, t_X, R_Y, t_Y)."""
+    n = len(RA)
+    K = np.empty((n, 9, 18))
+    I3 = np.eye(3)
+    K[:, :, :9] = np.einsum("kl,nij->nkilj", I3, RA).reshape(n, 9, 9)      # kron(I, R_A)
+    K[:, :, 9:] = -np.einsum("nlk,ij->nkilj", RB, I3).reshape(n, 9, 9)    # kron(R_B^T, I)
+    K = K.reshape(9 * n, 18)
+    _, V = np.linalg.eigh(K.T @ K)
+    v = V[:, 0]
+    Xm = v[:9].reshape(3, 3, order="F")
+    s = np.cbrt(np.linalg.det(Xm))
+    RX = project_to_so3(Xm / s)
+    RY = project_to_so3(v[9:].reshape(3, 3, order="F") / s)
+    tX, tY = axyb_translations(RA, tA, tB, RY)
+    return RX, tX, RY, tY
+
+
+def axyb_translations(RA, tA, tB, RY) -> tuple:
+    """t_X, t_Y of A_i X = Y B_i by least squares ``R_A t_X - t_Y = R_Y t_B - t_A``."""
+    n = len(RA)
+    J = np.concatenate([RA, np.broadcast_to(-np.eye(3), (n, 3, 3))], axis=2).reshape(-1, 6)
+    p = (np.einsum("ij,nj->ni", RY, tB) - tA).reshape(-1)
+    t = np.linalg.lstsq(J, p, rcond=None)[0]
+    return t[:3], t[3:]

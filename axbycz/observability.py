@@ -1,0 +1,108 @@
+"""Which directions of the unknowns the data determine, from the information matrix.
+
+The information matrix Lambda (blocks per unknown, each [rotation; translation] in the
+Pose3 tangent, right perturbation) is scaled to unit diagonal; eigenvalues of the scaled
+matrix far below its largest mark directions the data cannot determine.  Where it is
+regular, the posterior covariance Lambda^-1 flags rotation (translation) directions whose
+standard deviation exceeds ``max_sigma_rot`` rad (``max_sigma_trans`` m): determined on
+paper, meaningless in practice.  Axes are unit vectors in the unknown's own frame (frame b
+of T_a_b, where the right perturbation acts).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from axbycz.errors import DegenerateDataError
+
+__all__ = ["undetermined_directions", "check_observability", "describe_directions"]
+
+_KINDS = (("rotation", slice(0, 3)), ("translation", slice(3, 6)))
+
+
+def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
+                            max_sigma_rot: float = 0.5, max_sigma_trans: float = 1.0) -> tuple:
+    """Undetermined directions and the scaled condition number of ``Lam``.
+
+    Returns (directions, condition) where directions is a list of dicts with keys
+    ``group`` (index of the null direction; parts of one group move together), ``unknown``,
+    ``kind``, ``axis`` (unit 3-vector), ``share`` (fraction of the direction in this part)
+    and ``sigma`` (rad or m; inf for a singular direction).
+    """
+    Lam = 0.5 * (Lam + Lam.T)
+    d = np.sqrt(np.clip(np.diag(Lam), 0.0, None))
+    dirs: list = []
+    scale = np.where(d > 0, d, 1.0)
+    Cn = Lam / np.outer(scale, scale)
+    w, U = np.linalg.eigh(Cn)
+    wmax = max(w[-1], 1e-300)
+    condition = float(wmax / max(w[0], 1e-300))
+    zero = d <= 1e-300 * max(d.max(), 1e-300)
+    singular = [k for k in range(len(w)) if w[k] < rel_tol * wmax]
+    for g, k in enumerate(singular):
+        v = U[:, k] / scale
+        u = U[:, k]
+        parts = []
+        for j, name in enumerate(names):
+            for kind, sl in _KINDS:
+                idx = np.arange(6 * j, 6 * j + 6)[sl]
+                share = float(np.sum(u[idx] ** 2))
+                if share > 0.05:
+                    axis = v[idx] / max(np.linalg.norm(v[idx]), 1e-300)
+                    parts.append({"group": g, "unknown": name, "kind": kind, "axis": axis,
+                                  "share": share, "sigma": float("inf")})
+        dirs.extend(sorted(parts, key=lambda p: -p["share"]))
+    if np.any(zero) and not singular:
+        for c in np.flatnonzero(zero):
+            j, r = divmod(int(c), 6)
+            kind, sl = _KINDS[0] if r < 3 else _KINDS[1]
+            axis = np.zeros(3)
+            axis[r % 3] = 1.0
+            dirs.append({"group": len(dirs), "unknown": names[j], "kind": kind, "axis": axis,
+                         "share": 1.0, "sigma": float("inf")})
+    if dirs:
+        return dirs, float("inf")
+    cov = np.linalg.inv(Lam)
+    g = 0
+    for j, name in enumerate(names):
+        for (kind, sl), limit in zip(_KINDS, (max_sigma_rot, max_sigma_trans)):
+            idx = np.arange(6 * j, 6 * j + 6)[sl]
+            cw, cv = np.linalg.eigh(cov[np.ix_(idx, idx)])
+            if np.sqrt(max(cw[-1], 0.0)) > limit:
+                dirs.append({"group": g, "unknown": name, "kind": kind, "axis": cv[:, -1],
+                             "share": 1.0, "sigma": float(np.sqrt(cw[-1]))})
+                g += 1
+    return dirs, condition
+
+
+def describe_directions(directions) -> str:
+    """One line per undetermined direction, e.g. ``X rotation about [0, 0, 1]``."""
+    lines = []
+    groups: dict = {}
+    for p in directions:
+        groups.setdefault(p["group"], []).append(p)
+    for parts in groups.values():
+        desc = " coupled with ".join(
+            f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
+            f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]" for p in parts)
+        sig = parts[0]["sigma"]
+        if np.isinf(sig):
+            lines.append(f"{desc}: not determined by the data (zero information)")
+        else:
+            unit = "deg" if parts[0]["kind"] == "rotation" else "mm"
+            val = np.degrees(sig) if unit == "deg" else 1e3 * sig
+            lines.append(f"{desc}: posterior sigma {val:.3g} {unit}, too weakly determined")
+    return "; ".join(lines)
+
+
+def check_observability(Lam: np.ndarray, names, problem: str, **limits) -> float:
+    """Raise DegenerateDataError naming each undetermined unknown and direction.
+
+    Returns the scaled condition number of the information matrix otherwise.
+    """
+    dirs, condition = undetermined_directions(Lam, names, **limits)
+    if dirs:
+        raise DegenerateDataError(
+            f"{problem}: degenerate data (motions do not excite every direction): "
+            + describe_directions(dirs)
+            + ". Add measurements with rotations about non-parallel axes.", dirs)
+    return condition

@@ -1,0 +1,139 @@
+"""Calibration results as data: estimates, covariances, residuals, diagnostics.
+
+Covariances are 6x6 blocks in GTSAM's Pose3 tangent at the estimate: right perturbation
+``T_true = T_est Exp(xi)``, ``xi = [rotation (rad); translation (m)]``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from axbycz.initialization import Initialization
+
+__all__ = ["COVARIANCE_CONVENTION", "Residuals", "NoiseSummary", "CalibrationResult"]
+
+COVARIANCE_CONVENTION = (
+    "6x6 covariance in GTSAM's Pose3 tangent at the estimate: right perturbation "
+    "T_true = T_est * Exp(xi), xi = [rotation (rad) x, y, z; translation (m) x, y, z]"
+)
+
+
+@dataclass
+class Residuals:
+    """Per-measurement loop residuals at the estimate.
+
+    Attributes
+    ----------
+    vectors : (N, 6) array
+        ``Log(R^-1 L)`` of each loop (rad, m), rotation first, in the loop's end frame.
+    rotation_deg : (N,) array
+        Rotation angle of each residual, degrees.
+    translation_mm : (N,) array
+        Translation norm of each residual, millimetres.
+    whitened : (N,) array
+        Mahalanobis norm ``sqrt(e^T Sigma_e^-1 e)`` under the (given or estimated) noise.
+    """
+
+    vectors: np.ndarray
+    rotation_deg: np.ndarray
+    translation_mm: np.ndarray
+    whitened: np.ndarray
+
+    @classmethod
+    def from_vectors(cls, vectors: np.ndarray, residual_covs: np.ndarray) -> "Residuals":
+        """Residuals from (N, 6) vectors and their (N, 6, 6) covariances."""
+        w = np.einsum("ni,ni->n", vectors, np.linalg.solve(residual_covs, vectors[..., None])[..., 0])
+        return cls(vectors=vectors,
+                   rotation_deg=np.degrees(np.linalg.norm(vectors[:, :3], axis=1)),
+                   translation_mm=1e3 * np.linalg.norm(vectors[:, 3:], axis=1),
+                   whitened=np.sqrt(np.maximum(w, 0.0)))
+
+    def summary(self) -> dict:
+        """RMS and max of rotation (deg), translation (mm) and whitened norm."""
+        out = {}
+        for name in ("rotation_deg", "translation_mm", "whitened"):
+            v = getattr(self, name)
+            out[name] = {"rms": float(np.sqrt(np.mean(v ** 2))), "max": float(v.max())}
+        return out
+
+
+@dataclass
+class NoiseSummary:
+    """The measurement-noise model the estimate used.
+
+    source is ``"given"`` (the caller's cov_*), or ``"estimated"`` (from the residuals:
+    an isotropic rotation sigma and translation sigma of the loop residual, corrected for the
+    degrees of freedom the fit uses).  chi2 is the sum of squared whitened residuals over
+    ``dof`` degrees of freedom; p_value is P(chi2_dof > chi2) (meaningful for given noise).
+    """
+
+    source: str
+    sigma_rot_rad: float | None
+    sigma_trans_m: float | None
+    chi2: float
+    dof: int
+    p_value: float
+    passes: int = 1
+
+
+@dataclass
+class CalibrationResult:
+    """Estimates of a loop calibration (AXB=YCZ, AX=XB or AX=YB) and their uncertainty.
+
+    ``X``, ``Y``, ``Z`` are gtsam.Pose3 (None where the problem has no such unknown).
+    """
+
+    problem: str
+    unknowns: tuple
+    estimates: dict
+    method: str
+    joint_cov: np.ndarray | None
+    residuals: Residuals
+    outliers: np.ndarray
+    iterations: int
+    cost: float
+    converged: bool
+    initialization: Initialization
+    noise: NoiseSummary
+    information: np.ndarray | None = None
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def X(self) -> gtsam.Pose3 | None:
+        return self.estimates.get("X")
+
+    @property
+    def Y(self) -> gtsam.Pose3 | None:
+        return self.estimates.get("Y")
+
+    @property
+    def Z(self) -> gtsam.Pose3 | None:
+        return self.estimates.get("Z")
+
+    @property
+    def warnings(self) -> list:
+        return list(self.diagnostics.get("warnings", []))
+
+    def _block(self, name: str) -> slice:
+        if name not in self.unknowns:
+            raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {self.unknowns}")
+        j = self.unknowns.index(name)
+        return slice(6 * j, 6 * j + 6)
+
+    def joint_covariance(self) -> np.ndarray:
+        """(6U, 6U) joint marginal covariance, blocks in ``unknowns`` order (X, Y, Z)."""
+        if self.joint_cov is None:
+            raise ValueError(f"method={self.method!r} gives no covariance; use method='mle'")
+        return self.joint_cov.copy()
+
+    def covariance(self, name: str) -> np.ndarray:
+        """6x6 marginal covariance of unknown ``name`` (see COVARIANCE_CONVENTION)."""
+        b = self._block(name)
+        return self.joint_covariance()[b, b]
+
+    def sigmas(self, name: str) -> tuple:
+        """1-sigma of unknown ``name``: (rotation about x, y, z in deg, translation x, y, z in mm)."""
+        s = np.sqrt(np.diag(self.covariance(name)))
+        return np.degrees(s[:3]), 1e3 * s[3:]

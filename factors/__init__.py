@@ -1,0 +1,15 @@
+"""GTSAM factors of the AXB=YCZ family and first-order noise propagation to their residuals."""
+from axbycz.factors.axbycz import AXBYCZ, axbycz_covariance, axbycz_error, axbycz_factor
+from axbycz.factors.axxb import AXXB, axxb_covariance, axxb_error, axxb_factor
+from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
+from axbycz.factors.loop import LoopModel, loop_error, loop_factor, residual_covariance
+from axbycz.factors.noise import residual_noise_model, robust_threshold
+
+__all__ = [
+    "AXBYCZ", "AXXB", "AXYB", "LoopModel",
+    "axbycz_error", "axbycz_covariance", "axbycz_factor",
+    "axxb_error", "axxb_covariance", "axxb_factor",
+    "axyb_error", "axyb_covariance", "axyb_factor",
+    "loop_error", "loop_factor", "residual_covariance",
+    "residual_noise_model", "robust_threshold",
+]

@@ -1,0 +1,217 @@
+"""Shared machinery of the loop-closure factors (AXB=YCZ, AX=XB, AX=YB).
+
+Every problem of the family is a closed loop of poses, ``L_1 L_2 ... = R_1 R_2 ...``,
+where each item of either chain is either a *measured* pose or an *unknown* pose.
+The residual of one measurement is
+
+    e = Log( R^-1 L ),     L = prod(left chain),  R = prod(right chain),
+
+a 6-vector in GTSAM's Pose3 tangent (rotation first, then translation) of the loop's
+end frame.  Its Jacobians with respect to right perturbations of the unknowns
+(``T <- T Exp(xi)``) are built by the chain rule from GTSAM's Jacobian out-arguments
+of ``compose``, ``between`` and ``Logmap``.
+
+Measurement noise is a right perturbation of each measured pose, ``M <- M Exp(m)``,
+``m ~ N(0, Sigma_M)``.  To first order at a closed loop (R^-1 L = I) it enters the
+residual as ``+Ad(S^-1) m`` for a pose of the left chain and ``-Ad(S^-1) m`` for one of
+the right chain, where ``S`` is the product of the items that follow it in its chain.
+Hence the residual covariance
+
+    Sigma_e = sum_k Ad(S_k^-1) Sigma_k Ad(S_k^-1)^T,
+
+evaluated at reference values of the unknowns (see :func:`residual_covariance`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import gtsam
+import numpy as np
+
+__all__ = ["LoopModel", "loop_error", "residual_covariance", "loop_factor"]
+
+
+@dataclass(frozen=True)
+class LoopModel:
+    """A loop equation ``prod(left) = prod(right)`` over named poses.
+
+    Parameters
+    ----------
+    name : str
+        Human-readable equation, e.g. ``"AXB=YCZ"``.
+    unknowns : tuple of str
+        Names of the unknown poses, in the order of the factor's keys.
+    measurements : tuple of str
+        Names of the measured poses, in the order they are passed in.
+    left, right : tuple of str
+        The two chains, each a sequence of names from ``unknowns`` or ``measurements``.
+    """
+
+    name: str
+    unknowns: tuple
+    measurements: tuple
+    left: tuple
+    right: tuple
+
+    def __post_init__(self):
+        names = set(self.unknowns) | set(self.measurements)
+        if set(self.unknowns) & set(self.measurements):
+            raise ValueError(f"{self.name}: a name is both unknown and measured")
+        for item in self.left + self.right:
+            if item not in names:
+                raise ValueError(f"{self.name}: chain item {item!r} is neither unknown nor measured")
+        for m in self.measurements:
+            if (self.left + self.right).count(m) != 1:
+                raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
+
+
+def _structure(model: LoopModel) -> tuple:
+    """Per chain, the items as (unknown index or -1, measured name or None); cached."""
+    cached = _STRUCTURES.get(model)
+    if cached is None:
+        index = {name: j for j, name in enumerate(model.unknowns)}
+        cached = tuple(tuple((index[n], None) if n in index else (-1, n) for n in chain)
+                       for chain in (model.left, model.right))
+        _STRUCTURES[model] = cached
+    return cached
+
+
+_STRUCTURES: dict = {}
+
+
+def _chain(items, unknowns: Sequence, measured: Mapping, H: list | None):
+    """Product of one chain; with H (one slot per unknown) also its Jacobians.
+
+    ``compose(a, b, H1, H2)`` gives ``H1 = Ad(b^-1)`` and ``H2 = I`` in GTSAM, so only H1
+    is requested: the Jacobian of the product w.r.t. an unknown is the product of the
+    H1 of every later compose.
+    """
+    j0, m0 = items[0]
+    acc = unknowns[j0] if j0 >= 0 else measured[m0]
+    tracking = H is not None and j0 >= 0
+    if tracking:
+        H[j0] = _I6
+    for j, m in items[1:]:
+        item = unknowns[j] if j >= 0 else measured[m]
+        if tracking:
+            h1 = np.empty((6, 6), order="F")
+            acc = acc.compose(item, h1, None)
+            for k, h in enumerate(H):
+                if h is not None:
+                    H[k] = h1 if h is _I6 else h1 @ h
+        else:
+            acc = acc.compose(item)
+        if H is not None and j >= 0:
+            H[j] = _I6 if H[j] is None else H[j] + _I6
+            tracking = True
+    return acc
+
+
+_I6 = np.eye(6)
+_I6.setflags(write=False)
+
+
+def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list | None = None):
+    """Residual ``Log(R^-1 L)`` of one measurement of ``model``.
+
+    Parameters
+    ----------
+    model : LoopModel
+    unknowns : sequence of gtsam.Pose3
+        Values of the unknowns, in ``model.unknowns`` order.
+    measured : mapping name -> gtsam.Pose3
+        The measured poses of this measurement.
+    H : list or None
+        If a list, it is filled with one 6x6 Jacobian per unknown (right perturbation).
+
+    Returns
+    -------
+    numpy.ndarray, shape (6,)
+        Residual, rotation (rad) first, then translation (m), in the loop's end frame.
+    """
+    left, right = _structure(model)
+    if H is None:
+        return gtsam.Pose3.Logmap(_chain(right, unknowns, measured, None).between(
+            _chain(left, unknowns, measured, None)))
+    n = len(model.unknowns)
+    HL: list = [None] * n
+    HR: list = [None] * n
+    L = _chain(left, unknowns, measured, HL)
+    R = _chain(right, unknowns, measured, HR)
+    h_r = np.empty((6, 6), order="F")
+    h_l = np.empty((6, 6), order="F")
+    D = R.between(L, h_r, h_l)
+    h_log = np.empty((6, 6), order="F")
+    e = gtsam.Pose3.Logmap(D, h_log)
+    dl = h_log @ h_l
+    dr = h_log @ h_r
+    H.clear()
+    for hl, hr in zip(HL, HR):
+        jl = None if hl is None else (dl if hl is _I6 else dl @ hl)
+        jr = None if hr is None else (dr if hr is _I6 else dr @ hr)
+        if jl is None:
+            H.append(jr if jr is not None else np.zeros((6, 6)))
+        else:
+            H.append(jl if jr is None else jl + jr)
+    return e
+
+
+def residual_covariance(model: LoopModel, unknowns: Sequence, measured: Mapping,
+                        covariances: Mapping) -> np.ndarray:
+    """First-order covariance of the residual of one measurement.
+
+    ``Sigma_e = sum_k Ad(S_k^-1) Sigma_k Ad(S_k^-1)^T`` where ``S_k`` is the product of
+    the chain items after measured pose k, the unknowns taken at the reference values
+    ``unknowns`` (order of ``model.unknowns``).  ``covariances`` maps a measured name to a
+    6x6 covariance (rotation first, right perturbation); missing names are noise-free.
+    """
+    index = {name: j for j, name in enumerate(model.unknowns)}
+    total = np.zeros((6, 6))
+    for chain in (model.left, model.right):
+        suffix = gtsam.Pose3()
+        for name in reversed(chain):
+            if name in covariances and covariances[name] is not None:
+                ad = suffix.inverse().AdjointMap()
+                total += ad @ covariances[name] @ ad.T
+            pose = unknowns[index[name]] if name in index else measured[name]
+            suffix = pose.compose(suffix)
+    return 0.5 * (total + total.T)
+
+
+def loop_factor(model: LoopModel, keys: Sequence[int], measured: Mapping,
+                noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    """A GTSAM factor of one measurement of ``model`` on the caller's ``keys``.
+
+    ``keys`` are gtsam keys of Pose3 values, in ``model.unknowns`` order; ``measured``
+    maps each measured name to a gtsam.Pose3; ``noise`` is a 6-dim noise model of the
+    residual (e.g. from :func:`residual_covariance`, optionally robust).
+    """
+    keys = [int(k) for k in keys]
+    if len(keys) != len(model.unknowns):
+        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(keys)}")
+    if noise.dim() != 6:
+        raise ValueError(f"{model.name}: the noise model must be 6-dimensional, got {noise.dim()}")
+    missing = [m for m in model.measurements if m not in measured]
+    if missing:
+        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    meas = {m: _as_pose3(measured[m]) for m in model.measurements}
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
+        xs = [values.atPose3(k) for k in keys]
+        if jacobians is None:
+            return loop_error(model, xs, meas)
+        H: list = []
+        e = loop_error(model, xs, meas, H)
+        for j, J in enumerate(H):
+            jacobians[j] = J
+        return e
+
+    return gtsam.CustomFactor(noise, keys, error)
+
+
+def _as_pose3(T) -> gtsam.Pose3:
+    if isinstance(T, gtsam.Pose3):
+        return T
+    return gtsam.Pose3(np.asarray(T, dtype=float))
+

@@ -1,0 +1,130 @@
+"""Analytic Jacobians of the loop factors against numerical derivatives, and noise propagation."""
+import gtsam
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import (numericalDerivative11, numericalDerivative21,
+                                              numericalDerivative22, numericalDerivative31,
+                                              numericalDerivative32, numericalDerivative33)
+
+from axbycz.factors import (AXBYCZ, axbycz_covariance, axbycz_error, axbycz_factor,
+                            axxb_covariance, axxb_error, axxb_factor, axyb_covariance,
+                            axyb_error, axyb_factor, residual_noise_model)
+from axbycz.sim.noise import gaussian_noise
+
+
+def random_pose3(rng, scale=1.0):
+    return gtsam.Pose3.Expmap(rng.normal(size=6) * scale)
+
+
+POINTS = ["identity", "random", "random_large"]
+
+
+def poses_at(point, rng, k):
+    if point == "identity":
+        return [gtsam.Pose3() for _ in range(k)]
+    return [random_pose3(rng, 0.5 if point == "random" else 2.0) for _ in range(k)]
+
+
+@pytest.mark.parametrize("point", POINTS)
+def test_axbycz_jacobians(point, rng):
+    X, Y, Z, A, B, C = poses_at(point, rng, 6)
+    H = []
+    e = axbycz_error(X, Y, Z, A, B, C, H)
+    f = lambda x, y, z: axbycz_error(x, y, z, A, B, C)
+    np.testing.assert_allclose(e, f(X, Y, Z), atol=1e-15)
+    for J, nd in zip(H, (numericalDerivative31, numericalDerivative32, numericalDerivative33)):
+        np.testing.assert_allclose(J, nd(f, X, Y, Z, 1e-6), atol=1e-7)
+
+
+@pytest.mark.parametrize("point", POINTS)
+def test_axxb_jacobian(point, rng):
+    X, A, B = poses_at(point, rng, 3)
+    H = []
+    axxb_error(X, A, B, H)
+    np.testing.assert_allclose(H[0], numericalDerivative11(lambda x: axxb_error(x, A, B), X, 1e-6), atol=1e-7)
+
+
+@pytest.mark.parametrize("point", POINTS)
+def test_axyb_jacobians(point, rng):
+    X, Y, A, B = poses_at(point, rng, 4)
+    H = []
+    axyb_error(X, Y, A, B, H)
+    f = lambda x, y: axyb_error(x, y, A, B)
+    np.testing.assert_allclose(H[0], numericalDerivative21(f, X, Y, 1e-6), atol=1e-7)
+    np.testing.assert_allclose(H[1], numericalDerivative22(f, X, Y, 1e-6), atol=1e-7)
+
+
+def test_residual_zero_on_closed_loop(rng):
+    X, Y, Z, A, C = poses_at("random", rng, 5)
+    B = X.inverse().compose(A.inverse()).compose(Y).compose(C).compose(Z)
+    np.testing.assert_allclose(axbycz_error(X, Y, Z, A, B, C), 0, atol=1e-12)
+
+
+def test_factor_in_a_user_graph_with_user_keys(rng):
+    """The factor takes the caller's keys and linearizes to the error function's Jacobians."""
+    X, Y, Z, A, B, C = poses_at("random", rng, 6)
+    kx, ky, kz = gtsam.symbol("a", 7), gtsam.symbol("b", 3), gtsam.symbol("q", 1)
+    sigma = 0.01
+    f = axbycz_factor(kx, ky, kz, A, B, C, gtsam.noiseModel.Isotropic.Sigma(6, sigma))
+    assert list(f.keys()) == [kx, ky, kz]
+    v = gtsam.Values()
+    for k, p in zip((kx, ky, kz), (X, Y, Z)):
+        v.insert(k, p)
+    e = axbycz_error(X, Y, Z, A, B, C)
+    assert f.error(v) == pytest.approx(0.5 * e @ e / sigma ** 2, rel=1e-12)
+    H = []
+    axbycz_error(X, Y, Z, A, B, C, H)
+    lin = f.linearize(v)
+    Ab = lin.jacobian()
+    np.testing.assert_allclose(Ab[0], np.hstack(H) / sigma, atol=1e-9)
+
+
+def test_other_factors_build(rng):
+    X, Y, A, B = poses_at("random", rng, 4)
+    nm = gtsam.noiseModel.Unit.Create(6)
+    assert axxb_factor(1, A, B, nm).keys() == [1]
+    assert list(axyb_factor(1, 2, A, B, nm).keys()) == [1, 2]
+
+
+def test_robust_noise_model():
+    nm = residual_noise_model(np.eye(6) * 1e-4, "huber")
+    assert isinstance(nm, gtsam.noiseModel.Robust)
+    with pytest.raises(ValueError, match="robust"):
+        residual_noise_model(np.eye(6), "tukey-ish")
+
+
+def test_propagated_covariance_matches_monte_carlo(rng):
+    """First-order Sigma_e = Ad((XB)^-1) S_A Ad^T + S_B + Ad(Z^-1) S_C Ad^T, by sampling."""
+    X, Y, Z, A, C = poses_at("random", rng, 5)
+    B = X.inverse().compose(A.inverse()).compose(Y).compose(C).compose(Z)
+    L = rng.normal(size=(3, 6, 6)) * 1e-4
+    covs = [l @ l.T + np.eye(6) * 1e-9 for l in L]
+    n = 20000
+    As = gaussian_noise(np.broadcast_to(A.matrix(), (n, 4, 4)), covs[0], rng)
+    Bs = gaussian_noise(np.broadcast_to(B.matrix(), (n, 4, 4)), covs[1], rng)
+    Cs = gaussian_noise(np.broadcast_to(C.matrix(), (n, 4, 4)), covs[2], rng)
+    e = np.stack([axbycz_error(X, Y, Z, gtsam.Pose3(a), gtsam.Pose3(b), gtsam.Pose3(c))
+                  for a, b, c in zip(As, Bs, Cs)])
+    sample = np.cov(e.T)
+    predicted = axbycz_covariance(X, Z, B, *covs)
+    # 20000 samples: relative error of a covariance entry ~ sqrt(2/n) ~ 1%
+    scale = np.sqrt(np.outer(np.diag(predicted), np.diag(predicted)))
+    assert np.max(np.abs(sample - predicted) / scale) < 0.05
+
+
+def test_axxb_axyb_covariance_formula(rng):
+    X = random_pose3(rng)
+    SA, SB = np.diag(rng.uniform(1, 2, 6)) * 1e-6, np.diag(rng.uniform(1, 2, 6)) * 1e-6
+    ad = X.inverse().AdjointMap()
+    expected = ad @ SA @ ad.T + SB
+    np.testing.assert_allclose(axxb_covariance(X, SA, SB), expected, rtol=1e-12)
+    np.testing.assert_allclose(axyb_covariance(X, SA, SB), expected, rtol=1e-12)
+
+
+def test_loop_model_validation():
+    from axbycz.factors import LoopModel
+    with pytest.raises(ValueError, match="neither unknown nor measured"):
+        LoopModel("bad", ("X",), ("A",), ("A", "X"), ("X", "Q"))
+    with pytest.raises(ValueError, match="exactly once"):
+        LoopModel("bad", ("X",), ("A",), ("A", "X"), ("X", "A"))
+    assert AXBYCZ.unknowns == ("X", "Y", "Z")
