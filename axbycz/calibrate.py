@@ -239,8 +239,12 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
         sigma_trans_m=None if noise_given else float(sig[1]),
         chi2=chi2, dof=dof, p_value=chi2_sf(chi2, dof) if dof > 0 else float("nan"),
         passes=max(passes, 1))
-    diagnostics = {"condition": condition, "step_decrease": step_decrease,
-                   "warnings": _warnings(condition, noise, converged, outliers, n, method)}
+    warnings = _warnings(condition, noise, converged, outliers, n, method)
+    if init.details.get("other_minima"):
+        warnings.append(f"the initializer found {init.details['other_minima']} other solution(s) fitting "
+                        f"the rotations about as well: with {n} measurements the result may not be "
+                        f"unique; add measurements or give a guess")
+    diagnostics = {"condition": condition, "step_decrease": step_decrease, "warnings": warnings}
     return CalibrationResult(problem=model.name, unknowns=names, estimates=est, method=method,
                              joint_cov=joint, residuals=residuals, outliers=outliers,
                              iterations=iterations, cost=cost, converged=converged,

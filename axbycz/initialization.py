@@ -108,10 +108,10 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
                 details["kronecker_failed"] = str(exc)
         if best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg:
             method = "multistart"
-            cand = _multistart(RA, RB, RC, g, seeds, seed, max_iterations)
+            *cand, details["other_minima"] = _multistart(RA, RB, RC, g, seeds, seed, max_iterations)
             details["seeds"] = seeds
             if best is None or cand[3] < best[3]:
-                best = cand
+                best = tuple(cand)
             else:
                 method = "kronecker"
     RX, RY, RZ, cost, iterations, details["converged"] = best
@@ -130,8 +130,13 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int)
     sol = paper_rotations(RA, RB, RC, first.RX[keep], first.RZ[keep], first.RY[keep],
                           max_iterations=max_iterations)
     j = int(np.argmin(sol.cost))
+    # other minima (nearly) as good as the best: the data do not single out one solution
+    near = sol.cost <= sol.cost[j] * 1.5 + 1e-20 * len(RA)
+    dist = np.array([np.linalg.norm(sol.RX[k] - sol.RX[j]) + np.linalg.norm(sol.RZ[k] - sol.RZ[j])
+                     for k in range(len(sol.cost))])
+    ambiguous = int(np.sum(near & (dist > 1e-3)))
     return (sol.RX[j], sol.RY[j], sol.RZ[j], float(sol.cost[j]), first.iterations + sol.iterations,
-            bool(sol.converged[j]))
+            bool(sol.converged[j]), ambiguous)
 
 
 def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None) -> Initialization:

@@ -104,5 +104,6 @@ def check_observability(Lam: np.ndarray, names, problem: str, **limits) -> float
         raise DegenerateDataError(
             f"{problem}: degenerate data (motions do not excite every direction): "
             + describe_directions(dirs)
-            + ". Add measurements with rotations about non-parallel axes.", dirs)
+            + " (axes in each unknown's own frame). Add measurements with rotations about "
+            "non-parallel axes.", dirs)
     return condition

@@ -97,6 +97,7 @@ def as_covariances(cov, n: int, name: str) -> np.ndarray | None:
     Accepted: None; one 6x6 covariance for all; (n, 6, 6) per measurement; 6 per-axis
     sigmas (rotation rad x3, translation m x3) for all; (n, 6) per-measurement sigmas.
     Covariances are in GTSAM's Pose3 tangent (rotation first, right perturbation).
+    With n = 6 a (6, 6) array is read as one covariance, not as per-measurement sigmas.
     """
     if cov is None:
         return None

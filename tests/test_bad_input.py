@@ -1,0 +1,147 @@
+"""Bad input and degenerate data get clear errors naming what and where."""
+import gtsam
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.sim.synthetic import random_pose, random_problem
+
+
+@pytest.fixture
+def data(rng):
+    p = random_problem(7, rng)
+    return {k: v.copy() for k, v in p.measurements.items()}
+
+
+def call(d, **kw):
+    return axbycz.calibrate(d["A"], d["B"], d["C"], **kw)
+
+
+@pytest.mark.parametrize("name", ["A", "B", "C"])
+def test_nan_names_measurement(data, name):
+    data[name][4, 1, 3] = np.nan
+    with pytest.raises(ValueError, match=rf"{name}\[4\]: non-finite entry at row 1, column 3"):
+        call(data)
+
+
+def test_inf(data):
+    data["C"][2, 0, 0] = np.inf
+    with pytest.raises(ValueError, match=r"C\[2\]: non-finite"):
+        call(data)
+
+
+def test_non_orthonormal_rotation(data):
+    data["B"][3, :3, :3] *= 1.01
+    with pytest.raises(ValueError, match=r"B\[3\]: rotation is not orthonormal"):
+        call(data)
+
+
+def test_reflection(data):
+    data["A"][1, :3, 0] *= -1
+    with pytest.raises(ValueError, match=r"A\[1\]: rotation has determinant -1"):
+        call(data)
+
+
+def test_bottom_row(data):
+    data["A"][5, 3, 0] = 0.5
+    with pytest.raises(ValueError, match=r"A\[5\]: bottom row must be \[0 0 0 1\]"):
+        call(data)
+
+
+def test_wrong_shape(data):
+    with pytest.raises(ValueError, match=r"A: expected shape \(N, 4, 4\)"):
+        axbycz.calibrate(data["A"][:, :3, :], data["B"], data["C"])
+    with pytest.raises(ValueError, match=r"B\[1\]: expected shape \(4, 4\)"):
+        axbycz.calibrate(data["A"], [np.eye(4), np.eye(3)] + list(data["B"][2:]), data["C"])
+    with pytest.raises(ValueError, match=r"C\[0\]: not a numeric 4x4 matrix"):
+        axbycz.calibrate(data["A"], data["B"], [[["a"] * 4] * 4] + list(data["C"][1:]))
+
+
+def test_mismatched_lengths(data):
+    with pytest.raises(ValueError, match=r"mismatched numbers of measurements \(A: 7, B: 5, C: 7\)"):
+        axbycz.calibrate(data["A"], data["B"][:5], data["C"])
+
+
+def test_small_projection_is_accepted(data):
+    data["B"][0, :3, :3] += 1e-7
+    call(data)
+
+
+@pytest.mark.parametrize("cov, msg", [
+    (np.full((6, 6), np.nan), r"cov_B\[0\]: non-finite"),
+    (np.diag([1, 1, 1, 1, 1, -1.0]) * 1e-6, r"cov_B\[0\]: covariance is not positive semi-definite"),
+    (np.triu(np.ones((6, 6))) * 1e-6, r"cov_B\[0\]: covariance is not symmetric"),
+    (np.ones((5, 5)), r"cov_B: expected"),
+    (np.array([1e-3] * 5 + [-1.0]), r"cov_B: sigmas must be finite and non-negative"),
+])
+def test_bad_covariances(data, cov, msg):
+    with pytest.raises(ValueError, match=msg):
+        call(data, cov_B=cov)
+
+
+def test_singular_residual_covariance(data):
+    with pytest.raises(ValueError, match="measurement 0: the given covariances leave its residual covariance singular"):
+        call(data, cov_A=np.zeros((6, 6)))
+
+
+def test_sigmas_and_per_measurement_covariances_accepted(data):
+    r1 = call(data, cov_B=[1e-3] * 3 + [1e-3] * 3)
+    r2 = call(data, cov_B=np.tile(np.array([1e-3] * 6), (7, 1)))
+    r3 = call(data, cov_B=np.broadcast_to(np.eye(6) * 1e-6, (7, 6, 6)))
+    np.testing.assert_allclose(r1.joint_covariance(), r2.joint_covariance(), rtol=1e-9, atol=1e-30)
+    np.testing.assert_allclose(r1.joint_covariance(), r3.joint_covariance(), rtol=1e-9, atol=1e-30)
+
+
+def test_too_few_measurements(data):
+    with pytest.raises(axbycz.DegenerateDataError, match="2 measurement"):
+        axbycz.calibrate(data["A"][:2], data["B"][:2], data["C"][:2])
+    with pytest.raises(axbycz.DegenerateDataError, match="at least 2"):
+        axbycz.calibrate_axxb(data["A"][:1], data["B"][:1])
+
+
+def _rz(rng, th):
+    T = random_pose(rng)
+    T[:3, :3] = gtsam.Rot3.Rz(th).matrix()
+    return T
+
+
+@pytest.mark.parametrize("method", ["mle", "linear"])
+def test_parallel_rotation_axes_are_refused(rng, method):
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    A = np.stack([_rz(rng, a) for a in rng.uniform(-3, 3, 12)])
+    C = np.stack([_rz(rng, a) for a in rng.uniform(-3, 3, 12)])
+    B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
+    with pytest.raises(axbycz.DegenerateDataError, match=r"X (rotation|translation)") as exc:
+        axbycz.calibrate(A, B, C, method=method)
+    dirs = exc.value.directions
+    assert dirs and {"X", "Y", "Z"} >= {d["unknown"] for d in dirs}
+    # the undetermined X directions lie along the common rotation axis of A (z of base1),
+    # seen in X's own frame: R_X^T z
+    axis = X[:3, :3].T @ np.array([0, 0, 1.0])
+    for d in dirs:
+        if d["unknown"] == "X":
+            assert abs(abs(d["axis"] @ axis) - 1) < 1e-6
+
+
+def test_axxb_parallel_axes_refused(rng):
+    X = random_pose(rng)
+    A = np.stack([_rz(rng, a) for a in rng.uniform(-3, 3, 8)])
+    B = np.linalg.inv(X) @ A @ X
+    with pytest.raises(axbycz.DegenerateDataError, match=r"X (rotation|translation)"):
+        axbycz.calibrate_axxb(A, B)
+
+
+def test_weak_excitation_posterior_sigma_refused(rng):
+    """Nearly parallel axes with noise: determined on paper, with a meaningless sigma."""
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    def near_z(a):
+        T = random_pose(rng)
+        T[:3, :3] = gtsam.Rot3.Expmap(np.r_[rng.normal(size=2) * 1e-4, a]).matrix()
+        return T
+    A = np.stack([near_z(a) for a in rng.uniform(-3, 3, 12)])
+    C = np.stack([near_z(a) for a in rng.uniform(-3, 3, 12)])
+    B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
+    from axbycz.sim.noise import gaussian_noise
+    B = gaussian_noise(B, np.eye(6) * 1e-6, rng)
+    with pytest.raises(axbycz.DegenerateDataError, match="sigma|zero information"):
+        axbycz.calibrate(A, B, C, cov_B=np.eye(6) * 1e-6)

@@ -1,0 +1,117 @@
+"""Monte Carlo properties of the estimator: honest covariances, efficiency, initialization.
+
+Every trial is seeded; the bounds are the 99% intervals of the statistic under the claim.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.metrics import nees, pose_errors, tangent_error
+from axbycz.sim.noise import isotropic_covariance
+from axbycz.sim.synthetic import random_problem
+from axbycz.stats import chi2_quantile
+from conftest import noisy
+
+TRIALS = 200
+
+COV_AC = np.diag([1e-6, 1e-6, 1e-6, 4e-7, 4e-7, 4e-7])          # 1 mrad, 0.63 mm
+COV_B = np.diag([4e-6, 1e-6, 9e-6, 1e-6, 4e-6, 2.5e-5])         # anisotropic sensor noise
+
+
+def nees_interval(trials: int, dof: int = 6) -> tuple:
+    """99% interval of the mean of `trials` chi2_dof variables."""
+    k = trials * dof
+    return chi2_quantile(0.005, k) / trials, chi2_quantile(0.995, k) / trials
+
+
+def run_trials(n, given: bool, trials=TRIALS, seed0=0, covs=None):
+    covs = covs or {"A": COV_AC, "B": COV_B, "C": COV_AC}
+    stats = {k: {"nees": [], "err": [], "cov": []} for k in "XYZ"}
+    for t in range(trials):
+        rng = np.random.default_rng(seed0 + t)
+        p = random_problem(n, rng)
+        m = noisy(p, covs, rng)
+        kw = {f"cov_{k}": v for k, v in covs.items()} if given else {}
+        r = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
+        for k in "XYZ":
+            P = r.covariance(k)
+            stats[k]["nees"].append(nees(r.estimates[k], p.truth[k], P))
+            stats[k]["err"].append(tangent_error(r.estimates[k], p.truth[k]))
+            stats[k]["cov"].append(P)
+    return stats
+
+
+@pytest.fixture(scope="module")
+def given_noise_trials():
+    return run_trials(20, given=True)
+
+
+def test_mean_nees_in_99_percent_interval_with_given_noise(given_noise_trials):
+    lo, hi = nees_interval(TRIALS)
+    for k, s in given_noise_trials.items():
+        assert lo <= np.mean(s["nees"]) <= hi, (k, np.mean(s["nees"]), lo, hi)
+
+
+def test_rms_error_matches_covariance_trace(given_noise_trials):
+    """RMS rotation / translation errors within 10% of sqrt(mean trace) of their blocks."""
+    for k, s in given_noise_trials.items():
+        err = np.array(s["err"])
+        cov = np.array(s["cov"])
+        for sl in (slice(0, 3), slice(3, 6)):
+            rms = math.sqrt(np.mean(np.sum(err[:, sl] ** 2, axis=1)))
+            bound = math.sqrt(np.mean(np.trace(cov[:, sl, sl], axis1=1, axis2=2)))
+            assert abs(rms / bound - 1) < 0.10, (k, sl, rms, bound)
+
+
+def test_mean_nees_with_estimated_noise():
+    """No covariance given: the estimated noise level keeps the covariances honest.
+
+    The sensor noise (B) dominates, as the isotropic residual model assumes."""
+    covs = {"B": isotropic_covariance(2e-3, 1.5e-3)}
+    stats = run_trials(30, given=False, seed0=10_000, covs=covs)
+    # the noise scale is estimated from 6N-18 residual dof; its own spread widens the
+    # interval slightly (F-distributed NEES): allow the 99% chi2 interval plus that bias
+    lo, hi = nees_interval(TRIALS)
+    k_dof = 6 * 30 - 18
+    inflate = k_dof / (k_dof - 2)
+    for k, s in stats.items():
+        assert lo <= np.mean(s["nees"]) <= hi * inflate, (k, np.mean(s["nees"]))
+
+
+def test_mle_at_least_as_accurate_as_linear():
+    """Anisotropic B noise: the MLE weights it; the paper's unweighted method cannot."""
+    covs = {"A": COV_AC, "B": COV_B, "C": COV_AC}
+    err = {m: {k: [] for k in "XYZ"} for m in ("mle", "linear")}
+    for t in range(60):
+        rng = np.random.default_rng(20_000 + t)
+        p = random_problem(20, rng)
+        m = noisy(p, covs, rng)
+        for method in ("mle", "linear"):
+            r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=COV_AC, cov_B=COV_B, cov_C=COV_AC,
+                                 method=method)
+            for k in "XYZ":
+                xi = tangent_error(r.estimates[k], p.truth[k])
+                # whitened by the (true-model) MLE covariance: one scale for rotation and translation
+                err[method][k].append([np.linalg.norm(xi[:3]), np.linalg.norm(xi[3:])])
+    for k in "XYZ":
+        mle = np.sqrt(np.mean(np.array(err["mle"][k]) ** 2, axis=0))
+        lin = np.sqrt(np.mean(np.array(err["linear"][k]) ** 2, axis=0))
+        assert np.all(mle <= lin), (k, mle, lin)
+
+
+def test_guess_free_init_reaches_the_true_guess_optimum():
+    """>= 99% of 200 generic noisy trials with N >= 10 reach the optimum found from the truth."""
+    same = 0
+    for t in range(TRIALS):
+        rng = np.random.default_rng(30_000 + t)
+        n = int(rng.integers(10, 31))
+        p = random_problem(n, rng)
+        m = noisy(p, {"A": COV_AC, "B": COV_B, "C": COV_AC}, rng)
+        kw = dict(cov_A=COV_AC, cov_B=COV_B, cov_C=COV_AC)
+        free = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
+        ref = axbycz.calibrate(m["A"], m["B"], m["C"], guess=p.truth, **kw)
+        d = max(max(pose_errors(free.estimates[k], ref.estimates[k])) for k in "XYZ")
+        same += d < 1e-7
+    assert same >= 0.99 * TRIALS, same
