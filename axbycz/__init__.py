@@ -6,7 +6,7 @@ B_i = sensor->tool, Y = base1->base2, C_i = base2->flange2, Z = flange2->tool; m
 radians.  Covariances: 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 ``T Exp(xi)``, ``xi = [rot; trans]``).
 """
-from axbycz.calibrate import calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.errors import ConvergenceError, DegenerateDataError
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
 

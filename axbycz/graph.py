@@ -11,7 +11,8 @@ from axbycz.factors.loop import LoopModel, loop_error, loop_factor
 from axbycz.factors.noise import residual_noise_model
 
 __all__ = ["default_keys", "build_graph", "initial_values", "optimize", "information",
-           "joint_marginal_covariance", "residual_vectors", "OptimizationOutcome"]
+           "joint_marginal_covariance", "residual_vectors", "residuals_and_jacobians",
+           "OptimizationOutcome"]
 
 
 def default_keys(model: LoopModel, index: int = 0) -> dict:
@@ -72,12 +73,6 @@ def information(lin: gtsam.GaussianFactorGraph, keys: Mapping, names: Sequence[s
     return np.asarray(Lam), np.asarray(eta).reshape(-1)
 
 
-def whitened_jacobian(lin: gtsam.GaussianFactorGraph, keys: Mapping, names: Sequence[str]) -> np.ndarray:
-    """Dense whitened Jacobian (6N, 6U), rows in factor order, columns in ``names`` order."""
-    A, _ = lin.jacobian(_ordering(keys, names))
-    return np.asarray(A)
-
-
 def joint_marginal_covariance(lin: gtsam.GaussianFactorGraph, values: gtsam.Values,
                               keys: Mapping, names: Sequence[str]) -> np.ndarray:
     """GTSAM joint marginal covariance of the named unknowns (blocks in ``names`` order),
@@ -93,6 +88,18 @@ def joint_marginal_covariance(lin: gtsam.GaussianFactorGraph, values: gtsam.Valu
         for b, nb in enumerate(names):
             out[6 * a:6 * a + 6, 6 * b:6 * b + 6] = J.at(int(keys[na]), int(keys[nb]))
     return 0.5 * (out + out.T)
+
+
+def residuals_and_jacobians(model: LoopModel, estimates: Mapping, measured: Sequence[Mapping]) -> tuple:
+    """(N, 6) loop residuals and (N, 6, 6U) Jacobians (unknowns in ``model.unknowns`` order)."""
+    xs = [estimates[name] for name in model.unknowns]
+    v = np.empty((len(measured), 6))
+    J = np.empty((len(measured), 6, 6 * len(xs)))
+    for i, m in enumerate(measured):
+        H: list = []
+        v[i] = loop_error(model, xs, m, H)
+        J[i] = np.hstack(H)
+    return v, J
 
 
 def residual_vectors(model: LoopModel, estimates: Mapping, measured: Sequence[Mapping]) -> np.ndarray:

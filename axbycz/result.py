@@ -63,13 +63,15 @@ class Residuals:
 class NoiseSummary:
     """The measurement-noise model the estimate used.
 
-    source is ``"given"`` (the caller's cov_*), or ``"estimated"`` (from the residuals:
-    an isotropic rotation sigma and translation sigma of the loop residual, corrected for the
-    degrees of freedom the fit uses).  chi2 is the sum of squared whitened residuals over
+    source is ``"given"`` (the caller's cov_*), ``"estimated"`` (nothing given: an isotropic
+    rotation sigma and translation sigma of ``estimated_pose``, by default B, estimated from
+    the residuals with the fit's degrees of freedom removed) or ``"given+estimated"``
+    (given covariances plus the estimated level of one pose, cov_X="estimate").  chi2 is the sum of squared whitened residuals over
     ``dof`` degrees of freedom; p_value is P(chi2_dof > chi2) (meaningful for given noise).
     """
 
     source: str
+    estimated_pose: str | None
     sigma_rot_rad: float | None
     sigma_trans_m: float | None
     chi2: float

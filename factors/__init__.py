@@ -2,7 +2,8 @@
 from axbycz.factors.axbycz import AXBYCZ, axbycz_covariance, axbycz_error, axbycz_factor
 from axbycz.factors.axxb import AXXB, axxb_covariance, axxb_error, axxb_factor
 from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
-from axbycz.factors.loop import LoopModel, loop_error, loop_factor, residual_covariance
+from axbycz.factors.loop import (LoopModel, inverse_adjoints, loop_error, loop_factor,
+                                 residual_covariance, residual_covariances)
 from axbycz.factors.noise import residual_noise_model, robust_threshold
 
 __all__ = [
@@ -10,6 +11,9 @@ __all__ = [
     "axbycz_error", "axbycz_covariance", "axbycz_factor",
     "axxb_error", "axxb_covariance", "axxb_factor",
     "axyb_error", "axyb_covariance", "axyb_factor",
-    "loop_error", "loop_factor", "residual_covariance",
+    "loop_error", "loop_factor", "residual_covariance", "residual_covariances", "inverse_adjoints",
     "residual_noise_model", "robust_threshold",
 ]
+from axbycz.factors.kinematic import kinematic_loop_factor, with_kinematic_poses  # noqa: E402
+
+__all__ += ["kinematic_loop_factor", "with_kinematic_poses"]

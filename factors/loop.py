@@ -29,7 +29,8 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-__all__ = ["LoopModel", "loop_error", "residual_covariance", "loop_factor"]
+__all__ = ["LoopModel", "loop_error", "residual_covariance", "residual_covariances",
+           "inverse_adjoints", "loop_factor"]
 
 
 @dataclass(frozen=True)
@@ -157,26 +158,53 @@ def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list 
     return e
 
 
-def residual_covariance(model: LoopModel, unknowns: Sequence, measured: Mapping,
-                        covariances: Mapping) -> np.ndarray:
-    """First-order covariance of the residual of one measurement.
+def inverse_adjoints(poses: Sequence) -> np.ndarray:
+    """(N, 6, 6) adjoint maps ``Ad(T^-1)`` of gtsam.Pose3 poses (GTSAM's AdjointMap)."""
+    return np.stack([T.inverse().AdjointMap() for T in poses])
 
-    ``Sigma_e = sum_k Ad(S_k^-1) Sigma_k Ad(S_k^-1)^T`` where ``S_k`` is the product of
-    the chain items after measured pose k, the unknowns taken at the reference values
-    ``unknowns`` (order of ``model.unknowns``).  ``covariances`` maps a measured name to a
-    6x6 covariance (rotation first, right perturbation); missing names are noise-free.
+
+def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping,
+                         covariances: Mapping) -> np.ndarray:
+    """First-order residual covariances of N measurements, vectorized.
+
+    ``Sigma_e = sum_k Ad(S_k^-1) Sigma_k Ad(S_k^-1)^T`` with ``S_k`` the product of the chain
+    items after measured pose k, and ``Ad(S^-1) = Ad(s_m^-1) ... Ad(s_{k+1}^-1)`` for
+    ``S = s_{k+1} ... s_m``.
+
+    Parameters
+    ----------
+    unknowns : sequence of gtsam.Pose3
+        Reference values of the unknowns (``model.unknowns`` order).
+    measured_adjoints : mapping name -> (N, 6, 6)
+        ``Ad(M_i^-1)`` of each measured pose (see :func:`inverse_adjoints`).
+    covariances : mapping name -> (N, 6, 6) or None
+        Noise of each measured pose (rotation first, right perturbation); None: noise-free.
     """
     index = {name: j for j, name in enumerate(model.unknowns)}
-    total = np.zeros((6, 6))
+    ad_unknown = [T.inverse().AdjointMap() for T in unknowns]
+    n = len(next(iter(measured_adjoints.values())))
+    total = np.zeros((n, 6, 6))
     for chain in (model.left, model.right):
-        suffix = gtsam.Pose3()
+        acc = None                                        # Ad(S^-1) of the suffix; None = I
         for name in reversed(chain):
-            if name in covariances and covariances[name] is not None:
-                ad = suffix.inverse().AdjointMap()
-                total += ad @ covariances[name] @ ad.T
-            pose = unknowns[index[name]] if name in index else measured[name]
-            suffix = pose.compose(suffix)
-    return 0.5 * (total + total.T)
+            cov = covariances.get(name)
+            if cov is not None:
+                total += cov if acc is None else acc @ cov @ np.swapaxes(acc, -1, -2)
+            ad = ad_unknown[index[name]] if name in index else measured_adjoints[name]
+            acc = ad if acc is None else acc @ ad
+    return 0.5 * (total + np.swapaxes(total, -1, -2))
+
+
+def residual_covariance(model: LoopModel, unknowns: Sequence, measured: Mapping,
+                        covariances: Mapping) -> np.ndarray:
+    """6x6 first-order residual covariance of one measurement (see residual_covariances).
+
+    ``measured`` maps each measured name to its gtsam.Pose3; ``covariances`` maps a measured
+    name to its 6x6 covariance (missing or None: noise-free); unknowns at reference values.
+    """
+    ads = {m: measured[m].inverse().AdjointMap()[None] for m in model.measurements}
+    covs = {k: (None if v is None else np.asarray(v, dtype=float)[None]) for k, v in covariances.items()}
+    return residual_covariances(model, unknowns, ads, covs)[0]
 
 
 def loop_factor(model: LoopModel, keys: Sequence[int], measured: Mapping,

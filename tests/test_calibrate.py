@@ -175,3 +175,28 @@ def test_options_are_checked(rng):
         axbycz.calibrate(m["A"], m["B"], m["C"], robust="tukey")
     with pytest.raises(ValueError, match="guess has keys"):
         axbycz.calibrate(m["A"], m["B"], m["C"], guess={"W": np.eye(4)})
+
+
+def test_given_plus_estimated_noise_recovers_sensor_sigma():
+    """Known arm noise (A, C) plus an unknown sensor noise level (cov_B='estimate')."""
+    sr, st = [], []
+    for seed in range(5):
+        rng = np.random.default_rng(500 + seed)
+        p = random_problem(60, rng)
+        cAC = isotropic_covariance(1e-3, 1e-3)
+        m = noisy(p, {"A": cAC, "B": isotropic_covariance(3e-3, 2e-3), "C": cAC}, rng)
+        r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=cAC, cov_C=cAC, cov_B="estimate")
+        assert r.noise.source == "given+estimated" and r.noise.estimated_pose == "B"
+        sr.append(r.noise.sigma_rot_rad)
+        st.append(r.noise.sigma_trans_m)
+    assert np.mean(sr) == pytest.approx(3e-3, rel=0.1)
+    assert np.mean(st) == pytest.approx(2e-3, rel=0.1)
+
+
+def test_estimate_keyword_is_checked(rng):
+    p = random_problem(6, rng)
+    m = p.measurements
+    with pytest.raises(ValueError, match="'estimate'"):
+        axbycz.calibrate(m["A"], m["B"], m["C"], cov_B="guess")
+    with pytest.raises(ValueError, match="only one pose"):
+        axbycz.calibrate(m["A"], m["B"], m["C"], cov_A="estimate", cov_B="estimate")

@@ -23,11 +23,12 @@ from axbycz.errors import DegenerateDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
-from axbycz.factors.loop import LoopModel, residual_covariance
+from axbycz.factors.loop import LoopModel
 from axbycz.factors.noise import ROBUST_LOSSES
 from axbycz.graph import (build_graph, default_keys, information, initial_values,
                           joint_marginal_covariance, optimize, residual_vectors,
-                          whitened_jacobian)
+                          residuals_and_jacobians)
+from axbycz.noise_estimation import ResidualNoise, initial_sigmas, variance_components
 from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
                                    initialize_axyb)
 from axbycz.observability import check_observability
@@ -38,9 +39,6 @@ from axbycz.stats import chi2_quantile, chi2_sf
 __all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "METHODS"]
 
 METHODS = ("mle", "linear")
-
-#: Smallest residual sigmas used when noise is estimated (noise-free data): rad, m.
-SIGMA_FLOOR = (1e-12, 1e-12)
 
 
 @dataclass(frozen=True)
@@ -155,6 +153,22 @@ def _guess(guess, model: LoopModel) -> dict:
     return {k: as_pose3(v, f"guess[{k!r}]") for k, v in guess.items()}
 
 
+def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
+    """(given: name -> (N,6,6) or None, estimated pose name or None)."""
+    estimated = [m for m in model.measurements if isinstance(covs[m], str)]
+    for m in estimated:
+        if covs[m] != "estimate":
+            raise ValueError(f"cov_{m}: expected a covariance, sigmas, None or 'estimate', got {covs[m]!r}")
+    if len(estimated) > 1:
+        raise ValueError(f"only one pose's noise level can be estimated, got {estimated}")
+    given = {m: (None if m in estimated else as_covariances(covs[m], n, f"cov_{m}"))
+             for m in model.measurements}
+    if not estimated and all(c is None for c in given.values()):
+        # nothing known: estimate the noise of the pose that enters the residual directly
+        estimated = [c[-1] for c in (model.left, model.right) if c[-1] in model.measurements][:1]
+    return given, (estimated[0] if estimated else None)
+
+
 def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, options) -> CalibrationResult:
     opts = _options(options)
     model = spec.model
@@ -168,78 +182,79 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
         raise DegenerateDataError(
             f"{model.name}: {n} measurement(s) cannot determine {', '.join(model.unknowns)}; "
             f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
-    cov = {name: as_covariances(covs[name], n, f"cov_{name}") for name in model.measurements}
-    noise_given = any(c is not None for c in cov.values())
+    given, estimated = _noise_spec(model, covs, n)
     init = spec.initialize(arrays, _guess(guess, model), opts)
     measured = [dict(zip(model.measurements, ps))
                 for ps in zip(*(pose3_list(arrays[m]) for m in model.measurements))]
     keys = default_keys(model)
     names = model.unknowns
+    noise = ResidualNoise(model, measured, given, estimated)
+    outlier_level = chi2_quantile(opts["outlier_quantile"], 6)
+
+    def noise_at(estimates, sig):
+        """Residual covariances at ``estimates``; estimated sigmas refined there first."""
+        P, comps = noise.propagated(estimates), noise.components(estimates)
+        if estimated is None:
+            return P, sig
+        v, J = residuals_and_jacobians(model, estimates, measured)
+        if sig is None:
+            sig = initial_sigmas(v) if not noise.has_given else initial_sigmas(v) / 2
+        inliers = None
+        if robust is not None:
+            S = ResidualNoise.total(P, comps, sig)
+            w2 = np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
+            inliers = w2 <= outlier_level
+        sig = variance_components(J, v, P, comps, sig, inliers=inliers)
+        return ResidualNoise.total(P, comps, sig), sig
+
     est = dict(init.estimates)
-
-    def residual_covs(estimates):
-        if noise_given:
-            return _propagated_covariances(model, estimates, measured, cov)
-        return None
-
-    vectors = residual_vectors(model, est, measured)
-    sig = None if noise_given else _initial_sigmas(vectors)
-    covs_res = residual_covs(est) if noise_given else _sigma_covariances(sig, n)
-    iterations = init.iterations if method == "linear" else 0
-    passes = 0
-    hit_max = False
+    covs_res, sig = noise_at(est, None)
+    if estimated is None:
+        _check_positive_definite(covs_res)
     graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"])
     values = initial_values(keys, est)
-    lin = None                      # the graph linearized at values, once it is final
+    iterations = init.iterations if method == "linear" else 0
+    passes, hit_max, final_error = 0, False, None
     if method == "mle":
         for passes in range(1, opts["noise_passes"] + 1):
             out = optimize(graph, values, max_iterations=opts["max_iterations"])
-            values, hit_max = out.values, out.hit_max_iterations
+            values, hit_max, final_error = out.values, out.hit_max_iterations, out.error
             iterations += out.iterations
             est = {name: values.atPose3(keys[name]) for name in names}
-            vectors = residual_vectors(model, est, measured)
-            if noise_given:
-                new = residual_covs(est)
-                change = float(np.max(np.abs(new - covs_res)) / max(np.max(np.abs(covs_res)), 1e-300))
-            else:
-                lin = graph.linearize(values)
-                new_sig = _estimate_sigmas(lin, keys, names, vectors, robust)
-                change = float(np.max(np.abs(np.log(new_sig / sig))))
+            new_covs, new_sig = noise_at(est, sig)
+            # how much the noise model moved with the estimate (relative, per measurement)
+            change = float(np.max(np.abs(new_covs - covs_res).max(axis=(1, 2))
+                                  / np.abs(covs_res).max(axis=(1, 2))))
             if change < 1e-3:
                 break
-            lin = None
-            if noise_given:
-                covs_res = new
-            else:
-                sig = new_sig
-                covs_res = _sigma_covariances(sig, n)
+            prev_sig = sig
+            covs_res, sig = new_covs, new_sig
             graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"])
-    elif not noise_given:
-        sig = _estimate_sigmas(graph.linearize(values), keys, names, vectors, robust)
-        covs_res = _sigma_covariances(sig, n)
-        graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"])
-    if lin is None:
-        lin = graph.linearize(values)
+            final_error = None
+            if not noise.has_given and abs(math.log((sig[0] / sig[1]) / (prev_sig[0] / prev_sig[1]))) < 1e-3:
+                break               # only the overall noise scale moved: the estimate stands
+    lin = graph.linearize(values)
     Lam, eta = information(lin, keys, names)
     condition = check_observability(Lam, names, model.name, max_sigma_rot=opts["max_sigma_rot"],
                                     max_sigma_trans=opts["max_sigma_trans"])
-    cost = float(graph.error(values))
+    cost = final_error if final_error is not None else float(graph.error(values))
     joint = joint_marginal_covariance(lin, values, keys, names) if method == "mle" else None
     step_decrease = 0.5 * float(eta @ np.linalg.solve(Lam, eta))
     converged = (not hit_max and step_decrease <= 1e-6 * max(1.0, cost)) if method == "mle" \
-        else bool(np.all(init.details.get("converged", True)))
+        else bool(init.details.get("converged", True))
 
-    residuals = Residuals.from_vectors(vectors, covs_res)
-    outliers = np.flatnonzero(residuals.whitened ** 2 > chi2_quantile(opts["outlier_quantile"], 6))
+    residuals = Residuals.from_vectors(residual_vectors(model, est, measured), covs_res)
+    outliers = np.flatnonzero(residuals.whitened ** 2 > outlier_level)
     chi2 = float(np.sum(residuals.whitened ** 2))
     dof = 6 * n - 6 * len(names)
-    noise = NoiseSummary(
-        source="given" if noise_given else "estimated",
-        sigma_rot_rad=None if noise_given else float(sig[0]),
-        sigma_trans_m=None if noise_given else float(sig[1]),
+    source = "estimated" if not noise.has_given else ("given+estimated" if estimated else "given")
+    summary = NoiseSummary(
+        source=source, estimated_pose=estimated,
+        sigma_rot_rad=None if sig is None else float(sig[0]),
+        sigma_trans_m=None if sig is None else float(sig[1]),
         chi2=chi2, dof=dof, p_value=chi2_sf(chi2, dof) if dof > 0 else float("nan"),
         passes=max(passes, 1))
-    warnings = _warnings(condition, noise, converged, outliers, n, method)
+    warnings = _warnings(condition, summary, converged, outliers, n, method)
     if init.details.get("other_minima"):
         warnings.append(f"the initializer found {init.details['other_minima']} other solution(s) fitting "
                         f"the rotations about as well: with {n} measurements the result may not be "
@@ -248,59 +263,17 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
     return CalibrationResult(problem=model.name, unknowns=names, estimates=est, method=method,
                              joint_cov=joint, residuals=residuals, outliers=outliers,
                              iterations=iterations, cost=cost, converged=converged,
-                             initialization=init, noise=noise, information=Lam,
+                             initialization=init, noise=summary, information=Lam,
                              diagnostics=diagnostics)
 
 
-def _propagated_covariances(model: LoopModel, estimates: dict, measured, cov: dict) -> np.ndarray:
-    xs = [estimates[name] for name in model.unknowns]
-    out = np.stack([residual_covariance(model, xs, meas,
-                                        {k: (None if c is None else c[i]) for k, c in cov.items()})
-                    for i, meas in enumerate(measured)])
-    w = np.linalg.eigvalsh(out)
+def _check_positive_definite(covs: np.ndarray) -> None:
+    w = np.linalg.eigvalsh(covs)
     singular = w[:, 0] <= 1e-14 * np.maximum(w[:, -1], 1e-300)
     if singular.any():
         i = int(np.flatnonzero(singular)[0])
         raise ValueError(f"measurement {i}: the given covariances leave its residual covariance "
                          f"singular; give a positive definite noise for at least one pose")
-    return out
-
-
-def _sigma_covariances(sig, n: int) -> np.ndarray:
-    c = np.diag([sig[0] ** 2] * 3 + [sig[1] ** 2] * 3)
-    return np.broadcast_to(c, (n, 6, 6)).copy()
-
-
-def _initial_sigmas(vectors: np.ndarray) -> np.ndarray:
-    """Robust first guess of (sigma_rot, sigma_trans) from residual vectors (N, 6)."""
-    med = chi2_quantile(0.5, 3)
-    s = [math.sqrt(float(np.median(np.sum(vectors[:, sl] ** 2, axis=1))) / med)
-         for sl in (slice(0, 3), slice(3, 6))]
-    return np.maximum(np.array(s), SIGMA_FLOOR)
-
-
-def _estimate_sigmas(lin, keys, names, vectors: np.ndarray, robust) -> np.ndarray:
-    """Residual sigmas (rot rad, trans m) with the fit's degrees of freedom removed.
-
-    Least squares: ``sigma_b^2 = sum_b |e|^2 / (3N - tr(H_bb))`` with H the hat matrix of
-    the whitened Jacobian.  Robust: ``median(|e_b|^2) / median(chi2_3)`` scaled by
-    ``3N / (3N - 3U)``.
-    """
-    n = len(vectors)
-    p = 6 * len(names)
-    if robust is not None:
-        corr = 3 * n / max(3 * n - p / 2, 1)
-        s = _initial_sigmas(vectors) * math.sqrt(corr)
-        return np.maximum(s, SIGMA_FLOOR)
-    A = whitened_jacobian(lin, keys, names)
-    Lam = A.T @ A
-    h = np.einsum("ij,ij->i", A, np.linalg.lstsq(Lam, A.T, rcond=None)[0].T).reshape(n, 6)
-    out = []
-    for sl in (slice(0, 3), slice(3, 6)):
-        ss = float(np.sum(vectors[:, sl] ** 2))
-        dof = max(3 * n - float(np.sum(h[:, sl])), 1.0)
-        out.append(math.sqrt(ss / dof))
-    return np.maximum(np.array(out), SIGMA_FLOOR)
 
 
 def _warnings(condition, noise: NoiseSummary, converged, outliers, n, method) -> list:
