@@ -8,12 +8,13 @@ radians.  Covariances: 6x6 in GTSAM's Pose3 tangent at the estimate (right pertu
 """
 from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.errors import ConvergenceError, DegenerateDataError
+from axbycz.joints import calibrate_joints
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "calibrate", "calibrate_axxb", "calibrate_axyb",
+    "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_joints",
     "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
     "DegenerateDataError", "ConvergenceError", "__version__",
 ]

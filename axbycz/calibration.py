@@ -238,7 +238,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
     condition = check_observability(Lam, names, model.name, max_sigma_rot=opts["max_sigma_rot"],
                                     max_sigma_trans=opts["max_sigma_trans"])
     cost = final_error if final_error is not None else float(graph.error(values))
-    joint = joint_marginal_covariance(lin, values, keys, names) if method == "mle" else None
+    joint = joint_marginal_covariance(gtsam.Marginals(lin, values), keys, names) if method == "mle" else None
     step_decrease = 0.5 * float(eta @ np.linalg.solve(Lam, eta))
     converged = (not hit_max and step_decrease <= 1e-6 * max(1.0, cost)) if method == "mle" \
         else bool(init.details.get("converged", True))

@@ -73,11 +73,11 @@ def information(lin: gtsam.GaussianFactorGraph, keys: Mapping, names: Sequence[s
     return np.asarray(Lam), np.asarray(eta).reshape(-1)
 
 
-def joint_marginal_covariance(lin: gtsam.GaussianFactorGraph, values: gtsam.Values,
-                              keys: Mapping, names: Sequence[str]) -> np.ndarray:
-    """GTSAM joint marginal covariance of the named unknowns (blocks in ``names`` order),
-    from the graph linearized at ``values``."""
-    marginals = gtsam.Marginals(lin, values)
+def joint_marginal_covariance(marginals: gtsam.Marginals, keys: Mapping, names: Sequence[str]) -> np.ndarray:
+    """GTSAM joint marginal covariance of the named unknowns (blocks in ``names`` order).
+
+    ``marginals``: gtsam.Marginals of the graph, e.g. ``gtsam.Marginals(linearized, values)``.
+    """
     kv = gtsam.KeyVector()
     for n in names:
         kv.append(int(keys[n]))

@@ -85,6 +85,10 @@ class CalibrationResult:
     """Estimates of a loop calibration (AXB=YCZ, AX=XB or AX=YB) and their uncertainty.
 
     ``X``, ``Y``, ``Z`` are gtsam.Pose3 (None where the problem has no such unknown).
+    ``information`` is the Gauss-Newton information matrix of the unknowns at the estimate
+    (blocks in ``unknowns`` order).  ``joints`` (joint-space encoder mode only) holds the
+    posterior joint angles ``q1``, ``q2`` (N, dof) and their covariances ``cov_q1``,
+    ``cov_q2`` (N, dof, dof), radians.
     """
 
     problem: str
@@ -101,6 +105,7 @@ class CalibrationResult:
     noise: NoiseSummary
     information: np.ndarray | None = None
     diagnostics: dict = field(default_factory=dict)
+    joints: dict | None = None
 
     @property
     def X(self) -> gtsam.Pose3 | None:

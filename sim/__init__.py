@@ -1,0 +1,1 @@
+"""Simulation: synthetic problems, two-arm scenarios, noise models, baselines, studies."""

@@ -1,0 +1,309 @@
+"""The ``axbycz`` command: calibrate, simulate, demo, study.
+
+Exit codes: 0 success; 2 bad usage or bad input (the message names file, line and
+column); 3 degenerate data (which unknown, which direction); 4 no convergence.  Output
+files are written only by a successful run, atomically, so a failed run leaves any existing
+output untouched.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import time
+
+import numpy as np
+
+EXIT_OK, EXIT_INPUT, EXIT_DEGENERATE, EXIT_NO_CONVERGENCE = 0, 2, 3, 4
+
+CALIBRATE_EXAMPLES = """examples:
+  axbycz calibrate data.csv --out result.json
+  axbycz calibrate data.csv --noise medium --robust cauchy --plot residuals.png
+  axbycz calibrate data.csv --noise A=0.05,0.25 --noise C=0.05,0.25 --noise B=estimate
+  axbycz calibrate joints.csv --arm1 ur5 --arm2 panda --encoder-sigma 0.01 --out result.yaml
+
+noise: a preset of the seed paper's Table I (low, medium, high: uniform noise, given to the
+estimator as its equivalent covariance), or POSE=ROT_DEG,TRANS_MM (1-sigma, isotropic) per pose,
+or POSE=estimate; poses not named are noise-free once any is named.  Default: the sensor (B)
+noise level is estimated from the residuals.
+"""
+
+SIMULATE_EXAMPLES = """examples:
+  axbycz simulate --n 50 --noise medium --seed 1 --out data.csv
+  axbycz simulate --arm1 ur5 --arm2 panda --joints --encoder-sigma 0.01 --n 40 --out joints.csv
+  axbycz simulate --n 30 --outliers 0.1 --out data.json
+
+Writes the dataset (CSV or JSON, by the extension of --out) and the truth next to it
+(<out stem>.truth.json: X, Y, Z, arms, noise, seed).
+"""
+
+
+class UsageError(ValueError):
+    """Bad command-line values (exit code 2)."""
+
+
+# ------------------------------------------------------------------------------ parsing helpers
+def _pose_arg(text: str, what: str) -> np.ndarray:
+    from axbycz.io import matrix_from_xyzq
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{what}: expected x,y,z,qx,qy,qz,qw (m, quaternion), got {text!r}") from None
+    if len(v) != 7:
+        raise UsageError(f"{what}: expected 7 numbers x,y,z,qx,qy,qz,qw, got {len(v)}")
+    q = np.array(v[3:])
+    if abs(np.linalg.norm(q) - 1) > 1e-3:
+        raise UsageError(f"{what}: the quaternion must have unit norm")
+    v[3:] = q / np.linalg.norm(q)
+    return matrix_from_xyzq(v)
+
+
+def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
+    """--noise values -> {pose: covariance | 'estimate' | None} (empty: estimate the default)."""
+    from axbycz.sim.noise import PAPER_LEVELS, isotropic_covariance, paper_noise
+    if not items:
+        return {}
+    out: dict = {}
+    for item in items:
+        for part in re.split(r"[;\s]+", item.strip()):
+            if not part:
+                continue
+            if part in PAPER_LEVELS:
+                out.update({k: v.covariance() for k, v in paper_noise(part).items() if k in poses})
+                continue
+            name, eq, val = part.partition("=")
+            if not eq or name not in poses:
+                raise UsageError(f"--noise: expected low|medium|high or POSE=ROT_DEG,TRANS_MM with POSE in "
+                                 f"{'/'.join(poses)}, got {part!r}")
+            if val == "estimate":
+                out[name] = "estimate"
+                continue
+            try:
+                rot_deg, trans_mm = (float(x) for x in val.split(","))
+            except ValueError:
+                raise UsageError(f"--noise {part}: expected ROT_DEG,TRANS_MM (two numbers)") from None
+            if rot_deg < 0 or trans_mm < 0:
+                raise UsageError(f"--noise {part}: sigmas must be non-negative")
+            out[name] = isotropic_covariance(np.radians(rot_deg), trans_mm * 1e-3)
+    return out
+
+
+def _line_hint(msg: str, first_line: int) -> str:
+    """Append the file line to 'B[3]'-style measurement references (CSV inputs)."""
+    if not first_line:
+        return msg
+    return re.sub(r"\b(A|B|C|q1|q2)\[(\d+)\]", lambda m: f"{m.group(0)} (line {first_line + int(m.group(2))})", msg)
+
+
+# ------------------------------------------------------------------------------ commands
+def _calibrate_dataset(ds, args):
+    import axbycz
+    from axbycz.kinematics import Arm
+    guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
+             for k in "XYZ" if getattr(args, f"guess_{k}", None)}
+    noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
+    kw = dict(guess=guess or None, robust=args.robust, method=args.method)
+    if ds.kind == "joints":
+        if not args.arm1 or not args.arm2:
+            raise UsageError(f"{ds.path}: joint readings need --arm1 and --arm2 (names: "
+                             f"{', '.join(Arm.available())}, or a URDF path)")
+        if args.encoder_sigma is None:
+            raise UsageError(f"{ds.path}: joint readings need --encoder-sigma DEG (1-sigma per joint)")
+        arm1, arm2 = Arm.by_name(args.arm1), Arm.by_name(args.arm2)
+        for arm, key in ((arm1, "q1"), (arm2, "q2")):
+            got = ds.joints[key].shape[1]
+            if got != arm.dof:
+                raise UsageError(f"{ds.path}: {got} columns {key}_0..{key}_{got - 1}, but {arm.name} has "
+                                 f"{arm.dof} joints")
+        return axbycz.calibrate_joints(ds.joints["q1"], ds.poses["B"], ds.joints["q2"], arm1, arm2,
+                                       encoder_sigma=np.radians(args.encoder_sigma),
+                                       cov_B=noise.get("B", "estimate"), mode=args.encoder_mode,
+                                       limits=args.limits, **kw)
+    covs = {f"cov_{k}": v for k, v in noise.items()}
+    for k, c in ds.covariances.items():
+        covs.setdefault(f"cov_{k}", c)
+    return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, **kw)
+
+
+def cmd_calibrate(args, out=sys.stdout) -> int:
+    import axbycz
+    from axbycz.io import load_dataset, result_to_dict, save_result
+    from axbycz.report import format_report
+    t0 = time.perf_counter()
+    ds = load_dataset(args.data, _prefixes(args.prefix))
+    try:
+        result = _calibrate_dataset(ds, args)
+    except ValueError as exc:
+        exc.args = (_line_hint(f"{ds.path}: {exc}", ds.first_line),) + exc.args[1:]
+        raise
+    truth = _truth_for(args)
+    for w in ds.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(format_report(result, source=ds.path, first_line=ds.first_line, truth=truth), file=out)
+    if not result.converged:
+        print(f"error: the optimization did not converge; no output written", file=sys.stderr)
+        return EXIT_NO_CONVERGENCE
+    fmt = args.format or ("yaml" if args.out and args.out.lower().endswith((".yaml", ".yml")) else "json")
+    if args.out:
+        data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
+                              extra={"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0})
+        save_result(args.out, data, fmt)
+        print(f"\nresult written to {args.out} ({fmt})", file=out)
+    if args.plot:
+        from axbycz.plots import plot_residuals
+        plot_residuals(result, args.plot, first_line=ds.first_line)
+        print(f"residual plot written to {args.plot}", file=out)
+    return EXIT_OK
+
+
+def _prefixes(items) -> dict:
+    out = {}
+    for item in items or []:
+        name, eq, prefix = item.partition("=")
+        if not eq or name not in "ABC" or not prefix:
+            raise UsageError(f"--prefix: expected POSE=PREFIX with POSE in A/B/C, got {item!r}")
+        out[name] = prefix
+    return out
+
+
+def _truth_for(args):
+    path = getattr(args, "truth", None)
+    if not path:
+        return None
+    with open(path) as f:
+        t = json.load(f)
+    return {k: np.array(t[k]) for k in ("X", "Y", "Z")}
+
+
+def truth_path(out: str) -> str:
+    stem, _ = os.path.splitext(out)
+    return stem + ".truth.json"
+
+
+def cmd_simulate(args, out=sys.stdout) -> int:
+    from axbycz.io import write_atomic, write_joint_csv, write_pose_csv
+    from axbycz.sim.noise import encoder_noise, inject_outliers, paper_noise
+    from axbycz.sim.scenario import default_scenario
+    if args.n < 1:
+        raise UsageError("--n must be at least 1")
+    rng = np.random.default_rng(args.seed)
+    cell = default_scenario(args.arm1, args.arm2)
+    data = cell.sample(args.n, rng)
+    noise = None if args.noise == "none" else paper_noise(args.noise)
+    B = noise["B"].apply(data.B, rng) if noise else data.B
+    bad = np.array([], dtype=int)
+    if args.outliers:
+        B, bad = inject_outliers(B, args.outliers, rng)
+    ext = os.path.splitext(args.out)[1].lower()
+    if args.joints:
+        if ext == ".json":
+            raise UsageError("--joints writes CSV only (joint columns q1_*, q2_*)")
+        sig = np.radians(args.encoder_sigma or 0.0)
+        q1, q2 = encoder_noise(data.q1, sig, rng), encoder_noise(data.q2, sig, rng)
+        write_joint_csv(args.out, q1, B, q2)
+    else:
+        A = noise["A"].apply(data.A, rng) if noise else data.A
+        C = noise["C"].apply(data.C, rng) if noise else data.C
+        if ext == ".json":
+            doc = {"measurements": [{"A": a.tolist(), "B": b.tolist(), "C": c.tolist()} for a, b, c in zip(A, B, C)]}
+            write_atomic(args.out, json.dumps(doc) + "\n")
+        else:
+            write_pose_csv(args.out, A, B, C)
+    truth = {"X": cell.X.tolist(), "Y": cell.Y.tolist(), "Z": cell.Z.tolist(), "arm1": args.arm1,
+             "arm2": args.arm2, "noise": args.noise, "seed": args.seed, "n": args.n,
+             "joints": bool(args.joints), "encoder_sigma_deg": args.encoder_sigma,
+             "outliers": bad.tolist()}
+    write_atomic(truth_path(args.out), json.dumps(truth, indent=2) + "\n")
+    print(f"wrote {args.n} measurements to {args.out} and the truth to {truth_path(args.out)}", file=out)
+    return EXIT_OK
+
+
+def demo_files() -> tuple:
+    """The bundled default dataset and its truth file."""
+    here = os.path.join(os.path.dirname(__file__), "data")
+    return os.path.join(here, "default.csv"), os.path.join(here, "default.truth.json")
+
+
+def cmd_demo(args, out=sys.stdout) -> int:
+    data, truth = demo_files()
+    print(f"axbycz demo: two PUMA 560 arms, 50 measurements with the paper's medium noise\n"
+          f"(bundled {os.path.relpath(data)}), noise level not given: estimated from the residuals.\n", file=out)
+    ns = argparse.Namespace(data=data, out=args.out, format=None, noise=None, encoder_sigma=None,
+                            encoder_mode="propagated", limits="refuse", arm1=None, arm2=None,
+                            guess_X=None, guess_Y=None, guess_Z=None, robust=None, method="mle",
+                            plot=args.plot, prefix=None, truth=truth)
+    return cmd_calibrate(ns, out)
+
+
+# ------------------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="axbycz", description="Simultaneous hand-eye (X), robot-robot (Y) and "
+                                "tool-flange (Z) calibration: A X B = Y C Z.",
+                                epilog="Run 'axbycz COMMAND --help' for each command's options and examples.")
+    from axbycz import __version__
+    p.add_argument("--version", action="version", version=f"axbycz {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("calibrate", help="calibrate from a file of measurements",
+                       epilog=CALIBRATE_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    c.add_argument("data", help="CSV (poses or joint readings) or JSON measurement file")
+    c.add_argument("--out", help="result file (.json or .yaml); written only on success")
+    c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
+    c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
+    c.add_argument("--encoder-sigma", type=float, metavar="DEG", help="joint-encoder 1-sigma in degrees")
+    c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated")
+    c.add_argument("--limits", choices=["refuse", "warn", "ignore"], default="refuse",
+                   help="joint readings outside the limits (default: refuse)")
+    c.add_argument("--arm1", help="arm 1 (sensor): example-robot-data name, puma560, or URDF path[:frame]")
+    c.add_argument("--arm2", help="arm 2 (tool): as --arm1")
+    for k in "XYZ":
+        c.add_argument(f"--guess-{k}", metavar="x,y,z,qx,qy,qz,qw", help=f"initial guess of {k} (m, quaternion)")
+    c.add_argument("--robust", choices=["huber", "cauchy"])
+    c.add_argument("--method", choices=["mle", "linear"], default="mle")
+    c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
+    c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
+                   help="read pose POSE from columns PREFIX_x.. (default: A_, B_, C_)")
+    c.add_argument("--truth", metavar="JSON", help="a truth file (from simulate) to report errors against")
+    c.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser("simulate", help="write a simulated dataset and its truth",
+                       epilog=SIMULATE_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("--arm1", default="puma560")
+    s.add_argument("--arm2", default="puma560")
+    s.add_argument("--n", type=int, default=50)
+    s.add_argument("--noise", choices=["none", "low", "medium", "high"], default="medium")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--joints", action="store_true", help="write joint readings (q1_*, q2_*) instead of A and C")
+    s.add_argument("--encoder-sigma", type=float, metavar="DEG", help="encoder noise for --joints (degrees)")
+    s.add_argument("--outliers", type=float, default=0.0, metavar="FRACTION", help="corrupt this fraction of B")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=cmd_simulate)
+
+    d = sub.add_parser("demo", help="calibrate the bundled default dataset and compare with its truth",
+                       epilog="example:\n  axbycz demo --out demo_result.json",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    d.add_argument("--out", help="also write the result file")
+    d.add_argument("--plot", metavar="PNG")
+    d.set_defaults(func=cmd_demo)
+
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from axbycz.errors import DegenerateDataError
+    try:
+        return args.func(args)
+    except DegenerateDataError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_DEGENERATE
+    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""Calibration from joint-encoder readings: flange poses and their noise from arm kinematics.
+
+Two encoder-noise models (``mode``):
+
+* ``"propagated"``: the encoder covariance Sigma_q maps to the flange pose covariance
+  ``J Sigma_q J^T`` (first order, body Jacobian J) and enters the AXB=YCZ factor's noise;
+* ``"joint_space"``: each reading's joint angles are graph variables with a Gaussian prior
+  at the reading, and the loop factor evaluates the forward kinematics (and its Jacobian)
+  inside the graph, so large encoder noise is not linearized away.  It starts from the
+  propagated solution and also returns the joint posteriors.
+
+Readings outside the joint limits are refused by default (``limits="refuse"``); with
+``limits="warn"`` they are kept and listed in the result's warnings; ``"ignore"`` skips the
+check.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+
+from axbycz.calibration import calibrate
+from axbycz.factors.axbycz import AXBYCZ
+from axbycz.factors.kinematic import kinematic_loop_factor
+from axbycz.factors.noise import residual_noise_model
+from axbycz.graph import (default_keys, initial_values, joint_marginal_covariance, optimize,
+                          residual_vectors)
+from axbycz.kinematics.encoder import flange_poses_and_covariances, joint_covariance
+from axbycz.noise_estimation import ResidualNoise
+from axbycz.poses import as_covariances, as_pose_array, check_same_length, pose3_list
+from axbycz.result import CalibrationResult, Residuals
+
+__all__ = ["calibrate_joints", "ENCODER_MODES", "LIMIT_POLICIES"]
+
+ENCODER_MODES = ("propagated", "joint_space")
+LIMIT_POLICIES = ("refuse", "warn", "ignore")
+
+
+def _as_joints(q, arm, name: str) -> np.ndarray:
+    try:
+        q = np.asarray(q, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: joint readings must be numeric") from None
+    if q.ndim != 2 or q.shape[1] != arm.dof:
+        raise ValueError(f"{name}: expected shape (N, {arm.dof}) for {arm.name} ({arm.dof} joints), got {q.shape}")
+    bad = ~np.isfinite(q)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise ValueError(f"{name}[{i}]: non-finite reading of joint {j} ({arm.joint_names[j]})")
+    return q
+
+
+def _limit_violations(q: np.ndarray, arm, name: str) -> list:
+    lo, hi = arm.limits[:, 0], arm.limits[:, 1]
+    out = []
+    for i, j in np.argwhere((q < lo - 1e-9) | (q > hi + 1e-9)):
+        out.append(f"{name}[{i}]: joint {j} ({arm.joint_names[j]}) = {q[i, j]:.6g} rad is outside "
+                   f"its limits [{lo[j]:.6g}, {hi[j]:.6g}]")
+    return out
+
+
+def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=None,
+                     cov_B="estimate", mode: str = "propagated", limits: str = "refuse",
+                     guess=None, robust=None, method: str = "mle", **options) -> CalibrationResult:
+    """Solve A X B = Y C Z from joint readings of both arms and sensor poses B.
+
+    Parameters
+    ----------
+    q1, q2 : (N, dof1), (N, dof2) arrays
+        Joint readings of arm 1 (holding the sensor) and arm 2 (holding the tool), radians.
+    B : N sensor->tool poses (4x4 or gtsam.Pose3)
+    arm1, arm2 : axbycz.kinematics.Arm
+        A_i = arm1.fk(q1_i) (base1->flange1), C_i = arm2.fk(q2_i) (base2->flange2).
+    encoder_sigma : float or (dof1,) array
+        Encoder noise sigma (rad) of arm 1, and of arm 2 unless ``encoder_sigma2`` is given.
+    cov_B : covariance spec of B (as in calibrate) or "estimate" (default: the sensor noise
+        level is estimated on top of the known encoder noise).
+    mode : "propagated" or "joint_space" (see the module docstring).
+    limits : "refuse", "warn" or "ignore" readings outside the joint limits.
+    guess, robust, method, **options : as in :func:`axbycz.calibrate`.
+    """
+    if mode not in ENCODER_MODES:
+        raise ValueError(f"mode must be one of {ENCODER_MODES}, got {mode!r}")
+    if limits not in LIMIT_POLICIES:
+        raise ValueError(f"limits must be one of {LIMIT_POLICIES}, got {limits!r}")
+    q1 = _as_joints(q1, arm1, "q1")
+    q2 = _as_joints(q2, arm2, "q2")
+    B = as_pose_array(B, "B")
+    n = check_same_length(q1=q1, B=B, q2=q2)
+    violations = [] if limits == "ignore" else _limit_violations(q1, arm1, "q1") + _limit_violations(q2, arm2, "q2")
+    if violations and limits == "refuse":
+        more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
+        raise ValueError(violations[0] + more + "; pass limits='warn' to keep such readings")
+    S1 = joint_covariance(encoder_sigma, arm1.dof, "encoder_sigma")
+    S2 = joint_covariance(encoder_sigma if encoder_sigma2 is None else encoder_sigma2, arm2.dof,
+                          "encoder_sigma" if encoder_sigma2 is None else "encoder_sigma2")
+    A, _, cov_A = flange_poses_and_covariances(arm1, q1, S1)
+    C, _, cov_C = flange_poses_and_covariances(arm2, q2, S2)
+    result = calibrate(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
+                       robust=robust, method=method, **options)
+    result.diagnostics["encoder_mode"] = mode
+    result.diagnostics["warnings"] = result.diagnostics.get("warnings", []) + violations
+    if mode == "propagated" or method == "linear":
+        return result
+    if np.any(np.diag(S1) <= 0) or np.any(np.diag(S2) <= 0):
+        raise ValueError("mode='joint_space' needs a positive encoder sigma for every joint")
+    cov_B_given = None if isinstance(cov_B, str) else as_covariances(cov_B, n, "cov_B")
+    return _joint_space(result, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B_given, cov_C,
+                        robust, options)
+
+
+def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B, cov_C,
+                 robust, options) -> CalibrationResult:
+    """Joint angles as graph variables, started from the propagated-mode result ``r0``."""
+    model = AXBYCZ
+    n = len(B)
+    keys = default_keys(model)
+    ka = [gtsam.symbol("a", i) for i in range(n)]
+    kc = [gtsam.symbol("c", i) for i in range(n)]
+    if cov_B is None:       # estimated in the propagated run
+        cov_B = np.broadcast_to(np.diag([r0.noise.sigma_rot_rad ** 2] * 3 + [r0.noise.sigma_trans_m ** 2] * 3),
+                                (n, 6, 6))
+    threshold = options.get("robust_threshold")
+    graph = gtsam.NonlinearFactorGraph()
+    prior1 = gtsam.noiseModel.Gaussian.Covariance(S1)
+    prior2 = gtsam.noiseModel.Gaussian.Covariance(S2)
+    pose_keys = [keys[name] for name in model.unknowns]
+    Bs = pose3_list(B)
+    for i in range(n):
+        graph.add(kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2}, {"A": ka[i], "C": kc[i]},
+                                        {"B": Bs[i]}, residual_noise_model(cov_B[i], robust, threshold)))
+        graph.add(gtsam.PriorFactorVector(ka[i], q1[i], prior1))
+        graph.add(gtsam.PriorFactorVector(kc[i], q2[i], prior2))
+    values = initial_values(keys, r0.estimates)
+    for i in range(n):
+        values.insert(ka[i], q1[i])
+        values.insert(kc[i], q2[i])
+    out = optimize(graph, values, max_iterations=options.get("max_iterations", 100))
+    values = out.values
+    marginals = gtsam.Marginals(graph, values)
+    names = model.unknowns
+    est = {name: values.atPose3(keys[name]) for name in names}
+    joints = {
+        "q1": np.stack([values.atVector(k) for k in ka]),
+        "q2": np.stack([values.atVector(k) for k in kc]),
+        "cov_q1": np.stack([marginals.marginalCovariance(k) for k in ka]),
+        "cov_q2": np.stack([marginals.marginalCovariance(k) for k in kc]),
+    }
+    # residuals of the readings themselves (A, C from the encoders) under the propagated model
+    measured = [{"A": a, "B": b, "C": c} for a, b, c in zip(pose3_list(A), Bs, pose3_list(C))]
+    noise = ResidualNoise(model, measured, {"A": cov_A, "B": np.array(cov_B), "C": cov_C}, None)
+    residuals = Residuals.from_vectors(residual_vectors(model, est, measured), noise.propagated(est))
+    diagnostics = dict(r0.diagnostics)
+    if out.hit_max_iterations:
+        diagnostics["warnings"] = diagnostics["warnings"] + ["the joint-space optimization did not converge"]
+    return dataclasses.replace(
+        r0, estimates=est, joint_cov=joint_marginal_covariance(marginals, keys, names),
+        residuals=residuals, iterations=r0.iterations + out.iterations, cost=out.error,
+        converged=r0.converged and not out.hit_max_iterations, diagnostics=diagnostics,
+        joints=joints, information=None)

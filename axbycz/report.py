@@ -1,0 +1,99 @@
+"""Human-readable reports of calibration results (text; plots are in axbycz.plots).
+
+Translations in millimetres, rotations as axis-angle in degrees and as a quaternion
+(x, y, z, w); uncertainties 1-sigma and 3-sigma per axis of GTSAM's Pose3 tangent at the
+estimate (right perturbation: rotation about the unknown's own axes, translation along them).
+"""
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from axbycz.metrics import pose_errors
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
+
+__all__ = ["format_pose", "format_report", "format_errors"]
+
+_NAMES = {"X": "X  flange1 -> sensor", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> tool"}
+
+
+def _vec(v, fmt: str = "{:+9.3f}") -> str:
+    return "[" + ", ".join(fmt.format(x) for x in v) + "]"
+
+
+def format_pose(name: str, pose: gtsam.Pose3, cov: np.ndarray | None = None) -> str:
+    """A few lines: translation (mm), axis-angle (deg), quaternion, and their sigmas."""
+    T = pose.matrix()
+    w = gtsam.Rot3.Logmap(pose.rotation())
+    angle = np.linalg.norm(w)
+    axis = w / angle if angle > 1e-12 else np.array([0.0, 0.0, 1.0])
+    q = pose.rotation().toQuaternion()
+    lines = [f"{_NAMES.get(name, name)}",
+             f"   translation (mm)  {_vec(1e3 * T[:3, 3])}",
+             f"   rotation          {np.degrees(angle):.4f} deg about {_vec(axis, '{:+.4f}')}",
+             f"   quaternion xyzw   {_vec([q.x(), q.y(), q.z(), q.w()], '{:+.6f}')}"]
+    if cov is not None:
+        s = np.sqrt(np.diag(cov))
+        lines += [f"   1-sigma trans (mm) {_vec(1e3 * s[3:], '{:8.3f}')}   3-sigma {_vec(3e3 * s[3:], '{:8.3f}')}",
+                  f"   1-sigma rot (deg)  {_vec(np.degrees(s[:3]), '{:8.4f}')}   3-sigma "
+                  f"{_vec(np.degrees(3 * s[:3]), '{:8.4f}')}   (about the unknown's own x, y, z)"]
+    return "\n".join(lines)
+
+
+def format_errors(result: CalibrationResult, truth: dict) -> str:
+    """Errors against known truth (the seed paper's eq. 28) and in units of the reported sigma."""
+    lines = ["Errors against the truth:"]
+    for name in result.unknowns:
+        rot, trans = pose_errors(result.estimates[name], truth[name])
+        extra = ""
+        if result.joint_cov is not None:
+            from axbycz.metrics import nees
+            extra = f"   NEES {nees(result.estimates[name], truth[name], result.covariance(name)):.2f} (6 dof)"
+        lines.append(f"   {name}: {np.degrees(rot):.5f} deg, {1e3 * trans:.4f} mm{extra}")
+    return "\n".join(lines)
+
+
+def format_report(result: CalibrationResult, *, source: str = "", first_line: int | None = None,
+                  truth: dict | None = None) -> str:
+    """The full text report: estimates with uncertainty, residuals, convergence, warnings.
+
+    first_line: file line of measurement 0, to print outliers as file lines.
+    """
+    n = len(result.residuals.whitened)
+    out = [f"axbycz {result.problem} calibration" + (f" of {source}" if source else ""),
+           f"   {n} measurements, method {result.method}, initialization {result.initialization.method}"
+           f" (rotation misfit {result.initialization.rotation_rms_deg:.3g} deg RMS)",
+           f"   {'converged' if result.converged else 'NOT converged'} after {result.iterations} iterations,"
+           f" cost {result.cost:.6g}"]
+    nz = result.noise
+    if nz.source == "given":
+        out.append(f"   noise: given; chi2 = {nz.chi2:.1f} on {nz.dof} dof (p = {nz.p_value:.3g})")
+    else:
+        out.append(f"   noise: {nz.source}; {nz.estimated_pose} sigma {np.degrees(nz.sigma_rot_rad):.4g} deg,"
+                   f" {1e3 * nz.sigma_trans_m:.4g} mm (isotropic, estimated from the residuals)")
+    out.append("")
+    for name in result.unknowns:
+        cov = result.covariance(name) if result.joint_cov is not None else None
+        out.append(format_pose(name, result.estimates[name], cov))
+    if result.joint_cov is None:
+        out.append("   (no covariance: the linear method has no noise model)")
+    else:
+        out.append(f"   covariance: {COVARIANCE_CONVENTION}")
+    res = result.residuals.summary()
+    out += ["", "Residuals per measurement:",
+            f"   rotation    RMS {res['rotation_deg']['rms']:.4g} deg, max {res['rotation_deg']['max']:.4g} deg",
+            f"   translation RMS {res['translation_mm']['rms']:.4g} mm, max {res['translation_mm']['max']:.4g} mm",
+            f"   whitened    RMS {res['whitened']['rms']:.3g}, max {res['whitened']['max']:.3g}"
+            f" (about sqrt(6) = 2.45 expected)"]
+    if len(result.outliers):
+        where = ", ".join(
+            (f"line {first_line + i}" if first_line else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
+            for i in result.outliers)
+        out.append(f"   flagged outliers (whitened norm): {where}")
+    else:
+        out.append("   no outliers flagged")
+    if result.warnings:
+        out += ["", "Warnings:"] + [f"   - {w}" for w in result.warnings]
+    if truth is not None:
+        out += ["", format_errors(result, truth)]
+    return "\n".join(out)

@@ -1,0 +1,94 @@
+"""calibrate_joints(): joint readings through kinematics, both encoder-noise modes."""
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.metrics import pose_errors, tangent_error
+from axbycz.sim.noise import encoder_noise, gaussian_noise, isotropic_covariance
+from axbycz.sim.scenario import default_scenario
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return default_scenario("ur5", "panda")
+
+
+@pytest.mark.parametrize("mode", ["propagated", "joint_space"])
+def test_noise_free_recovery(cell, mode):
+    rng = np.random.default_rng(1)
+    d = cell.sample(12, rng)
+    r = axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=1e-4,
+                                cov_B=np.eye(6) * 1e-8, mode=mode)
+    for k in "XYZ":
+        rot, trans = pose_errors(r.estimates[k], cell.truth[k])
+        assert rot < 1e-9 and trans < 1e-9, (k, rot, trans)
+    if mode == "joint_space":
+        assert r.joints["q1"].shape == (12, 6) and r.joints["cov_q2"].shape == (12, 7, 7)
+        np.testing.assert_allclose(r.joints["q1"], d.q1, atol=1e-9)
+    else:
+        assert r.joints is None
+    assert r.diagnostics["encoder_mode"] == mode
+
+
+def test_covariance_reflects_encoder_noise(cell):
+    rng = np.random.default_rng(2)
+    d = cell.sample(30, rng)
+    cB = isotropic_covariance(1e-3, 5e-4)
+    small = axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=1e-5, cov_B=cB)
+    large = axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=2e-3, cov_B=cB)
+    for k in "XYZ":
+        assert np.trace(large.covariance(k)) > 2 * np.trace(small.covariance(k))
+
+
+def test_sensor_noise_estimated_on_top_of_encoder_noise(cell):
+    rng = np.random.default_rng(3)
+    d = cell.sample(80, rng)
+    sig = 2e-4
+    q1, q2 = encoder_noise(d.q1, sig, rng), encoder_noise(d.q2, sig, rng)
+    B = gaussian_noise(d.B, isotropic_covariance(2e-3, 1e-3), rng)
+    r = axbycz.calibrate_joints(q1, B, q2, cell.arm1, cell.arm2, encoder_sigma=sig, limits="warn")
+    assert r.noise.source == "given+estimated"
+    assert r.noise.sigma_rot_rad == pytest.approx(2e-3, rel=0.15)
+    assert r.noise.sigma_trans_m == pytest.approx(1e-3, rel=0.15)
+
+
+def test_joint_space_at_least_as_accurate_at_large_encoder_noise():
+    cell = default_scenario("ur5", "ur5")
+    rng = np.random.default_rng(1)
+    sig = 0.03
+    cB = isotropic_covariance(1e-3, 5e-4)
+    total = {"propagated": 0.0, "joint_space": 0.0}
+    for _ in range(12):
+        d = cell.sample(30, rng)
+        q1, q2 = encoder_noise(d.q1, sig, rng), encoder_noise(d.q2, sig, rng)
+        B = gaussian_noise(d.B, cB, rng)
+        for mode in total:
+            r = axbycz.calibrate_joints(q1, B, q2, cell.arm1, cell.arm2, encoder_sigma=sig, cov_B=cB,
+                                        mode=mode, limits="ignore")
+            total[mode] += sum(float(np.sum(tangent_error(r.estimates[k], cell.truth[k]) ** 2)) for k in "XYZ")
+    assert total["joint_space"] <= total["propagated"], total
+
+
+def test_bad_joint_input(cell):
+    rng = np.random.default_rng(4)
+    d = cell.sample(6, rng)
+    call = lambda q1=d.q1, B=d.B, q2=d.q2, **kw: axbycz.calibrate_joints(
+        q1, B, q2, cell.arm1, cell.arm2, encoder_sigma=1e-4, cov_B=np.eye(6) * 1e-8, **kw)
+    with pytest.raises(ValueError, match=r"q2: expected shape \(N, 7\) for panda"):
+        call(q2=d.q2[:, :6])
+    q1 = d.q1.copy()
+    q1[2, 4] = np.nan
+    with pytest.raises(ValueError, match=r"q1\[2\]: non-finite reading of joint 4 \(wrist_2_joint\)"):
+        call(q1=q1)
+    q2 = d.q2.copy()
+    q2[3, 1] = 3.0
+    with pytest.raises(ValueError, match=r"q2\[3\]: joint 1 \(panda_joint2\) = 3 rad is outside its limits"):
+        call(q2=q2)
+    r = call(q2=q2, limits="warn")
+    assert any("q2[3]" in w for w in r.warnings)
+    with pytest.raises(ValueError, match="mismatched numbers of measurements"):
+        call(B=d.B[:5])
+    with pytest.raises(ValueError, match="mode must be"):
+        call(mode="exact")
+    with pytest.raises(ValueError, match="encoder_sigma: expected a scalar or 6"):
+        axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=[1e-4, 1e-4])
