@@ -127,7 +127,8 @@ def _calibrate_dataset(ds, args):
     return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, **kw)
 
 
-def cmd_calibrate(args, out=sys.stdout) -> int:
+def cmd_calibrate(args, out=None) -> int:
+    out = out or sys.stdout
     import axbycz
     from axbycz.io import load_dataset, result_to_dict, save_result
     from axbycz.report import format_report
@@ -182,7 +183,8 @@ def truth_path(out: str) -> str:
     return stem + ".truth.json"
 
 
-def cmd_simulate(args, out=sys.stdout) -> int:
+def cmd_simulate(args, out=None) -> int:
+    out = out or sys.stdout
     from axbycz.io import write_atomic, write_joint_csv, write_pose_csv
     from axbycz.sim.noise import encoder_noise, inject_outliers, paper_noise
     from axbycz.sim.scenario import default_scenario
@@ -226,7 +228,8 @@ def demo_files() -> tuple:
     return os.path.join(here, "default.csv"), os.path.join(here, "default.truth.json")
 
 
-def cmd_demo(args, out=sys.stdout) -> int:
+def cmd_demo(args, out=None) -> int:
+    out = out or sys.stdout
     data, truth = demo_files()
     print(f"axbycz demo: two PUMA 560 arms, 50 measurements with the paper's medium noise\n"
           f"(bundled {os.path.relpath(data)}), noise level not given: estimated from the residuals.\n", file=out)

@@ -289,7 +289,24 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
     })
     if extra:
         out.update(extra)
-    return out
+    return _plain(out)
+
+
+def _plain(v):
+    """numpy scalars and arrays -> Python floats, ints and lists (for JSON and YAML)."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
 
 
 def _yaml():

@@ -1,0 +1,195 @@
+"""The axbycz command: round trip, report, exit codes, untouched outputs on failure."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.cli import main
+from axbycz.io import load_result
+from axbycz.metrics import tangent_error
+
+
+def run(*argv, capsys=None):
+    code = main([str(a) for a in argv])
+    return code
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    out = tmp_path / "data.csv"
+    assert run("simulate", "--n", 40, "--noise", "medium", "--seed", 3, "--out", out) == 0
+    return out
+
+
+def test_round_trip_within_three_sigma(tmp_path, dataset, capsys):
+    res = tmp_path / "result.json"
+    assert run("calibrate", dataset, "--out", res, "--noise", "medium") == 0
+    text = capsys.readouterr().out
+    assert "X  flange1 -> sensor" in text and "3-sigma" in text and "Residuals per measurement" in text
+    stored = load_result(str(res))
+    truth = json.loads((tmp_path / "data.truth.json").read_text())
+    for k in "XYZ":
+        xi = tangent_error(stored.pose(k), np.array(truth[k]))
+        sig = np.sqrt(np.diag(stored.covariance(k)))
+        assert np.all(np.abs(xi) < 3 * sig + 1e-12), (k, xi / sig)
+    d = stored.data
+    for key in ("X", "Y", "Z", "joint_covariance", "covariance_convention", "residuals", "method",
+                "initialization", "iterations", "converged", "n_measurements", "version", "input_sha256"):
+        assert key in d, key
+    for key in ("matrix", "translation_m", "quaternion_xyzw", "covariance", "sigma_rot_deg", "sigma_trans_mm"):
+        assert key in d["X"], key
+    assert np.array(d["joint_covariance"]).shape == (18, 18)
+    assert d["n_measurements"] == 40 and d["version"] == axbycz.__version__
+    assert "right perturbation" in d["covariance_convention"]
+    assert len(d["input_sha256"]) == 64
+
+
+def test_yaml_mirrors_json(tmp_path, dataset):
+    yml = tmp_path / "result.yaml"
+    js = tmp_path / "result.json"
+    assert run("calibrate", dataset, "--out", yml) == 0
+    assert run("calibrate", dataset, "--out", js) == 0
+    a, b = load_result(str(yml)).data, load_result(str(js)).data
+    assert set(a) == set(b)
+    np.testing.assert_allclose(a["Y"]["matrix"], b["Y"]["matrix"])
+
+
+def test_joint_readings_round_trip(tmp_path):
+    data = tmp_path / "joints.csv"
+    assert run("simulate", "--arm1", "ur5", "--arm2", "panda", "--joints", "--encoder-sigma", 0.005,
+               "--n", 30, "--noise", "low", "--seed", 1, "--out", data) == 0
+    res = tmp_path / "r.json"
+    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.005,
+               "--limits", "warn", "--out", res) == 0
+    assert load_result(str(res)).data["converged"]
+    # wrong arm for the column count
+    assert run("calibrate", data, "--arm1", "panda", "--arm2", "panda", "--encoder-sigma", 0.005) == 2
+
+
+def test_json_input_and_linear_method(tmp_path, capsys):
+    data = tmp_path / "data.json"
+    assert run("simulate", "--n", 20, "--out", data) == 0
+    res = tmp_path / "r.json"
+    assert run("calibrate", data, "--method", "linear", "--out", res) == 0
+    assert load_result(str(res)).data["X"]["covariance"] is None
+
+
+MALFORMED = {
+    "missing_column": ("drop", "B_qw", r"missing column\(s\) B_qw"),
+    "non_numeric": ("cell", (3, "A_y", "abc"), r"line 4, column A_y: not a number \('abc'\)"),
+    "nan": ("cell", (5, "C_z", "nan"), r"line 6, column C_z: non-finite value"),
+    "bad_quaternion": ("cell", (2, "B_qw", "3.0"), r"line 3, columns B_qx..B_qw: quaternion norm"),
+    "empty": ("empty", None, r"empty file"),
+    "header_only": ("header", None, r"no measurements after the header"),
+}
+
+
+def _corrupt(src, dst, how, arg):
+    lines = src.read_text().splitlines()
+    header = lines[0].split(",")
+    if how == "drop":
+        j = header.index(arg)
+        lines = [",".join(c for i, c in enumerate(l.split(",")) if i != j) for l in lines]
+    elif how == "cell":
+        row, col, val = arg
+        cells = lines[row].split(",")
+        cells[header.index(col)] = val
+        lines[row] = ",".join(cells)
+    elif how == "empty":
+        lines = []
+    elif how == "header":
+        lines = lines[:1]
+    dst.write_text("\n".join(lines) + ("\n" if lines else ""))
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED))
+def test_malformed_input_exit_2_and_prior_output_untouched(tmp_path, dataset, case, capsys):
+    how, arg, msg = MALFORMED[case]
+    bad = tmp_path / "bad.csv"
+    _corrupt(dataset, bad, how, arg)
+    out = tmp_path / "result.json"
+    out.write_text("PRIOR")
+    assert run("calibrate", bad, "--out", out) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err
+    import re
+    assert re.search(msg, err), err
+    assert out.read_text() == "PRIOR"
+
+
+def test_too_few_rows_exit_3(tmp_path, dataset, capsys):
+    few = tmp_path / "few.csv"
+    few.write_text("\n".join(dataset.read_text().splitlines()[:3]) + "\n")
+    out = tmp_path / "result.json"
+    out.write_text("PRIOR")
+    assert run("calibrate", few, "--out", out) == 3
+    assert "2 measurement(s) cannot determine" in capsys.readouterr().err
+    assert out.read_text() == "PRIOR"
+
+
+def test_wrong_joint_count_and_degenerate(tmp_path, capsys):
+    data = tmp_path / "j.csv"
+    assert run("simulate", "--arm1", "ur5", "--arm2", "ur5", "--joints", "--n", 10, "--out", data) == 0
+    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.01) == 2
+    assert "but panda has 7 joints" in capsys.readouterr().err
+    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "ur5") == 2
+    assert "--encoder-sigma" in capsys.readouterr().err
+
+
+def test_degenerate_exit_3(tmp_path, capsys):
+    import gtsam
+    from axbycz.io import write_pose_csv
+    from axbycz.sim.synthetic import random_pose
+    rng = np.random.default_rng(0)
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    def rz(a):
+        T = random_pose(rng)
+        T[:3, :3] = gtsam.Rot3.Rz(a).matrix()
+        return T
+    A = np.stack([rz(a) for a in rng.uniform(-3, 3, 10)])
+    C = np.stack([rz(a) for a in rng.uniform(-3, 3, 10)])
+    B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
+    path = tmp_path / "deg.csv"
+    write_pose_csv(str(path), A, B, C)
+    assert run("calibrate", path, "--noise", "B=0.01,0.1") == 3
+    err = capsys.readouterr().err
+    assert "degenerate data" in err and ("X rotation" in err or "X translation" in err)
+
+
+def test_measurement_errors_name_the_file_line(tmp_path, capsys):
+    """Errors raised by the library for measurement i name the CSV line (i + 2)."""
+    data = tmp_path / "j.csv"
+    assert run("simulate", "--arm1", "ur5", "--arm2", "panda", "--joints", "--n", 10, "--out", data) == 0
+    lines = data.read_text().splitlines()
+    cells = lines[4].split(",")
+    cells[lines[0].split(",").index("q2_1")] = "3.0"          # beyond panda_joint2's limit
+    lines[4] = ",".join(cells)
+    data.write_text("\n".join(lines) + "\n")
+    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.01) == 2
+    assert "q2[3] (line 5): joint 1 (panda_joint2) = 3 rad is outside" in capsys.readouterr().err
+
+
+def test_json_non_orthonormal(tmp_path, capsys):
+    data = tmp_path / "d.json"
+    assert run("simulate", "--n", 8, "--out", data) == 0
+    doc = json.loads(data.read_text())
+    doc["measurements"][3]["B"][0][0] *= 1.1
+    data.write_text(json.dumps(doc))
+    assert run("calibrate", data) == 2
+    assert "B[3]: rotation is not orthonormal" in capsys.readouterr().err
+
+
+def test_help_everywhere():
+    for cmd in ("calibrate", "simulate", "demo"):
+        proc = subprocess.run([sys.executable, "-m", "axbycz.cli", cmd, "--help"], capture_output=True, text=True)
+        assert proc.returncode == 0 and "example" in proc.stdout
+
+
+def test_demo_runs(capsys):
+    assert run("demo") == 0
+    out = capsys.readouterr().out
+    assert "Errors against the truth" in out and "NEES" in out

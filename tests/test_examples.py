@@ -1,0 +1,31 @@
+"""The scripts in examples/ run (at small sizes) and give sensible results."""
+import importlib.util
+import os
+
+import numpy as np
+
+from axbycz.metrics import pose_errors
+
+HERE = os.path.join(os.path.dirname(__file__), "..", "examples")
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(HERE, f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_joint_readings_example(capsys):
+    results = load("joint_readings_ur5_panda").main(seed=0, n=15)
+    out = capsys.readouterr().out
+    assert "joint_space mode" in out and "1-sigma" in out
+    assert set(results) == {"propagated", "joint_space"}
+    assert all(r.converged for r in results.values())
+
+
+def test_poses_example(capsys):
+    runs = load("calibrate_poses").main(seed=1, n=20)
+    assert "paper's linear method" in capsys.readouterr().out
+    for r in runs.values():
+        assert r.X is not None and r.Y is not None and r.Z is not None
