@@ -65,28 +65,21 @@ class LoopModel:
         for m in self.measurements:
             if (self.left + self.right).count(m) != 1:
                 raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
+        # per chain, the items as (unknown index or -1, measured name or None): the hot path
+        # of loop_error reads this instead of looking names up on every call
+        index = {name: j for j, name in enumerate(self.unknowns)}
+        structure = tuple(tuple((index[n], None) if n in index else (-1, n) for n in chain)
+                          for chain in (self.left, self.right))
+        object.__setattr__(self, "structure", structure)
 
 
-def _structure(model: LoopModel) -> tuple:
-    """Per chain, the items as (unknown index or -1, measured name or None); cached."""
-    cached = _STRUCTURES.get(model)
-    if cached is None:
-        index = {name: j for j, name in enumerate(model.unknowns)}
-        cached = tuple(tuple((index[n], None) if n in index else (-1, n) for n in chain)
-                       for chain in (model.left, model.right))
-        _STRUCTURES[model] = cached
-    return cached
-
-
-_STRUCTURES: dict = {}
-
-
-def _chain(items, unknowns: Sequence, measured: Mapping, H: list | None):
+def _chain(items, unknowns: Sequence, measured: Mapping, H: list | None, adjoints: Mapping | None):
     """Product of one chain; with H (one slot per unknown) also its Jacobians.
 
     ``compose(a, b, H1, H2)`` gives ``H1 = Ad(b^-1)`` and ``H2 = I`` in GTSAM, so only H1
-    is requested: the Jacobian of the product w.r.t. an unknown is the product of the
-    H1 of every later compose.
+    is needed: the Jacobian of the product w.r.t. an unknown is the product of the H1 of
+    every later compose.  For a measured ``b`` that H1 is constant; ``adjoints`` (name ->
+    ``Ad(b^-1)``, from GTSAM's AdjointMap) supplies it precomputed.
     """
     j0, m0 = items[0]
     acc = unknowns[j0] if j0 >= 0 else measured[m0]
@@ -96,8 +89,12 @@ def _chain(items, unknowns: Sequence, measured: Mapping, H: list | None):
     for j, m in items[1:]:
         item = unknowns[j] if j >= 0 else measured[m]
         if tracking:
-            h1 = np.empty((6, 6), order="F")
-            acc = acc.compose(item, h1, None)
+            if j < 0 and adjoints is not None:
+                h1 = adjoints[m]
+                acc = acc.compose(item)
+            else:
+                h1 = np.empty((6, 6), order="F")
+                acc = acc.compose(item, h1, None)
             for k, h in enumerate(H):
                 if h is not None:
                     H[k] = h1 if h is _I6 else h1 @ h
@@ -113,7 +110,8 @@ _I6 = np.eye(6)
 _I6.setflags(write=False)
 
 
-def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list | None = None):
+def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list | None = None,
+               adjoints: Mapping | None = None):
     """Residual ``Log(R^-1 L)`` of one measurement of ``model``.
 
     Parameters
@@ -125,27 +123,29 @@ def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list 
         The measured poses of this measurement.
     H : list or None
         If a list, it is filled with one 6x6 Jacobian per unknown (right perturbation).
+    adjoints : mapping name -> 6x6, optional
+        ``Ad(M^-1)`` of the measured poses, precomputed (a speed-up for repeated calls).
 
     Returns
     -------
     numpy.ndarray, shape (6,)
         Residual, rotation (rad) first, then translation (m), in the loop's end frame.
     """
-    left, right = _structure(model)
+    left, right = model.structure
     if H is None:
-        return gtsam.Pose3.Logmap(_chain(right, unknowns, measured, None).between(
-            _chain(left, unknowns, measured, None)))
+        return gtsam.Pose3.Logmap(_chain(right, unknowns, measured, None, None).between(
+            _chain(left, unknowns, measured, None, None)))
     n = len(model.unknowns)
     HL: list = [None] * n
     HR: list = [None] * n
-    L = _chain(left, unknowns, measured, HL)
-    R = _chain(right, unknowns, measured, HR)
+    L = _chain(left, unknowns, measured, HL, adjoints)
+    R = _chain(right, unknowns, measured, HR, adjoints)
+    # between(R, L) = R^-1 L: H1 = -Ad(D^-1), H2 = I in GTSAM, so only H1 is requested
     h_r = np.empty((6, 6), order="F")
-    h_l = np.empty((6, 6), order="F")
-    D = R.between(L, h_r, h_l)
+    D = R.between(L, h_r, None)
     h_log = np.empty((6, 6), order="F")
     e = gtsam.Pose3.Logmap(D, h_log)
-    dl = h_log @ h_l
+    dl = h_log
     dr = h_log @ h_r
     H.clear()
     for hl, hr in zip(HL, HR):
@@ -224,13 +224,14 @@ def loop_factor(model: LoopModel, keys: Sequence[int], measured: Mapping,
     if missing:
         raise ValueError(f"{model.name}: missing measured poses {missing}")
     meas = {m: _as_pose3(measured[m]) for m in model.measurements}
+    adjoints = {m: T.inverse().AdjointMap() for m, T in meas.items()}
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
         xs = [values.atPose3(k) for k in keys]
         if jacobians is None:
             return loop_error(model, xs, meas)
         H: list = []
-        e = loop_error(model, xs, meas, H)
+        e = loop_error(model, xs, meas, H, adjoints)
         for j, J in enumerate(H):
             jacobians[j] = J
         return e

@@ -72,11 +72,11 @@ class Scenario:
         return JointData(q1, q2, A, self.loop_b(A, C), C)
 
 
-def motion_spread_deg(T: np.ndarray) -> float:
+def motion_spread_deg(T: np.ndarray, max_motions: int = 12) -> float:
     """Largest angle (deg, folded to [0, 90]) between rotation axes of relative motions
-    ``T_0^-1 T_i``: 0 when all motions rotate about parallel axes."""
+    ``T_0^-1 T_i`` (the first ``max_motions`` of them): 0 when they rotate about parallel axes."""
     axes = []
-    for Ti in T[1:]:
+    for Ti in T[1:max_motions + 1]:
         w = gtsam.Rot3.Logmap(gtsam.Rot3(T[0, :3, :3].T @ Ti[:3, :3]))
         if np.linalg.norm(w) > 1e-3:
             axes.append(w / np.linalg.norm(w))

@@ -128,3 +128,16 @@ def test_loop_model_validation():
     with pytest.raises(ValueError, match="exactly once"):
         LoopModel("bad", ("X",), ("A",), ("A", "X"), ("X", "A"))
     assert AXBYCZ.unknowns == ("X", "Y", "Z")
+
+
+def test_precomputed_adjoints_give_the_same_jacobians(rng):
+    from axbycz.factors import loop_error
+    X, Y, Z, A, B, C = poses_at("random_large", rng, 6)
+    meas = {"A": A, "B": B, "C": C}
+    ads = {k: v.inverse().AdjointMap() for k, v in meas.items()}
+    H1, H2 = [], []
+    e1 = loop_error(AXBYCZ, (X, Y, Z), meas, H1)
+    e2 = loop_error(AXBYCZ, (X, Y, Z), meas, H2, ads)
+    np.testing.assert_array_equal(e1, e2)
+    for a, b in zip(H1, H2):
+        np.testing.assert_allclose(a, b, atol=1e-14)
