@@ -21,7 +21,9 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) benchmarks/bench_calibrate.py --out benchmarks/results_calibrate.md
+	$(PY) benchmarks/bench_calibrate.py
+	$(PY) benchmarks/bench_kinematics.py
+	$(PY) benchmarks/bench_cli.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -100,12 +100,14 @@ def _line_hint(msg: str, first_line: int) -> str:
 # ------------------------------------------------------------------------------ commands
 def _calibrate_dataset(ds, args):
     import axbycz
-    from axbycz.kinematics import Arm
     guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
              for k in "XYZ" if getattr(args, f"guess_{k}", None)}
     noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
     kw = dict(guess=guess or None, robust=args.robust, method=args.method)
+    if getattr(args, "max_iterations", None):
+        kw["max_iterations"] = args.max_iterations
     if ds.kind == "joints":
+        from axbycz.kinematics import Arm
         if not args.arm1 or not args.arm2:
             raise UsageError(f"{ds.path}: joint readings need --arm1 and --arm2 (names: "
                              f"{', '.join(Arm.available())}, or a URDF path)")
@@ -235,7 +237,7 @@ def cmd_demo(args, out=None) -> int:
           f"(bundled {os.path.relpath(data)}), noise level not given: estimated from the residuals.\n", file=out)
     ns = argparse.Namespace(data=data, out=args.out, format=None, noise=None, encoder_sigma=None,
                             encoder_mode="propagated", limits="refuse", arm1=None, arm2=None,
-                            guess_X=None, guess_Y=None, guess_Z=None, robust=None, method="mle",
+                            guess_X=None, guess_Y=None, guess_Z=None, robust=None, method="mle", max_iterations=None,
                             plot=args.plot, prefix=None, truth=truth)
     return cmd_calibrate(ns, out)
 
@@ -334,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument(f"--guess-{k}", metavar="x,y,z,qx,qy,qz,qw", help=f"initial guess of {k} (m, quaternion)")
     c.add_argument("--robust", choices=["huber", "cauchy"])
     c.add_argument("--method", choices=["mle", "linear"], default="mle")
+    c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
                    help="read pose POSE from columns PREFIX_x.. (default: A_, B_, C_)")

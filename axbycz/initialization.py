@@ -108,8 +108,8 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
                 details["kronecker_failed"] = str(exc)
         if best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg:
             method = "multistart"
-            *cand, details["other_minima"] = _multistart(RA, RB, RC, g, seeds, seed, max_iterations)
-            details["seeds"] = seeds
+            *cand, details["other_minima"], details["seeds"] = _multistart(
+                RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg)
             if best is None or cand[3] < best[3]:
                 best = tuple(cand)
             else:
@@ -120,23 +120,40 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     return Initialization(method, est, rotation_rms_deg(cost, n), iterations, details)
 
 
-def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int):
-    """Paper's iteration from many seeds: a few steps for all, then the best few to the end."""
+def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
+                poor_rotation_deg: float, rounds: int = 3):
+    """Paper's iteration from many seeded starts.
+
+    Each round draws new starts (``seeds``, then twice, then four times as many), runs a few
+    steps for all of them, takes the best few to convergence and stops once the best fit's
+    rotation misfit is below ``poor_rotation_deg`` (the iteration's basin is small: with a
+    single round of 48 starts about 2% of 5-measurement problems missed the global minimum).
+    """
     rng = np.random.default_rng(seed)
-    SX = np.broadcast_to(g["X"], (seeds, 3, 3)) if "X" in g else _random_rotations(rng, seeds)
-    SZ = np.broadcast_to(g["Z"], (seeds, 3, 3)) if "Z" in g else _random_rotations(rng, seeds)
-    first = paper_rotations(RA, RB, RC, SX, SZ, max_iterations=8)
-    keep = np.argsort(first.cost)[: max(1, min(6, seeds))]
-    sol = paper_rotations(RA, RB, RC, first.RX[keep], first.RZ[keep], first.RY[keep],
-                          max_iterations=max_iterations)
-    j = int(np.argmin(sol.cost))
+    n = len(RA)
+    best = None
+    tried = 0
+    for r in range(rounds):
+        k = seeds * 2 ** r
+        tried += k
+        SX = np.broadcast_to(g["X"], (k, 3, 3)) if "X" in g else _random_rotations(rng, k)
+        SZ = np.broadcast_to(g["Z"], (k, 3, 3)) if "Z" in g else _random_rotations(rng, k)
+        first = paper_rotations(RA, RB, RC, SX, SZ, max_iterations=8)
+        keep = np.argsort(first.cost)[: max(1, min(8, k))]
+        sol = paper_rotations(RA, RB, RC, first.RX[keep], first.RZ[keep], first.RY[keep],
+                              max_iterations=max_iterations)
+        if best is None or sol.cost.min() < best.cost.min():
+            best = sol
+        if rotation_rms_deg(float(best.cost.min()), n) <= poor_rotation_deg:
+            break
+    j = int(np.argmin(best.cost))
     # other minima (nearly) as good as the best: the data do not single out one solution
-    near = sol.cost <= sol.cost[j] * 1.5 + 1e-20 * len(RA)
-    dist = np.array([np.linalg.norm(sol.RX[k] - sol.RX[j]) + np.linalg.norm(sol.RZ[k] - sol.RZ[j])
-                     for k in range(len(sol.cost))])
+    near = best.cost <= best.cost[j] * 1.5 + 1e-20 * n
+    dist = np.array([np.linalg.norm(best.RX[i] - best.RX[j]) + np.linalg.norm(best.RZ[i] - best.RZ[j])
+                     for i in range(len(best.cost))])
     ambiguous = int(np.sum(near & (dist > 1e-3)))
-    return (sol.RX[j], sol.RY[j], sol.RZ[j], float(sol.cost[j]), first.iterations + sol.iterations,
-            bool(sol.converged[j]), ambiguous)
+    return (best.RX[j], best.RY[j], best.RZ[j], float(best.cost[j]), best.iterations,
+            bool(best.converged[j]), ambiguous, tried)
 
 
 def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None) -> Initialization:

@@ -124,6 +124,13 @@ def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> li
     return rows
 
 
+def _opencv_log(cv2):
+    """OpenCV's logging module, if this build has one (it logs Tsai failures to stderr; the
+    study records them as failed rows instead)."""
+    logging = getattr(getattr(cv2, "utils", None), "logging", None) if cv2 else None
+    return logging if logging is not None and hasattr(logging, "setLogLevel") else None
+
+
 def _run_chunk(cfg: StudyConfig, tasks: list) -> list:
     """Trials of one chunk, with one BLAS and one OpenCV thread (restored afterwards): the
     solvers work on tiny matrices, and thread pools competing with the other workers for the
@@ -134,17 +141,23 @@ def _run_chunk(cfg: StudyConfig, tasks: list) -> list:
     except ImportError:
         cv2 = None
     cv_threads = cv2.getNumThreads() if cv2 else None
+    log = _opencv_log(cv2)
+    log_level = log.getLogLevel() if log else None
     cell = default_scenario(cfg.arm1, cfg.arm2)
     rows = []
     try:
         if cv2:
             cv2.setNumThreads(1)
+        if log:
+            log.setLogLevel(log.LOG_LEVEL_SILENT)
         with threadpool_limits(1):
             for level, n, trial in tasks:
                 rows.extend(run_trial(cfg, level, n, trial, cell))
     finally:
         if cv2:
             cv2.setNumThreads(cv_threads)
+        if log:
+            log.setLogLevel(log_level)
     return rows
 
 

@@ -131,11 +131,14 @@ def test_too_few_rows_exit_3(tmp_path, dataset, capsys):
     assert out.read_text() == "PRIOR"
 
 
-def test_wrong_joint_count_and_degenerate(tmp_path, capsys):
+def test_wrong_joint_count_and_missing_options(tmp_path, capsys):
     data = tmp_path / "j.csv"
     assert run("simulate", "--arm1", "ur5", "--arm2", "ur5", "--joints", "--n", 10, "--out", data) == 0
-    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.01) == 2
+    out = tmp_path / "result.json"
+    out.write_text("PRIOR")
+    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.01, "--out", out) == 2
     assert "but panda has 7 joints" in capsys.readouterr().err
+    assert out.read_text() == "PRIOR"
     assert run("calibrate", data, "--arm1", "ur5", "--arm2", "ur5") == 2
     assert "--encoder-sigma" in capsys.readouterr().err
 
@@ -183,8 +186,16 @@ def test_json_non_orthonormal(tmp_path, capsys):
     assert "B[3]: rotation is not orthonormal" in capsys.readouterr().err
 
 
+def test_no_convergence_exit_4_and_prior_output_untouched(tmp_path, dataset, capsys):
+    out = tmp_path / "result.json"
+    out.write_text("PRIOR")
+    assert run("calibrate", dataset, "--noise", "high", "--max-iterations", 1, "--out", out) == 4
+    assert "did not converge" in capsys.readouterr().err
+    assert out.read_text() == "PRIOR"
+
+
 def test_help_everywhere():
-    for cmd in ("calibrate", "simulate", "demo"):
+    for cmd in ("calibrate", "simulate", "demo", "study"):
         proc = subprocess.run([sys.executable, "-m", "axbycz.cli", cmd, "--help"], capture_output=True, text=True)
         assert proc.returncode == 0 and "example" in proc.stdout
 
