@@ -269,7 +269,7 @@ def plot_study(rows: list, path: str) -> None:
                         ax.plot(*zip(*pts), ls=ls, marker=mk, ms=4, color=colors[level], lw=1.2,
                                 label=f"{method} ({level})")
                 bpts = sorted({(s["n"], s[bkey]) for s in cells if s["method"] == cells[0]["method"]})
-                ax.plot(*zip(*bpts), ls=":", color="k", lw=1.0, label=f"bound ({level})" if level == "high" else None)
+                ax.plot(*zip(*bpts), ls=":", color="k", lw=1.0, label="Cramer-Rao bound (per level)" if level == "high" else None)
             ax.set_yscale("log")
             ax.grid(alpha=0.3, which="both")
             if row == 0:
