@@ -211,7 +211,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
     covs_res, sig = noise_at(est, None)
     if estimated is None:
         _check_positive_definite(covs_res)
-    graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"])
+    graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"], noise.adjoints)
     values = initial_values(keys, est)
     iterations = init.iterations if method == "linear" else 0
     passes, hit_max, final_error = 0, False, None
@@ -229,10 +229,13 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
                 break
             prev_sig = sig
             covs_res, sig = new_covs, new_sig
-            graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"])
+            graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"], noise.adjoints)
             final_error = None
-            if not noise.has_given and abs(math.log((sig[0] / sig[1]) / (prev_sig[0] / prev_sig[1]))) < 1e-3:
-                break               # only the overall noise scale moved: the estimate stands
+            if not noise.has_given and abs(math.log((sig[0] / sig[1]) / (prev_sig[0] / prev_sig[1]))) < 1e-2:
+                # the fit's weights depend only on the rotation/translation ratio: with it
+                # within 1% the estimate stands (an efficiency change of order 1e-4); only the
+                # noise model, hence the covariance, is updated
+                break
     lin = graph.linearize(values)
     Lam, eta = information(lin, keys, names)
     condition = check_observability(Lam, names, model.name, max_sigma_rot=opts["max_sigma_rot"],

@@ -22,12 +22,16 @@ def default_keys(model: LoopModel, index: int = 0) -> dict:
 
 def build_graph(model: LoopModel, keys: Mapping, measured: Sequence[Mapping],
                 residual_covs: np.ndarray, robust: str | None = None,
-                threshold: float | None = None) -> gtsam.NonlinearFactorGraph:
-    """One loop factor per measurement, with its residual covariance (N, 6, 6)."""
+                threshold: float | None = None, adjoints: Mapping | None = None) -> gtsam.NonlinearFactorGraph:
+    """One loop factor per measurement, with its residual covariance (N, 6, 6).
+
+    adjoints: optional name -> (N, 6, 6) ``Ad(M_i^-1)`` of the measured poses, if known.
+    """
     graph = gtsam.NonlinearFactorGraph()
     key_list = [keys[name] for name in model.unknowns]
-    for meas, cov in zip(measured, residual_covs):
-        graph.add(loop_factor(model, key_list, meas, residual_noise_model(cov, robust, threshold)))
+    for i, (meas, cov) in enumerate(zip(measured, residual_covs)):
+        ads = None if adjoints is None else {m: a[i] for m, a in adjoints.items()}
+        graph.add(loop_factor(model, key_list, meas, residual_noise_model(cov, robust, threshold), ads))
     return graph
 
 

@@ -93,7 +93,7 @@ def initial_sigmas(vectors: np.ndarray) -> np.ndarray:
 
 def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, components: tuple,
                         sig: np.ndarray, *, inliers: np.ndarray | None = None,
-                        max_iterations: int = 100, tol: float = 1e-8) -> np.ndarray:
+                        max_iterations: int = 100, tol: float = 1e-7) -> np.ndarray:
     """Foerstner's iteration for (sigma_rot, sigma_trans) at a fixed estimate.
 
     J: (N, 6, p) unwhitened residual Jacobians, v: (N, 6) residuals, P: (N, 6, 6) known part,
@@ -103,18 +103,19 @@ def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, components:
         J, v, P = J[inliers], v[inliers], P[inliers]
         components = tuple(V[inliers] for V in components)
     s2 = np.maximum(np.asarray(sig, dtype=float), SIGMA_FLOOR) ** 2
+    p = J.shape[-1]
+    Jt = np.swapaxes(J, 1, 2)
     for _ in range(max_iterations):
         S = P + s2[0] * components[0] + s2[1] * components[1]
         W = np.linalg.inv(S)
         WJ = W @ J
-        Lam = np.einsum("nip,niq->pq", J, WJ)
-        Lam_inv = np.linalg.pinv(Lam)
-        Q = S - np.einsum("nip,pq,njq->nij", J, Lam_inv, J)
-        Wv = np.einsum("nij,nj->ni", W, v)
+        Lam = J.reshape(-1, p).T @ WJ.reshape(-1, p)
+        Q = S - J @ np.linalg.pinv(Lam) @ Jt                  # residual covariance blocks
+        Wv = (W @ v[..., None])[..., 0]
         new = s2.copy()
         for k, V in enumerate(components):
-            num = float(np.einsum("ni,nij,nj->", Wv, V, Wv))
-            den = float(np.einsum("nij,njk,nkl,nli->", W, V, W, Q))
+            num = float(np.sum((Wv[:, None, :] @ V @ Wv[:, :, None])))
+            den = float(np.einsum("nij,nji->", W @ V @ W, Q))
             if den > 0:
                 new[k] = s2[k] * num / den
         new = np.maximum(new, SIGMA_FLOOR ** 2)

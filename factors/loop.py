@@ -208,12 +208,13 @@ def residual_covariance(model: LoopModel, unknowns: Sequence, measured: Mapping,
 
 
 def loop_factor(model: LoopModel, keys: Sequence[int], measured: Mapping,
-                noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+                noise: gtsam.noiseModel.Base, adjoints: Mapping | None = None) -> gtsam.CustomFactor:
     """A GTSAM factor of one measurement of ``model`` on the caller's ``keys``.
 
     ``keys`` are gtsam keys of Pose3 values, in ``model.unknowns`` order; ``measured``
     maps each measured name to a gtsam.Pose3; ``noise`` is a 6-dim noise model of the
-    residual (e.g. from :func:`residual_covariance`, optionally robust).
+    residual (e.g. from :func:`residual_covariance`, optionally robust); ``adjoints``
+    optionally gives ``Ad(M^-1)`` of the measured poses if the caller has them already.
     """
     keys = [int(k) for k in keys]
     if len(keys) != len(model.unknowns):
@@ -224,7 +225,8 @@ def loop_factor(model: LoopModel, keys: Sequence[int], measured: Mapping,
     if missing:
         raise ValueError(f"{model.name}: missing measured poses {missing}")
     meas = {m: _as_pose3(measured[m]) for m in model.measurements}
-    adjoints = {m: T.inverse().AdjointMap() for m, T in meas.items()}
+    if adjoints is None:
+        adjoints = {m: T.inverse().AdjointMap() for m, T in meas.items()}
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
         xs = [values.atPose3(k) for k in keys]
