@@ -26,8 +26,9 @@ def fisher_information(A, B, C, X, Y, Z, *, cov_A=None, cov_B=None, cov_C=None) 
     given = {k: as_covariances(c, n, f"cov_{k}") for k, c in (("A", cov_A), ("B", cov_B), ("C", cov_C))}
     measured = [dict(zip("ABC", ps)) for ps in zip(*(pose3_list(arrays[k]) for k in "ABC"))]
     est = {"X": as_pose3(X), "Y": as_pose3(Y), "Z": as_pose3(Z)}
-    S = ResidualNoise(AXBYCZ, measured, given, None).propagated(est)
-    _, J = residuals_and_jacobians(AXBYCZ, est, measured)
+    noise = ResidualNoise(AXBYCZ, measured, given, None)
+    S = noise.propagated(est)
+    _, J = residuals_and_jacobians(AXBYCZ, est, measured, noise.adjoints)
     WJ = np.linalg.solve(S, J)
     return np.einsum("nip,niq->pq", J, WJ)
 

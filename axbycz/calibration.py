@@ -196,7 +196,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
         P, comps = noise.propagated(estimates), noise.components(estimates)
         if estimated is None:
             return P, sig
-        v, J = residuals_and_jacobians(model, estimates, measured)
+        v, J = residuals_and_jacobians(model, estimates, measured, noise.adjoints)
         if sig is None:
             sig = initial_sigmas(v) if not noise.has_given else initial_sigmas(v) / 2
         inliers = None

@@ -94,14 +94,19 @@ def joint_marginal_covariance(marginals: gtsam.Marginals, keys: Mapping, names: 
     return 0.5 * (out + out.T)
 
 
-def residuals_and_jacobians(model: LoopModel, estimates: Mapping, measured: Sequence[Mapping]) -> tuple:
-    """(N, 6) loop residuals and (N, 6, 6U) Jacobians (unknowns in ``model.unknowns`` order)."""
+def residuals_and_jacobians(model: LoopModel, estimates: Mapping, measured: Sequence[Mapping],
+                            adjoints: Mapping | None = None) -> tuple:
+    """(N, 6) loop residuals and (N, 6, 6U) Jacobians (unknowns in ``model.unknowns`` order).
+
+    adjoints: optional name -> (N, 6, 6) ``Ad(M_i^-1)`` of the measured poses, if known.
+    """
     xs = [estimates[name] for name in model.unknowns]
     v = np.empty((len(measured), 6))
     J = np.empty((len(measured), 6, 6 * len(xs)))
     for i, m in enumerate(measured):
         H: list = []
-        v[i] = loop_error(model, xs, m, H)
+        ads = None if adjoints is None else {k: a[i] for k, a in adjoints.items()}
+        v[i] = loop_error(model, xs, m, H, ads)
         J[i] = np.hstack(H)
     return v, J
 

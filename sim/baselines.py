@@ -103,17 +103,20 @@ def _y_least_squares(A, B, C, X, Z) -> np.ndarray:
     return _compose(RY, tY)
 
 
-def three_step(data_x: dict, data_z: dict) -> dict:
-    """X, Y, Z by the 3-step method from the two protocols' data (dicts of A, B, C arrays)."""
-    X = tsai_axxb(data_x["A"], data_x["B"])
+def three_step(data_x: dict, data_z: dict, X: np.ndarray | None = None) -> dict:
+    """X, Y, Z by the 3-step method from the two protocols' data (dicts of A, B, C arrays).
+
+    X: the first step's result if already computed (it is the 2-step method's first step too).
+    """
+    X = tsai_axxb(data_x["A"], data_x["B"]) if X is None else X
     Z = tsai_axxb(data_z["C"], np.linalg.inv(data_z["B"]))
     A, B, C = (np.concatenate([data_x[k], data_z[k]]) for k in "ABC")
     return {"X": X, "Y": _y_least_squares(A, B, C, X, Z), "Z": Z}
 
 
-def two_step(data_x: dict, data_z: dict) -> dict:
-    """X, Y, Z by the 2-step method: Tsai for X, then Li's AX=YB for Y and Z."""
-    X = tsai_axxb(data_x["A"], data_x["B"])
+def two_step(data_x: dict, data_z: dict, X: np.ndarray | None = None) -> dict:
+    """X, Y, Z by the 2-step method: Tsai for X, then Li's AX=YB for Y and Z (X as in three_step)."""
+    X = tsai_axxb(data_x["A"], data_x["B"]) if X is None else X
     D = data_z["A"] @ X @ data_z["B"]
     Y, Zinv = li_axyb(np.linalg.inv(D), np.linalg.inv(data_z["C"]))
     return {"X": X, "Y": Y, "Z": np.linalg.inv(Zinv)}

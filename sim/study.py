@@ -70,10 +70,11 @@ def _apply(noise: dict, d, rng) -> dict:
     return {k: noise[k].apply(getattr(d, k), rng) for k in "ABC"}
 
 
-def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None) -> dict:
+def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None, shared: dict) -> dict:
     """Estimates (4x4) of one method.  ``linear`` (the paper's method on the same data, if it
     was run) seeds the MLE as its guess: the same optimum as calibrate()'s own initializer,
-    without solving the linear problem twice."""
+    without solving the linear problem twice.  ``shared`` keeps the Tsai X of protocol X, the
+    common first step of the 2-step and 3-step methods (its time is counted once)."""
     import axbycz
     from axbycz.initialization import initialize_axbycz
     from axbycz.sim.baselines import three_step, two_step
@@ -83,7 +84,10 @@ def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None
     if method == "linear":     # what calibrate(method="linear") returns as estimates
         init = initialize_axbycz(sim["A"], sim["B"], sim["C"])
         return {k: init.estimates[k].matrix() for k in "XYZ"}
-    return (two_step if method == "two_step" else three_step)(*split)
+    from axbycz.sim.baselines import tsai_axxb
+    if "X" not in shared:
+        shared["X"] = tsai_axxb(split[0]["A"], split[0]["B"])
+    return (two_step if method == "two_step" else three_step)(*split, X=shared["X"])
 
 
 def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> list:
@@ -105,10 +109,11 @@ def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> li
         bound = {k: (math.nan, math.nan) for k in "XYZ"}
     rows = []
     linear = None
+    shared: dict = {}
     for method in sorted(cfg.methods, key=lambda m: m != "linear"):    # linear first, it seeds mle
         t0 = time.perf_counter()
         try:
-            est = _solve(method, sim, split, covs, linear)
+            est = _solve(method, sim, split, covs, linear, shared)
             if method == "linear":
                 linear = est
             failed = False
