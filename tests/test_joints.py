@@ -92,3 +92,55 @@ def test_bad_joint_input(cell):
         call(mode="exact")
     with pytest.raises(ValueError, match="encoder_sigma: expected a scalar or 6"):
         axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=[1e-4, 1e-4])
+
+
+def test_kinematic_factor_jacobians_match_numerical():
+    """The joint-space factor: poses by GTSAM's numerical derivative, joints by central differences."""
+    import gtsam
+    from gtsam.utils.numerical_derivative import numericalDerivative11
+    from axbycz.factors import AXBYCZ, kinematic_loop_factor
+    from axbycz.kinematics import Arm
+    rng = np.random.default_rng(7)
+    a1, a2 = Arm.puma560(), Arm.from_robot_data("panda")
+    q1, q2 = a1.random_configurations(1, rng)[0], a2.random_configurations(1, rng)[0]
+    X, Y, Z, B = (gtsam.Pose3.Expmap(rng.normal(size=6)) for _ in range(4))
+    keys = [gtsam.symbol("x", 0), gtsam.symbol("y", 0), gtsam.symbol("z", 0)]
+    ka, kc = gtsam.symbol("a", 0), gtsam.symbol("c", 0)
+    f = kinematic_loop_factor(AXBYCZ, keys, {"A": a1, "C": a2}, {"A": ka, "C": kc}, {"B": B},
+                              gtsam.noiseModel.Unit.Create(6))
+    v = gtsam.Values()
+    for k, p in zip(keys, (X, Y, Z)):
+        v.insert(k, p)
+    v.insert(ka, q1)
+    v.insert(kc, q2)
+    ordering = gtsam.Ordering(keys + [ka, kc])
+    lin = gtsam.GaussianFactorGraph()
+    lin.push_back(f.linearize(v))
+    J, _ = lin.jacobian(ordering)
+
+    def err(vv):
+        return f.unwhitenedError(vv)
+
+    col = 0
+    for k, p in zip(keys, (X, Y, Z)):
+        def at(pose, k=k):
+            vv = gtsam.Values(v)
+            vv.update(k, pose)
+            return err(vv)
+        np.testing.assert_allclose(J[:, col:col + 6], numericalDerivative11(at, p, 1e-6), atol=1e-7)
+        col += 6
+    for k, q in ((ka, q1), (kc, q2)):
+        num = np.empty((6, len(q)))
+        for j in range(len(q)):
+            dq = np.zeros(len(q))
+            dq[j] = 1e-6
+            vp, vm = gtsam.Values(v), gtsam.Values(v)
+            vp.update(k, q + dq)
+            vm.update(k, q - dq)
+            num[:, j] = (err(vp) - err(vm)) / 2e-6
+        np.testing.assert_allclose(J[:, col:col + len(q)], num, atol=1e-7)
+        col += len(q)
+    # the H-is-None path is the AXB=YCZ residual of the forward-kinematics poses
+    from axbycz.factors import axbycz_error
+    direct = axbycz_error(X, Y, Z, gtsam.Pose3(a1.fk(q1)), B, gtsam.Pose3(a2.fk(q2)))
+    np.testing.assert_allclose(f.unwhitenedError(v), direct, atol=1e-14)
