@@ -7,7 +7,7 @@ radians.  Covariances: 6x6 in GTSAM's Pose3 tangent at the estimate (right pertu
 ``T Exp(xi)``, ``xi = [rot; trans]``).
 """
 from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
-from axbycz.errors import ConvergenceError, DegenerateDataError
+from axbycz.errors import DegenerateDataError
 from axbycz.io import load_result
 from axbycz.joints import calibrate_joints
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
@@ -17,5 +17,5 @@ __version__ = "0.1.0"
 __all__ = [
     "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_joints",
     "load_result", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
-    "DegenerateDataError", "ConvergenceError", "__version__",
+    "DegenerateDataError", "__version__",
 ]

@@ -146,7 +146,7 @@ def cmd_calibrate(args, out=None) -> int:
         print(f"warning: {w}", file=sys.stderr)
     print(format_report(result, source=ds.path, first_line=ds.first_line, truth=truth), file=out)
     if not result.converged:
-        print(f"error: the optimization did not converge; no output written", file=sys.stderr)
+        print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
     fmt = args.format or ("yaml" if args.out and args.out.lower().endswith((".yaml", ".yml")) else "json")
     if args.out:

@@ -1,7 +1,7 @@
 """Exceptions of axbycz: each names what is wrong and where."""
 from __future__ import annotations
 
-__all__ = ["DegenerateDataError", "ConvergenceError"]
+__all__ = ["DegenerateDataError"]
 
 
 class DegenerateDataError(ValueError):
@@ -18,7 +18,3 @@ class DegenerateDataError(ValueError):
     def __init__(self, message: str, directions=None):
         super().__init__(message)
         self.directions = list(directions or [])
-
-
-class ConvergenceError(RuntimeError):
-    """The nonlinear optimization did not converge (only raised when asked to)."""

@@ -1,6 +1,5 @@
 """The axbycz command: round trip, report, exit codes, untouched outputs on failure."""
 import json
-import os
 import subprocess
 import sys
 

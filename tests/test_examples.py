@@ -2,9 +2,7 @@
 import importlib.util
 import os
 
-import numpy as np
 
-from axbycz.metrics import pose_errors
 
 HERE = os.path.join(os.path.dirname(__file__), "..", "examples")
 
