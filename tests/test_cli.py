@@ -203,3 +203,18 @@ def test_demo_runs(capsys):
     assert run("demo") == 0
     out = capsys.readouterr().out
     assert "Errors against the truth" in out and "NEES" in out
+
+
+def test_json_per_measurement_covariances(tmp_path):
+    data = tmp_path / "d.json"
+    assert run("simulate", "--n", 15, "--noise", "low", "--out", data) == 0
+    doc = json.loads(data.read_text())
+    for m in doc["measurements"]:
+        m["cov_B"] = (np.eye(6) * 1e-8).tolist()
+    data.write_text(json.dumps(doc))
+    res = tmp_path / "r.json"
+    assert run("calibrate", data, "--out", res) == 0
+    assert load_result(str(res)).data["noise"]["source"] == "given"
+    doc["measurements"][4].pop("cov_B")
+    data.write_text(json.dumps(doc))
+    assert run("calibrate", data) == 2
