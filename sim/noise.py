@@ -18,7 +18,7 @@ def isotropic_covariance(sigma_rot: float, sigma_trans: float) -> np.ndarray:
 
 def perturb(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """Poses (N, 4, 4) right-perturbed by tangent vectors (N, 6): ``T_i Exp(xi_i)``."""
-    return np.stack([T_i @ gtsam.Pose3.Expmap(x).matrix() for T_i, x in zip(T, xi)])
+    return np.asarray(T) @ np.stack([gtsam.Pose3.Expmap(x).matrix() for x in xi])
 
 
 def gaussian_noise(T: np.ndarray, cov, rng: np.random.Generator) -> np.ndarray:
