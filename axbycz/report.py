@@ -9,7 +9,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.metrics import pose_errors
+from axbycz.metrics import nees, pose_errors
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 
 __all__ = ["format_pose", "format_report", "format_errors"]
@@ -47,7 +47,6 @@ def format_errors(result: CalibrationResult, truth: dict) -> str:
         rot, trans = pose_errors(result.estimates[name], truth[name])
         extra = ""
         if result.joint_cov is not None:
-            from axbycz.metrics import nees
             extra = f"   NEES {nees(result.estimates[name], truth[name], result.covariance(name)):.2f} (6 dof)"
         lines.append(f"   {name}: {np.degrees(rot):.5f} deg, {1e3 * trans:.4f} mm{extra}")
     return "\n".join(lines)

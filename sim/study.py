@@ -23,12 +23,16 @@ import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from axbycz.bounds import crlb, crlb_sigmas
+from axbycz.calibration import calibrate
+from axbycz.errors import DegenerateDataError
+from axbycz.initialization import initialize_axbycz
 from axbycz.metrics import pose_errors
+from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step
 from axbycz.sim.noise import PAPER_LEVELS, paper_noise
 from axbycz.sim.scenario import default_scenario
 
@@ -53,7 +57,6 @@ class StudyConfig:
     jobs: int | None = None
     arm1: str = "puma560"
     arm2: str = "puma560"
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         bad = [m for m in self.methods if m not in METHODS]
@@ -75,16 +78,12 @@ def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None
     was run) seeds the MLE as its guess: the same optimum as calibrate()'s own initializer,
     without solving the linear problem twice.  ``shared`` keeps the Tsai X of protocol X, the
     common first step of the 2-step and 3-step methods (its time is counted once)."""
-    import axbycz
-    from axbycz.initialization import initialize_axbycz
-    from axbycz.sim.baselines import three_step, two_step
     if method == "mle":
-        r = axbycz.calibrate(sim["A"], sim["B"], sim["C"], guess=linear, **covs)
+        r = calibrate(sim["A"], sim["B"], sim["C"], guess=linear, **covs)
         return {k: r.estimates[k].matrix() for k in "XYZ"}
     if method == "linear":     # what calibrate(method="linear") returns as estimates
         init = initialize_axbycz(sim["A"], sim["B"], sim["C"])
         return {k: init.estimates[k].matrix() for k in "XYZ"}
-    from axbycz.sim.baselines import tsai_axxb
     if "X" not in shared:
         shared["X"] = tsai_axxb(split[0]["A"], split[0]["B"])
     return (two_step if method == "two_step" else three_step)(*split, X=shared["X"])
@@ -92,8 +91,6 @@ def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None
 
 def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> list:
     """Rows (dicts with COLUMNS) of one trial: every method x unknown."""
-    from axbycz.sim.baselines import BaselineFailed
-    from axbycz.errors import DegenerateDataError
     cell = cell or default_scenario(cfg.arm1, cfg.arm2)
     rng = np.random.default_rng([cfg.seed, LEVELS.index(level), n, trial])
     noise = paper_noise(level)
