@@ -14,7 +14,8 @@ import numpy as np
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.graph import residuals_and_jacobians
 from axbycz.noise_estimation import ResidualNoise
-from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length, pose3_list
+from axbycz.factors.batch import measurement_stack
+from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length
 
 __all__ = ["fisher_information", "crlb", "crlb_sigmas"]
 
@@ -24,11 +25,11 @@ def fisher_information(A, B, C, X, Y, Z, *, cov_A=None, cov_B=None, cov_C=None) 
     arrays = {k: as_pose_array(v, k) for k, v in (("A", A), ("B", B), ("C", C))}
     n = check_same_length(**arrays)
     given = {k: as_covariances(c, n, f"cov_{k}") for k, c in (("A", cov_A), ("B", cov_B), ("C", cov_C))}
-    measured = [dict(zip("ABC", ps)) for ps in zip(*(pose3_list(arrays[k]) for k in "ABC"))]
+    stack = measurement_stack(arrays)
     est = {"X": as_pose3(X), "Y": as_pose3(Y), "Z": as_pose3(Z)}
-    noise = ResidualNoise(AXBYCZ, measured, given, None)
+    noise = ResidualNoise(AXBYCZ, stack, given, None)
     S = noise.propagated(est)
-    _, J = residuals_and_jacobians(AXBYCZ, est, measured, noise.adjoints)
+    _, J = residuals_and_jacobians(AXBYCZ, est, stack)
     WJ = np.linalg.solve(S, J)
     return np.einsum("nip,niq->pq", J, WJ)
 

@@ -23,6 +23,7 @@ from axbycz.errors import DegenerateDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
+from axbycz.factors.batch import measurement_stack
 from axbycz.factors.loop import LoopModel
 from axbycz.factors.noise import ROBUST_LOSSES
 from axbycz.graph import (build_graph, default_keys, information, initial_values,
@@ -32,7 +33,7 @@ from axbycz.noise_estimation import ResidualNoise, initial_sigmas, variance_comp
 from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
                                    initialize_axyb)
 from axbycz.observability import check_observability
-from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length, pose3_list
+from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, NoiseSummary, Residuals
 from axbycz.stats import chi2_quantile, chi2_sf
 
@@ -184,11 +185,10 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
             f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
     given, estimated = _noise_spec(model, covs, n)
     init = spec.initialize(arrays, _guess(guess, model), opts)
-    measured = [dict(zip(model.measurements, ps))
-                for ps in zip(*(pose3_list(arrays[m]) for m in model.measurements))]
+    stack = measurement_stack(arrays)
     keys = default_keys(model)
     names = model.unknowns
-    noise = ResidualNoise(model, measured, given, estimated)
+    noise = ResidualNoise(model, stack, given, estimated)
     outlier_level = chi2_quantile(opts["outlier_quantile"], 6)
 
     def noise_at(estimates, sig):
@@ -196,7 +196,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
         P, comps = noise.propagated(estimates), noise.components(estimates)
         if estimated is None:
             return P, sig
-        v, J = residuals_and_jacobians(model, estimates, measured, noise.adjoints)
+        v, J = residuals_and_jacobians(model, estimates, stack)
         if sig is None:
             sig = initial_sigmas(v) if not noise.has_given else initial_sigmas(v) / 2
         inliers = None
@@ -211,7 +211,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
     covs_res, sig = noise_at(est, None)
     if estimated is None:
         _check_positive_definite(covs_res)
-    graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"], noise.adjoints)
+    graph = build_graph(model, keys, stack, covs_res, robust, opts["robust_threshold"])
     values = initial_values(keys, est)
     iterations = init.iterations if method == "linear" else 0
     passes, hit_max, final_error = 0, False, None
@@ -229,7 +229,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
                 break
             prev_sig = sig
             covs_res, sig = new_covs, new_sig
-            graph = build_graph(model, keys, measured, covs_res, robust, opts["robust_threshold"], noise.adjoints)
+            graph = build_graph(model, keys, stack, covs_res, robust, opts["robust_threshold"])
             final_error = None
             if not noise.has_given and abs(math.log((sig[0] / sig[1]) / (prev_sig[0] / prev_sig[1]))) < 1e-2:
                 # the fit's weights depend only on the rotation/translation ratio: with it
@@ -246,7 +246,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
     converged = (not hit_max and step_decrease <= 1e-6 * max(1.0, cost)) if method == "mle" \
         else bool(init.details.get("converged", True))
 
-    residuals = Residuals.from_vectors(residual_vectors(model, est, measured), covs_res)
+    residuals = Residuals.from_vectors(residual_vectors(model, est, stack), covs_res)
     outliers = np.flatnonzero(residuals.whitened ** 2 > outlier_level)
     chi2 = float(np.sum(residuals.whitened ** 2))
     dof = 6 * n - 6 * len(names)

@@ -7,7 +7,8 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, loop_error, loop_factor
+from axbycz.factors.batch import MeasurementStack, batch_loop_factor, loop_errors
+from axbycz.factors.loop import LoopModel, loop_factor
 from axbycz.factors.noise import residual_noise_model
 
 __all__ = ["default_keys", "build_graph", "initial_values", "optimize", "information",
@@ -20,18 +21,29 @@ def default_keys(model: LoopModel, index: int = 0) -> dict:
     return {name: gtsam.symbol(name.lower(), index) for name in model.unknowns}
 
 
-def build_graph(model: LoopModel, keys: Mapping, measured: Sequence[Mapping],
+def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
                 residual_covs: np.ndarray, robust: str | None = None,
-                threshold: float | None = None, adjoints: Mapping | None = None) -> gtsam.NonlinearFactorGraph:
-    """One loop factor per measurement, with its residual covariance (N, 6, 6).
+                threshold: float | None = None, batch: bool | None = None) -> gtsam.NonlinearFactorGraph:
+    """The loop factors of N measurements, with their residual covariances (N, 6, 6).
 
-    adjoints: optional name -> (N, 6, 6) ``Ad(M_i^-1)`` of the measured poses, if known.
+    batch: one :func:`~axbycz.factors.batch.batch_loop_factor` for all measurements (the
+    same cost, linearization and marginals, much less Python overhead) or one
+    :func:`~axbycz.factors.loop.loop_factor` per measurement.  Default (None): batch
+    unless a robust loss is asked, which needs a factor per measurement.
     """
     graph = gtsam.NonlinearFactorGraph()
     key_list = [keys[name] for name in model.unknowns]
-    for i, (meas, cov) in enumerate(zip(measured, residual_covs)):
-        ads = None if adjoints is None else {m: a[i] for m, a in adjoints.items()}
-        graph.add(loop_factor(model, key_list, meas, residual_noise_model(cov, robust, threshold), ads))
+    if batch is None:
+        batch = robust is None
+    if batch:
+        if robust is not None:
+            raise ValueError("a robust loss needs one factor per measurement (batch=False)")
+        graph.add(batch_loop_factor(model, key_list, stack, residual_covs))
+        return graph
+    for i, cov in enumerate(residual_covs):
+        ads = {m: a[i] for m, a in stack.inv_adjoints.items()}
+        graph.add(loop_factor(model, key_list, stack.measurement(i),
+                              residual_noise_model(cov, robust, threshold), ads))
     return graph
 
 
@@ -51,12 +63,19 @@ class OptimizationOutcome:
 
 
 def optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
-             max_iterations: int = 100, relative_tol: float = 1e-10) -> OptimizationOutcome:
-    """Levenberg-Marquardt on ``graph`` from ``values``."""
+             max_iterations: int = 100, relative_tol: float = 1e-10,
+             absolute_tol: float = 1e-6) -> OptimizationOutcome:
+    """Levenberg-Marquardt on ``graph`` from ``values``.
+
+    Stops when an iteration lowers the cost (half the whitened chi-square) by less than
+    ``absolute_tol`` or by a relative ``relative_tol``.  A decrease of 1e-6 means the last
+    step moved the estimate by about 1.4e-3 of its standard deviation; the Gauss-Newton
+    step left after it is smaller still (see ``diagnostics["step_decrease"]``).
+    """
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(relative_tol)
-    params.setAbsoluteErrorTol(0.0)
+    params.setAbsoluteErrorTol(absolute_tol)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = opt.optimize()
     return OptimizationOutcome(result, int(opt.iterations()), float(opt.error()),
@@ -94,24 +113,12 @@ def joint_marginal_covariance(marginals: gtsam.Marginals, keys: Mapping, names: 
     return 0.5 * (out + out.T)
 
 
-def residuals_and_jacobians(model: LoopModel, estimates: Mapping, measured: Sequence[Mapping],
-                            adjoints: Mapping | None = None) -> tuple:
-    """(N, 6) loop residuals and (N, 6, 6U) Jacobians (unknowns in ``model.unknowns`` order).
-
-    adjoints: optional name -> (N, 6, 6) ``Ad(M_i^-1)`` of the measured poses, if known.
-    """
-    xs = [estimates[name] for name in model.unknowns]
-    v = np.empty((len(measured), 6))
-    J = np.empty((len(measured), 6, 6 * len(xs)))
-    for i, m in enumerate(measured):
-        H: list = []
-        ads = None if adjoints is None else {k: a[i] for k, a in adjoints.items()}
-        v[i] = loop_error(model, xs, m, H, ads)
-        J[i] = np.hstack(H)
-    return v, J
+def residuals_and_jacobians(model: LoopModel, estimates: Mapping, stack: MeasurementStack) -> tuple:
+    """(N, 6) loop residuals and (N, 6, 6U) Jacobians (unknowns in ``model.unknowns`` order)."""
+    v, J = loop_errors(model, [estimates[name] for name in model.unknowns], stack, jacobians=True)
+    return v, np.concatenate(J, axis=2)
 
 
-def residual_vectors(model: LoopModel, estimates: Mapping, measured: Sequence[Mapping]) -> np.ndarray:
+def residual_vectors(model: LoopModel, estimates: Mapping, stack: MeasurementStack) -> np.ndarray:
     """(N, 6) loop residuals of all measurements at ``estimates``."""
-    xs = [estimates[name] for name in model.unknowns]
-    return np.stack([loop_error(model, xs, m) for m in measured])
+    return loop_errors(model, [estimates[name] for name in model.unknowns], stack)

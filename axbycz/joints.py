@@ -22,6 +22,7 @@ import numpy as np
 
 from axbycz.calibration import calibrate
 from axbycz.factors.axbycz import AXBYCZ
+from axbycz.factors.batch import measurement_stack
 from axbycz.factors.kinematic import kinematic_loop_factor
 from axbycz.factors.noise import residual_noise_model
 from axbycz.graph import (default_keys, initial_values, joint_marginal_covariance, optimize,
@@ -148,9 +149,9 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         "cov_q2": np.stack([marginals.marginalCovariance(k) for k in kc]),
     }
     # residuals of the readings themselves (A, C from the encoders) under the propagated model
-    measured = [{"A": a, "B": b, "C": c} for a, b, c in zip(pose3_list(A), Bs, pose3_list(C))]
-    noise = ResidualNoise(model, measured, {"A": cov_A, "B": np.array(cov_B), "C": cov_C}, None)
-    residuals = Residuals.from_vectors(residual_vectors(model, est, measured), noise.propagated(est))
+    stack = measurement_stack({"A": A, "B": B, "C": C})
+    noise = ResidualNoise(model, stack, {"A": cov_A, "B": np.array(cov_B), "C": cov_C}, None)
+    residuals = Residuals.from_vectors(residual_vectors(model, est, stack), noise.propagated(est))
     diagnostics = dict(r0.diagnostics)
     if out.hit_max_iterations:
         diagnostics["warnings"] = diagnostics["warnings"] + ["the joint-space optimization did not converge"]

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, inverse_adjoints, residual_covariances
+from axbycz.factors.batch import MeasurementStack
+from axbycz.factors.loop import LoopModel, residual_covariances
 from axbycz.stats import chi2_quantile
 
 __all__ = ["ResidualNoise", "SIGMA_FLOOR", "initial_sigmas", "variance_components"]
@@ -40,20 +41,20 @@ class ResidualNoise:
     Parameters
     ----------
     model : LoopModel
-    measured : list of dict name -> gtsam.Pose3
+    stack : MeasurementStack
+        The measured poses (their inverse adjoints are what propagation needs).
     given : dict name -> (N, 6, 6) array or None
     estimated : name of the pose whose noise level is estimated, or None
     """
 
     model: LoopModel
-    measured: list
+    stack: MeasurementStack
     given: dict
     estimated: str | None
 
     def __post_init__(self):
-        names = self.model.measurements
-        self.n = len(self.measured)
-        self.adjoints = {m: inverse_adjoints([meas[m] for meas in self.measured]) for m in names}
+        self.n = self.stack.n
+        self.adjoints = self.stack.inv_adjoints
         self.has_given = any(c is not None for c in self.given.values())
 
     def _xs(self, estimates):

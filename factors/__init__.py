@@ -2,7 +2,9 @@
 from axbycz.factors.axbycz import AXBYCZ, axbycz_covariance, axbycz_error, axbycz_factor
 from axbycz.factors.axxb import AXXB, axxb_covariance, axxb_error, axxb_factor
 from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
-from axbycz.factors.loop import (LoopModel, inverse_adjoints, loop_error, loop_factor,
+from axbycz.factors.batch import (MeasurementStack, batch_loop_factor, loop_errors,
+                                  measurement_stack)
+from axbycz.factors.loop import (LoopModel, loop_error, loop_factor,
                                  residual_covariance, residual_covariances)
 from axbycz.factors.noise import residual_noise_model, robust_threshold
 
@@ -11,8 +13,9 @@ __all__ = [
     "axbycz_error", "axbycz_covariance", "axbycz_factor",
     "axxb_error", "axxb_covariance", "axxb_factor",
     "axyb_error", "axyb_covariance", "axyb_factor",
-    "loop_error", "loop_factor", "residual_covariance", "residual_covariances", "inverse_adjoints",
+    "loop_error", "loop_factor", "residual_covariance", "residual_covariances",
     "residual_noise_model", "robust_threshold",
+    "MeasurementStack", "measurement_stack", "loop_errors", "batch_loop_factor",
 ]
 from axbycz.factors.kinematic import kinematic_loop_factor, with_kinematic_poses  # noqa: E402
 

@@ -30,7 +30,7 @@ import gtsam
 import numpy as np
 
 __all__ = ["LoopModel", "loop_error", "residual_covariance", "residual_covariances",
-           "inverse_adjoints", "loop_factor"]
+           "loop_factor"]
 
 
 @dataclass(frozen=True)
@@ -158,11 +158,6 @@ def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list 
     return e
 
 
-def inverse_adjoints(poses: Sequence) -> np.ndarray:
-    """(N, 6, 6) adjoint maps ``Ad(T^-1)`` of gtsam.Pose3 poses (GTSAM's AdjointMap)."""
-    return np.stack([T.inverse().AdjointMap() for T in poses])
-
-
 def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping,
                          covariances: Mapping) -> np.ndarray:
     """First-order residual covariances of N measurements, vectorized.
@@ -176,7 +171,8 @@ def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints
     unknowns : sequence of gtsam.Pose3
         Reference values of the unknowns (``model.unknowns`` order).
     measured_adjoints : mapping name -> (N, 6, 6)
-        ``Ad(M_i^-1)`` of each measured pose (see :func:`inverse_adjoints`).
+        ``Ad(M_i^-1)`` of each measured pose (e.g. ``measurement_stack(...).inv_adjoints``,
+        axbycz.factors.batch).
     covariances : mapping name -> (N, 6, 6) or None
         Noise of each measured pose (rotation first, right perturbation); None: noise-free.
     """

@@ -1,0 +1,196 @@
+"""N measurements of one loop at once: vectorized residuals, Jacobians and a batch factor.
+
+The math is that of :mod:`axbycz.factors.loop` (``e_i = Log(R_i^-1 L_i)``, right
+perturbations), evaluated for all N measurements with numpy products of 4x4 poses and 6x6
+adjoints instead of one Python call per measurement.  Only ``Logmap`` and its Jacobian
+remain per measurement, and they come from GTSAM; every adjoint comes from GTSAM's
+``AdjointMap`` (measured poses once per dataset, unknowns once per evaluation).
+
+Jacobians (derivation in axbycz.factors.loop): with ``S_k`` the product of the chain items
+after item k and ``D_i = R_i^-1 L_i``,
+
+    de_i/dU = H_log(D_i) [ sum_{k in left, item k = U} Ad(S_k^-1)
+                           - Ad(D_i^-1) sum_{k in right, item k = U} Ad(S_k^-1) ],
+
+``Ad(D^-1) = Ad(L^-1) Ad(R)``, each a product of GTSAM adjoints.
+
+:func:`batch_loop_factor` wraps this in one gtsam.CustomFactor of dimension 6N on the
+unknowns' keys: the same cost, linearization, Hessian and marginals as N separate
+:func:`axbycz.factors.loop.loop_factor` s with Gaussian noise, at a fraction of the Python
+overhead.  A robust loss acts per measurement, so robust graphs keep one factor each.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import gtsam
+import numpy as np
+
+from axbycz.factors.loop import LoopModel
+
+__all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening",
+           "batch_loop_factor"]
+
+
+@dataclass(frozen=True)
+class MeasurementStack:
+    """The measured poses of N measurements of a loop model, with what evaluation reuses.
+
+    Attributes (each a dict: measured name -> array over the N measurements)
+    ----------
+    matrices : (N, 4, 4) poses T_i
+    inverses : (N, 4, 4) T_i^-1
+    inv_adjoints : (N, 6, 6) Ad(T_i^-1) (GTSAM Pose3 tangent, rotation first)
+    adjoints : (N, 6, 6) Ad(T_i)
+    """
+
+    n: int
+    matrices: dict
+    inverses: dict
+    inv_adjoints: dict
+    adjoints: dict
+
+    def poses(self, name: str) -> list:
+        """The measured poses ``name`` as a list of gtsam.Pose3."""
+        return [gtsam.Pose3(T) for T in self.matrices[name]]
+
+    def measurement(self, i: int) -> dict:
+        """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
+        return {m: gtsam.Pose3(T[i]) for m, T in self.matrices.items()}
+
+
+def measurement_stack(measured: Mapping) -> MeasurementStack:
+    """Stack measured poses: name -> (N, 4, 4) array or sequence of gtsam.Pose3 / 4x4 arrays.
+
+    Inverses and adjoints are computed once here, by GTSAM, pose by pose.
+    """
+    mats, invs, ads_inv, ads = {}, {}, {}, {}
+    n = None
+    for name, poses in measured.items():
+        ps = [p if isinstance(p, gtsam.Pose3) else gtsam.Pose3(np.asarray(p, dtype=float)) for p in poses]
+        if n is not None and len(ps) != n:
+            raise ValueError(f"measured pose {name!r} has {len(ps)} entries, expected {n}")
+        n = len(ps)
+        inv = [p.inverse() for p in ps]
+        mats[name] = np.array([p.matrix() for p in ps]).reshape(n, 4, 4)
+        invs[name] = np.array([q.matrix() for q in inv]).reshape(n, 4, 4)
+        ads[name] = np.array([p.AdjointMap() for p in ps]).reshape(n, 6, 6)
+        ads_inv[name] = np.array([q.AdjointMap() for q in inv]).reshape(n, 6, 6)
+    return MeasurementStack(0 if n is None else n, mats, invs, ads_inv, ads)
+
+
+def _product(factors: list):
+    """Product of a list of (4,4)/(6,6) or stacked (N,.,.) arrays; None for an empty list."""
+    out = None
+    for f in factors:
+        out = f if out is None else out @ f
+    return out
+
+
+def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
+                jacobians: bool = False):
+    """Residuals ``Log(R_i^-1 L_i)`` of all N measurements, optionally with their Jacobians.
+
+    Parameters
+    ----------
+    model : LoopModel
+    unknowns : sequence of gtsam.Pose3
+        Values of the unknowns, in ``model.unknowns`` order.
+    stack : MeasurementStack
+    jacobians : bool
+        Also return the Jacobians w.r.t. right perturbations of each unknown.
+
+    Returns
+    -------
+    e : (N, 6) array, rotation (rad) then translation (m), in the loop's end frame.
+    J : list of (N, 6, 6) arrays, one per unknown (only if ``jacobians``).
+    """
+    left, right = model.structure
+    n = stack.n
+    U = [u.matrix() for u in unknowns]
+    Uinv = [u.inverse() for u in unknowns]
+    L = _product([U[j] if j >= 0 else stack.matrices[m] for j, m in left])
+    Rinv = _product([Uinv[j].matrix() if j >= 0 else stack.inverses[m] for j, m in reversed(right)])
+    D = np.broadcast_to(Rinv @ L, (n, 4, 4))
+    e = np.empty((n, 6))
+    if not jacobians:
+        for i in range(n):
+            e[i] = gtsam.Pose3.Logmap(gtsam.Pose3(D[i]))
+        return e
+    # GTSAM writes each Jacobian into a column-major 6x6: slice i of a (6, 6, N) F-order array
+    h_log = np.empty((6, 6, n), order="F")
+    for i in range(n):
+        e[i] = gtsam.Pose3.Logmap(gtsam.Pose3(D[i]), h_log[:, :, i])
+    h_log = np.moveaxis(h_log, 2, 0)
+
+    ad_inv = [u.AdjointMap() for u in Uinv]
+    eye = np.eye(6)
+
+    def suffix_sums(chain, need_total: bool):
+        """Per unknown, the sum of Ad(S_k^-1) over its items in ``chain``; and Ad(chain^-1)."""
+        sums = [None] * len(unknowns)
+        acc = None                                   # Ad(S^-1) of the items seen; None = I
+        for pos, (j, m) in enumerate(reversed(chain)):
+            if j >= 0:
+                term = eye if acc is None else acc
+                sums[j] = term if sums[j] is None else sums[j] + term
+            if need_total or pos < len(chain) - 1:
+                ad = ad_inv[j] if j >= 0 else stack.inv_adjoints[m]
+                acc = ad if acc is None else acc @ ad
+        return sums, acc
+
+    sum_l, ad_l_inv = suffix_sums(left, True)
+    sum_r, _ = suffix_sums(right, False)
+    ad_r = _product([unknowns[j].AdjointMap() if j >= 0 else stack.adjoints[m] for j, m in right])
+    m_r = h_log @ (ad_l_inv @ ad_r)                  # H_log Ad(D^-1)
+    J = []
+    for sl, sr in zip(sum_l, sum_r):
+        jl = None if sl is None else h_log @ sl
+        jr = None if sr is None else m_r @ sr
+        if jl is None and jr is None:
+            J.append(np.zeros((n, 6, 6)))
+        elif jr is None:
+            J.append(np.broadcast_to(jl, (n, 6, 6)))
+        else:
+            J.append(np.broadcast_to(-jr if jl is None else jl - jr, (n, 6, 6)))
+    return e, J
+
+
+def whitening(covariances: np.ndarray) -> np.ndarray:
+    """(N, 6, 6) square-root informations W_i with ``W_i^T W_i = Sigma_i^-1`` (W = chol^-1)."""
+    return np.linalg.inv(np.linalg.cholesky(np.asarray(covariances, dtype=float)))
+
+
+def batch_loop_factor(model: LoopModel, keys: Sequence[int], stack: MeasurementStack,
+                      covariances: np.ndarray) -> gtsam.CustomFactor:
+    """One GTSAM factor for all N measurements of ``model`` on the caller's ``keys``.
+
+    ``keys``: gtsam keys of Pose3 values in ``model.unknowns`` order; ``covariances``:
+    (N, 6, 6) residual covariances (see :func:`axbycz.factors.loop.residual_covariances`).
+    The factor's 6N residual is the stack of the whitened residuals ``W_i e_i``; its noise
+    model is unit, so its error is ``0.5 sum_i e_i^T Sigma_i^-1 e_i``.
+    """
+    keys = [int(k) for k in keys]
+    if len(keys) != len(model.unknowns):
+        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(keys)}")
+    missing = [m for m in model.measurements if m not in stack.matrices]
+    if missing:
+        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    covariances = np.asarray(covariances, dtype=float)
+    if covariances.shape != (stack.n, 6, 6):
+        raise ValueError(f"{model.name}: expected ({stack.n}, 6, 6) covariances, got {covariances.shape}")
+    W = whitening(covariances)
+    noise = gtsam.noiseModel.Unit.Create(6 * stack.n)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
+        xs = [values.atPose3(k) for k in keys]
+        if jacobians is None:
+            e = loop_errors(model, xs, stack)
+        else:
+            e, J = loop_errors(model, xs, stack, jacobians=True)
+            for j, Jj in enumerate(J):
+                jacobians[j] = (W @ Jj).reshape(-1, 6)
+        return (W @ e[..., None]).reshape(-1)
+
+    return gtsam.CustomFactor(noise, keys, error)

@@ -1,0 +1,96 @@
+"""The batched loop evaluation and batch factor against the per-measurement ones and numerics."""
+import gtsam
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDerivative32,
+                                              numericalDerivative33)
+
+from axbycz.factors import AXBYCZ, loop_error
+from axbycz.factors.axxb import AXXB
+from axbycz.factors.axyb import AXYB
+from axbycz.factors.batch import batch_loop_factor, loop_errors, measurement_stack, whitening
+from axbycz.graph import build_graph
+
+POINTS = ["identity", "random", "random_large"]
+N = 5
+
+
+def poses(point, rng, k):
+    if point == "identity":
+        return [gtsam.Pose3() for _ in range(k)]
+    return [gtsam.Pose3.Expmap(rng.normal(size=6) * (0.5 if point == "random" else 2.0)) for _ in range(k)]
+
+
+def random_covariances(rng, n):
+    L = rng.normal(size=(n, 6, 6)) * 1e-2
+    return L @ np.swapaxes(L, 1, 2) + np.eye(6) * 1e-4
+
+
+@pytest.mark.parametrize("model", [AXBYCZ, AXXB, AXYB], ids=lambda m: m.name)
+@pytest.mark.parametrize("point", POINTS)
+def test_batch_equals_per_measurement(model, point, rng):
+    meas = {m: poses(point, rng, N) for m in model.measurements}
+    xs = poses(point, rng, len(model.unknowns))
+    stack = measurement_stack(meas)
+    e, J = loop_errors(model, xs, stack, jacobians=True)
+    e_only = loop_errors(model, xs, stack)
+    for i in range(N):
+        H = []
+        ei = loop_error(model, xs, {m: meas[m][i] for m in model.measurements}, H)
+        np.testing.assert_allclose(e[i], ei, atol=1e-12)
+        np.testing.assert_allclose(e_only[i], ei, atol=1e-12)
+        for j in range(len(xs)):
+            np.testing.assert_allclose(J[j][i], H[j], atol=1e-11)
+
+
+@pytest.mark.parametrize("point", POINTS)
+def test_batch_jacobians_match_numerical_derivatives(point, rng):
+    meas = {m: poses(point, rng, N) for m in "ABC"}
+    stack = measurement_stack(meas)
+    X, Y, Z = poses(point, rng, 3)
+    _, J = loop_errors(AXBYCZ, (X, Y, Z), stack, jacobians=True)
+    f = lambda x, y, z: loop_errors(AXBYCZ, (x, y, z), stack).reshape(-1)
+    for Jj, nd in zip(J, (numericalDerivative31, numericalDerivative32, numericalDerivative33)):
+        np.testing.assert_allclose(Jj.reshape(-1, 6), nd(f, X, Y, Z, 1e-6), atol=1e-7)
+
+
+def test_batch_factor_equals_separate_factors(rng):
+    """Same error (H-is-None path), same whitened linear system as N loop_factors."""
+    meas = {m: poses("random", rng, N) for m in "ABC"}
+    stack = measurement_stack(meas)
+    covs = random_covariances(rng, N)
+    keys = {"X": gtsam.symbol("p", 4), "Y": gtsam.symbol("q", 9), "Z": gtsam.symbol("r", 2)}
+    batch = build_graph(AXBYCZ, keys, stack, covs)
+    separate = build_graph(AXBYCZ, keys, stack, covs, batch=False)
+    assert batch.size() == 1 and separate.size() == N
+    assert list(batch.at(0).keys()) == [keys[k] for k in "XYZ"]
+    values = gtsam.Values()
+    for k, p in zip("XYZ", poses("random", rng, 3)):
+        values.insert(keys[k], p)
+    assert batch.error(values) == pytest.approx(separate.error(values), rel=1e-12)
+    order = gtsam.Ordering([keys[k] for k in "XYZ"])
+    Hb, gb = batch.linearize(values).hessian(order)
+    Hs, gs = separate.linearize(values).hessian(order)
+    np.testing.assert_allclose(Hb, Hs, rtol=1e-9, atol=1e-9 * np.abs(Hs).max())
+    np.testing.assert_allclose(gb, gs, rtol=1e-9, atol=1e-9 * np.abs(gs).max())
+
+
+def test_whitening_is_a_square_root_information(rng):
+    covs = random_covariances(rng, 3)
+    W = whitening(covs)
+    np.testing.assert_allclose(np.swapaxes(W, 1, 2) @ W @ covs, np.broadcast_to(np.eye(6), (3, 6, 6)),
+                               atol=1e-9)
+
+
+def test_batch_factor_checks_its_input(rng):
+    stack = measurement_stack({m: poses("random", rng, N) for m in "ABC"})
+    with pytest.raises(ValueError, match="expected 3 keys"):
+        batch_loop_factor(AXBYCZ, [1, 2], stack, random_covariances(rng, N))
+    with pytest.raises(ValueError, match=r"\(5, 6, 6\) covariances"):
+        batch_loop_factor(AXBYCZ, [1, 2, 3], stack, np.eye(6))
+    with pytest.raises(ValueError, match="missing measured poses"):
+        batch_loop_factor(AXBYCZ, [1, 2, 3], measurement_stack({"A": [gtsam.Pose3()]}), np.eye(6)[None])
+    with pytest.raises(ValueError, match="robust"):
+        build_graph(AXBYCZ, {"X": 1, "Y": 2, "Z": 3}, stack, random_covariances(rng, N), "huber", batch=True)
+    with pytest.raises(ValueError, match="entries, expected"):
+        measurement_stack({"A": [gtsam.Pose3()] * 2, "B": [gtsam.Pose3()] * 3})
