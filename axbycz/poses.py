@@ -10,6 +10,8 @@ from typing import Sequence
 import gtsam
 import numpy as np
 
+from axbycz.factors.batch import pose3_list
+
 __all__ = ["as_pose_array", "as_pose3", "pose3_list", "as_covariances", "ORTHONORMAL_TOL"]
 
 #: Largest accepted |R^T R - I| (max abs entry); smaller deviations are projected onto SO(3).
@@ -84,11 +86,6 @@ def _check_poses(T: np.ndarray, name: str) -> None:
     det = np.linalg.det(R) if len(R) else np.ones(0)
     if (det < 0).any():
         raise ValueError(f"{name}[{_first(det < 0)}]: rotation has determinant -1 (a reflection)")
-
-
-def pose3_list(arr: np.ndarray) -> list:
-    """(N, 4, 4) array -> list of gtsam.Pose3."""
-    return [gtsam.Pose3(T) for T in arr]
 
 
 def as_covariances(cov, n: int, name: str) -> np.ndarray | None:

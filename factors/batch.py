@@ -30,7 +30,19 @@ import numpy as np
 from axbycz.factors.loop import LoopModel
 
 __all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening",
-           "batch_loop_factor"]
+           "batch_loop_factor", "pose3_list"]
+
+
+def pose3_list(matrices) -> list:
+    """(N, 4, 4) rigid transforms -> list of gtsam.Pose3.
+
+    Built as ``Pose3(Rot3(r11, ..., r33), t)``: pybind's 4x4 array conversion costs more
+    than the pose itself, and this overload takes plain floats.
+    """
+    matrices = np.asarray(matrices, dtype=float).reshape(-1, 4, 4)
+    rows = matrices[:, :3, :3].reshape(-1, 9).tolist()
+    t = np.ascontiguousarray(matrices[:, :3, 3])
+    return [gtsam.Pose3(gtsam.Rot3(*r), ti) for r, ti in zip(rows, t)]
 
 
 @dataclass(frozen=True)
@@ -53,7 +65,7 @@ class MeasurementStack:
 
     def poses(self, name: str) -> list:
         """The measured poses ``name`` as a list of gtsam.Pose3."""
-        return [gtsam.Pose3(T) for T in self.matrices[name]]
+        return pose3_list(self.matrices[name])
 
     def measurement(self, i: int) -> dict:
         """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
@@ -68,12 +80,16 @@ def measurement_stack(measured: Mapping) -> MeasurementStack:
     mats, invs, ads_inv, ads = {}, {}, {}, {}
     n = None
     for name, poses in measured.items():
-        ps = [p if isinstance(p, gtsam.Pose3) else gtsam.Pose3(np.asarray(p, dtype=float)) for p in poses]
+        if isinstance(poses, np.ndarray):
+            ps = pose3_list(poses)
+        else:
+            ps = [p if isinstance(p, gtsam.Pose3) else gtsam.Pose3(np.asarray(p, dtype=float)) for p in poses]
         if n is not None and len(ps) != n:
             raise ValueError(f"measured pose {name!r} has {len(ps)} entries, expected {n}")
         n = len(ps)
         inv = [p.inverse() for p in ps]
-        mats[name] = np.array([p.matrix() for p in ps]).reshape(n, 4, 4)
+        mats[name] = (np.array(poses, dtype=float) if isinstance(poses, np.ndarray)
+                      else np.array([p.matrix() for p in ps])).reshape(n, 4, 4)
         invs[name] = np.array([q.matrix() for q in inv]).reshape(n, 4, 4)
         ads[name] = np.array([p.AdjointMap() for p in ps]).reshape(n, 6, 6)
         ads_inv[name] = np.array([q.AdjointMap() for q in inv]).reshape(n, 6, 6)
@@ -112,16 +128,16 @@ def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
     Uinv = [u.inverse() for u in unknowns]
     L = _product([U[j] if j >= 0 else stack.matrices[m] for j, m in left])
     Rinv = _product([Uinv[j].matrix() if j >= 0 else stack.inverses[m] for j, m in reversed(right)])
-    D = np.broadcast_to(Rinv @ L, (n, 4, 4))
+    D = pose3_list(np.broadcast_to(Rinv @ L, (n, 4, 4)))
     e = np.empty((n, 6))
     if not jacobians:
-        for i in range(n):
-            e[i] = gtsam.Pose3.Logmap(gtsam.Pose3(D[i]))
+        for i, d in enumerate(D):
+            e[i] = gtsam.Pose3.Logmap(d)
         return e
     # GTSAM writes each Jacobian into a column-major 6x6: slice i of a (6, 6, N) F-order array
     h_log = np.empty((6, 6, n), order="F")
-    for i in range(n):
-        e[i] = gtsam.Pose3.Logmap(gtsam.Pose3(D[i]), h_log[:, :, i])
+    for i, d in enumerate(D):
+        e[i] = gtsam.Pose3.Logmap(d, h_log[:, :, i])
     h_log = np.moveaxis(h_log, 2, 0)
 
     ad_inv = [u.AdjointMap() for u in Uinv]

@@ -94,3 +94,11 @@ def test_batch_factor_checks_its_input(rng):
         build_graph(AXBYCZ, {"X": 1, "Y": 2, "Z": 3}, stack, random_covariances(rng, N), "huber", batch=True)
     with pytest.raises(ValueError, match="entries, expected"):
         measurement_stack({"A": [gtsam.Pose3()] * 2, "B": [gtsam.Pose3()] * 3})
+
+
+def test_pose3_list_equals_pose3_of_each_matrix(rng):
+    from axbycz.factors.batch import pose3_list
+    mats = np.array([p.matrix() for p in poses("random_large", rng, 4)])
+    for p, T in zip(pose3_list(mats), mats):
+        np.testing.assert_array_equal(p.matrix(), gtsam.Pose3(T).matrix())
+    assert pose3_list(np.empty((0, 4, 4))) == []
