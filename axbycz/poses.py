@@ -16,6 +16,8 @@ __all__ = ["as_pose_array", "as_pose3", "pose3_list", "as_covariances", "ORTHONO
 
 #: Largest accepted |R^T R - I| (max abs entry); smaller deviations are projected onto SO(3).
 ORTHONORMAL_TOL = 1e-5
+#: Deviations up to this are rounding: such rotations are used as given, not re-projected.
+_ROUNDING_TOL = 1e-12
 
 
 def as_pose3(T, name: str = "pose") -> gtsam.Pose3:
@@ -56,10 +58,12 @@ def as_pose_array(poses, name: str) -> np.ndarray:
             if m.shape != (4, 4):
                 raise ValueError(f"{name}[{i}]: expected shape (4, 4), got {m.shape}")
             arr[i] = m
-    _check_poses(arr, name)
-    # project the (tiny) deviations onto SO(3)
-    U, _, Vt = np.linalg.svd(arr[:, :3, :3])
-    arr[:, :3, :3] = U @ Vt
+    dev = _check_poses(arr, name)
+    # project the (tiny) deviations onto SO(3); rotations orthonormal to rounding stay as given
+    off = dev > _ROUNDING_TOL
+    if off.any():
+        U, _, Vt = np.linalg.svd(arr[off, :3, :3])
+        arr[off, :3, :3] = U @ Vt
     return arr
 
 
@@ -67,8 +71,11 @@ def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
-def _check_poses(T: np.ndarray, name: str) -> None:
-    """Vectorized checks of (N, 4, 4) poses; the first failing index is named."""
+def _check_poses(T: np.ndarray, name: str) -> np.ndarray:
+    """Vectorized checks of (N, 4, 4) poses; the first failing index is named.
+
+    Returns each rotation's deviation from orthonormality, max |R^T R - I|.
+    """
     finite = np.isfinite(T).all(axis=(1, 2))
     if not finite.all():
         i = _first(~finite)
@@ -86,6 +93,7 @@ def _check_poses(T: np.ndarray, name: str) -> None:
     det = np.linalg.det(R) if len(R) else np.ones(0)
     if (det < 0).any():
         raise ValueError(f"{name}[{_first(det < 0)}]: rotation has determinant -1 (a reflection)")
+    return dev
 
 
 def as_covariances(cov, n: int, name: str) -> np.ndarray | None:

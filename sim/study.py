@@ -30,6 +30,7 @@ import numpy as np
 from axbycz.bounds import crlb, crlb_sigmas
 from axbycz.calibration import calibrate
 from axbycz.errors import DegenerateDataError
+from axbycz.factors.batch import pose3_list
 from axbycz.initialization import initialize_axbycz
 from axbycz.metrics import pose_errors
 from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step
@@ -74,19 +75,18 @@ def _apply(noise: dict, d, rng) -> dict:
 
 
 def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None, shared: dict) -> dict:
-    """Estimates (4x4) of one method.  ``linear`` (the paper's method on the same data, if it
+    """Estimates (gtsam.Pose3) of one method.  ``linear`` (the paper's method on the same data, if it
     was run) seeds the MLE as its guess: the same optimum as calibrate()'s own initializer,
     without solving the linear problem twice.  ``shared`` keeps the Tsai X of protocol X, the
     common first step of the 2-step and 3-step methods (its time is counted once)."""
     if method == "mle":
-        r = calibrate(sim["A"], sim["B"], sim["C"], guess=linear, **covs)
-        return {k: r.estimates[k].matrix() for k in "XYZ"}
+        return calibrate(sim["A"], sim["B"], sim["C"], guess=linear, **covs).estimates
     if method == "linear":     # what calibrate(method="linear") returns as estimates
-        init = initialize_axbycz(sim["A"], sim["B"], sim["C"])
-        return {k: init.estimates[k].matrix() for k in "XYZ"}
+        return initialize_axbycz(sim["A"], sim["B"], sim["C"]).estimates
     if "X" not in shared:
         shared["X"] = tsai_axxb(split[0]["A"], split[0]["B"])
-    return (two_step if method == "two_step" else three_step)(*split, X=shared["X"])
+    est = (two_step if method == "two_step" else three_step)(*split, X=shared["X"])
+    return dict(zip("XYZ", pose3_list(np.stack([est[k] for k in "XYZ"]))))
 
 
 def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> list:
@@ -104,6 +104,7 @@ def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> li
         bound = crlb_sigmas(crlb(d.A, d.B, d.C, cell.X, cell.Y, cell.Z, **covs))
     except np.linalg.LinAlgError:
         bound = {k: (math.nan, math.nan) for k in "XYZ"}
+    truth = dict(zip("XYZ", pose3_list(np.stack([cell.truth[k] for k in "XYZ"]))))
     rows = []
     linear = None
     shared: dict = {}
@@ -118,7 +119,7 @@ def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> li
             est, failed = None, True
         ms = 1e3 * (time.perf_counter() - t0)
         for k in "XYZ":
-            rot, trans = (math.nan, math.nan) if failed else pose_errors(est[k], cell.truth[k])
+            rot, trans = (math.nan, math.nan) if failed else pose_errors(est[k], truth[k])
             rows.append({"method": method, "level": level, "n": n, "trial": trial, "unknown": k,
                          "rot_err_deg": math.degrees(rot), "trans_err_mm": 1e3 * trans,
                          "crlb_rot_deg": math.degrees(bound[k][0]), "crlb_trans_mm": 1e3 * bound[k][1],

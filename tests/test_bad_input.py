@@ -67,6 +67,17 @@ def test_small_projection_is_accepted(data):
     call(data)
 
 
+def test_near_orthonormal_rotations_are_projected_and_exact_ones_kept(data):
+    from axbycz.poses import as_pose_array
+    B = data["B"].copy()
+    B[0, :3, :3] += 1e-7
+    out = as_pose_array(B, "B")
+    R = out[0, :3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
+    assert np.linalg.det(R) > 0 and np.abs(R - B[0, :3, :3]).max() < 1e-6
+    np.testing.assert_array_equal(out[1:], data["B"][1:])
+
+
 @pytest.mark.parametrize("cov, msg", [
     (np.full((6, 6), np.nan), r"cov_B\[0\]: non-finite"),
     (np.diag([1, 1, 1, 1, 1, -1.0]) * 1e-6, r"cov_B\[0\]: covariance is not positive semi-definite"),
