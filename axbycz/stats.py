@@ -5,6 +5,7 @@ fraction (otherwise), as in Press et al., Numerical Recipes, section 6.2.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 __all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile"]
@@ -60,8 +61,10 @@ def chi2_sf(x: float, dof: float) -> float:
     return 1.0 - chi2_cdf(x, dof)
 
 
+@functools.lru_cache(maxsize=256)
 def chi2_quantile(p: float, dof: float) -> float:
-    """x with P(chi2_dof <= x) = p, by bisection (relative accuracy ~1e-12)."""
+    """x with P(chi2_dof <= x) = p, by bisection (relative accuracy ~1e-12; memoized: the
+    same few quantiles are asked on every calibration)."""
     if not 0.0 < p < 1.0:
         raise ValueError(f"p must lie in (0, 1), got {p}")
     lo, hi = 0.0, max(1.0, dof)
