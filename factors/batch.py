@@ -63,10 +63,6 @@ class MeasurementStack:
     inv_adjoints: dict
     adjoints: dict
 
-    def poses(self, name: str) -> list:
-        """The measured poses ``name`` as a list of gtsam.Pose3."""
-        return pose3_list(self.matrices[name])
-
     def measurement(self, i: int) -> dict:
         """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
         return {m: gtsam.Pose3(T[i]) for m, T in self.matrices.items()}
