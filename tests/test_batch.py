@@ -102,3 +102,43 @@ def test_pose3_list_equals_pose3_of_each_matrix(rng):
     for p, T in zip(pose3_list(mats), mats):
         np.testing.assert_array_equal(p.matrix(), gtsam.Pose3(T).matrix())
     assert pose3_list(np.empty((0, 4, 4))) == []
+
+
+def test_batch_factors_of_chunks_in_isam2_match_the_batch_solve():
+    """Measurements arriving in chunks: one batch factor per chunk, added to ISAM2 incrementally,
+    end at the same estimate as one tight Levenberg-Marquardt solve of all of them."""
+    import axbycz
+    from axbycz.graph import initial_values, optimize
+    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+    from axbycz.sim.synthetic import random_problem
+    rng = np.random.default_rng(7)
+    p = random_problem(30, rng)
+    cov = isotropic_covariance(1e-3, 1e-3)
+    m = {k: gaussian_noise(v, cov, rng) for k, v in p.measurements.items()}
+    keys = {"X": gtsam.symbol("x", 0), "Y": gtsam.symbol("y", 0), "Z": gtsam.symbol("z", 0)}
+    # with noise on B only, the residual covariance is cov itself (B ends the left chain)
+    full = build_graph(AXBYCZ, keys, measurement_stack(m), np.broadcast_to(cov, (30, 6, 6)))
+    start = axbycz.calibrate(m["A"], m["B"], m["C"], cov_B=cov, method="linear").estimates
+    ref = optimize(full, initial_values(keys, start), relative_tol=1e-15, absolute_tol=0.0).values
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(0.0)
+    params.relinearizeSkip = 1          # relinearize on every update: one Gauss-Newton step each
+    isam = gtsam.ISAM2(params)
+    for chunk, lo in enumerate((0, 15)):
+        sl = slice(lo, lo + 15)
+        stack = measurement_stack({k: m[k][sl] for k in "ABC"})
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(batch_loop_factor(AXBYCZ, [keys[k] for k in "XYZ"], stack,
+                                    np.broadcast_to(cov, (15, 6, 6))))
+        values = gtsam.Values()
+        if chunk == 0:
+            init = axbycz.calibrate(m["A"][sl], m["B"][sl], m["C"][sl], cov_B=cov, method="linear")
+            for k in "XYZ":
+                values.insert(keys[k], init.estimates[k])
+        isam.update(graph, values)
+    for _ in range(5):
+        isam.update()
+    est = isam.calculateEstimate()
+    for k in "XYZ":
+        xi = gtsam.Pose3.Logmap(est.atPose3(keys[k]).between(ref.atPose3(keys[k])))
+        assert np.abs(xi).max() < 1e-8, (k, xi)
