@@ -70,7 +70,8 @@ def optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, *,
     Stops when an iteration lowers the cost (half the whitened chi-square) by less than
     ``absolute_tol`` or by a relative ``relative_tol``.  A decrease of 1e-6 means the last
     step moved the estimate by about 1.4e-3 of its standard deviation; the Gauss-Newton
-    step left after it is smaller still (see ``diagnostics["step_decrease"]``).
+    decrement left after it is typically far smaller (calibrate() reports it as
+    ``diagnostics["step_decrease"]`` and counts it in ``converged``).
     """
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
