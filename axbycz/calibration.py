@@ -1,8 +1,10 @@
 """calibrate(), calibrate_axxb(), calibrate_axyb(): one pipeline for the loop family.
 
 dataset -> validation -> initialization -> graph -> optimize -> marginals -> result.
+The graph holds one batch factor for all measurements (axbycz.factors.batch), or one factor
+per measurement when a robust loss is asked.
 
-Noise: when the caller gives covariances of the measured poses, each factor's residual
+Noise: when the caller gives covariances of the measured poses, each measurement's residual
 covariance is their first-order propagation (see axbycz.factors.loop), evaluated at the
 current estimate of the unknowns; the graph is rebuilt and re-optimized until that
 reference stops moving.  When no covariance is given, the residual noise is modelled as
