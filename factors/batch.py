@@ -170,8 +170,20 @@ def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
 
 
 def whitening(covariances: np.ndarray) -> np.ndarray:
-    """(N, 6, 6) square-root informations W_i with ``W_i^T W_i = Sigma_i^-1`` (W = chol^-1)."""
-    return np.linalg.inv(np.linalg.cholesky(np.asarray(covariances, dtype=float)))
+    """(N, 6, 6) square-root informations W_i with ``W_i^T W_i = Sigma_i^-1`` (W = chol^-1).
+
+    Raises ValueError naming the first measurement whose covariance is not positive definite.
+    """
+    covariances = np.asarray(covariances, dtype=float)
+    try:
+        return np.linalg.inv(np.linalg.cholesky(covariances))
+    except np.linalg.LinAlgError:
+        for i, S in enumerate(covariances.reshape(-1, 6, 6)):
+            try:
+                np.linalg.cholesky(S)
+            except np.linalg.LinAlgError:
+                raise ValueError(f"measurement {i}: residual covariance is not positive definite") from None
+        raise
 
 
 def batch_loop_factor(model: LoopModel, keys: Sequence[int], stack: MeasurementStack,

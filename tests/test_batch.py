@@ -90,6 +90,10 @@ def test_batch_factor_checks_its_input(rng):
         batch_loop_factor(AXBYCZ, [1, 2, 3], stack, np.eye(6))
     with pytest.raises(ValueError, match="missing measured poses"):
         batch_loop_factor(AXBYCZ, [1, 2, 3], measurement_stack({"A": [gtsam.Pose3()]}), np.eye(6)[None])
+    bad = random_covariances(rng, N)
+    bad[3] = np.diag([1.0, 1, 1, 1, 1, 0])
+    with pytest.raises(ValueError, match="measurement 3: residual covariance is not positive definite"):
+        batch_loop_factor(AXBYCZ, [1, 2, 3], stack, bad)
     with pytest.raises(ValueError, match="robust"):
         build_graph(AXBYCZ, {"X": 1, "Y": 2, "Z": 3}, stack, random_covariances(rng, N), "huber", batch=True)
     with pytest.raises(ValueError, match="entries, expected"):
