@@ -1,47 +1,145 @@
 """calibrate(), calibrate_axxb(), calibrate_axyb(): one pipeline for the loop family.
 
-dataset -> validation -> initialization -> graph -> optimize -> marginals -> result.
-The graph holds one batch factor for all measurements (axbycz.factors.batch), or one factor
-per measurement when a robust loss is asked.
+Stages, each a function, the data flowing one way:
 
-Noise: when the caller gives covariances of the measured poses, each measurement's residual
-covariance is their first-order propagation (see axbycz.factors.loop), evaluated at the
-current estimate of the unknowns; the graph is rebuilt and re-optimized until that
-reference stops moving.  When no covariance is given, the residual noise is modelled as
-``diag(sigma_rot^2 I3, sigma_trans^2 I3)`` and both sigmas are estimated from the
-residuals with the degrees of freedom of the fit removed (hat-matrix trace per block;
-median-based when a robust loss is used), alternating with the optimization.
+    _validate -> _initialize -> _reweight_and_optimize -> _check_plausibility
+              -> _information (convergence, degeneracy) -> _covariance -> _assemble
+
+* **Noise.**  Given covariances of the measured poses are propagated to each measurement's
+  residual at the current estimate (axbycz.factors.loop).  Poses whose noise is not given
+  (all of them by default) get variance components (axbycz.noise_estimation): isotropic
+  rotation and translation variances per pose (or per axis for the sensor B), estimated by
+  REML with the fit's degrees of freedom removed, pooled where the data cannot separate
+  them.  Estimate and noise model alternate until the noise sigmas move by less than
+  ``noise_tol``; the estimate returned is always the optimum under the final noise model.
+* **Outliers.**  The default ``robust="auto"`` initializes by consensus when gross outliers
+  are seen, fits with a Cauchy loss (scale: the current noise model) while any measurement
+  is flagged, then leaves the flagged ones out: the estimate and covariance are the Gaussian
+  maximum-likelihood fit of the rest.  A measurement is flagged when its squared whitened
+  residual exceeds the chi2_6 quantile ``1 - outlier_alpha / N`` (family-wise: on clean data
+  the chance of any false flag is about ``outlier_alpha``, whatever N).
+* **Convergence** is judged at the end, under the final noise model: the remaining
+  Gauss-Newton step must be below ``step_tol_sigma`` posterior standard deviations
+  (Mahalanobis length), whatever the optimizer's iteration count.
+* **Refusals.**  Too few measurements or degrees of freedom for the noise model, several
+  exact solutions, directions not determined beyond the noise (DegenerateDataError); noise
+  levels no sensor or arm has, most data outliers (ImplausibleDataError, naming the likely
+  mistake).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import gtsam
 import numpy as np
 
-from axbycz.errors import DegenerateDataError
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
-from axbycz.factors.batch import measurement_stack
+from axbycz.factors.batch import MeasurementStack, batch_loop_factor, measurement_stack, whitening
 from axbycz.factors.loop import LoopModel
-from axbycz.factors.noise import ROBUST_LOSSES
-from axbycz.graph import (build_graph, default_keys, information, initial_values,
-                          joint_marginal_covariance, optimize, residual_vectors,
-                          residuals_and_jacobians)
-from axbycz.noise_estimation import ResidualNoise, initial_sigmas, variance_components
+from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
+from axbycz.graph import (default_keys, information, initial_values, joint_marginal_covariance,
+                          optimize, residuals_and_jacobians)
 from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
                                    initialize_axyb)
+from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
+                                     VarianceComponents, candidate_components, component_floors,
+                                     pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_observability
+from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose
 from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, NoiseSummary, Residuals
-from axbycz.stats import chi2_quantile, chi2_sf
+from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf
 
-__all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "METHODS"]
+__all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "CalibrationParams", "METHODS",
+           "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF"]
 
 METHODS = ("mle", "linear")
+ROBUST_DEFAULT = "auto"
+COVARIANCES = ("model", "sandwich")
+#: Residual degrees of freedom needed to estimate noise levels (a variance from 6 dof has a
+#: relative standard error of 58%; fewer is guessing).
+MIN_NOISE_DOF = 6
+#: The pose that is the sensor's measurement in every problem of the family.
+SENSOR = "B"
+
+
+@dataclass
+class CalibrationParams:
+    """Options of calibrate(), calibrate_axxb(), calibrate_axyb() (as gtsam.LevenbergMarquardtParams).
+
+    Attributes
+    ----------
+    max_iterations : int
+        Levenberg-Marquardt iterations in all (over every optimization of the alternation).
+    noise_passes : int
+        Most alternations of optimization and noise estimation (per stage).
+    noise_tol : float
+        The alternation ends once every estimated noise sigma moves by less than this
+        fraction (0.01: the weights change by 2%, which moves the estimate by a small fraction
+        of its sigma; the final step test then re-optimizes under the final weights if needed).
+    step_tol_sigma : float
+        Converged when the remaining Gauss-Newton step is below this many posterior standard
+        deviations (Mahalanobis length; 0.01 sigma is far below what the data resolve).
+    noise_model : "isotropic" or "per_axis"
+        Estimated noise per pose: isotropic rotation and translation variances, or, for the
+        sensor pose B, one variance per axis of its own tangent (the target frame).
+    covariance : "model" or "sandwich"
+        Reported covariance: the inverse information under the noise model, or the
+        Huber-White sandwich (per-measurement scores, leverage-corrected), honest when the
+        noise model is wrong.
+    robust_threshold : float or None
+        Threshold of the Cauchy/Huber loss on the whitened residual norm (default
+        sqrt of the 95% chi2_6 quantile, 3.55).
+    outlier_alpha : float
+        Family-wise rate of false outlier flags on clean data (0.01).
+    outlier_quantile : float or None
+        If set, flags by this per-measurement chi2_6 quantile instead (no family-wise control).
+    max_sigma_rot, max_sigma_trans : float
+        Posterior sigmas (rad, m) above which a direction counts as undetermined.
+    degeneracy_ratio : float
+        A direction whose scaled information is below this times the relative noise level
+        squared is not determined beyond the noise (axbycz.observability).
+    seeds, seed : int
+        Multi-start seeds and the seed of every random draw of the initializer.
+    check_plausibility : bool
+        Refuse noise levels no sensor or arm has (ImplausibleDataError).
+    limits : PlausibilityLimits
+        Those levels, and the largest plausible fraction of outliers.
+    """
+
+    max_iterations: int = 100
+    noise_passes: int = 10
+    noise_tol: float = 1e-2
+    step_tol_sigma: float = 1e-2
+    noise_model: str = "isotropic"
+    covariance: str = "model"
+    robust_threshold: float | None = None
+    outlier_alpha: float = 0.01
+    outlier_quantile: float | None = None
+    max_sigma_rot: float = 0.5
+    max_sigma_trans: float = 1.0
+    degeneracy_ratio: float = 10.0
+    seeds: int = 48
+    seed: int = 0
+    check_plausibility: bool = True
+    limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+
+    def outlier_level(self, n: int) -> float:
+        """Squared whitened residual norm above which one of n measurements is flagged."""
+        if self.outlier_quantile is not None:
+            return chi2_quantile(self.outlier_quantile, 6)
+        return chi2_isf(min(self.outlier_alpha / max(n, 1), 0.5), 6)
+
+    def outlier_rule(self, n: int) -> str:
+        if self.outlier_quantile is not None:
+            return f"per-measurement chi2_6 quantile {self.outlier_quantile}"
+        return f"chi2_6 quantile 1 - {self.outlier_alpha:g}/{n} (family-wise {self.outlier_alpha:g})"
 
 
 @dataclass(frozen=True)
@@ -51,17 +149,19 @@ class _Spec:
     initialize: Callable[..., Initialization]
 
 
-def _init_axbycz(arrays, guess, opts):
-    return initialize_axbycz(arrays["A"], arrays["B"], arrays["C"], guess,
-                             seeds=opts["seeds"], seed=opts["seed"])
+def _init_axbycz(arrays, guess, params, robust):
+    return initialize_axbycz(arrays["A"], arrays["B"], arrays["C"], guess, seeds=params.seeds,
+                             seed=params.seed, robust=robust, alpha=params.outlier_alpha)
 
 
-def _init_axxb(arrays, guess, opts):
-    return initialize_axxb(arrays["A"], arrays["B"], guess)
+def _init_axxb(arrays, guess, params, robust):
+    return initialize_axxb(arrays["A"], arrays["B"], guess, robust=robust, seed=params.seed,
+                           alpha=params.outlier_alpha)
 
 
-def _init_axyb(arrays, guess, opts):
-    return initialize_axyb(arrays["A"], arrays["B"], guess)
+def _init_axyb(arrays, guess, params, robust):
+    return initialize_axyb(arrays["A"], arrays["B"], guess, robust=robust, seed=params.seed,
+                           alpha=params.outlier_alpha)
 
 
 _SPECS = {
@@ -70,36 +170,35 @@ _SPECS = {
     "AX=YB": _Spec(AXYB, 3, _init_axyb),
 }
 
-_DEFAULTS = dict(robust_threshold=None, max_iterations=100, outlier_quantile=0.999,
-                 max_sigma_rot=0.5, max_sigma_trans=1.0, seeds=48, seed=0, noise_passes=6)
+_OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
+        "auto": consensus initialization when gross outliers are seen, a Cauchy fit while
+        any measurement is flagged, then the Gaussian fit of the measurements not flagged;
+        "cauchy"/"huber": that m-estimator on every measurement; None: a pure Gaussian fit.
+    method : "mle" or "linear"
+        Maximum-likelihood factor graph (Levenberg-Marquardt) or the linear method.
+    params : CalibrationParams, optional
+        All other options; keyword options (e.g. ``covariance="sandwich"``) override its fields."""
 
 
-def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=None,
-              method: str = "mle", **options) -> CalibrationResult:
+def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
+              method: str = "mle", params: CalibrationParams | None = None,
+              **options) -> CalibrationResult:
     """Solve ``A_i X B_i = Y C_i Z`` for X (flange1->sensor), Y (base1->base2), Z (flange2->tool).
 
     Parameters
     ----------
     A, B, C : sequences of 4x4 arrays or gtsam.Pose3, or (N, 4, 4) arrays
-        A_i = base1->flange1, B_i = sensor->tool, C_i = base2->flange2 (metres).
+        A_i = base1->flange1, B_i = sensor->tool (the target in the sensor frame),
+        C_i = base2->flange2 (metres).
     cov_A, cov_B, cov_C : optional
         Noise of that pose: one 6x6 covariance, (N, 6, 6), 6 sigmas or (N, 6) sigmas, in
         GTSAM's Pose3 tangent (rotation rad first, then translation m; right perturbation
-        ``T Exp(xi)``).  If any is given the others are taken as noise-free; if none is,
-        the noise level is estimated from the residuals (see ``result.noise``).
+        ``T Exp(xi)``), or ``"estimate"``.  If none is given, the noise of every pose is
+        estimated; if some are given, the others are noise-free unless ``"estimate"``.
     guess : dict, optional
         Any of "X", "Y", "Z" (4x4 or gtsam.Pose3); rotations of X and Z seed the paper's
         iteration.  Without them a guess-free initializer is used (see axbycz.initialization).
-    robust : None, "huber" or "cauchy"
-        Robust loss on each measurement's whitened residual norm (GTSAM m-estimators).
-    method : "mle" or "linear"
-        Maximum-likelihood factor graph (Levenberg-Marquardt) or the paper's linear method.
-    **options
-        robust_threshold (whitened norm, default sqrt of the 95% chi2_6 quantile),
-        max_iterations (100), outlier_quantile (0.999: chi2_6 quantile above which a
-        measurement is flagged), max_sigma_rot (0.5 rad) and max_sigma_trans (1.0 m):
-        posterior sigmas above which a direction counts as undetermined, seeds (48) and
-        seed (0) for the multi-start initializer, noise_passes (6).
+    {options}
 
     Returns
     -------
@@ -110,39 +209,78 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
     ValueError
         Invalid input, naming the argument and measurement index.
     DegenerateDataError
-        Too few measurements, or motions that leave a direction undetermined (names the
-        unknown and the direction).
+        Too few measurements or degrees of freedom, several exact solutions, or motions that
+        leave a direction undetermined beyond the noise (names the unknown and the direction).
+    ImplausibleDataError
+        The data fit only with a noise level no sensor or arm has; names the likely mistake.
     """
     return _calibrate(_SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C},
-                      {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, options)
+                      {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, params, options)
 
 
-def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=None,
-                   method: str = "mle", **options) -> CalibrationResult:
+def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
+                   method: str = "mle", params: CalibrationParams | None = None,
+                   **options) -> CalibrationResult:
     """Hand-eye calibration ``A_i X = X B_i`` from N relative motions (same options as calibrate).
 
     A_i: relative flange motions, B_i: the matching relative sensor motions.  method="linear"
     is the Park-Martin closed form.
     """
     return _calibrate(_SPECS["AX=XB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, options)
+                      guess, robust, method, params, options)
 
 
-def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=None,
-                   method: str = "mle", **options) -> CalibrationResult:
+def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
+                   method: str = "mle", params: CalibrationParams | None = None,
+                   **options) -> CalibrationResult:
     """Robot-world / hand-eye calibration ``A_i X = Y B_i`` from N absolute poses (same options).
 
     method="linear" is the Kronecker closed form.
     """
     return _calibrate(_SPECS["AX=YB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, options)
+                      guess, robust, method, params, options)
 
 
-def _options(options: dict) -> dict:
-    unknown = set(options) - set(_DEFAULTS)
+calibrate.__doc__ = calibrate.__doc__.replace("{options}", _OPTIONS_DOC)
+
+
+# ----------------------------------------------------------------------------- validate
+@dataclass
+class _Input:
+    """Validated input of one calibration."""
+
+    spec: _Spec
+    arrays: dict
+    n: int
+    given: dict                 # pose -> (N, 6, 6) or None
+    estimated: tuple            # poses whose noise is estimated
+    guess: dict
+    robust: str | None
+    method: str
+    params: CalibrationParams
+    stack: MeasurementStack
+
+    @property
+    def model(self) -> LoopModel:
+        return self.spec.model
+
+
+def _params(params: CalibrationParams | None, options: dict) -> CalibrationParams:
+    params = CalibrationParams() if params is None else params
+    if not isinstance(params, CalibrationParams):
+        raise TypeError(f"params must be a CalibrationParams, got {type(params).__name__}")
+    known = {f.name for f in dataclasses.fields(CalibrationParams)}
+    unknown = set(options) - known
     if unknown:
-        raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(_DEFAULTS)}")
-    return {**_DEFAULTS, **options}
+        raise TypeError(f"unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+    params = dataclasses.replace(params, **options)
+    if params.noise_model not in NOISE_MODELS:
+        raise ValueError(f"noise_model must be one of {NOISE_MODELS}, got {params.noise_model!r}")
+    if params.covariance not in COVARIANCES:
+        raise ValueError(f"covariance must be one of {COVARIANCES}, got {params.covariance!r}")
+    if not 0 < params.outlier_alpha < 1:
+        raise ValueError(f"outlier_alpha must lie in (0, 1), got {params.outlier_alpha}")
+    return params
 
 
 def _guess(guess, model: LoopModel) -> dict:
@@ -157,28 +295,25 @@ def _guess(guess, model: LoopModel) -> dict:
 
 
 def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
-    """(given: name -> (N,6,6) or None, estimated pose name or None)."""
-    estimated = [m for m in model.measurements if isinstance(covs[m], str)]
-    for m in estimated:
-        if covs[m] != "estimate":
+    """(given: name -> (N,6,6) or None, poses whose noise is estimated)."""
+    for m in model.measurements:
+        if isinstance(covs[m], str) and covs[m] != "estimate":
             raise ValueError(f"cov_{m}: expected a covariance, sigmas, None or 'estimate', got {covs[m]!r}")
-    if len(estimated) > 1:
-        raise ValueError(f"only one pose's noise level can be estimated, got {estimated}")
+    estimated = tuple(m for m in model.measurements if isinstance(covs[m], str))
     given = {m: (None if m in estimated else as_covariances(covs[m], n, f"cov_{m}"))
              for m in model.measurements}
     if not estimated and all(c is None for c in given.values()):
-        # nothing known: estimate the noise of the pose that enters the residual directly
-        estimated = [c[-1] for c in (model.left, model.right) if c[-1] in model.measurements][:1]
-    return given, (estimated[0] if estimated else None)
+        estimated = tuple(model.measurements)          # nothing known: estimate every pose
+    return given, estimated
 
 
-def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, options) -> CalibrationResult:
-    opts = _options(options)
+def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
+              params: CalibrationParams) -> _Input:
     model = spec.model
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if robust is not None and robust not in ROBUST_LOSSES:
-        raise ValueError(f"robust must be None or one of {ROBUST_LOSSES}, got {robust!r}")
+    if robust is not None and robust != ROBUST_DEFAULT and robust not in ROBUST_LOSSES:
+        raise ValueError(f"robust must be None, {ROBUST_DEFAULT!r} or one of {ROBUST_LOSSES}, got {robust!r}")
     arrays = {name: as_pose_array(poses[name], name) for name in model.measurements}
     n = check_same_length(**arrays)
     if n < spec.min_measurements:
@@ -186,93 +321,190 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, opti
             f"{model.name}: {n} measurement(s) cannot determine {', '.join(model.unknowns)}; "
             f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
     given, estimated = _noise_spec(model, covs, n)
-    init = spec.initialize(arrays, _guess(guess, model), opts)
-    stack = measurement_stack(arrays)
-    keys = default_keys(model)
-    names = model.unknowns
-    noise = ResidualNoise(model, stack, given, estimated)
-    outlier_level = chi2_quantile(opts["outlier_quantile"], 6)
+    dof = 6 * n - 6 * len(model.unknowns)
+    if estimated and dof < MIN_NOISE_DOF:
+        need = math.ceil((MIN_NOISE_DOF + 6 * len(model.unknowns)) / 6)
+        raise DegenerateDataError(
+            f"{model.name}: {n} measurements leave {dof} residual degrees of freedom, too few to "
+            f"estimate the noise of {', '.join(estimated)} (at least {MIN_NOISE_DOF} needed); give the "
+            f"noise (cov_* or --noise) or use at least {need} measurements")
+    return _Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
+                  measurement_stack(arrays))
 
-    def noise_at(estimates, sig):
-        """Residual covariances at ``estimates``; estimated sigmas refined there first."""
-        P, comps = noise.propagated(estimates), noise.components(estimates)
-        if estimated is None:
-            return P, sig
-        v, J = residuals_and_jacobians(model, estimates, stack)
-        if sig is None:
-            sig = initial_sigmas(v) if not noise.has_given else initial_sigmas(v) / 2
-        inliers = None
-        if robust is not None:
-            S = ResidualNoise.total(P, comps, sig)
-            w2 = np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
-            inliers = w2 <= outlier_level
-        sig = variance_components(J, v, P, comps, sig, inliers=inliers)
-        return ResidualNoise.total(P, comps, sig), sig
 
+# ----------------------------------------------------------------------------- initialize
+def _initialize(inp: _Input) -> Initialization:
+    return inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None)
+
+
+# ----------------------------------------------------------------------------- reweight and optimize
+@dataclass
+class _Fit:
+    """State of the alternation between optimization and noise estimation."""
+
+    estimates: dict
+    values: gtsam.Values
+    theta: np.ndarray                # variance components (empty if none estimated)
+    components: list
+    theta_cov: np.ndarray
+    flags: np.ndarray                # (N,) bool: flagged as outliers
+    used: np.ndarray                 # (N,) bool: in the final graph
+    loss: str | None                 # robust loss of the final graph
+    covs: np.ndarray                 # (N, 6, 6) residual covariances at the estimate
+    vectors: np.ndarray              # (N, 6) residuals
+    jacobians: np.ndarray            # (N, 6, 6U)
+    iterations: int = 0
+    passes: int = 0
+    noise_iterations: int = 0
+    cost: float = float("nan")      # the final graph's error (half the robust chi-square)
+
+
+class _Noise:
+    """Residual noise model of one calibration: given part and estimated components."""
+
+    def __init__(self, inp: _Input):
+        self.inp = inp
+        self.model = ResidualNoise(inp.model, inp.stack, inp.given,
+                                   candidate_components(inp.estimated, inp.params.noise_model, SENSOR))
+
+    def matrices(self, estimates, components):
+        return self.model.propagated(estimates), self.model.component_matrices(estimates, components)
+
+    def estimate(self, estimates, v, J, components, theta, inliers) -> tuple:
+        """REML components at ``estimates`` on ``inliers``, pooling what is not separable."""
+        if not components:
+            return components, theta, np.zeros((0, 0)), 0
+        dof = 6 * int(np.sum(inliers)) - J.shape[-1]
+        components, theta = pool_to_budget(components, theta, dof, SENSOR)
+        iterations = 0
+        while True:
+            P, V = self.matrices(estimates, components)
+            theta, cov, it = variance_components(J, v, P, V, theta, inliers=inliers,
+                                                 floors=component_floors(components, SENSOR))
+            iterations += it
+            pooled = pool_step(components, theta, cov)
+            if pooled is None:
+                return components, theta, cov, iterations
+            components, theta = pooled
+
+    def start(self, estimates, v, inliers) -> np.ndarray:
+        """Starting variances: the median-based residual variance of each block, shared equally
+        between the components of that block."""
+        comps = self.model.components
+        theta = np.empty(len(comps))
+        for kind, sl in (("rotation", slice(0, 3)), ("translation", slice(3, 6))):
+            idx = [k for k, c in enumerate(comps) if c.kind == kind]
+            if not idx:
+                continue
+            w = v[inliers][:, sl]
+            s2 = float(np.median(np.sum(w ** 2, axis=1))) / chi2_quantile(0.5, 3)
+            theta[idx] = max(s2, THETA_FLOOR) / len(idx)
+        return theta
+
+
+def _whitened_sq(v: np.ndarray, S: np.ndarray) -> np.ndarray:
+    return np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
+
+
+def _stages(inp: _Input, init: Initialization, v0: np.ndarray, S0: np.ndarray) -> list:
+    """(loss, drop flagged) per stage of the fit."""
+    if inp.robust is None:
+        return [(None, False)]
+    if inp.robust != ROBUST_DEFAULT:
+        return [(inp.robust, False)]
+    suspicious = (init.inliers is not None and not init.inliers.all()) or \
+        bool(np.any(_whitened_sq(v0, S0) > inp.params.outlier_level(inp.n)))
+    return [("cauchy", False), (None, True)] if suspicious else [(None, True)]
+
+
+def _graph(inp: _Input, keys: dict, covs: np.ndarray, used: np.ndarray, loss: str | None):
+    graph = gtsam.NonlinearFactorGraph()
+    robust = None if loss is None else m_estimator(loss, inp.params.robust_threshold)
+    idx = np.flatnonzero(used)
+    stack = inp.stack if len(idx) == inp.n else inp.stack.subset(idx)
+    graph.add(batch_loop_factor(inp.model, [keys[n] for n in inp.model.unknowns], stack, covs[idx], robust))
+    return graph
+
+
+def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fit:
+    """Alternate optimization and noise estimation through the stages of the robust policy."""
+    p = inp.params
+    names = inp.model.unknowns
+    noise = _Noise(inp)
     est = dict(init.estimates)
-    covs_res, sig = noise_at(est, None)
-    if estimated is None:
-        _check_positive_definite(covs_res)
-    graph = build_graph(model, keys, stack, covs_res, robust, opts["robust_threshold"])
     values = initial_values(keys, est)
-    iterations = init.iterations if method == "linear" else 0
-    passes, hit_max, final_error = 0, False, None
-    if method == "mle":
-        for passes in range(1, opts["noise_passes"] + 1):
-            out = optimize(graph, values, max_iterations=opts["max_iterations"])
-            values, hit_max, final_error = out.values, out.hit_max_iterations, out.error
-            iterations += out.iterations
-            est = {name: values.atPose3(keys[name]) for name in names}
-            new_covs, new_sig = noise_at(est, sig)
-            # how much the noise model moved with the estimate (relative, per measurement)
-            change = float(np.max(np.abs(new_covs - covs_res).max(axis=(1, 2))
-                                  / np.abs(covs_res).max(axis=(1, 2))))
-            if change < 1e-3:
-                break
-            prev_sig = sig
-            covs_res, sig = new_covs, new_sig
-            graph = build_graph(model, keys, stack, covs_res, robust, opts["robust_threshold"])
-            final_error = None
-            if not noise.has_given and abs(math.log((sig[0] / sig[1]) / (prev_sig[0] / prev_sig[1]))) < 1e-2:
-                # the fit's weights depend only on the rotation/translation ratio: with it
-                # within 1% the estimate stands (an efficiency change of order 1e-4); only the
-                # noise model, hence the covariance, is updated
-                break
-    lin = graph.linearize(values)
-    Lam, eta = information(lin, keys, names)
-    condition = check_observability(Lam, names, model.name, max_sigma_rot=opts["max_sigma_rot"],
-                                    max_sigma_trans=opts["max_sigma_trans"])
-    cost = final_error if final_error is not None else float(graph.error(values))
-    joint = joint_marginal_covariance(gtsam.Marginals(lin, values), keys, names) if method == "mle" else None
-    step_decrease = 0.5 * float(eta @ np.linalg.solve(Lam, eta))
-    converged = (not hit_max and step_decrease <= 1e-6 * max(1.0, cost)) if method == "mle" \
-        else bool(init.details.get("converged", True))
-
-    residuals = Residuals.from_vectors(residual_vectors(model, est, stack), covs_res)
-    outliers = np.flatnonzero(residuals.whitened ** 2 > outlier_level)
-    chi2 = float(np.sum(residuals.whitened ** 2))
-    dof = 6 * n - 6 * len(names)
-    source = "estimated" if not noise.has_given else ("given+estimated" if estimated else "given")
-    summary = NoiseSummary(
-        source=source, estimated_pose=estimated,
-        sigma_rot_rad=None if sig is None else float(sig[0]),
-        sigma_trans_m=None if sig is None else float(sig[1]),
-        chi2=chi2, dof=dof, p_value=chi2_sf(chi2, dof) if dof > 0 else float("nan"),
-        passes=max(passes, 1))
-    warnings = _warnings(condition, summary, converged, outliers, n, method)
-    if init.details.get("other_minima"):
-        warnings.append(f"the initializer found {init.details['other_minima']} other solution(s) fitting "
-                        f"the rotations about as well: with {n} measurements the result may not be "
-                        f"unique; add measurements or give a guess")
-    diagnostics = {"condition": condition, "step_decrease": step_decrease, "warnings": warnings}
-    return CalibrationResult(problem=model.name, unknowns=names, estimates=est, method=method,
-                             joint_cov=joint, residuals=residuals, outliers=outliers,
-                             iterations=iterations, cost=cost, converged=converged,
-                             initialization=init, noise=summary, information=Lam,
-                             diagnostics=diagnostics)
+    all_in = np.ones(inp.n, dtype=bool)
+    start_in = init.inliers if init.inliers is not None else all_in
+    v, J = residuals_and_jacobians(inp.model, est, inp.stack)
+    comps = list(noise.model.components)
+    theta = noise.start(est, v, start_in) if comps else np.zeros(0)
+    noise_it = 0
+    if inp.method == "linear":      # no optimization follows: estimate the noise here
+        comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in)
+    else:                           # the first pass estimates it; start from the medians
+        comps, theta = pool_to_budget(comps, theta, 6 * int(start_in.sum()) - J.shape[-1], SENSOR)
+        theta_cov = np.zeros((len(comps), len(comps)))
+    P, V = noise.matrices(est, comps)
+    S = ResidualNoise.total(P, V, theta)
+    if not comps:
+        _check_regular(S)
+    level = p.outlier_level(inp.n)
+    flags = ~start_in | (_whitened_sq(v, S) > level)
+    fit = _Fit(est, values, theta, comps, theta_cov, flags, all_in, None, S, v, J,
+               noise_iterations=noise_it)
+    if inp.method == "linear":
+        return fit
+    stages = _stages(inp, init, v, S)
+    for loss, drop in stages:
+        _run_stage(inp, noise, keys, fit, loss, drop, level)
+    if len(stages) == 1 and inp.robust == ROBUST_DEFAULT and fit.flags.any():
+        # the Gaussian fit flags outliers the initial screen did not see: fit robustly first
+        for loss, drop in (("cauchy", False), (None, True)):
+            _run_stage(inp, noise, keys, fit, loss, drop, level)
+    return fit
 
 
-def _check_positive_definite(covs: np.ndarray) -> None:
+def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bool, level: float) -> None:
+    """Optimize with ``loss`` on the measurements not flagged (``drop``) or all, re-estimating
+    the noise and the flags after each optimization until neither moves."""
+    p = inp.params
+    names = inp.model.unknowns
+    for _ in range(p.noise_passes):
+        used = ~fit.flags if drop else np.ones(inp.n, dtype=bool)
+        budget = p.max_iterations - fit.iterations
+        if used.sum() * 6 <= 6 * len(names) or budget <= 0:
+            break
+        graph = _graph(inp, keys, fit.covs, used, loss)
+        out = optimize(graph, fit.values, max_iterations=budget)
+        fit.values, fit.iterations, fit.passes = out.values, fit.iterations + out.iterations, fit.passes + 1
+        fit.estimates = {name: fit.values.atPose3(keys[name]) for name in names}
+        fit.used, fit.loss = used, loss
+        fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
+        old_theta, old_flags = fit.theta, fit.flags
+        P, V = noise.matrices(fit.estimates, fit.components)
+        S = ResidualNoise.total(P, V, fit.theta)
+        flags = _whitened_sq(fit.vectors, S) > level
+        comps, theta, cov, it = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
+                                               fit.components, fit.theta, ~flags)
+        fit.noise_iterations += it
+        same_structure = len(comps) == len(fit.components)
+        fit.components, fit.theta, fit.theta_cov = comps, theta, cov
+        P, V = noise.matrices(fit.estimates, comps)
+        old_covs = fit.covs
+        fit.covs = ResidualNoise.total(P, V, theta)
+        fit.flags = _whitened_sq(fit.vectors, fit.covs) > level
+        # the noise model moved: a sigma by more than noise_tol, or the propagated residual
+        # covariances (they follow the estimate) by more than noise_tol / 10
+        cov_change = float(np.max(np.abs(fit.covs - old_covs).max(axis=(1, 2))
+                                  / np.abs(fit.covs).max(axis=(1, 2))))
+        moved = (not same_structure) or cov_change > p.noise_tol / 10 or (len(theta) and np.max(
+            np.abs(np.sqrt(theta) - np.sqrt(old_theta)) / np.maximum(np.sqrt(np.maximum(theta, old_theta)), 1e-300)
+        ) > p.noise_tol)
+        if not moved and np.array_equal(fit.flags, old_flags):
+            break
+
+
+def _check_regular(covs: np.ndarray) -> None:
     w = np.linalg.eigvalsh(covs)
     singular = w[:, 0] <= 1e-14 * np.maximum(w[:, -1], 1e-300)
     if singular.any():
@@ -281,8 +513,237 @@ def _check_positive_definite(covs: np.ndarray) -> None:
                          f"singular; give a positive definite noise for at least one pose")
 
 
-def _warnings(condition, noise: NoiseSummary, converged, outliers, n, method) -> list:
+# ----------------------------------------------------------------------------- plausibility
+def _quick_misfit(inp: _Input) -> Callable[[dict], tuple]:
+    """misfit(arrays) -> robust (median-based) rotation and translation sigma of the loop after
+    the guess-free linear initialization on at most 200 measurements."""
+    def misfit(arrays):
+        n = len(next(iter(arrays.values())))
+        pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
+        sub = {k: v[pick] for k, v in arrays.items()}
+        quick = dataclasses.replace(inp.params, seeds=16)
+        init = inp.spec.initialize(sub, {}, quick, True)
+        stack = measurement_stack(sub)
+        v, _ = residuals_and_jacobians(inp.model, init.estimates, stack)
+        med = chi2_quantile(0.5, 3)
+        return tuple(math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med)
+                     for sl in (slice(0, 3), slice(3, 6)))
+    return misfit
+
+
+def _noise_findings(inp: _Input, fit: _Fit) -> list:
+    """Estimated noise components above the plausibility limits."""
+    out = []
+    for k, comp in enumerate(fit.components):
+        sigma = math.sqrt(max(fit.theta[k], 0.0))
+        limit = component_limit(comp, inp.params.limits, SENSOR)
+        if sigma > limit:
+            val, unit = (math.degrees(sigma), "deg") if comp.kind == "rotation" else (1e3 * sigma, "mm")
+            lv = math.degrees(limit) if comp.kind == "rotation" else 1e3 * limit
+            out.append(f"{comp.name} noise sigma {val:.3g} {unit} (plausible: at most {lv:.3g} {unit})")
+    return out
+
+
+def _outlier_findings(inp: _Input, fit: _Fit) -> list:
+    frac = float(np.mean(fit.flags))
+    if frac > inp.params.limits.max_outlier_fraction:
+        return [f"{100 * frac:.0f}% of the measurements do not fit the loop (outliers)"]
+    return []
+
+
+def _audit(inp: _Input, fit: _Fit) -> _Fit | None:
+    """With given noise only: if the residuals are far beyond it, estimate every pose's noise
+    at the fit (for the plausibility check only)."""
+    if fit.components:
+        return None
+    used = fit.used & ~fit.flags
+    w2 = _whitened_sq(fit.vectors, fit.covs)
+    dof = 6 * int(used.sum()) - fit.jacobians.shape[-1]
+    if dof <= 0 or float(np.median(w2[used])) < 10 * chi2_quantile(0.5, 6):
+        return None
+    audit_inp = dataclasses.replace(inp, given={m: None for m in inp.given},
+                                    estimated=tuple(inp.model.measurements))
+    noise = _Noise(audit_inp)
+    comps = list(noise.model.components)
+    inl = np.ones(inp.n, dtype=bool)
+    theta = noise.start(fit.estimates, fit.vectors, inl)
+    comps, theta, cov, _ = noise.estimate(fit.estimates, fit.vectors, fit.jacobians, comps, theta, inl)
+    return dataclasses.replace(fit, components=comps, theta=theta, theta_cov=cov,
+                               flags=np.zeros(inp.n, dtype=bool))
+
+
+def _check_plausibility(inp: _Input, fit: _Fit, findings_of, context: str = "") -> None:
+    """Raise ImplausibleDataError, naming the likely mistake, if ``findings_of(inp, fit)``
+    (with given noise only: of the audited fit) finds anything."""
+    if not inp.params.check_plausibility:
+        return
+    audited = _audit(inp, fit) if findings_of is _noise_findings else None
+    findings = findings_of(inp, audited or fit)
+    if not findings:
+        return
+    mistake, factor = diagnose(inp.arrays, _quick_misfit(inp), inp.params.limits, SENSOR)
+    what = "; ".join(findings)
+    if mistake is not None:
+        cause = (f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}")
+    else:
+        cause = context or ("no rigid loop fits the data: check that the rows of "
+                            f"{', '.join(inp.model.measurements)} belong together (same order, same "
+                            "instants) and that each pose is in the documented frames")
+    raise ImplausibleDataError(
+        f"{inp.model.name}: implausible data ({what}). {cause}. To calibrate anyway pass "
+        f"check_plausibility=False (--no-plausibility).",
+        cause=None if mistake is None else mistake.key, factor=None if mistake is None else factor,
+        findings=findings)
+
+
+# ----------------------------------------------------------------------------- information
+def _relative_noise_sq(inp: _Input, fit: _Fit) -> float:
+    """sigma_eff^2: the residual rotation variance (rad^2) plus the translation variance over
+    the data's squared length scale (mean squared translation of the measured poses)."""
+    used = fit.used & ~fit.flags
+    S = fit.covs[used]
+    rot = float(np.mean(np.trace(S[:, :3, :3], axis1=1, axis2=2))) / 3
+    trans = float(np.mean(np.trace(S[:, 3:, 3:], axis1=1, axis2=2))) / 3
+    L2 = float(np.mean([np.mean(np.sum(T[:, :3, 3] ** 2, axis=1)) for T in inp.arrays.values()]))
+    return rot + (trans / L2 if L2 > 0 else 0.0)
+
+
+def _information(inp: _Input, fit: _Fit, keys: dict) -> tuple:
+    """(linearized graph, Lambda, remaining Gauss-Newton step in posterior sigmas)."""
+    graph = _graph(inp, keys, fit.covs, fit.used, fit.loss)
+    fit.cost = float(graph.error(fit.values))
+    lin = graph.linearize(fit.values)
+    Lam, eta = information(lin, keys, inp.model.unknowns)
+    try:
+        step = float(np.sqrt(max(eta @ np.linalg.solve(Lam, eta), 0.0)))
+    except np.linalg.LinAlgError:
+        step = float("inf")
+    return lin, Lam, step
+
+
+def _finish(inp: _Input, fit: _Fit, keys: dict) -> tuple:
+    """Information at the final estimate; one more optimization under the final noise model if
+    the remaining step is not negligible (the estimate must be its optimum)."""
+    lin, Lam, step = _information(inp, fit, keys)
+    budget = inp.params.max_iterations - fit.iterations
+    if inp.method == "mle" and step > inp.params.step_tol_sigma and budget > 0:
+        out = optimize(_graph(inp, keys, fit.covs, fit.used, fit.loss), fit.values,
+                       max_iterations=budget)
+        fit.values, fit.iterations = out.values, fit.iterations + out.iterations
+        fit.estimates = {name: fit.values.atPose3(keys[name]) for name in inp.model.unknowns}
+        fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
+        lin, Lam, step = _information(inp, fit, keys)
+    return lin, Lam, step
+
+
+def _check_degeneracy(inp: _Input, fit: _Fit, Lam: np.ndarray, relative: bool = True) -> float:
+    """Refuse directions not determined by the data: exactly (singular information) or,
+    with ``relative``, not beyond what the noise alone gives."""
+    p = inp.params
+    floor = p.degeneracy_ratio * _relative_noise_sq(inp, fit) if relative else 0.0
+    return check_observability(Lam, inp.model.unknowns, inp.model.name, max_sigma_rot=p.max_sigma_rot,
+                               max_sigma_trans=p.max_sigma_trans, noise_floor=floor)
+
+
+def _check_unique(inp: _Input, init: Initialization) -> None:
+    other = init.details.get("other_minima", 0)
+    if other and not inp.guess:
+        raise DegenerateDataError(
+            f"{inp.model.name}: {inp.n} measurements have {other + 1} or more solutions that fit "
+            f"equally well (the rotation equations are square at 3 measurements); add measurements "
+            f"or give a guess of X and Z", [])
+
+
+# ----------------------------------------------------------------------------- covariance
+def _robust_weights(inp: _Input, fit: _Fit) -> np.ndarray:
+    """Weights of the used measurements in the final graph (1 for a Gaussian loss)."""
+    used = np.flatnonzero(fit.used)
+    if fit.loss is None:
+        return np.ones(len(used))
+    est = m_estimator(fit.loss, inp.params.robust_threshold)
+    r = np.sqrt(_whitened_sq(fit.vectors[used], fit.covs[used]))
+    return np.array([est.weight(x) for x in r])
+
+
+def _standardized(inp: _Input, fit: _Fit, Lam: np.ndarray) -> tuple:
+    """Leverage-corrected whitened residuals u_i ~ N(0, I6) under the model, and the whitened
+    Jacobians, of the used measurements: u_i = (I - H_ii)^-1/2 W_i e_i, H_ii = W_i J_i Lam^-1 J_i^T W_i^T."""
+    used = np.flatnonzero(fit.used)
+    w = _robust_weights(inp, fit)
+    Wc = whitening(fit.covs[used]) * np.sqrt(w)[:, None, None]
+    WJ = Wc @ fit.jacobians[used]
+    We = (Wc @ fit.vectors[used][..., None])[..., 0]
+    H = WJ @ np.linalg.solve(Lam, np.swapaxes(WJ, 1, 2))
+    d, U = np.linalg.eigh(np.eye(6) - 0.5 * (H + np.swapaxes(H, 1, 2)))
+    inv_sqrt = (U / np.sqrt(np.clip(d, 1e-6, None))[:, None, :]) @ np.swapaxes(U, 1, 2)
+    u = (inv_sqrt @ We[..., None])[..., 0]
+    return u, WJ
+
+
+def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
+    """(joint covariance, diagnostics): the model's (GTSAM marginals) or the sandwich."""
+    names = inp.model.unknowns
+    model_cov = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)
+    u, WJ = _standardized(inp, fit, Lam)
+    scores = np.einsum("nip,ni->np", WJ, u)
+    meat = scores.T @ scores
+    sandwich = model_cov @ meat @ model_cov
+    sandwich = 0.5 * (sandwich + sandwich.T)
+    L = np.linalg.cholesky(model_cov)
+    inflation = float(np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))[-1])
+    adequacy = _adequacy(u, len(fit.components))
+    diag = {"covariance": inp.params.covariance, "covariance_inflation": inflation,
+            "model_covariance": model_cov, "sandwich_covariance": sandwich, "adequacy": adequacy}
+    return (sandwich if inp.params.covariance == "sandwich" else model_cov), diag
+
+
+def _adequacy(u: np.ndarray, n_components: int) -> dict:
+    """Does the noise model describe the residuals?  Likelihood-ratio test that the standardized
+    residuals have covariance I6 (Bartlett-corrected), its dof reduced by the estimated
+    components (each fixes one weighted moment); meaningful with estimated noise too, since
+    it tests the structure (anisotropy, rotation-translation coupling), not only the scale."""
+    n = len(u)
+    dof = 21 - n_components
+    if n < 8 or dof <= 0:
+        return {"test": "residual covariance = model (LR)", "statistic": float("nan"), "dof": dof,
+                "p_value": float("nan")}
+    S = u.T @ u / n
+    sign, logdet = np.linalg.slogdet(S)
+    stat = n * (np.trace(S) - logdet - 6) if sign > 0 else float("inf")
+    stat *= 1 - (2 * 6 + 1 - 2 / 7) / (6 * (n - 1))
+    return {"test": "residual covariance = model (LR, Bartlett)", "statistic": float(stat), "dof": dof,
+            "p_value": chi2_sf(stat, dof)}
+
+
+# ----------------------------------------------------------------------------- assemble
+def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
+    used = fit.used & ~fit.flags
+    w2 = _whitened_sq(fit.vectors, fit.covs)
+    chi2 = float(np.sum(w2[used]))
+    dof = 6 * int(used.sum()) - 6 * len(inp.model.unknowns)
+    has_given = any(c is not None for c in inp.given.values())
+    source = "given" if not inp.estimated else ("given+estimated" if has_given else "estimated")
+    comps = []
+    for k, c in enumerate(fit.components):
+        vc = VarianceComponents(fit.components, fit.theta, fit.theta_cov, 0)
+        comps.append({"name": c.name, "kind": c.kind, "poses": list(c.poses), "axis": c.axis,
+                      "pooled": c.pooled, "sigma": vc.sigma(k), "sigma_se": vc.sigma_se(k)})
+    sensor = [c for c in comps if SENSOR in c["poses"] and c["axis"] is None]
+    rot = next((c["sigma"] for c in sensor if c["kind"] == "rotation"), None)
+    trans = next((c["sigma"] for c in sensor if c["kind"] == "translation"), None)
+    return NoiseSummary(
+        source=source, estimated_pose=",".join(inp.estimated) or None,
+        sigma_rot_rad=rot, sigma_trans_m=trans, chi2=chi2, dof=dof,
+        p_value=chi2_sf(chi2, dof) if dof > 0 else float("nan"), passes=max(fit.passes, 1),
+        components=comps, model=inp.params.noise_model if inp.estimated else "given",
+        adequacy=adequacy, outlier_threshold=math.sqrt(inp.params.outlier_level(inp.n)),
+        outlier_rule=inp.params.outlier_rule(inp.n))
+
+
+def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: bool, fit: _Fit,
+              diag: dict) -> list:
     w = []
+    n = inp.n
     if condition > 1e6:
         w.append(f"weak excitation: the scaled information matrix has condition number "
                  f"{condition:.2g}; add motions with rotations about different axes")
@@ -290,8 +751,55 @@ def _warnings(condition, noise: NoiseSummary, converged, outliers, n, method) ->
         w.append(f"residuals are inconsistent with the given noise (chi2/dof = "
                  f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
                  f"likely too optimistic or the data hold outliers")
-    if method == "mle" and not converged:
+    ad = diag.get("adequacy") or {}
+    if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < 1e-3 \
+            and inp.params.covariance == "model":
+        w.append(f"the noise model does not describe the residuals' structure (adequacy p = "
+                 f"{ad['p_value']:.2g}; the sandwich covariance is {diag['covariance_inflation']:.3g}x the "
+                 f"model's along the worst direction): consider covariance='sandwich' or "
+                 f"noise_model='per_axis'")
+    if inp.method == "mle" and not converged:
         w.append("the optimization did not converge")
-    if len(outliers):
-        w.append(f"{len(outliers)} of {n} measurement(s) flagged as outliers")
+    k = int(fit.flags.sum())
+    if k:
+        left = " and left out of the fit" if not fit.used[fit.flags].any() else ""
+        w.append(f"{k} of {n} measurement(s) flagged as outliers{left}")
+    pooled = [c["name"] for c in noise.components if c["pooled"]]
+    if pooled and any(c["kind"] == "rotation" for c in noise.components if c["pooled"]):
+        w.append(f"the data cannot separate the rotation noise of {', '.join(p for p in pooled if 'rot' in p)}: "
+                 f"pooled (sigma is their root-sum-square)")
     return w
+
+
+def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params, options,
+               context: str = "") -> CalibrationResult:
+    params = _params(params, options)
+    inp = _validate(spec, poses, covs, guess, robust, method, params)
+    init = _initialize(inp)
+    keys = default_keys(inp.model)
+    fit = _reweight_and_optimize(inp, init, keys)
+    lin, Lam, step = _finish(inp, fit, keys)
+    _check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
+    _check_plausibility(inp, fit, _noise_findings, context)
+    condition = _check_degeneracy(inp, fit, Lam)
+    _check_unique(inp, init)
+    _check_plausibility(inp, fit, _outlier_findings, context)
+    names = inp.model.unknowns
+    if method == "mle":
+        joint, diag = _covariance(inp, fit, lin, Lam, keys)
+        converged = step <= params.step_tol_sigma
+    else:
+        joint, diag = None, {}
+        converged = bool(init.details.get("converged", True))
+    residuals = Residuals.from_vectors(fit.vectors, fit.covs)
+    outliers = np.flatnonzero(fit.flags)
+    summary = _noise_summary(inp, fit, diag.get("adequacy"))
+    diagnostics = {"condition": condition, "step_decrease": 0.5 * step ** 2, "step_sigma": step,
+                   "robust": robust, "used": fit.used.copy(),
+                   "warnings": _warnings(inp, condition, summary, converged, fit, diag)}
+    diagnostics.update({k: v for k, v in diag.items() if k != "adequacy"})
+    return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=dict(fit.estimates),
+                             method=method, joint_cov=joint, residuals=residuals, outliers=outliers,
+                             iterations=fit.iterations + (init.iterations if method == "linear" else 0),
+                             cost=fit.cost, converged=converged, initialization=init, noise=summary,
+                             information=Lam, diagnostics=diagnostics)

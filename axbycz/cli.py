@@ -104,7 +104,9 @@ def _calibrate_dataset(ds, args):
              for k in "XYZ" if getattr(args, f"guess_{k}", None)}
     noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
     kw = dict(guess=guess or None, robust=args.robust, method=args.method)
-    if getattr(args, "max_iterations", None):
+    if getattr(args, "max_iterations", None) is not None:
+        if args.max_iterations < 0:
+            raise UsageError("--max-iterations must be >= 0")
         kw["max_iterations"] = args.max_iterations
     if ds.kind == "joints":
         from axbycz.kinematics import Arm

@@ -1,7 +1,7 @@
 """Exceptions of axbycz: each names what is wrong and where."""
 from __future__ import annotations
 
-__all__ = ["DegenerateDataError"]
+__all__ = ["DegenerateDataError", "ImplausibleDataError"]
 
 
 class DegenerateDataError(ValueError):
@@ -18,3 +18,24 @@ class DegenerateDataError(ValueError):
     def __init__(self, message: str, directions=None):
         super().__init__(message)
         self.directions = list(directions or [])
+
+
+class ImplausibleDataError(ValueError):
+    """The data fit only with a noise level no sensor or arm has: a gross mistake.
+
+    Attributes
+    ----------
+    cause : str or None
+        The mistake that explains the data (e.g. ``"invert B"``), if one was found.
+    factor : float or None
+        How many times better the loop fits with that mistake undone.
+    findings : list of str
+        What was implausible (component, sigma, limit).
+    """
+
+    def __init__(self, message: str, cause: str | None = None, factor: float | None = None,
+                 findings=None):
+        super().__init__(message)
+        self.cause = cause
+        self.factor = factor
+        self.findings = list(findings or [])

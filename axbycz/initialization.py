@@ -5,15 +5,28 @@ AXB=YCZ (the seed paper leaves guess-free initialization open):
 1. a guess of both R_X and R_Z  -> the paper's iteration from it (``"guess"``);
 2. otherwise, N >= 10           -> the lifted Kronecker closed form, refined by the paper's
    iteration (``"kronecker"``);
-3. N < 10, or the closed form leaves a rotation residual above ``poor_rotation_deg``
-   -> a multi-start of the paper's iteration from seeded random rotations (any rotation
-   the guess gives is kept fixed as seed), the lowest rotation cost wins (``"multistart"``).
+3. with ``robust=True`` and N >= 20, when the closed form's rotation misfits hold gross
+   outliers or it fits poorly -> a consensus (least median of squares) over random subsets
+   of 10 measurements, refined on the measurements it keeps (``"consensus"``);
+4. N < 10, or the fit is still poor -> a multi-start of the paper's iteration from seeded
+   random rotations (any rotation the guess gives is kept fixed as seed) on at most
+   ``MULTISTART_MAX`` measurements, the lowest rotation cost wins and is refined on all
+   (``"multistart"``).
 
 Translations always come from the least squares of eq. (3) at the chosen rotations.
-AX=XB and AX=YB use their closed forms (``"closed_form"``) unless a full guess is given.
+AX=XB and AX=YB use their closed forms (``"closed_form"``) unless a full guess is given,
+with the same consensus (subsets of 3) when ``robust=True``.
+
+The consensus is scale-free: a hypothesis is scored by the median of its per-measurement
+rotation misfits over at most ``CONSENSUS_SCORE_SAMPLE`` measurements (50% breakdown), the
+number of subsets adapts to the inlier fraction seen (99% confidence of one clean subset,
+at most ``CONSENSUS_MAX_SUBSETS``), and the measurements kept are those whose misfit is
+within the family-wise ``alpha`` threshold of the median-based scale.  Cost and memory are
+bounded whatever N and the outlier fraction.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import gtsam
@@ -22,9 +35,18 @@ import numpy as np
 from axbycz.linear import (axxb_closed_form, axxb_translation, axyb_closed_form,
                            axyb_translations, kronecker_rotations, paper_rotations,
                            paper_translations)
+from axbycz.stats import chi2_isf, chi2_quantile
 
 __all__ = ["Initialization", "initialize_axbycz", "initialize_axxb", "initialize_axyb",
-           "rotation_rms_deg", "pose_from"]
+           "rotation_rms_deg", "pose_from", "MULTISTART_MAX", "CONSENSUS_SCORE_SAMPLE",
+           "CONSENSUS_MAX_SUBSETS"]
+
+#: The multi-start runs on at most this many (evenly spaced) measurements, then refines on all.
+MULTISTART_MAX = 200
+#: Consensus hypotheses are scored on at most this many measurements.
+CONSENSUS_SCORE_SAMPLE = 1000
+#: At most this many random subsets are tried by the consensus.
+CONSENSUS_MAX_SUBSETS = 400
 
 
 @dataclass
@@ -42,6 +64,8 @@ class Initialization:
         Iterations of the paper's rotation iteration (0 for closed forms).
     details : dict
         Method-specific information (seeds tried, closed-form quality, ...).
+    inliers : (N,) bool array or None
+        Measurements the consensus kept (None: all were used).
     """
 
     method: str
@@ -49,6 +73,7 @@ class Initialization:
     rotation_rms_deg: float
     iterations: int = 0
     details: dict = field(default_factory=dict)
+    inliers: np.ndarray | None = None
 
 
 def pose_from(R: np.ndarray, t: np.ndarray) -> gtsam.Pose3:
@@ -76,11 +101,14 @@ def _random_rotations(rng: np.random.Generator, k: int) -> np.ndarray:
 
 def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict | None = None, *,
                       seeds: int = 48, seed: int = 0, poor_rotation_deg: float = 2.0,
-                      max_iterations: int = 100) -> Initialization:
+                      max_iterations: int = 100, robust: bool = False,
+                      alpha: float = 0.01) -> Initialization:
     """Initial X, Y, Z for ``A_i X B_i = Y C_i Z`` from (N, 4, 4) arrays.
 
     guess: dict with any of "X", "Y", "Z" as gtsam.Pose3 (validated by the caller).
     seeds: number of multi-start seeds (drawn from ``numpy.random.default_rng(seed)``).
+    robust: look for gross outliers and, if there are any, initialize by consensus.
+    alpha: family-wise rate of the consensus' outlier screen.
     """
     guess = guess or {}
     RA, tA = _rt(A)
@@ -90,12 +118,12 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     g = {k: v.rotation().matrix() for k, v in guess.items()}
     RY0 = g.get("Y")
     details: dict = {}
+    best = None
     if "X" in g and "Z" in g:
         method = "guess"
         sol = paper_rotations(RA, RB, RC, g["X"], g["Z"], RY0, max_iterations=max_iterations)
         best = (sol.RX, sol.RY, sol.RZ, float(sol.cost), sol.iterations, bool(sol.converged))
     else:
-        best = None
         method = "kronecker"
         if n >= 10:
             try:
@@ -106,18 +134,121 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
                 best = (sol.RX, sol.RY, sol.RZ, float(sol.cost), sol.iterations, bool(sol.converged))
             except np.linalg.LinAlgError as exc:
                 details["kronecker_failed"] = str(exc)
-        if best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg:
-            method = "multistart"
-            *cand, details["other_minima"], details["seeds"] = _multistart(
-                RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg)
-            if best is None or cand[3] < best[3]:
-                best = tuple(cand)
+    inliers = None
+    if robust and n >= 2 * _AXBYCZ_SUBSET and method != "guess" and (
+            best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg
+            or _screen(_axbycz_misfit(RA, RB, RC, best[:3]), alpha).any()):
+        found = _consensus_axbycz(RA, RB, RC, g, seed, alpha, max_iterations)
+        if found is not None:
+            cand, inliers, details["consensus_subsets"] = found
+            m = int(inliers.sum())
+            if best is None or rotation_rms_deg(cand[3], m) < rotation_rms_deg(best[3], n):
+                best, method = cand, "consensus"
             else:
-                method = "kronecker"
+                inliers = None
+    if method != "guess" and method != "consensus" and (
+            best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg):
+        *cand, details["other_minima"], details["seeds"] = _multistart(
+            RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg)
+        if best is None or cand[3] < best[3]:
+            best, method = tuple(cand), "multistart"
     RX, RY, RZ, cost, iterations, details["converged"] = best
-    tX, tY, tZ = paper_translations(RA, tA, RB, tB, RC, tC, RX, RY)
+    use = slice(None) if inliers is None else inliers
+    tX, tY, tZ = paper_translations(RA[use], tA[use], RB[use], tB[use], RC[use], tC[use], RX, RY)
     est = {"X": pose_from(RX, tX), "Y": pose_from(RY, tY), "Z": pose_from(RZ, tZ)}
-    return Initialization(method, est, rotation_rms_deg(cost, n), iterations, details)
+    m = n if inliers is None else int(inliers.sum())
+    return Initialization(method, est, rotation_rms_deg(cost, m), iterations, details, inliers)
+
+
+_AXBYCZ_SUBSET = 10
+_MED3 = chi2_quantile(0.5, 3)
+#: The initializer screens for *gross* misfits only: this factor above the family-wise chi2_3
+#: threshold (per-measurement misfits of a closed form under anisotropic noise are a mixture
+#: of chi-squares, heavier-tailed than chi2_3; the fit's own flags come later).
+SCREEN_MARGIN = 10.0
+
+
+def _axbycz_misfit(RA, RB, RC, rotations) -> np.ndarray:
+    """Per-measurement squared Frobenius rotation misfit ``|R_A R_X R_B - R_Y R_C R_Z|^2``."""
+    RX, RY, RZ = rotations
+    D = RA @ RX @ RB - RY @ RC @ RZ
+    return np.einsum("nij,nij->n", D, D)
+
+
+def _screen(d: np.ndarray, alpha: float) -> np.ndarray:
+    """Gross misfits among squared rotation misfits d (~ 2 sigma^2 chi2_3 for inliers): those
+    above the family-wise ``alpha`` quantile of the median-based scale."""
+    n = len(d)
+    scale = max(float(np.median(d)) / _MED3, 1e-300)
+    return d > SCREEN_MARGIN * scale * chi2_isf(min(alpha / max(n, 1), 0.5), 3)
+
+
+def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: float,
+               confidence: float = 0.99):
+    """Least-median-of-squares consensus over random subsets of ``size`` measurements.
+
+    fit(idx) -> hypothesis or None; misfit(hyp, idx) -> squared misfits of measurements idx.
+    Returns (hypothesis, inlier mask over all n, subsets tried) or None.
+    """
+    score_idx = np.arange(n) if n <= CONSENSUS_SCORE_SAMPLE else \
+        np.sort(rng.choice(n, CONSENSUS_SCORE_SAMPLE, replace=False))
+    h = (len(score_idx) + 1) // 2
+    best = None
+    needed, tried = CONSENSUS_MAX_SUBSETS, 0
+    while tried < min(needed, CONSENSUS_MAX_SUBSETS):
+        tried += 1
+        hyp = fit(np.sort(rng.choice(n, size, replace=False)))
+        if hyp is None:
+            continue
+        d = misfit(hyp, score_idx)
+        score = float(np.partition(d, h - 1)[h - 1])
+        if best is None or score < best[0]:
+            best = (score, hyp)
+            w = float(np.mean(d <= score / _MED3 * chi2_quantile(0.99, 3)))
+            p_clean = w ** size
+            needed = tried if p_clean >= 1 - 1e-12 else \
+                int(math.ceil(math.log(1 - confidence) / math.log(1 - max(p_clean, 1e-12))))
+    if best is None:
+        return None
+    d = misfit(best[1], np.arange(n))
+    inliers = ~_gross_misfits(d, alpha)
+    return best[1], inliers, tried
+
+
+def _gross_misfits(d: np.ndarray, alpha: float) -> np.ndarray:
+    """Outlier mask of misfits d, the scale taken from the smaller half (robust to up to
+    50% outliers): median of the lower half ~ the 25% quantile of the inliers' chi2_3."""
+    n = len(d)
+    low = np.sort(d)[: max((n + 1) // 2, 1)]
+    scale = max(float(np.median(low)) / chi2_quantile(0.25, 3), 1e-300)
+    return d > SCREEN_MARGIN * scale * chi2_isf(min(alpha / max(n, 1), 0.5), 3)
+
+
+def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iterations: int):
+    rng = np.random.default_rng([seed, 1])
+    n = len(RA)
+
+    def fit(idx):
+        try:
+            RX, RY, RZ, _ = kronecker_rotations(RA[idx], RB[idx], RC[idx])
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        return RX, RY, RZ
+
+    def misfit(hyp, idx):
+        return _axbycz_misfit(RA[idx], RB[idx], RC[idx], hyp)
+
+    found = _consensus(n, _AXBYCZ_SUBSET, fit, misfit, rng, alpha)
+    if found is None:
+        return None
+    hyp, inliers, tried = found
+    for _ in range(2):      # refine on the kept measurements, then screen again
+        sol = paper_rotations(RA[inliers], RB[inliers], RC[inliers], g.get("X", hyp[0]),
+                              g.get("Z", hyp[2]), hyp[1], max_iterations=max_iterations)
+        hyp = (sol.RX, sol.RY, sol.RZ)
+        inliers = ~_gross_misfits(_axbycz_misfit(RA, RB, RC, hyp), alpha)
+    cost = float(np.sum(_axbycz_misfit(RA[inliers], RB[inliers], RC[inliers], hyp)))
+    return (sol.RX, sol.RY, sol.RZ, cost, sol.iterations, bool(sol.converged)), inliers, tried
 
 
 def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
@@ -130,6 +261,11 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
     single round of 48 starts about 2% of 5-measurement problems missed the global minimum).
     """
     rng = np.random.default_rng(seed)
+    n_all = len(RA)
+    full = (RA, RB, RC)
+    if n_all > MULTISTART_MAX:
+        pick = np.linspace(0, n_all - 1, MULTISTART_MAX).round().astype(int)
+        RA, RB, RC = RA[pick], RB[pick], RC[pick]
     n = len(RA)
     best = None
     tried = 0
@@ -152,35 +288,72 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
     dist = np.array([np.linalg.norm(best.RX[i] - best.RX[j]) + np.linalg.norm(best.RZ[i] - best.RZ[j])
                      for i in range(len(best.cost))])
     ambiguous = int(np.sum(near & (dist > 1e-3)))
+    if n_all > n:       # refine the winner on every measurement
+        sol = paper_rotations(*full, best.RX[j], best.RZ[j], best.RY[j], max_iterations=max_iterations)
+        return (sol.RX, sol.RY, sol.RZ, float(sol.cost), sol.iterations, bool(sol.converged),
+                ambiguous, tried)
     return (best.RX[j], best.RY[j], best.RZ[j], float(best.cost[j]), best.iterations,
             bool(best.converged[j]), ambiguous, tried)
 
 
-def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None) -> Initialization:
-    """Initial X for ``A_i X = X B_i`` (closed form, or the guess if it has X)."""
+def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
+                    robust: bool = False, seed: int = 0, alpha: float = 0.01) -> Initialization:
+    """Initial X for ``A_i X = X B_i`` (closed form, or the guess if it has X; consensus over
+    subsets of 3 motions when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
     RB, tB = _rt(B)
+    inliers = None
+    details: dict = {}
     if guess and "X" in guess:
         RX = guess["X"].rotation().matrix()
         method = "guess"
-        tX = axxb_translation(RA, tA, tB, RX)
     else:
-        RX, tX = axxb_closed_form(RA, tA, RB, tB)
+        RX, _ = axxb_closed_form(RA, tA, RB, tB)
         method = "closed_form"
-    cost = float(np.sum((RA @ RX - RX @ RB) ** 2))
-    return Initialization(method, {"X": pose_from(RX, tX)}, rotation_rms_deg(cost, len(A)))
+        misfit = lambda R, idx: np.einsum("nij,nij->n", *(2 * [RA[idx] @ R - R @ RB[idx]]))
+        if robust and len(A) >= 2 * _PAIR_SUBSET and _screen(misfit(RX, slice(None)), alpha).any():
+            fit = lambda idx: axxb_closed_form(RA[idx], tA[idx], RB[idx], tB[idx])[0]
+            found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha)
+            if found is not None:
+                _, inliers, details["consensus_subsets"] = found
+                RX, _ = axxb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
+                method = "consensus"
+    use = slice(None) if inliers is None else inliers
+    tX = axxb_translation(RA[use], tA[use], tB[use], RX)
+    cost = float(np.sum((RA[use] @ RX - RX @ RB[use]) ** 2))
+    return Initialization(method, {"X": pose_from(RX, tX)},
+                          rotation_rms_deg(cost, len(RA[use])), 0, details, inliers)
 
 
-def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None) -> Initialization:
-    """Initial X, Y for ``A_i X = Y B_i`` (closed form; translations re-solved if guessed)."""
+_PAIR_SUBSET = 3
+
+
+def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
+                    robust: bool = False, seed: int = 0, alpha: float = 0.01) -> Initialization:
+    """Initial X, Y for ``A_i X = Y B_i`` (closed form; translations re-solved if guessed;
+    consensus over subsets of 3 poses when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
     RB, tB = _rt(B)
     RX, tX, RY, tY = axyb_closed_form(RA, tA, RB, tB)
     method = "closed_form"
+    inliers = None
+    details: dict = {}
     if guess and "X" in guess and "Y" in guess:
         RX, RY = guess["X"].rotation().matrix(), guess["Y"].rotation().matrix()
         tX, tY = axyb_translations(RA, tA, tB, RY)
         method = "guess"
-    cost = float(np.sum((RA @ RX - RY @ RB) ** 2))
+    else:
+        misfit = lambda h, idx: np.einsum("nij,nij->n", *(2 * [RA[idx] @ h[0] - h[1] @ RB[idx]]))
+        if robust and len(A) >= 2 * _PAIR_SUBSET and _screen(misfit((RX, RY), slice(None)), alpha).any():
+            def fit(idx):
+                rx, _, ry, _ = axyb_closed_form(RA[idx], tA[idx], RB[idx], tB[idx])
+                return rx, ry
+            found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha)
+            if found is not None:
+                _, inliers, details["consensus_subsets"] = found
+                RX, tX, RY, tY = axyb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
+                method = "consensus"
+    use = slice(None) if inliers is None else inliers
+    cost = float(np.sum((RA[use] @ RX - RY @ RB[use]) ** 2))
     return Initialization(method, {"X": pose_from(RX, tX), "Y": pose_from(RY, tY)},
-                          rotation_rms_deg(cost, len(A)))
+                          rotation_rms_deg(cost, len(RA[use])), 0, details, inliers)

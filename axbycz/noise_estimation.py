@@ -1,37 +1,125 @@
 """The residual noise model of a loop calibration, and the estimation of unknown noise levels.
 
-Each measured pose's noise is either given (a covariance), absent (noise-free) or to be
-estimated: an isotropic rotation sigma and translation sigma in that pose's tangent,
-``Sigma = diag(s_rot^2 I3, s_trans^2 I3)``.  The residual covariance of measurement i is
+Each measured pose's noise is either given (a covariance), absent (noise-free) or estimated.
+An estimated pose has *components*: an isotropic rotation and an isotropic translation
+variance in that pose's own tangent (right perturbation), ``Sigma = diag(s_rot^2 I3,
+s_trans^2 I3)``; with ``noise_model="per_axis"`` the sensor pose B has one variance per axis
+of its tangent instead (rotation x, y, z and translation x, y, z of B's own frame, the frame
+of the target).  The residual covariance of measurement i is
 
-    Sigma_e,i = P_i + s_rot^2 V_rot,i + s_trans^2 V_trans,i,
+    Sigma_e,i = P_i + sum_k theta_k V_k,i,
 
-with ``P_i`` the first-order propagation of the given covariances and ``V_*,i`` that of
-the unit components of the estimated pose (axbycz.factors.loop.residual_covariances).
+with ``P_i`` the first-order propagation of the given covariances and ``V_k,i`` that of the
+unit covariance of component k (axbycz.factors.loop.residual_covariances).
 
-The two sigmas are variance components, estimated by Foerstner's iteration (the REML fixed
-point): ``s_k^2 <- s_k^2 (v^T W V_k W v) / tr(W V_k W Q_vv)`` with W the inverse residual
-covariances, v the residuals and ``Q_vv = Sigma_e - J Lambda^-1 J^T`` their covariance; this
-removes the degrees of freedom the fit uses (with P = 0 it is the hat-matrix-corrected mean
-square of each block).  With a robust loss the measurements flagged as outliers are left out.
+The theta_k are variance components estimated by restricted maximum likelihood (REML,
+Fisher scoring): ``sum_l tr(R V_k R V_l) theta_l = (W v)^T V_k (W v) - tr(R V_k R P)`` with
+``W = Sigma_e^-1``, v the residuals at the estimate and ``R = W - W J Lambda^-1 J^T W``, so
+the degrees of freedom the fit uses are removed.  The scoring step is solved under
+``theta >= 0`` (a non-negative least-squares form of the same equations).
+
+Components the data cannot separate are pooled.  Isotropic translation noise of A, B and C
+propagates to the same residual covariance (``s^2 I`` in the translation block), so their
+translation components are always one pooled component.  Rotation components differ only
+through the lever arms they create; a component whose REML standard error exceeds
+``POOL_REL_SE`` times the total variance of its block is merged with the component it is
+most confounded with (equal split between the members).  A pooled component's sigma is the
+root-sum-square of its members' sigmas.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import nnls
 
 from axbycz.factors.batch import MeasurementStack
 from axbycz.factors.loop import LoopModel, residual_covariances
-from axbycz.stats import chi2_quantile
 
-__all__ = ["ResidualNoise", "SIGMA_FLOOR", "initial_sigmas", "variance_components"]
+__all__ = ["NoiseComponent", "ResidualNoise", "VarianceComponents", "THETA_FLOOR",
+           "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",
+           "candidate_components", "variance_components", "pool_step", "pool_to_budget",
+           "component_floors"]
 
-#: Smallest estimated sigmas (noise-free data): rad, m.
-SIGMA_FLOOR = np.array([1e-12, 1e-12])
+#: Smallest variance component (a sigma of 1e-12 rad or m: noise-free data).
+THETA_FLOOR = 1e-24
+#: A component whose REML standard error exceeds this fraction of its block's total
+#: variance is not separable from the others of that block and is pooled.
+POOL_REL_SE = 0.5
+#: Residual degrees of freedom needed per estimated component; with fewer, components are
+#: pooled beforehand (arms first, then everything of a block).
+DOF_PER_COMPONENT = 20
+#: No component's variance exceeds this multiple of its block's residual variance (per axis,
+#: corrected for the degrees of freedom the fit uses): more is noise the residuals do not hold.
+CAP_FACTOR = 10.0
+#: The sensor's components keep at least this fraction of their block's residual variance
+#: (per axis, corrected for the fit's degrees of freedom): at a boundary estimate the lever
+#: arms of the other poses' rotation noise could otherwise stand in for all translation
+#: noise and leave translations nearly exact (NEES of 100+ seen at N = 10 without it).
+BASE_FLOOR = 0.05
+NOISE_MODELS = ("isotropic", "per_axis")
 
-_UNIT = (np.diag([1.0, 1, 1, 0, 0, 0]), np.diag([0.0, 0, 0, 1, 1, 1]))
+_KIND_SLICE = {"rotation": slice(0, 3), "translation": slice(3, 6)}
+
+
+@dataclass(frozen=True)
+class NoiseComponent:
+    """One variance component: a block (rotation or translation) of one or more poses.
+
+    ``axis`` is None for an isotropic block, else 0, 1, 2 (an axis of the pose's own
+    tangent).  ``poses`` has several members when the data cannot tell them apart.
+    """
+
+    kind: str
+    poses: tuple
+    axis: int | None = None
+
+    @property
+    def name(self) -> str:
+        ax = "" if self.axis is None else "_" + "xyz"[self.axis]
+        return f"{'+'.join(self.poses)} {self.kind[:3]}{ax}"
+
+    @property
+    def pooled(self) -> bool:
+        return len(self.poses) > 1
+
+    def unit(self) -> np.ndarray:
+        """6x6 unit covariance of each member pose (Pose3 tangent, rotation first)."""
+        d = np.zeros(6)
+        sl = _KIND_SLICE[self.kind]
+        if self.axis is None:
+            d[sl] = 1.0
+        else:
+            d[sl.start + self.axis] = 1.0
+        return np.diag(d)
+
+
+def candidate_components(estimated: tuple, noise_model: str = "isotropic",
+                         sensor: str = "B") -> list:
+    """The components to estimate for the poses ``estimated`` (before data-driven pooling).
+
+    Translation components of isotropic poses are pooled from the start (identical residual
+    covariances).  With ``noise_model="per_axis"`` the ``sensor`` pose gets per-axis
+    components and the other poses' isotropic translation is pooled into its axes.
+    """
+    if noise_model not in NOISE_MODELS:
+        raise ValueError(f"noise_model must be one of {NOISE_MODELS}, got {noise_model!r}")
+    estimated = tuple(estimated)
+    if not estimated:
+        return []
+    per_axis = noise_model == "per_axis" and sensor in estimated
+    comps = []
+    for pose in estimated:
+        if per_axis and pose == sensor:
+            comps += [NoiseComponent("rotation", (pose,), a) for a in range(3)]
+        else:
+            comps.append(NoiseComponent("rotation", (pose,)))
+    if per_axis:
+        others = tuple(p for p in estimated if p != sensor)
+        comps += [NoiseComponent("translation", (sensor,) + others, a) for a in range(3)]
+    else:
+        comps.append(NoiseComponent("translation", estimated))
+    return comps
 
 
 @dataclass
@@ -44,13 +132,13 @@ class ResidualNoise:
     stack : MeasurementStack
         The measured poses (their inverse adjoints are what propagation needs).
     given : dict name -> (N, 6, 6) array or None
-    estimated : name of the pose whose noise level is estimated, or None
+    components : list of NoiseComponent (estimated), possibly empty
     """
 
     model: LoopModel
     stack: MeasurementStack
     given: dict
-    estimated: str | None
+    components: list = field(default_factory=list)
 
     def __post_init__(self):
         self.n = self.stack.n
@@ -66,62 +154,239 @@ class ResidualNoise:
             return np.zeros((self.n, 6, 6))
         return residual_covariances(self.model, self._xs(estimates), self.adjoints, self.given)
 
-    def components(self, estimates) -> tuple:
-        """(V_rot, V_trans), each (N, 6, 6): the unit noise components of the estimated pose."""
-        if self.estimated is None:
-            return ()
+    def component_matrices(self, estimates, components=None) -> np.ndarray:
+        """(K, N, 6, 6): each component's unit residual covariance (mean over its members)."""
+        components = self.components if components is None else components
         xs = self._xs(estimates)
-        return tuple(residual_covariances(self.model, xs, self.adjoints,
-                                          {self.estimated: np.broadcast_to(u, (self.n, 6, 6))})
-                     for u in _UNIT)
-
-    @staticmethod
-    def total(P: np.ndarray, components: tuple, sig) -> np.ndarray:
-        out = P.copy()
-        for s, V in zip(sig if components else (), components):
-            out += s ** 2 * V
+        out = np.zeros((len(components), self.n, 6, 6))
+        for k, c in enumerate(components):
+            u = np.broadcast_to(c.unit(), (self.n, 6, 6))
+            for pose in c.poses:
+                out[k] += residual_covariances(self.model, xs, self.adjoints, {pose: u})
+            out[k] /= len(c.poses)
         return out
 
-
-def initial_sigmas(vectors: np.ndarray) -> np.ndarray:
-    """Robust first guess of (sigma_rot, sigma_trans) of residual vectors (N, 6): the median
-    squared norm of each block over the median of chi2_3."""
-    med = chi2_quantile(0.5, 3)
-    s = [math.sqrt(float(np.median(np.sum(vectors[:, sl] ** 2, axis=1))) / med)
-         for sl in (slice(0, 3), slice(3, 6))]
-    return np.maximum(np.array(s), SIGMA_FLOOR)
+    @staticmethod
+    def total(P: np.ndarray, V: np.ndarray, theta) -> np.ndarray:
+        """P + sum_k theta_k V_k."""
+        if len(V) == 0:
+            return P.copy()
+        return P + np.einsum("k,knij->nij", np.asarray(theta, dtype=float), V)
 
 
-def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, components: tuple,
-                        sig: np.ndarray, *, inliers: np.ndarray | None = None,
-                        max_iterations: int = 100, tol: float = 1e-7) -> np.ndarray:
-    """Foerstner's iteration for (sigma_rot, sigma_trans) at a fixed estimate.
+@dataclass
+class VarianceComponents:
+    """REML variance components: estimates, their covariance and the pooled structure."""
 
-    J: (N, 6, p) unwhitened residual Jacobians, v: (N, 6) residuals, P: (N, 6, 6) known part,
-    components: (V_rot, V_trans), sig: starting sigmas, inliers: boolean mask or None.
+    components: list
+    theta: np.ndarray
+    theta_cov: np.ndarray
+    iterations: int
+
+    def sigma(self, k: int) -> float:
+        return float(np.sqrt(max(self.theta[k], 0.0)))
+
+    def sigma_se(self, k: int) -> float:
+        """Standard error of sigma_k (delta method; inf at zero)."""
+        s = self.sigma(k)
+        se_theta = float(np.sqrt(max(self.theta_cov[k, k], 0.0)))
+        return se_theta / (2 * s) if s > 0 else float("inf")
+
+
+def reml_loglik(J, v, P, V, theta) -> float:
+    """REML log-likelihood (up to a constant) of theta at a fixed linearization:
+    ``-0.5 (log det S + log det Lambda + v^T W v - g^T Lambda^-1 g)``, g = J^T W v."""
+    p = J.shape[-1]
+    S = ResidualNoise.total(P, V, theta)
+    sign, logdet = np.linalg.slogdet(S)
+    if np.any(sign <= 0):
+        return -np.inf
+    try:
+        W = np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        return -np.inf
+    WJ = W @ J
+    Lam = J.reshape(-1, p).T @ WJ.reshape(-1, p)
+    s2, logdet_lam = np.linalg.slogdet(0.5 * (Lam + Lam.T))
+    if s2 <= 0:
+        return -np.inf
+    Wv = (W @ v[..., None])[..., 0]
+    g = np.einsum("nip,ni->p", J, Wv)
+    quad = float(np.einsum("ni,ni->", v, Wv) - g @ np.linalg.lstsq(Lam, g, rcond=None)[0])
+    return -0.5 * (float(np.sum(logdet)) + logdet_lam + quad)
+
+
+def _pair_traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """sum_n tr(X_k,n Y_l,n) for stacks (K, N, 6, 6): one matrix product."""
+    K = len(X)
+    return X.reshape(K, -1) @ np.swapaxes(Y, -1, -2).reshape(len(Y), -1).T
+
+
+def _reml_system(J, v, P, V, theta):
+    """REML scoring system ``F theta = b`` at ``theta`` (F_kl = tr(R V_k R V_l)).
+
+    With ``R = W - M``, ``M = W J Li J^T W`` (Li = Lambda^-1) and block-diagonal V_k:
+    ``tr(R A R B) = sum_n tr(W A W B) - 2 sum_n tr(W A M_nn B) + tr(Li G_A Li G_B)``,
+    ``G_A = J^T W A W J``; only M's diagonal blocks are needed.
+    """
+    p = J.shape[-1]
+    K = len(V)
+    S = ResidualNoise.total(P, V, theta)
+    W = np.linalg.inv(S)
+    W = 0.5 * (W + np.swapaxes(W, -1, -2))
+    WJ = W @ J
+    WJf = WJ.reshape(-1, p)
+    Lam = J.reshape(-1, p).T @ WJf
+    Li = np.linalg.pinv(0.5 * (Lam + Lam.T))
+    M = WJ @ Li @ np.swapaxes(WJ, 1, 2)                    # diagonal blocks of W J Li J^T W
+    Wv = (W @ v[..., None])[..., 0]
+    X = W[None] @ V                                       # (K, N, 6, 6): W V_k
+    Y = M[None] @ V                                       # M V_k
+    T = (V @ WJ[None]).reshape(K, -1, p)                  # V_k W J
+    GL = (WJf.T[None] @ T) @ Li                           # G_k Li
+    F = _pair_traces(X, X) - 2 * _pair_traces(X, Y) + _pair_traces(GL, GL)
+    b = np.sum((V @ Wv[None, ..., None])[..., 0] * Wv[None], axis=(1, 2))
+    if np.any(P):
+        XP, YP = (W @ P)[None], (M @ P)[None]
+        GPL = (WJf.T @ (P @ WJ).reshape(-1, p)) @ Li
+        b -= (_pair_traces(X, XP)[:, 0] - _pair_traces(X, YP)[:, 0] - _pair_traces(Y, XP)[:, 0]
+              + _pair_traces(GL, GPL[None])[:, 0])
+    return 0.5 * (F + F.T), b
+
+
+def _nonnegative_solve(F: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """argmin_{theta >= 0} 0.5 theta^T F theta - b^T theta (F symmetric positive definite)."""
+    dF = np.diag(F)
+    scale = np.sqrt(np.maximum(dF, 1e-12 * max(float(dF.max()), 1e-300)))
+    Fs = F / np.outer(scale, scale)
+    w, U = np.linalg.eigh(Fs)
+    w = np.maximum(w, 1e-12 * max(w[-1], 1e-300))
+    Lt = (U * np.sqrt(w)).T                               # Lt^T Lt = Fs
+    rhs = (U / np.sqrt(w)).T @ (b / scale)
+    x, _ = nnls(Lt, rhs)
+    return x / scale
+
+
+def component_floors(components: list, sensor: str = "B") -> tuple:
+    """(block index (K,), relative floor (K,)): 0/1 for rotation/translation; BASE_FLOOR for
+    the sensor's components (they alone span their block), 0 for the others.  Per-axis
+    components share the floor of their block equally."""
+    block = np.array([0 if c.kind == "rotation" else 1 for c in components], dtype=int)
+    rel = np.array([(BASE_FLOOR if c.axis is None else BASE_FLOOR / 3) if sensor in c.poses else 0.0
+                    for c in components])
+    return block, rel
+
+
+def _apply_floors(theta: np.ndarray, floors, bounds=None) -> np.ndarray:
+    """theta within [floor, cap]: THETA_FLOOR, the sensor's relative floor, CAP_FACTOR."""
+    theta = np.maximum(theta, THETA_FLOOR)
+    if bounds is not None:
+        lo, hi = bounds
+        theta = np.minimum(np.maximum(theta, lo), hi)
+    return theta
+
+
+def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarray,
+                        theta0, *, inliers: np.ndarray | None = None, floors=None,
+                        max_iterations: int = 50, tol: float = 1e-3) -> tuple:
+    """REML estimates of theta (K,) at a fixed estimate, by non-negative Fisher scoring.
+
+    J: (N, 6, p) unwhitened residual Jacobians, v: (N, 6) residuals, P: (N, 6, 6) known
+    part, V: (K, N, 6, 6) unit components, theta0: starting values, inliers: boolean mask
+    of the measurements to use (None: all), floors: (block, relative floor) from
+    :func:`component_floors` (None: only THETA_FLOOR).  Stops when every sigma moves by
+    less than ``tol`` of the largest sigma of its block.  Returns (theta, cov(theta),
+    iterations).
     """
     if inliers is not None:
-        J, v, P = J[inliers], v[inliers], P[inliers]
-        components = tuple(V[inliers] for V in components)
-    s2 = np.maximum(np.asarray(sig, dtype=float), SIGMA_FLOOR) ** 2
-    p = J.shape[-1]
-    Jt = np.swapaxes(J, 1, 2)
-    for _ in range(max_iterations):
-        S = P + s2[0] * components[0] + s2[1] * components[1]
-        W = np.linalg.inv(S)
-        WJ = W @ J
-        Lam = J.reshape(-1, p).T @ WJ.reshape(-1, p)
-        Q = S - J @ np.linalg.pinv(Lam) @ Jt                  # residual covariance blocks
-        Wv = (W @ v[..., None])[..., 0]
-        new = s2.copy()
-        for k, V in enumerate(components):
-            num = float(np.sum((Wv[:, None, :] @ V @ Wv[:, :, None])))
-            den = float(np.einsum("nij,nji->", W @ V @ W, Q))
-            if den > 0:
-                new[k] = s2[k] * num / den
-        new = np.maximum(new, SIGMA_FLOOR ** 2)
-        done = np.max(np.abs(new - s2) / s2) < tol
-        s2 = new
-        if done:
+        J, v, P, V = J[inliers], v[inliers], P[inliers], V[:, inliers]
+    theta0 = np.asarray(theta0, dtype=float)
+    block = floors[0] if floors is not None else np.arange(len(theta0))
+    caps = None
+    if floors is not None:
+        dof_frac = max(1.0 - J.shape[-1] / (6.0 * len(v)), 1e-3)
+        raw = np.array([float(np.mean(np.sum(v[:, sl] ** 2, axis=1))) / 3 / dof_frac
+                        for sl in (slice(0, 3), slice(3, 6))])[block]
+        caps = (np.maximum(floors[1] * raw, THETA_FLOOR), CAP_FACTOR * np.maximum(raw, THETA_FLOOR))
+    theta = _apply_floors(theta0.copy(), floors, caps)
+    it = 0
+    ll = reml_loglik(J, v, P, V, theta)
+    for it in range(1, max_iterations + 1):
+        try:
+            F, b = _reml_system(J, v, P, V, theta)
+        except np.linalg.LinAlgError:     # residual covariance singular (noise-free data)
             break
-    return np.sqrt(s2)
+        target = _apply_floors(_nonnegative_solve(F, b), floors, caps)
+        # Fisher scoring can overshoot when components are confounded: halve the step until
+        # the REML likelihood does not decrease (a convex combination stays feasible)
+        step = 1.0
+        while True:
+            new = _apply_floors(theta + step * (target - theta), floors, caps)
+            ll_new = reml_loglik(J, v, P, V, new)
+            if ll_new >= ll - 1e-12 * abs(ll) or step < 1e-3:
+                break
+            step *= 0.5
+        ll = ll_new
+        s_old, s_new = np.sqrt(theta), np.sqrt(new)
+        ref = np.array([s_new[block == block[k]].max() for k in range(len(theta))])
+        theta = new
+        if np.all(np.abs(s_new - s_old) <= tol * ref):
+            break
+    try:
+        F, _ = _reml_system(J, v, P, V, theta)
+    except np.linalg.LinAlgError:
+        return theta, np.full((len(theta), len(theta)), np.inf), it
+    # the Fisher information of theta is F / 2
+    cov = 2.0 * np.linalg.pinv(F)
+    return theta, cov, it
+
+
+def pool_to_budget(components: list, theta: np.ndarray, dof: int, sensor: str = "B") -> tuple:
+    """Pool rotation components until at most ``max(2, dof // DOF_PER_COMPONENT)`` remain:
+    first the isotropic rotations of the poses other than the sensor (the arms), then those
+    with the sensor's isotropic rotation."""
+    budget = max(2, dof // DOF_PER_COMPONENT)
+    components, theta = list(components), np.asarray(theta, dtype=float)
+    while len(components) > budget:
+        iso = [k for k, c in enumerate(components) if c.kind == "rotation" and c.axis is None]
+        others = [k for k in iso if sensor not in components[k].poses]
+        pair = others[:2] if len(others) >= 2 else iso[:2]
+        if len(pair) < 2:
+            break
+        k, l = pair
+        merged = NoiseComponent("rotation", tuple(dict.fromkeys(components[k].poses + components[l].poses)))
+        keep = [j for j in range(len(components)) if j not in (k, l)]
+        components = [components[j] for j in keep] + [merged]
+        theta = np.r_[theta[keep], theta[k] + theta[l]]
+    return components, theta
+
+
+def pool_step(components: list, theta: np.ndarray, theta_cov: np.ndarray):
+    """Merge the most confounded pair of one block whose split the data cannot resolve.
+
+    A block is the rotation (or translation) components; one whose standard error exceeds
+    ``POOL_REL_SE`` times the block's total variance is not separable.  Of the pairs with
+    the same axis that include such a component, the one whose estimates are most
+    negatively correlated is merged.  Returns (components, theta) after one merge, or None
+    when nothing is to be merged.
+    """
+    se = np.sqrt(np.maximum(np.diag(theta_cov), 0.0))
+    best = None
+    for kind in ("rotation", "translation"):
+        group = [k for k, c in enumerate(components) if c.kind == kind]
+        total = max(float(np.sum(theta[group])), THETA_FLOOR)
+        bad = {k for k in group if se[k] > POOL_REL_SE * total}
+        for a, k in enumerate(group):
+            for l in group[a + 1:]:
+                if components[k].axis != components[l].axis or not ({k, l} & bad):
+                    continue
+                r = theta_cov[k, l] / max(se[k] * se[l], 1e-300)
+                if best is None or r < best[0]:
+                    best = (r, k, l)
+    if best is None:
+        return None
+    _, k, l = best
+    a, b = components[k], components[l]
+    merged = NoiseComponent(a.kind, tuple(dict.fromkeys(a.poses + b.poses)), a.axis)
+    keep = [j for j in range(len(components)) if j not in (k, l)]
+    return [components[j] for j in keep] + [merged], np.r_[theta[keep], theta[k] + theta[l]]

@@ -2,7 +2,13 @@
 
 The information matrix Lambda (blocks per unknown, each [rotation; translation] in the
 Pose3 tangent, right perturbation) is scaled to unit diagonal; eigenvalues of the scaled
-matrix far below its largest mark directions the data cannot determine.  Where it is
+matrix far below its largest mark directions the data cannot determine.  Under noise a
+degenerate set is not exactly singular: the noise itself perturbs the Jacobian by about the
+relative noise level ``sigma_eff`` (rotation sigma in rad, translation sigma over the data's
+length scale), so a scaled eigenvalue below ``noise_floor = ratio * sigma_eff^2`` is
+information the noise alone could have made (measured on the PUMA cell at medium noise:
+degenerate sets 0.05-0.13 sigma_eff^2, generic sets of 5 to 20 measurements >= 8.6e3
+sigma_eff^2; the default ratio 10 sits between with two orders of margin each side).  Where it is
 regular, the posterior covariance Lambda^-1 flags rotation (translation) directions whose
 standard deviation exceeds ``max_sigma_rot`` rad (``max_sigma_trans`` m): determined on
 paper, meaningless in practice.  Axes are unit vectors in the unknown's own frame (frame b
@@ -20,13 +26,15 @@ _KINDS = (("rotation", slice(0, 3)), ("translation", slice(3, 6)))
 
 
 def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
-                            max_sigma_rot: float = 0.5, max_sigma_trans: float = 1.0) -> tuple:
+                            max_sigma_rot: float = 0.5, max_sigma_trans: float = 1.0,
+                            noise_floor: float = 0.0) -> tuple:
     """Undetermined directions and the scaled condition number of ``Lam``.
 
     Returns (directions, condition) where directions is a list of dicts with keys
     ``group`` (index of the null direction; parts of one group move together), ``unknown``,
     ``kind``, ``axis`` (unit 3-vector), ``share`` (fraction of the direction in this part)
-    and ``sigma`` (rad or m; inf for a singular direction).
+    and ``sigma`` (rad or m; inf for a direction not determined beyond the noise).
+    noise_floor: scaled eigenvalues below it are undetermined at the noise level.
     """
     Lam = 0.5 * (Lam + Lam.T)
     d = np.sqrt(np.clip(np.diag(Lam), 0.0, None))
@@ -37,7 +45,7 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
     wmax = max(w[-1], 1e-300)
     condition = float(wmax / max(w[0], 1e-300))
     zero = d <= 1e-300 * max(d.max(), 1e-300)
-    singular = [k for k in range(len(w)) if w[k] < rel_tol * wmax]
+    singular = [k for k in range(len(w)) if w[k] < max(rel_tol * wmax, noise_floor)]
     for g, k in enumerate(singular):
         v = U[:, k] / scale
         u = U[:, k]
@@ -86,7 +94,8 @@ def describe_directions(directions) -> str:
             f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]" for p in parts)
         sig = parts[0]["sigma"]
         if np.isinf(sig):
-            lines.append(f"{desc}: not determined by the data (zero information)")
+            lines.append(f"{desc}: not determined by the data (no information beyond what the "
+                         f"noise alone gives)")
         else:
             unit = "deg" if parts[0]["kind"] == "rotation" else "mm"
             val = np.degrees(sig) if unit == "deg" else 1e3 * sig

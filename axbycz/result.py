@@ -63,11 +63,20 @@ class Residuals:
 class NoiseSummary:
     """The measurement-noise model the estimate used.
 
-    source is ``"given"`` (the caller's cov_*), ``"estimated"`` (nothing given: an isotropic
-    rotation sigma and translation sigma of ``estimated_pose``, by default B, estimated from
-    the residuals with the fit's degrees of freedom removed) or ``"given+estimated"``
-    (given covariances plus the estimated level of one pose, cov_X="estimate").  chi2 is the sum of squared whitened residuals over
-    ``dof`` degrees of freedom; p_value is P(chi2_dof > chi2) (meaningful for given noise).
+    source is ``"given"`` (the caller's cov_*), ``"estimated"`` (nothing given: the noise of
+    every measured pose estimated from the residuals by REML, the fit's degrees of freedom
+    removed) or ``"given+estimated"`` (given covariances plus the estimated noise of the
+    poses passed as ``"estimate"``).  ``estimated_pose`` names the estimated poses
+    (comma-separated).  ``components`` lists each estimated variance component: ``name``,
+    ``kind`` (rotation / translation), ``poses`` (several when the data cannot separate them:
+    ``pooled``, sigma their root-sum-square), ``axis`` (None: isotropic), ``sigma`` (rad or m)
+    and ``sigma_se`` (its standard error).  ``sigma_rot_rad`` / ``sigma_trans_m``: the
+    isotropic components that include the sensor B.  chi2 is the sum of squared whitened
+    residuals of the measurements kept over ``dof`` degrees of freedom; p_value is
+    P(chi2_dof > chi2) (meaningful for given noise).  ``adequacy``: a test that the
+    standardized residuals have the model's covariance (meaningful with estimated noise
+    too).  ``outlier_threshold``: whitened norm above which a measurement is flagged, by
+    ``outlier_rule``.
     """
 
     source: str
@@ -78,6 +87,18 @@ class NoiseSummary:
     dof: int
     p_value: float
     passes: int = 1
+    components: list = field(default_factory=list)
+    model: str = "isotropic"
+    adequacy: dict | None = None
+    outlier_threshold: float | None = None
+    outlier_rule: str = ""
+
+    def sigma(self, pose: str, kind: str = "rotation") -> float | None:
+        """The isotropic sigma (rad or m) of the component of ``kind`` that holds ``pose``."""
+        for c in self.components:
+            if pose in c["poses"] and c["kind"] == kind and c["axis"] is None:
+                return c["sigma"]
+        return None
 
 
 @dataclass

@@ -67,6 +67,13 @@ class MeasurementStack:
         """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
         return {m: gtsam.Pose3(T[i]) for m, T in self.matrices.items()}
 
+    def subset(self, index) -> "MeasurementStack":
+        """The measurements selected by ``index`` (integer indices or a boolean mask)."""
+        idx = np.arange(self.n)[index]
+        pick = lambda d: {m: a[idx] for m, a in d.items()}
+        return MeasurementStack(len(idx), pick(self.matrices), pick(self.inverses),
+                                pick(self.inv_adjoints), pick(self.adjoints))
+
 
 def measurement_stack(measured: Mapping) -> MeasurementStack:
     """Stack measured poses: name -> (N, 4, 4) array or sequence of gtsam.Pose3 / 4x4 arrays.
@@ -187,13 +194,19 @@ def whitening(covariances: np.ndarray) -> np.ndarray:
 
 
 def batch_loop_factor(model: LoopModel, keys: Sequence[int], stack: MeasurementStack,
-                      covariances: np.ndarray) -> gtsam.CustomFactor:
+                      covariances: np.ndarray, robust=None) -> gtsam.CustomFactor:
     """One GTSAM factor for all N measurements of ``model`` on the caller's ``keys``.
 
     ``keys``: gtsam keys of Pose3 values in ``model.unknowns`` order; ``covariances``:
     (N, 6, 6) residual covariances (see :func:`axbycz.factors.loop.residual_covariances`).
     The factor's 6N residual is the stack of the whitened residuals ``W_i e_i``; its noise
     model is unit, so its error is ``0.5 sum_i e_i^T Sigma_i^-1 e_i``.
+
+    ``robust``: optionally a GTSAM m-estimator (``gtsam.noiseModel.mEstimator.*``) acting on
+    each measurement's whitened norm ``r_i = |W_i e_i|``, as ``gtsam.noiseModel.Robust``
+    does per factor: the error is ``sum_i rho(r_i)`` (the estimator's ``loss``) and the
+    linearization weights each measurement's rows by ``sqrt(w(r_i))`` (its ``weight``), so
+    the cost, the Gauss-Newton steps and the marginals equal those of N robust factors.
     """
     keys = [int(k) for k in keys]
     if len(keys) != len(model.unknowns):
@@ -213,8 +226,22 @@ def batch_loop_factor(model: LoopModel, keys: Sequence[int], stack: MeasurementS
             e = loop_errors(model, xs, stack)
         else:
             e, J = loop_errors(model, xs, stack, jacobians=True)
+        we = (W @ e[..., None])[..., 0]
+        scale = None
+        if robust is not None:
+            r = np.linalg.norm(we, axis=1)
+            if jacobians is None:       # 0.5 |scale r|^2 = rho(r)
+                rho = np.array([robust.loss(x) for x in r])
+                scale = np.where(r > 0, np.sqrt(2.0 * rho) / np.maximum(r, 1e-300), 1.0)
+            else:                       # IRLS rows, as gtsam.noiseModel.Robust linearizes
+                scale = np.sqrt(np.array([robust.weight(x) for x in r]))
+            we = we * scale[:, None]
+        if jacobians is not None:
             for j, Jj in enumerate(J):
-                jacobians[j] = (W @ Jj).reshape(-1, 6)
-        return (W @ e[..., None]).reshape(-1)
+                WJ = W @ Jj
+                if scale is not None:
+                    WJ = WJ * scale[:, None, None]
+                jacobians[j] = WJ.reshape(-1, 6)
+        return we.reshape(-1)
 
     return gtsam.CustomFactor(noise, keys, error)

@@ -6,7 +6,7 @@ import math
 import gtsam
 import numpy as np
 
-__all__ = ["ROBUST_LOSSES", "robust_threshold", "residual_noise_model"]
+__all__ = ["ROBUST_LOSSES", "robust_threshold", "m_estimator", "residual_noise_model"]
 
 ROBUST_LOSSES = ("huber", "cauchy")
 
@@ -22,6 +22,17 @@ def robust_threshold(dim: int = 6, quantile_value: float | None = None) -> float
     return math.sqrt(chi2_quantile(0.95, dim)) if quantile_value is None else float(quantile_value)
 
 
+def m_estimator(robust: str, threshold: float | None = None, dim: int = 6):
+    """GTSAM m-estimator ``"huber"`` or ``"cauchy"`` with its threshold on the whitened
+    norm (default :func:`robust_threshold` of ``dim``)."""
+    k = robust_threshold(dim) if threshold is None else float(threshold)
+    if robust == "huber":
+        return gtsam.noiseModel.mEstimator.Huber.Create(k)
+    if robust == "cauchy":
+        return gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+    raise ValueError(f"robust must be None or one of {ROBUST_LOSSES}, got {robust!r}")
+
+
 def residual_noise_model(cov: np.ndarray, robust: str | None = None,
                          threshold: float | None = None) -> gtsam.noiseModel.Base:
     """Gaussian noise model of a 6x6 covariance, wrapped in a robust loss if asked.
@@ -32,11 +43,4 @@ def residual_noise_model(cov: np.ndarray, robust: str | None = None,
     base = gtsam.noiseModel.Gaussian.Covariance(np.asarray(cov, dtype=float))
     if robust is None:
         return base
-    k = robust_threshold(base.dim()) if threshold is None else float(threshold)
-    if robust == "huber":
-        est = gtsam.noiseModel.mEstimator.Huber.Create(k)
-    elif robust == "cauchy":
-        est = gtsam.noiseModel.mEstimator.Cauchy.Create(k)
-    else:
-        raise ValueError(f"robust must be None or one of {ROBUST_LOSSES}, got {robust!r}")
-    return gtsam.noiseModel.Robust.Create(est, base)
+    return gtsam.noiseModel.Robust.Create(m_estimator(robust, threshold, base.dim()), base)

@@ -28,16 +28,20 @@ def test_noise_free_recovery_axbycz(method, n, rng):
     assert r.initialization.method == ("kronecker" if n >= 10 else "multistart")
 
 
-def test_three_measurements_are_ambiguous_without_guess():
-    """N=3 gives 9 rotation equations for 9 unknowns: several exact solutions can exist
-    (the paper's 'at least 3 sets' is a local count); the result says so, a guess resolves it."""
+def test_three_measurements_are_refused_without_noise_or_guess():
+    """N=3 gives 9 rotation equations for 9 unknowns: several exact solutions can exist (the
+    paper's 'at least 3 sets' is a local count) and no residual is left to estimate noise.
+    Without the noise: refused for lack of degrees of freedom; with it but without a guess:
+    refused as ambiguous (not one solution picked); with a guess: solved."""
     rng = np.random.default_rng(0)
     p = random_problem(3, rng)
     m = p.measurements
-    r = axbycz.calibrate(m["A"], m["B"], m["C"])
-    assert r.residuals.rotation_deg.max() < 1e-9
-    assert any("may not be unique" in w for w in r.warnings)
-    g = axbycz.calibrate(m["A"], m["B"], m["C"], guess={k: p.truth[k] for k in "XZ"})
+    with pytest.raises(axbycz.DegenerateDataError, match="degrees of freedom"):
+        axbycz.calibrate(m["A"], m["B"], m["C"])
+    cov = np.eye(6) * 1e-8
+    with pytest.raises(axbycz.DegenerateDataError, match="solutions that fit equally well"):
+        axbycz.calibrate(m["A"], m["B"], m["C"], cov_B=cov)
+    g = axbycz.calibrate(m["A"], m["B"], m["C"], cov_B=cov, guess={k: p.truth[k] for k in "XZ"})
     assert_recovers(g, p.truth)
 
 
@@ -198,5 +202,10 @@ def test_estimate_keyword_is_checked(rng):
     m = p.measurements
     with pytest.raises(ValueError, match="'estimate'"):
         axbycz.calibrate(m["A"], m["B"], m["C"], cov_B="guess")
-    with pytest.raises(ValueError, match="only one pose"):
-        axbycz.calibrate(m["A"], m["B"], m["C"], cov_A="estimate", cov_B="estimate")
+    # any subset of the poses may be estimated beside given ones
+    p = random_problem(30, rng)
+    cov = np.eye(6) * 1e-6
+    m = noisy(p, {"A": cov, "B": cov, "C": cov}, rng)
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A="estimate", cov_B="estimate", cov_C=cov)
+    assert r.noise.source == "given+estimated" and r.noise.estimated_pose == "A,B"
+    assert {p for c in r.noise.components for p in c["poses"]} == {"A", "B"}

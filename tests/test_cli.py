@@ -188,7 +188,8 @@ def test_json_non_orthonormal(tmp_path, capsys):
 def test_no_convergence_exit_4_and_prior_output_untouched(tmp_path, dataset, capsys):
     out = tmp_path / "result.json"
     out.write_text("PRIOR")
-    assert run("calibrate", dataset, "--noise", "high", "--max-iterations", 1, "--out", out) == 4
+    # no iteration allowed: the linear start is not the optimum (a truly early stop)
+    assert run("calibrate", dataset, "--noise", "high", "--max-iterations", 0, "--out", out) == 4
     assert "did not converge" in capsys.readouterr().err
     assert out.read_text() == "PRIOR"
 

@@ -84,7 +84,10 @@ def test_bad_joint_input(cell):
     q2[3, 1] = 3.0
     with pytest.raises(ValueError, match=r"q2\[3\]: joint 1 \(panda_joint2\) = 3 rad is outside its limits"):
         call(q2=q2)
-    r = call(q2=q2, limits="warn")
+    # a reading outside the limits that the sensor saw (B consistent with it) is kept with a warning
+    B = d.B.copy()
+    B[3] = cell.loop_b(cell.arm1.fk(d.q1[3:4]), cell.arm2.fk(q2[3:4]))[0]
+    r = call(q2=q2, B=B, limits="warn")
     assert any("q2[3]" in w for w in r.warnings)
     with pytest.raises(ValueError, match="mismatched numbers of measurements"):
         call(B=d.B[:5])

@@ -102,7 +102,9 @@ def test_mle_at_least_as_accurate_as_linear():
 
 
 def test_guess_free_init_reaches_the_true_guess_optimum():
-    """>= 99% of 200 generic noisy trials with N >= 10 reach the optimum found from the truth."""
+    """>= 99% of 200 generic noisy trials with N >= 10 reach the optimum found from the truth
+    (within 0.02 posterior sigma: twice the convergence tolerance; another minimum would be
+    many sigmas away)."""
     same = 0
     for t in range(TRIALS):
         rng = np.random.default_rng(30_000 + t)

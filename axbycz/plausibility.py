@@ -1,0 +1,121 @@
+"""Plausibility of a calibration: noise levels no sensor or arm has, and the usual mistakes.
+
+A fit whose estimated noise exceeds what any real sensor or arm has (``PlausibilityLimits``),
+or whose outliers are most of the data, is not a calibration but a symptom: the data hold a
+gross mistake.  :func:`diagnose` then tries the usual ones (each measured pose inverted, A and
+C swapped, translations in millimetres in a metre file) with a quick linear fit each, and
+names the one under which the loop fits far better; when none does, no rigid loop fits the
+data (rows out of order, wrong pairing, or a wrong arm model).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+__all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "FIT_FACTOR"]
+
+#: A candidate fix must make the loop fit at least this many times better to be named.
+FIT_FACTOR = 10.0
+
+
+@dataclass(frozen=True)
+class PlausibilityLimits:
+    """Largest plausible 1-sigma noise of a sensor and of an arm's flange pose, and the
+    largest plausible fraction of outliers (degrees, millimetres)."""
+
+    sensor_rot_deg: float = 5.0
+    sensor_trans_mm: float = 50.0
+    arm_rot_deg: float = 2.0
+    arm_trans_mm: float = 20.0
+    max_outlier_fraction: float = 0.5
+
+    def pose_limit(self, pose: str, kind: str, sensor: str = "B") -> float:
+        """Limit of one pose's block in rad (rotation) or m (translation)."""
+        if pose == sensor:
+            return math.radians(self.sensor_rot_deg) if kind == "rotation" else 1e-3 * self.sensor_trans_mm
+        return math.radians(self.arm_rot_deg) if kind == "rotation" else 1e-3 * self.arm_trans_mm
+
+
+def component_limit(component, limits: PlausibilityLimits, sensor: str = "B") -> float:
+    """Limit of a (possibly pooled) noise component: root-sum-square of its members' limits,
+    as its sigma is the root-sum-square of theirs; per-axis limits equal isotropic ones."""
+    return math.sqrt(sum(limits.pose_limit(p, component.kind, sensor) ** 2 for p in component.poses))
+
+
+@dataclass(frozen=True)
+class Mistake:
+    """A usual data mistake and the transform of the measured poses that undoes it."""
+
+    key: str                      # e.g. "invert B": what --invert / the fix names
+    symptom: str                  # e.g. "B looks inverted"
+    fix: str                      # what the user should do
+    apply: Callable[[dict], dict]
+
+
+def _inverted(name):
+    return lambda d: {**d, name: np.linalg.inv(d[name])}
+
+
+def _millimetres(name):
+    def f(d):
+        T = np.array(d[name], dtype=float)
+        T[:, :3, 3] *= 1e-3
+        return {**d, name: T}
+    return f
+
+
+def _mistakes(poses: tuple) -> list:
+    out = []
+    for p in poses:
+        out.append(Mistake(f"invert {p}", f"{p} looks inverted",
+                           f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data or pass --invert {p}",
+                           _inverted(p)))
+    if "A" in poses and "C" in poses:
+        out.append(Mistake("swap A C", "A and C look swapped",
+                           "A must come from the arm holding the sensor, C from the arm holding the "
+                           "tool; swap the columns (or --prefix A=... C=...)",
+                           lambda d: {**d, "A": d["C"], "C": d["A"]}))
+    # (all translations in millimetres is self-consistent, a scaled world: no fit can tell)
+    for p in poses:
+        out.append(Mistake(f"mm {p}", f"the translations of {p} look like millimetres",
+                           f"give {p}'s translations in metres", _millimetres(p)))
+    return out
+
+
+_FRAME_TEXT = {"A": "base1 -> flange1 (the flange in the base frame)",
+               "B": "sensor -> tool (the target in the sensor frame, as OpenCV's target2cam)",
+               "C": "base2 -> flange2 (the flange in the base frame)"}
+
+
+def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,
+             sensor: str = "B") -> tuple:
+    """The likely mistake behind implausible data.
+
+    arrays: name -> (N, 4, 4) measured poses; misfit(arrays) -> (rotation sigma rad,
+    translation sigma m) of the loop after a quick fit (robust, median based).  Returns
+    (mistake or None, factor): the mistake whose fix makes the loop fit at least
+    ``FIT_FACTOR`` times better (in units of the plausibility limits) and plausible, and that
+    factor.
+    """
+    poses = tuple(arrays)
+    rot_lim = math.sqrt(sum(limits.pose_limit(p, "rotation", sensor) ** 2 for p in poses))
+    trans_lim = math.sqrt(sum(limits.pose_limit(p, "translation", sensor) ** 2 for p in poses))
+
+    def badness(d):
+        try:
+            r, t = misfit(d)
+        except (ValueError, np.linalg.LinAlgError):
+            return float("inf")
+        return max(r / rot_lim, t / trans_lim)
+
+    base = badness(dict(arrays))
+    best = (None, 1.0)
+    for m in _mistakes(poses):
+        b = badness(m.apply(dict(arrays)))
+        factor = base / max(b, 1e-300)
+        if b <= 1.0 and factor >= FIT_FACTOR and factor > best[1]:
+            best = (m, factor)
+    return best
