@@ -81,8 +81,9 @@ class CalibrationParams:
         Most alternations of optimization and noise estimation (per stage).
     noise_tol : float
         The alternation ends once every estimated noise sigma moves by less than this
-        fraction (0.01: the weights change by 2%, which moves the estimate by a small fraction
-        of its sigma; the final step test then re-optimizes under the final weights if needed).
+        fraction (0.1).  The estimate returned is always re-optimized under the final noise
+        model (the step test below); after that step the residuals move by a small fraction
+        of a sigma, so re-estimating the noise would move it far less than this tolerance.
     step_tol_sigma : float
         Converged when the remaining Gauss-Newton step is below this many posterior standard
         deviations (Mahalanobis length; 0.01 sigma is far below what the data resolve).
@@ -115,7 +116,7 @@ class CalibrationParams:
 
     max_iterations: int = 100
     noise_passes: int = 10
-    noise_tol: float = 1e-2
+    noise_tol: float = 0.1
     step_tol_sigma: float = 1e-2
     noise_model: str = "isotropic"
     covariance: str = "model"
@@ -438,12 +439,9 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     v, J = residuals_and_jacobians(inp.model, est, inp.stack)
     comps = list(noise.model.components)
     theta = noise.start(est, v, start_in) if comps else np.zeros(0)
-    noise_it = 0
-    if inp.method == "linear":      # no optimization follows: estimate the noise here
-        comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in)
-    else:                           # the first pass estimates it; start from the medians
-        comps, theta = pool_to_budget(comps, theta, 6 * int(start_in.sum()) - J.shape[-1], SENSOR)
-        theta_cov = np.zeros((len(comps), len(comps)))
+    # REML at the initial estimate: its residuals are near the optimum's (the linear start is
+    # within a few sigma), so the first optimization already runs under nearly final weights
+    comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in)
     P, V = noise.matrices(est, comps)
     S = ResidualNoise.total(P, V, theta)
     if not comps:
@@ -490,14 +488,16 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
         same_structure = len(comps) == len(fit.components)
         fit.components, fit.theta, fit.theta_cov = comps, theta, cov
         P, V = noise.matrices(fit.estimates, comps)
-        old_covs = fit.covs
+        # the noise model moved: a sigma by more than noise_tol, or, at the same sigmas, the
+        # propagated residual covariances (they follow the estimate) by more than 0.1%
+        cov_change = 0.0
+        if same_structure:
+            at_old = ResidualNoise.total(P, V, old_theta)
+            cov_change = float(np.max(np.abs(at_old - fit.covs).max(axis=(1, 2))
+                                      / np.abs(at_old).max(axis=(1, 2))))
         fit.covs = ResidualNoise.total(P, V, theta)
         fit.flags = _whitened_sq(fit.vectors, fit.covs) > level
-        # the noise model moved: a sigma by more than noise_tol, or the propagated residual
-        # covariances (they follow the estimate) by more than noise_tol / 10
-        cov_change = float(np.max(np.abs(fit.covs - old_covs).max(axis=(1, 2))
-                                  / np.abs(fit.covs).max(axis=(1, 2))))
-        moved = (not same_structure) or cov_change > p.noise_tol / 10 or (len(theta) and np.max(
+        moved = (not same_structure) or cov_change > 1e-3 or (len(theta) and np.max(
             np.abs(np.sqrt(theta) - np.sqrt(old_theta)) / np.maximum(np.sqrt(np.maximum(theta, old_theta)), 1e-300)
         ) > p.noise_tol)
         if not moved and np.array_equal(fit.flags, old_flags):
@@ -623,13 +623,18 @@ def _information(inp: _Input, fit: _Fit, keys: dict) -> tuple:
 
 def _finish(inp: _Input, fit: _Fit, keys: dict) -> tuple:
     """Information at the final estimate; one more optimization under the final noise model if
-    the remaining step is not negligible (the estimate must be its optimum)."""
+    the remaining step is not negligible (the estimate must be its optimum): a Gauss-Newton
+    step within a sigma of it (quadratic convergence), else Levenberg-Marquardt."""
     lin, Lam, step = _information(inp, fit, keys)
     budget = inp.params.max_iterations - fit.iterations
     if inp.method == "mle" and step > inp.params.step_tol_sigma and budget > 0:
-        out = optimize(_graph(inp, keys, fit.covs, fit.used, fit.loss), fit.values,
-                       max_iterations=budget)
-        fit.values, fit.iterations = out.values, fit.iterations + out.iterations
+        if step <= 1.0:     # within a sigma of the optimum: one Gauss-Newton step converges
+            fit.values = fit.values.retract(lin.optimize())
+            fit.iterations += 1
+        else:
+            out = optimize(_graph(inp, keys, fit.covs, fit.used, fit.loss), fit.values,
+                           max_iterations=budget)
+            fit.values, fit.iterations = out.values, fit.iterations + out.iterations
         fit.estimates = {name: fit.values.atPose3(keys[name]) for name in inp.model.unknowns}
         fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
         lin, Lam, step = _information(inp, fit, keys)
@@ -640,9 +645,12 @@ def _check_degeneracy(inp: _Input, fit: _Fit, Lam: np.ndarray, relative: bool = 
     """Refuse directions not determined by the data: exactly (singular information) or,
     with ``relative``, not beyond what the noise alone gives."""
     p = inp.params
-    floor = p.degeneracy_ratio * _relative_noise_sq(inp, fit) if relative else 0.0
+    if not relative:
+        return check_observability(Lam, inp.model.unknowns, inp.model.name, max_sigma_rot=np.inf,
+                                   max_sigma_trans=np.inf)
     return check_observability(Lam, inp.model.unknowns, inp.model.name, max_sigma_rot=p.max_sigma_rot,
-                               max_sigma_trans=p.max_sigma_trans, noise_floor=floor)
+                               max_sigma_trans=p.max_sigma_trans,
+                               noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit))
 
 
 def _check_unique(inp: _Input, init: Initialization) -> None:

@@ -34,11 +34,11 @@ import numpy as np
 from scipy.optimize import nnls
 
 from axbycz.factors.batch import MeasurementStack
-from axbycz.factors.loop import LoopModel, residual_covariances
+from axbycz.factors.loop import LoopModel, noise_transfers, residual_covariances
 
 __all__ = ["NoiseComponent", "ResidualNoise", "VarianceComponents", "THETA_FLOOR",
            "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",
-           "candidate_components", "variance_components", "pool_step", "pool_to_budget",
+           "candidate_components", "variance_components", "pool_step", "pool_to_budget", "reml_loglik",
            "component_floors"]
 
 #: Smallest variance component (a sigma of 1e-12 rad or m: noise-free data).
@@ -83,14 +83,16 @@ class NoiseComponent:
     def pooled(self) -> bool:
         return len(self.poses) > 1
 
+    @property
+    def columns(self) -> slice:
+        """Tangent coordinates of each member pose that this component's noise moves."""
+        sl = _KIND_SLICE[self.kind]
+        return sl if self.axis is None else slice(sl.start + self.axis, sl.start + self.axis + 1)
+
     def unit(self) -> np.ndarray:
         """6x6 unit covariance of each member pose (Pose3 tangent, rotation first)."""
         d = np.zeros(6)
-        sl = _KIND_SLICE[self.kind]
-        if self.axis is None:
-            d[sl] = 1.0
-        else:
-            d[sl.start + self.axis] = 1.0
+        d[self.columns] = 1.0
         return np.diag(d)
 
 
@@ -157,12 +159,12 @@ class ResidualNoise:
     def component_matrices(self, estimates, components=None) -> np.ndarray:
         """(K, N, 6, 6): each component's unit residual covariance (mean over its members)."""
         components = self.components if components is None else components
-        xs = self._xs(estimates)
+        T = noise_transfers(self.model, self._xs(estimates), self.adjoints)
         out = np.zeros((len(components), self.n, 6, 6))
         for k, c in enumerate(components):
-            u = np.broadcast_to(c.unit(), (self.n, 6, 6))
             for pose in c.poses:
-                out[k] += residual_covariances(self.model, xs, self.adjoints, {pose: u})
+                Tc = T[pose][:, :, c.columns]            # T U T^T for a 0/1 diagonal U
+                out[k] += Tc @ np.swapaxes(Tc, 1, 2)
             out[k] /= len(c.poses)
         return out
 
@@ -193,53 +195,47 @@ class VarianceComponents:
         return se_theta / (2 * s) if s > 0 else float("inf")
 
 
-def reml_loglik(J, v, P, V, theta) -> float:
-    """REML log-likelihood (up to a constant) of theta at a fixed linearization:
-    ``-0.5 (log det S + log det Lambda + v^T W v - g^T Lambda^-1 g)``, g = J^T W v."""
-    p = J.shape[-1]
-    S = ResidualNoise.total(P, V, theta)
-    sign, logdet = np.linalg.slogdet(S)
-    if np.any(sign <= 0):
-        return -np.inf
-    try:
-        W = np.linalg.inv(S)
-    except np.linalg.LinAlgError:
-        return -np.inf
-    WJ = W @ J
-    Lam = J.reshape(-1, p).T @ WJ.reshape(-1, p)
-    s2, logdet_lam = np.linalg.slogdet(0.5 * (Lam + Lam.T))
-    if s2 <= 0:
-        return -np.inf
-    Wv = (W @ v[..., None])[..., 0]
-    g = np.einsum("nip,ni->p", J, Wv)
-    quad = float(np.einsum("ni,ni->", v, Wv) - g @ np.linalg.lstsq(Lam, g, rcond=None)[0])
-    return -0.5 * (float(np.sum(logdet)) + logdet_lam + quad)
-
-
 def _pair_traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """sum_n tr(X_k,n Y_l,n) for stacks (K, N, 6, 6): one matrix product."""
     K = len(X)
     return X.reshape(K, -1) @ np.swapaxes(Y, -1, -2).reshape(len(Y), -1).T
 
 
-def _reml_system(J, v, P, V, theta):
-    """REML scoring system ``F theta = b`` at ``theta`` (F_kl = tr(R V_k R V_l)).
+def _reml(J, v, P, V, theta, system: bool = True):
+    """REML log-likelihood (up to a constant) at ``theta`` and, with ``system``, the scoring
+    system ``F theta = b`` (F_kl = tr(R V_k R V_l)) at a fixed linearization.
 
+    ``loglik = -0.5 (log det S + log det Lambda + v^T W v - g^T Lambda^-1 g)``, g = J^T W v.
     With ``R = W - M``, ``M = W J Li J^T W`` (Li = Lambda^-1) and block-diagonal V_k:
     ``tr(R A R B) = sum_n tr(W A W B) - 2 sum_n tr(W A M_nn B) + tr(Li G_A Li G_B)``,
-    ``G_A = J^T W A W J``; only M's diagonal blocks are needed.
+    ``G_A = J^T W A W J``; only M's diagonal blocks are needed.  Returns (loglik, F, b), with
+    loglik = -inf (and F, b None) where S or Lambda is singular.
     """
     p = J.shape[-1]
     K = len(V)
     S = ResidualNoise.total(P, V, theta)
-    W = np.linalg.inv(S)
+    sign, logdet = np.linalg.slogdet(S)
+    if np.any(sign <= 0):
+        return -np.inf, None, None
+    try:
+        W = np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        return -np.inf, None, None
     W = 0.5 * (W + np.swapaxes(W, -1, -2))
     WJ = W @ J
     WJf = WJ.reshape(-1, p)
     Lam = J.reshape(-1, p).T @ WJf
-    Li = np.linalg.pinv(0.5 * (Lam + Lam.T))
-    M = WJ @ Li @ np.swapaxes(WJ, 1, 2)                    # diagonal blocks of W J Li J^T W
+    Lam = 0.5 * (Lam + Lam.T)
+    s2, logdet_lam = np.linalg.slogdet(Lam)
+    if s2 <= 0:
+        return -np.inf, None, None
+    Li = np.linalg.pinv(Lam)
     Wv = (W @ v[..., None])[..., 0]
+    g = WJf.T @ v.reshape(-1)
+    ll = -0.5 * (float(np.sum(logdet)) + logdet_lam + float(np.sum(v * Wv)) - float(g @ Li @ g))
+    if not system:
+        return ll, None, None
+    M = WJ @ Li @ np.swapaxes(WJ, 1, 2)                    # diagonal blocks of W J Li J^T W
     X = W[None] @ V                                       # (K, N, 6, 6): W V_k
     Y = M[None] @ V                                       # M V_k
     T = (V @ WJ[None]).reshape(K, -1, p)                  # V_k W J
@@ -251,7 +247,12 @@ def _reml_system(J, v, P, V, theta):
         GPL = (WJf.T @ (P @ WJ).reshape(-1, p)) @ Li
         b -= (_pair_traces(X, XP)[:, 0] - _pair_traces(X, YP)[:, 0] - _pair_traces(Y, XP)[:, 0]
               + _pair_traces(GL, GPL[None])[:, 0])
-    return 0.5 * (F + F.T), b
+    return ll, 0.5 * (F + F.T), b
+
+
+def reml_loglik(J, v, P, V, theta) -> float:
+    """REML log-likelihood of theta (up to a constant) at a fixed linearization (see _reml)."""
+    return _reml(J, v, P, V, theta, system=False)[0]
 
 
 def _nonnegative_solve(F: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -288,7 +289,7 @@ def _apply_floors(theta: np.ndarray, floors, bounds=None) -> np.ndarray:
 
 def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarray,
                         theta0, *, inliers: np.ndarray | None = None, floors=None,
-                        max_iterations: int = 50, tol: float = 1e-3) -> tuple:
+                        max_iterations: int = 50, tol: float = 1e-2) -> tuple:
     """REML estimates of theta (K,) at a fixed estimate, by non-negative Fisher scoring.
 
     J: (N, 6, p) unwhitened residual Jacobians, v: (N, 6) residuals, P: (N, 6, 6) known
@@ -309,36 +310,38 @@ def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarr
                         for sl in (slice(0, 3), slice(3, 6))])[block]
         caps = (np.maximum(floors[1] * raw, THETA_FLOOR), CAP_FACTOR * np.maximum(raw, THETA_FLOOR))
     theta = _apply_floors(theta0.copy(), floors, caps)
-    it = 0
-    ll = reml_loglik(J, v, P, V, theta)
+    it, step = 0, 0.5
+    ll, F, b = _reml(J, v, P, V, theta)
     for it in range(1, max_iterations + 1):
-        try:
-            F, b = _reml_system(J, v, P, V, theta)
-        except np.linalg.LinAlgError:     # residual covariance singular (noise-free data)
+        if F is None:                 # residual covariance singular (noise-free data)
             break
         target = _apply_floors(_nonnegative_solve(F, b), floors, caps)
         # Fisher scoring can overshoot when components are confounded: halve the step until
-        # the REML likelihood does not decrease (a convex combination stays feasible)
-        step = 1.0
+        # the REML likelihood does not decrease (a convex combination stays feasible); the
+        # step length carries over, doubling after each accepted step
+        step = min(1.0, 2 * step)
         while True:
             new = _apply_floors(theta + step * (target - theta), floors, caps)
-            ll_new = reml_loglik(J, v, P, V, new)
-            if ll_new >= ll - 1e-12 * abs(ll) or step < 1e-3:
+            ll_new, F_new, b_new = _reml(J, v, P, V, new)
+            if ll_new >= ll - 1e-9 * abs(ll) or step < 1e-3 or _settled(theta, new, block, tol):
                 break
             step *= 0.5
-        ll = ll_new
-        s_old, s_new = np.sqrt(theta), np.sqrt(new)
-        ref = np.array([s_new[block == block[k]].max() for k in range(len(theta))])
-        theta = new
-        if np.all(np.abs(s_new - s_old) <= tol * ref):
+        done = _settled(theta, new, block, tol)
+        theta, ll, F, b = new, ll_new, F_new, b_new
+        if done:
             break
-    try:
-        F, _ = _reml_system(J, v, P, V, theta)
-    except np.linalg.LinAlgError:
+    if F is None:
         return theta, np.full((len(theta), len(theta)), np.inf), it
     # the Fisher information of theta is F / 2
     cov = 2.0 * np.linalg.pinv(F)
     return theta, cov, it
+
+
+def _settled(old: np.ndarray, new: np.ndarray, block: np.ndarray, tol: float) -> bool:
+    """Every sigma moved by at most ``tol`` of the largest sigma of its block."""
+    s_old, s_new = np.sqrt(old), np.sqrt(new)
+    ref = np.array([s_new[block == block[k]].max() for k in range(len(new))])
+    return bool(np.all(np.abs(s_new - s_old) <= tol * ref))
 
 
 def pool_to_budget(components: list, theta: np.ndarray, dof: int, sensor: str = "B") -> tuple:

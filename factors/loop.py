@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-__all__ = ["LoopModel", "loop_error", "residual_covariance", "residual_covariances",
+__all__ = ["LoopModel", "loop_error", "noise_transfers", "residual_covariance", "residual_covariances",
            "loop_factor"]
 
 
@@ -158,13 +158,13 @@ def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list 
     return e
 
 
-def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping,
-                         covariances: Mapping) -> np.ndarray:
-    """First-order residual covariances of N measurements, vectorized.
+def noise_transfers(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping) -> dict:
+    """How each measured pose's noise enters the residual, to first order, for N measurements.
 
-    ``Sigma_e = sum_k Ad(S_k^-1) Sigma_k Ad(S_k^-1)^T`` with ``S_k`` the product of the chain
-    items after measured pose k, and ``Ad(S^-1) = Ad(s_m^-1) ... Ad(s_{k+1}^-1)`` for
-    ``S = s_{k+1} ... s_m``.
+    Returns name -> (N, 6, 6) ``T_k = Ad(S_k^-1)`` with ``S_k`` the product of the chain items
+    after measured pose k (``Ad(S^-1) = Ad(s_m^-1) ... Ad(s_{k+1}^-1)`` for ``S = s_{k+1} ...
+    s_m``), so that ``e ~ sum_k +-T_k m_k`` and ``Sigma_e = sum_k T_k Sigma_k T_k^T`` (the
+    sign, + in the left chain and - in the right, cancels in the covariance).
 
     Parameters
     ----------
@@ -173,21 +173,37 @@ def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints
     measured_adjoints : mapping name -> (N, 6, 6)
         ``Ad(M_i^-1)`` of each measured pose (e.g. ``measurement_stack(...).inv_adjoints``,
         axbycz.factors.batch).
-    covariances : mapping name -> (N, 6, 6) or None
-        Noise of each measured pose (rotation first, right perturbation); None: noise-free.
     """
     index = {name: j for j, name in enumerate(model.unknowns)}
     ad_unknown = [T.inverse().AdjointMap() for T in unknowns]
     n = len(next(iter(measured_adjoints.values())))
-    total = np.zeros((n, 6, 6))
+    out = {}
     for chain in (model.left, model.right):
         acc = None                                        # Ad(S^-1) of the suffix; None = I
         for name in reversed(chain):
-            cov = covariances.get(name)
-            if cov is not None:
-                total += cov if acc is None else acc @ cov @ np.swapaxes(acc, -1, -2)
+            if name in model.measurements:
+                out[name] = np.broadcast_to(np.eye(6), (n, 6, 6)) if acc is None else \
+                    np.broadcast_to(acc, (n, 6, 6))
             ad = ad_unknown[index[name]] if name in index else measured_adjoints[name]
             acc = ad if acc is None else acc @ ad
+    return out
+
+
+def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping,
+                         covariances: Mapping) -> np.ndarray:
+    """First-order residual covariances of N measurements, vectorized:
+    ``Sigma_e = sum_k T_k Sigma_k T_k^T`` (see :func:`noise_transfers`).
+
+    ``covariances``: name -> (N, 6, 6) noise of each measured pose (rotation first, right
+    perturbation) or None (noise-free); other arguments as in :func:`noise_transfers`.
+    """
+    transfers = noise_transfers(model, unknowns, measured_adjoints)
+    n = len(next(iter(measured_adjoints.values())))
+    total = np.zeros((n, 6, 6))
+    for name, T in transfers.items():
+        cov = covariances.get(name)
+        if cov is not None:
+            total += T @ cov @ np.swapaxes(T, -1, -2)
     return 0.5 * (total + np.swapaxes(total, -1, -2))
 
 
