@@ -1,7 +1,9 @@
 """The ``axbycz`` command: calibrate, simulate, demo, study.
 
 Exit codes: 0 success; 2 bad usage or bad input (the message names file, line and
-column); 3 degenerate data (which unknown, which direction); 4 no convergence.  Output
+column); 3 degenerate data (which unknown, which direction) or too little data for the noise
+model; 4 no convergence; 5 implausible data (a noise level no sensor or arm has: a gross
+mistake such as an inverted pose, named when it can be found).  Output
 files are written only by a successful run, atomically, so a failed run leaves any existing
 output untouched.
 """
@@ -16,18 +18,29 @@ import time
 
 import numpy as np
 
-EXIT_OK, EXIT_INPUT, EXIT_DEGENERATE, EXIT_NO_CONVERGENCE = 0, 2, 3, 4
+EXIT_OK, EXIT_INPUT, EXIT_DEGENERATE, EXIT_NO_CONVERGENCE, EXIT_IMPLAUSIBLE = 0, 2, 3, 4, 5
 
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
   axbycz calibrate data.csv --noise medium --robust cauchy --plot residuals.png
+  axbycz calibrate data.csv --invert B --covariance sandwich
   axbycz calibrate data.csv --noise A=0.05,0.25 --noise C=0.05,0.25 --noise B=estimate
   axbycz calibrate joints.csv --arm1 ur5 --arm2 panda --encoder-sigma 0.01 --out result.yaml
 
 noise: a preset of the seed paper's Table I (low, medium, high: uniform noise, given to the
 estimator as its equivalent covariance), or POSE=ROT_DEG,TRANS_MM (1-sigma, isotropic) per pose,
-or POSE=estimate; poses not named are noise-free once any is named.  Default: the sensor (B)
-noise level is estimated from the residuals.
+or POSE=estimate; poses not named are noise-free once any is named.  Default: the noise of
+every pose (A, B, C) is estimated from the residuals (REML), pooled where the data cannot
+separate it.
+
+outliers: by default (--robust auto) gross outliers are found by consensus and a Cauchy fit,
+flagged when their whitened residual exceeds the family-wise threshold (chi2_6 quantile
+1 - alpha/N, --outlier-alpha 0.01), and left out of the final Gaussian fit; --robust none
+keeps every measurement in a Gaussian fit.
+
+exit codes: 0 ok, 2 bad input, 3 degenerate data or too few measurements for the noise model,
+4 not converged, 5 implausible data (e.g. an inverted pose: the likely mistake is named;
+--invert POSE applies the fix, --no-plausibility calibrates anyway).
 """
 
 SIMULATE_EXAMPLES = """examples:
@@ -103,7 +116,9 @@ def _calibrate_dataset(ds, args):
     guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
              for k in "XYZ" if getattr(args, f"guess_{k}", None)}
     noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
-    kw = dict(guess=guess or None, robust=args.robust, method=args.method)
+    kw = dict(guess=guess or None, robust=None if args.robust == "none" else args.robust, method=args.method,
+              covariance=args.covariance, noise_model=args.noise_model, outlier_alpha=args.outlier_alpha,
+              check_plausibility=not args.no_plausibility)
     if getattr(args, "max_iterations", None) is not None:
         if args.max_iterations < 0:
             raise UsageError("--max-iterations must be >= 0")
@@ -131,6 +146,20 @@ def _calibrate_dataset(ds, args):
     return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, **kw)
 
 
+def _apply_inversions(ds, items) -> list:
+    """--invert POSE: replace that pose by its inverse in the dataset (in memory)."""
+    done = []
+    for name in items or []:
+        if name not in ds.poses or (ds.kind == "joints" and name != "B"):
+            raise UsageError(f"--invert: {name} is not a measured pose of this file "
+                             f"({'B' if ds.kind == 'joints' else 'A, B, C'})")
+        if name in ds.covariances:
+            raise UsageError(f"--invert {name}: the file gives covariances of {name}; invert them in the file")
+        ds.poses[name] = np.linalg.inv(ds.poses[name])
+        done.append(name)
+    return done
+
+
 def cmd_calibrate(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
@@ -138,6 +167,9 @@ def cmd_calibrate(args, out=None) -> int:
     from axbycz.report import format_report
     t0 = time.perf_counter()
     ds = load_dataset(args.data, _prefixes(args.prefix))
+    inverted = _apply_inversions(ds, getattr(args, "invert", None))
+    for name in inverted:
+        ds.warnings.append(f"{name} inverted as asked (--invert {name})")
     try:
         result = _calibrate_dataset(ds, args)
     except ValueError as exc:
@@ -236,12 +268,14 @@ def cmd_demo(args, out=None) -> int:
     out = out or sys.stdout
     data, truth = demo_files()
     print(f"axbycz demo: two PUMA 560 arms, 50 measurements with the paper's medium noise\n"
-          f"(bundled {os.path.relpath(data)}), noise level not given: estimated from the residuals.\n", file=out)
-    ns = argparse.Namespace(data=data, out=args.out, format=None, noise=None, encoder_sigma=None,
-                            encoder_mode="propagated", limits="refuse", arm1=None, arm2=None,
-                            guess_X=None, guess_Y=None, guess_Z=None, robust=None, method="mle", max_iterations=None,
-                            plot=args.plot, prefix=None, truth=truth)
-    return cmd_calibrate(ns, out)
+          f"(bundled {os.path.relpath(data)}), noise not given: estimated for A, B and C from the residuals.\n",
+          file=out)
+    argv = ["calibrate", data, "--truth", truth]
+    if args.out:
+        argv += ["--out", args.out]
+    if args.plot:
+        argv += ["--plot", args.plot]
+    return cmd_calibrate(build_parser().parse_args(argv), out)
 
 
 STUDY_EXAMPLES = """examples:
@@ -336,7 +370,18 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--arm2", help="arm 2 (tool): as --arm1")
     for k in "XYZ":
         c.add_argument(f"--guess-{k}", metavar="x,y,z,qx,qy,qz,qw", help=f"initial guess of {k} (m, quaternion)")
-    c.add_argument("--robust", choices=["huber", "cauchy"])
+    c.add_argument("--robust", choices=["auto", "cauchy", "huber", "none"], default="auto",
+                   help="outlier handling (default auto: consensus + Cauchy, then flagged measurements left out)")
+    c.add_argument("--outlier-alpha", type=float, default=0.01, metavar="A",
+                   help="family-wise false-flag rate on clean data (default 0.01)")
+    c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
+                   help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
+    c.add_argument("--noise-model", choices=["isotropic", "per_axis"], default="isotropic",
+                   help="estimated noise: isotropic per pose, or per axis for the sensor B (default isotropic)")
+    c.add_argument("--invert", action="append", choices=["A", "B", "C"], metavar="POSE",
+                   help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
+    c.add_argument("--no-plausibility", action="store_true",
+                   help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
     c.add_argument("--method", choices=["mle", "linear"], default="mle")
     c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
@@ -385,12 +430,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from axbycz.errors import DegenerateDataError
+    from axbycz.errors import DegenerateDataError, ImplausibleDataError
     try:
         return args.func(args)
     except DegenerateDataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_DEGENERATE
+    except ImplausibleDataError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_IMPLAUSIBLE
     except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INPUT

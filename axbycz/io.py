@@ -263,13 +263,15 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
     """The result as plain data with the documented keys (JSON / YAML contract)."""
     has_cov = result.joint_cov is not None
     res = result.residuals
+    flagged = set(result.outliers.tolist())
+    used = result.diagnostics.get("used", np.ones(len(res.whitened), dtype=bool))
     out = {name: _pose_entry(result.estimates[name], result.covariance(name) if has_cov else None)
            for name in result.unknowns}
     out.update({
         "joint_covariance": result.joint_covariance().tolist() if has_cov else None,
         "covariance_convention": COVARIANCE_CONVENTION,
         "residuals": [{"index": i, "rotation_deg": float(r), "translation_mm": float(t), "whitened": float(w),
-                       "outlier": bool(i in set(result.outliers.tolist()))}
+                       "outlier": bool(i in flagged), "used": bool(used[i])}
                       for i, (r, t, w) in enumerate(zip(res.rotation_deg, res.translation_mm, res.whitened))],
         "problem": result.problem,
         "method": result.method,
@@ -280,7 +282,12 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
         "cost": float(result.cost),
         "noise": {"source": result.noise.source, "estimated_pose": result.noise.estimated_pose,
                   "sigma_rot_rad": result.noise.sigma_rot_rad, "sigma_trans_m": result.noise.sigma_trans_m,
-                  "chi2": result.noise.chi2, "dof": result.noise.dof, "p_value": result.noise.p_value},
+                  "chi2": result.noise.chi2, "dof": result.noise.dof, "p_value": result.noise.p_value,
+                  "model": result.noise.model, "components": result.noise.components,
+                  "adequacy": result.noise.adequacy, "outlier_threshold": result.noise.outlier_threshold,
+                  "outlier_rule": result.noise.outlier_rule},
+        "covariance_kind": result.diagnostics.get("covariance"),
+        "robust": result.diagnostics.get("robust"),
         "outliers": [int(i) for i in result.outliers],
         "warnings": result.warnings,
         "n_measurements": int(n_measurements if n_measurements is not None else len(res.whitened)),
@@ -304,8 +311,8 @@ def _plain(v):
         return bool(v)
     if isinstance(v, np.integer):
         return int(v)
-    if isinstance(v, np.floating):
-        return float(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None     # JSON has no NaN / inf
     return v
 
 

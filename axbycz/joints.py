@@ -20,7 +20,8 @@ import dataclasses
 import gtsam
 import numpy as np
 
-from axbycz.calibration import calibrate
+from axbycz.calibration import ROBUST_DEFAULT, calibrate
+from axbycz.errors import ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.batch import measurement_stack
 from axbycz.factors.kinematic import kinematic_loop_factor
@@ -63,7 +64,7 @@ def _limit_violations(q: np.ndarray, arm, name: str) -> list:
 
 def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=None,
                      cov_B="estimate", mode: str = "propagated", limits: str = "refuse",
-                     guess=None, robust=None, method: str = "mle", **options) -> CalibrationResult:
+                     guess=None, robust=ROBUST_DEFAULT, method: str = "mle", **options) -> CalibrationResult:
     """Solve A X B = Y C Z from joint readings of both arms and sensor poses B.
 
     Parameters
@@ -98,8 +99,17 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
                           "encoder_sigma" if encoder_sigma2 is None else "encoder_sigma2")
     A, _, cov_A = flange_poses_and_covariances(arm1, q1, S1)
     C, _, cov_C = flange_poses_and_covariances(arm2, q2, S2)
-    result = calibrate(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
-                       robust=robust, method=method, **options)
+    try:
+        result = calibrate(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
+                           robust=robust, method=method, **options)
+    except ImplausibleDataError as exc:
+        if exc.cause is not None:       # a named mistake of B (e.g. inverted) stands as it is
+            raise
+        raise ImplausibleDataError(
+            f"the arm model does not fit the joint readings ({'; '.join(exc.findings)}): check the arms "
+            f"({arm1.name}, {arm2.name}: model, URDF and flange frame) and that the rows of q1, B and q2 "
+            f"belong together. To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            findings=exc.findings) from None
     result.diagnostics["encoder_mode"] = mode
     result.diagnostics["warnings"] = result.diagnostics.get("warnings", []) + violations
     if mode == "propagated" or method == "linear":
@@ -128,9 +138,14 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     prior2 = gtsam.noiseModel.Gaussian.Covariance(S2)
     pose_keys = [keys[name] for name in model.unknowns]
     Bs = pose3_list(B)
+    # robust="auto": as in the propagated fit, Gaussian factors without its flagged outliers
+    used = r0.diagnostics.get("used", np.ones(n, dtype=bool)) if robust == ROBUST_DEFAULT else np.ones(n, dtype=bool)
+    loss = None if robust == ROBUST_DEFAULT else robust
     for i in range(n):
+        if not used[i]:
+            continue
         graph.add(kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2}, {"A": ka[i], "C": kc[i]},
-                                        {"B": Bs[i]}, residual_noise_model(cov_B[i], robust, threshold)))
+                                        {"B": Bs[i]}, residual_noise_model(cov_B[i], loss, threshold)))
         graph.add(gtsam.PriorFactorVector(ka[i], q1[i], prior1))
         graph.add(gtsam.PriorFactorVector(kc[i], q2[i], prior2))
     values = initial_values(keys, r0.estimates)

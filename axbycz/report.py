@@ -52,6 +52,35 @@ def format_errors(result: CalibrationResult, truth: dict) -> str:
     return "\n".join(lines)
 
 
+def _noise_lines(result: CalibrationResult) -> list:
+    """The noise model: given (chi2 test) and/or estimated components, adequacy, outlier rule."""
+    nz = result.noise
+    out = []
+    if nz.source == "given":
+        out.append(f"   noise: given; chi2 = {nz.chi2:.1f} on {nz.dof} dof (p = {nz.p_value:.3g})")
+    else:
+        out.append(f"   noise: {nz.source} ({nz.estimated_pose}; {nz.model}, REML from the residuals), 1-sigma:")
+        for c in nz.components:
+            val, unit = ((np.degrees(c["sigma"]), "deg") if c["kind"] == "rotation" else (1e3 * c["sigma"], "mm"))
+            se = c["sigma_se"]
+            se_txt = "" if not np.isfinite(se) else (f" +- {np.degrees(se):.2g}" if c["kind"] == "rotation"
+                                                     else f" +- {1e3 * se:.2g}")
+            pooled = "   (pooled: not separable, root-sum-square)" if c["pooled"] else ""
+            out.append(f"      {c['name']:<14s} {val:.4g}{se_txt} {unit}{pooled}")
+    ad = nz.adequacy or {}
+    if ad.get("p_value") is not None and np.isfinite(ad.get("p_value", np.nan)):
+        out.append(f"   noise model adequacy: {ad['test']}: {ad['statistic']:.1f} on {ad['dof']} dof "
+                   f"(p = {ad['p_value']:.3g})")
+    kind = result.diagnostics.get("covariance")
+    if kind:
+        infl = result.diagnostics.get("covariance_inflation")
+        extra = f"; sandwich / model along the worst direction: {infl:.3g}" if infl is not None else ""
+        out.append(f"   covariance: {kind}{extra}")
+    if nz.outlier_threshold is not None:
+        out.append(f"   outlier threshold: whitened norm > {nz.outlier_threshold:.3g} ({nz.outlier_rule})")
+    return out
+
+
 def format_report(result: CalibrationResult, *, source: str = "", first_line: int | None = None,
                   truth: dict | None = None) -> str:
     """The full text report: estimates with uncertainty, residuals, convergence, warnings.
@@ -64,12 +93,7 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
            f" (rotation misfit {result.initialization.rotation_rms_deg:.3g} deg RMS)",
            f"   {'converged' if result.converged else 'NOT converged'} after {result.iterations} iterations,"
            f" cost {result.cost:.6g}"]
-    nz = result.noise
-    if nz.source == "given":
-        out.append(f"   noise: given; chi2 = {nz.chi2:.1f} on {nz.dof} dof (p = {nz.p_value:.3g})")
-    else:
-        out.append(f"   noise: {nz.source}; {nz.estimated_pose} sigma {np.degrees(nz.sigma_rot_rad):.4g} deg,"
-                   f" {1e3 * nz.sigma_trans_m:.4g} mm (isotropic, estimated from the residuals)")
+    out += _noise_lines(result)
     out.append("")
     for name in result.unknowns:
         cov = result.covariance(name) if result.joint_cov is not None else None
@@ -86,9 +110,11 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
             f" (about sqrt(6) = 2.45 expected)"]
     if len(result.outliers):
         where = ", ".join(
-            (f"line {first_line + i}" if first_line else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
+            (f"line {first_line + i} (#{i})" if first_line else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
             for i in result.outliers)
-        out.append(f"   flagged outliers (whitened norm): {where}")
+        used = result.diagnostics.get("used")
+        left = used is not None and not np.any(np.asarray(used)[result.outliers])
+        out.append(f"   flagged outliers (whitened norm){', left out of the fit' if left else ''}: {where}")
     else:
         out.append("   no outliers flagged")
     if result.warnings:
