@@ -407,6 +407,20 @@ def _whitened_sq(v: np.ndarray, S: np.ndarray) -> np.ndarray:
     return np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
 
 
+_MED6 = chi2_quantile(0.5, 6)
+
+
+def _flag(w2: np.ndarray, level: float) -> np.ndarray:
+    """Outlier flags of squared whitened residuals: above ``level`` times the residuals' own
+    scale when that exceeds the model's (median over chi2_6's median; a given noise that is too
+    optimistic must not turn good measurements into outliers)."""
+    return w2 > level * _residual_scale(w2)
+
+
+def _residual_scale(w2: np.ndarray) -> float:
+    return max(1.0, float(np.median(w2)) / _MED6)
+
+
 def _stages(inp: _Input, init: Initialization, v0: np.ndarray, S0: np.ndarray) -> list:
     """(loss, drop flagged) per stage of the fit."""
     if inp.robust is None:
@@ -414,7 +428,7 @@ def _stages(inp: _Input, init: Initialization, v0: np.ndarray, S0: np.ndarray) -
     if inp.robust != ROBUST_DEFAULT:
         return [(inp.robust, False)]
     suspicious = (init.inliers is not None and not init.inliers.all()) or \
-        bool(np.any(_whitened_sq(v0, S0) > inp.params.outlier_level(inp.n)))
+        bool(np.any(_flag(_whitened_sq(v0, S0), inp.params.outlier_level(inp.n))))
     return [("cauchy", False), (None, True)] if suspicious else [(None, True)]
 
 
@@ -447,7 +461,7 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     if not comps:
         _check_regular(S)
     level = p.outlier_level(inp.n)
-    flags = ~start_in | (_whitened_sq(v, S) > level)
+    flags = ~start_in | _flag(_whitened_sq(v, S), level)
     fit = _Fit(est, values, theta, comps, theta_cov, flags, all_in, None, S, v, J,
                noise_iterations=noise_it)
     if inp.method == "linear":
@@ -481,7 +495,7 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
         old_theta, old_flags = fit.theta, fit.flags
         P, V = noise.matrices(fit.estimates, fit.components)
         S = ResidualNoise.total(P, V, fit.theta)
-        flags = _whitened_sq(fit.vectors, S) > level
+        flags = _flag(_whitened_sq(fit.vectors, S), level)
         comps, theta, cov, it = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
                                                fit.components, fit.theta, ~flags)
         fit.noise_iterations += it
@@ -496,7 +510,7 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
             cov_change = float(np.max(np.abs(at_old - fit.covs).max(axis=(1, 2))
                                       / np.abs(at_old).max(axis=(1, 2))))
         fit.covs = ResidualNoise.total(P, V, theta)
-        fit.flags = _whitened_sq(fit.vectors, fit.covs) > level
+        fit.flags = _flag(_whitened_sq(fit.vectors, fit.covs), level)
         moved = (not same_structure) or cov_change > 1e-3 or (len(theta) and np.max(
             np.abs(np.sqrt(theta) - np.sqrt(old_theta)) / np.maximum(np.sqrt(np.maximum(theta, old_theta)), 1e-300)
         ) > p.noise_tol)
@@ -674,8 +688,9 @@ def _robust_weights(inp: _Input, fit: _Fit) -> np.ndarray:
 
 
 def _standardized(inp: _Input, fit: _Fit, Lam: np.ndarray) -> tuple:
-    """Leverage-corrected whitened residuals u_i ~ N(0, I6) under the model, and the whitened
-    Jacobians, of the used measurements: u_i = (I - H_ii)^-1/2 W_i e_i, H_ii = W_i J_i Lam^-1 J_i^T W_i^T."""
+    """Leverage-corrected whitened residuals of the used measurements: u_i = (I - H_ii)^-1/2 W_i e_i
+    (~ N(0, I6) under the model), the HC3 form (I - H_ii)^-1 W_i e_i, and the whitened
+    Jacobians; H_ii = W_i J_i Lam^-1 J_i^T W_i^T."""
     used = np.flatnonzero(fit.used)
     w = _robust_weights(inp, fit)
     Wc = whitening(fit.covs[used]) * np.sqrt(w)[:, None, None]
@@ -683,17 +698,21 @@ def _standardized(inp: _Input, fit: _Fit, Lam: np.ndarray) -> tuple:
     We = (Wc @ fit.vectors[used][..., None])[..., 0]
     H = WJ @ np.linalg.solve(Lam, np.swapaxes(WJ, 1, 2))
     d, U = np.linalg.eigh(np.eye(6) - 0.5 * (H + np.swapaxes(H, 1, 2)))
-    inv_sqrt = (U / np.sqrt(np.clip(d, 1e-6, None))[:, None, :]) @ np.swapaxes(U, 1, 2)
-    u = (inv_sqrt @ We[..., None])[..., 0]
-    return u, WJ
+    d = np.clip(d, 1e-6, None)
+    Ut = np.swapaxes(U, 1, 2)
+    u = ((U / np.sqrt(d)[:, None, :]) @ Ut @ We[..., None])[..., 0]       # HC2: ~ N(0, I)
+    u3 = ((U / d[:, None, :]) @ Ut @ We[..., None])[..., 0]              # HC3: (I - H)^-1 W e
+    return u, u3, WJ
 
 
 def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
     """(joint covariance, diagnostics): the model's (GTSAM marginals) or the sandwich."""
     names = inp.model.unknowns
     model_cov = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)
-    u, WJ = _standardized(inp, fit, Lam)
-    scores = np.einsum("nip,ni->np", WJ, u)
+    u, u3, WJ = _standardized(inp, fit, Lam)
+    # per-measurement scores with the HC3 leverage correction (the small-sample form that
+    # stays closest to honest with few measurements per parameter)
+    scores = np.einsum("nip,ni->np", WJ, u3)
     meat = scores.T @ scores
     sandwich = model_cov @ meat @ model_cov
     sandwich = 0.5 * (sandwich + sandwich.T)
@@ -744,8 +763,10 @@ def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
         sigma_rot_rad=rot, sigma_trans_m=trans, chi2=chi2, dof=dof,
         p_value=chi2_sf(chi2, dof) if dof > 0 else float("nan"), passes=max(fit.passes, 1),
         components=comps, model=inp.params.noise_model if inp.estimated else "given",
-        adequacy=adequacy, outlier_threshold=math.sqrt(inp.params.outlier_level(inp.n)),
-        outlier_rule=inp.params.outlier_rule(inp.n))
+        adequacy=adequacy,
+        outlier_threshold=math.sqrt(inp.params.outlier_level(inp.n) * _residual_scale(w2)),
+        outlier_rule=inp.params.outlier_rule(inp.n) + (
+            f", times the residuals' own scale {_residual_scale(w2):.3g}" if _residual_scale(w2) > 1 else ""))
 
 
 def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: bool, fit: _Fit,
