@@ -6,9 +6,10 @@ B_i = sensor->tool, Y = base1->base2, C_i = base2->flange2, Z = flange2->tool; m
 radians.  Covariances: 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 ``T Exp(xi)``, ``xi = [rot; trans]``).
 """
-from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
-from axbycz.errors import DegenerateDataError
+from axbycz.calibration import CalibrationParams, calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.io import load_result
+from axbycz.plausibility import PlausibilityLimits
 from axbycz.joints import calibrate_joints
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
 
@@ -17,5 +18,5 @@ __version__ = "0.1.0"
 __all__ = [
     "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_joints",
     "load_result", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
-    "DegenerateDataError", "__version__",
+    "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "__version__",
 ]

@@ -50,7 +50,7 @@ from axbycz.initialization import (Initialization, initialize_axbycz, initialize
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      VarianceComponents, candidate_components, component_floors,
                                      pool_step, pool_to_budget, variance_components)
-from axbycz.observability import check_observability
+from axbycz.observability import check_motion_excitation, check_observability
 from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose
 from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, NoiseSummary, Residuals
@@ -145,9 +145,14 @@ class CalibrationParams:
 
 @dataclass(frozen=True)
 class _Spec:
+    """A problem of the family: its loop, least data, initializer, and the arm poses whose
+    rotations must span two axes: (pose, frame of its rotation axes, unknowns on its side,
+    poses are absolute, i.e. compared with the first)."""
+
     model: LoopModel
     min_measurements: int
     initialize: Callable[..., Initialization]
+    arms: tuple = ()
 
 
 def _init_axbycz(arrays, guess, params, robust):
@@ -166,9 +171,10 @@ def _init_axyb(arrays, guess, params, robust):
 
 
 _SPECS = {
-    "AXB=YCZ": _Spec(AXBYCZ, 3, _init_axbycz),
-    "AX=XB": _Spec(AXXB, 2, _init_axxb),
-    "AX=YB": _Spec(AXYB, 3, _init_axyb),
+    "AXB=YCZ": _Spec(AXBYCZ, 3, _init_axbycz, (("A", "flange1", ("X", "Y"), True),
+                                                ("C", "flange2", ("Z", "Y"), True))),
+    "AX=XB": _Spec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),)),
+    "AX=YB": _Spec(AXYB, 3, _init_axyb, (("A", "flange", ("X", "Y"), True),)),
 }
 
 _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
@@ -595,6 +601,10 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of, context: str = "") 
     findings = findings_of(inp, audited or fit)
     if not findings:
         return
+    # a fit of motions that do not rotate about two axes fails too: that is degeneracy
+    check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
+                             for pose, frame, unknowns, relative in inp.spec.arms],
+                            inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
     mistake, factor = diagnose(inp.arrays, _quick_misfit(inp), inp.params.limits, SENSOR)
     what = "; ".join(findings)
     if mistake is not None:
@@ -705,16 +715,45 @@ def _standardized(inp: _Input, fit: _Fit, Lam: np.ndarray) -> tuple:
     return u, u3, WJ
 
 
-def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
-    """(joint covariance, diagnostics): the model's (GTSAM marginals) or the sandwich."""
+def _estimated_noise_correction(inp: _Input, fit: _Fit, noise_V: np.ndarray, Phi: np.ndarray) -> np.ndarray:
+    """Kackar-Harville / Kenward-Roger correction of the covariance for estimated variance
+    components: ``2 Phi [sum_kl C_kl (Q_kl - G_k Phi G_l)] Phi`` with Phi the model covariance,
+    ``G_k = J^T W V_k W J``, ``Q_kl = J^T W V_k W V_l W J`` and C = cov(theta) from REML (the
+    residual covariance is linear in theta, so no second-derivative term).  Without it the
+    covariance ignores that the weights are themselves estimated (NEES ~10% high at N = 30)."""
+    if not len(fit.theta) or not np.all(np.isfinite(fit.theta_cov)):
+        return np.zeros_like(Phi)
+    used = fit.used & ~fit.flags if fit.loss is None else fit.used
+    J, V = fit.jacobians[used], noise_V[:, used]
+    W = np.linalg.inv(fit.covs[used])
+    WJ = W @ J
+    WVW = W[None] @ V @ W[None]                                    # (K, N, 6, 6)
+    G = np.einsum("nip,knij,njq->kpq", J, WVW, J, optimize=True)
+    VWJ = V @ WJ[None]                                             # (K, N, 6, p)
+    # Q_kl = sum_n (V_k W J)^T W (V_l W J)
+    Q = np.einsum("knip,nij,lnjq->klpq", VWJ, W, VWJ, optimize=True)
+    C = fit.theta_cov
+    GP = G @ Phi
+    inner = np.einsum("kl,klpq->pq", C, Q) - np.einsum("kl,kpr,lrq->pq", C, GP, G, optimize=True)
+    corr = 2 * Phi @ inner @ Phi
+    return 0.5 * (corr + corr.T)
+
+
+def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict, noise: "_Noise") -> tuple:
+    """(joint covariance, diagnostics): the model's (GTSAM marginals, corrected for estimated
+    noise components) or the sandwich."""
     names = inp.model.unknowns
-    model_cov = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)
+    bread = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)   # Lambda^-1
+    model_cov = bread
+    if fit.components:
+        _, V = noise.matrices(fit.estimates, fit.components)
+        model_cov = bread + _estimated_noise_correction(inp, fit, V, bread)
     u, u3, WJ = _standardized(inp, fit, Lam)
     # per-measurement scores with the HC3 leverage correction (the small-sample form that
     # stays closest to honest with few measurements per parameter)
     scores = np.einsum("nip,ni->np", WJ, u3)
     meat = scores.T @ scores
-    sandwich = model_cov @ meat @ model_cov
+    sandwich = bread @ meat @ bread
     sandwich = 0.5 * (sandwich + sandwich.T)
     L = np.linalg.cholesky(model_cov)
     inflation = float(np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))[-1])
@@ -815,7 +854,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     _check_plausibility(inp, fit, _outlier_findings, context)
     names = inp.model.unknowns
     if method == "mle":
-        joint, diag = _covariance(inp, fit, lin, Lam, keys)
+        joint, diag = _covariance(inp, fit, lin, Lam, keys, _Noise(inp))
         converged = step <= params.step_tol_sigma
     else:
         joint, diag = None, {}

@@ -47,6 +47,9 @@ MULTISTART_MAX = 200
 CONSENSUS_SCORE_SAMPLE = 1000
 #: At most this many random subsets are tried by the consensus.
 CONSENSUS_MAX_SUBSETS = 400
+#: Largest plausible rotation noise of a loop (rad): the root-sum-square of the default
+#: plausibility limits of a sensor (5 deg) and two arms (2 deg each), about 0.1 rad.
+PLAUSIBLE_ROT_SIGMA = math.radians(math.sqrt(5.0 ** 2 + 2 * 2.0 ** 2))
 
 
 @dataclass
@@ -184,11 +187,12 @@ def _screen(d: np.ndarray, alpha: float) -> np.ndarray:
 
 
 def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: float,
-               confidence: float = 0.99):
+               confidence: float = 0.99, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA):
     """Least-median-of-squares consensus over random subsets of ``size`` measurements.
 
-    fit(idx) -> hypothesis or None; misfit(hyp, idx) -> squared misfits of measurements idx.
-    Returns (hypothesis, inlier mask over all n, subsets tried) or None.
+    fit(idx) -> hypothesis or None; misfit(hyp, idx) -> squared Frobenius rotation misfits
+    (~ 2 sigma^2 chi2_3) of measurements idx; max_rot_sigma: the largest plausible rotation
+    noise of the loop (rad).  Returns (hypothesis, inlier mask over all n, subsets tried) or None.
     """
     score_idx = np.arange(n) if n <= CONSENSUS_SCORE_SAMPLE else \
         np.sort(rng.choice(n, CONSENSUS_SCORE_SAMPLE, replace=False))
@@ -204,7 +208,10 @@ def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: 
         score = float(np.partition(d, h - 1)[h - 1])
         if best is None or score < best[0]:
             best = (score, hyp)
-            w = float(np.mean(d <= score / _MED3 * chi2_quantile(0.99, 3)))
+            # inlier fraction seen by this hypothesis: misfits within both its own scale and
+            # a plausible rotation noise (a garbage hypothesis must not claim every measurement)
+            thr = min(score / _MED3 * chi2_quantile(0.99, 3), 2 * max_rot_sigma ** 2 * chi2_quantile(0.99, 3))
+            w = float(np.mean(d <= thr))
             p_clean = w ** size
             needed = tried if p_clean >= 1 - 1e-12 else \
                 int(math.ceil(math.log(1 - confidence) / math.log(1 - max(p_clean, 1e-12))))

@@ -20,9 +20,11 @@ import numpy as np
 
 from axbycz.errors import DegenerateDataError
 
-__all__ = ["undetermined_directions", "check_observability", "describe_directions"]
+__all__ = ["undetermined_directions", "check_observability", "describe_directions",
+           "motion_excitation", "check_motion_excitation"]
 
 _KINDS = (("rotation", slice(0, 3)), ("translation", slice(3, 6)))
+_MAX_DESCRIBED = 4      # directions spelled out in a message; all are in DegenerateDataError.directions
 
 
 def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
@@ -88,7 +90,9 @@ def describe_directions(directions) -> str:
     groups: dict = {}
     for p in directions:
         groups.setdefault(p["group"], []).append(p)
-    for parts in groups.values():
+    shown = list(groups.values())
+    more = len(shown) - _MAX_DESCRIBED
+    for parts in shown[:_MAX_DESCRIBED]:
         desc = " coupled with ".join(
             f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
             f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]" for p in parts)
@@ -100,6 +104,8 @@ def describe_directions(directions) -> str:
             unit = "deg" if parts[0]["kind"] == "rotation" else "mm"
             val = np.degrees(sig) if unit == "deg" else 1e3 * sig
             lines.append(f"{desc}: posterior sigma {val:.3g} {unit}, too weakly determined")
+    if more > 0:
+        lines.append(f"and {more} more direction(s) (see the error's .directions)")
     return "; ".join(lines)
 
 
@@ -116,3 +122,59 @@ def check_observability(Lam: np.ndarray, names, problem: str, **limits) -> float
             + " (axes in each unknown's own frame). Add measurements with rotations about "
             "non-parallel axes.", dirs)
     return condition
+
+
+def motion_excitation(rotations: np.ndarray, relative: bool = True) -> tuple:
+    """Spread of an arm's rotation axes: (sigmas (3,) rad, ascending; principal axes (3, 3)).
+
+    rotations: (N, 3, 3); with ``relative`` the rotation vectors are those of
+    ``R_0^T R_i`` (absolute poses), else of ``R_i`` itself (relative motions).  The sigmas are
+    the square roots of the eigenvalues of ``mean(w w^T)``: a second sigma near zero means
+    every rotation is about one axis (the last principal axis, in the frame of pose 0's
+    child), all three near zero means no rotation at all.
+    """
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(rotations, dtype=float)
+    if relative:
+        R = np.swapaxes(R[:1], 1, 2) @ R[1:]
+    if len(R) == 0:
+        return np.zeros(3), np.eye(3)
+    w = Rotation.from_matrix(R).as_rotvec()
+    lam, U = np.linalg.eigh(w.T @ w / len(w))
+    return np.sqrt(np.clip(lam, 0.0, None)), U
+
+
+def check_motion_excitation(arms, problem: str, limit_rad: float) -> None:
+    """Refuse arms whose rotations do not span two axes by more than ``limit_rad`` (the
+    largest plausible arm noise): then the unknowns on that arm's side are undetermined
+    whatever the noise, and no fit is needed to say so.
+
+    arms: list of (pose name, frame name, unknowns on its side, (N, 3, 3) rotations, relative).
+    """
+    dirs: list = []
+    for pose, frame, unknowns, R, relative in arms:
+        sig, U = motion_excitation(R, relative)
+        if sig[1] >= limit_rad:
+            continue
+        axis = U[:, 2]
+        none = sig[2] < limit_rad
+        for name in unknowns:
+            if none:
+                dirs.append({"group": len(dirs), "unknown": name, "kind": "rotation", "axis": axis,
+                             "share": 1.0, "sigma": float("inf"), "frame": frame, "pose": pose})
+            else:
+                for kind in ("rotation", "translation"):
+                    dirs.append({"group": len(dirs), "unknown": name, "kind": kind, "axis": axis,
+                                 "share": 1.0, "sigma": float("inf"), "frame": frame, "pose": pose})
+        what = ("do not rotate" if none else
+                f"all rotate about one axis [{', '.join(f'{a:+.3f}' for a in axis)}] ({frame} frame)")
+        spread = np.degrees(sig[2] if none else sig[1])
+        raise DegenerateDataError(
+            f"{problem}: degenerate data: the {pose} poses {what}: their rotations span "
+            f"{'any axis' if none else 'a second axis'} by {spread:.3g} deg RMS, less than the largest "
+            f"plausible arm noise ({np.degrees(limit_rad):.3g} deg), so {unknowns[0]} rotation "
+            f"{'' if none else 'about and translation along that axis '}"
+            f"{'and ' + ', '.join(unknowns[1:]) + ' ' if len(unknowns) > 1 else ''}"
+            f"{'are' if len(unknowns) > 1 else 'is'} not determined. Add measurements with "
+            f"rotations about non-parallel axes.", dirs)
