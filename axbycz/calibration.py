@@ -40,11 +40,11 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
-from axbycz.factors.batch import MeasurementStack, batch_loop_factor, measurement_stack, whitening
+from axbycz.factors.batch import MeasurementStack, measurement_stack, whitening
 from axbycz.factors.loop import LoopModel
 from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
-from axbycz.graph import (default_keys, information, initial_values, joint_marginal_covariance,
-                          optimize, residuals_and_jacobians)
+from axbycz.graph import (build_graph, default_keys, information, initial_values,
+                          joint_marginal_covariance, optimize, residuals_and_jacobians)
 from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
                                    initialize_axyb)
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
@@ -439,12 +439,10 @@ def _stages(inp: _Input, init: Initialization, v0: np.ndarray, S0: np.ndarray) -
 
 
 def _graph(inp: _Input, keys: dict, covs: np.ndarray, used: np.ndarray, loss: str | None):
-    graph = gtsam.NonlinearFactorGraph()
-    robust = None if loss is None else m_estimator(loss, inp.params.robust_threshold)
+    """The batch loop factor of the ``used`` measurements with ``loss``."""
     idx = np.flatnonzero(used)
     stack = inp.stack if len(idx) == inp.n else inp.stack.subset(idx)
-    graph.add(batch_loop_factor(inp.model, [keys[n] for n in inp.model.unknowns], stack, covs[idx], robust))
-    return graph
+    return build_graph(inp.model, keys, stack, covs[idx], loss, inp.params.robust_threshold)
 
 
 def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fit:
@@ -725,16 +723,16 @@ def _estimated_noise_correction(inp: _Input, fit: _Fit, noise_V: np.ndarray, Phi
         return np.zeros_like(Phi)
     used = fit.used & ~fit.flags if fit.loss is None else fit.used
     J, V = fit.jacobians[used], noise_V[:, used]
+    K, p = len(V), J.shape[-1]
     W = np.linalg.inv(fit.covs[used])
     WJ = W @ J
-    WVW = W[None] @ V @ W[None]                                    # (K, N, 6, 6)
-    G = np.einsum("nip,knij,njq->kpq", J, WVW, J, optimize=True)
-    VWJ = V @ WJ[None]                                             # (K, N, 6, p)
-    # Q_kl = sum_n (V_k W J)^T W (V_l W J)
-    Q = np.einsum("knip,nij,lnjq->klpq", VWJ, W, VWJ, optimize=True)
+    VWJ = (V @ WJ[None]).reshape(K, -1, p)                         # V_k W J, rows stacked
+    WVWJ = (W[None] @ VWJ.reshape(V.shape[:3] + (p,))).reshape(K, -1, p)
+    G = np.tensordot(WJ.reshape(-1, p), VWJ, axes=([0], [1])).transpose(1, 0, 2)   # J^T W V_k W J
+    Q = np.tensordot(VWJ, WVWJ, axes=([1], [1])).transpose(0, 2, 1, 3)             # (k, l, p, q)
     C = fit.theta_cov
-    GP = G @ Phi
-    inner = np.einsum("kl,klpq->pq", C, Q) - np.einsum("kl,kpr,lrq->pq", C, GP, G, optimize=True)
+    GP = G @ Phi                                                   # (K, p, p)
+    inner = np.tensordot(C, Q, axes=([0, 1], [0, 1])) - np.einsum("kl,kpr,lrq->pq", C, GP, G)
     corr = 2 * Phi @ inner @ Phi
     return 0.5 * (corr + corr.T)
 

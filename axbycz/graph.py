@@ -9,7 +9,7 @@ import numpy as np
 
 from axbycz.factors.batch import MeasurementStack, batch_loop_factor, loop_errors
 from axbycz.factors.loop import LoopModel, loop_factor
-from axbycz.factors.noise import residual_noise_model
+from axbycz.factors.noise import m_estimator, residual_noise_model
 
 __all__ = ["default_keys", "build_graph", "initial_values", "optimize", "information",
            "joint_marginal_covariance", "residual_vectors", "residuals_and_jacobians",
@@ -23,22 +23,19 @@ def default_keys(model: LoopModel, index: int = 0) -> dict:
 
 def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
                 residual_covs: np.ndarray, robust: str | None = None,
-                threshold: float | None = None, batch: bool | None = None) -> gtsam.NonlinearFactorGraph:
+                threshold: float | None = None, batch: bool = True) -> gtsam.NonlinearFactorGraph:
     """The loop factors of N measurements, with their residual covariances (N, 6, 6).
 
     batch: one :func:`~axbycz.factors.batch.batch_loop_factor` for all measurements (the
-    same cost, linearization and marginals, much less Python overhead) or one
-    :func:`~axbycz.factors.loop.loop_factor` per measurement.  Default (None): batch
-    unless a robust loss is asked, which needs a factor per measurement.
+    same cost, linearization and marginals, much less Python overhead; a robust loss acts on
+    each measurement inside it) or one :func:`~axbycz.factors.loop.loop_factor` per
+    measurement.  robust: None, "huber" or "cauchy", threshold on the whitened norm.
     """
     graph = gtsam.NonlinearFactorGraph()
     key_list = [keys[name] for name in model.unknowns]
-    if batch is None:
-        batch = robust is None
     if batch:
-        if robust is not None:
-            raise ValueError("a robust loss needs one factor per measurement (batch=False)")
-        graph.add(batch_loop_factor(model, key_list, stack, residual_covs))
+        est = None if robust is None else m_estimator(robust, threshold)
+        graph.add(batch_loop_factor(model, key_list, stack, residual_covs, est))
         return graph
     for i, cov in enumerate(residual_covs):
         ads = {m: a[i] for m, a in stack.inv_adjoints.items()}

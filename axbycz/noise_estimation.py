@@ -13,7 +13,7 @@ with ``P_i`` the first-order propagation of the given covariances and ``V_k,i`` 
 unit covariance of component k (axbycz.factors.loop.residual_covariances).
 
 The theta_k are variance components estimated by restricted maximum likelihood (REML,
-Fisher scoring): ``sum_l tr(R V_k R V_l) theta_l = (W v)^T V_k (W v) - tr(R V_k R P)`` with
+Fisher scoring): ``sum_l tr(R V_k R V_l) theta_l = (R v)^T V_k (R v) - tr(R V_k R P)`` with
 ``W = Sigma_e^-1``, v the residuals at the estimate and ``R = W - W J Lambda^-1 J^T W``, so
 the degrees of freedom the fit uses are removed.  The scoring step is solved under
 ``theta >= 0`` (a non-negative least-squares form of the same equations).
@@ -241,7 +241,8 @@ def _reml(J, v, P, V, theta, system: bool = True):
     T = (V @ WJ[None]).reshape(K, -1, p)                  # V_k W J
     GL = (WJf.T[None] @ T) @ Li                           # G_k Li
     F = _pair_traces(X, X) - 2 * _pair_traces(X, Y) + _pair_traces(GL, GL)
-    b = np.sum((V @ Wv[None, ..., None])[..., 0] * Wv[None], axis=(1, 2))
+    Rv = Wv - (WJ @ (Li @ g))                             # R v: v need not be the GLS residual
+    b = np.sum((V @ Rv[None, ..., None])[..., 0] * Rv[None], axis=(1, 2))
     if np.any(P):
         XP, YP = (W @ P)[None], (M @ P)[None]
         GPL = (WJf.T @ (P @ WJ).reshape(-1, p)) @ Li

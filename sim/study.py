@@ -5,7 +5,9 @@ For every noise level x number of measurements N x trial, one seeded draw of the
 two-PUMA-560 cell gives
 
 * N synchronized measurements (both arms moving) for the simultaneous methods ``mle``
-  (calibrate() with the level's equivalent covariances) and ``linear`` (the paper's method);
+  (calibrate() with the level's equivalent covariances), ``mle_estimated`` (the default
+  call: calibrate() with nothing given, the noise of A, B and C estimated, robust default)
+  and ``linear`` (the paper's method);
 * the same total N split over the two acquisition protocols (ceil(N/2) with arm 2 still,
   floor(N/2) with arm 1 still) for ``two_step`` and ``three_step`` (sim.baselines);
 
@@ -40,7 +42,7 @@ from axbycz.sim.scenario import default_scenario
 __all__ = ["METHODS", "COLUMNS", "StudyConfig", "run_trial", "run_study", "rows_to_csv", "read_rows",
            "summarize", "format_summary", "plot_study"]
 
-METHODS = ("mle", "linear", "two_step", "three_step")
+METHODS = ("mle", "mle_estimated", "linear", "two_step", "three_step")
 LEVELS = ("low", "medium", "high")
 COLUMNS = ("method", "level", "n", "trial", "unknown", "rot_err_deg", "trans_err_mm",
            "crlb_rot_deg", "crlb_trans_mm", "failed", "solve_ms")
@@ -81,6 +83,8 @@ def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None
     common first step of the 2-step and 3-step methods (its time is counted once)."""
     if method == "mle":
         return calibrate(sim["A"], sim["B"], sim["C"], guess=linear, **covs).estimates
+    if method == "mle_estimated":       # the default call, exactly as a user makes it
+        return calibrate(sim["A"], sim["B"], sim["C"]).estimates
     if method == "linear":     # what calibrate(method="linear") returns as estimates
         return initialize_axbycz(sim["A"], sim["B"], sim["C"]).estimates
     if "X" not in shared:
@@ -236,12 +240,12 @@ def summarize(rows: list) -> list:
 
 def format_summary(summary: list, ns=None) -> str:
     """Text table: RMS error and RMS / bound per cell (rot deg | trans mm)."""
-    lines = [f"{'level':7s} {'N':>4s} {'method':11s} {'unk':3s} {'rot RMS deg':>12s} {'/bound':>7s} "
+    lines = [f"{'level':7s} {'N':>4s} {'method':13s} {'unk':3s} {'rot RMS deg':>12s} {'/bound':>7s} "
              f"{'trans RMS mm':>13s} {'/bound':>7s} {'failed':>7s}"]
     for s in summary:
         if ns is not None and s["n"] not in ns:
             continue
-        lines.append(f"{s['level']:7s} {s['n']:4d} {s['method']:11s} {s['unknown']:3s} "
+        lines.append(f"{s['level']:7s} {s['n']:4d} {s['method']:13s} {s['unknown']:3s} "
                      f"{s['rms_rot_deg']:12.5f} {s['ratio_rot']:7.3f} {s['rms_trans_mm']:13.4f} "
                      f"{s['ratio_trans']:7.3f} {s['failed']:4d}/{s['trials']}")
     return "\n".join(lines)
@@ -255,7 +259,8 @@ def plot_study(rows: list, path: str) -> None:
     plt = require_matplotlib()
     summary = summarize(rows)
     colors = {"high": "tab:red", "medium": "tab:orange", "low": "tab:blue"}
-    styles = {"mle": ("-", "o"), "linear": ("-", "x"), "two_step": ("--", "s"), "three_step": ("-.", "^")}
+    styles = {"mle": ("-", "o"), "mle_estimated": (":", "d"), "linear": ("-", "x"),
+              "two_step": ("--", "s"), "three_step": ("-.", "^")}
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), sharex=True)
     for col, unknown in enumerate("XYZ"):
         for row, (key, bkey, label) in enumerate((("rms_rot_deg", "bound_rot_deg", "rotation error (deg)"),

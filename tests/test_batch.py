@@ -75,6 +75,27 @@ def test_batch_factor_equals_separate_factors(rng):
     np.testing.assert_allclose(gb, gs, rtol=1e-9, atol=1e-9 * np.abs(gs).max())
 
 
+@pytest.mark.parametrize("robust", ["cauchy", "huber"])
+def test_robust_batch_factor_equals_separate_robust_factors(rng, robust):
+    """A robust loss inside the batch factor: the same cost (sum of rho), Hessian and gradient
+    (IRLS rows) as N factors with gtsam.noiseModel.Robust, with some measurements far out."""
+    meas = {m: poses("random", rng, N) for m in "ABC"}
+    stack = measurement_stack(meas)
+    covs = random_covariances(rng, N) * 1e-2
+    keys = {"X": gtsam.symbol("x", 0), "Y": gtsam.symbol("y", 0), "Z": gtsam.symbol("z", 0)}
+    batch = build_graph(AXBYCZ, keys, stack, covs, robust, 2.0)
+    separate = build_graph(AXBYCZ, keys, stack, covs, robust, 2.0, batch=False)
+    values = gtsam.Values()
+    for k, p in zip("XYZ", poses("random", rng, 3)):
+        values.insert(keys[k], p)
+    assert batch.error(values) == pytest.approx(separate.error(values), rel=1e-10)
+    order = gtsam.Ordering([keys[k] for k in "XYZ"])
+    Hb, gb = batch.linearize(values).hessian(order)
+    Hs, gs = separate.linearize(values).hessian(order)
+    np.testing.assert_allclose(Hb, Hs, rtol=1e-8, atol=1e-9 * np.abs(Hs).max())
+    np.testing.assert_allclose(gb, gs, rtol=1e-8, atol=1e-9 * np.abs(gs).max())
+
+
 def test_whitening_is_a_square_root_information(rng):
     covs = random_covariances(rng, 3)
     W = whitening(covs)
@@ -94,8 +115,8 @@ def test_batch_factor_checks_its_input(rng):
     bad[3] = np.diag([1.0, 1, 1, 1, 1, 0])
     with pytest.raises(ValueError, match="measurement 3: residual covariance is not positive definite"):
         batch_loop_factor(AXBYCZ, [1, 2, 3], stack, bad)
-    with pytest.raises(ValueError, match="robust"):
-        build_graph(AXBYCZ, {"X": 1, "Y": 2, "Z": 3}, stack, random_covariances(rng, N), "huber", batch=True)
+    with pytest.raises(ValueError, match="robust must be"):
+        build_graph(AXBYCZ, {"X": 1, "Y": 2, "Z": 3}, stack, random_covariances(rng, N), "tukey")
     with pytest.raises(ValueError, match="entries, expected"):
         measurement_stack({"A": [gtsam.Pose3()] * 2, "B": [gtsam.Pose3()] * 3})
 

@@ -219,3 +219,57 @@ def test_json_per_measurement_covariances(tmp_path):
     doc["measurements"][4].pop("cov_B")
     data.write_text(json.dumps(doc))
     assert run("calibrate", data) == 2
+
+
+def _write(tmp_path, name, m):
+    from axbycz.io import write_pose_csv
+    path = tmp_path / name
+    write_pose_csv(str(path), m["A"], m["B"], m["C"])
+    return path
+
+
+@pytest.fixture
+def table1_data():
+    from axbycz.sim.noise import paper_noise
+    from axbycz.sim.scenario import default_scenario
+    cell = default_scenario()
+    rng = np.random.default_rng(8)
+    d = cell.sample(30, rng)
+    nz = paper_noise("medium")
+    return {k: nz[k].apply(getattr(d, k), rng) for k in "ABC"}
+
+
+def test_bare_cli_on_an_inverted_pose_exits_5_names_it_and_invert_fixes_it(tmp_path, table1_data, capsys):
+    m = dict(table1_data, B=np.linalg.inv(table1_data["B"]))
+    path = _write(tmp_path, "inv.csv", m)
+    out = tmp_path / "r.json"
+    out.write_text("PRIOR")
+    assert run("calibrate", path, "--out", out) == 5
+    err = capsys.readouterr().err
+    assert "B looks inverted" in err and "--invert B" in err and err.count(str(path)) == 1
+    assert out.read_text() == "PRIOR"
+    assert run("calibrate", path, "--invert", "B", "--out", out) == 0
+    assert "B inverted as asked" in capsys.readouterr().err
+    assert load_result(str(out)).data["converged"] is True
+    assert run("calibrate", path, "--no-plausibility") != 5
+
+
+def test_bare_cli_too_few_measurements_for_the_noise_exits_3(tmp_path, table1_data, capsys):
+    path = _write(tmp_path, "three.csv", {k: v[:3] for k, v in table1_data.items()})
+    assert run("calibrate", path) == 3
+    assert "degrees of freedom" in capsys.readouterr().err
+
+
+def test_cli_options_reach_the_result(tmp_path, table1_data, capsys):
+    path = _write(tmp_path, "ok.csv", table1_data)
+    out = tmp_path / "r.json"
+    assert run("calibrate", path, "--covariance", "sandwich", "--robust", "none", "--out", out) == 0
+    d = load_result(str(out)).data
+    assert d["covariance_kind"] == "sandwich" and d["robust"] is None
+    assert {c["name"] for c in d["noise"]["components"]} >= {"A rot", "A+B+C tra"}
+    text = capsys.readouterr().out
+    assert "outlier threshold" in text and "noise model adequacy" in text
+    assert run("calibrate", path, "--noise-model", "per_axis", "--outlier-alpha", "0.05") == 0
+    with pytest.raises(SystemExit) as exc:                         # argparse refuses the choice
+        run("calibrate", path, "--invert", "Q")
+    assert exc.value.code == 2

@@ -141,3 +141,29 @@ def test_precomputed_adjoints_give_the_same_jacobians(rng):
     np.testing.assert_array_equal(e1, e2)
     for a, b in zip(H1, H2):
         np.testing.assert_allclose(a, b, atol=1e-14)
+
+
+def test_reml_variance_components_are_unbiased_on_a_linear_model():
+    """REML on residuals of a linear model y = J b + e, e ~ N(0, sum theta_k V_k): the mean
+    estimate over 300 draws lies within 4 standard errors of the truth (the fit's degrees of
+    freedom removed: plain mean squares would be 30% low here, 18 of 60 dof)."""
+    from axbycz.noise_estimation import variance_components
+    rng = np.random.default_rng(3)
+    n, p = 10, 18
+    J = rng.normal(size=(n, 6, p))
+    V = np.zeros((2, n, 6, 6))
+    V[0, :, :3, :3] = np.eye(3)
+    V[1, :, 3:, 3:] = np.eye(3)
+    theta = np.array([4e-6, 1e-6])
+    S = np.einsum("k,knij->nij", theta, V)
+    L = np.linalg.cholesky(S)
+    est = []
+    for _ in range(300):
+        y = (L @ rng.normal(size=(n, 6, 1)))[..., 0]
+        b = np.linalg.lstsq(J.reshape(-1, p), y.reshape(-1), rcond=None)[0]
+        v = y - (J @ b)
+        th, cov, _ = variance_components(J, v, np.zeros((n, 6, 6)), V, theta * 2)
+        est.append(th)
+    est = np.array(est)
+    se = est.std(axis=0) / np.sqrt(len(est))
+    assert np.all(np.abs(est.mean(axis=0) - theta) < 4 * se), (est.mean(axis=0), theta, se)

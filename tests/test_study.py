@@ -93,15 +93,15 @@ def tiny():
 
 def test_study_rows_and_csv(tiny):
     cfg, rows = tiny
-    assert len(rows) == 3 * 2 * 2 * 4 * 3
+    assert len(rows) == 3 * 2 * 2 * 5 * 3
     text = rows_to_csv(rows)
     reader = csv.DictReader(io.StringIO(text))
     assert tuple(reader.fieldnames) == COLUMNS
     got = list(reader)
-    assert {r["method"] for r in got} == {"mle", "linear", "two_step", "three_step"}
+    assert {r["method"] for r in got} == {"mle", "mle_estimated", "linear", "two_step", "three_step"}
     # N = 5 splits 3 + 2: the non-simultaneous methods cannot run and say so
     assert all(int(r["failed"]) == 1 for r in got if r["n"] == "5" and r["method"] in ("two_step", "three_step"))
-    assert all(int(r["failed"]) == 0 for r in got if r["method"] in ("mle", "linear"))
+    assert all(int(r["failed"]) == 0 for r in got if r["method"] in ("mle", "mle_estimated", "linear"))
     ok = [r for r in rows if not r["failed"]]
     assert all(r["crlb_rot_deg"] > 0 and r["rot_err_deg"] >= 0 for r in ok)
 
