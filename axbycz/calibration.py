@@ -364,6 +364,7 @@ class _Fit:
     passes: int = 0
     noise_iterations: int = 0
     cost: float = float("nan")      # the final graph's error (half the robust chi-square)
+    V: np.ndarray | None = None      # (K, N, 6, 6) unit components at the estimate
 
 
 class _Noise:
@@ -377,8 +378,9 @@ class _Noise:
     def matrices(self, estimates, components):
         return self.model.propagated(estimates), self.model.component_matrices(estimates, components)
 
-    def estimate(self, estimates, v, J, components, theta, inliers) -> tuple:
-        """REML components at ``estimates`` on ``inliers``, pooling what is not separable."""
+    def estimate(self, estimates, v, J, components, theta, inliers, tol: float = 1e-2) -> tuple:
+        """REML components at ``estimates`` on ``inliers``, pooling what is not separable
+        (``tol``: of the scoring iteration, relative to the largest sigma of a block)."""
         if not components:
             return components, theta, np.zeros((0, 0)), 0
         dof = 6 * int(np.sum(inliers)) - J.shape[-1]
@@ -386,7 +388,7 @@ class _Noise:
         iterations = 0
         while True:
             P, V = self.matrices(estimates, components)
-            theta, cov, it = variance_components(J, v, P, V, theta, inliers=inliers,
+            theta, cov, it = variance_components(J, v, P, V, theta, inliers=inliers, tol=tol,
                                                  floors=component_floors(components, SENSOR))
             iterations += it
             pooled = pool_step(components, theta, cov)
@@ -459,7 +461,9 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     theta = noise.start(est, v, start_in) if comps else np.zeros(0)
     # REML at the initial estimate: its residuals are near the optimum's (the linear start is
     # within a few sigma), so the first optimization already runs under nearly final weights
-    comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in)
+    # (a rough estimate: the pass after the first optimization refines it)
+    comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in,
+                                                       tol=0.05 if inp.method == "mle" else 1e-2)
     P, V = noise.matrices(est, comps)
     S = ResidualNoise.total(P, V, theta)
     if not comps:
@@ -506,6 +510,7 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
         same_structure = len(comps) == len(fit.components)
         fit.components, fit.theta, fit.theta_cov = comps, theta, cov
         P, V = noise.matrices(fit.estimates, comps)
+        fit.V = V
         # the noise model moved: a sigma by more than noise_tol, or, at the same sigmas, the
         # propagated residual covariances (they follow the estimate) by more than 0.1%
         cov_change = 0.0
@@ -744,7 +749,8 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict, noise:
     bread = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)   # Lambda^-1
     model_cov = bread
     if fit.components:
-        _, V = noise.matrices(fit.estimates, fit.components)
+        V = fit.V if fit.V is not None and len(fit.V) == len(fit.components) else \
+            noise.matrices(fit.estimates, fit.components)[1]
         model_cov = bread + _estimated_noise_correction(inp, fit, V, bread)
     u, u3, WJ = _standardized(inp, fit, Lam)
     # per-measurement scores with the HC3 leverage correction (the small-sample form that

@@ -226,10 +226,13 @@ def _reml(J, v, P, V, theta, system: bool = True):
     WJf = WJ.reshape(-1, p)
     Lam = J.reshape(-1, p).T @ WJf
     Lam = 0.5 * (Lam + Lam.T)
-    s2, logdet_lam = np.linalg.slogdet(Lam)
-    if s2 <= 0:
+    try:
+        Lc = np.linalg.cholesky(Lam)
+    except np.linalg.LinAlgError:
         return -np.inf, None, None
-    Li = np.linalg.pinv(Lam)
+    logdet_lam = 2.0 * float(np.sum(np.log(np.diag(Lc))))
+    Lci = np.linalg.inv(Lc)
+    Li = Lci.T @ Lci
     Wv = (W @ v[..., None])[..., 0]
     g = WJf.T @ v.reshape(-1)
     ll = -0.5 * (float(np.sum(logdet)) + logdet_lam + float(np.sum(v * Wv)) - float(g @ Li @ g))
