@@ -760,9 +760,13 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict, noise:
     sandwich = bread @ meat @ bread
     sandwich = 0.5 * (sandwich + sandwich.T)
     L = np.linalg.cholesky(model_cov)
-    inflation = float(np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))[-1])
+    ratios = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))
+    # the mean over directions is the stable summary; the worst direction's ratio is biased
+    # upward with few measurements (the largest eigenvalue of a noisy estimate)
+    inflation, worst = float(np.mean(ratios)), float(ratios[-1])
     adequacy = _adequacy(u, len(fit.components))
     diag = {"covariance": inp.params.covariance, "covariance_inflation": inflation,
+            "covariance_inflation_worst": worst,
             "model_covariance": model_cov, "sandwich_covariance": sandwich, "adequacy": adequacy}
     return (sandwich if inp.params.covariance == "sandwich" else model_cov), diag
 
@@ -828,7 +832,7 @@ def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: boo
             and inp.params.covariance == "model":
         w.append(f"the noise model does not describe the residuals' structure (adequacy p = "
                  f"{ad['p_value']:.2g}; the sandwich covariance is {diag['covariance_inflation']:.3g}x the "
-                 f"model's along the worst direction): consider covariance='sandwich' or "
+                 f"model's on average over directions): consider covariance='sandwich' or "
                  f"noise_model='per_axis'")
     if inp.method == "mle" and not converged:
         w.append("the optimization did not converge")

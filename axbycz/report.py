@@ -74,7 +74,7 @@ def _noise_lines(result: CalibrationResult) -> list:
     kind = result.diagnostics.get("covariance")
     if kind:
         infl = result.diagnostics.get("covariance_inflation")
-        extra = f"; sandwich / model along the worst direction: {infl:.3g}" if infl is not None else ""
+        extra = f"; sandwich / model variance, mean over directions: {infl:.3g}" if infl is not None else ""
         out.append(f"   covariance: {kind}{extra}")
     if nz.outlier_threshold is not None:
         out.append(f"   outlier threshold: whitened norm > {nz.outlier_threshold:.3g} ({nz.outlier_rule})")
