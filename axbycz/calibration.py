@@ -638,7 +638,10 @@ def _relative_noise_sq(inp: _Input, fit: _Fit) -> float:
 def _information(inp: _Input, fit: _Fit, keys: dict) -> tuple:
     """(linearized graph, Lambda, remaining Gauss-Newton step in posterior sigmas)."""
     graph = _graph(inp, keys, fit.covs, fit.used, fit.loss)
-    fit.cost = float(graph.error(fit.values))
+    # the graph's error: from the residuals at hand for a Gaussian loss (fit.vectors are at
+    # fit.values), else GTSAM's robust cost
+    fit.cost = (0.5 * float(np.sum(_whitened_sq(fit.vectors[fit.used], fit.covs[fit.used])))
+                if fit.loss is None else float(graph.error(fit.values)))
     lin = graph.linearize(fit.values)
     Lam, eta = information(lin, keys, inp.model.unknowns)
     try:
