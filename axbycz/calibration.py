@@ -48,7 +48,7 @@ from axbycz.graph import (build_graph, default_keys, information, initial_values
 from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
                                    initialize_axyb)
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
-                                     VarianceComponents, candidate_components, component_floors,
+                                     candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability
 from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose
@@ -155,19 +155,23 @@ class _Spec:
     arms: tuple = ()
 
 
+def _robust_init(params, poses) -> dict:
+    """Consensus options: the screen's family-wise rate and the largest plausible rotation noise."""
+    return dict(seed=params.seed, alpha=params.outlier_alpha,
+                max_rot_sigma=params.limits.loop_rotation_sigma(poses, SENSOR))
+
+
 def _init_axbycz(arrays, guess, params, robust):
     return initialize_axbycz(arrays["A"], arrays["B"], arrays["C"], guess, seeds=params.seeds,
-                             seed=params.seed, robust=robust, alpha=params.outlier_alpha)
+                             robust=robust, **_robust_init(params, "ABC"))
 
 
 def _init_axxb(arrays, guess, params, robust):
-    return initialize_axxb(arrays["A"], arrays["B"], guess, robust=robust, seed=params.seed,
-                           alpha=params.outlier_alpha)
+    return initialize_axxb(arrays["A"], arrays["B"], guess, robust=robust, **_robust_init(params, "AB"))
 
 
 def _init_axyb(arrays, guess, params, robust):
-    return initialize_axyb(arrays["A"], arrays["B"], guess, robust=robust, seed=params.seed,
-                           alpha=params.outlier_alpha)
+    return initialize_axyb(arrays["A"], arrays["B"], guess, robust=robust, **_robust_init(params, "AB"))
 
 
 _SPECS = {
@@ -800,11 +804,9 @@ def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
     dof = 6 * int(used.sum()) - 6 * len(inp.model.unknowns)
     has_given = any(c is not None for c in inp.given.values())
     source = "given" if not inp.estimated else ("given+estimated" if has_given else "estimated")
-    comps = []
-    for k, c in enumerate(fit.components):
-        vc = VarianceComponents(fit.components, fit.theta, fit.theta_cov, 0)
-        comps.append({"name": c.name, "kind": c.kind, "poses": list(c.poses), "axis": c.axis,
-                      "pooled": c.pooled, "sigma": vc.sigma(k), "sigma_se": vc.sigma_se(k)})
+    sig, se = component_sigmas(fit.theta, fit.theta_cov)
+    comps = [{"name": c.name, "kind": c.kind, "poses": list(c.poses), "axis": c.axis, "pooled": c.pooled,
+              "sigma": float(sig[k]), "sigma_se": float(se[k])} for k, c in enumerate(fit.components)]
     sensor = [c for c in comps if SENSOR in c["poses"] and c["axis"] is None]
     rot = next((c["sigma"] for c in sensor if c["kind"] == "rotation"), None)
     trans = next((c["sigma"] for c in sensor if c["kind"] == "translation"), None)
@@ -874,7 +876,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     outliers = np.flatnonzero(fit.flags)
     summary = _noise_summary(inp, fit, diag.get("adequacy"))
     diagnostics = {"condition": condition, "step_decrease": 0.5 * step ** 2, "step_sigma": step,
-                   "robust": robust, "used": fit.used.copy(),
+                   "robust": robust, "used": fit.used.copy(), "noise_iterations": fit.noise_iterations,
                    "warnings": _warnings(inp, condition, summary, converged, fit, diag)}
     diagnostics.update({k: v for k, v in diag.items() if k != "adequacy"})
     return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=dict(fit.estimates),

@@ -35,6 +35,7 @@ import numpy as np
 from axbycz.linear import (axxb_closed_form, axxb_translation, axyb_closed_form,
                            axyb_translations, kronecker_rotations, paper_rotations,
                            paper_translations)
+from axbycz.plausibility import PlausibilityLimits
 from axbycz.stats import chi2_isf, chi2_quantile
 
 __all__ = ["Initialization", "initialize_axbycz", "initialize_axxb", "initialize_axyb",
@@ -47,9 +48,9 @@ MULTISTART_MAX = 200
 CONSENSUS_SCORE_SAMPLE = 1000
 #: At most this many random subsets are tried by the consensus.
 CONSENSUS_MAX_SUBSETS = 400
-#: Largest plausible rotation noise of a loop (rad): the root-sum-square of the default
-#: plausibility limits of a sensor (5 deg) and two arms (2 deg each), about 0.1 rad.
-PLAUSIBLE_ROT_SIGMA = math.radians(math.sqrt(5.0 ** 2 + 2 * 2.0 ** 2))
+#: Largest plausible rotation noise of a loop (rad) unless the caller says: the default
+#: plausibility limits of a sensor (5 deg) and two arms (2 deg each), root-sum-square.
+PLAUSIBLE_ROT_SIGMA = PlausibilityLimits().loop_rotation_sigma("ABC")
 
 
 @dataclass
@@ -105,13 +106,14 @@ def _random_rotations(rng: np.random.Generator, k: int) -> np.ndarray:
 def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict | None = None, *,
                       seeds: int = 48, seed: int = 0, poor_rotation_deg: float = 2.0,
                       max_iterations: int = 100, robust: bool = False,
-                      alpha: float = 0.01) -> Initialization:
+                      alpha: float = 0.01, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA) -> Initialization:
     """Initial X, Y, Z for ``A_i X B_i = Y C_i Z`` from (N, 4, 4) arrays.
 
     guess: dict with any of "X", "Y", "Z" as gtsam.Pose3 (validated by the caller).
     seeds: number of multi-start seeds (drawn from ``numpy.random.default_rng(seed)``).
     robust: look for gross outliers and, if there are any, initialize by consensus.
-    alpha: family-wise rate of the consensus' outlier screen.
+    alpha: family-wise rate of the consensus' outlier screen; max_rot_sigma: the largest
+    plausible rotation noise of the loop (rad).
     """
     guess = guess or {}
     RA, tA = _rt(A)
@@ -140,8 +142,8 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     inliers = None
     if robust and n >= 2 * _AXBYCZ_SUBSET and method != "guess" and (
             best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg
-            or _screen(_axbycz_misfit(RA, RB, RC, best[:3]), alpha).any()):
-        found = _consensus_axbycz(RA, RB, RC, g, seed, alpha, max_iterations)
+            or _gross_misfits(_axbycz_misfit(RA, RB, RC, best[:3]), alpha).any()):
+        found = _consensus_axbycz(RA, RB, RC, g, seed, alpha, max_iterations, max_rot_sigma)
         if found is not None:
             cand, inliers, details["consensus_subsets"] = found
             m = int(inliers.sum())
@@ -176,14 +178,6 @@ def _axbycz_misfit(RA, RB, RC, rotations) -> np.ndarray:
     RX, RY, RZ = rotations
     D = RA @ RX @ RB - RY @ RC @ RZ
     return np.einsum("nij,nij->n", D, D)
-
-
-def _screen(d: np.ndarray, alpha: float) -> np.ndarray:
-    """Gross misfits among squared rotation misfits d (~ 2 sigma^2 chi2_3 for inliers): those
-    above the family-wise ``alpha`` quantile of the median-based scale."""
-    n = len(d)
-    scale = max(float(np.median(d)) / _MED3, 1e-300)
-    return d > SCREEN_MARGIN * scale * chi2_isf(min(alpha / max(n, 1), 0.5), 3)
 
 
 def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: float,
@@ -223,15 +217,17 @@ def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: 
 
 
 def _gross_misfits(d: np.ndarray, alpha: float) -> np.ndarray:
-    """Outlier mask of misfits d, the scale taken from the smaller half (robust to up to
-    50% outliers): median of the lower half ~ the 25% quantile of the inliers' chi2_3."""
+    """Gross misfits among squared rotation misfits d (~ 2 sigma^2 chi2_3 for inliers): above
+    SCREEN_MARGIN times the family-wise ``alpha`` chi2_3 threshold of a scale taken from the
+    smaller half (robust to up to 50% outliers: its median ~ the inliers' 25% quantile)."""
     n = len(d)
     low = np.sort(d)[: max((n + 1) // 2, 1)]
     scale = max(float(np.median(low)) / chi2_quantile(0.25, 3), 1e-300)
     return d > SCREEN_MARGIN * scale * chi2_isf(min(alpha / max(n, 1), 0.5), 3)
 
 
-def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iterations: int):
+def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iterations: int,
+                      max_rot_sigma: float):
     rng = np.random.default_rng([seed, 1])
     n = len(RA)
 
@@ -245,7 +241,7 @@ def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iteratio
     def misfit(hyp, idx):
         return _axbycz_misfit(RA[idx], RB[idx], RC[idx], hyp)
 
-    found = _consensus(n, _AXBYCZ_SUBSET, fit, misfit, rng, alpha)
+    found = _consensus(n, _AXBYCZ_SUBSET, fit, misfit, rng, alpha, max_rot_sigma=max_rot_sigma)
     if found is None:
         return None
     hyp, inliers, tried = found
@@ -304,7 +300,8 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
 
 
 def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
-                    robust: bool = False, seed: int = 0, alpha: float = 0.01) -> Initialization:
+                    robust: bool = False, seed: int = 0, alpha: float = 0.01,
+                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA) -> Initialization:
     """Initial X for ``A_i X = X B_i`` (closed form, or the guess if it has X; consensus over
     subsets of 3 motions when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
@@ -318,9 +315,10 @@ def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
         RX, _ = axxb_closed_form(RA, tA, RB, tB)
         method = "closed_form"
         misfit = lambda R, idx: np.einsum("nij,nij->n", *(2 * [RA[idx] @ R - R @ RB[idx]]))
-        if robust and len(A) >= 2 * _PAIR_SUBSET and _screen(misfit(RX, slice(None)), alpha).any():
+        if robust and len(A) >= 2 * _PAIR_SUBSET and _gross_misfits(misfit(RX, slice(None)), alpha).any():
             fit = lambda idx: axxb_closed_form(RA[idx], tA[idx], RB[idx], tB[idx])[0]
-            found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha)
+            found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha,
+                               max_rot_sigma=max_rot_sigma)
             if found is not None:
                 _, inliers, details["consensus_subsets"] = found
                 RX, _ = axxb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
@@ -336,7 +334,8 @@ _PAIR_SUBSET = 3
 
 
 def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
-                    robust: bool = False, seed: int = 0, alpha: float = 0.01) -> Initialization:
+                    robust: bool = False, seed: int = 0, alpha: float = 0.01,
+                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA) -> Initialization:
     """Initial X, Y for ``A_i X = Y B_i`` (closed form; translations re-solved if guessed;
     consensus over subsets of 3 poses when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
@@ -351,11 +350,12 @@ def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
         method = "guess"
     else:
         misfit = lambda h, idx: np.einsum("nij,nij->n", *(2 * [RA[idx] @ h[0] - h[1] @ RB[idx]]))
-        if robust and len(A) >= 2 * _PAIR_SUBSET and _screen(misfit((RX, RY), slice(None)), alpha).any():
+        if robust and len(A) >= 2 * _PAIR_SUBSET and _gross_misfits(misfit((RX, RY), slice(None)), alpha).any():
             def fit(idx):
                 rx, _, ry, _ = axyb_closed_form(RA[idx], tA[idx], RB[idx], tB[idx])
                 return rx, ry
-            found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha)
+            found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha,
+                               max_rot_sigma=max_rot_sigma)
             if found is not None:
                 _, inliers, details["consensus_subsets"] = found
                 RX, tX, RY, tY = axyb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])

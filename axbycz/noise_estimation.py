@@ -36,9 +36,9 @@ from scipy.optimize import nnls
 from axbycz.factors.batch import MeasurementStack
 from axbycz.factors.loop import LoopModel, noise_transfers, residual_covariances
 
-__all__ = ["NoiseComponent", "ResidualNoise", "VarianceComponents", "THETA_FLOOR",
+__all__ = ["NoiseComponent", "ResidualNoise", "component_sigmas", "THETA_FLOOR",
            "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",
-           "candidate_components", "variance_components", "pool_step", "pool_to_budget", "reml_loglik",
+           "candidate_components", "variance_components", "pool_step", "pool_to_budget",
            "component_floors"]
 
 #: Smallest variance component (a sigma of 1e-12 rad or m: noise-free data).
@@ -176,23 +176,13 @@ class ResidualNoise:
         return P + np.einsum("k,knij->nij", np.asarray(theta, dtype=float), V)
 
 
-@dataclass
-class VarianceComponents:
-    """REML variance components: estimates, their covariance and the pooled structure."""
-
-    components: list
-    theta: np.ndarray
-    theta_cov: np.ndarray
-    iterations: int
-
-    def sigma(self, k: int) -> float:
-        return float(np.sqrt(max(self.theta[k], 0.0)))
-
-    def sigma_se(self, k: int) -> float:
-        """Standard error of sigma_k (delta method; inf at zero)."""
-        s = self.sigma(k)
-        se_theta = float(np.sqrt(max(self.theta_cov[k, k], 0.0)))
-        return se_theta / (2 * s) if s > 0 else float("inf")
+def component_sigmas(theta: np.ndarray, theta_cov: np.ndarray) -> tuple:
+    """(sigma, standard error of sigma) of each variance component (delta method; inf at 0)."""
+    sigma = np.sqrt(np.maximum(theta, 0.0))
+    se_theta = np.sqrt(np.maximum(np.diag(theta_cov), 0.0)) if len(theta) else np.zeros(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        se = np.where(sigma > 0, se_theta / (2 * sigma), np.inf)
+    return sigma, se
 
 
 def _pair_traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -252,11 +242,6 @@ def _reml(J, v, P, V, theta, system: bool = True):
         b -= (_pair_traces(X, XP)[:, 0] - _pair_traces(X, YP)[:, 0] - _pair_traces(Y, XP)[:, 0]
               + _pair_traces(GL, GPL[None])[:, 0])
     return ll, 0.5 * (F + F.T), b
-
-
-def reml_loglik(J, v, P, V, theta) -> float:
-    """REML log-likelihood of theta (up to a constant) at a fixed linearization (see _reml)."""
-    return _reml(J, v, P, V, theta, system=False)[0]
 
 
 def _nonnegative_solve(F: np.ndarray, b: np.ndarray) -> np.ndarray:

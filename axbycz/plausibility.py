@@ -38,11 +38,18 @@ class PlausibilityLimits:
             return math.radians(self.sensor_rot_deg) if kind == "rotation" else 1e-3 * self.sensor_trans_mm
         return math.radians(self.arm_rot_deg) if kind == "rotation" else 1e-3 * self.arm_trans_mm
 
+    def loop_limit(self, poses, kind: str, sensor: str = "B") -> float:
+        """Limit of a loop residual's block: root-sum-square of the poses' limits (rad or m)."""
+        return math.sqrt(sum(self.pose_limit(p, kind, sensor) ** 2 for p in poses))
+
+    def loop_rotation_sigma(self, poses, sensor: str = "B") -> float:
+        return self.loop_limit(poses, "rotation", sensor)
+
 
 def component_limit(component, limits: PlausibilityLimits, sensor: str = "B") -> float:
     """Limit of a (possibly pooled) noise component: root-sum-square of its members' limits,
     as its sigma is the root-sum-square of theirs; per-axis limits equal isotropic ones."""
-    return math.sqrt(sum(limits.pose_limit(p, component.kind, sensor) ** 2 for p in component.poses))
+    return limits.loop_limit(component.poses, component.kind, sensor)
 
 
 @dataclass(frozen=True)
@@ -101,8 +108,8 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
     factor.
     """
     poses = tuple(arrays)
-    rot_lim = math.sqrt(sum(limits.pose_limit(p, "rotation", sensor) ** 2 for p in poses))
-    trans_lim = math.sqrt(sum(limits.pose_limit(p, "translation", sensor) ** 2 for p in poses))
+    rot_lim = limits.loop_limit(poses, "rotation", sensor)
+    trans_lim = limits.loop_limit(poses, "translation", sensor)
 
     def badness(d):
         try:

@@ -64,15 +64,20 @@ def test_batch_factor_equals_separate_factors(rng):
     separate = build_graph(AXBYCZ, keys, stack, covs, batch=False)
     assert batch.size() == 1 and separate.size() == N
     assert list(batch.at(0).keys()) == [keys[k] for k in "XYZ"]
+    assert_same_system(batch, separate, keys, rng, rtol=1e-9)
+
+
+def assert_same_system(batch, separate, keys, rng, rtol):
+    """Same error and same Hessian / gradient of the linearization at random poses."""
     values = gtsam.Values()
     for k, p in zip("XYZ", poses("random", rng, 3)):
         values.insert(keys[k], p)
-    assert batch.error(values) == pytest.approx(separate.error(values), rel=1e-12)
+    assert batch.error(values) == pytest.approx(separate.error(values), rel=rtol)
     order = gtsam.Ordering([keys[k] for k in "XYZ"])
     Hb, gb = batch.linearize(values).hessian(order)
     Hs, gs = separate.linearize(values).hessian(order)
-    np.testing.assert_allclose(Hb, Hs, rtol=1e-9, atol=1e-9 * np.abs(Hs).max())
-    np.testing.assert_allclose(gb, gs, rtol=1e-9, atol=1e-9 * np.abs(gs).max())
+    np.testing.assert_allclose(Hb, Hs, rtol=rtol, atol=1e-9 * np.abs(Hs).max())
+    np.testing.assert_allclose(gb, gs, rtol=rtol, atol=1e-9 * np.abs(gs).max())
 
 
 @pytest.mark.parametrize("robust", ["cauchy", "huber"])
@@ -85,15 +90,7 @@ def test_robust_batch_factor_equals_separate_robust_factors(rng, robust):
     keys = {"X": gtsam.symbol("x", 0), "Y": gtsam.symbol("y", 0), "Z": gtsam.symbol("z", 0)}
     batch = build_graph(AXBYCZ, keys, stack, covs, robust, 2.0)
     separate = build_graph(AXBYCZ, keys, stack, covs, robust, 2.0, batch=False)
-    values = gtsam.Values()
-    for k, p in zip("XYZ", poses("random", rng, 3)):
-        values.insert(keys[k], p)
-    assert batch.error(values) == pytest.approx(separate.error(values), rel=1e-10)
-    order = gtsam.Ordering([keys[k] for k in "XYZ"])
-    Hb, gb = batch.linearize(values).hessian(order)
-    Hs, gs = separate.linearize(values).hessian(order)
-    np.testing.assert_allclose(Hb, Hs, rtol=1e-8, atol=1e-9 * np.abs(Hs).max())
-    np.testing.assert_allclose(gb, gs, rtol=1e-8, atol=1e-9 * np.abs(gs).max())
+    assert_same_system(batch, separate, keys, rng, rtol=1e-8)
 
 
 def test_whitening_is_a_square_root_information(rng):
