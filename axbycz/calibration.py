@@ -454,7 +454,6 @@ def _graph(inp: _Input, keys: dict, covs: np.ndarray, used: np.ndarray, loss: st
 def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fit:
     """Alternate optimization and noise estimation through the stages of the robust policy."""
     p = inp.params
-    names = inp.model.unknowns
     noise = _Noise(inp)
     est = dict(init.estimates)
     values = initial_values(keys, est)
@@ -504,31 +503,34 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
         fit.estimates = {name: fit.values.atPose3(keys[name]) for name in names}
         fit.used, fit.loss = used, loss
         fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
-        old_theta, old_flags = fit.theta, fit.flags
+        old_theta, old_flags, old_covs = fit.theta, fit.flags, fit.covs
         P, V = noise.matrices(fit.estimates, fit.components)
-        S = ResidualNoise.total(P, V, fit.theta)
-        flags = _flag(_whitened_sq(fit.vectors, S), level)
+        flags = _flag(_whitened_sq(fit.vectors, ResidualNoise.total(P, V, fit.theta)), level)
         comps, theta, cov, it = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
                                                fit.components, fit.theta, ~flags)
         fit.noise_iterations += it
         same_structure = len(comps) == len(fit.components)
-        fit.components, fit.theta, fit.theta_cov = comps, theta, cov
-        P, V = noise.matrices(fit.estimates, comps)
-        fit.V = V
-        # the noise model moved: a sigma by more than noise_tol, or, at the same sigmas, the
-        # propagated residual covariances (they follow the estimate) by more than 0.1%
-        cov_change = 0.0
-        if same_structure:
-            at_old = ResidualNoise.total(P, V, old_theta)
-            cov_change = float(np.max(np.abs(at_old - fit.covs).max(axis=(1, 2))
-                                      / np.abs(at_old).max(axis=(1, 2))))
+        if not same_structure:                  # components pooled: their matrices change
+            P, V = noise.matrices(fit.estimates, comps)
+        fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
         fit.covs = ResidualNoise.total(P, V, theta)
         fit.flags = _flag(_whitened_sq(fit.vectors, fit.covs), level)
-        moved = (not same_structure) or cov_change > 1e-3 or (len(theta) and np.max(
-            np.abs(np.sqrt(theta) - np.sqrt(old_theta)) / np.maximum(np.sqrt(np.maximum(theta, old_theta)), 1e-300)
-        ) > p.noise_tol)
-        if not moved and np.array_equal(fit.flags, old_flags):
+        if not same_structure:
+            continue
+        if not _noise_moved(old_theta, theta, old_covs, ResidualNoise.total(P, V, old_theta),
+                            p.noise_tol) and np.array_equal(fit.flags, old_flags):
             break
+
+
+def _noise_moved(old_theta, theta, old_covs, covs_at_old_theta, tol: float) -> bool:
+    """The noise model moved: a sigma by more than ``tol`` of its size, or, at the same sigmas,
+    the propagated residual covariances (they follow the estimate) by more than 0.1%."""
+    if len(theta):
+        s_old, s_new = np.sqrt(old_theta), np.sqrt(theta)
+        if np.max(np.abs(s_new - s_old) / np.maximum(np.maximum(s_new, s_old), 1e-300)) > tol:
+            return True
+    change = np.abs(covs_at_old_theta - old_covs).max(axis=(1, 2)) / np.abs(covs_at_old_theta).max(axis=(1, 2))
+    return bool(np.max(change) > 1e-3)
 
 
 def _check_regular(covs: np.ndarray) -> None:
