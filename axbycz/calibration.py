@@ -29,6 +29,7 @@ Stages, each a function, the data flowing one way:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Callable
@@ -67,6 +68,22 @@ COVARIANCES = ("model", "sandwich")
 MIN_NOISE_DOF = 6
 #: The pose that is the sensor's measurement in every problem of the family.
 SENSOR = "B"
+#: Relative change of the propagated residual covariances (at fixed sigmas) below which the
+#: given-noise reference has settled: 0.1% changes the weights, hence the estimate, negligibly.
+COV_SETTLED = 1e-3
+#: A residual covariance whose smallest eigenvalue is below this fraction of its largest is
+#: singular (about 100 times double precision: the whitening would lose every digit).
+SINGULAR_RATIO = 1e-14
+#: Tolerance of the REML scoring at the initial estimate (rough: the first pass refines it) and
+#: after each optimization, relative to the largest sigma of a block.
+REML_TOL_START, REML_TOL = 0.05, 1e-2
+#: Leverages above 1 - LEVERAGE_FLOOR are clipped in the standardized residuals (a measurement
+#: the fit reproduces exactly carries no residual information).
+LEVERAGE_FLOOR = 1e-6
+#: The adequacy test needs this many measurements (its statistic is chi-square for large N).
+ADEQUACY_MIN_N = 8
+#: p-value below which a test (given noise, model adequacy) raises a warning.
+WARN_P = 1e-3
 
 
 @dataclass
@@ -382,7 +399,7 @@ class _Noise:
     def matrices(self, estimates, components):
         return self.model.propagated(estimates), self.model.component_matrices(estimates, components)
 
-    def estimate(self, estimates, v, J, components, theta, inliers, tol: float = 1e-2) -> tuple:
+    def estimate(self, estimates, v, J, components, theta, inliers, tol: float = REML_TOL) -> tuple:
         """REML components at ``estimates`` on ``inliers``, pooling what is not separable
         (``tol``: of the scoring iteration, relative to the largest sigma of a block)."""
         if not components:
@@ -466,7 +483,7 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     # within a few sigma), so the first optimization already runs under nearly final weights
     # (a rough estimate: the pass after the first optimization refines it)
     comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in,
-                                                       tol=0.05 if inp.method == "mle" else 1e-2)
+                                                       tol=REML_TOL_START if inp.method == "mle" else REML_TOL)
     P, V = noise.matrices(est, comps)
     S = ResidualNoise.total(P, V, theta)
     if not comps:
@@ -524,18 +541,18 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
 
 def _noise_moved(old_theta, theta, old_covs, covs_at_old_theta, tol: float) -> bool:
     """The noise model moved: a sigma by more than ``tol`` of its size, or, at the same sigmas,
-    the propagated residual covariances (they follow the estimate) by more than 0.1%."""
+    the propagated residual covariances (they follow the estimate) by more than COV_SETTLED."""
     if len(theta):
         s_old, s_new = np.sqrt(old_theta), np.sqrt(theta)
         if np.max(np.abs(s_new - s_old) / np.maximum(np.maximum(s_new, s_old), 1e-300)) > tol:
             return True
     change = np.abs(covs_at_old_theta - old_covs).max(axis=(1, 2)) / np.abs(covs_at_old_theta).max(axis=(1, 2))
-    return bool(np.max(change) > 1e-3)
+    return bool(np.max(change) > COV_SETTLED)
 
 
 def _check_regular(covs: np.ndarray) -> None:
     w = np.linalg.eigvalsh(covs)
-    singular = w[:, 0] <= 1e-14 * np.maximum(w[:, -1], 1e-300)
+    singular = w[:, 0] <= SINGULAR_RATIO * np.maximum(w[:, -1], 1e-300)
     if singular.any():
         i = int(np.flatnonzero(singular)[0])
         raise ValueError(f"measurement {i}: the given covariances leave its residual covariance "
@@ -543,21 +560,17 @@ def _check_regular(covs: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------- plausibility
-def _quick_misfit(inp: _Input) -> Callable[[dict], tuple]:
-    """misfit(arrays) -> robust (median-based) rotation and translation sigma of the loop after
-    the guess-free linear initialization on at most 200 measurements."""
-    def misfit(arrays):
-        n = len(next(iter(arrays.values())))
-        pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
-        sub = {k: v[pick] for k, v in arrays.items()}
-        quick = dataclasses.replace(inp.params, seeds=16)
-        init = inp.spec.initialize(sub, {}, quick, True)
-        stack = measurement_stack(sub)
-        v, _ = residuals_and_jacobians(inp.model, init.estimates, stack)
-        med = chi2_quantile(0.5, 3)
-        return tuple(math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med)
-                     for sl in (slice(0, 3), slice(3, 6)))
-    return misfit
+def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
+    """Robust (median-based) rotation and translation sigma of the loop of ``arrays`` after
+    the guess-free linear initialization on at most 200 of its measurements (for diagnose)."""
+    n = len(next(iter(arrays.values())))
+    pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
+    sub = {k: v[pick] for k, v in arrays.items()}
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16), True)
+    v, _ = residuals_and_jacobians(inp.model, init.estimates, measurement_stack(sub))
+    med = chi2_quantile(0.5, 3)
+    return tuple(math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med)
+                 for sl in (slice(0, 3), slice(3, 6)))
 
 
 def _noise_findings(inp: _Input, fit: _Fit) -> list:
@@ -614,7 +627,7 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of, context: str = "") 
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
                              for pose, frame, unknowns, relative in inp.spec.arms],
                             inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
-    mistake, factor = diagnose(inp.arrays, _quick_misfit(inp), inp.params.limits, SENSOR)
+    mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR)
     what = "; ".join(findings)
     if mistake is not None:
         cause = (f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}")
@@ -720,7 +733,7 @@ def _standardized(inp: _Input, fit: _Fit, Lam: np.ndarray) -> tuple:
     We = (Wc @ fit.vectors[used][..., None])[..., 0]
     H = WJ @ np.linalg.solve(Lam, np.swapaxes(WJ, 1, 2))
     d, U = np.linalg.eigh(np.eye(6) - 0.5 * (H + np.swapaxes(H, 1, 2)))
-    d = np.clip(d, 1e-6, None)
+    d = np.clip(d, LEVERAGE_FLOOR, None)
     Ut = np.swapaxes(U, 1, 2)
     u = ((U / np.sqrt(d)[:, None, :]) @ Ut @ We[..., None])[..., 0]       # HC2: ~ N(0, I)
     u3 = ((U / d[:, None, :]) @ Ut @ We[..., None])[..., 0]              # HC3: (I - H)^-1 W e
@@ -787,7 +800,7 @@ def _adequacy(u: np.ndarray, n_components: int) -> dict:
     it tests the structure (anisotropy, rotation-translation coupling), not only the scale."""
     n = len(u)
     dof = 21 - n_components
-    if n < 8 or dof <= 0:
+    if n < ADEQUACY_MIN_N or dof <= 0:
         return {"test": "residual covariance = model (LR)", "statistic": float("nan"), "dof": dof,
                 "p_value": float("nan")}
     S = u.T @ u / n
@@ -830,12 +843,12 @@ def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: boo
     if condition > 1e6:
         w.append(f"weak excitation: the scaled information matrix has condition number "
                  f"{condition:.2g}; add motions with rotations about different axes")
-    if noise.source == "given" and noise.dof > 0 and noise.p_value < 1e-3:
+    if noise.source == "given" and noise.dof > 0 and noise.p_value < WARN_P:
         w.append(f"residuals are inconsistent with the given noise (chi2/dof = "
                  f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
                  f"likely too optimistic or the data hold outliers")
     ad = diag.get("adequacy") or {}
-    if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < 1e-3 \
+    if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P \
             and inp.params.covariance == "model":
         w.append(f"the noise model does not describe the residuals' structure (adequacy p = "
                  f"{ad['p_value']:.2g}; the sandwich covariance is {diag['covariance_inflation']:.3g}x the "
