@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test quick bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,12 +18,16 @@ demo: $(STAMP)
 	$(VENV)/bin/axbycz demo
 
 test: $(STAMP)
+	$(PY) -m pytest -q -m "slow or not slow"
+
+quick: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_calibrate.py
 	$(PY) benchmarks/bench_kinematics.py
 	$(PY) benchmarks/bench_cli.py
+	$(PY) benchmarks/bench_outliers.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

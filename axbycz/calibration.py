@@ -45,7 +45,8 @@ from axbycz.factors.batch import MeasurementStack, measurement_stack, whitening
 from axbycz.factors.loop import LoopModel
 from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
 from axbycz.graph import (build_graph, default_keys, information, initial_values,
-                          joint_marginal_covariance, optimize, residuals_and_jacobians)
+                          joint_marginal_covariance, optimize, residual_vectors,
+                          residuals_and_jacobians)
 from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
                                    initialize_axyb)
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
@@ -386,6 +387,15 @@ class _Fit:
     noise_iterations: int = 0
     cost: float = float("nan")      # the final graph's error (half the robust chi-square)
     V: np.ndarray | None = None      # (K, N, 6, 6) unit components at the estimate
+    _w2: tuple = (None, None, None)  # memo of whitened(): (vectors, covs, values)
+
+    def whitened(self) -> np.ndarray:
+        """(N,) squared whitened residuals of the current vectors under the current covs."""
+        v, S, w2 = self._w2
+        if v is not self.vectors or S is not self.covs:
+            w2 = _whitened_sq(self.vectors, self.covs)
+            self._w2 = (self.vectors, self.covs, w2)
+        return w2
 
 
 class _Noise:
@@ -476,8 +486,12 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     values = initial_values(keys, est)
     all_in = np.ones(inp.n, dtype=bool)
     start_in = init.inliers if init.inliers is not None else all_in
-    v, J = residuals_and_jacobians(inp.model, est, inp.stack)
     comps = list(noise.model.components)
+    if comps:                   # REML needs the Jacobians; the flags only the residuals
+        v, J = residuals_and_jacobians(inp.model, est, inp.stack)
+    else:
+        v = residual_vectors(inp.model, est, inp.stack)
+        J = np.zeros(v.shape + (6 * len(inp.model.unknowns),))
     theta = noise.start(est, v, start_in) if comps else np.zeros(0)
     # REML at the initial estimate: its residuals are near the optimum's (the linear start is
     # within a few sigma), so the first optimization already runs under nearly final weights
@@ -531,7 +545,7 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
             P, V = noise.matrices(fit.estimates, comps)
         fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
         fit.covs = ResidualNoise.total(P, V, theta)
-        fit.flags = _flag(_whitened_sq(fit.vectors, fit.covs), level)
+        fit.flags = _flag(fit.whitened(), level)
         if not same_structure:
             continue
         if not _noise_moved(old_theta, theta, old_covs, ResidualNoise.total(P, V, old_theta),
@@ -599,7 +613,7 @@ def _audit(inp: _Input, fit: _Fit) -> _Fit | None:
     if fit.components:
         return None
     used = fit.used & ~fit.flags
-    w2 = _whitened_sq(fit.vectors, fit.covs)
+    w2 = fit.whitened()
     dof = 6 * int(used.sum()) - fit.jacobians.shape[-1]
     if dof <= 0 or float(np.median(w2[used])) < 10 * chi2_quantile(0.5, 6):
         return None
@@ -659,7 +673,7 @@ def _information(inp: _Input, fit: _Fit, keys: dict) -> tuple:
     graph = _graph(inp, keys, fit.covs, fit.used, fit.loss)
     # the graph's error: from the residuals at hand for a Gaussian loss (fit.vectors are at
     # fit.values), else GTSAM's robust cost
-    fit.cost = (0.5 * float(np.sum(_whitened_sq(fit.vectors[fit.used], fit.covs[fit.used])))
+    fit.cost = (0.5 * float(np.sum(fit.whitened()[fit.used]))
                 if fit.loss is None else float(graph.error(fit.values)))
     lin = graph.linearize(fit.values)
     Lam, eta = information(lin, keys, inp.model.unknowns)
@@ -674,6 +688,8 @@ def _finish(inp: _Input, fit: _Fit, keys: dict) -> tuple:
     """Information at the final estimate; one more optimization under the final noise model if
     the remaining step is not negligible (the estimate must be its optimum): a Gauss-Newton
     step within a sigma of it (quadratic convergence), else Levenberg-Marquardt."""
+    if fit.passes == 0 and inp.method == "mle":     # no optimization ran: Jacobians still needed
+        fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
     lin, Lam, step = _information(inp, fit, keys)
     budget = inp.params.max_iterations - fit.iterations
     if inp.method == "mle" and step > inp.params.step_tol_sigma and budget > 0:
@@ -718,7 +734,7 @@ def _robust_weights(inp: _Input, fit: _Fit) -> np.ndarray:
     if fit.loss is None:
         return np.ones(len(used))
     est = m_estimator(fit.loss, inp.params.robust_threshold)
-    r = np.sqrt(_whitened_sq(fit.vectors[used], fit.covs[used]))
+    r = np.sqrt(fit.whitened()[used])
     return np.array([est.weight(x) for x in r])
 
 
@@ -775,21 +791,23 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict, noise:
             noise.matrices(fit.estimates, fit.components)[1]
         model_cov = bread + _estimated_noise_correction(inp, fit, V, bread)
     u, u3, WJ = _standardized(inp, fit, Lam)
+    adequacy = _adequacy(u, len(fit.components))
+    diag = {"covariance": inp.params.covariance, "model_covariance": model_cov, "adequacy": adequacy,
+            "sandwich_covariance": None, "covariance_inflation": None, "covariance_inflation_worst": None}
+    rejected = adequacy["p_value"] is not None and adequacy["p_value"] < WARN_P
+    if inp.params.covariance != "sandwich" and not rejected:
+        return model_cov, diag
     # per-measurement scores with the HC3 leverage correction (the small-sample form that
     # stays closest to honest with few measurements per parameter)
     scores = np.einsum("nip,ni->np", WJ, u3)
-    meat = scores.T @ scores
-    sandwich = bread @ meat @ bread
+    sandwich = bread @ (scores.T @ scores) @ bread
     sandwich = 0.5 * (sandwich + sandwich.T)
     L = np.linalg.cholesky(model_cov)
     ratios = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))
     # the mean over directions is the stable summary; the worst direction's ratio is biased
     # upward with few measurements (the largest eigenvalue of a noisy estimate)
-    inflation, worst = float(np.mean(ratios)), float(ratios[-1])
-    adequacy = _adequacy(u, len(fit.components))
-    diag = {"covariance": inp.params.covariance, "covariance_inflation": inflation,
-            "covariance_inflation_worst": worst,
-            "model_covariance": model_cov, "sandwich_covariance": sandwich, "adequacy": adequacy}
+    diag.update(sandwich_covariance=sandwich, covariance_inflation=float(np.mean(ratios)),
+                covariance_inflation_worst=float(ratios[-1]))
     return (sandwich if inp.params.covariance == "sandwich" else model_cov), diag
 
 
@@ -814,7 +832,7 @@ def _adequacy(u: np.ndarray, n_components: int) -> dict:
 # ----------------------------------------------------------------------------- assemble
 def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
     used = fit.used & ~fit.flags
-    w2 = _whitened_sq(fit.vectors, fit.covs)
+    w2 = fit.whitened()
     chi2 = float(np.sum(w2[used]))
     dof = 6 * int(used.sum()) - 6 * len(inp.model.unknowns)
     has_given = any(c is not None for c in inp.given.values())

@@ -71,6 +71,8 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
                          "share": 1.0, "sigma": float("inf")})
     if dirs:
         return dirs, float("inf")
+    if not (np.isfinite(max_sigma_rot) or np.isfinite(max_sigma_trans)):
+        return dirs, condition
     cov = np.linalg.inv(Lam)
     g = 0
     for j, name in enumerate(names):

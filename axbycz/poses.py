@@ -111,9 +111,9 @@ def as_covariances(cov, n: int, name: str) -> np.ndarray | None:
     except (TypeError, ValueError):
         raise ValueError(f"{name}: not numeric") from None
     if c.shape == (6,):
-        c = np.broadcast_to(np.diag(_sigmas(c, name) ** 2), (n, 6, 6))
-    elif c.shape == (6, 6):
-        c = np.broadcast_to(c, (n, 6, 6))
+        c = np.diag(_sigmas(c, name) ** 2)
+    if c.shape == (6, 6):           # one covariance for all: check it once, then broadcast
+        return np.array(np.broadcast_to(as_covariances(c[None], 1, name)[0], (n, 6, 6)))
     elif c.shape == (n, 6, 6):
         pass
     elif c.shape == (n, 6):

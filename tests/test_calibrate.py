@@ -127,6 +127,7 @@ def test_estimated_noise_is_reported(rng):
     assert r.noise.sigma_trans_m == pytest.approx(s_trans, rel=0.15)
 
 
+@pytest.mark.slow
 def test_outliers_robust_loss_keeps_y_and_flags_them():
     """10% of measurements corrupted by large errors: Y stays within 3x of its clean error."""
     ratios, hits = [], []

@@ -81,6 +81,7 @@ def _rms_over_bound(err, bound) -> float:
     return float(np.sqrt(np.mean(r)))
 
 
+@pytest.mark.slow
 def test_table1_noise_on_all_poses_is_efficient(table1_trials):
     """The default (noise unknown) costs <= 2% RMS against the MLE that is given the true noise,
     on the same 150 data sets; and RMS / CRLB <= 1.05 within two standard errors of a
@@ -91,6 +92,7 @@ def test_table1_noise_on_all_poses_is_efficient(table1_trials):
     assert default <= 1.08, default
 
 
+@pytest.mark.slow
 def test_table1_noise_on_all_poses_is_honest(table1_trials):
     """Mean NEES of each unknown inside the family-wise 99% interval of the mean of 150 chi2_6
     (Bonferroni over 3 unknowns), the upper end widened by the estimated noise's own spread
@@ -103,6 +105,7 @@ def test_table1_noise_on_all_poses_is_honest(table1_trials):
         assert lo <= v[:, j].mean() <= hi * dof / (dof - 2), (name, v[:, j].mean(), lo, hi)
 
 
+@pytest.mark.slow
 def test_noise_of_every_pose_is_estimated_and_translation_is_pooled(table1_trials):
     for nz in table1_trials["noise"][:10]:
         assert nz.source == "estimated" and nz.estimated_pose == "A,B,C"
@@ -113,6 +116,7 @@ def test_noise_of_every_pose_is_estimated_and_translation_is_pooled(table1_trial
     assert np.degrees(np.median(sig)) == pytest.approx(0.1 / 3, rel=0.25)
 
 
+@pytest.mark.slow
 def test_sensor_only_anisotropic_noise_no_loss_against_the_sensor_model():
     """Noise on B only (anisotropic): the default (every pose estimated) is as accurate as the
     model that knows A and C are exact (B estimated alone), within 2% RMS over 60 trials."""
@@ -140,6 +144,7 @@ def test_any_pose_may_be_estimated_beside_given_ones(cell):
     assert all(set(c["poses"]) <= {"B", "C"} for c in r.noise.components)
 
 
+@pytest.mark.slow
 def test_per_axis_sensor_model_recovers_anisotropic_sigmas():
     from axbycz.sim.noise import gaussian_noise
     from axbycz.sim.synthetic import random_problem
@@ -156,6 +161,7 @@ def test_per_axis_sensor_model_recovers_anisotropic_sigmas():
 
 
 # ------------------------------------------------------------------ 3. honest covariance, model wrong
+@pytest.mark.slow
 def test_sandwich_is_honest_when_the_given_noise_is_wrong_and_adequacy_says_so():
     """B's noise given isotropic while it is anisotropic and larger: the model covariance is
     overconfident, the sandwich honest, and the adequacy test rejects the model (it keeps its
@@ -255,6 +261,7 @@ def _replace(B, frac, rng):
     return B, idx
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frac", [0.05, 0.1, 0.2, 0.3])
 def test_gross_outliers_handled_by_default(cell, frac):
     """Up to 30% of B replaced by random poses: median Y error <= 1.5x the clean fit's, flags
@@ -312,6 +319,7 @@ def test_consensus_initialization_with_many_outliers(cell):
 
 
 # ------------------------------------------------------------------ 7. family-wise flags
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [20, 200])
 def test_clean_data_rarely_has_any_false_flag(cell, n):
     """At most 1 data set in 20 with any flag, at any N: with alpha = 0.01 the count over 60

@@ -52,6 +52,7 @@ def test_sensor_noise_estimated_on_top_of_encoder_noise(cell):
     assert r.noise.sigma_trans_m == pytest.approx(1e-3, rel=0.15)
 
 
+@pytest.mark.slow
 def test_joint_space_at_least_as_accurate_at_large_encoder_noise():
     cell = default_scenario("ur5", "ur5")
     rng = np.random.default_rng(1)

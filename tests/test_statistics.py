@@ -48,12 +48,14 @@ def given_noise_trials():
     return run_trials(20, given=True)
 
 
+@pytest.mark.slow
 def test_mean_nees_in_99_percent_interval_with_given_noise(given_noise_trials):
     lo, hi = nees_interval(TRIALS)
     for k, s in given_noise_trials.items():
         assert lo <= np.mean(s["nees"]) <= hi, (k, np.mean(s["nees"]), lo, hi)
 
 
+@pytest.mark.slow
 def test_rms_error_matches_covariance_trace(given_noise_trials):
     """RMS rotation / translation errors within 10% of sqrt(mean trace) of their blocks."""
     for k, s in given_noise_trials.items():
@@ -65,6 +67,7 @@ def test_rms_error_matches_covariance_trace(given_noise_trials):
             assert abs(rms / bound - 1) < 0.10, (k, sl, rms, bound)
 
 
+@pytest.mark.slow
 def test_mean_nees_with_estimated_noise():
     """No covariance given: the estimated noise level keeps the covariances honest.
 
@@ -80,6 +83,7 @@ def test_mean_nees_with_estimated_noise():
         assert lo <= np.mean(s["nees"]) <= hi * inflate, (k, np.mean(s["nees"]))
 
 
+@pytest.mark.slow
 def test_mle_at_least_as_accurate_as_linear():
     """Anisotropic B noise: the MLE weights it; the paper's unweighted method cannot."""
     covs = {"A": COV_AC, "B": COV_B, "C": COV_AC}
@@ -101,6 +105,7 @@ def test_mle_at_least_as_accurate_as_linear():
         assert np.all(mle <= lin), (k, mle, lin)
 
 
+@pytest.mark.slow
 def test_guess_free_init_reaches_the_true_guess_optimum():
     """>= 99% of 200 generic noisy trials with N >= 10 reach the optimum found from the truth
     (within 0.02 posterior sigma: twice the convergence tolerance; another minimum would be
