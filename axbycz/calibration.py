@@ -628,7 +628,7 @@ def _audit(inp: _Input, fit: _Fit) -> _Fit | None:
                                flags=np.zeros(inp.n, dtype=bool))
 
 
-def _check_plausibility(inp: _Input, fit: _Fit, findings_of, context: str = "") -> None:
+def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
     """Raise ImplausibleDataError, naming the likely mistake, if ``findings_of(inp, fit)``
     (with given noise only: of the audited fit) finds anything."""
     if not inp.params.check_plausibility:
@@ -644,11 +644,11 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of, context: str = "") 
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR)
     what = "; ".join(findings)
     if mistake is not None:
-        cause = (f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}")
+        cause = f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}"
     else:
-        cause = context or ("no rigid loop fits the data: check that the rows of "
-                            f"{', '.join(inp.model.measurements)} belong together (same order, same "
-                            "instants) and that each pose is in the documented frames")
+        cause = (f"no rigid loop fits the data: check that the rows of {', '.join(inp.model.measurements)} "
+                 f"belong together (same order, same instants) and that each pose is in the documented frames")
+    cause = cause[0].upper() + cause[1:]
     raise ImplausibleDataError(
         f"{inp.model.name}: implausible data ({what}). {cause}. To calibrate anyway pass "
         f"check_plausibility=False (--no-plausibility).",
@@ -885,8 +885,8 @@ def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: boo
     return w
 
 
-def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params, options,
-               context: str = "") -> CalibrationResult:
+def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params,
+               options) -> CalibrationResult:
     params = _params(params, options)
     inp = _validate(spec, poses, covs, guess, robust, method, params)
     init = _initialize(inp)
@@ -894,10 +894,10 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     fit = _reweight_and_optimize(inp, init, keys)
     lin, Lam, step = _finish(inp, fit, keys)
     _check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
-    _check_plausibility(inp, fit, _noise_findings, context)
+    _check_plausibility(inp, fit, _noise_findings)
     condition = _check_degeneracy(inp, fit, Lam)
     _check_unique(inp, init)
-    _check_plausibility(inp, fit, _outlier_findings, context)
+    _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns
     if method == "mle":
         joint, diag = _covariance(inp, fit, lin, Lam, keys, _Noise(inp))

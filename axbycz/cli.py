@@ -415,7 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--trials", type=int, default=500)
     st.add_argument("--ns", default=",".join(str(n) for n in range(5, 101, 5)), help="numbers of measurements")
     st.add_argument("--levels", default="low,medium,high")
-    st.add_argument("--methods", default="mle,mle_estimated,linear,two_step,three_step")
+    st.add_argument("--methods", default="mle,linear,two_step,three_step",
+                    help="comma-separated, from mle, mle_estimated (the default call: noise not given), "
+                         "linear, two_step, three_step (default: mle,linear,two_step,three_step)")
     st.add_argument("--seed", type=int, default=0)
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--out", metavar="CSV", help="write the tidy rows")

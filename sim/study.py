@@ -39,10 +39,14 @@ from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step
 from axbycz.sim.noise import PAPER_LEVELS, paper_noise
 from axbycz.sim.scenario import default_scenario
 
-__all__ = ["METHODS", "COLUMNS", "StudyConfig", "run_trial", "run_study", "rows_to_csv", "read_rows",
+__all__ = ["METHODS", "DEFAULT_METHODS", "COLUMNS", "StudyConfig", "run_trial", "run_study", "rows_to_csv", "read_rows",
            "summarize", "format_summary", "plot_study"]
 
 METHODS = ("mle", "mle_estimated", "linear", "two_step", "three_step")
+#: The default grid's methods: the paper's comparison and our MLE told the noise.  The default
+#: call (mle_estimated) doubles the cost of a study: ask for it with ``methods=METHODS``
+#: (``--methods mle,mle_estimated,linear,two_step,three_step``).
+DEFAULT_METHODS = ("mle", "linear", "two_step", "three_step")
 LEVELS = ("low", "medium", "high")
 COLUMNS = ("method", "level", "n", "trial", "unknown", "rot_err_deg", "trans_err_mm",
            "crlb_rot_deg", "crlb_trans_mm", "failed", "solve_ms")
@@ -55,7 +59,7 @@ class StudyConfig:
     trials: int = 500
     ns: tuple = tuple(range(5, 101, 5))
     levels: tuple = LEVELS
-    methods: tuple = METHODS
+    methods: tuple = DEFAULT_METHODS
     seed: int = 0
     jobs: int | None = None
     arm1: str = "puma560"

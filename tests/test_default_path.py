@@ -213,7 +213,7 @@ def test_gross_mistakes_are_refused_and_named(cell, mistake):
 def test_rows_out_of_order_no_rigid_loop(cell):
     m, _, rng = table1(cell, 30, 12)
     m["B"] = m["B"][rng.permutation(30)]
-    with pytest.raises(ImplausibleDataError, match="no rigid loop fits") as exc:
+    with pytest.raises(ImplausibleDataError, match="[Nn]o rigid loop fits") as exc:
         call(m)
     assert exc.value.cause is None and exc.value.findings
 

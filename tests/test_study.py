@@ -9,7 +9,8 @@ from axbycz.metrics import pose_errors
 from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step, usable_tsai_pairs
 from axbycz.sim.noise import PAPER_LEVELS, UniformNoise, inject_outliers, paper_noise
 from axbycz.sim.scenario import default_scenario, motion_spread_deg
-from axbycz.sim.study import COLUMNS, StudyConfig, format_summary, plot_study, rows_to_csv, run_study, summarize
+from axbycz.sim.study import (COLUMNS, DEFAULT_METHODS, METHODS, StudyConfig, format_summary, plot_study,
+                              rows_to_csv, run_study, summarize)
 
 cv2 = pytest.importorskip("cv2")
 
@@ -87,7 +88,7 @@ def test_sampled_motions_are_spread(cell):
 
 @pytest.fixture(scope="module")
 def tiny():
-    cfg = StudyConfig(trials=3, ns=(5, 12), levels=("low", "high"), seed=11, jobs=1)
+    cfg = StudyConfig(trials=3, ns=(5, 12), levels=("low", "high"), seed=11, jobs=1, methods=METHODS)
     return cfg, run_study(cfg)
 
 
@@ -108,7 +109,7 @@ def test_study_rows_and_csv(tiny):
 
 def test_study_is_reproducible_and_independent_of_jobs(tiny):
     cfg, rows = tiny
-    cfg2 = StudyConfig(trials=3, ns=(5, 12), levels=("low", "high"), seed=11, jobs=2)
+    cfg2 = StudyConfig(trials=3, ns=(5, 12), levels=("low", "high"), seed=11, jobs=2, methods=METHODS)
     rows2 = run_study(cfg2)
     key = lambda r: (r["method"], r["level"], r["n"], r["trial"], r["unknown"])
     a = {key(r): (r["rot_err_deg"], r["trans_err_mm"]) for r in rows}
@@ -132,5 +133,6 @@ def test_summary_and_plot(tiny, tmp_path):
 def test_bad_config():
     with pytest.raises(ValueError, match="unknown method"):
         StudyConfig(methods=("mle", "magic"))
+    assert StudyConfig().methods == DEFAULT_METHODS and "mle_estimated" in METHODS
     with pytest.raises(ValueError, match="unknown level"):
         StudyConfig(levels=("loud",))
