@@ -85,15 +85,11 @@ class NoiseComponent:
 
     @property
     def columns(self) -> slice:
-        """Tangent coordinates of each member pose that this component's noise moves."""
+        """Tangent coordinates (rotation first) of each member pose that this component's noise
+        moves: its unit covariance is the identity on them."""
         sl = _KIND_SLICE[self.kind]
         return sl if self.axis is None else slice(sl.start + self.axis, sl.start + self.axis + 1)
 
-    def unit(self) -> np.ndarray:
-        """6x6 unit covariance of each member pose (Pose3 tangent, rotation first)."""
-        d = np.zeros(6)
-        d[self.columns] = 1.0
-        return np.diag(d)
 
 
 def candidate_components(estimated: tuple, noise_model: str = "isotropic",
