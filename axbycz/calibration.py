@@ -460,15 +460,14 @@ def _residual_scale(w2: np.ndarray) -> float:
     return max(1.0, float(np.median(w2)) / _MED6)
 
 
-def _stages(inp: _Input, init: Initialization, v0: np.ndarray, S0: np.ndarray) -> list:
-    """(loss, drop flagged) per stage of the fit."""
+def _stages(inp: _Input, flags: np.ndarray) -> list:
+    """(loss, drop flagged) per stage of the fit; ``flags``: outliers seen at the start
+    (left out by the consensus, or flagged at the initial estimate)."""
     if inp.robust is None:
         return [(None, False)]
     if inp.robust != ROBUST_DEFAULT:
         return [(inp.robust, False)]
-    suspicious = (init.inliers is not None and not init.inliers.all()) or \
-        bool(np.any(_flag(_whitened_sq(v0, S0), inp.params.outlier_level(inp.n))))
-    return [("cauchy", False), (None, True)] if suspicious else [(None, True)]
+    return [("cauchy", False), (None, True)] if flags.any() else [(None, True)]
 
 
 def _graph(inp: _Input, keys: dict, covs: np.ndarray, used: np.ndarray, loss: str | None):
@@ -505,10 +504,10 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     level = p.outlier_level(inp.n)
     flags = ~start_in | _flag(_whitened_sq(v, S), level)
     fit = _Fit(est, values, theta, comps, theta_cov, flags, all_in, None, S, v, J,
-               noise_iterations=noise_it)
+               noise_iterations=noise_it, V=V)
     if inp.method == "linear":
         return fit
-    stages = _stages(inp, init, v, S)
+    stages = _stages(inp, flags)
     for loss, drop in stages:
         _run_stage(inp, noise, keys, fit, loss, drop, level)
     if len(stages) == 1 and inp.robust == ROBUST_DEFAULT and fit.flags.any():
@@ -780,16 +779,14 @@ def _estimated_noise_correction(inp: _Input, fit: _Fit, noise_V: np.ndarray, Phi
     return 0.5 * (corr + corr.T)
 
 
-def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict, noise: "_Noise") -> tuple:
+def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
     """(joint covariance, diagnostics): the model's (GTSAM marginals, corrected for estimated
     noise components) or the sandwich."""
     names = inp.model.unknowns
     bread = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)   # Lambda^-1
     model_cov = bread
     if fit.components:
-        V = fit.V if fit.V is not None and len(fit.V) == len(fit.components) else \
-            noise.matrices(fit.estimates, fit.components)[1]
-        model_cov = bread + _estimated_noise_correction(inp, fit, V, bread)
+        model_cov = bread + _estimated_noise_correction(inp, fit, fit.V, bread)
     u, u3, WJ = _standardized(inp, fit, Lam)
     adequacy = _adequacy(u, len(fit.components))
     diag = {"covariance": inp.params.covariance, "model_covariance": model_cov, "adequacy": adequacy,
@@ -900,12 +897,12 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns
     if method == "mle":
-        joint, diag = _covariance(inp, fit, lin, Lam, keys, _Noise(inp))
+        joint, diag = _covariance(inp, fit, lin, Lam, keys)
         converged = step <= params.step_tol_sigma
     else:
         joint, diag = None, {}
         converged = bool(init.details.get("converged", True))
-    residuals = Residuals.from_vectors(fit.vectors, fit.covs)
+    residuals = Residuals.from_vectors(fit.vectors, fit.covs, fit.whitened())
     outliers = np.flatnonzero(fit.flags)
     summary = _noise_summary(inp, fit, diag.get("adequacy"))
     diagnostics = {"condition": condition, "step_decrease": 0.5 * step ** 2, "step_sigma": step,

@@ -42,9 +42,12 @@ class Residuals:
     whitened: np.ndarray
 
     @classmethod
-    def from_vectors(cls, vectors: np.ndarray, residual_covs: np.ndarray) -> "Residuals":
-        """Residuals from (N, 6) vectors and their (N, 6, 6) covariances."""
-        w = np.einsum("ni,ni->n", vectors, np.linalg.solve(residual_covs, vectors[..., None])[..., 0])
+    def from_vectors(cls, vectors: np.ndarray, residual_covs: np.ndarray,
+                     whitened_sq: np.ndarray | None = None) -> "Residuals":
+        """Residuals from (N, 6) vectors and their (N, 6, 6) covariances (``whitened_sq``: the
+        squared Mahalanobis norms, if the caller has them already)."""
+        w = whitened_sq if whitened_sq is not None else \
+            np.einsum("ni,ni->n", vectors, np.linalg.solve(residual_covs, vectors[..., None])[..., 0])
         return cls(vectors=vectors,
                    rotation_deg=np.degrees(np.linalg.norm(vectors[:, :3], axis=1)),
                    translation_mm=1e3 * np.linalg.norm(vectors[:, 3:], axis=1),
