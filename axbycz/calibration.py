@@ -409,23 +409,31 @@ class _Noise:
     def matrices(self, estimates, components):
         return self.model.propagated(estimates), self.model.component_matrices(estimates, components)
 
-    def estimate(self, estimates, v, J, components, theta, inliers, tol: float = REML_TOL) -> tuple:
+    def estimate(self, estimates, v, J, components, theta, inliers, tol: float = REML_TOL,
+                 matrices=None) -> tuple:
         """REML components at ``estimates`` on ``inliers``, pooling what is not separable
-        (``tol``: of the scoring iteration, relative to the largest sigma of a block)."""
+        (``tol``: of the scoring iteration, relative to the largest sigma of a block).
+
+        ``matrices``: ``self.matrices(estimates, components)`` if already at hand.  Returns
+        (components, theta, cov(theta), iterations, (P, V) of the returned components)."""
         if not components:
-            return components, theta, np.zeros((0, 0)), 0
+            return components, theta, np.zeros((0, 0)), 0, matrices or self.matrices(estimates, components)
         dof = 6 * int(np.sum(inliers)) - J.shape[-1]
-        components, theta = pool_to_budget(components, theta, dof, SENSOR)
+        pooled_comps, theta = pool_to_budget(components, theta, dof, SENSOR)
+        if len(pooled_comps) != len(components):
+            matrices = None
+        components = pooled_comps
         iterations = 0
         while True:
-            P, V = self.matrices(estimates, components)
+            P, V = matrices or self.matrices(estimates, components)
             theta, cov, it = variance_components(J, v, P, V, theta, inliers=inliers, tol=tol,
                                                  floors=component_floors(components, SENSOR))
             iterations += it
             pooled = pool_step(components, theta, cov)
             if pooled is None:
-                return components, theta, cov, iterations
+                return components, theta, cov, iterations, (P, V)
             components, theta = pooled
+            matrices = None
 
     def start(self, estimates, v, inliers) -> np.ndarray:
         """Starting variances: the median-based residual variance of each block, shared equally
@@ -495,9 +503,8 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     # REML at the initial estimate: its residuals are near the optimum's (the linear start is
     # within a few sigma), so the first optimization already runs under nearly final weights
     # (a rough estimate: the pass after the first optimization refines it)
-    comps, theta, theta_cov, noise_it = noise.estimate(est, v, J, comps, theta, start_in,
-                                                       tol=REML_TOL_START if inp.method == "mle" else REML_TOL)
-    P, V = noise.matrices(est, comps)
+    comps, theta, theta_cov, noise_it, (P, V) = noise.estimate(
+        est, v, J, comps, theta, start_in, tol=REML_TOL_START if inp.method == "mle" else REML_TOL)
     S = ResidualNoise.total(P, V, theta)
     if not comps:
         _check_regular(S)
@@ -536,12 +543,10 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
         old_theta, old_flags, old_covs = fit.theta, fit.flags, fit.covs
         P, V = noise.matrices(fit.estimates, fit.components)
         flags = _flag(_whitened_sq(fit.vectors, ResidualNoise.total(P, V, fit.theta)), level)
-        comps, theta, cov, it = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
-                                               fit.components, fit.theta, ~flags)
+        comps, theta, cov, it, (P, V) = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
+                                                       fit.components, fit.theta, ~flags, matrices=(P, V))
         fit.noise_iterations += it
         same_structure = len(comps) == len(fit.components)
-        if not same_structure:                  # components pooled: their matrices change
-            P, V = noise.matrices(fit.estimates, comps)
         fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
         fit.covs = ResidualNoise.total(P, V, theta)
         fit.flags = _flag(fit.whitened(), level)
@@ -622,7 +627,7 @@ def _audit(inp: _Input, fit: _Fit) -> _Fit | None:
     comps = list(noise.model.components)
     inl = np.ones(inp.n, dtype=bool)
     theta = noise.start(fit.estimates, fit.vectors, inl)
-    comps, theta, cov, _ = noise.estimate(fit.estimates, fit.vectors, fit.jacobians, comps, theta, inl)
+    comps, theta, cov, _, _ = noise.estimate(fit.estimates, fit.vectors, fit.jacobians, comps, theta, inl)
     return dataclasses.replace(fit, components=comps, theta=theta, theta_cov=cov,
                                flags=np.zeros(inp.n, dtype=bool))
 
