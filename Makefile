@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_kinematics.py
 	$(PY) benchmarks/bench_cli.py
 	$(PY) benchmarks/bench_outliers.py
+	$(PY) benchmarks/bench_default_vs_ref.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
