@@ -4,12 +4,17 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test quick bench clean
+# the package folders: adding or removing a module changes their time stamp, and the strict
+# editable install (which links each file so editors and mypy see axbycz.factors etc.) must be
+# redone to link it
+PKG_DIRS := axbycz factors kinematics sim
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+.PHONY: install demo test quick typecheck bench clean
+
+$(STAMP): pyproject.toml $(PKG_DIRS)
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test,all]"
+	$(PY) -m pip install --quiet -e ".[test,typecheck,all]" --config-settings editable_mode=strict
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -22,6 +27,10 @@ test: $(STAMP)
 
 quick: $(STAMP)
 	$(PY) -m pytest -q
+
+# mypy on the installed package, from outside the source tree (./axbycz would shadow it)
+typecheck: $(STAMP)
+	cd $(VENV) && $(abspath $(PY)) -m mypy -p axbycz --config-file $(CURDIR)/pyproject.toml
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_calibrate.py

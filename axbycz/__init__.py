@@ -6,9 +6,21 @@ B_i = sensor->tool, Y = base1->base2, C_i = base2->flange2, Z = flange2->tool; m
 radians.  Covariances: 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 ``T Exp(xi)``, ``xi = [rot; trans]``).
 """
+import os as _os
+
+# Installed, the subpackages sit inside this folder (pyproject's package-dir mapping).  In a
+# source checkout imported directly (``python -m pytest`` from the repository root puts the
+# root first on sys.path, so this folder shadows the installed package), they are the
+# root's factors/, kinematics/ and sim/: let the package find them there.
+_root = _os.path.dirname(_os.path.dirname(_os.path.abspath(__file__)))
+if not _os.path.isdir(_os.path.join(__path__[0], "factors")) and \
+        _os.path.isfile(_os.path.join(_root, "factors", "__init__.py")) and \
+        _os.path.isfile(_os.path.join(_root, "pyproject.toml")):
+    __path__.append(_root)
+
 from axbycz.calibration import CalibrationParams, calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.io import load_result
+from axbycz.result_io import load_result
 from axbycz.plausibility import PlausibilityLimits
 from axbycz.joints import calibrate_joints
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals

@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from axbycz.factors.axbycz import AXBYCZ
-from axbycz.graph import residuals_and_jacobians
+from axbycz.residuals import residuals_and_jacobians
 from axbycz.noise_estimation import ResidualNoise
-from axbycz.factors.batch import measurement_stack
-from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length
+from axbycz.factors.measurements import measurement_stack
+from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 
 __all__ = ["fisher_information", "crlb", "crlb_sigmas"]
 
@@ -27,7 +27,7 @@ def fisher_information(A, B, C, X, Y, Z, *, cov_A=None, cov_B=None, cov_C=None) 
     given = {k: as_covariances(c, n, f"cov_{k}") for k, c in (("A", cov_A), ("B", cov_B), ("C", cov_C))}
     stack = measurement_stack(arrays)
     est = {"X": as_pose3(X), "Y": as_pose3(Y), "Z": as_pose3(Z)}
-    noise = ResidualNoise(AXBYCZ, stack, given, None)
+    noise = ResidualNoise(AXBYCZ, stack, given)
     S = noise.propagated(est)
     _, J = residuals_and_jacobians(AXBYCZ, est, stack)
     WJ = np.linalg.solve(S, J)

@@ -41,21 +41,22 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
-from axbycz.factors.batch import MeasurementStack, measurement_stack, whitening
+from axbycz.factors.batch import whitening
+from axbycz.factors.measurements import MeasurementStack, measurement_stack
 from axbycz.factors.loop import LoopModel
 from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
-from axbycz.graph import (build_graph, default_keys, information, initial_values,
-                          joint_marginal_covariance, optimize, residual_vectors,
-                          residuals_and_jacobians)
-from axbycz.initialization import (Initialization, initialize_axbycz, initialize_axxb,
-                                   initialize_axyb)
+from axbycz.graph import build_graph, default_keys, initial_values
+from axbycz.marginals import information, joint_marginal_covariance
+from axbycz.optimizer import optimize
+from axbycz.residuals import residual_vectors, residuals_and_jacobians
+from axbycz.initialization import initialize_axbycz, initialize_axxb, initialize_axyb
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability
 from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose
-from axbycz.poses import as_covariances, as_pose3, as_pose_array, check_same_length
-from axbycz.result import CalibrationResult, NoiseSummary, Residuals
+from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
+from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf
 
 __all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "CalibrationParams", "METHODS",
@@ -270,7 +271,7 @@ def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
                       guess, robust, method, params, options)
 
 
-calibrate.__doc__ = calibrate.__doc__.replace("{options}", _OPTIONS_DOC)
+calibrate.__doc__ = (calibrate.__doc__ or "").replace("{options}", _OPTIONS_DOC)
 
 
 # ----------------------------------------------------------------------------- validate
@@ -723,7 +724,7 @@ def _check_degeneracy(inp: _Input, fit: _Fit, Lam: np.ndarray, relative: bool = 
 
 
 def _check_unique(inp: _Input, init: Initialization) -> None:
-    other = init.details.get("other_minima", 0)
+    other = init.details.other_minima
     if other and not inp.guess:
         raise DegenerateDataError(
             f"{inp.model.name}: {inp.n} measurements have {other + 1} or more solutions that fit "
@@ -784,6 +785,18 @@ def _estimated_noise_correction(inp: _Input, fit: _Fit, noise_V: np.ndarray, Phi
     return 0.5 * (corr + corr.T)
 
 
+@dataclass
+class _CovarianceOutcome:
+    """What the covariance stage found: the kind reported, both covariances, the adequacy test."""
+
+    kind: str | None = None
+    model: np.ndarray | None = None
+    adequacy: dict | None = None
+    sandwich: np.ndarray | None = None
+    inflation: float | None = None
+    inflation_worst: float | None = None
+
+
 def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
     """(joint covariance, diagnostics): the model's (GTSAM marginals, corrected for estimated
     noise components) or the sandwich."""
@@ -791,14 +804,14 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tup
     bread = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)   # Lambda^-1
     model_cov = bread
     if fit.components:
+        assert fit.V is not None            # the component matrices of fit.components
         model_cov = bread + _estimated_noise_correction(inp, fit, fit.V, bread)
     u, u3, WJ = _standardized(inp, fit, Lam)
     adequacy = _adequacy(u, len(fit.components))
-    diag = {"covariance": inp.params.covariance, "model_covariance": model_cov, "adequacy": adequacy,
-            "sandwich_covariance": None, "covariance_inflation": None, "covariance_inflation_worst": None}
+    out = _CovarianceOutcome(inp.params.covariance, model_cov, adequacy)
     rejected = adequacy["p_value"] is not None and adequacy["p_value"] < WARN_P
     if inp.params.covariance != "sandwich" and not rejected:
-        return model_cov, diag
+        return model_cov, out
     # per-measurement scores with the HC3 leverage correction (the small-sample form that
     # stays closest to honest with few measurements per parameter)
     scores = np.einsum("nip,ni->np", WJ, u3)
@@ -808,9 +821,8 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tup
     ratios = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))
     # the mean over directions is the stable summary; the worst direction's ratio is biased
     # upward with few measurements (the largest eigenvalue of a noisy estimate)
-    diag.update(sandwich_covariance=sandwich, covariance_inflation=float(np.mean(ratios)),
-                covariance_inflation_worst=float(ratios[-1]))
-    return (sandwich if inp.params.covariance == "sandwich" else model_cov), diag
+    out.sandwich, out.inflation, out.inflation_worst = sandwich, float(np.mean(ratios)), float(ratios[-1])
+    return (sandwich if inp.params.covariance == "sandwich" else model_cov), out
 
 
 def _adequacy(u: np.ndarray, n_components: int) -> dict:
@@ -857,7 +869,7 @@ def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
 
 
 def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: bool, fit: _Fit,
-              diag: dict) -> list:
+              cov: _CovarianceOutcome) -> list:
     w = []
     n = inp.n
     if condition > 1e6:
@@ -867,11 +879,11 @@ def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: boo
         w.append(f"residuals are inconsistent with the given noise (chi2/dof = "
                  f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
                  f"likely too optimistic or the data hold outliers")
-    ad = diag.get("adequacy") or {}
+    ad = cov.adequacy or {}
     if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P \
             and inp.params.covariance == "model":
         w.append(f"the noise model does not describe the residuals' structure (adequacy p = "
-                 f"{ad['p_value']:.2g}; the sandwich covariance is {diag['covariance_inflation']:.3g}x the "
+                 f"{ad['p_value']:.2g}; the sandwich covariance is {cov.inflation:.3g}x the "
                  f"model's on average over directions): consider covariance='sandwich' or "
                  f"noise_model='per_axis'")
     if inp.method == "mle" and not converged:
@@ -902,18 +914,20 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns
     if method == "mle":
-        joint, diag = _covariance(inp, fit, lin, Lam, keys)
+        joint, cov = _covariance(inp, fit, lin, Lam, keys)
         converged = step <= params.step_tol_sigma
     else:
-        joint, diag = None, {}
-        converged = bool(init.details.get("converged", True))
+        joint, cov = None, _CovarianceOutcome()
+        converged = init.details.converged
     residuals = Residuals.from_vectors(fit.vectors, fit.covs, fit.whitened())
     outliers = np.flatnonzero(fit.flags)
-    summary = _noise_summary(inp, fit, diag.get("adequacy"))
-    diagnostics = {"condition": condition, "step_decrease": 0.5 * step ** 2, "step_sigma": step,
-                   "robust": robust, "used": fit.used.copy(), "noise_iterations": fit.noise_iterations,
-                   "warnings": _warnings(inp, condition, summary, converged, fit, diag)}
-    diagnostics.update({k: v for k, v in diag.items() if k != "adequacy"})
+    summary = _noise_summary(inp, fit, cov.adequacy)
+    diagnostics = Diagnostics(
+        condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
+        used=fit.used.copy(), noise_iterations=fit.noise_iterations,
+        warnings=_warnings(inp, condition, summary, converged, fit, cov), covariance=cov.kind,
+        model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
+        covariance_inflation_worst=cov.inflation_worst)
     return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=dict(fit.estimates),
                              method=method, joint_cov=joint, residuals=residuals, outliers=outliers,
                              iterations=fit.iterations + (init.iterations if method == "linear" else 0),

@@ -10,7 +10,6 @@ output untouched.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import sys
@@ -75,7 +74,7 @@ def _pose_arg(text: str, what: str) -> np.ndarray:
 
 def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
     """--noise values -> {pose: covariance | 'estimate' | None} (empty: estimate the default)."""
-    from axbycz.sim.noise import PAPER_LEVELS, isotropic_covariance, paper_noise
+    from axbycz.presets import PAPER_LEVELS, isotropic_covariance, paper_covariances
     if not items:
         return {}
     out: dict = {}
@@ -84,7 +83,7 @@ def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
             if not part:
                 continue
             if part in PAPER_LEVELS:
-                out.update({k: v.covariance() for k, v in paper_noise(part).items() if k in poses})
+                out.update({k: v for k, v in paper_covariances(part).items() if k in poses})
                 continue
             name, eq, val = part.partition("=")
             if not eq or name not in poses:
@@ -206,54 +205,37 @@ def _prefixes(items) -> dict:
 
 
 def _truth_for(args):
+    from axbycz.io import read_truth
     path = getattr(args, "truth", None)
-    if not path:
-        return None
-    with open(path) as f:
-        t = json.load(f)
-    return {k: np.array(t[k]) for k in ("X", "Y", "Z")}
+    return read_truth(path) if path else None
 
 
 def truth_path(out: str) -> str:
-    stem, _ = os.path.splitext(out)
-    return stem + ".truth.json"
+    from axbycz.io import truth_path as path_of
+    return path_of(out)
 
 
 def cmd_simulate(args, out=None) -> int:
     out = out or sys.stdout
-    from axbycz.io import write_atomic, write_joint_csv, write_pose_csv
-    from axbycz.sim.noise import encoder_noise, inject_outliers, paper_noise
-    from axbycz.sim.scenario import default_scenario
+    from axbycz.io import truth_path, write_joint_csv, write_pose_csv, write_pose_json, write_truth
+    from axbycz.sim.dataset import simulate
     if args.n < 1:
         raise UsageError("--n must be at least 1")
-    rng = np.random.default_rng(args.seed)
-    cell = default_scenario(args.arm1, args.arm2)
-    data = cell.sample(args.n, rng)
-    noise = None if args.noise == "none" else paper_noise(args.noise)
-    B = noise["B"].apply(data.B, rng) if noise else data.B
-    bad = np.array([], dtype=int)
-    if args.outliers:
-        B, bad = inject_outliers(B, args.outliers, rng)
     ext = os.path.splitext(args.out)[1].lower()
+    if args.joints and ext == ".json":
+        raise UsageError("--joints writes CSV only (joint columns q1_*, q2_*)")
+    try:
+        sim = simulate(args.n, seed=args.seed, arm1=args.arm1, arm2=args.arm2, noise=args.noise,
+                       outliers=args.outliers, joints=args.joints, encoder_sigma_deg=args.encoder_sigma)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.joints:
-        if ext == ".json":
-            raise UsageError("--joints writes CSV only (joint columns q1_*, q2_*)")
-        sig = np.radians(args.encoder_sigma or 0.0)
-        q1, q2 = encoder_noise(data.q1, sig, rng), encoder_noise(data.q2, sig, rng)
-        write_joint_csv(args.out, q1, B, q2)
+        write_joint_csv(args.out, sim.q1, sim.B, sim.q2)
+    elif ext == ".json":
+        write_pose_json(args.out, sim.A, sim.B, sim.C)
     else:
-        A = noise["A"].apply(data.A, rng) if noise else data.A
-        C = noise["C"].apply(data.C, rng) if noise else data.C
-        if ext == ".json":
-            doc = {"measurements": [{"A": a.tolist(), "B": b.tolist(), "C": c.tolist()} for a, b, c in zip(A, B, C)]}
-            write_atomic(args.out, json.dumps(doc) + "\n")
-        else:
-            write_pose_csv(args.out, A, B, C)
-    truth = {"X": cell.X.tolist(), "Y": cell.Y.tolist(), "Z": cell.Z.tolist(), "arm1": args.arm1,
-             "arm2": args.arm2, "noise": args.noise, "seed": args.seed, "n": args.n,
-             "joints": bool(args.joints), "encoder_sigma_deg": args.encoder_sigma,
-             "outliers": bad.tolist()}
-    write_atomic(truth_path(args.out), json.dumps(truth, indent=2) + "\n")
+        write_pose_csv(args.out, sim.A, sim.B, sim.C)
+    write_truth(truth_path(args.out), sim.X, sim.Y, sim.Z, **sim.meta)
     print(f"wrote {args.n} measurements to {args.out} and the truth to {truth_path(args.out)}", file=out)
     return EXIT_OK
 
@@ -313,7 +295,7 @@ def cmd_study(args, out=None) -> int:
     if args.out:
         write_atomic(args.out, rows_to_csv(rows))
     print(format_summary(summary, ns=set(_int_list(args.summary_ns, "--summary-ns")) or None), file=out)
-    per = {}
+    per: dict[str, list] = {}
     for r in rows:
         per.setdefault(r["method"], []).append(r["solve_ms"])
     print(f"\n{total} trials in {elapsed:.1f} s ({cfg.jobs or os.cpu_count()} jobs); mean solve time per method: "

@@ -27,15 +27,17 @@ bounded whatever N and the outlier fraction.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from axbycz.linear import (axxb_closed_form, axxb_translation, axyb_closed_form,
+from axbycz.linear import (RotationSolution, axxb_closed_form, axxb_translation, axyb_closed_form,
                            axyb_translations, kronecker_rotations, paper_rotations,
                            paper_translations)
 from axbycz.plausibility import PlausibilityLimits
+from axbycz.result import Initialization, InitializationDetails
 from axbycz.stats import chi2_isf, chi2_quantile
 
 __all__ = ["Initialization", "initialize_axbycz", "initialize_axxb", "initialize_axyb",
@@ -54,30 +56,31 @@ PLAUSIBLE_ROT_SIGMA = PlausibilityLimits().loop_rotation_sigma("ABC")
 
 
 @dataclass
-class Initialization:
-    """Which initializer was used and what it gave.
+class _Rotations:
+    """A candidate of the rotation unknowns with its algebraic cost (summed squared Frobenius
+    misfit) and the paper iteration's count and convergence."""
 
-    Attributes
-    ----------
-    method : str
-        ``"guess"``, ``"kronecker"``, ``"multistart"`` or ``"closed_form"``.
-    estimates : dict of str -> gtsam.Pose3
-    rotation_rms_deg : float
-        RMS rotation misfit of the loop at the estimate, degrees (from the algebraic cost).
-    iterations : int
-        Iterations of the paper's rotation iteration (0 for closed forms).
-    details : dict
-        Method-specific information (seeds tried, closed-form quality, ...).
-    inliers : (N,) bool array or None
-        Measurements the consensus kept (None: all were used).
-    """
-
-    method: str
-    estimates: dict
-    rotation_rms_deg: float
+    RX: np.ndarray
+    RY: np.ndarray
+    RZ: np.ndarray
+    cost: float
     iterations: int = 0
-    details: dict = field(default_factory=dict)
-    inliers: np.ndarray | None = None
+    converged: bool = True
+
+    @classmethod
+    def of(cls, sol, j=None) -> "_Rotations":
+        """From a paper_rotations solution (the ``j``-th of a batch when given)."""
+        if j is None:
+            return cls(sol.RX, sol.RY, sol.RZ, float(sol.cost), int(sol.iterations), bool(sol.converged))
+        return cls(sol.RX[j], sol.RY[j], sol.RZ[j], float(sol.cost[j]), int(sol.iterations),
+                   bool(sol.converged[j]))
+
+
+@dataclass
+class _Multistart:
+    best: _Rotations
+    other_minima: int
+    seeds: int
 
 
 def pose_from(R: np.ndarray, t: np.ndarray) -> gtsam.Pose3:
@@ -98,9 +101,8 @@ def _rt(T: np.ndarray):
 
 
 def _random_rotations(rng: np.random.Generator, k: int) -> np.ndarray:
-    q = rng.standard_normal((k, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return np.stack([gtsam.Rot3.Quaternion(*v).matrix() for v in q])
+    """k rotation matrices uniform on SO(3) (scipy's Rotation.random), (k, 3, 3)."""
+    return Rotation.random(k, random_state=rng).as_matrix().reshape(k, 3, 3)
 
 
 def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict | None = None, *,
@@ -122,47 +124,46 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     n = len(A)
     g = {k: v.rotation().matrix() for k, v in guess.items()}
     RY0 = g.get("Y")
-    details: dict = {}
-    best = None
+    details = InitializationDetails()
+    best: _Rotations | None = None
     if "X" in g and "Z" in g:
         method = "guess"
-        sol = paper_rotations(RA, RB, RC, g["X"], g["Z"], RY0, max_iterations=max_iterations)
-        best = (sol.RX, sol.RY, sol.RZ, float(sol.cost), sol.iterations, bool(sol.converged))
+        best = _Rotations.of(paper_rotations(RA, RB, RC, g["X"], g["Z"], RY0, max_iterations=max_iterations))
     else:
         method = "kronecker"
         if n >= 10:
             try:
                 RX, _, RZ, quality = kronecker_rotations(RA, RB, RC)
-                details["kronecker_quality"] = quality
-                sol = paper_rotations(RA, RB, RC, g.get("X", RX), g.get("Z", RZ), RY0,
-                                      max_iterations=max_iterations)
-                best = (sol.RX, sol.RY, sol.RZ, float(sol.cost), sol.iterations, bool(sol.converged))
+                details.kronecker_quality = quality
+                best = _Rotations.of(paper_rotations(RA, RB, RC, g.get("X", RX), g.get("Z", RZ), RY0,
+                                                     max_iterations=max_iterations))
             except np.linalg.LinAlgError as exc:
-                details["kronecker_failed"] = str(exc)
+                details.kronecker_failed = str(exc)
     inliers = None
     if robust and n >= 2 * _AXBYCZ_SUBSET and method != "guess" and (
-            best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg
-            or _gross_misfits(_axbycz_misfit(RA, RB, RC, best[:3]), alpha).any()):
+            best is None or rotation_rms_deg(best.cost, n) > poor_rotation_deg
+            or _gross_misfits(_axbycz_misfit(RA, RB, RC, (best.RX, best.RY, best.RZ)), alpha).any()):
         found = _consensus_axbycz(RA, RB, RC, g, seed, alpha, max_iterations, max_rot_sigma)
         if found is not None:
-            cand, inliers, details["consensus_subsets"] = found
+            cand, inliers, details.consensus_subsets = found
             m = int(inliers.sum())
-            if best is None or rotation_rms_deg(cand[3], m) < rotation_rms_deg(best[3], n):
+            if best is None or rotation_rms_deg(cand.cost, m) < rotation_rms_deg(best.cost, n):
                 best, method = cand, "consensus"
             else:
                 inliers = None
     if method != "guess" and method != "consensus" and (
-            best is None or rotation_rms_deg(best[3], n) > poor_rotation_deg):
-        *cand, details["other_minima"], details["seeds"] = _multistart(
-            RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg)
-        if best is None or cand[3] < best[3]:
-            best, method = tuple(cand), "multistart"
-    RX, RY, RZ, cost, iterations, details["converged"] = best
+            best is None or rotation_rms_deg(best.cost, n) > poor_rotation_deg):
+        ms = _multistart(RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg)
+        details.other_minima, details.seeds = ms.other_minima, ms.seeds
+        if best is None or ms.best.cost < best.cost:
+            best, method = ms.best, "multistart"
+    assert best is not None            # the multi-start always gives a candidate
+    details.converged = best.converged
     use = slice(None) if inliers is None else inliers
-    tX, tY, tZ = paper_translations(RA[use], tA[use], RB[use], tB[use], RC[use], tC[use], RX, RY)
-    est = {"X": pose_from(RX, tX), "Y": pose_from(RY, tY), "Z": pose_from(RZ, tZ)}
+    tX, tY, tZ = paper_translations(RA[use], tA[use], RB[use], tB[use], RC[use], tC[use], best.RX, best.RY)
+    est = {"X": pose_from(best.RX, tX), "Y": pose_from(best.RY, tY), "Z": pose_from(best.RZ, tZ)}
     m = n if inliers is None else int(inliers.sum())
-    return Initialization(method, est, rotation_rms_deg(cost, m), iterations, details, inliers)
+    return Initialization(method, est, rotation_rms_deg(best.cost, m), best.iterations, details, inliers)
 
 
 _AXBYCZ_SUBSET = 10
@@ -251,11 +252,11 @@ def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iteratio
         hyp = (sol.RX, sol.RY, sol.RZ)
         inliers = ~_gross_misfits(_axbycz_misfit(RA, RB, RC, hyp), alpha)
     cost = float(np.sum(_axbycz_misfit(RA[inliers], RB[inliers], RC[inliers], hyp)))
-    return (sol.RX, sol.RY, sol.RZ, cost, sol.iterations, bool(sol.converged)), inliers, tried
+    return _Rotations(sol.RX, sol.RY, sol.RZ, cost, int(sol.iterations), bool(sol.converged)), inliers, tried
 
 
 def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
-                poor_rotation_deg: float, rounds: int = 3):
+                poor_rotation_deg: float, rounds: int = 3) -> _Multistart:
     """Paper's iteration from many seeded starts.
 
     Each round draws new starts (``seeds``, then twice, then four times as many), runs a few
@@ -270,7 +271,7 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
         pick = np.linspace(0, n_all - 1, MULTISTART_MAX).round().astype(int)
         RA, RB, RC = RA[pick], RB[pick], RC[pick]
     n = len(RA)
-    best = None
+    best: RotationSolution | None = None
     tried = 0
     for r in range(rounds):
         k = seeds * 2 ** r
@@ -285,6 +286,7 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
             best = sol
         if rotation_rms_deg(float(best.cost.min()), n) <= poor_rotation_deg:
             break
+    assert best is not None             # rounds >= 1
     j = int(np.argmin(best.cost))
     # other minima (nearly) as good as the best: the data do not single out one solution
     near = best.cost <= best.cost[j] * 1.5 + 1e-20 * n
@@ -293,10 +295,8 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
     ambiguous = int(np.sum(near & (dist > 1e-3)))
     if n_all > n:       # refine the winner on every measurement
         sol = paper_rotations(*full, best.RX[j], best.RZ[j], best.RY[j], max_iterations=max_iterations)
-        return (sol.RX, sol.RY, sol.RZ, float(sol.cost), sol.iterations, bool(sol.converged),
-                ambiguous, tried)
-    return (best.RX[j], best.RY[j], best.RZ[j], float(best.cost[j]), best.iterations,
-            bool(best.converged[j]), ambiguous, tried)
+        return _Multistart(_Rotations.of(sol), ambiguous, tried)
+    return _Multistart(_Rotations.of(best, j), ambiguous, tried)
 
 
 def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
@@ -307,7 +307,7 @@ def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
     RA, tA = _rt(A)
     RB, tB = _rt(B)
     inliers = None
-    details: dict = {}
+    details = InitializationDetails()
     if guess and "X" in guess:
         RX = guess["X"].rotation().matrix()
         method = "guess"
@@ -320,7 +320,7 @@ def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
             found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha,
                                max_rot_sigma=max_rot_sigma)
             if found is not None:
-                _, inliers, details["consensus_subsets"] = found
+                _, inliers, details.consensus_subsets = found
                 RX, _ = axxb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
                 method = "consensus"
     use = slice(None) if inliers is None else inliers
@@ -343,7 +343,7 @@ def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
     RX, tX, RY, tY = axyb_closed_form(RA, tA, RB, tB)
     method = "closed_form"
     inliers = None
-    details: dict = {}
+    details = InitializationDetails()
     if guess and "X" in guess and "Y" in guess:
         RX, RY = guess["X"].rotation().matrix(), guess["Y"].rotation().matrix()
         tX, tY = axyb_translations(RA, tA, tB, RY)
@@ -357,7 +357,7 @@ def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
             found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha,
                                max_rot_sigma=max_rot_sigma)
             if found is not None:
-                _, inliers, details["consensus_subsets"] = found
+                _, inliers, details.consensus_subsets = found
                 RX, tX, RY, tY = axyb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
                 method = "consensus"
     use = slice(None) if inliers is None else inliers

@@ -1,4 +1,4 @@
-"""Reading measurement files and writing / loading result files.
+"""Measurement files: reading (CSV, JSON) and writing them, the truth file of a simulation.
 
 Pose CSV: a header row, one measurement per row, each pose as named columns
 ``P_x,P_y,P_z,P_qx,P_qy,P_qz,P_qw`` (metres, unit quaternion, P in A, B, C); column order is
@@ -6,8 +6,9 @@ free and other columns are ignored.  Joint CSV: ``q1_0..q1_{n-1}``, ``q2_0..q2_{
 (radians) plus the B pose columns.  JSON: ``{"measurements": [{"A": 4x4, "B": 4x4, "C": 4x4,
 "cov_A": 6x6 (optional), ...}, ...]}``.  Errors name the file, the line and the column.
 
-Result files are written atomically (temporary file, then rename), so a failed run never
-overwrites or truncates an earlier output.
+Every file is written atomically (temporary file, then rename), so a failed run never
+overwrites or truncates an earlier output.  Result files (the schema of a CalibrationResult
+on disk) live in :mod:`axbycz.result_io`; their names stay importable from here.
 """
 from __future__ import annotations
 
@@ -23,11 +24,19 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
-
 __all__ = ["DataFormatError", "Dataset", "load_dataset", "read_pose_csv", "write_pose_csv",
-           "write_joint_csv", "result_to_dict", "save_result", "load_result", "StoredResult",
-           "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix", "QUAT_WARN", "QUAT_REFUSE"]
+           "write_joint_csv", "write_pose_json", "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix",
+           "QUAT_WARN", "QUAT_REFUSE", "truth_path", "write_truth", "read_truth"]
+
+_RESULT_NAMES = ("result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult")
+
+
+def __getattr__(name: str):
+    # result files moved to axbycz.result_io (imported lazily: it imports this module)
+    if name in _RESULT_NAMES:
+        from axbycz import result_io
+        return getattr(result_io, name)
+    raise AttributeError(f"module 'axbycz.io' has no attribute {name!r}")
 
 #: Quaternions whose norm is off by more than QUAT_WARN are normalized with a warning;
 #: off by more than QUAT_REFUSE, refused.
@@ -77,7 +86,7 @@ def matrix_from_xyzq(v) -> np.ndarray:
 def xyzq_from_matrix(T) -> list:
     """(x, y, z, qx, qy, qz, qw) of a 4x4 pose (qw >= 0)."""
     q = gtsam.Rot3(np.asarray(T)[:3, :3]).toQuaternion()
-    xyzw = np.array([q.x(), q.y(), q.z(), q.w()])
+    xyzw = np.array([q.x(), q.y(), q.z(), q.w()])  # type: ignore[attr-defined]
     if xyzw[3] < 0:
         xyzw = -xyzw
     return list(np.asarray(T)[:3, 3]) + list(xyzw)
@@ -160,7 +169,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None) -> Dataset:
 
 
 def _joint_columns(index: dict, arm: str) -> list:
-    cols = []
+    cols: list[str] = []
     while f"{arm}_{len(cols)}" in index:
         cols.append(f"{arm}_{len(cols)}")
     extra = [h for h in index if re.fullmatch(rf"{arm}_\d+", h) and h not in cols]
@@ -237,153 +246,48 @@ def write_pose_csv(path: str, A, B, C) -> None:
     write_atomic(path, _csv_text(header, rows))
 
 
+def write_pose_json(path: str, A, B, C) -> None:
+    """``{"measurements": [{"A": 4x4, "B": 4x4, "C": 4x4}, ...]}`` (the JSON read_dataset reads)."""
+    doc = {"measurements": [{"A": np.asarray(a, dtype=float).tolist(), "B": np.asarray(b, dtype=float).tolist(),
+                             "C": np.asarray(c, dtype=float).tolist()} for a, b, c in zip(A, B, C)]}
+    write_atomic(path, json.dumps(doc) + "\n")
+
+
 def write_joint_csv(path: str, q1, B, q2) -> None:
     header = [f"q1_{j}" for j in range(q1.shape[1])] + [f"q2_{j}" for j in range(q2.shape[1])] + pose_columns("B")
     rows = [list(a) + list(c) + xyzq_from_matrix(b) for a, b, c in zip(q1, B, q2)]
     write_atomic(path, _csv_text(header, rows))
 
 
-# ------------------------------------------------------------------------------- results
-def _pose_entry(pose: gtsam.Pose3, cov) -> dict:
-    T = pose.matrix()
-    entry = {"matrix": T.tolist(), "translation_m": T[:3, 3].tolist(),
-             "quaternion_xyzw": xyzq_from_matrix(T)[3:]}
-    if cov is not None:
-        s = np.sqrt(np.diag(cov))
-        entry.update({"covariance": np.asarray(cov).tolist(),
-                      "sigma_rot_deg": np.degrees(s[:3]).tolist(),
-                      "sigma_trans_mm": (1e3 * s[3:]).tolist()})
-    else:
-        entry.update({"covariance": None, "sigma_rot_deg": None, "sigma_trans_mm": None})
-    return entry
+# ------------------------------------------------------------------------------- truth files
+def truth_path(data_path: str) -> str:
+    """The truth file that goes with a simulated data file: ``<stem>.truth.json``."""
+    stem, _ = os.path.splitext(data_path)
+    return stem + ".truth.json"
 
 
-def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measurements: int | None = None,
-                   version: str = "", extra: dict | None = None) -> dict:
-    """The result as plain data with the documented keys (JSON / YAML contract)."""
-    has_cov = result.joint_cov is not None
-    res = result.residuals
-    flagged = set(result.outliers.tolist())
-    used = result.diagnostics.get("used", np.ones(len(res.whitened), dtype=bool))
-    out = {name: _pose_entry(result.estimates[name], result.covariance(name) if has_cov else None)
-           for name in result.unknowns}
-    out.update({
-        "joint_covariance": result.joint_covariance().tolist() if has_cov else None,
-        "covariance_convention": COVARIANCE_CONVENTION,
-        "residuals": [{"index": i, "rotation_deg": float(r), "translation_mm": float(t), "whitened": float(w),
-                       "outlier": bool(i in flagged), "used": bool(used[i])}
-                      for i, (r, t, w) in enumerate(zip(res.rotation_deg, res.translation_mm, res.whitened))],
-        "problem": result.problem,
-        "method": result.method,
-        "initialization": {"method": result.initialization.method,
-                           "rotation_rms_deg": result.initialization.rotation_rms_deg},
-        "iterations": int(result.iterations),
-        "converged": bool(result.converged),
-        "cost": float(result.cost),
-        "noise": {"source": result.noise.source, "estimated_pose": result.noise.estimated_pose,
-                  "sigma_rot_rad": result.noise.sigma_rot_rad, "sigma_trans_m": result.noise.sigma_trans_m,
-                  "chi2": result.noise.chi2, "dof": result.noise.dof, "p_value": result.noise.p_value,
-                  "model": result.noise.model, "components": result.noise.components,
-                  "adequacy": result.noise.adequacy, "outlier_threshold": result.noise.outlier_threshold,
-                  "outlier_rule": result.noise.outlier_rule},
-        "covariance_kind": result.diagnostics.get("covariance"),
-        "robust": result.diagnostics.get("robust"),
-        "outliers": [int(i) for i in result.outliers],
-        "warnings": result.warnings,
-        "n_measurements": int(n_measurements if n_measurements is not None else len(res.whitened)),
-        "version": version,
-        "input_sha256": input_sha256,
-    })
-    if extra:
-        out.update(extra)
-    return _plain(out)
+def write_truth(path: str, X, Y, Z, **meta) -> None:
+    """Write the true X, Y, Z (4x4, ``T_flange1_sensor``, ``T_base1_base2``, ``T_flange2_tool``,
+    metres) and how the data were made (``meta``: JSON-serializable) to ``path``."""
+    doc = {"X": np.asarray(X, dtype=float).tolist(), "Y": np.asarray(Y, dtype=float).tolist(),
+           "Z": np.asarray(Z, dtype=float).tolist(), **meta}
+    write_atomic(path, json.dumps(doc, indent=2) + "\n")
 
 
-def _plain(v):
-    """numpy scalars and arrays -> Python floats, ints and lists (for JSON and YAML)."""
-    if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if np.isfinite(v) else None     # JSON has no NaN / inf
-    return v
-
-
-def _yaml():
+def read_truth(path: str) -> dict:
+    """The true X, Y, Z of a truth file as 4x4 arrays (DataFormatError naming what is wrong)."""
     try:
-        import yaml
-    except ImportError:
-        raise ValueError("YAML needs the PyYAML package: pip install 'axbycz[yaml]'") from None
-    return yaml
-
-
-def dumps_result(data: dict, fmt: str = "json") -> str:
-    if fmt == "json":
-        return json.dumps(data, indent=2) + "\n"
-    if fmt == "yaml":
-        return _yaml().safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
-    raise ValueError(f"format must be 'json' or 'yaml', got {fmt!r}")
-
-
-def save_result(path: str, data: dict, fmt: str | None = None) -> None:
-    """Write a result dict (see result_to_dict) atomically; format from ``fmt`` or the extension."""
-    fmt = fmt or ("yaml" if path.lower().endswith((".yaml", ".yml")) else "json")
-    write_atomic(path, dumps_result(data, fmt))
-
-
-@dataclass
-class StoredResult:
-    """A result file loaded back: estimates as gtsam.Pose3 and covariances as arrays."""
-
-    data: dict
-
-    @property
-    def unknowns(self) -> tuple:
-        return tuple(k for k in ("X", "Y", "Z") if k in self.data)
-
-    def pose(self, name: str) -> gtsam.Pose3:
-        return gtsam.Pose3(np.array(self.data[name]["matrix"]))
-
-    @property
-    def X(self):
-        return self.pose("X") if "X" in self.data else None
-
-    @property
-    def Y(self):
-        return self.pose("Y") if "Y" in self.data else None
-
-    @property
-    def Z(self):
-        return self.pose("Z") if "Z" in self.data else None
-
-    def covariance(self, name: str) -> np.ndarray:
-        c = self.data[name]["covariance"]
-        if c is None:
-            raise ValueError(f"the stored result (method {self.data.get('method')!r}) has no covariance")
-        return np.array(c)
-
-    def joint_covariance(self) -> np.ndarray:
-        if self.data.get("joint_covariance") is None:
-            raise ValueError("the stored result has no covariance")
-        return np.array(self.data["joint_covariance"])
-
-
-def load_result(path: str) -> StoredResult:
-    """Load a result file written by ``axbycz calibrate`` (JSON or YAML)."""
-    with open(path) as f:
-        text = f.read()
-    if path.lower().endswith((".yaml", ".yml")):
-        data = _yaml().safe_load(text)
-    else:
-        data = json.loads(text)
-    for k in ("covariance_convention", "method", "converged"):
-        if k not in data:
-            raise ValueError(f"{path}: not an axbycz result file (no {k!r})")
-    return StoredResult(data)
+        with open(path) as f:
+            doc = json.load(f)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DataFormatError(f"{path}: cannot read the truth file: {exc}") from None
+    out = {}
+    for k in ("X", "Y", "Z"):
+        try:
+            T = np.array(doc[k], dtype=float)
+        except (KeyError, TypeError, ValueError):
+            raise DataFormatError(f"{path}: the truth file needs {k} as a 4x4 matrix") from None
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise DataFormatError(f"{path}: {k} must be a finite 4x4 matrix, got shape {T.shape}")
+        out[k] = T
+    return out

@@ -23,14 +23,16 @@ import numpy as np
 from axbycz.calibration import ROBUST_DEFAULT, calibrate
 from axbycz.errors import ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
-from axbycz.factors.batch import measurement_stack
+from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.kinematic import kinematic_loop_factor
 from axbycz.factors.noise import residual_noise_model
-from axbycz.graph import (default_keys, initial_values, joint_marginal_covariance, optimize,
-                          residual_vectors)
-from axbycz.kinematics.encoder import flange_poses_and_covariances, joint_covariance
+from axbycz.graph import default_keys, initial_values
+from axbycz.marginals import joint_marginal_covariance
+from axbycz.optimizer import optimize
+from axbycz.residuals import residual_vectors
+from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances
 from axbycz.noise_estimation import ResidualNoise
-from axbycz.poses import as_covariances, as_pose_array, check_same_length, pose3_list
+from axbycz.validation import as_covariances, as_pose_array, check_same_length, pose3_list
 from axbycz.result import CalibrationResult, Residuals
 
 __all__ = ["calibrate_joints", "ENCODER_MODES", "LIMIT_POLICIES"]
@@ -94,8 +96,8 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     if violations and limits == "refuse":
         more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""
         raise ValueError(violations[0] + more + "; pass limits='warn' to keep such readings")
-    S1 = joint_covariance(encoder_sigma, arm1.dof, "encoder_sigma")
-    S2 = joint_covariance(encoder_sigma if encoder_sigma2 is None else encoder_sigma2, arm2.dof,
+    S1 = encoder_covariance(encoder_sigma, arm1.dof, "encoder_sigma")
+    S2 = encoder_covariance(encoder_sigma if encoder_sigma2 is None else encoder_sigma2, arm2.dof,
                           "encoder_sigma" if encoder_sigma2 is None else "encoder_sigma2")
     A, _, cov_A = flange_poses_and_covariances(arm1, q1, S1)
     C, _, cov_C = flange_poses_and_covariances(arm2, q2, S2)
@@ -110,8 +112,8 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
             f"({arm1.name}, {arm2.name}: model, URDF and flange frame) and that the rows of q1, B and q2 "
             f"belong together. To calibrate anyway pass check_plausibility=False (--no-plausibility).",
             findings=exc.findings) from None
-    result.diagnostics["encoder_mode"] = mode
-    result.diagnostics["warnings"] = result.diagnostics.get("warnings", []) + violations
+    result = dataclasses.replace(result, diagnostics=dataclasses.replace(
+        result.diagnostics, encoder_mode=mode, warnings=result.diagnostics.warnings + violations))
     if mode == "propagated" or method == "linear":
         return result
     if np.any(np.diag(S1) <= 0) or np.any(np.diag(S2) <= 0):
@@ -130,8 +132,9 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     ka = [gtsam.symbol("a", i) for i in range(n)]
     kc = [gtsam.symbol("c", i) for i in range(n)]
     if cov_B is None:       # estimated in the propagated run
-        cov_B = np.broadcast_to(np.diag([r0.noise.sigma_rot_rad ** 2] * 3 + [r0.noise.sigma_trans_m ** 2] * 3),
-                                (n, 6, 6))
+        s_rot, s_trans = r0.noise.sigma_rot_rad, r0.noise.sigma_trans_m
+        assert s_rot is not None and s_trans is not None
+        cov_B = np.broadcast_to(np.diag([s_rot ** 2] * 3 + [s_trans ** 2] * 3), (n, 6, 6))
     threshold = options.get("robust_threshold")
     graph = gtsam.NonlinearFactorGraph()
     prior1 = gtsam.noiseModel.Gaussian.Covariance(S1)
@@ -139,7 +142,8 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     pose_keys = [keys[name] for name in model.unknowns]
     Bs = pose3_list(B)
     # robust="auto": as in the propagated fit, Gaussian factors without its flagged outliers
-    used = r0.diagnostics.get("used", np.ones(n, dtype=bool)) if robust == ROBUST_DEFAULT else np.ones(n, dtype=bool)
+    used = r0.diagnostics.used if robust == ROBUST_DEFAULT and r0.diagnostics.used is not None \
+        else np.ones(n, dtype=bool)
     loss = None if robust == ROBUST_DEFAULT else robust
     for i in range(n):
         if not used[i]:
@@ -157,7 +161,7 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     marginals = gtsam.Marginals(graph, values)
     names = model.unknowns
     est = {name: values.atPose3(keys[name]) for name in names}
-    joints = {
+    joint_angles = {
         "q1": np.stack([values.atVector(k) for k in ka]),
         "q2": np.stack([values.atVector(k) for k in kc]),
         "cov_q1": np.stack([marginals.marginalCovariance(k) for k in ka]),
@@ -165,13 +169,14 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     }
     # residuals of the readings themselves (A, C from the encoders) under the propagated model
     stack = measurement_stack({"A": A, "B": B, "C": C})
-    noise = ResidualNoise(model, stack, {"A": cov_A, "B": np.array(cov_B), "C": cov_C}, None)
+    noise = ResidualNoise(model, stack, {"A": cov_A, "B": np.array(cov_B), "C": cov_C})
     residuals = Residuals.from_vectors(residual_vectors(model, est, stack), noise.propagated(est))
-    diagnostics = dict(r0.diagnostics)
+    diagnostics = r0.diagnostics
     if out.hit_max_iterations:
-        diagnostics["warnings"] = diagnostics["warnings"] + ["the joint-space optimization did not converge"]
+        diagnostics = dataclasses.replace(
+            diagnostics, warnings=diagnostics.warnings + ["the joint-space optimization did not converge"])
     return dataclasses.replace(
         r0, estimates=est, joint_cov=joint_marginal_covariance(marginals, keys, names),
         residuals=residuals, iterations=r0.iterations + out.iterations, cost=out.error,
         converged=r0.converged and not out.hit_max_iterations, diagnostics=diagnostics,
-        joints=joints, information=None)
+        joint_angles=joint_angles, information=None)

@@ -105,7 +105,7 @@ def paper_rotations(RA, RB, RC, RX0, RZ0, RY0=None, *, max_iterations: int = 100
         F[..., 3:6] = _skew(Pk)
         F[..., 6:9] = Q[:, :, None] @ _skew(np.swapaxes(RZ, -1, -2))[:, None]
         q = Pk - Mk @ np.swapaxes(RA, 1, 2)[None, :]      # row k: column k of (P - R_A M)
-        F = F.reshape(S, 9 * n, 9)
+        F = F.reshape(S, 9 * n, 9)  # type: ignore[assignment]
         q = q.reshape(S, 9 * n)
         Ft = np.swapaxes(F, 1, 2)
         FtF = Ft @ F
@@ -166,7 +166,7 @@ def kronecker_rotations(RA, RB, RC) -> tuple:
     K[:, :, :9] = np.einsum("nlk,nij->nkilj", RB, RA).reshape(n, 9, 9)  # kron(R_B^T, R_A)
     vecC = np.swapaxes(RC, 1, 2).reshape(n, 9)                            # column-major vec
     K[:, :, 9:] = -np.einsum("na,ij->niaj", vecC, np.eye(9)).reshape(n, 9, 81)
-    K = K.reshape(9 * n, 90)
+    K = K.reshape(9 * n, 90)  # type: ignore[assignment]
     w, V = np.linalg.eigh(K.T @ K)
     v = V[:, 0]
     quality = float(np.sqrt(max(w[0], 0.0) / max(w[1], 1e-300)))
@@ -217,7 +217,7 @@ def axyb_closed_form(RA, tA, RB, tB) -> tuple:
     I3 = np.eye(3)
     K[:, :, :9] = np.einsum("kl,nij->nkilj", I3, RA).reshape(n, 9, 9)      # kron(I, R_A)
     K[:, :, 9:] = -np.einsum("nlk,ij->nkilj", RB, I3).reshape(n, 9, 9)    # kron(R_B^T, I)
-    K = K.reshape(9 * n, 18)
+    K = K.reshape(9 * n, 18)  # type: ignore[assignment]
     _, V = np.linalg.eigh(K.T @ K)
     v = V[:, 0]
     Xm = v[:9].reshape(3, 3, order="F")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.poses import as_pose3
+from axbycz.validation import as_pose3
 
 __all__ = ["pose_errors", "tangent_error", "nees"]
 

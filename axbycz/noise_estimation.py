@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import nnls
 
-from axbycz.factors.batch import MeasurementStack
+from axbycz.factors.measurements import MeasurementStack
 from axbycz.factors.loop import LoopModel, noise_transfers, residual_covariances
 
 __all__ = ["NoiseComponent", "ResidualNoise", "component_sigmas", "THETA_FLOOR",

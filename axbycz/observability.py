@@ -57,7 +57,7 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
                 idx = np.arange(6 * j, 6 * j + 6)[sl]
                 share = float(np.sum(u[idx] ** 2))
                 if share > 0.05:
-                    axis = v[idx] / max(np.linalg.norm(v[idx]), 1e-300)
+                    axis = v[idx] / max(float(np.linalg.norm(v[idx])), 1e-300)
                     parts.append({"group": g, "unknown": name, "kind": kind, "axis": axis,
                                   "share": share, "sigma": float("inf")})
         dirs.extend(sorted(parts, key=lambda p: -p["share"]))

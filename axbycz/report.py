@@ -31,7 +31,7 @@ def format_pose(name: str, pose: gtsam.Pose3, cov: np.ndarray | None = None) -> 
     lines = [f"{_NAMES.get(name, name)}",
              f"   translation (mm)  {_vec(1e3 * T[:3, 3])}",
              f"   rotation          {np.degrees(angle):.4f} deg about {_vec(axis, '{:+.4f}')}",
-             f"   quaternion xyzw   {_vec([q.x(), q.y(), q.z(), q.w()], '{:+.6f}')}"]
+             f"   quaternion xyzw   {_vec([q.x(), q.y(), q.z(), q.w()], '{:+.6f}')}"]  # type: ignore[attr-defined]
     if cov is not None:
         s = np.sqrt(np.diag(cov))
         lines += [f"   1-sigma trans (mm) {_vec(1e3 * s[3:], '{:8.3f}')}   3-sigma {_vec(3e3 * s[3:], '{:8.3f}')}",
@@ -71,9 +71,9 @@ def _noise_lines(result: CalibrationResult) -> list:
     if ad.get("p_value") is not None and np.isfinite(ad.get("p_value", np.nan)):
         out.append(f"   noise model adequacy: {ad['test']}: {ad['statistic']:.1f} on {ad['dof']} dof "
                    f"(p = {ad['p_value']:.3g})")
-    kind = result.diagnostics.get("covariance")
+    kind = result.diagnostics.covariance
     if kind:
-        infl = result.diagnostics.get("covariance_inflation")
+        infl = result.diagnostics.covariance_inflation
         extra = f"; sandwich / model variance, mean over directions: {infl:.3g}" if infl is not None else ""
         out.append(f"   covariance: {kind}{extra}")
     if nz.outlier_threshold is not None:
@@ -112,7 +112,7 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
         where = ", ".join(
             (f"line {first_line + i} (#{i})" if first_line else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
             for i in result.outliers)
-        used = result.diagnostics.get("used")
+        used = result.diagnostics.used
         left = used is not None and not np.any(np.asarray(used)[result.outliers])
         out.append(f"   flagged outliers (whitened norm){', left out of the fit' if left else ''}: {where}")
     else:

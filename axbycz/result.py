@@ -5,19 +5,143 @@ Covariances are 6x6 blocks in GTSAM's Pose3 tangent at the estimate: right pertu
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass, field, fields
 
 import gtsam
 import numpy as np
 
-from axbycz.initialization import Initialization
-
-__all__ = ["COVARIANCE_CONVENTION", "Residuals", "NoiseSummary", "CalibrationResult"]
+__all__ = ["COVARIANCE_CONVENTION", "Residuals", "NoiseSummary", "CalibrationResult", "Diagnostics",
+           "Initialization", "InitializationDetails"]
 
 COVARIANCE_CONVENTION = (
     "6x6 covariance in GTSAM's Pose3 tangent at the estimate: right perturbation "
     "T_true = T_est * Exp(xi), xi = [rotation (rad) x, y, z; translation (m) x, y, z]"
 )
+
+
+class _ReadAsMapping:
+    """Read access by key, as when the record was a dict: ``rec["name"]``, ``rec.get("name")``,
+    ``"name" in rec`` (deprecated since 0.2: use the attributes)."""
+
+    def _field(self, key: str):
+        warnings.warn(f"{type(self).__name__}[{key!r}] is deprecated: use the attribute .{key}",
+                      DeprecationWarning, stacklevel=3)
+        if key not in {f.name for f in fields(self)}:  # type: ignore[arg-type]
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __getitem__(self, key: str):
+        return self._field(key)
+
+    def get(self, key: str, default=None):
+        try:
+            value = self._field(key)
+        except KeyError:
+            return default
+        return default if value is None else value
+
+    def __contains__(self, key: str) -> bool:
+        return key in {f.name for f in fields(self)} and getattr(self, key) is not None  # type: ignore[arg-type]
+
+
+@dataclass
+class InitializationDetails(_ReadAsMapping):
+    """What the initializer found on the way (None where it did not apply).
+
+    Attributes
+    ----------
+    converged : bool
+        The paper's rotation iteration converged (True for closed forms).
+    kronecker_quality : float or None
+        Quality of the Kronecker closed form (ratio of its two smallest singular values).
+    kronecker_failed : str or None
+        Why the Kronecker closed form failed, if it did.
+    seeds : int
+        Starts tried by the multi-start (0 if it did not run).
+    other_minima : int
+        Other minima the multi-start found that fit (nearly) as well as the best.
+    consensus_subsets : int or None
+        Random subsets the consensus tried (None if it did not run).
+    """
+
+    converged: bool = True
+    kronecker_quality: float | None = None
+    kronecker_failed: str | None = None
+    seeds: int = 0
+    other_minima: int = 0
+    consensus_subsets: int | None = None
+
+
+@dataclass
+class Initialization:
+    """Which initializer was used and what it gave.
+
+    Attributes
+    ----------
+    method : str
+        ``"guess"``, ``"kronecker"``, ``"multistart"``, ``"consensus"`` or ``"closed_form"``.
+    estimates : dict of str -> gtsam.Pose3
+    rotation_rms_deg : float
+        RMS rotation misfit of the loop at the estimate, degrees (from the algebraic cost).
+    iterations : int
+        Iterations of the paper's rotation iteration (0 for closed forms).
+    details : InitializationDetails
+    inliers : (N,) bool array or None
+        Measurements the consensus kept (None: all were used).
+    """
+
+    method: str
+    estimates: dict
+    rotation_rms_deg: float
+    iterations: int = 0
+    details: InitializationDetails = field(default_factory=InitializationDetails)
+    inliers: np.ndarray | None = None
+
+
+@dataclass
+class Diagnostics(_ReadAsMapping):
+    """How a calibration ran (``CalibrationResult.diagnostics``).
+
+    Attributes
+    ----------
+    condition : float
+        Condition number of the information matrix (scaled, see axbycz.observability).
+    step_sigma : float
+        The Gauss-Newton step left at the estimate, in posterior sigmas (``converged`` means
+        it is below ``CalibrationParams.step_tol_sigma``).
+    step_decrease : float
+        The cost decrease that step would bring (0.5 step_sigma^2).
+    robust : str or None
+        The robust policy asked for ("auto", "cauchy", "huber" or None).
+    used : (N,) bool array or None
+        Measurements in the final fit.
+    noise_iterations : int
+        Fisher-scoring iterations of the noise estimation, all passes.
+    warnings : list of str
+    covariance : str or None
+        Which covariance the result reports: "model" or "sandwich" (None: no covariance).
+    model_covariance, sandwich_covariance : (6U, 6U) arrays or None
+        Both covariances (the sandwich only when asked or when the adequacy test rejects).
+    covariance_inflation, covariance_inflation_worst : float or None
+        Sandwich over model covariance: mean and worst over directions.
+    encoder_mode : str or None
+        calibrate_joints only: "propagated" or "joint_space".
+    """
+
+    condition: float = float("nan")
+    step_sigma: float = 0.0
+    step_decrease: float = 0.0
+    robust: str | None = None
+    used: np.ndarray | None = None
+    noise_iterations: int = 0
+    warnings: list = field(default_factory=list)
+    covariance: str | None = None
+    model_covariance: np.ndarray | None = None
+    sandwich_covariance: np.ndarray | None = None
+    covariance_inflation: float | None = None
+    covariance_inflation_worst: float | None = None
+    encoder_mode: str | None = None
 
 
 @dataclass
@@ -110,7 +234,7 @@ class CalibrationResult:
 
     ``X``, ``Y``, ``Z`` are gtsam.Pose3 (None where the problem has no such unknown).
     ``information`` is the Gauss-Newton information matrix of the unknowns at the estimate
-    (blocks in ``unknowns`` order).  ``joints`` (joint-space encoder mode only) holds the
+    (blocks in ``unknowns`` order).  ``joint_angles`` (joint-space encoder mode only) holds the
     posterior joint angles ``q1``, ``q2`` (N, dof) and their covariances ``cov_q1``,
     ``cov_q2`` (N, dof, dof), radians.
     """
@@ -128,8 +252,15 @@ class CalibrationResult:
     initialization: Initialization
     noise: NoiseSummary
     information: np.ndarray | None = None
-    diagnostics: dict = field(default_factory=dict)
-    joints: dict | None = None
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
+    joint_angles: dict | None = None
+
+    @property
+    def joints(self) -> dict | None:
+        """Deprecated name of ``joint_angles``."""
+        warnings.warn("CalibrationResult.joints is deprecated: use .joint_angles", DeprecationWarning,
+                      stacklevel=2)
+        return self.joint_angles
 
     @property
     def X(self) -> gtsam.Pose3 | None:
@@ -145,7 +276,7 @@ class CalibrationResult:
 
     @property
     def warnings(self) -> list:
-        return list(self.diagnostics.get("warnings", []))
+        return list(self.diagnostics.warnings)
 
     def _block(self, name: str) -> slice:
         if name not in self.unknowns:

@@ -2,8 +2,8 @@
 from axbycz.factors.axbycz import AXBYCZ, axbycz_covariance, axbycz_error, axbycz_factor
 from axbycz.factors.axxb import AXXB, axxb_covariance, axxb_error, axxb_factor
 from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
-from axbycz.factors.batch import (MeasurementStack, batch_loop_factor, loop_errors,
-                                  measurement_stack)
+from axbycz.factors.batch import batch_loop_factor, loop_errors
+from axbycz.factors.measurements import MeasurementStack, measurement_stack
 from axbycz.factors.loop import (LoopModel, loop_error, loop_factor,
                                  residual_covariance, residual_covariances)
 from axbycz.factors.noise import residual_noise_model, robust_threshold

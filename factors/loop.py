@@ -23,7 +23,7 @@ evaluated at reference values of the unknowns (see :func:`residual_covariance`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import gtsam
@@ -54,6 +54,8 @@ class LoopModel:
     measurements: tuple
     left: tuple
     right: tuple
+    #: per chain, the items as (unknown index or -1, measured name or None); set on creation
+    structure: tuple = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self):
         names = set(self.unknowns) | set(self.measurements)
@@ -84,11 +86,11 @@ def _chain(items, unknowns: Sequence, measured: Mapping, H: list | None, adjoint
     j0, m0 = items[0]
     acc = unknowns[j0] if j0 >= 0 else measured[m0]
     tracking = H is not None and j0 >= 0
-    if tracking:
+    if H is not None and tracking:
         H[j0] = _I6
     for j, m in items[1:]:
         item = unknowns[j] if j >= 0 else measured[m]
-        if tracking:
+        if H is not None and tracking:
             if j < 0 and adjoints is not None:
                 h1 = adjoints[m]
                 acc = acc.compose(item)

@@ -3,9 +3,9 @@
 ``Arm`` (and the PUMA 560 DH table) load Pinocchio on first use, so importing axbycz for
 pose-only calibration does not pay for it.
 """
-from axbycz.kinematics.encoder import flange_poses_and_covariances, joint_covariance
+from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances, joint_covariance
 
-__all__ = ["Arm", "PUMA560_DH", "dh_transform", "flange_poses_and_covariances", "joint_covariance"]
+__all__ = ["Arm", "PUMA560_DH", "dh_transform", "flange_poses_and_covariances", "encoder_covariance"]
 
 _LAZY = ("Arm", "PUMA560_DH", "dh_transform")
 

@@ -55,7 +55,7 @@ def _robot_data_urdfs() -> dict:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError:
         return {}
-    out = {}
+    out: dict[str, str] = {}
     for f in dist.files or []:
         s = str(f)
         if s.endswith(".urdf") and "/urdf/" in s:

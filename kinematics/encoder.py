@@ -1,12 +1,14 @@
 """Joint-encoder noise: readings, their covariance, and its first-order effect on flange poses."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-__all__ = ["joint_covariance", "flange_poses_and_covariances"]
+__all__ = ["encoder_covariance", "flange_poses_and_covariances"]
 
 
-def joint_covariance(sigma, dof: int, name: str = "encoder_sigma") -> np.ndarray:
+def encoder_covariance(sigma, dof: int, name: str = "encoder_sigma") -> np.ndarray:
     """(dof, dof) diagonal covariance of encoder noise: sigma scalar or per joint (rad)."""
     s = np.asarray(sigma, dtype=float)
     if s.ndim == 0:
@@ -16,6 +18,14 @@ def joint_covariance(sigma, dof: int, name: str = "encoder_sigma") -> np.ndarray
     if not np.all(np.isfinite(s)) or np.any(s < 0):
         raise ValueError(f"{name}: sigmas must be finite and non-negative, got {s.tolist()}")
     return np.diag(s ** 2)
+
+
+def joint_covariance(sigma, dof: int, name: str = "encoder_sigma") -> np.ndarray:
+    """Deprecated name of :func:`encoder_covariance` ("joint covariance" is the calibration's
+    covariance of X, Y, Z)."""
+    warnings.warn("joint_covariance is deprecated: use axbycz.kinematics.encoder_covariance",
+                  DeprecationWarning, stacklevel=2)
+    return encoder_covariance(sigma, dof, name)
 
 
 def flange_poses_and_covariances(arm, q: np.ndarray, cov_q: np.ndarray) -> tuple:

@@ -6,14 +6,12 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+from scipy.stats import uniform_direction
+
+from axbycz.presets import PAPER_LEVELS, isotropic_covariance, paper_half_widths
 
 __all__ = ["perturb", "gaussian_noise", "isotropic_covariance", "PAPER_LEVELS", "UniformNoise",
            "paper_noise", "inject_outliers", "encoder_noise"]
-
-
-def isotropic_covariance(sigma_rot: float, sigma_trans: float) -> np.ndarray:
-    """6x6 covariance diag(sigma_rot^2 I3, sigma_trans^2 I3) in rad and m."""
-    return np.diag([sigma_rot ** 2] * 3 + [sigma_trans ** 2] * 3)
 
 
 def perturb(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -41,15 +39,6 @@ def _psd_sqrt(c: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- paper presets
-#: The seed paper's Table I: (rotation half-width deg, translation half-width mm) per level,
-#: for A and C, and for B (the sensor, double).
-PAPER_LEVELS = {
-    "low": {"AC": (0.01, 0.05), "B": (0.02, 0.1)},
-    "medium": {"AC": (0.05, 0.25), "B": (0.1, 0.5)},
-    "high": {"AC": (0.1, 0.5), "B": (0.2, 1.0)},
-}
-
-
 class UniformNoise:
     """The paper's uniform noise on one pose: ``T <- T Exp([theta u; l w])``.
 
@@ -76,18 +65,15 @@ class UniformNoise:
 
 
 def _unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
-    v = rng.standard_normal((n, 3))
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
+    """n directions uniform on the unit sphere (scipy's uniform_direction), (n, 3)."""
+    return uniform_direction(3).rvs(n, random_state=rng).reshape(n, 3)
 
 
 def paper_noise(level: str) -> dict:
     """{'A', 'B', 'C'} -> UniformNoise of the paper's Table I level ('low', 'medium', 'high')."""
-    if level not in PAPER_LEVELS:
-        raise ValueError(f"unknown noise level {level!r}; choose from {sorted(PAPER_LEVELS)}")
-    spec = PAPER_LEVELS[level]
-    ac = UniformNoise(np.radians(spec["AC"][0]), spec["AC"][1] * 1e-3)
-    b = UniformNoise(np.radians(spec["B"][0]), spec["B"][1] * 1e-3)
-    return {"A": ac, "B": b, "C": ac}
+    hw = paper_half_widths(level)
+    ac = UniformNoise(*hw["A"])          # one model for both arms (A and C share the level)
+    return {"A": ac, "B": UniformNoise(*hw["B"]), "C": ac}
 
 
 def inject_outliers(T: np.ndarray, fraction: float, rng: np.random.Generator, *,

@@ -82,8 +82,8 @@ def motion_spread_deg(T: np.ndarray, max_motions: int = 12) -> float:
             axes.append(w / np.linalg.norm(w))
     if len(axes) < 2:
         return 0.0
-    axes = np.array(axes)
-    c = np.abs(axes @ axes.T)
+    ax = np.array(axes)
+    c = np.abs(ax @ ax.T)
     return float(np.degrees(np.arccos(np.clip(c.min(), 0.0, 1.0))))
 
 

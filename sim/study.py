@@ -32,7 +32,7 @@ import numpy as np
 from axbycz.bounds import crlb, crlb_sigmas
 from axbycz.calibration import calibrate
 from axbycz.errors import DegenerateDataError
-from axbycz.factors.batch import pose3_list
+from axbycz.factors.measurements import pose3_list
 from axbycz.initialization import initialize_axbycz
 from axbycz.metrics import pose_errors
 from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step
@@ -93,7 +93,8 @@ def _solve(method: str, sim: dict, split: tuple, covs: dict, linear: dict | None
         return initialize_axbycz(sim["A"], sim["B"], sim["C"]).estimates
     if "X" not in shared:
         shared["X"] = tsai_axxb(split[0]["A"], split[0]["B"])
-    est = (two_step if method == "two_step" else three_step)(*split, X=shared["X"])
+    data_x, data_z = split
+    est = (two_step if method == "two_step" else three_step)(data_x, data_z, X=shared["X"])
     return dict(zip("XYZ", pose3_list(np.stack([est[k] for k in "XYZ"]))))
 
 
@@ -127,7 +128,7 @@ def run_trial(cfg: StudyConfig, level: str, n: int, trial: int, cell=None) -> li
             est, failed = None, True
         ms = 1e3 * (time.perf_counter() - t0)
         for k in "XYZ":
-            rot, trans = (math.nan, math.nan) if failed else pose_errors(est[k], truth[k])
+            rot, trans = (math.nan, math.nan) if failed or est is None else pose_errors(est[k], truth[k])
             rows.append({"method": method, "level": level, "n": n, "trial": trial, "unknown": k,
                          "rot_err_deg": math.degrees(rot), "trans_err_mm": 1e3 * trans,
                          "crlb_rot_deg": math.degrees(bound[k][0]), "crlb_trans_mm": 1e3 * bound[k][1],
@@ -150,8 +151,8 @@ def _run_chunk(cfg: StudyConfig, tasks: list) -> list:
     try:
         import cv2
     except ImportError:
-        cv2 = None
-    cv_threads = cv2.getNumThreads() if cv2 else None
+        cv2 = None  # type: ignore[assignment]
+    cv_threads = cv2.getNumThreads() if cv2 else 1
     log = _opencv_log(cv2)
     log_level = log.getLogLevel() if log else None
     cell = default_scenario(cfg.arm1, cfg.arm2)

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
+from scipy.spatial.transform import Rotation
+from scipy.stats import uniform_direction
 
 __all__ = ["Problem", "random_pose", "random_problem", "random_axxb_problem", "random_axyb_problem"]
 
@@ -25,12 +27,9 @@ def random_pose(rng: np.random.Generator, rot_scale: float = np.pi, trans_scale:
     """A random 4x4 pose: rotation uniform on SO(3) (rot_scale=pi) or of angle <= rot_scale,
     translation uniform in a cube of half-width trans_scale metres."""
     if rot_scale >= np.pi:
-        q = rng.standard_normal(4)
-        q /= np.linalg.norm(q)
-        R = gtsam.Rot3.Quaternion(q[0], q[1], q[2], q[3]).matrix()
+        R = Rotation.random(random_state=rng).as_matrix()
     else:
-        axis = rng.standard_normal(3)
-        axis /= np.linalg.norm(axis)
+        axis = uniform_direction(3).rvs(random_state=rng)
         R = gtsam.Rot3.Expmap(axis * rng.uniform(0, rot_scale)).matrix()
     T = np.eye(4)
     T[:3, :3] = R

@@ -183,9 +183,13 @@ def test_options_are_checked(rng):
 
 
 def test_given_plus_estimated_noise_recovers_sensor_sigma():
-    """Known arm noise (A, C) plus an unknown sensor noise level (cov_B='estimate')."""
+    """Known arm noise (A, C) plus an unknown sensor noise level (cov_B='estimate').
+
+    20 data sets: the mean's standard error is ~2% of sigma (one data set: ~8%), so the 10%
+    tolerance is > 3 standard errors beyond the small downward bias (~4% in translation,
+    where B's noise is confounded with the arms' propagated noise)."""
     sr, st = [], []
-    for seed in range(5):
+    for seed in range(20):
         rng = np.random.default_rng(500 + seed)
         p = random_problem(60, rng)
         cAC = isotropic_covariance(1e-3, 1e-3)

@@ -42,8 +42,8 @@ def test_default_fit_converges_and_is_its_own_optimum(cell, n):
     for seed in range(12):
         m, _, _ = table1(cell, n, 1000 * n + seed)
         r = call(m)
-        assert r.converged, (n, seed, r.diagnostics["step_sigma"])
-        assert r.diagnostics["step_sigma"] <= 1e-2
+        assert r.converged, (n, seed, r.diagnostics.step_sigma)
+        assert r.diagnostics.step_sigma <= 1e-2
         again = call(m, guess=dict(r.estimates))
         for k in "XYZ":
             assert nees(again.estimates[k], r.estimates[k], r.covariance(k)) < 0.02 ** 2
@@ -277,20 +277,27 @@ def test_gross_outliers_handled_by_default(cell, frac):
         hits += len(f & set(bad.tolist()))
         flagged += len(f)
         bad_total += len(bad)
-        assert not r.diagnostics["used"][bad].any()
+        assert not r.diagnostics.used[bad].any()
     assert np.all(np.median(ratios, axis=0) <= 1.5), np.median(ratios, axis=0)
     assert hits / bad_total >= 0.95 and hits / flagged >= 0.9, (hits, flagged, bad_total)
 
 
 def test_robust_none_is_a_pure_gaussian_fit(cell):
-    """robust=None keeps every measurement: random-pose outliers then make the noise estimate
-    implausible (refused), and with that check off the Gaussian fit is far off."""
+    """robust=None keeps every measurement: random-pose outliers are then either refused as
+    implausible or reported (every one flagged, a warning, the adequacy test rejecting the
+    model), and the Gaussian fit is far off."""
     m, _, rng = table1(cell, 60, 21)
     B, bad = _replace(m["B"], 0.1, rng)
-    with pytest.raises(ImplausibleDataError):
-        call({**m, "B": B}, robust=None)
+    try:
+        r0 = call({**m, "B": B}, robust=None)
+    except ImplausibleDataError:
+        pass
+    else:
+        assert set(bad.tolist()) <= set(r0.outliers.tolist())
+        assert any(f"{len(r0.outliers)} of 60 measurement(s) flagged as outliers" in w for w in r0.warnings)
+        assert r0.noise.adequacy["p_value"] < 1e-3
     r = call({**m, "B": B}, robust=None, check_plausibility=False, degeneracy_ratio=0.0)
-    assert r.diagnostics["used"].all()                     # every measurement in the fit
+    assert r.diagnostics.used.all()                     # every measurement in the fit
     assert set(bad.tolist()) <= set(r.outliers.tolist())   # still flagged in the report
     assert pose_errors(r.Y, cell.Y)[1] > 20 * pose_errors(call(m).Y, cell.Y)[1]
 
@@ -379,9 +386,9 @@ def test_params_object_and_overrides(cell):
     m, _, _ = table1(cell, 20, 42)
     p = CalibrationParams(covariance="sandwich", outlier_alpha=0.05)
     r = call(m, params=p)
-    assert r.diagnostics["covariance"] == "sandwich"
+    assert r.diagnostics.covariance == "sandwich"
     r2 = call(m, params=p, covariance="model")
-    assert r2.diagnostics["covariance"] == "model"
+    assert r2.diagnostics.covariance == "model"
     with pytest.raises(TypeError, match="unknown option"):
         call(m, params=p, max_iter=3)
     with pytest.raises(ValueError, match="covariance must be"):

@@ -23,11 +23,11 @@ def test_noise_free_recovery(cell, mode):
         rot, trans = pose_errors(r.estimates[k], cell.truth[k])
         assert rot < 1e-9 and trans < 1e-9, (k, rot, trans)
     if mode == "joint_space":
-        assert r.joints["q1"].shape == (12, 6) and r.joints["cov_q2"].shape == (12, 7, 7)
-        np.testing.assert_allclose(r.joints["q1"], d.q1, atol=1e-9)
+        assert r.joint_angles["q1"].shape == (12, 6) and r.joint_angles["cov_q2"].shape == (12, 7, 7)
+        np.testing.assert_allclose(r.joint_angles["q1"], d.q1, atol=1e-9)
     else:
-        assert r.joints is None
-    assert r.diagnostics["encoder_mode"] == mode
+        assert r.joint_angles is None
+    assert r.diagnostics.encoder_mode == mode
 
 
 def test_covariance_reflects_encoder_noise(cell):

@@ -3,7 +3,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from axbycz.kinematics import PUMA560_DH, Arm, flange_poses_and_covariances, joint_covariance
+from axbycz.kinematics import PUMA560_DH, Arm, encoder_covariance, flange_poses_and_covariances
 
 
 def dh_product(q):
@@ -70,7 +70,7 @@ def test_propagated_covariance_matches_monte_carlo(rng):
     for name in ("ur5", "puma560"):
         arm = Arm.by_name(name)
         q = arm.random_configurations(1, rng, margin=0.2)
-        S = joint_covariance(np.linspace(1e-4, 6e-4, arm.dof), arm.dof)
+        S = encoder_covariance(np.linspace(1e-4, 6e-4, arm.dof), arm.dof)
         T, J, cov = flange_poses_and_covariances(arm, q, S)
         dq = rng.multivariate_normal(np.zeros(arm.dof), S, size=20000)
         P0 = gtsam.Pose3(T[0])

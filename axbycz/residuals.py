@@ -1,0 +1,23 @@
+"""Loop residuals (and their Jacobians) of all measurements at named estimates."""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from axbycz.factors.batch import loop_errors
+from axbycz.factors.loop import LoopModel
+from axbycz.factors.measurements import MeasurementStack
+
+__all__ = ["residuals_and_jacobians", "residual_vectors"]
+
+
+def residuals_and_jacobians(model: LoopModel, estimates: Mapping, stack: MeasurementStack) -> tuple:
+    """(N, 6) loop residuals and (N, 6, 6U) Jacobians (unknowns in ``model.unknowns`` order)."""
+    v, J = loop_errors(model, [estimates[name] for name in model.unknowns], stack, jacobians=True)
+    return v, np.concatenate(J, axis=2)
+
+
+def residual_vectors(model: LoopModel, estimates: Mapping, stack: MeasurementStack) -> np.ndarray:
+    """(N, 6) loop residuals of all measurements at ``estimates``."""
+    return loop_errors(model, [estimates[name] for name in model.unknowns], stack)

@@ -1,0 +1,164 @@
+"""Result files: the on-disk schema of a CalibrationResult (JSON or YAML) and reading it back.
+
+Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
+``T * Exp(xi)``, ``xi = [rot; trans]``); the file says so in ``covariance_convention``.
+Written atomically: a failed run never overwrites or truncates an earlier output.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from axbycz.io import write_atomic, xyzq_from_matrix
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
+
+__all__ = ["result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult"]
+
+
+def _pose_entry(pose: gtsam.Pose3, cov) -> dict:
+    T = pose.matrix()
+    entry = {"matrix": T.tolist(), "translation_m": T[:3, 3].tolist(),
+             "quaternion_xyzw": xyzq_from_matrix(T)[3:]}
+    if cov is not None:
+        s = np.sqrt(np.diag(cov))
+        entry.update({"covariance": np.asarray(cov).tolist(),
+                      "sigma_rot_deg": np.degrees(s[:3]).tolist(),
+                      "sigma_trans_mm": (1e3 * s[3:]).tolist()})
+    else:
+        entry.update({"covariance": None, "sigma_rot_deg": None, "sigma_trans_mm": None})
+    return entry
+
+
+def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measurements: int | None = None,
+                   version: str = "", extra: dict | None = None) -> dict:
+    """The result as plain data with the documented keys (JSON / YAML contract)."""
+    has_cov = result.joint_cov is not None
+    res = result.residuals
+    flagged = set(result.outliers.tolist())
+    used = result.diagnostics.used if result.diagnostics.used is not None else np.ones(len(res.whitened), dtype=bool)
+    out: dict[str, Any] = {name: _pose_entry(result.estimates[name], result.covariance(name) if has_cov else None)
+                           for name in result.unknowns}
+    out.update({
+        "joint_covariance": result.joint_covariance().tolist() if has_cov else None,
+        "covariance_convention": COVARIANCE_CONVENTION,
+        "residuals": [{"index": i, "rotation_deg": float(r), "translation_mm": float(t), "whitened": float(w),
+                       "outlier": bool(i in flagged), "used": bool(used[i])}
+                      for i, (r, t, w) in enumerate(zip(res.rotation_deg, res.translation_mm, res.whitened))],
+        "problem": result.problem,
+        "method": result.method,
+        "initialization": {"method": result.initialization.method,
+                           "rotation_rms_deg": result.initialization.rotation_rms_deg},
+        "iterations": int(result.iterations),
+        "converged": bool(result.converged),
+        "cost": float(result.cost),
+        "noise": {"source": result.noise.source, "estimated_pose": result.noise.estimated_pose,
+                  "sigma_rot_rad": result.noise.sigma_rot_rad, "sigma_trans_m": result.noise.sigma_trans_m,
+                  "chi2": result.noise.chi2, "dof": result.noise.dof, "p_value": result.noise.p_value,
+                  "model": result.noise.model, "components": result.noise.components,
+                  "adequacy": result.noise.adequacy, "outlier_threshold": result.noise.outlier_threshold,
+                  "outlier_rule": result.noise.outlier_rule},
+        "covariance_kind": result.diagnostics.covariance,
+        "robust": result.diagnostics.robust,
+        "outliers": [int(i) for i in result.outliers],
+        "warnings": result.warnings,
+        "n_measurements": int(n_measurements if n_measurements is not None else len(res.whitened)),
+        "version": version,
+        "input_sha256": input_sha256,
+    })
+    if extra:
+        out.update(extra)
+    return _plain(out)
+
+
+def _plain(v):
+    """numpy scalars and arrays -> Python floats, ints and lists (for JSON and YAML)."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None     # JSON has no NaN / inf
+    return v
+
+
+def _yaml():
+    try:
+        import yaml
+    except ImportError:
+        raise ValueError("YAML needs the PyYAML package: pip install 'axbycz[yaml]'") from None
+    return yaml
+
+
+def dumps_result(data: dict, fmt: str = "json") -> str:
+    if fmt == "json":
+        return json.dumps(data, indent=2) + "\n"
+    if fmt == "yaml":
+        return _yaml().safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
+    raise ValueError(f"format must be 'json' or 'yaml', got {fmt!r}")
+
+
+def save_result(path: str, data: dict, fmt: str | None = None) -> None:
+    """Write a result dict (see result_to_dict) atomically; format from ``fmt`` or the extension."""
+    fmt = fmt or ("yaml" if path.lower().endswith((".yaml", ".yml")) else "json")
+    write_atomic(path, dumps_result(data, fmt))
+
+
+@dataclass
+class StoredResult:
+    """A result file loaded back: estimates as gtsam.Pose3 and covariances as arrays."""
+
+    data: dict
+
+    @property
+    def unknowns(self) -> tuple:
+        return tuple(k for k in ("X", "Y", "Z") if k in self.data)
+
+    def pose(self, name: str) -> gtsam.Pose3:
+        return gtsam.Pose3(np.array(self.data[name]["matrix"]))
+
+    @property
+    def X(self):
+        return self.pose("X") if "X" in self.data else None
+
+    @property
+    def Y(self):
+        return self.pose("Y") if "Y" in self.data else None
+
+    @property
+    def Z(self):
+        return self.pose("Z") if "Z" in self.data else None
+
+    def covariance(self, name: str) -> np.ndarray:
+        c = self.data[name]["covariance"]
+        if c is None:
+            raise ValueError(f"the stored result (method {self.data.get('method')!r}) has no covariance")
+        return np.array(c)
+
+    def joint_covariance(self) -> np.ndarray:
+        if self.data.get("joint_covariance") is None:
+            raise ValueError("the stored result has no covariance")
+        return np.array(self.data["joint_covariance"])
+
+
+def load_result(path: str) -> StoredResult:
+    """Load a result file written by ``axbycz calibrate`` (JSON or YAML)."""
+    with open(path) as f:
+        text = f.read()
+    if path.lower().endswith((".yaml", ".yml")):
+        data = _yaml().safe_load(text)
+    else:
+        data = json.loads(text)
+    for k in ("covariance_convention", "method", "converged"):
+        if k not in data:
+            raise ValueError(f"{path}: not an axbycz result file (no {k!r})")
+    return StoredResult(data)

@@ -1,0 +1,80 @@
+"""Measured poses as data: gtsam.Pose3 conversion and the stack of N measurements of a loop.
+
+A leaf module (numpy and GTSAM only): the factors, the noise model and the validation of
+user input all share these types without importing each other.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import gtsam
+import numpy as np
+
+__all__ = ["pose3_list", "MeasurementStack", "measurement_stack"]
+
+
+def pose3_list(matrices) -> list:
+    """(N, 4, 4) rigid transforms -> list of gtsam.Pose3.
+
+    Built as ``Pose3(Rot3(r11, ..., r33), t)``: pybind's 4x4 array conversion costs more
+    than the pose itself, and this overload takes plain floats.
+    """
+    matrices = np.asarray(matrices, dtype=float).reshape(-1, 4, 4)
+    rows = matrices[:, :3, :3].reshape(-1, 9).tolist()
+    t = np.ascontiguousarray(matrices[:, :3, 3])
+    return [gtsam.Pose3(gtsam.Rot3(*r), ti) for r, ti in zip(rows, t)]
+
+
+@dataclass(frozen=True)
+class MeasurementStack:
+    """The measured poses of N measurements of a loop model, with what evaluation reuses.
+
+    Attributes (each a dict: measured name -> array over the N measurements)
+    ----------
+    matrices : (N, 4, 4) poses T_i
+    inverses : (N, 4, 4) T_i^-1
+    inv_adjoints : (N, 6, 6) Ad(T_i^-1) (GTSAM Pose3 tangent, rotation first)
+    adjoints : (N, 6, 6) Ad(T_i)
+    """
+
+    n: int
+    matrices: dict
+    inverses: dict
+    inv_adjoints: dict
+    adjoints: dict
+
+    def measurement(self, i: int) -> dict:
+        """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
+        return {m: gtsam.Pose3(T[i]) for m, T in self.matrices.items()}
+
+    def subset(self, index) -> "MeasurementStack":
+        """The measurements selected by ``index`` (integer indices or a boolean mask)."""
+        idx = np.arange(self.n)[index]
+        pick = lambda d: {m: a[idx] for m, a in d.items()}
+        return MeasurementStack(len(idx), pick(self.matrices), pick(self.inverses),
+                                pick(self.inv_adjoints), pick(self.adjoints))
+
+
+def measurement_stack(measured: Mapping) -> MeasurementStack:
+    """Stack measured poses: name -> (N, 4, 4) array or sequence of gtsam.Pose3 / 4x4 arrays.
+
+    Inverses and adjoints are computed once here, by GTSAM, pose by pose.
+    """
+    mats, invs, ads_inv, ads = {}, {}, {}, {}
+    n = None
+    for name, poses in measured.items():
+        if isinstance(poses, np.ndarray):
+            ps = pose3_list(poses)
+        else:
+            ps = [p if isinstance(p, gtsam.Pose3) else gtsam.Pose3(np.asarray(p, dtype=float)) for p in poses]
+        if n is not None and len(ps) != n:
+            raise ValueError(f"measured pose {name!r} has {len(ps)} entries, expected {n}")
+        n = len(ps)
+        inv = [p.inverse() for p in ps]
+        mats[name] = (np.array(poses, dtype=float) if isinstance(poses, np.ndarray)
+                      else np.array([p.matrix() for p in ps])).reshape(n, 4, 4)
+        invs[name] = np.array([q.matrix() for q in inv]).reshape(n, 4, 4)
+        ads[name] = np.array([p.AdjointMap() for p in ps]).reshape(n, 6, 6)
+        ads_inv[name] = np.array([q.AdjointMap() for q in inv]).reshape(n, 6, 6)
+    return MeasurementStack(0 if n is None else n, mats, invs, ads_inv, ads)
