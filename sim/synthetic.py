@@ -22,6 +22,13 @@ class Problem:
     measurements: dict
     info: dict = field(default_factory=dict)
 
+    def noisy(self, covariances: dict, rng: np.random.Generator) -> dict:
+        """The measurements with Gaussian right-perturbation noise: name -> 6x6 covariance
+        (GTSAM Pose3 tangent, rotation first); a name without one (or None) stays exact."""
+        from axbycz.sim.noise import gaussian_noise
+        return {k: (gaussian_noise(v, covariances[k], rng) if covariances.get(k) is not None else v)
+                for k, v in self.measurements.items()}
+
 
 def random_pose(rng: np.random.Generator, rot_scale: float = np.pi, trans_scale: float = 0.5) -> np.ndarray:
     """A random 4x4 pose: rotation uniform on SO(3) (rot_scale=pi) or of angle <= rot_scale,

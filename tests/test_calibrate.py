@@ -7,7 +7,6 @@ import axbycz
 from axbycz.metrics import pose_errors
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
-from conftest import noisy
 
 TOL = 1e-9
 
@@ -79,7 +78,7 @@ def small_noise_problem(rng, n=30, given=True):
     cA = isotropic_covariance(1e-3, 1e-3)
     cB = np.diag([4e-6, 1e-6, 9e-6, 4e-6, 1e-6, 2.5e-5])
     covs = {"A": cA, "B": cB, "C": cA}
-    m = noisy(p, covs, rng)
+    m = p.noisy(covs, rng)
     kw = {"cov_A": cA, "cov_B": cB, "cov_C": cA} if given else {}
     return p, m, kw
 
@@ -120,7 +119,7 @@ def test_linear_method_has_no_covariance(rng):
 def test_estimated_noise_is_reported(rng):
     p = random_problem(40, rng)
     s_rot, s_trans = 2e-3, 1e-3
-    m = noisy(p, {"B": isotropic_covariance(s_rot, s_trans)}, rng)
+    m = p.noisy({"B": isotropic_covariance(s_rot, s_trans)}, rng)
     r = axbycz.calibrate(m["A"], m["B"], m["C"])
     assert r.noise.source == "estimated"
     assert r.noise.sigma_rot_rad == pytest.approx(s_rot, rel=0.15)
@@ -135,7 +134,7 @@ def test_outliers_robust_loss_keeps_y_and_flags_them():
         rng = np.random.default_rng(100 + seed)
         p = random_problem(40, rng)
         cov = isotropic_covariance(1e-3, 1e-3)
-        m = noisy(p, {"A": cov, "B": cov, "C": cov}, rng)
+        m = p.noisy({"A": cov, "B": cov, "C": cov}, rng)
         kw = {"cov_A": cov, "cov_B": cov, "cov_C": cov}
         clean = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
         bad = rng.choice(40, size=4, replace=False)
@@ -158,7 +157,7 @@ def test_outliers_robust_loss_keeps_y_and_flags_them():
 def test_robust_with_estimated_noise_flags_outliers(rng):
     p = random_problem(40, rng)
     cov = isotropic_covariance(1e-3, 1e-3)
-    m = noisy(p, {"B": cov}, rng)
+    m = p.noisy({"B": cov}, rng)
     B = m["B"].copy()
     bad = [3, 17, 29, 35]
     for i in bad:
@@ -193,7 +192,7 @@ def test_given_plus_estimated_noise_recovers_sensor_sigma():
         rng = np.random.default_rng(500 + seed)
         p = random_problem(60, rng)
         cAC = isotropic_covariance(1e-3, 1e-3)
-        m = noisy(p, {"A": cAC, "B": isotropic_covariance(3e-3, 2e-3), "C": cAC}, rng)
+        m = p.noisy({"A": cAC, "B": isotropic_covariance(3e-3, 2e-3), "C": cAC}, rng)
         r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=cAC, cov_C=cAC, cov_B="estimate")
         assert r.noise.source == "given+estimated" and r.noise.estimated_pose == "B"
         sr.append(r.noise.sigma_rot_rad)
@@ -210,7 +209,7 @@ def test_estimate_keyword_is_checked(rng):
     # any subset of the poses may be estimated beside given ones
     p = random_problem(30, rng)
     cov = np.eye(6) * 1e-6
-    m = noisy(p, {"A": cov, "B": cov, "C": cov}, rng)
+    m = p.noisy({"A": cov, "B": cov, "C": cov}, rng)
     r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A="estimate", cov_B="estimate", cov_C=cov)
     assert r.noise.source == "given+estimated" and r.noise.estimated_pose == "A,B"
     assert {p for c in r.noise.components for p in c["poses"]} == {"A", "B"}

@@ -1,18 +1,19 @@
 """Monte Carlo properties of the estimator: honest covariances, efficiency, initialization.
 
-Every trial is seeded; the bounds are the 99% intervals of the statistic under the claim.
+Every trial is seeded; the bounds are family-wise 99% intervals of the statistic under the
+claim (Bonferroni over the unknowns a test checks).
 """
 import math
 
 import numpy as np
 import pytest
+from scipy.stats import ttest_rel
 
 import axbycz
 from axbycz.metrics import nees, pose_errors, tangent_error
 from axbycz.sim.noise import isotropic_covariance
-from axbycz.sim.synthetic import random_problem
+from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
 from axbycz.stats import chi2_quantile
-from conftest import noisy
 
 TRIALS = 200
 
@@ -20,10 +21,12 @@ COV_AC = np.diag([1e-6, 1e-6, 1e-6, 4e-7, 4e-7, 4e-7])          # 1 mrad, 0.63 m
 COV_B = np.diag([4e-6, 1e-6, 9e-6, 1e-6, 4e-6, 2.5e-5])         # anisotropic sensor noise
 
 
-def nees_interval(trials: int, dof: int = 6) -> tuple:
-    """99% interval of the mean of `trials` chi2_dof variables."""
+def nees_interval(trials: int, dof: int = 6, family: int = 3) -> tuple:
+    """Family-wise 99% interval of the means of `trials` chi2_dof variables, one mean per
+    unknown (`family` of them, Bonferroni)."""
     k = trials * dof
-    return chi2_quantile(0.005, k) / trials, chi2_quantile(0.995, k) / trials
+    q = 0.01 / 2 / family
+    return chi2_quantile(q, k) / trials, chi2_quantile(1 - q, k) / trials
 
 
 def run_trials(n, given: bool, trials=TRIALS, seed0=0, covs=None):
@@ -32,7 +35,7 @@ def run_trials(n, given: bool, trials=TRIALS, seed0=0, covs=None):
     for t in range(trials):
         rng = np.random.default_rng(seed0 + t)
         p = random_problem(n, rng)
-        m = noisy(p, covs, rng)
+        m = p.noisy(covs, rng)
         kw = {f"cov_{k}": v for k, v in covs.items()} if given else {}
         r = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
         for k in "XYZ":
@@ -85,24 +88,34 @@ def test_mean_nees_with_estimated_noise():
 
 @pytest.mark.slow
 def test_mle_at_least_as_accurate_as_linear():
-    """Anisotropic B noise: the MLE weights it; the paper's unweighted method cannot."""
+    """Anisotropic B noise: the MLE weights it; the paper's unweighted method cannot.
+
+    Paired one-sided t-tests on the per-trial squared errors (rotation, translation of each
+    unknown), family-wise 1% over the six: X and Y are significantly more accurate with the
+    MLE (t ~ 4-5 measured); Z, whose error the sensor's anisotropy hardly touches (ratio
+    ~0.97-0.99), must not be significantly *less* accurate."""
     covs = {"A": COV_AC, "B": COV_B, "C": COV_AC}
     err = {m: {k: [] for k in "XYZ"} for m in ("mle", "linear")}
     for t in range(60):
         rng = np.random.default_rng(20_000 + t)
         p = random_problem(20, rng)
-        m = noisy(p, covs, rng)
+        m = p.noisy(covs, rng)
         for method in ("mle", "linear"):
             r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=COV_AC, cov_B=COV_B, cov_C=COV_AC,
                                  method=method)
             for k in "XYZ":
                 xi = tangent_error(r.estimates[k], p.truth[k])
-                # whitened by the (true-model) MLE covariance: one scale for rotation and translation
-                err[method][k].append([np.linalg.norm(xi[:3]), np.linalg.norm(xi[3:])])
+                err[method][k].append([xi[:3] @ xi[:3], xi[3:] @ xi[3:]])
+    alpha = 0.01 / 6
     for k in "XYZ":
-        mle = np.sqrt(np.mean(np.array(err["mle"][k]) ** 2, axis=0))
-        lin = np.sqrt(np.mean(np.array(err["linear"][k]) ** 2, axis=0))
-        assert np.all(mle <= lin), (k, mle, lin)
+        mle, lin = np.array(err["mle"][k]), np.array(err["linear"][k])
+        for b, block in enumerate(("rotation", "translation")):
+            if k in "XY":
+                p = ttest_rel(lin[:, b], mle[:, b], alternative="greater").pvalue
+                assert p < alpha, (k, block, p, np.sqrt(mle[:, b].mean() / lin[:, b].mean()))
+            else:
+                p = ttest_rel(mle[:, b], lin[:, b], alternative="greater").pvalue
+                assert p > alpha, (k, block, p, np.sqrt(mle[:, b].mean() / lin[:, b].mean()))
 
 
 @pytest.mark.slow
@@ -115,10 +128,32 @@ def test_guess_free_init_reaches_the_true_guess_optimum():
         rng = np.random.default_rng(30_000 + t)
         n = int(rng.integers(10, 31))
         p = random_problem(n, rng)
-        m = noisy(p, {"A": COV_AC, "B": COV_B, "C": COV_AC}, rng)
+        m = p.noisy({"A": COV_AC, "B": COV_B, "C": COV_AC}, rng)
         kw = dict(cov_A=COV_AC, cov_B=COV_B, cov_C=COV_AC)
         free = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
         ref = axbycz.calibrate(m["A"], m["B"], m["C"], guess=p.truth, **kw)
         d = max(max(pose_errors(free.estimates[k], ref.estimates[k])) for k in "XYZ")
         same += d < 1e-7
     assert same >= 0.99 * TRIALS, same
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("problem", ["AX=XB", "AX=YB"])
+def test_mean_nees_of_the_special_cases_with_given_noise(problem):
+    """AX=XB and AX=YB with noise given on both poses: the mean NEES of every unknown (200
+    data sets of N = 20) inside the family-wise 99% interval of the mean of chi2_6 variables
+    (Bonferroni over the unknowns)."""
+    make, fit = ((random_axxb_problem, axbycz.calibrate_axxb) if problem == "AX=XB"
+                 else (random_axyb_problem, axbycz.calibrate_axyb))
+    covs = {"A": COV_AC, "B": COV_B}
+    stats: dict = {}
+    for t in range(TRIALS):
+        rng = np.random.default_rng(30_000 + t)
+        p = make(20, rng)
+        m = p.noisy(covs, rng)
+        r = fit(m["A"], m["B"], cov_A=COV_AC, cov_B=COV_B)
+        for k in p.truth:
+            stats.setdefault(k, []).append(nees(r.estimates[k], p.truth[k], r.covariance(k)))
+    lo, hi = nees_interval(TRIALS, family=len(stats))
+    for k, v in stats.items():
+        assert lo <= np.mean(v) <= hi, (problem, k, np.mean(v), lo, hi)

@@ -122,8 +122,16 @@ def test_study_is_reproducible_and_independent_of_jobs(tiny):
 def test_summary_and_plot(tiny, tmp_path):
     _, rows = tiny
     s = summarize(rows)
-    mle = [c for c in s if c["method"] == "mle" and c["n"] == 12]
-    assert all(0.2 < c["ratio_rot"] < 5 for c in mle)
+    # every cell is the RMS over its rows (failed trials out of the errors, in the count)
+    for c in s:
+        rs = [r for r in rows if (r["method"], r["level"], r["n"], r["unknown"]) ==
+              (c["method"], c["level"], c["n"], c["unknown"])]
+        ok = [r for r in rs if not r["failed"]]
+        assert c["trials"] == len(rs) and c["failed"] == len(rs) - len(ok)
+        if ok:
+            rms = np.sqrt(np.mean([r["rot_err_deg"] ** 2 for r in ok]))
+            bound = np.sqrt(np.mean([r["crlb_rot_deg"] ** 2 for r in rs]))
+            assert c["ratio_rot"] == pytest.approx(rms / bound, rel=1e-12)
     assert "RMS" in format_summary(s)
     png = tmp_path / "fig.png"
     plot_study(rows, str(png))

@@ -1,0 +1,94 @@
+"""Options that reach calibrate()'s result: information at the truth, outlier_quantile,
+max_sigma_*, and the deprecated names that keep working."""
+import warnings
+
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.bounds import fisher_information
+from axbycz.errors import DegenerateDataError
+from axbycz.sim.noise import isotropic_covariance
+from axbycz.sim.synthetic import random_problem
+from axbycz.stats import chi2_quantile
+
+COV = isotropic_covariance(2e-3, 1e-3)
+
+
+def _data(n, seed, cov=COV):
+    rng = np.random.default_rng(seed)
+    p = random_problem(n, rng)
+    return p, p.noisy({"A": cov, "B": cov, "C": cov}, rng)
+
+
+def test_information_is_the_fisher_information():
+    """r.information (Gauss-Newton at the estimate) equals the Fisher information at the truth
+    on noise-free data (estimate = truth), and is within O(noise) of it on noisy data."""
+    p, _ = _data(30, 1)
+    m = p.measurements
+    covs = {f"cov_{k}": COV for k in "ABC"}
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], **covs)
+    F = fisher_information(m["A"], m["B"], m["C"], *(p.truth[k] for k in "XYZ"), **covs)
+    np.testing.assert_allclose(r.information, F, rtol=1e-8, atol=1e-8 * np.abs(F).max())
+    _, noisy = _data(30, 1)
+    r = axbycz.calibrate(noisy["A"], noisy["B"], noisy["C"], **covs)
+    F = fisher_information(noisy["A"], noisy["B"], noisy["C"], *(p.truth[k] for k in "XYZ"), **covs)
+    # compare as covariances, whitened by the bound: the estimate is within a few mrad
+    L = np.linalg.cholesky(np.linalg.inv(F))
+    ratio = np.linalg.eigvalsh(L.T @ r.information @ L)
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+
+
+def test_outlier_quantile_flags_per_measurement():
+    """outlier_quantile=0.9: about 10% of clean measurements flagged (no family-wise control),
+    the report names the rule; the default flags (nearly) none."""
+    _, m = _data(300, 2)
+    covs = {f"cov_{k}": COV for k in "ABC"}
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], **covs, outlier_quantile=0.9, check_plausibility=False)
+    frac = len(r.outliers) / 300
+    # Binomial(300, ~0.1): 99.9% band [0.05, 0.16] (the fit's 18 dof lower the rate slightly)
+    assert 0.05 <= frac <= 0.16, frac
+    assert "quantile 0.9" in r.noise.outlier_rule
+    assert r.noise.outlier_threshold == pytest.approx(np.sqrt(chi2_quantile(0.9, 6)))
+    d = axbycz.calibrate(m["A"], m["B"], m["C"], **covs)
+    assert len(d.outliers) <= 1 and "family-wise" in d.noise.outlier_rule
+
+
+@pytest.mark.parametrize("option, kind", [("max_sigma_rot", "rotation"), ("max_sigma_trans", "translation")])
+def test_max_sigma_limits_refuse_directions_beyond_them(option, kind):
+    """A posterior sigma limit below what the data give: every unknown's directions of that
+    kind are refused as undetermined (named); the defaults accept the same data."""
+    _, m = _data(20, 3)
+    r = axbycz.calibrate(m["A"], m["B"], m["C"])
+    sl = slice(0, 3) if kind == "rotation" else slice(3, 6)
+    smallest = min(np.sqrt(np.linalg.eigvalsh(r.covariance(k)[sl, sl])).min() for k in "XYZ")
+    with pytest.raises(DegenerateDataError, match=kind) as exc:
+        axbycz.calibrate(m["A"], m["B"], m["C"], **{option: smallest / 10})
+    assert {d["kind"] for d in exc.value.directions} == {kind}
+    assert {d["unknown"] for d in exc.value.directions} == {"X", "Y", "Z"}
+
+
+def test_deprecated_names_still_work_and_warn():
+    _, m = _data(20, 4)
+    r = axbycz.calibrate(m["A"], m["B"], m["C"])
+    with pytest.warns(DeprecationWarning, match="attribute .step_sigma"):
+        assert r.diagnostics["step_sigma"] == r.diagnostics.step_sigma
+    with pytest.warns(DeprecationWarning):
+        assert r.diagnostics.get("missing", 7) == 7
+    with pytest.warns(DeprecationWarning):
+        assert r.initialization.details["converged"] is r.initialization.details.converged
+    with pytest.warns(DeprecationWarning, match="joint_angles"):
+        assert r.joints is None
+    with pytest.warns(DeprecationWarning, match="axbycz.validation"):
+        from axbycz import poses
+        assert poses.as_pose_array is axbycz.validation.as_pose_array
+    from axbycz.kinematics import encoder_covariance, joint_covariance
+    with pytest.warns(DeprecationWarning, match="encoder_covariance"):
+        np.testing.assert_array_equal(joint_covariance(0.1, 3), encoder_covariance(0.1, 3))
+    from axbycz import io, result_io
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert io.load_result is result_io.load_result
+        from axbycz.graph import optimize
+        from axbycz.optimizer import optimize as moved
+        assert optimize is moved
