@@ -150,12 +150,12 @@ class ResidualNoise:
         """(N, 6, 6) residual covariance of the given noise at reference ``estimates``."""
         if not self.has_given:
             return np.zeros((self.n, 6, 6))
-        return residual_covariances(self.model, self._xs(estimates), self.adjoints, self.given)
+        return residual_covariances(self.model, self._xs(estimates), self.stack, self.given)
 
     def component_matrices(self, estimates, components=None) -> np.ndarray:
         """(K, N, 6, 6): each component's unit residual covariance (mean over its members)."""
         components = self.components if components is None else components
-        T = noise_transfers(self.model, self._xs(estimates), self.adjoints)
+        T = noise_transfers(self.model, self._xs(estimates), self.stack)
         out = np.zeros((len(components), self.n, 6, 6))
         for k, c in enumerate(components):
             for pose in c.poses:

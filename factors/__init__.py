@@ -4,12 +4,12 @@ from axbycz.factors.axxb import AXXB, axxb_covariance, axxb_error, axxb_factor
 from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
 from axbycz.factors.batch import batch_loop_factor, loop_errors
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
-from axbycz.factors.loop import (LoopModel, loop_error, loop_factor,
+from axbycz.factors.loop import (Loop, LoopModel, loop_error, loop_factor, loop_residuals, noise_transfers,
                                  residual_covariance, residual_covariances)
 from axbycz.factors.noise import residual_noise_model, robust_threshold
 
 __all__ = [
-    "AXBYCZ", "AXXB", "AXYB", "LoopModel",
+    "AXBYCZ", "AXXB", "AXYB", "Loop", "LoopModel", "loop_residuals", "noise_transfers",
     "axbycz_error", "axbycz_covariance", "axbycz_factor",
     "axxb_error", "axxb_covariance", "axxb_factor",
     "axyb_error", "axyb_covariance", "axyb_factor",

@@ -17,10 +17,10 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, loop_error, loop_factor, residual_covariance
+from axbycz.factors.loop import Loop, loop_error, loop_factor, residual_covariance
 
-AXBYCZ = LoopModel(name="AXB=YCZ", unknowns=("X", "Y", "Z"), measurements=("A", "B", "C"),
-                   left=("A", "X", "B"), right=("Y", "C", "Z"))
+#: The loop ``A X B = Y C Z`` with X, Y, Z the variables.
+AXBYCZ = Loop("A X B = Y C Z").model(("X", "Y", "Z"), name="AXB=YCZ")
 
 __all__ = ["AXBYCZ", "axbycz_error", "axbycz_covariance", "axbycz_factor"]
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, loop_error, loop_factor, residual_covariance
+from axbycz.factors.loop import Loop, loop_error, loop_factor, residual_covariance
 
-AXXB = LoopModel(name="AX=XB", unknowns=("X",), measurements=("A", "B"),
-                 left=("A", "X"), right=("X", "B"))
+#: The loop ``A X = X B`` with X the variable.
+AXXB = Loop("A X = X B").model(("X",), name="AX=XB")
 
 __all__ = ["AXXB", "axxb_error", "axxb_covariance", "axxb_factor"]
 

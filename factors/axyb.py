@@ -11,10 +11,10 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, loop_error, loop_factor, residual_covariance
+from axbycz.factors.loop import Loop, loop_error, loop_factor, residual_covariance
 
-AXYB = LoopModel(name="AX=YB", unknowns=("X", "Y"), measurements=("A", "B"),
-                 left=("A", "X"), right=("Y", "B"))
+#: The loop ``A X = Y B`` with X, Y the variables.
+AXYB = Loop("A X = Y B").model(("X", "Y"), name="AX=YB")
 
 __all__ = ["AXYB", "axyb_error", "axyb_covariance", "axyb_factor"]
 

@@ -26,7 +26,7 @@ from typing import Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel
+from axbycz.factors.loop import LoopModel, loop_residuals
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
 # MeasurementStack, measurement_stack and pose3_list live in axbycz.factors.measurements (a leaf
@@ -35,82 +35,21 @@ __all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening",
            "batch_loop_factor", "pose3_list"]
 
 
-def _product(factors: list):
-    """Product of a list of (4,4)/(6,6) or stacked (N,.,.) arrays; None for an empty list."""
-    out = None
-    for f in factors:
-        out = f if out is None else out @ f
-    return out
-
-
 def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
                 jacobians: bool = False):
-    """Residuals ``Log(R_i^-1 L_i)`` of all N measurements, optionally with their Jacobians.
-
-    Parameters
-    ----------
-    model : LoopModel
-    unknowns : sequence of gtsam.Pose3
-        Values of the unknowns, in ``model.unknowns`` order.
-    stack : MeasurementStack
-    jacobians : bool
-        Also return the Jacobians w.r.t. right perturbations of each unknown.
+    """Residuals ``Log(R_i^-1 L_i)`` of all N measurements, optionally with their Jacobians
+    (axbycz.factors.loop.loop_residuals, the one chain evaluator).
 
     Returns
     -------
     e : (N, 6) array, rotation (rad) then translation (m), in the loop's end frame.
-    J : list of (N, 6, 6) arrays, one per unknown (only if ``jacobians``).
+    J : list of (N, 6, 6) arrays, one per unknown in ``model.unknowns`` order (only if
+        ``jacobians``).
     """
-    left, right = model.structure
-    n = stack.n
-    U = [u.matrix() for u in unknowns]
-    Uinv = [u.inverse() for u in unknowns]
-    L = _product([U[j] if j >= 0 else stack.matrices[m] for j, m in left])
-    Rinv = _product([Uinv[j].matrix() if j >= 0 else stack.inverses[m] for j, m in reversed(right)])
-    D = pose3_list(np.broadcast_to(Rinv @ L, (n, 4, 4)))
-    e = np.empty((n, 6))
     if not jacobians:
-        for i, d in enumerate(D):
-            e[i] = gtsam.Pose3.Logmap(d)
-        return e
-    # GTSAM writes each Jacobian into a column-major 6x6: slice i of a (6, 6, N) F-order array
-    h_log = np.empty((6, 6, n), order="F")
-    for i, d in enumerate(D):
-        e[i] = gtsam.Pose3.Logmap(d, h_log[:, :, i])
-    h_log = np.moveaxis(h_log, 2, 0)
-
-    ad_inv = [u.AdjointMap() for u in Uinv]
-    eye = np.eye(6)
-
-    def suffix_sums(chain, need_total: bool):
-        """Per unknown, the sum of Ad(S_k^-1) over its items in ``chain``; and Ad(chain^-1)."""
-        sums = [None] * len(unknowns)
-        acc = None                                   # Ad(S^-1) of the items seen; None = I
-        for pos, (j, m) in enumerate(reversed(chain)):
-            if j >= 0:
-                term = eye if acc is None else acc
-                sums[j] = term if sums[j] is None else sums[j] + term
-            if need_total or pos < len(chain) - 1:
-                ad = ad_inv[j] if j >= 0 else stack.inv_adjoints[m]
-                acc = ad if acc is None else acc @ ad
-        return sums, acc
-
-    sum_l, ad_l_inv = suffix_sums(left, True)
-    sum_r, _ = suffix_sums(right, False)
-    ad_r = _product([unknowns[j].AdjointMap() if j >= 0 else stack.adjoints[m] for j, m in right])
-    m_r = h_log @ (ad_l_inv @ ad_r)                  # H_log Ad(D^-1)
-    J = []
-    for sl, sr in zip(sum_l, sum_r):
-        jl = None if sl is None else h_log @ sl
-        jr = None if sr is None else m_r @ sr
-        if jl is None and jr is None:
-            J.append(np.zeros((n, 6, 6)))
-        elif jr is None:
-            assert jl is not None
-            J.append(np.broadcast_to(jl, (n, 6, 6)))
-        else:
-            J.append(np.broadcast_to(-jr if jl is None else jl - jr, (n, 6, 6)))
-    return e, J
+        return loop_residuals(model, unknowns, stack)[0]
+    e, J = loop_residuals(model, unknowns, stack, wrt=model.unknowns)
+    return e, [J[name] for name in model.unknowns]
 
 
 def whitening(covariances: np.ndarray) -> np.ndarray:

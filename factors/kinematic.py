@@ -14,6 +14,7 @@ import gtsam
 import numpy as np
 
 from axbycz.factors.loop import LoopModel, loop_error
+from axbycz.factors.measurements import measurement_stack
 
 __all__ = ["with_kinematic_poses", "kinematic_loop_factor"]
 
@@ -55,7 +56,8 @@ def kinematic_loop_factor(model: LoopModel, keys: Sequence[int], arms: Mapping,
     pose_keys = [int(k) for k in keys]
     qkeys = [int(joint_keys[name]) for name in kin]
     arm_list = [arms[name] for name in kin]
-    meas = dict(measured)
+    stack = measurement_stack({m: [measured[m] if isinstance(measured[m], gtsam.Pose3) else gtsam.Pose3(measured[m])]
+                               for m in ext.measurements})
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
         xs = [values.atPose3(k) for k in pose_keys]
@@ -65,9 +67,9 @@ def kinematic_loop_factor(model: LoopModel, keys: Sequence[int], arms: Mapping,
             xs.append(gtsam.Pose3(T))
             Js.append(J)
         if jacobians is None:
-            return loop_error(ext, xs, meas)
+            return loop_error(ext, xs, {}, stack=stack)
         H: list = []
-        e = loop_error(ext, xs, meas, H)
+        e = loop_error(ext, xs, {}, H, stack=stack)
         n = len(pose_keys)
         for j in range(n):
             jacobians[j] = H[j]

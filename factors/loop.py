@@ -1,52 +1,156 @@
-"""Shared machinery of the loop-closure factors (AXB=YCZ, AX=XB, AX=YB).
+"""Shared machinery of the loop-closure factors (AXB=YCZ, AX=XB, AX=YB and any other loop).
 
 Every problem of the family is a closed loop of poses, ``L_1 L_2 ... = R_1 R_2 ...``,
-where each item of either chain is either a *measured* pose or an *unknown* pose.
+where each item of either chain is a pose or the inverse of one (``B^-1``), and each pose
+is either *measured* or a graph *variable*.  :class:`Loop` parses such an equation from
+text ("A X B = Y C Z", "A X = Y P", "A X B^-1 = Y C Z"); :meth:`Loop.model` binds which
+symbols are variables, giving the :class:`LoopModel` every evaluator here works on.
 The residual of one measurement is
 
     e = Log( R^-1 L ),     L = prod(left chain),  R = prod(right chain),
 
 a 6-vector in GTSAM's Pose3 tangent (rotation first, then translation) of the loop's
-end frame.  Its Jacobians with respect to right perturbations of the unknowns
-(``T <- T Exp(xi)``) are built by the chain rule from GTSAM's Jacobian out-arguments
-of ``compose``, ``between`` and ``Logmap``.
+end frame.  One chain evaluator (:func:`loop_residuals`) gives it for N measurements at
+once with the Jacobians with respect to right perturbations ``T <- T Exp(xi)`` of any
+symbol, variable or measured: with ``S_k`` the product of the chain items after item k and
+``D = R^-1 L``, an item contributes
+
+    +H_log(D) t_k              (left chain)      -H_log(D) Ad(D^-1) t_k   (right chain),
+
+``t_k = Ad(S_k^-1)`` for an item T and ``t_k = -Ad(S_k^-1) Ad(T)`` for an item T^-1 (since
+``(T Exp(xi))^-1 = T^-1 Exp(-Ad(T) xi)``); a symbol that occurs several times sums its
+items.  Every adjoint is GTSAM's ``AdjointMap``, ``Logmap`` and its Jacobian are GTSAM's.
 
 Measurement noise is a right perturbation of each measured pose, ``M <- M Exp(m)``,
-``m ~ N(0, Sigma_M)``.  To first order at a closed loop (R^-1 L = I) it enters the
-residual as ``+Ad(S^-1) m`` for a pose of the left chain and ``-Ad(S^-1) m`` for one of
-the right chain, where ``S`` is the product of the items that follow it in its chain.
-Hence the residual covariance
+``m ~ N(0, Sigma_M)``.  To first order at a closed loop (``D = I``, so ``H_log = I`` and
+``Ad(D^-1) = I``) it enters the residual as ``T_M m`` with ``T_M = sum_left t_k -
+sum_right t_k`` (:func:`noise_transfers`), hence the residual covariance
 
-    Sigma_e = sum_k Ad(S_k^-1) Sigma_k Ad(S_k^-1)^T,
+    Sigma_e = sum_M T_M Sigma_M T_M^T,
 
-evaluated at reference values of the unknowns (see :func:`residual_covariance`).
+evaluated at reference values of the variables (see :func:`residual_covariances`).
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import gtsam
 import numpy as np
 
-__all__ = ["LoopModel", "loop_error", "noise_transfers", "residual_covariance", "residual_covariances",
-           "loop_factor"]
+from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
+
+__all__ = ["Loop", "LoopModel", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
+           "residual_covariances", "loop_factor"]
+
+_SYMBOL = r"[A-Za-z_][A-Za-z0-9_]*"
+_TOKEN = re.compile(rf"^({_SYMBOL})(\^-1)?$")
+_COMPACT = re.compile(r"([A-Za-z])(\^-1)?")
+_I6 = np.eye(6)
+_I6.setflags(write=False)
+_COMPACT_SIDE = re.compile(r"(?:[A-Za-z](?:\^-1)?)+")
+
+
+def _parse_item(item: str) -> tuple:
+    """``"B"`` -> ("B", False); ``"B^-1"`` -> ("B", True)."""
+    m = _TOKEN.match(item.strip())
+    if not m:
+        raise ValueError(f"loop item {item!r}: expected a symbol, optionally followed by ^-1")
+    return m.group(1), bool(m.group(2))
+
+
+def _parse_side(text: str, spec: str) -> tuple:
+    """One chain: symbols separated by spaces, or (a spec without any space) single letters
+    written together ("AXB^-1")."""
+    text = text.strip()
+    if not text:
+        raise ValueError(f"loop {spec!r}: a side of the equation is empty")
+    if not re.search(r"\s", spec.strip()) and _COMPACT_SIDE.fullmatch(text):
+        tokens = [m.group(0) for m in _COMPACT.finditer(text)]
+    else:
+        tokens = text.split()
+    try:
+        return tuple(_parse_item(t) for t in tokens)
+    except ValueError as exc:
+        raise ValueError(f"loop {spec!r}: {exc}") from None
+
+
+def _item_text(name: str, inv: bool) -> str:
+    return f"{name}^-1" if inv else name
+
+
+class Loop:
+    """A loop equation over named poses, parsed from text.
+
+    ``Loop("A X B = Y C Z")``, ``Loop("A X = Y P")``, ``Loop("A X = X B")``,
+    ``Loop("A X B^-1 = Y C Z")``: symbols separated by spaces, ``^-1`` after a symbol for
+    its inverse; single-letter symbols may be written together ("AXB=YCZ").  Which symbols
+    are graph variables and which are measured is decided when a factor is made
+    (:func:`loop_factor`, :meth:`model`).  A pose ``T_a_b`` maps points of frame b into
+    frame a, so each chain reads from the common base frame to the common end frame.
+
+    Attributes
+    ----------
+    left, right : tuple of (symbol, inverted) pairs
+    symbols : tuple of str, in order of first appearance
+    """
+
+    def __init__(self, spec: str):
+        if spec.count("=") != 1:
+            raise ValueError(f"loop {spec!r}: expected one '=' between two chains of poses")
+        lhs, rhs = spec.split("=")
+        self.left = _parse_side(lhs, spec)
+        self.right = _parse_side(rhs, spec)
+        self.symbols = tuple(dict.fromkeys(name for name, _ in self.left + self.right))
+        self._models: dict = {}
+
+    def __str__(self) -> str:
+        side = lambda items: " ".join(_item_text(n, i) for n, i in items)
+        return f"{side(self.left)} = {side(self.right)}"
+
+    def __repr__(self) -> str:
+        return f"Loop({str(self)!r})"
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Loop) and (self.left, self.right) == (other.left, other.right)
+
+    def __hash__(self) -> int:
+        return hash((self.left, self.right))
+
+    def model(self, variables: Sequence[str], name: str | None = None) -> "LoopModel":
+        """The loop with ``variables`` (in this order) as graph variables and every other
+        symbol measured (each measured symbol must occur once)."""
+        variables = tuple(variables)
+        key = (variables, name)
+        if key not in self._models:
+            unknown = [v for v in variables if v not in self.symbols]
+            if unknown:
+                raise ValueError(f"loop {self}: {unknown} are not symbols of the loop (symbols: "
+                                 f"{', '.join(self.symbols)})")
+            measured = tuple(s for s in self.symbols if s not in variables)
+            self._models[key] = LoopModel(
+                name=name or str(self), unknowns=variables, measurements=measured,
+                left=tuple(_item_text(n, i) for n, i in self.left),
+                right=tuple(_item_text(n, i) for n, i in self.right))
+        return self._models[key]
 
 
 @dataclass(frozen=True)
 class LoopModel:
-    """A loop equation ``prod(left) = prod(right)`` over named poses.
+    """A loop equation ``prod(left) = prod(right)`` with its variables and measured poses bound.
 
     Parameters
     ----------
     name : str
         Human-readable equation, e.g. ``"AXB=YCZ"``.
     unknowns : tuple of str
-        Names of the unknown poses, in the order of the factor's keys.
+        Names of the variable (unknown) poses, in the order of the factor's keys.
     measurements : tuple of str
         Names of the measured poses, in the order they are passed in.
     left, right : tuple of str
-        The two chains, each a sequence of names from ``unknowns`` or ``measurements``.
+        The two chains, each a sequence of names from ``unknowns`` or ``measurements``, a
+        name optionally followed by ``^-1`` for its inverse.
     """
 
     name: str
@@ -54,66 +158,130 @@ class LoopModel:
     measurements: tuple
     left: tuple
     right: tuple
-    #: per chain, the items as (unknown index or -1, measured name or None); set on creation
+    #: per chain, the items as (variable index or -1, symbol, inverted); set on creation
     structure: tuple = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self):
         names = set(self.unknowns) | set(self.measurements)
         if set(self.unknowns) & set(self.measurements):
             raise ValueError(f"{self.name}: a name is both unknown and measured")
-        for item in self.left + self.right:
+        items = [_parse_item(i) for i in self.left + self.right]
+        for item, _ in items:
             if item not in names:
                 raise ValueError(f"{self.name}: chain item {item!r} is neither unknown nor measured")
         for m in self.measurements:
-            if (self.left + self.right).count(m) != 1:
+            if [n for n, _ in items].count(m) != 1:
                 raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
-        # per chain, the items as (unknown index or -1, measured name or None): the hot path
-        # of loop_error reads this instead of looking names up on every call
         index = {name: j for j, name in enumerate(self.unknowns)}
-        structure = tuple(tuple((index[n], None) if n in index else (-1, n) for n in chain)
+        structure = tuple(tuple((index.get(n, -1), n, inv) for n, inv in map(_parse_item, chain))
                           for chain in (self.left, self.right))
         object.__setattr__(self, "structure", structure)
 
 
-def _chain(items, unknowns: Sequence, measured: Mapping, H: list | None, adjoints: Mapping | None):
-    """Product of one chain; with H (one slot per unknown) also its Jacobians.
+# ----------------------------------------------------------------------------- evaluation
+def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack) -> tuple:
+    """Per symbol: matrix, inverse matrix, Ad(T), Ad(T^-1); variables (4,4)/(6,6), measured
+    (N,4,4)/(N,6,6), all from GTSAM."""
+    mats, invs, ads, ads_inv = {}, {}, {}, {}
+    for name, T in zip(model.unknowns, unknowns):
+        Ti = T.inverse()
+        mats[name], invs[name] = T.matrix(), Ti.matrix()
+        ads[name], ads_inv[name] = T.AdjointMap(), Ti.AdjointMap()
+    for name in model.measurements:
+        mats[name], invs[name] = stack.matrices[name], stack.inverses[name]
+        ads[name], ads_inv[name] = stack.adjoints[name], stack.inv_adjoints[name]
+    return mats, invs, ads, ads_inv
 
-    ``compose(a, b, H1, H2)`` gives ``H1 = Ad(b^-1)`` and ``H2 = I`` in GTSAM, so only H1
-    is needed: the Jacobian of the product w.r.t. an unknown is the product of the H1 of
-    every later compose.  For a measured ``b`` that H1 is constant; ``adjoints`` (name ->
-    ``Ad(b^-1)``, from GTSAM's AdjointMap) supplies it precomputed.
+
+def _chain_terms(chain, ads: Mapping, ads_inv: Mapping, wrt) -> tuple:
+    """Sum over the items of ``chain`` of t_k (module docstring) per symbol in ``wrt``, and
+    Ad(chain^-1) (the adjoint of the whole chain's inverse; None = identity)."""
+    sums: dict = {}
+    acc = None                                   # Ad(S^-1) of the items after the current one
+    for _, name, inv in reversed(chain):
+        if name in wrt:
+            term = _I6 if acc is None else acc
+            if inv:
+                term = -(term @ ads[name])
+            sums[name] = term if name not in sums else sums[name] + term
+        ad = ads[name] if inv else ads_inv[name]     # Ad(item^-1)
+        acc = ad if acc is None else acc @ ad
+    return sums, acc
+
+
+def _chain_product(chain, mats: Mapping, invs: Mapping, inverse: bool = False):
+    """Product of the chain's items (or, with ``inverse``, of their inverses in reverse order)."""
+    out = None
+    items = reversed(chain) if inverse else chain
+    for _, name, inv in items:
+        m = (mats[name] if inv else invs[name]) if inverse else (invs[name] if inv else mats[name])
+        out = m if out is None else out @ m
+    return out
+
+
+def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
+                   wrt: Sequence[str] | None = None) -> tuple:
+    """Residuals ``Log(R_i^-1 L_i)`` of N measurements and their Jacobians: the one chain
+    evaluator of the package.
+
+    Parameters
+    ----------
+    model : LoopModel
+    unknowns : sequence of gtsam.Pose3, in ``model.unknowns`` order
+    stack : MeasurementStack of the measured poses (axbycz.factors.measurements)
+    wrt : symbols (variables or measured) to differentiate by; None: no Jacobians
+
+    Returns
+    -------
+    e : (N, 6) residuals, rotation (rad) then translation (m), in the loop's end frame
+    J : dict symbol -> (N, 6, 6) Jacobian w.r.t. a right perturbation of that symbol (only
+        the symbols in ``wrt``; empty when ``wrt`` is None)
     """
-    j0, m0 = items[0]
-    acc = unknowns[j0] if j0 >= 0 else measured[m0]
-    tracking = H is not None and j0 >= 0
-    if H is not None and tracking:
-        H[j0] = _I6
-    for j, m in items[1:]:
-        item = unknowns[j] if j >= 0 else measured[m]
-        if H is not None and tracking:
-            if j < 0 and adjoints is not None:
-                h1 = adjoints[m]
-                acc = acc.compose(item)
-            else:
-                h1 = np.empty((6, 6), order="F")
-                acc = acc.compose(item, h1, None)
-            for k, h in enumerate(H):
-                if h is not None:
-                    H[k] = h1 if h is _I6 else h1 @ h
+    left, right = model.structure
+    n = stack.n
+    mats, invs, ads, ads_inv = _symbol_data(model, unknowns, stack)
+    L = _chain_product(left, mats, invs)
+    Rinv = _chain_product(right, mats, invs, inverse=True)
+    D_mats = Rinv @ L
+    D = pose3_list(D_mats if D_mats.ndim == 3 else D_mats[None].repeat(n, axis=0))
+    e = np.empty((n, 6))
+    if wrt is None:
+        for i, d in enumerate(D):
+            e[i] = gtsam.Pose3.Logmap(d)
+        return e, {}
+    # GTSAM writes each Jacobian into a column-major 6x6: slice i of a (6, 6, N) F-order array
+    h_log = np.empty((6, 6, n), order="F")
+    for i, d in enumerate(D):
+        e[i] = gtsam.Pose3.Logmap(d, h_log[:, :, i])
+    h_log = h_log.transpose(2, 0, 1)
+    targets = set(wrt)
+    sum_l, ad_l_inv = _chain_terms(left, ads, ads_inv, targets)
+    sum_r, _ = _chain_terms(right, ads, ads_inv, targets)
+    J = {}
+    m_r = None
+    for name in wrt:
+        jl = h_log @ sum_l[name] if name in sum_l else None
+        jr = None
+        if name in sum_r:
+            if m_r is None:
+                ad_r = _chain_product(right, ads, ads_inv)                                 # Ad(R)
+                m_r = h_log @ (ad_r if ad_l_inv is None else ad_l_inv @ ad_r)              # H_log Ad(D^-1)
+            jr = m_r @ sum_r[name]
+        if jl is None:
+            j = np.zeros((n, 6, 6)) if jr is None else -jr
         else:
-            acc = acc.compose(item)
-        if H is not None and j >= 0:
-            H[j] = _I6 if H[j] is None else H[j] + _I6
-            tracking = True
-    return acc
+            j = jl if jr is None else jl - jr
+        J[name] = j if j.shape == (n, 6, 6) else np.broadcast_to(j, (n, 6, 6))
+    return e, J
 
 
-_I6 = np.eye(6)
-_I6.setflags(write=False)
+def _stack_of(measured: Mapping) -> MeasurementStack:
+    """A MeasurementStack of one measurement (name -> gtsam.Pose3 or 4x4)."""
+    return measurement_stack({m: [_as_pose3(T)] for m, T in measured.items()})
 
 
 def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list | None = None,
-               adjoints: Mapping | None = None):
+               adjoints: Mapping | None = None, stack: MeasurementStack | None = None):
     """Residual ``Log(R^-1 L)`` of one measurement of ``model``.
 
     Parameters
@@ -125,82 +293,83 @@ def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list 
         The measured poses of this measurement.
     H : list or None
         If a list, it is filled with one 6x6 Jacobian per unknown (right perturbation).
-    adjoints : mapping name -> 6x6, optional
-        ``Ad(M^-1)`` of the measured poses, precomputed (a speed-up for repeated calls).
+    adjoints : unused (kept for callers of 0.1)
+    stack : the measurement as a MeasurementStack of one, if the caller keeps it
 
     Returns
     -------
     numpy.ndarray, shape (6,)
         Residual, rotation (rad) first, then translation (m), in the loop's end frame.
     """
-    left, right = model.structure
+    if stack is None:
+        stack = _stack_of({m: measured[m] for m in model.measurements})
     if H is None:
-        return gtsam.Pose3.Logmap(_chain(right, unknowns, measured, None, None).between(
-            _chain(left, unknowns, measured, None, None)))
-    n = len(model.unknowns)
-    HL: list = [None] * n
-    HR: list = [None] * n
-    L = _chain(left, unknowns, measured, HL, adjoints)
-    R = _chain(right, unknowns, measured, HR, adjoints)
-    # between(R, L) = R^-1 L: H1 = -Ad(D^-1), H2 = I in GTSAM, so only H1 is requested
-    h_r = np.empty((6, 6), order="F")
-    D = R.between(L, h_r, None)
-    h_log = np.empty((6, 6), order="F")
-    e = gtsam.Pose3.Logmap(D, h_log)
-    dl = h_log
-    dr = h_log @ h_r
+        return loop_residuals(model, unknowns, stack)[0][0]
+    e, J = loop_residuals(model, unknowns, stack, wrt=model.unknowns)
     H.clear()
-    for hl, hr in zip(HL, HR):
-        jl = None if hl is None else (dl if hl is _I6 else dl @ hl)
-        jr = None if hr is None else (dr if hr is _I6 else dr @ hr)
-        if jl is None:
-            H.append(jr if jr is not None else np.zeros((6, 6)))
-        else:
-            H.append(jl if jr is None else jl + jr)
-    return e
+    H.extend(np.array(J[name][0]) for name in model.unknowns)
+    return e[0]
 
 
-def noise_transfers(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping) -> dict:
+def _forward_adjoints(stack_or_adjoints) -> tuple:
+    """(Ad(M), Ad(M^-1)) per measured name from a MeasurementStack or a dict of Ad(M^-1)."""
+    if isinstance(stack_or_adjoints, MeasurementStack):
+        return stack_or_adjoints.adjoints, stack_or_adjoints.inv_adjoints
+    inv = {k: np.asarray(v, dtype=float) for k, v in stack_or_adjoints.items()}
+    return _LazyInverse(inv), inv
+
+
+class _LazyInverse(dict):
+    """Ad(M) = Ad(M^-1)^-1 computed only for the names asked (inverted measured items)."""
+
+    def __init__(self, inv: dict):
+        super().__init__()
+        self._inv = inv
+
+    def __missing__(self, key):
+        self[key] = np.linalg.inv(self._inv[key])
+        return self[key]
+
+
+def noise_transfers(model: LoopModel, unknowns: Sequence, measured) -> dict:
     """How each measured pose's noise enters the residual, to first order, for N measurements.
 
-    Returns name -> (N, 6, 6) ``T_k = Ad(S_k^-1)`` with ``S_k`` the product of the chain items
-    after measured pose k (``Ad(S^-1) = Ad(s_m^-1) ... Ad(s_{k+1}^-1)`` for ``S = s_{k+1} ...
-    s_m``), so that ``e ~ sum_k +-T_k m_k`` and ``Sigma_e = sum_k T_k Sigma_k T_k^T`` (the
-    sign, + in the left chain and - in the right, cancels in the covariance).
+    Returns name -> (N, 6, 6) ``T_M = sum_left t_k - sum_right t_k`` over the items of
+    measured pose M (module docstring; ``t_k = Ad(S_k^-1)``, times ``-Ad(M)`` for an item
+    ``M^-1``), so that ``e ~ sum_M T_M m_M`` and ``Sigma_e = sum_M T_M Sigma_M T_M^T``.
 
     Parameters
     ----------
     unknowns : sequence of gtsam.Pose3
         Reference values of the unknowns (``model.unknowns`` order).
-    measured_adjoints : mapping name -> (N, 6, 6)
-        ``Ad(M_i^-1)`` of each measured pose (e.g. ``measurement_stack(...).inv_adjoints``,
-        axbycz.factors.batch).
+    measured : MeasurementStack, or mapping name -> (N, 6, 6) ``Ad(M_i^-1)``
     """
-    index = {name: j for j, name in enumerate(model.unknowns)}
-    ad_unknown = [T.inverse().AdjointMap() for T in unknowns]
-    n = len(next(iter(measured_adjoints.values())))
+    fwd, inv = _forward_adjoints(measured)
+    n = len(next(iter(inv.values())))
+    ads, ads_inv = dict(fwd) if not isinstance(fwd, _LazyInverse) else fwd, dict(inv)
+    for name, T in zip(model.unknowns, unknowns):
+        ads[name], ads_inv[name] = T.AdjointMap(), T.inverse().AdjointMap()
+    wrt = set(model.measurements)
+    left, right = model.structure
+    sum_l, _ = _chain_terms(left, ads, ads_inv, wrt)
+    sum_r, _ = _chain_terms(right, ads, ads_inv, wrt)
     out = {}
-    for chain in (model.left, model.right):
-        acc = None                                        # Ad(S^-1) of the suffix; None = I
-        for name in reversed(chain):
-            if name in model.measurements:
-                out[name] = np.broadcast_to(np.eye(6), (n, 6, 6)) if acc is None else \
-                    np.broadcast_to(acc, (n, 6, 6))
-            ad = ad_unknown[index[name]] if name in index else measured_adjoints[name]
-            acc = ad if acc is None else acc @ ad
+    for name in model.measurements:
+        t = sum_l[name] if name in sum_l else -sum_r[name]
+        out[name] = np.broadcast_to(t, (n, 6, 6))
     return out
 
 
-def residual_covariances(model: LoopModel, unknowns: Sequence, measured_adjoints: Mapping,
+def residual_covariances(model: LoopModel, unknowns: Sequence, measured,
                          covariances: Mapping) -> np.ndarray:
     """First-order residual covariances of N measurements, vectorized:
-    ``Sigma_e = sum_k T_k Sigma_k T_k^T`` (see :func:`noise_transfers`).
+    ``Sigma_e = sum_M T_M Sigma_M T_M^T`` (see :func:`noise_transfers`).
 
     ``covariances``: name -> (N, 6, 6) noise of each measured pose (rotation first, right
-    perturbation) or None (noise-free); other arguments as in :func:`noise_transfers`.
+    perturbation) or None (noise-free); ``measured`` as in :func:`noise_transfers`.
     """
-    transfers = noise_transfers(model, unknowns, measured_adjoints)
-    n = len(next(iter(measured_adjoints.values())))
+    transfers = noise_transfers(model, unknowns, measured)
+    n = len(next(iter(transfers.values())))
     total = np.zeros((n, 6, 6))
     for name, T in transfers.items():
         cov = covariances.get(name)
@@ -216,43 +385,68 @@ def residual_covariance(model: LoopModel, unknowns: Sequence, measured: Mapping,
     ``measured`` maps each measured name to its gtsam.Pose3; ``covariances`` maps a measured
     name to its 6x6 covariance (missing or None: noise-free); unknowns at reference values.
     """
-    ads = {m: measured[m].inverse().AdjointMap()[None] for m in model.measurements}
+    stack = _stack_of({m: measured[m] for m in model.measurements})
     covs = {k: (None if v is None else np.asarray(v, dtype=float)[None]) for k, v in covariances.items()}
-    return residual_covariances(model, unknowns, ads, covs)[0]
+    return residual_covariances(model, unknowns, stack, covs)[0]
 
 
-def loop_factor(model: LoopModel, keys: Sequence[int], measured: Mapping,
-                noise: gtsam.noiseModel.Base, adjoints: Mapping | None = None) -> gtsam.CustomFactor:
-    """A GTSAM factor of one measurement of ``model`` on the caller's ``keys``.
+def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
+                adjoints: Mapping | None = None) -> gtsam.CustomFactor:
+    """A GTSAM factor of one measurement of a loop on the caller's keys.
 
-    ``keys`` are gtsam keys of Pose3 values, in ``model.unknowns`` order; ``measured``
-    maps each measured name to a gtsam.Pose3; ``noise`` is a 6-dim noise model of the
-    residual (e.g. from :func:`residual_covariance`, optionally robust); ``adjoints``
-    optionally gives ``Ad(M^-1)`` of the measured poses if the caller has them already.
+    Parameters
+    ----------
+    loop : Loop or LoopModel
+        ``Loop("A X B^-1 = Y C Z")``: each symbol is a graph variable (in ``keys``) or a
+        measured pose (in ``measured``).  A LoopModel fixes which symbols are variables.
+    keys : mapping symbol -> gtsam key of a Pose3 value, or (LoopModel) a sequence of keys
+        in ``model.unknowns`` order
+    measured : mapping symbol -> gtsam.Pose3 or 4x4 array (``T_a_b``, metres)
+    noise : gtsam noise model of the 6-dim residual (rotation first): Gaussian, diagonal,
+        isotropic or robust; e.g. ``gtsam.noiseModel.Gaussian.Covariance(residual_covariance(...))``
+    adjoints : unused (kept for callers of 0.1)
+
+    The factor's error is ``Log(R^-1 L)`` (:func:`loop_error`), its Jacobians analytic for
+    every variable, inverses included.
     """
-    keys = [int(k) for k in keys]
-    if len(keys) != len(model.unknowns):
-        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(keys)}")
+    if isinstance(loop, Loop):
+        if not isinstance(keys, Mapping):
+            raise TypeError(f"loop {loop}: keys must map each variable symbol to a gtsam key")
+        both = sorted(set(keys) & set(measured))
+        if both:
+            raise ValueError(f"loop {loop}: {both} are given both as variables (keys) and as measured")
+        missing = [s for s in loop.symbols if s not in keys and s not in measured]
+        extra = [s for s in list(keys) + list(measured) if s not in loop.symbols]
+        if missing or extra:
+            raise ValueError(f"loop {loop}: " + "; ".join(
+                ([f"no key or measured pose for {missing}"] if missing else []) +
+                ([f"{extra} are not symbols of the loop"] if extra else [])))
+        model = loop.model(tuple(s for s in loop.symbols if s in keys))
+    else:
+        model = loop
+    if isinstance(keys, Mapping):
+        key_list = [int(keys[name]) for name in model.unknowns]
+    else:
+        key_list = [int(k) for k in keys]
+    if len(key_list) != len(model.unknowns):
+        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(key_list)}")
     if noise.dim() != 6:
         raise ValueError(f"{model.name}: the noise model must be 6-dimensional, got {noise.dim()}")
     missing = [m for m in model.measurements if m not in measured]
     if missing:
         raise ValueError(f"{model.name}: missing measured poses {missing}")
-    meas = {m: _as_pose3(measured[m]) for m in model.measurements}
-    if adjoints is None:
-        adjoints = {m: T.inverse().AdjointMap() for m, T in meas.items()}
+    stack = _stack_of({m: measured[m] for m in model.measurements})
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs = [values.atPose3(k) for k in keys]
+        xs = [values.atPose3(k) for k in key_list]
         if jacobians is None:
-            return loop_error(model, xs, meas)
-        H: list = []
-        e = loop_error(model, xs, meas, H, adjoints)
-        for j, J in enumerate(H):
-            jacobians[j] = J
-        return e
+            return loop_residuals(model, xs, stack)[0][0]
+        e, J = loop_residuals(model, xs, stack, wrt=model.unknowns)
+        for j, name in enumerate(model.unknowns):
+            jacobians[j] = J[name][0]
+        return e[0]
 
-    return gtsam.CustomFactor(noise, keys, error)
+    return gtsam.CustomFactor(noise, key_list, error)
 
 
 def _as_pose3(T) -> gtsam.Pose3:

@@ -48,6 +48,7 @@ def test_round_trip_within_three_sigma(tmp_path, dataset, capsys):
 
 
 def test_yaml_mirrors_json(tmp_path, dataset):
+    pytest.importorskip("yaml")          # the optional extra 'yaml'
     yml = tmp_path / "result.yaml"
     js = tmp_path / "result.json"
     assert run("calibrate", dataset, "--out", yml) == 0

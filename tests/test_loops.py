@@ -1,0 +1,155 @@
+"""Loops as data: parsing, factors on any choice of variables, inverses, one evaluator."""
+import gtsam
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import numericalDerivative11
+
+from axbycz.factors import AXBYCZ, AXXB, AXYB, Loop, loop_factor
+from axbycz.factors.loop import loop_residuals, noise_transfers, residual_covariances
+from axbycz.factors.measurements import measurement_stack
+from axbycz.sim.noise import gaussian_noise
+
+POINTS = ["identity", "random", "random_large"]
+SPECS = ["A X B = Y C Z", "A X = Y P", "A X = X B", "A X B^-1 = Y C Z", "A^-1 X = Y P^-1 Q",
+         "X^-1 A X = B"]
+
+
+def pose(rng, point):
+    if point == "identity":
+        return gtsam.Pose3()
+    return gtsam.Pose3.Expmap(rng.normal(size=6) * (0.5 if point == "random" else 2.0))
+
+
+def test_parsing():
+    loop = Loop("A X B^-1 = Y C Z")
+    assert loop.left == (("A", False), ("X", False), ("B", True))
+    assert loop.right == (("Y", False), ("C", False), ("Z", False))
+    assert loop.symbols == ("A", "X", "B", "Y", "C", "Z")
+    assert str(loop) == "A X B^-1 = Y C Z"
+    assert Loop("AXB^-1=YCZ") == loop                      # single letters written together
+    assert Loop("T_cam X = Y P").left == (("T_cam", False), ("X", False))
+    for bad, msg in [("A X B", "one '='"), ("A X = ", "empty"), ("A X^2 = Y", "\\^-1"), ("A = B = C", "one '='")]:
+        with pytest.raises(ValueError, match=msg):
+            Loop(bad)
+
+
+def test_named_loops_are_instances():
+    assert AXBYCZ.structure == Loop("A X B = Y C Z").model(("X", "Y", "Z")).structure
+    assert AXXB.structure == Loop("A X = X B").model(("X",)).structure
+    assert AXYB.structure == Loop("A X = Y B").model(("X", "Y")).structure
+
+
+def _setup(spec, point, seed):
+    """A loop, a split of its symbols (each measured symbol occurring once is measured, every
+    other one a variable), values of all symbols."""
+    rng = np.random.default_rng(seed)
+    loop = Loop(spec)
+    counts = {s: [n for n, _ in loop.left + loop.right].count(s) for s in loop.symbols}
+    variables = [s for s in loop.symbols if counts[s] > 1 or s in "XYZ"]
+    values = {s: pose(rng, point) for s in loop.symbols}
+    return loop, variables, values
+
+
+@pytest.mark.parametrize("point", POINTS)
+@pytest.mark.parametrize("spec", SPECS)
+def test_factor_jacobians_of_every_variable_match_numerical(spec, point):
+    loop, variables, values = _setup(spec, point, 1)
+    keys = {s: gtsam.symbol("v", j) for j, s in enumerate(variables)}
+    measured = {s: values[s] for s in loop.symbols if s not in keys}
+    f = loop_factor(loop, keys, measured, gtsam.noiseModel.Unit.Create(6))
+    vals = gtsam.Values()
+    for s, k in keys.items():
+        vals.insert(k, values[s])
+    e = f.unwhitenedError(vals)
+    J = f.linearize(vals).jacobian()[0]
+    for j, s in enumerate(variables):
+        def err(x, s=s):
+            v = gtsam.Values(vals)
+            v.update(keys[s], x)
+            return f.unwhitenedError(v)
+        np.testing.assert_allclose(J[:, 6 * j:6 * j + 6], numericalDerivative11(err, values[s], 1e-6), atol=1e-6)
+    assert e.shape == (6,)
+
+
+@pytest.mark.parametrize("spec", SPECS)
+def test_jacobians_of_measured_poses_and_noise_transfers(spec):
+    """Jacobians w.r.t. measured poses (used for scale and propagation) match numerical ones;
+    at a closed loop they are the first-order noise transfers."""
+    loop, variables, values = _setup(spec, "random", 2)
+    model = loop.model(variables)
+    xs = [values[s] for s in variables]
+    stack = measurement_stack({m: [values[m]] for m in model.measurements})
+    _, J = loop_residuals(model, xs, stack, wrt=model.measurements)
+    for m in model.measurements:
+        def err(T, m=m):
+            st = measurement_stack({k: [T if k == m else values[k]] for k in model.measurements})
+            return loop_residuals(model, xs, st)[0][0]
+        np.testing.assert_allclose(J[m][0], numericalDerivative11(err, values[m], 1e-6), atol=1e-6)
+    # close the loop by solving for the last measured symbol's value numerically: use a
+    # measured symbol of the left chain and set it so that the residual is zero
+    e0 = loop_residuals(model, xs, stack)[0][0]
+    if np.linalg.norm(e0) > 0:
+        m = model.measurements[-1]
+        T = values[m]
+        for _ in range(20):          # Gauss-Newton on that pose alone
+            st = measurement_stack({k: [T if k == m else values[k]] for k in model.measurements})
+            e, Jm = loop_residuals(model, xs, st, wrt=(m,))
+            T = T.retract(-np.linalg.solve(Jm[m][0], e[0]))
+        values = {**values, m: T}
+        stack = measurement_stack({k: [values[k]] for k in model.measurements})
+        assert np.linalg.norm(loop_residuals(model, xs, stack)[0][0]) < 1e-10
+    _, J = loop_residuals(model, xs, stack, wrt=model.measurements)
+    T = noise_transfers(model, xs, stack)
+    for m in model.measurements:
+        np.testing.assert_allclose(T[m][0], J[m][0], atol=1e-9)
+
+
+def test_propagated_covariance_of_an_inverted_measurement_is_honest():
+    """B enters inverted: the first-order residual covariance matches the empirical one."""
+    rng = np.random.default_rng(3)
+    loop = Loop("A X B^-1 = Y C Z")
+    model = loop.model(("X", "Y", "Z"))
+    X, Y, Z, A, C = (pose(rng, "random") for _ in range(5))
+    B = (Y.compose(C).compose(Z)).inverse().compose(A).compose(X)      # A X B^-1 = Y C Z
+    cov = np.diag([4e-6, 1e-6, 2e-6, 1e-6, 3e-6, 2e-6])
+    n = 4000
+    Bs = gaussian_noise(np.broadcast_to(B.matrix(), (n, 4, 4)), cov, rng)
+    stack = measurement_stack({"A": np.broadcast_to(A.matrix(), (n, 4, 4)), "B": Bs,
+                               "C": np.broadcast_to(C.matrix(), (n, 4, 4))})
+    e, _ = loop_residuals(model, (X, Y, Z), stack)
+    S = residual_covariances(model, (X, Y, Z), stack, {"B": np.broadcast_to(cov, (n, 6, 6))})[0]
+    emp = e.T @ e / n
+    # whitened by the predicted covariance, the empirical one is I6 within sampling error
+    L = np.linalg.cholesky(S)
+    W = np.linalg.solve(L, np.linalg.solve(L, emp).T)
+    assert np.abs(W - np.eye(6)).max() < 0.12, W
+
+
+def test_factor_errors_name_what_is_wrong():
+    loop = Loop("A X = Y B")
+    noise = gtsam.noiseModel.Unit.Create(6)
+    with pytest.raises(ValueError, match=r"no key or measured pose for \['B'\]"):
+        loop_factor(loop, {"X": 1, "Y": 2}, {"A": gtsam.Pose3()}, noise)
+    with pytest.raises(ValueError, match="both as variables"):
+        loop_factor(loop, {"X": 1, "Y": 2, "A": 3}, {"A": gtsam.Pose3(), "B": gtsam.Pose3()}, noise)
+    with pytest.raises(ValueError, match=r"\['W'\] are not symbols"):
+        loop_factor(loop, {"X": 1, "Y": 2, "W": 3}, {"A": gtsam.Pose3(), "B": gtsam.Pose3()}, noise)
+    with pytest.raises(ValueError, match="must appear exactly once"):
+        loop_factor(Loop("A X = X A"), {"X": 1}, {"A": gtsam.Pose3()}, noise)
+    with pytest.raises(TypeError, match="keys must map"):
+        loop_factor(loop, [1, 2], {"A": gtsam.Pose3(), "B": gtsam.Pose3()}, noise)
+
+
+def test_robust_noise_model_in_a_loop_factor():
+    """A gtsam Robust model works as for any factor: a gross residual is down-weighted."""
+    loop = Loop("A X = Y B")
+    base = gtsam.noiseModel.Isotropic.Sigma(6, 1e-2)
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(1.0), base)
+    A = gtsam.Pose3(gtsam.Rot3.Rx(1.0), np.array([1.0, 0, 0]))
+    vals = gtsam.Values()
+    vals.insert(1, gtsam.Pose3())
+    vals.insert(2, gtsam.Pose3())
+    fg = loop_factor(loop, {"X": 1, "Y": 2}, {"A": A, "B": gtsam.Pose3()}, base)
+    fr = loop_factor(loop, {"X": 1, "Y": 2}, {"A": A, "B": gtsam.Pose3()}, robust)
+    assert fr.error(vals) < 0.01 * fg.error(vals)
+    np.testing.assert_allclose(fr.unwhitenedError(vals), fg.unwhitenedError(vals))
