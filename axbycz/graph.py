@@ -11,7 +11,7 @@ from typing import Mapping
 import gtsam
 import numpy as np
 
-from axbycz.factors.batch import batch_loop_factor
+from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.measurements import MeasurementStack
 from axbycz.factors.loop import LoopModel, loop_factor
 from axbycz.factors.noise import m_estimator, residual_noise_model
@@ -34,7 +34,7 @@ def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
                 threshold: float | None = None, batch: bool = True) -> gtsam.NonlinearFactorGraph:
     """The loop factors of N measurements, with their residual covariances (N, 6, 6).
 
-    batch: one :func:`~axbycz.factors.batch.batch_loop_factor` for all measurements (the
+    batch: one :func:`~axbycz.factors.batch.whitened_batch_factor` for all measurements (the
     same cost, linearization and marginals, much less Python overhead; a robust loss acts on
     each measurement inside it) or one :func:`~axbycz.factors.loop.loop_factor` per
     measurement.  robust: None, "huber" or "cauchy", threshold on the whitened norm.
@@ -43,7 +43,7 @@ def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
     key_list = [keys[name] for name in model.unknowns]
     if batch:
         est = None if robust is None else m_estimator(robust, threshold)
-        graph.add(batch_loop_factor(model, key_list, stack, residual_covs, est))
+        graph.add(whitened_batch_factor(model, key_list, stack, residual_covs, est))
         return graph
     for i, cov in enumerate(residual_covs):
         ads = {m: a[i] for m, a in stack.inv_adjoints.items()}

@@ -2,7 +2,8 @@
 from axbycz.factors.axbycz import AXBYCZ, axbycz_covariance, axbycz_error, axbycz_factor
 from axbycz.factors.axxb import AXXB, axxb_covariance, axxb_error, axxb_factor
 from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
-from axbycz.factors.batch import batch_loop_factor, loop_errors
+from axbycz.factors.batch import (batch_loop_factor, batch_loop_factors, loop_errors, propagated_noise_models,
+                                  whitened_batch_factor)
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
 from axbycz.factors.loop import (Loop, LoopModel, loop_error, loop_factor, loop_residuals, noise_transfers,
                                  residual_covariance, residual_covariances)
@@ -15,7 +16,8 @@ __all__ = [
     "axyb_error", "axyb_covariance", "axyb_factor",
     "loop_error", "loop_factor", "residual_covariance", "residual_covariances",
     "residual_noise_model", "robust_threshold",
-    "MeasurementStack", "measurement_stack", "loop_errors", "batch_loop_factor",
+    "MeasurementStack", "measurement_stack", "loop_errors", "batch_loop_factor", "batch_loop_factors",
+    "propagated_noise_models", "whitened_batch_factor",
 ]
 from axbycz.factors.kinematic import kinematic_loop_factor, with_kinematic_poses  # noqa: E402
 

@@ -15,13 +15,17 @@ after item k and ``D_i = R_i^-1 L_i``,
 ``Ad(D^-1) = Ad(L^-1) Ad(R)``, each a product of GTSAM adjoints.
 
 :func:`batch_loop_factor` wraps this in one gtsam.CustomFactor of dimension 6N on the
-unknowns' keys: the same cost, linearization, Hessian and marginals as N separate
-:func:`axbycz.factors.loop.loop_factor` s with Gaussian noise, at a fraction of the Python
-overhead.  A robust loss acts per measurement, so robust graphs keep one factor each.
+unknowns' keys, with gtsam noise models (one shared or one per measurement): the same cost,
+linearization, Hessian and marginals as N separate :func:`axbycz.factors.loop.loop_factor` s,
+at a fraction of the Python overhead; its ``noiseModel()`` and ``unwhitenedError()`` are
+those of the stacked loop residuals.  :func:`propagated_noise_models` turns measured-pose
+covariances into those models.  calibrate() whitens inside its own graph instead
+(:func:`whitened_batch_factor`: O(N) for full covariances, per-measurement robust losses).
 """
 from __future__ import annotations
 
-from typing import Sequence
+import warnings
+from typing import Mapping, Sequence
 
 import gtsam
 import numpy as np
@@ -31,8 +35,9 @@ from axbycz.factors.measurements import MeasurementStack, measurement_stack, pos
 
 # MeasurementStack, measurement_stack and pose3_list live in axbycz.factors.measurements (a leaf
 # module every layer may import); they stay importable from here
-__all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening",
-           "batch_loop_factor", "pose3_list"]
+__all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening", "batch_loop_factor",
+           "batch_loop_factors", "propagated_noise_models", "whitened_batch_factor", "pose3_list",
+           "MAX_DENSE_MEASUREMENTS"]
 
 
 def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
@@ -69,9 +74,139 @@ def whitening(covariances: np.ndarray) -> np.ndarray:
         raise
 
 
-def batch_loop_factor(model: LoopModel, keys: Sequence[int], stack: MeasurementStack,
-                      covariances: np.ndarray, robust=None) -> gtsam.CustomFactor:
+#: A full (non-diagonal) Gaussian batch factor holds its square-root information as one dense
+#: (6N, 6N) matrix: at most this many measurements per factor (2.9 MB); batch_loop_factors chunks.
+MAX_DENSE_MEASUREMENTS = 100
+
+
+def _model_list(noise, n: int, name: str) -> list:
+    models = list(noise) if isinstance(noise, (list, tuple)) else [noise] * n
+    if len(models) != n:
+        raise ValueError(f"{name}: {len(models)} noise models for {n} measurements")
+    for i, m in enumerate(models):
+        if not isinstance(m, gtsam.noiseModel.Base):
+            raise TypeError(f"{name}: noise model {i} is {type(m).__name__}, not a gtsam noise model")
+        if m.dim() != 6:
+            raise ValueError(f"{name}: noise model {i} has dimension {m.dim()}, expected 6")
+    return models
+
+
+def _stacked_noise_model(models: list, name: str):
+    """The 6N-dim noise model of the stacked residuals: Diagonal when every model is, else
+    Gaussian with the block-diagonal square-root information; a robust model only alone."""
+    if any(isinstance(m, gtsam.noiseModel.Robust) for m in models):
+        if len(models) == 1:
+            return models[0]
+        raise ValueError(f"{name}: a robust loss acts on each measurement's residual, which one noise model "
+                         f"of the stacked residuals cannot express; use batch_loop_factors(..., chunk=1) "
+                         f"(one factor per measurement) or loop_factor")
+    if all(isinstance(m, gtsam.noiseModel.Diagonal) for m in models):
+        if len(models) == 1:
+            return models[0]
+        return gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([m.sigmas() for m in models]))
+    if len(models) > MAX_DENSE_MEASUREMENTS:
+        raise ValueError(f"{name}: {len(models)} measurements with full 6x6 noise need a dense "
+                         f"{6 * len(models)}^2 square-root information; use batch_loop_factors(..., "
+                         f"chunk<={MAX_DENSE_MEASUREMENTS})")
+    R = np.zeros((6 * len(models), 6 * len(models)))
+    for i, m in enumerate(models):
+        R[6 * i:6 * i + 6, 6 * i:6 * i + 6] = m.R()
+    return gtsam.noiseModel.Gaussian.SqrtInformation(R)
+
+
+def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
+                      robust=None) -> gtsam.CustomFactor:
     """One GTSAM factor for all N measurements of ``model`` on the caller's ``keys``.
+
+    Parameters
+    ----------
+    model : LoopModel (e.g. ``Loop("A X B = Y C Z").model(("X", "Y", "Z"))``)
+    keys : gtsam keys of Pose3 values in ``model.unknowns`` order, or a mapping name -> key
+    stack : MeasurementStack of the N measured poses (axbycz.factors.measurements)
+    noise : gtsam noise model of one 6-dim loop residual (rotation first), shared by all N,
+        or a sequence of N of them (e.g. :func:`propagated_noise_models`): Unit, Isotropic,
+        Diagonal or Gaussian; Robust only for N = 1 (a robust loss acts per measurement).
+        Deprecated: an (N, 6, 6) array of residual covariances, which gives the factor of
+        :func:`whitened_batch_factor` (``robust``: an m-estimator applied per measurement).
+
+    The factor's error function returns the stacked loop residuals ``[e_1; ...; e_N]`` (6N)
+    and its noise model is theirs: ``unwhitenedError()`` is the residuals, ``noiseModel()``
+    their noise (Diagonal when every model is diagonal, else Gaussian with the block-diagonal
+    square-root information, dense: at most MAX_DENSE_MEASUREMENTS measurements), so the
+    cost, linearization and marginals are those of N :func:`axbycz.factors.loop.loop_factor` s.
+    """
+    if isinstance(noise, np.ndarray):
+        warnings.warn("batch_loop_factor with an array of covariances is deprecated: pass gtsam noise models "
+                      "(e.g. propagated_noise_models(...)), or use whitened_batch_factor", DeprecationWarning,
+                      stacklevel=2)
+        key_list = [keys[k] for k in model.unknowns] if isinstance(keys, Mapping) else keys
+        return whitened_batch_factor(model, key_list, stack, noise, robust)
+    key_list = [int(keys[k]) for k in model.unknowns] if isinstance(keys, Mapping) else [int(k) for k in keys]
+    if len(key_list) != len(model.unknowns):
+        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(key_list)}")
+    missing = [m for m in model.measurements if m not in stack.matrices]
+    if missing:
+        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    noise_model = _stacked_noise_model(_model_list(noise, stack.n, model.name), model.name)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
+        xs = [values.atPose3(k) for k in key_list]
+        if jacobians is None:
+            return loop_residuals(model, xs, stack)[0].reshape(-1)
+        e, J = loop_residuals(model, xs, stack, wrt=model.unknowns)
+        for j, name in enumerate(model.unknowns):
+            jacobians[j] = np.ascontiguousarray(J[name]).reshape(-1, 6)
+        return e.reshape(-1)
+
+    return gtsam.CustomFactor(noise_model, key_list, error)
+
+
+def batch_loop_factors(model: LoopModel, keys, stack: MeasurementStack, noise, chunk: int = 50) -> list:
+    """:func:`batch_loop_factor` s over consecutive chunks of at most ``chunk`` measurements
+    (for many measurements with full 6x6 noise, or ``chunk=1`` with a robust loss); ``noise``
+    as there (one model or N).  Add them all to the graph."""
+    if chunk < 1:
+        raise ValueError(f"chunk must be at least 1, got {chunk}")
+    models = _model_list(noise, stack.n, model.name)
+    return [batch_loop_factor(model, keys, stack.subset(slice(i, i + chunk)), models[i:i + chunk])
+            for i in range(0, stack.n, chunk)]
+
+
+def propagated_noise_models(model: LoopModel, unknowns, stack: MeasurementStack, covariances: Mapping,
+                            robust: str | None = None, threshold: float | None = None) -> list:
+    """Per measurement, the Gaussian noise model of its loop residual from the measured poses'
+    covariances, propagated to first order at reference values ``unknowns`` of the variables
+    (gtsam.Pose3 in ``model.unknowns`` order, or a mapping name -> Pose3).
+
+    ``covariances``: measured name -> 6x6 or (N, 6, 6) (GTSAM Pose3 tangent at the measured
+    pose, right perturbation, rotation first), None for a noise-free pose.  ``robust``:
+    "huber" or "cauchy" wraps each model (axbycz.factors.noise.residual_noise_model).
+
+    The propagation depends on the variables (through adjoints), so as the estimate moves
+    the models drift from the optimum's.  Refresh them at the new estimate and replace the
+    factors: ``graph.replace(i, batch_loop_factor(..., propagated_noise_models(model, new, ...)))``
+    in a NonlinearFactorGraph, or in ISAM2 add the new factor and pass the old one's index in
+    ``removeFactorIndices`` of ``update``.  calibrate() does this until the models settle.
+    """
+    from axbycz.factors.loop import residual_covariances
+    from axbycz.factors.noise import residual_noise_model
+    if isinstance(unknowns, Mapping):
+        unknowns = [unknowns[name] for name in model.unknowns]
+    covs = {k: (None if v is None else np.broadcast_to(np.asarray(v, dtype=float), (stack.n, 6, 6)))
+            for k, v in covariances.items()}
+    S = residual_covariances(model, unknowns, stack, covs)
+    return [residual_noise_model(S_i, robust, threshold) for S_i in S]
+
+
+def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: MeasurementStack,
+                          covariances: np.ndarray, robust=None) -> gtsam.CustomFactor:
+    """One GTSAM factor for all N measurements of ``model``, whitened inside (calibrate()'s own graph).
+
+    Its error function returns the *whitened* residuals ``W_i e_i`` and its noise model is
+    Unit(6N): the cost and the linearization are right, and whitening N full 6x6 blocks
+    costs O(N) where a block-diagonal GTSAM noise model would hold a dense 6N x 6N matrix.
+    For a factor whose ``noiseModel()`` and ``unwhitenedError()`` describe the loop residuals
+    themselves use :func:`batch_loop_factor` with gtsam noise models.
 
     ``keys``: gtsam keys of Pose3 values in ``model.unknowns`` order; ``covariances``:
     (N, 6, 6) residual covariances (see :func:`axbycz.factors.loop.residual_covariances`).

@@ -8,7 +8,7 @@ from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDe
 from axbycz.factors import AXBYCZ, loop_error
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
-from axbycz.factors.batch import batch_loop_factor, loop_errors, measurement_stack, whitening
+from axbycz.factors.batch import loop_errors, measurement_stack, whitened_batch_factor, whitening
 from axbycz.graph import build_graph
 
 POINTS = ["identity", "random", "random_large"]
@@ -103,15 +103,15 @@ def test_whitening_is_a_square_root_information(rng):
 def test_batch_factor_checks_its_input(rng):
     stack = measurement_stack({m: poses("random", rng, N) for m in "ABC"})
     with pytest.raises(ValueError, match="expected 3 keys"):
-        batch_loop_factor(AXBYCZ, [1, 2], stack, random_covariances(rng, N))
+        whitened_batch_factor(AXBYCZ, [1, 2], stack, random_covariances(rng, N))
     with pytest.raises(ValueError, match=r"\(5, 6, 6\) covariances"):
-        batch_loop_factor(AXBYCZ, [1, 2, 3], stack, np.eye(6))
+        whitened_batch_factor(AXBYCZ, [1, 2, 3], stack, np.eye(6))
     with pytest.raises(ValueError, match="missing measured poses"):
-        batch_loop_factor(AXBYCZ, [1, 2, 3], measurement_stack({"A": [gtsam.Pose3()]}), np.eye(6)[None])
+        whitened_batch_factor(AXBYCZ, [1, 2, 3], measurement_stack({"A": [gtsam.Pose3()]}), np.eye(6)[None])
     bad = random_covariances(rng, N)
     bad[3] = np.diag([1.0, 1, 1, 1, 1, 0])
     with pytest.raises(ValueError, match="measurement 3: residual covariance is not positive definite"):
-        batch_loop_factor(AXBYCZ, [1, 2, 3], stack, bad)
+        whitened_batch_factor(AXBYCZ, [1, 2, 3], stack, bad)
     with pytest.raises(ValueError, match="robust must be"):
         build_graph(AXBYCZ, {"X": 1, "Y": 2, "Z": 3}, stack, random_covariances(rng, N), "tukey")
     with pytest.raises(ValueError, match="entries, expected"):
@@ -151,7 +151,7 @@ def test_batch_factors_of_chunks_in_isam2_match_the_batch_solve():
         sl = slice(lo, lo + 15)
         stack = measurement_stack({k: m[k][sl] for k in "ABC"})
         graph = gtsam.NonlinearFactorGraph()
-        graph.add(batch_loop_factor(AXBYCZ, [keys[k] for k in "XYZ"], stack,
+        graph.add(whitened_batch_factor(AXBYCZ, [keys[k] for k in "XYZ"], stack,
                                     np.broadcast_to(cov, (15, 6, 6))))
         values = gtsam.Values()
         if chunk == 0:
@@ -165,3 +165,96 @@ def test_batch_factors_of_chunks_in_isam2_match_the_batch_solve():
     for k in "XYZ":
         xi = gtsam.Pose3.Logmap(est.atPose3(keys[k]).between(ref.atPose3(keys[k])))
         assert np.abs(xi).max() < 1e-8, (k, xi)
+
+
+# ------------------------------------------------------------------ the batch factor's noise API
+def _graph_pieces(rng, n):
+    meas = {m: poses("random", rng, n) for m in AXBYCZ.measurements}
+    xs = poses("random", rng, 3)
+    keys = {k: gtsam.symbol(k.lower(), 0) for k in "XYZ"}
+    values = gtsam.Values()
+    for k, x in zip("XYZ", xs):
+        values.insert(keys[k], x)
+    return measurement_stack(meas), meas, xs, keys, values
+
+
+def _per_measurement(meas, keys, models):
+    from axbycz.factors import loop_factor
+    g = gtsam.NonlinearFactorGraph()
+    for i, m in enumerate(models):
+        g.add(loop_factor(AXBYCZ, [keys[k] for k in "XYZ"], {p: meas[p][i] for p in "ABC"}, m))
+    return g
+
+
+@pytest.mark.parametrize("kind", ["shared_full", "per_measurement_full", "per_measurement_diagonal"])
+def test_batch_factor_with_gtsam_noise_models_tells_the_truth(kind, rng):
+    """unwhitenedError() is the stacked loop residuals, noiseModel() their noise; error and
+    Hessian equal those of N single factors with the same models."""
+    from axbycz.factors.batch import batch_loop_factor
+    n = 6
+    stack, meas, xs, keys, values = _graph_pieces(rng, n)
+    covs = random_covariances(rng, n)
+    if kind == "shared_full":
+        models = [gtsam.noiseModel.Gaussian.Covariance(covs[0])] * n
+        noise = models[0]
+    elif kind == "per_measurement_full":
+        models = noise = [gtsam.noiseModel.Gaussian.Covariance(c) for c in covs]
+    else:
+        models = noise = [gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(np.diag(c))) for c in covs]
+    f = batch_loop_factor(AXBYCZ, keys, stack, noise)
+    np.testing.assert_allclose(f.unwhitenedError(values), loop_errors(AXBYCZ, xs, stack).reshape(-1), atol=1e-12)
+    assert f.noiseModel().dim() == 6 * n
+    if kind == "per_measurement_diagonal":
+        assert isinstance(f.noiseModel(), gtsam.noiseModel.Diagonal)
+        np.testing.assert_allclose(f.noiseModel().sigmas(), np.sqrt(np.concatenate([np.diag(c) for c in covs])))
+    g1 = gtsam.NonlinearFactorGraph()
+    g1.add(f)
+    gn = _per_measurement(meas, keys, models)
+    assert g1.error(values) == pytest.approx(gn.error(values), rel=1e-10)
+    order = gtsam.Ordering([keys[k] for k in "XYZ"])
+    H1, _ = g1.linearize(values).hessian(order)
+    Hn, _ = gn.linearize(values).hessian(order)
+    np.testing.assert_allclose(H1, Hn, rtol=1e-8, atol=1e-8 * np.abs(Hn).max())
+
+
+def test_batch_factor_refusals_chunks_and_robust(rng):
+    from axbycz.factors.batch import MAX_DENSE_MEASUREMENTS, batch_loop_factor, batch_loop_factors
+    n = 5
+    stack, meas, xs, keys, values = _graph_pieces(rng, n)
+    base = gtsam.noiseModel.Isotropic.Sigma(6, 0.05)
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(1.0), base)
+    with pytest.raises(ValueError, match="chunk=1"):
+        batch_loop_factor(AXBYCZ, keys, stack, robust)
+    fs = batch_loop_factors(AXBYCZ, keys, stack, robust, chunk=1)
+    g = gtsam.NonlinearFactorGraph()
+    for f in fs:
+        g.add(f)
+    assert len(fs) == n
+    assert g.error(values) == pytest.approx(_per_measurement(meas, keys, [robust] * n).error(values), rel=1e-12)
+    with pytest.raises(ValueError, match="3 noise models for 5"):
+        batch_loop_factor(AXBYCZ, keys, stack, [base] * 3)
+    with pytest.raises(TypeError, match="not a gtsam noise model"):
+        batch_loop_factor(AXBYCZ, keys, stack, [np.eye(6)] * n)
+    big = measurement_stack({m: poses("random", rng, MAX_DENSE_MEASUREMENTS + 1) for m in "ABC"})
+    full = gtsam.noiseModel.Gaussian.Covariance(random_covariances(rng, 1)[0])
+    with pytest.raises(ValueError, match="batch_loop_factors"):
+        batch_loop_factor(AXBYCZ, keys, big, full)
+    chunks = batch_loop_factors(AXBYCZ, keys, big, full, chunk=40)
+    assert [f.noiseModel().dim() // 6 for f in chunks] == [40, 40, 21]
+    with pytest.warns(DeprecationWarning, match="gtsam noise models"):
+        batch_loop_factor(AXBYCZ, [keys[k] for k in "XYZ"], stack, random_covariances(rng, n))
+
+
+def test_propagated_noise_models(rng):
+    from axbycz.factors.batch import propagated_noise_models
+    from axbycz.factors.loop import residual_covariances
+    n = 4
+    stack, meas, xs, keys, values = _graph_pieces(rng, n)
+    cB = random_covariances(rng, 1)[0]
+    cA = np.diag([1e-6] * 3 + [1e-7] * 3)
+    models = propagated_noise_models(AXBYCZ, dict(zip("XYZ", xs)), stack, {"A": cA, "B": cB, "C": None})
+    S = residual_covariances(AXBYCZ, xs, stack, {"A": np.broadcast_to(cA, (n, 6, 6)), "B": np.broadcast_to(cB, (n, 6, 6))})
+    for m, Si in zip(models, S):
+        np.testing.assert_allclose(m.covariance(), Si, rtol=1e-9, atol=1e-18)
+    robust = propagated_noise_models(AXBYCZ, xs, stack, {"B": cB}, robust="cauchy")
+    assert all(isinstance(m, gtsam.noiseModel.Robust) for m in robust)
