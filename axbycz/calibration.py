@@ -41,11 +41,11 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
-from axbycz.factors.batch import whitening
+from axbycz.factors.batch import parameter_names, whitening
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
-from axbycz.factors.loop import LoopModel
+from axbycz.factors.loop import SCALE, LoopModel, noise_transfers
 from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
-from axbycz.graph import build_graph, default_keys, initial_values
+from axbycz.graph import build_graph, default_keys, initial_values, read_estimates
 from axbycz.marginals import information, joint_marginal_covariance
 from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors, residuals_and_jacobians
@@ -54,7 +54,7 @@ from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability
-from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose
+from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose, scale_mistake
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf
@@ -86,6 +86,13 @@ LEVERAGE_FLOOR = 1e-6
 ADEQUACY_MIN_N = 8
 #: p-value below which a test (given noise, model adequacy) raises a warning.
 WARN_P = 1e-3
+#: Without scale="estimate", data whose one-step scale estimate of B's translations is more
+#: than SCALE_Z posterior sigmas and SCALE_MIN_REL away from 1 are refused: they fit far better
+#: with B scaled (10 sigma is never noise; below 1% a scale error is a small bias, not a
+#: mistake).
+SCALE_Z, SCALE_MIN_REL = 10.0, 0.01
+#: ... or whose translation residuals become this many times smaller with B scaled.
+SCALE_FIT = 2.0
 
 
 @dataclass
@@ -180,17 +187,19 @@ def _robust_init(params, poses) -> dict:
                 max_rot_sigma=params.limits.loop_rotation_sigma(poses, SENSOR))
 
 
-def _init_axbycz(arrays, guess, params, robust):
+def _init_axbycz(arrays, guess, params, robust, scale=False):
     return initialize_axbycz(arrays["A"], arrays["B"], arrays["C"], guess, seeds=params.seeds,
-                             robust=robust, **_robust_init(params, "ABC"))
+                             robust=robust, scale=scale, **_robust_init(params, "ABC"))
 
 
-def _init_axxb(arrays, guess, params, robust):
-    return initialize_axxb(arrays["A"], arrays["B"], guess, robust=robust, **_robust_init(params, "AB"))
+def _init_axxb(arrays, guess, params, robust, scale=False):
+    return initialize_axxb(arrays["A"], arrays["B"], guess, robust=robust, scale=scale,
+                           **_robust_init(params, "AB"))
 
 
-def _init_axyb(arrays, guess, params, robust):
-    return initialize_axyb(arrays["A"], arrays["B"], guess, robust=robust, **_robust_init(params, "AB"))
+def _init_axyb(arrays, guess, params, robust, scale=False):
+    return initialize_axyb(arrays["A"], arrays["B"], guess, robust=robust, scale=scale,
+                           **_robust_init(params, "AB"))
 
 
 _SPECS = {
@@ -211,7 +220,7 @@ _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
 
 
 def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
-              method: str = "mle", params: CalibrationParams | None = None,
+              method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
               **options) -> CalibrationResult:
     """Solve ``A_i X B_i = Y C_i Z`` for X (flange1->sensor), Y (base1->base2), Z (flange2->tool).
 
@@ -228,6 +237,10 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
     guess : dict, optional
         Any of "X", "Y", "Z" (4x4 or gtsam.Pose3); rotations of X and Z seed the paper's
         iteration.  Without them a guess-free initializer is used (see axbycz.initialization).
+    scale : None or "estimate"
+        "estimate": B's translations are known up to a factor s (a monocular camera, a
+        visual-odometry trajectory): the metric B is ``[R_B, s t_B]``; s is estimated with
+        X, Y, Z (``r.scale``, ``r.scale_sigma``, last row/column of the joint covariance).
     {options}
 
     Returns
@@ -245,11 +258,11 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
         The data fit only with a noise level no sensor or arm has; names the likely mistake.
     """
     return _calibrate(_SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C},
-                      {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, params, options)
+                      {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, params, options, scale)
 
 
 def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
-                   method: str = "mle", params: CalibrationParams | None = None,
+                   method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
                    **options) -> CalibrationResult:
     """Hand-eye calibration ``A_i X = X B_i`` from N relative motions (same options as calibrate).
 
@@ -257,18 +270,18 @@ def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
     is the Park-Martin closed form.
     """
     return _calibrate(_SPECS["AX=XB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, params, options)
+                      guess, robust, method, params, options, scale)
 
 
 def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
-                   method: str = "mle", params: CalibrationParams | None = None,
+                   method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
                    **options) -> CalibrationResult:
     """Robot-world / hand-eye calibration ``A_i X = Y B_i`` from N absolute poses (same options).
 
     method="linear" is the Kronecker closed form.
     """
     return _calibrate(_SPECS["AX=YB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, params, options)
+                      guess, robust, method, params, options, scale)
 
 
 calibrate.__doc__ = (calibrate.__doc__ or "").replace("{options}", _OPTIONS_DOC)
@@ -289,10 +302,26 @@ class _Input:
     method: str
     params: CalibrationParams
     stack: MeasurementStack
+    scale: bool = False         # B's translations up to a scale, estimated
 
     @property
     def model(self) -> LoopModel:
-        return self.spec.model
+        return _scaled_model(self.spec.model) if self.scale else self.spec.model
+
+    @property
+    def names(self) -> tuple:
+        """The estimated parameters in graph order: the unknown poses, then SCALE."""
+        return parameter_names(self.model)
+
+
+_SCALED: dict = {}
+
+
+def _scaled_model(model: LoopModel) -> LoopModel:
+    """The loop with the sensor pose B known up to scale."""
+    if model not in _SCALED:
+        _SCALED[model] = dataclasses.replace(model, scaled=SENSOR)
+    return _SCALED[model]
 
 
 def _params(params: CalibrationParams | None, options: dict) -> CalibrationParams:
@@ -338,8 +367,10 @@ def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
 
 
 def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
-              params: CalibrationParams) -> _Input:
+              params: CalibrationParams, scale=None) -> _Input:
     model = spec.model
+    if scale not in (None, "estimate"):
+        raise ValueError(f"scale must be None or 'estimate', got {scale!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if robust is not None and robust != ROBUST_DEFAULT and robust not in ROBUST_LOSSES:
@@ -351,20 +382,24 @@ def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
             f"{model.name}: {n} measurement(s) cannot determine {', '.join(model.unknowns)}; "
             f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
     given, estimated = _noise_spec(model, covs, n)
-    dof = 6 * n - 6 * len(model.unknowns)
+    p = 6 * len(model.unknowns) + (1 if scale else 0)
+    dof = 6 * n - p
     if estimated and dof < MIN_NOISE_DOF:
-        need = math.ceil((MIN_NOISE_DOF + 6 * len(model.unknowns)) / 6)
+        need = math.ceil((MIN_NOISE_DOF + p) / 6)
         raise DegenerateDataError(
             f"{model.name}: {n} measurements leave {dof} residual degrees of freedom, too few to "
             f"estimate the noise of {', '.join(estimated)} (at least {MIN_NOISE_DOF} needed); give the "
             f"noise (cov_* or --noise) or use at least {need} measurements")
+    if scale and np.max(np.linalg.norm(arrays[SENSOR][:, :3, 3], axis=1)) == 0:
+        raise DegenerateDataError(f"{model.name}: every {SENSOR} translation is zero, so its scale is "
+                                  f"undetermined; drop scale='estimate'", [])
     return _Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
-                  measurement_stack(arrays))
+                  measurement_stack(arrays), bool(scale))
 
 
 # ----------------------------------------------------------------------------- initialize
 def _initialize(inp: _Input) -> Initialization:
-    return inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None)
+    return inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None, inp.scale)
 
 
 # ----------------------------------------------------------------------------- reweight and optimize
@@ -491,6 +526,8 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     p = inp.params
     noise = _Noise(inp)
     est = dict(init.estimates)
+    if inp.scale:
+        est[SCALE] = init.scale
     values = initial_values(keys, est)
     all_in = np.ones(inp.n, dtype=bool)
     start_in = init.inliers if init.inliers is not None else all_in
@@ -499,7 +536,7 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
         v, J = residuals_and_jacobians(inp.model, est, inp.stack)
     else:
         v = residual_vectors(inp.model, est, inp.stack)
-        J = np.zeros(v.shape + (6 * len(inp.model.unknowns),))
+        J = np.zeros(v.shape + (6 * len(inp.model.unknowns) + (1 if inp.scale else 0),))
     theta = noise.start(est, v, start_in) if comps else np.zeros(0)
     # REML at the initial estimate: its residuals are near the optimum's (the linear start is
     # within a few sigma), so the first optimization already runs under nearly final weights
@@ -538,7 +575,7 @@ def _run_stage(inp: _Input, noise: _Noise, keys: dict, fit: _Fit, loss, drop: bo
         graph = _graph(inp, keys, fit.covs, used, loss)
         out = optimize(graph, fit.values, max_iterations=budget)
         fit.values, fit.iterations, fit.passes = out.values, fit.iterations + out.iterations, fit.passes + 1
-        fit.estimates = {name: fit.values.atPose3(keys[name]) for name in names}
+        fit.estimates = read_estimates(fit.values, keys, inp.model)
         fit.used, fit.loss = used, loss
         fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
         old_theta, old_flags, old_covs = fit.theta, fit.flags, fit.covs
@@ -585,11 +622,24 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     n = len(next(iter(arrays.values())))
     pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
-    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16), True)
-    v, _ = residuals_and_jacobians(inp.model, init.estimates, measurement_stack(sub))
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16), True, inp.scale)
+    est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
+    v, _ = residuals_and_jacobians(inp.model, est, measurement_stack(sub))
     med = chi2_quantile(0.5, 3)
     return tuple(math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med)
                  for sl in (slice(0, 3), slice(3, 6)))
+
+
+def _quick_scale(inp: _Input, arrays: dict) -> float:
+    """The factor of B's translations that fits best: the linear initialization with a scale
+    on at most 200 of the measurements (for diagnose; plain, not robust, few multi-start seeds:
+    cheap on data that fit no loop)."""
+    n = len(next(iter(arrays.values())))
+    pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
+    sub = {k: v[pick] for k, v in arrays.items()}
+    # no consensus and few seeds: a scale is only worth naming when the rotations fit plainly
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=4), False, True)
+    return float("nan") if init.scale is None else float(init.scale)
 
 
 def _noise_findings(inp: _Input, fit: _Fit) -> list:
@@ -646,7 +696,9 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
                              for pose, frame, unknowns, relative in inp.spec.arms],
                             inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
-    mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR)
+    scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
+    mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
+                               scale_of)
     what = "; ".join(findings)
     if mistake is not None:
         cause = f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}"
@@ -681,7 +733,7 @@ def _information(inp: _Input, fit: _Fit, keys: dict) -> tuple:
     fit.cost = (0.5 * float(np.sum(fit.whitened()[fit.used]))
                 if fit.loss is None else float(graph.error(fit.values)))
     lin = graph.linearize(fit.values)
-    Lam, eta = information(lin, keys, inp.model.unknowns)
+    Lam, eta = information(lin, keys, inp.names)
     try:
         step = float(np.sqrt(max(eta @ np.linalg.solve(Lam, eta), 0.0)))
     except np.linalg.LinAlgError:
@@ -705,7 +757,7 @@ def _finish(inp: _Input, fit: _Fit, keys: dict) -> tuple:
             out = optimize(_graph(inp, keys, fit.covs, fit.used, fit.loss), fit.values,
                            max_iterations=budget)
             fit.values, fit.iterations = out.values, fit.iterations + out.iterations
-        fit.estimates = {name: fit.values.atPose3(keys[name]) for name in inp.model.unknowns}
+        fit.estimates = read_estimates(fit.values, keys, inp.model)
         fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
         lin, Lam, step = _information(inp, fit, keys)
     return lin, Lam, step
@@ -716,11 +768,60 @@ def _check_degeneracy(inp: _Input, fit: _Fit, Lam: np.ndarray, relative: bool = 
     with ``relative``, not beyond what the noise alone gives."""
     p = inp.params
     if not relative:
-        return check_observability(Lam, inp.model.unknowns, inp.model.name, max_sigma_rot=np.inf,
+        return check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=np.inf,
                                    max_sigma_trans=np.inf)
-    return check_observability(Lam, inp.model.unknowns, inp.model.name, max_sigma_rot=p.max_sigma_rot,
+    return check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=p.max_sigma_rot,
                                max_sigma_trans=p.max_sigma_trans,
                                noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit))
+
+
+def _scale_step(inp: _Input, fit: _Fit) -> tuple:
+    """(ds, sigma of s, fit ratio): the Gauss-Newton step of a scale of B's translations from
+    s = 1 jointly with the other unknowns, to first order (``de/ds = T_B [0; R_B^T t_B]``
+    with T_B B's noise transfer, axbycz.factors.loop.noise_transfers), its posterior sigma
+    under the fit's noise model, and how many times smaller the translation residuals' RMS
+    is after the step."""
+    used = np.flatnonzero(fit.used & ~fit.flags) if fit.loss is None else np.flatnonzero(fit.used)
+    T = noise_transfers(inp.model, [fit.estimates[k] for k in inp.model.unknowns], inp.stack)[SENSOR]
+    M = inp.arrays[SENSOR]
+    v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])
+    Js = (T[:, :, 3:] @ v[..., None])[used]                         # (n, 6, 1)
+    J = np.concatenate([fit.jacobians[used], Js], axis=2)
+    if 6 * len(used) - J.shape[-1] < MIN_NOISE_DOF:     # too few residuals to tell
+        return 0.0, float("inf"), 1.0
+    e = fit.vectors[used]
+    w = np.ones(len(used)) if fit.loss is None else \
+        _robust_weights(inp, fit)[np.searchsorted(np.flatnonzero(fit.used), used)]
+    WJ = (np.linalg.inv(fit.covs[used]) * w[:, None, None]) @ J
+    H = np.einsum("nip,niq->pq", J, WJ)
+    b = -np.einsum("nip,ni->p", WJ, e)
+    try:
+        step = np.linalg.solve(H, b)
+        var = float(np.linalg.inv(H)[-1, -1])
+    except np.linalg.LinAlgError:
+        return 0.0, float("inf"), 1.0
+    after = e + (J @ step)
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x[:, 3:] ** 2, axis=1))))
+    return float(step[-1]), float(np.sqrt(max(var, 1e-300))), rms(e) / max(rms(after), 1e-300)
+
+
+def _check_scale(inp: _Input, fit: _Fit) -> None:
+    """Refuse data that fit far better with B's translations scaled (unless the scale is
+    estimated): a sensor known only up to scale, or in the wrong units.  Far better: the scale
+    step is at least SCALE_MIN_REL and either beyond SCALE_Z sigmas or it makes the
+    translation residuals at least SCALE_FIT times smaller (the noise estimate absorbs a scale
+    error, so its sigma alone saturates)."""
+    if inp.scale or not inp.params.check_plausibility or inp.method != "mle":
+        return
+    ds, sigma, ratio = _scale_step(inp, fit)
+    if abs(ds) >= SCALE_MIN_REL and (abs(ds) > SCALE_Z * sigma or ratio >= SCALE_FIT):
+        mistake = scale_mistake(SENSOR, 1 + ds)
+        finding = (f"the loop fits far better with {SENSOR}'s translations times {1 + ds:.4g}: translation "
+                   f"residuals {ratio:.3g}x smaller, {abs(ds) / sigma:.3g} sigma from 1")
+        raise ImplausibleDataError(
+            f"{inp.model.name}: implausible data ({finding}). {mistake.fix[0].upper() + mistake.fix[1:]}. "
+            f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            cause=mistake.key, factor=ratio, findings=[finding])
 
 
 def _check_unique(inp: _Input, init: Initialization) -> None:
@@ -800,8 +901,7 @@ class _CovarianceOutcome:
 def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
     """(joint covariance, diagnostics): the model's (GTSAM marginals, corrected for estimated
     noise components) or the sandwich."""
-    names = inp.model.unknowns
-    bread = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, names)   # Lambda^-1
+    bread = joint_marginal_covariance(gtsam.Marginals(lin, fit.values), keys, inp.names)   # Lambda^-1
     model_cov = bread
     if fit.components:
         assert fit.V is not None            # the component matrices of fit.components
@@ -848,7 +948,7 @@ def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
     used = fit.used & ~fit.flags
     w2 = fit.whitened()
     chi2 = float(np.sum(w2[used]))
-    dof = 6 * int(used.sum()) - 6 * len(inp.model.unknowns)
+    dof = 6 * int(used.sum()) - fit.jacobians.shape[-1]
     has_given = any(c is not None for c in inp.given.values())
     source = "given" if not inp.estimated else ("given+estimated" if has_given else "estimated")
     sig, se = component_sigmas(fit.theta, fit.theta_cov)
@@ -900,9 +1000,9 @@ def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: boo
 
 
 def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params,
-               options) -> CalibrationResult:
+               options, scale=None) -> CalibrationResult:
     params = _params(params, options)
-    inp = _validate(spec, poses, covs, guess, robust, method, params)
+    inp = _validate(spec, poses, covs, guess, robust, method, params, scale)
     init = _initialize(inp)
     keys = default_keys(inp.model)
     fit = _reweight_and_optimize(inp, init, keys)
@@ -910,6 +1010,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     _check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
     _check_plausibility(inp, fit, _noise_findings)
     condition = _check_degeneracy(inp, fit, Lam)
+    _check_scale(inp, fit)
     _check_unique(inp, init)
     _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns
@@ -928,7 +1029,9 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
         warnings=_warnings(inp, condition, summary, converged, fit, cov), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst)
-    return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=dict(fit.estimates),
+    poses_est = {k: v for k, v in fit.estimates.items() if k != SCALE}
+    return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=poses_est,
+                             scale=fit.estimates.get(SCALE),
                              method=method, joint_cov=joint, residuals=residuals, outliers=outliers,
                              iterations=fit.iterations + (init.iterations if method == "linear" else 0),
                              cost=fit.cost, converged=converged, initialization=init, noise=summary,

@@ -122,6 +122,8 @@ def _calibrate_dataset(ds, args):
         if args.max_iterations < 0:
             raise UsageError("--max-iterations must be >= 0")
         kw["max_iterations"] = args.max_iterations
+    if ds.kind == "joints" and getattr(args, "scale", None):
+        raise UsageError("--scale applies to pose files (A, B, C), not to joint readings")
     if ds.kind == "joints":
         from axbycz.kinematics import Arm
         if not args.arm1 or not args.arm2:
@@ -142,7 +144,8 @@ def _calibrate_dataset(ds, args):
     covs = {f"cov_{k}": v for k, v in noise.items()}
     for k, c in ds.covariances.items():
         covs.setdefault(f"cov_{k}", c)
-    return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, **kw)
+    return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, scale=getattr(args, "scale", None),
+                            **kw)
 
 
 def _apply_inversions(ds, items) -> list:
@@ -364,6 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
     c.add_argument("--no-plausibility", action="store_true",
                    help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
+    c.add_argument("--scale", choices=["estimate"],
+                   help="B's translations known up to a scale (e.g. monocular visual odometry): estimate it")
     c.add_argument("--method", choices=["mle", "linear"], default="mle")
     c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")

@@ -11,22 +11,34 @@ from typing import Mapping
 import gtsam
 import numpy as np
 
-from axbycz.factors.batch import whitened_batch_factor
+from axbycz.factors.batch import parameter_names, whitened_batch_factor
 from axbycz.factors.measurements import MeasurementStack
-from axbycz.factors.loop import LoopModel, loop_factor
+from axbycz.factors.loop import SCALE, LoopModel, loop_factor
 from axbycz.factors.noise import m_estimator, residual_noise_model
 from axbycz.marginals import information, joint_marginal_covariance
 from axbycz.optimizer import OptimizationOutcome, optimize
 from axbycz.residuals import residual_vectors, residuals_and_jacobians
 
-__all__ = ["default_keys", "build_graph", "initial_values", "optimize", "information",
+__all__ = ["default_keys", "read_estimates", "build_graph", "initial_values", "optimize", "information",
            "joint_marginal_covariance", "residual_vectors", "residuals_and_jacobians",
            "OptimizationOutcome"]
 
 
 def default_keys(model: LoopModel, index: int = 0) -> dict:
-    """gtsam keys of the unknowns: symbol('x', index) for X, etc."""
-    return {name: gtsam.symbol(name.lower(), index) for name in model.unknowns}
+    """gtsam keys of the unknowns: symbol('x', index) for X, etc.; symbol('s', index) for the
+    scale of a scaled loop."""
+    keys = {name: gtsam.symbol(name.lower(), index) for name in model.unknowns}
+    if model.scaled:
+        keys[SCALE] = gtsam.symbol("s", index)
+    return keys
+
+
+def read_estimates(values: gtsam.Values, keys: Mapping, model: LoopModel) -> dict:
+    """name -> gtsam.Pose3 of the unknowns (and SCALE -> float for a scaled loop)."""
+    out: dict = {name: values.atPose3(keys[name]) for name in model.unknowns}
+    if model.scaled:
+        out[SCALE] = float(values.atVector(keys[SCALE])[0])
+    return out
 
 
 def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
@@ -40,7 +52,7 @@ def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
     measurement.  robust: None, "huber" or "cauchy", threshold on the whitened norm.
     """
     graph = gtsam.NonlinearFactorGraph()
-    key_list = [keys[name] for name in model.unknowns]
+    key_list = [keys[name] for name in parameter_names(model)]
     if batch:
         est = None if robust is None else m_estimator(robust, threshold)
         graph.add(whitened_batch_factor(model, key_list, stack, residual_covs, est))
@@ -53,7 +65,9 @@ def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
 
 
 def initial_values(keys: Mapping, estimates: Mapping) -> gtsam.Values:
+    """gtsam.Values of the estimates (a Pose3 per unknown; the scale as a Vector of dim 1)."""
     values = gtsam.Values()
     for name, key in keys.items():
-        values.insert(key, estimates[name])
+        v = estimates[name]
+        values.insert(key, np.array([float(v)]) if name == SCALE else v)
     return values

@@ -108,14 +108,16 @@ def _random_rotations(rng: np.random.Generator, k: int) -> np.ndarray:
 def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict | None = None, *,
                       seeds: int = 48, seed: int = 0, poor_rotation_deg: float = 2.0,
                       max_iterations: int = 100, robust: bool = False,
-                      alpha: float = 0.01, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA) -> Initialization:
+                      alpha: float = 0.01, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA,
+                      scale: bool = False) -> Initialization:
     """Initial X, Y, Z for ``A_i X B_i = Y C_i Z`` from (N, 4, 4) arrays.
 
     guess: dict with any of "X", "Y", "Z" as gtsam.Pose3 (validated by the caller).
     seeds: number of multi-start seeds (drawn from ``numpy.random.default_rng(seed)``).
     robust: look for gross outliers and, if there are any, initialize by consensus.
     alpha: family-wise rate of the consensus' outlier screen; max_rot_sigma: the largest
-    plausible rotation noise of the loop (rad).
+    plausible rotation noise of the loop (rad); scale: B's translations are known up to a
+    factor, solved for with the translations (``Initialization.scale``).
     """
     guess = guess or {}
     RA, tA = _rt(A)
@@ -160,10 +162,13 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     assert best is not None            # the multi-start always gives a candidate
     details.converged = best.converged
     use = slice(None) if inliers is None else inliers
-    tX, tY, tZ = paper_translations(RA[use], tA[use], RB[use], tB[use], RC[use], tC[use], best.RX, best.RY)
+    sol = paper_translations(RA[use], tA[use], RB[use], tB[use], RC[use], tC[use], best.RX, best.RY,
+                             scale=scale)
+    tX, tY, tZ = sol[:3]
     est = {"X": pose_from(best.RX, tX), "Y": pose_from(best.RY, tY), "Z": pose_from(best.RZ, tZ)}
     m = n if inliers is None else int(inliers.sum())
-    return Initialization(method, est, rotation_rms_deg(best.cost, m), best.iterations, details, inliers)
+    return Initialization(method, est, rotation_rms_deg(best.cost, m), best.iterations, details, inliers,
+                          scale=sol[3] if scale else None)
 
 
 _AXBYCZ_SUBSET = 10
@@ -301,7 +306,7 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
 
 def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                     robust: bool = False, seed: int = 0, alpha: float = 0.01,
-                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA) -> Initialization:
+                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA, scale: bool = False) -> Initialization:
     """Initial X for ``A_i X = X B_i`` (closed form, or the guess if it has X; consensus over
     subsets of 3 motions when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
@@ -324,10 +329,14 @@ def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                 RX, _ = axxb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
                 method = "consensus"
     use = slice(None) if inliers is None else inliers
-    tX = axxb_translation(RA[use], tA[use], tB[use], RX)
+    s = None
+    if scale:
+        tX, s = axxb_translation(RA[use], tA[use], tB[use], RX, scale=True)
+    else:
+        tX = axxb_translation(RA[use], tA[use], tB[use], RX)
     cost = float(np.sum((RA[use] @ RX - RX @ RB[use]) ** 2))
     return Initialization(method, {"X": pose_from(RX, tX)},
-                          rotation_rms_deg(cost, len(RA[use])), 0, details, inliers)
+                          rotation_rms_deg(cost, len(RA[use])), 0, details, inliers, scale=s)
 
 
 _PAIR_SUBSET = 3
@@ -335,7 +344,7 @@ _PAIR_SUBSET = 3
 
 def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                     robust: bool = False, seed: int = 0, alpha: float = 0.01,
-                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA) -> Initialization:
+                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA, scale: bool = False) -> Initialization:
     """Initial X, Y for ``A_i X = Y B_i`` (closed form; translations re-solved if guessed;
     consensus over subsets of 3 poses when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
@@ -361,6 +370,9 @@ def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                 RX, tX, RY, tY = axyb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
                 method = "consensus"
     use = slice(None) if inliers is None else inliers
+    s = None
+    if scale:       # the rotations stand; the translations are re-solved with the scale
+        tX, tY, s = axyb_translations(RA[use], tA[use], tB[use], RY, scale=True)
     cost = float(np.sum((RA[use] @ RX - RY @ RB[use]) ** 2))
     return Initialization(method, {"X": pose_from(RX, tX), "Y": pose_from(RY, tY)},
-                          rotation_rms_deg(cost, len(RA[use])), 0, details, inliers)
+                          rotation_rms_deg(cost, len(RA[use])), 0, details, inliers, scale=s)

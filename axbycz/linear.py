@@ -132,19 +132,28 @@ def _batched_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.stack([np.linalg.lstsq(a, v, rcond=None)[0] for a, v in zip(A, b)])
 
 
-def paper_translations(RA, tA, RB, tB, RC, tC, RX, RY) -> tuple:
+def paper_translations(RA, tA, RB, tB, RC, tC, RX, RY, scale: bool = False) -> tuple:
     """Translations t_X, t_Y, t_Z by least squares on eq. (3) (eqs. 20-27, eq. 23 corrected).
 
     ``[R_A, -I, -R_Y R_C] [t_X; t_Y; t_Z] = -t_A - R_A R_X t_B + R_Y t_C`` stacked over all
-    measurements.
+    measurements.  With ``scale`` B's translations are known up to a factor s (metric
+    ``s t_B``), which enters linearly: the column ``R_A R_X t_B`` joins the system and
+    (t_X, t_Y, t_Z, s) are returned.
     """
     n = len(RA)
-    J = np.empty((n, 3, 9))
+    J = np.empty((n, 3, 10 if scale else 9))
     J[:, :, 0:3] = RA
     J[:, :, 3:6] = -np.eye(3)
     J[:, :, 6:9] = -RY @ RC
-    p = -tA - np.einsum("nij,jk,nk->ni", RA, RX, tB) + np.einsum("ij,nj->ni", RY, tC)
-    t = np.linalg.lstsq(J.reshape(3 * n, 9), p.reshape(3 * n), rcond=None)[0]
+    RXtB = np.einsum("nij,jk,nk->ni", RA, RX, tB)
+    p = -tA + np.einsum("ij,nj->ni", RY, tC)
+    if scale:
+        J[:, :, 9] = RXtB
+    else:
+        p = p - RXtB
+    t = np.linalg.lstsq(J.reshape(3 * n, -1), p.reshape(3 * n), rcond=None)[0]
+    if scale:
+        return t[0:3], t[3:6], t[6:9], float(t[9])
     return t[0:3], t[3:6], t[6:9]
 
 
@@ -200,10 +209,16 @@ def axxb_closed_form(RA, tA, RB, tB) -> tuple:
     return RX, axxb_translation(RA, tA, tB, RX)
 
 
-def axxb_translation(RA, tA, tB, RX) -> np.ndarray:
-    """t_X of A_i X = X B_i by least squares ``(R_A - I) t_X = R_X t_B - t_A``."""
+def axxb_translation(RA, tA, tB, RX, scale: bool = False):
+    """t_X of A_i X = X B_i by least squares ``(R_A - I) t_X = R_X t_B - t_A``; with ``scale``
+    (B's translations up to a factor s) ``(R_A - I) t_X - s R_X t_B = -t_A``, returning (t_X, s)."""
+    RXtB = np.einsum("ij,nj->ni", RX, tB)
+    if scale:
+        J = np.concatenate([RA - np.eye(3), -RXtB[..., None]], axis=2).reshape(-1, 4)
+        t = np.linalg.lstsq(J, -tA.reshape(-1), rcond=None)[0]
+        return t[:3], float(t[3])
     J = (RA - np.eye(3)).reshape(-1, 3)
-    p = (np.einsum("ij,nj->ni", RX, tB) - tA).reshape(-1)
+    p = (RXtB - tA).reshape(-1)
     return np.linalg.lstsq(J, p, rcond=None)[0]
 
 
@@ -228,10 +243,16 @@ def axyb_closed_form(RA, tA, RB, tB) -> tuple:
     return RX, tX, RY, tY
 
 
-def axyb_translations(RA, tA, tB, RY) -> tuple:
-    """t_X, t_Y of A_i X = Y B_i by least squares ``R_A t_X - t_Y = R_Y t_B - t_A``."""
+def axyb_translations(RA, tA, tB, RY, scale: bool = False) -> tuple:
+    """t_X, t_Y of A_i X = Y B_i by least squares ``R_A t_X - t_Y = R_Y t_B - t_A``; with
+    ``scale`` (B's translations up to a factor s) ``R_A t_X - t_Y - s R_Y t_B = -t_A``,
+    returning (t_X, t_Y, s)."""
     n = len(RA)
-    J = np.concatenate([RA, np.broadcast_to(-np.eye(3), (n, 3, 3))], axis=2).reshape(-1, 6)
-    p = (np.einsum("ij,nj->ni", RY, tB) - tA).reshape(-1)
+    RYtB = np.einsum("ij,nj->ni", RY, tB)
+    cols = [RA, np.broadcast_to(-np.eye(3), (n, 3, 3))] + ([-RYtB[..., None]] if scale else [])
+    J = np.concatenate(cols, axis=2).reshape(3 * n, -1)
+    p = (-tA if scale else RYtB - tA).reshape(-1)
     t = np.linalg.lstsq(J, p, rcond=None)[0]
+    if scale:
+        return t[:3], t[3:6], float(t[6])
     return t[:3], t[3:]

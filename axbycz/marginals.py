@@ -28,7 +28,8 @@ def information(lin: gtsam.GaussianFactorGraph, keys: Mapping, names: Sequence[s
 
 
 def joint_marginal_covariance(marginals: gtsam.Marginals, keys: Mapping, names: Sequence[str]) -> np.ndarray:
-    """GTSAM joint marginal covariance of the named unknowns (blocks in ``names`` order).
+    """GTSAM joint marginal covariance of the named unknowns (blocks in ``names`` order, each
+    of its variable's dimension: 6 for a Pose3, 1 for a scale).
 
     ``marginals``: gtsam.Marginals of the graph, e.g. ``gtsam.Marginals(linearized, values)``.
     """
@@ -37,8 +38,10 @@ def joint_marginal_covariance(marginals: gtsam.Marginals, keys: Mapping, names: 
         kv.append(int(keys[n]))
     J = marginals.jointMarginalCovariance(kv)
     # assemble by blocks so the ordering is ours, whatever order GTSAM stores them in
-    out = np.empty((6 * len(names), 6 * len(names)))
+    dims = [np.asarray(J.at(int(keys[n]), int(keys[n]))).shape[0] for n in names]
+    off = np.concatenate([[0], np.cumsum(dims)])
+    out = np.empty((off[-1], off[-1]))
     for a, na in enumerate(names):
         for b, nb in enumerate(names):
-            out[6 * a:6 * a + 6, 6 * b:6 * b + 6] = J.at(int(keys[na]), int(keys[nb]))
+            out[off[a]:off[a + 1], off[b]:off[b + 1]] = J.at(int(keys[na]), int(keys[nb]))
     return 0.5 * (out + out.T)

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from axbycz.factors.measurements import MeasurementStack
-from axbycz.factors.loop import LoopModel, noise_transfers, residual_covariances
+from axbycz.factors.loop import SCALE, LoopModel, noise_transfers, residual_covariances
 
 __all__ = ["NoiseComponent", "ResidualNoise", "component_sigmas", "THETA_FLOOR",
            "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",
@@ -150,12 +150,13 @@ class ResidualNoise:
         """(N, 6, 6) residual covariance of the given noise at reference ``estimates``."""
         if not self.has_given:
             return np.zeros((self.n, 6, 6))
-        return residual_covariances(self.model, self._xs(estimates), self.stack, self.given)
+        return residual_covariances(self.model, self._xs(estimates), self.stack, self.given,
+                                    scale=estimates.get(SCALE))
 
     def component_matrices(self, estimates, components=None) -> np.ndarray:
         """(K, N, 6, 6): each component's unit residual covariance (mean over its members)."""
         components = self.components if components is None else components
-        T = noise_transfers(self.model, self._xs(estimates), self.stack)
+        T = noise_transfers(self.model, self._xs(estimates), self.stack, scale=estimates.get(SCALE))
         out = np.zeros((len(components), self.n, 6, 6))
         for k, c in enumerate(components):
             for pose in c.poses:

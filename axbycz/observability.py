@@ -24,6 +24,23 @@ __all__ = ["undetermined_directions", "check_observability", "describe_direction
            "motion_excitation", "check_motion_excitation"]
 
 _KINDS = (("rotation", slice(0, 3)), ("translation", slice(3, 6)))
+#: A scalar unknown (the scale of a sensor known up to scale) is one column of Lambda.
+SCALAR_NAMES = ("scale",)
+SCALAR_KIND = "scale"
+
+
+def _blocks(names) -> list:
+    """(name, first column, kinds) of each unknown: a Pose3 takes 6 columns, a scalar 1."""
+    out: list = []
+    start = 0
+    for name in names:
+        if name in SCALAR_NAMES:
+            out.append((name, start, ((SCALAR_KIND, slice(0, 1)),)))
+            start += 1
+        else:
+            out.append((name, start, _KINDS))
+            start += 6
+    return out
 _MAX_DESCRIBED = 4      # directions spelled out in a message; all are in DegenerateDataError.directions
 
 
@@ -48,26 +65,32 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
     condition = float(wmax / max(w[0], 1e-300))
     zero = d <= 1e-300 * max(d.max(), 1e-300)
     singular = [k for k in range(len(w)) if w[k] < max(rel_tol * wmax, noise_floor)]
+    blocks = _blocks(names)
     for g, k in enumerate(singular):
         v = U[:, k] / scale
         u = U[:, k]
         parts = []
-        for j, name in enumerate(names):
-            for kind, sl in _KINDS:
-                idx = np.arange(6 * j, 6 * j + 6)[sl]
+        for name, start, kinds in blocks:
+            for kind, sl in kinds:
+                idx = np.arange(start, start + 6)[sl] if kind != SCALAR_KIND else np.array([start])
                 share = float(np.sum(u[idx] ** 2))
                 if share > 0.05:
-                    axis = v[idx] / max(float(np.linalg.norm(v[idx])), 1e-300)
+                    axis = v[idx] / max(float(np.linalg.norm(v[idx])), 1e-300) if kind != SCALAR_KIND \
+                        else np.ones(1)
                     parts.append({"group": g, "unknown": name, "kind": kind, "axis": axis,
                                   "share": share, "sigma": float("inf")})
         dirs.extend(sorted(parts, key=lambda p: -p["share"]))
     if np.any(zero) and not singular:
         for c in np.flatnonzero(zero):
-            j, r = divmod(int(c), 6)
-            kind, sl = _KINDS[0] if r < 3 else _KINDS[1]
-            axis = np.zeros(3)
-            axis[r % 3] = 1.0
-            dirs.append({"group": len(dirs), "unknown": names[j], "kind": kind, "axis": axis,
+            name, start, kinds = next(b for b in blocks if b[1] <= c < b[1] + (1 if b[2][0][0] == SCALAR_KIND else 6))
+            r = int(c) - start
+            if kinds[0][0] == SCALAR_KIND:
+                kind, axis = SCALAR_KIND, np.ones(1)
+            else:
+                kind = "rotation" if r < 3 else "translation"
+                axis = np.zeros(3)
+                axis[r % 3] = 1.0
+            dirs.append({"group": len(dirs), "unknown": name, "kind": kind, "axis": axis,
                          "share": 1.0, "sigma": float("inf")})
     if dirs:
         return dirs, float("inf")
@@ -75,9 +98,11 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
         return dirs, condition
     cov = np.linalg.inv(Lam)
     g = 0
-    for j, name in enumerate(names):
+    for name, start, kinds in blocks:
+        if kinds[0][0] == SCALAR_KIND:
+            continue
         for (kind, sl), limit in zip(_KINDS, (max_sigma_rot, max_sigma_trans)):
-            idx = np.arange(6 * j, 6 * j + 6)[sl]
+            idx = np.arange(start, start + 6)[sl]
             cw, cv = np.linalg.eigh(cov[np.ix_(idx, idx)])
             if np.sqrt(max(cw[-1], 0.0)) > limit:
                 dirs.append({"group": g, "unknown": name, "kind": kind, "axis": cv[:, -1],
@@ -96,6 +121,7 @@ def describe_directions(directions) -> str:
     more = len(shown) - _MAX_DESCRIBED
     for parts in shown[:_MAX_DESCRIBED]:
         desc = " coupled with ".join(
+            "the scale of B" if p["kind"] == SCALAR_KIND else
             f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
             f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]" for p in parts)
         sig = parts[0]["sigma"]

@@ -15,7 +15,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "FIT_FACTOR"]
+__all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "FIT_FACTOR"]
 
 #: A candidate fix must make the loop fit at least this many times better to be named.
 FIT_FACTOR = 10.0
@@ -97,15 +97,32 @@ _FRAME_TEXT = {"A": "base1 -> flange1 (the flange in the base frame)",
                "C": "base2 -> flange2 (the flange in the base frame)"}
 
 
+def _scaled(name, s):
+    def f(d):
+        T = np.array(d[name], dtype=float)
+        T[:, :3, 3] *= s
+        return {**d, name: T}
+    return f
+
+
+def scale_mistake(sensor: str, s: float) -> Mistake:
+    """The sensor's translations known only up to scale: the loop fits with them times s."""
+    return Mistake(f"scale {sensor}", f"{sensor}'s translations look scaled (the loop fits with them "
+                   f"times {s:.4g})", f"{sensor} may be known only up to scale (e.g. monocular visual "
+                   f"odometry): pass scale='estimate' (--scale estimate), or fix its units", _scaled(sensor, s))
+
+
 def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,
-             sensor: str = "B") -> tuple:
+             sensor: str = "B", scale_of: Callable[[dict], float] | None = None) -> tuple:
     """The likely mistake behind implausible data.
 
     arrays: name -> (N, 4, 4) measured poses; misfit(arrays) -> (rotation sigma rad,
     translation sigma m) of the loop after a quick fit (robust, median based).  Returns
     (mistake or None, factor): the mistake whose fix makes the loop fit at least
     ``FIT_FACTOR`` times better (in units of the plausibility limits) and plausible, and that
-    factor.
+    factor.  scale_of(arrays) -> the factor of the sensor's translations that fits best (from
+    the linear method with a scale): tried after the usual mistakes, named only when it fits
+    twice as well as the best of them (a millimetre file is named as such).
     """
     poses = tuple(arrays)
     rot_lim = limits.loop_limit(poses, "rotation", sensor)
@@ -120,9 +137,20 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
 
     base = badness(dict(arrays))
     best = (None, 1.0)
-    for m in _mistakes(poses):
+    candidates = _mistakes(poses)
+    if scale_of is not None and sensor in poses:
+        try:
+            s = float(scale_of(dict(arrays)))
+        except (ValueError, np.linalg.LinAlgError):
+            s = float("nan")
+        # millimetres are the specific case of a scale of 1e-3: named as such
+        if np.isfinite(s) and s > 0 and abs(s - 1) > 1e-3 and abs(s / 1e-3 - 1) > 0.1:
+            candidates.append(scale_mistake(sensor, s))
+    for m in candidates:
         b = badness(m.apply(dict(arrays)))
         factor = base / max(b, 1e-300)
-        if b <= 1.0 and factor >= FIT_FACTOR and factor > best[1]:
+        # a fitted scale has a free parameter: it must beat a fixed fix clearly to be named
+        margin = 2.0 if m.key.startswith("scale") and best[0] is not None else 1.0
+        if b <= 1.0 and factor >= FIT_FACTOR and factor > margin * best[1]:
             best = (m, factor)
     return best

@@ -98,6 +98,10 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     for name in result.unknowns:
         cov = result.covariance(name) if result.joint_cov is not None else None
         out.append(format_pose(name, result.estimates[name], cov))
+    if result.scale is not None:
+        sig = result.scale_sigma
+        out.append(f"scale of B's translations (estimated)\n   s = {result.scale:.6g}"
+                   + (f" +- {sig:.3g} (1-sigma; 3-sigma {3 * sig:.3g})" if sig is not None else ""))
     if result.joint_cov is None:
         out.append("   (no covariance: the linear method has no noise model)")
     else:

@@ -89,6 +89,9 @@ class Initialization:
     details : InitializationDetails
     inliers : (N,) bool array or None
         Measurements the consensus kept (None: all were used).
+    scale : float or None
+        The scale of B's translations, when it is estimated (linear in the translation
+        equations, solved with them).
     """
 
     method: str
@@ -97,6 +100,7 @@ class Initialization:
     iterations: int = 0
     details: InitializationDetails = field(default_factory=InitializationDetails)
     inliers: np.ndarray | None = None
+    scale: float | None = None
 
 
 @dataclass
@@ -234,7 +238,9 @@ class CalibrationResult:
 
     ``X``, ``Y``, ``Z`` are gtsam.Pose3 (None where the problem has no such unknown).
     ``information`` is the Gauss-Newton information matrix of the unknowns at the estimate
-    (blocks in ``unknowns`` order).  ``joint_angles`` (joint-space encoder mode only) holds the
+    (blocks in ``unknowns`` order, then the scale when estimated).  ``scale``: the estimated
+    factor of B's translations (``calibrate(..., scale="estimate")``), else None.
+    ``joint_angles`` (joint-space encoder mode only) holds the
     posterior joint angles ``q1``, ``q2`` (N, dof) and their covariances ``cov_q1``,
     ``cov_q2`` (N, dof, dof), radians.
     """
@@ -254,6 +260,15 @@ class CalibrationResult:
     information: np.ndarray | None = None
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
     joint_angles: dict | None = None
+    scale: float | None = None
+
+    @property
+    def scale_sigma(self) -> float | None:
+        """1-sigma of the estimated scale of B's translations (None if not estimated or no
+        covariance); the scale is the last row/column of the joint covariance."""
+        if self.scale is None or self.joint_cov is None:
+            return None
+        return float(np.sqrt(max(self.joint_cov[-1, -1], 0.0)))
 
     @property
     def joints(self) -> dict | None:
@@ -285,7 +300,8 @@ class CalibrationResult:
         return slice(6 * j, 6 * j + 6)
 
     def joint_covariance(self) -> np.ndarray:
-        """(6U, 6U) joint marginal covariance, blocks in ``unknowns`` order (X, Y, Z)."""
+        """(6U, 6U) joint marginal covariance, blocks in ``unknowns`` order (X, Y, Z); with an
+        estimated scale (6U + 1, 6U + 1), the scale last."""
         if self.joint_cov is None:
             raise ValueError(f"method={self.method!r} gives no covariance; use method='mle'")
         return self.joint_cov.copy()

@@ -52,6 +52,9 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
         "method": result.method,
         "initialization": {"method": result.initialization.method,
                            "rotation_rms_deg": result.initialization.rotation_rms_deg},
+        "scale": (None if result.scale is None else
+                  {"value": float(result.scale), "sigma": result.scale_sigma,
+                   "meaning": "the metric B is [R_B, scale * t_B]; last row/column of joint_covariance"}),
         "iterations": int(result.iterations),
         "converged": bool(result.converged),
         "cost": float(result.cost),

@@ -30,7 +30,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, loop_residuals
+from axbycz.factors.loop import SCALE, LoopModel, loop_residuals
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
 # MeasurementStack, measurement_stack and pose3_list live in axbycz.factors.measurements (a leaf
@@ -40,21 +40,42 @@ __all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening", 
            "MAX_DENSE_MEASUREMENTS"]
 
 
+def parameter_names(model: LoopModel) -> tuple:
+    """The factor's variables in key order: the unknown poses, then SCALE for a scaled loop."""
+    return model.unknowns + ((SCALE,) if model.scaled else ())
+
+
 def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
-                jacobians: bool = False):
+                jacobians: bool = False, scale: float | None = None):
     """Residuals ``Log(R_i^-1 L_i)`` of all N measurements, optionally with their Jacobians
     (axbycz.factors.loop.loop_residuals, the one chain evaluator).
 
     Returns
     -------
     e : (N, 6) array, rotation (rad) then translation (m), in the loop's end frame.
-    J : list of (N, 6, 6) arrays, one per unknown in ``model.unknowns`` order (only if
-        ``jacobians``).
+    J : list of (N, 6, 6) arrays, one per unknown in ``model.unknowns`` order, then (N, 6, 1)
+        for the scale of a scaled loop (only if ``jacobians``).
     """
     if not jacobians:
-        return loop_residuals(model, unknowns, stack)[0]
-    e, J = loop_residuals(model, unknowns, stack, wrt=model.unknowns)
-    return e, [J[name] for name in model.unknowns]
+        return loop_residuals(model, unknowns, stack, scale=scale)[0]
+    names = parameter_names(model)
+    e, J = loop_residuals(model, unknowns, stack, wrt=names, scale=scale)
+    return e, [J[name] for name in names]
+
+
+def _read(values: gtsam.Values, keys: list, model: LoopModel) -> tuple:
+    """(poses, scale or None) of the factor's keys."""
+    n = len(model.unknowns)
+    xs = [values.atPose3(k) for k in keys[:n]]
+    return xs, (float(values.atVector(keys[n])[0]) if model.scaled else None)
+
+
+def _key_list(model: LoopModel, keys) -> list:
+    names = parameter_names(model)
+    out = [int(keys[k]) for k in names] if isinstance(keys, Mapping) else [int(k) for k in keys]
+    if len(out) != len(names):
+        raise ValueError(f"{model.name}: expected {len(names)} keys ({', '.join(names)}), got {len(out)}")
+    return out
 
 
 def whitening(covariances: np.ndarray) -> np.ndarray:
@@ -139,23 +160,22 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
         warnings.warn("batch_loop_factor with an array of covariances is deprecated: pass gtsam noise models "
                       "(e.g. propagated_noise_models(...)), or use whitened_batch_factor", DeprecationWarning,
                       stacklevel=2)
-        key_list = [keys[k] for k in model.unknowns] if isinstance(keys, Mapping) else keys
-        return whitened_batch_factor(model, key_list, stack, noise, robust)
-    key_list = [int(keys[k]) for k in model.unknowns] if isinstance(keys, Mapping) else [int(k) for k in keys]
-    if len(key_list) != len(model.unknowns):
-        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(key_list)}")
+        return whitened_batch_factor(model, _key_list(model, keys), stack, noise, robust)
+    key_list = _key_list(model, keys)
+    names = parameter_names(model)
     missing = [m for m in model.measurements if m not in stack.matrices]
     if missing:
         raise ValueError(f"{model.name}: missing measured poses {missing}")
     noise_model = _stacked_noise_model(_model_list(noise, stack.n, model.name), model.name)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs = [values.atPose3(k) for k in key_list]
+        xs, s = _read(values, key_list, model)
         if jacobians is None:
-            return loop_residuals(model, xs, stack)[0].reshape(-1)
-        e, J = loop_residuals(model, xs, stack, wrt=model.unknowns)
-        for j, name in enumerate(model.unknowns):
-            jacobians[j] = np.ascontiguousarray(J[name]).reshape(-1, 6)
+            return loop_residuals(model, xs, stack, scale=s)[0].reshape(-1)
+        e, J = loop_residuals(model, xs, stack, wrt=names, scale=s)
+        for j, name in enumerate(names):
+            Jj = J[name]
+            jacobians[j] = np.ascontiguousarray(Jj).reshape(-1, Jj.shape[-1])
         return e.reshape(-1)
 
     return gtsam.CustomFactor(noise_model, key_list, error)
@@ -219,9 +239,7 @@ def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: Measurem
     linearization weights each measurement's rows by ``sqrt(w(r_i))`` (its ``weight``), so
     the cost, the Gauss-Newton steps and the marginals equal those of N robust factors.
     """
-    keys = [int(k) for k in keys]
-    if len(keys) != len(model.unknowns):
-        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(keys)}")
+    keys = _key_list(model, keys)
     missing = [m for m in model.measurements if m not in stack.matrices]
     if missing:
         raise ValueError(f"{model.name}: missing measured poses {missing}")
@@ -232,11 +250,11 @@ def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: Measurem
     noise = gtsam.noiseModel.Unit.Create(6 * stack.n)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs = [values.atPose3(k) for k in keys]
+        xs, s = _read(values, keys, model)
         if jacobians is None:
-            e = loop_errors(model, xs, stack)
+            e = loop_errors(model, xs, stack, scale=s)
         else:
-            e, J = loop_errors(model, xs, stack, jacobians=True)
+            e, J = loop_errors(model, xs, stack, jacobians=True, scale=s)
         we = (W @ e[..., None])[..., 0]
         scale = None
         if robust is not None:
@@ -252,7 +270,7 @@ def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: Measurem
                 WJ = W @ Jj
                 if scale is not None:
                     WJ = WJ * scale[:, None, None]
-                jacobians[j] = WJ.reshape(-1, 6)
+                jacobians[j] = WJ.reshape(-1, Jj.shape[-1])
         return we.reshape(-1)
 
     return gtsam.CustomFactor(noise, keys, error)

@@ -41,7 +41,10 @@ import numpy as np
 
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
-__all__ = ["Loop", "LoopModel", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
+#: Name of the scale variable of a loop with a ``scaled`` measured pose.
+SCALE = "scale"
+
+__all__ = ["SCALE", "Loop", "LoopModel", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
            "residual_covariances", "loop_factor"]
 
 _SYMBOL = r"[A-Za-z_][A-Za-z0-9_]*"
@@ -96,13 +99,16 @@ class Loop:
     symbols : tuple of str, in order of first appearance
     """
 
-    def __init__(self, spec: str):
+    def __init__(self, spec: str, scaled: str | None = None):
         if spec.count("=") != 1:
             raise ValueError(f"loop {spec!r}: expected one '=' between two chains of poses")
         lhs, rhs = spec.split("=")
         self.left = _parse_side(lhs, spec)
         self.right = _parse_side(rhs, spec)
         self.symbols = tuple(dict.fromkeys(name for name, _ in self.left + self.right))
+        if scaled is not None and scaled not in self.symbols:
+            raise ValueError(f"loop {spec!r}: scaled={scaled!r} is not a symbol of the loop")
+        self.scaled = scaled
         self._models: dict = {}
 
     def __str__(self) -> str:
@@ -110,13 +116,14 @@ class Loop:
         return f"{side(self.left)} = {side(self.right)}"
 
     def __repr__(self) -> str:
-        return f"Loop({str(self)!r})"
+        return f"Loop({str(self)!r}" + (f", scaled={self.scaled!r})" if self.scaled else ")")
 
     def __eq__(self, other) -> bool:
-        return isinstance(other, Loop) and (self.left, self.right) == (other.left, other.right)
+        return isinstance(other, Loop) and (self.left, self.right, self.scaled) == \
+            (other.left, other.right, other.scaled)
 
     def __hash__(self) -> int:
-        return hash((self.left, self.right))
+        return hash((self.left, self.right, self.scaled))
 
     def model(self, variables: Sequence[str], name: str | None = None) -> "LoopModel":
         """The loop with ``variables`` (in this order) as graph variables and every other
@@ -132,7 +139,7 @@ class Loop:
             self._models[key] = LoopModel(
                 name=name or str(self), unknowns=variables, measurements=measured,
                 left=tuple(_item_text(n, i) for n, i in self.left),
-                right=tuple(_item_text(n, i) for n, i in self.right))
+                right=tuple(_item_text(n, i) for n, i in self.right), scaled=self.scaled)
         return self._models[key]
 
 
@@ -151,6 +158,10 @@ class LoopModel:
     left, right : tuple of str
         The two chains, each a sequence of names from ``unknowns`` or ``measurements``, a
         name optionally followed by ``^-1`` for its inverse.
+    scaled : str or None
+        A measured pose whose translation is known up to a factor: the metric pose is
+        ``[R, s t]`` with the scalar ``s`` a graph variable (named :data:`SCALE`, a gtsam
+        Vector of dimension 1), e.g. a monocular camera's trajectory.
     """
 
     name: str
@@ -158,6 +169,7 @@ class LoopModel:
     measurements: tuple
     left: tuple
     right: tuple
+    scaled: str | None = None
     #: per chain, the items as (variable index or -1, symbol, inverted); set on creation
     structure: tuple = field(init=False, repr=False, compare=False, default=())
 
@@ -172,6 +184,8 @@ class LoopModel:
         for m in self.measurements:
             if [n for n, _ in items].count(m) != 1:
                 raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
+        if self.scaled is not None and self.scaled not in self.measurements:
+            raise ValueError(f"{self.name}: scaled={self.scaled!r} must be a measured pose")
         index = {name: j for j, name in enumerate(self.unknowns)}
         structure = tuple(tuple((index.get(n, -1), n, inv) for n, inv in map(_parse_item, chain))
                           for chain in (self.left, self.right))
@@ -179,9 +193,22 @@ class LoopModel:
 
 
 # ----------------------------------------------------------------------------- evaluation
-def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack) -> tuple:
+def _scaled_translation(M: np.ndarray, s: float, block: bool = False) -> np.ndarray:
+    """A pose (N,4,4) with its translation times s, or (``block``) an adjoint (N,6,6) of a
+    pose or its inverse with its lower-left block (``[t]x R``, linear in t) times s."""
+    M = np.array(M, dtype=float)
+    if block:
+        M[..., 3:, :3] *= s
+    else:
+        M[..., :3, 3] *= s
+    return M
+
+
+def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
+                 scale: float | None = None) -> tuple:
     """Per symbol: matrix, inverse matrix, Ad(T), Ad(T^-1); variables (4,4)/(6,6), measured
-    (N,4,4)/(N,6,6), all from GTSAM."""
+    (N,4,4)/(N,6,6), all from GTSAM (the scaled pose's from its measured ones: its inverse's
+    translation and both adjoints' lower-left blocks are linear in the translation)."""
     mats, invs, ads, ads_inv = {}, {}, {}, {}
     for name, T in zip(model.unknowns, unknowns):
         Ti = T.inverse()
@@ -190,6 +217,12 @@ def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack) 
     for name in model.measurements:
         mats[name], invs[name] = stack.matrices[name], stack.inverses[name]
         ads[name], ads_inv[name] = stack.adjoints[name], stack.inv_adjoints[name]
+    if model.scaled is not None:
+        if scale is None:
+            raise ValueError(f"{model.name}: {model.scaled} is scaled: give the value of {SCALE}")
+        m = model.scaled
+        mats[m], invs[m] = _scaled_translation(mats[m], scale), _scaled_translation(invs[m], scale)
+        ads[m], ads_inv[m] = _scaled_translation(ads[m], scale, True), _scaled_translation(ads_inv[m], scale, True)
     return mats, invs, ads, ads_inv
 
 
@@ -220,7 +253,7 @@ def _chain_product(chain, mats: Mapping, invs: Mapping, inverse: bool = False):
 
 
 def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
-                   wrt: Sequence[str] | None = None) -> tuple:
+                   wrt: Sequence[str] | None = None, scale: float | None = None) -> tuple:
     """Residuals ``Log(R_i^-1 L_i)`` of N measurements and their Jacobians: the one chain
     evaluator of the package.
 
@@ -229,17 +262,21 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
     model : LoopModel
     unknowns : sequence of gtsam.Pose3, in ``model.unknowns`` order
     stack : MeasurementStack of the measured poses (axbycz.factors.measurements)
-    wrt : symbols (variables or measured) to differentiate by; None: no Jacobians
+    wrt : symbols (variables or measured, or :data:`SCALE`) to differentiate by; None: no
+        Jacobians
+    scale : value of the scale variable (a model with a ``scaled`` pose only)
 
     Returns
     -------
     e : (N, 6) residuals, rotation (rad) then translation (m), in the loop's end frame
-    J : dict symbol -> (N, 6, 6) Jacobian w.r.t. a right perturbation of that symbol (only
-        the symbols in ``wrt``; empty when ``wrt`` is None)
+    J : dict symbol -> (N, 6, 6) Jacobian w.r.t. a right perturbation of that symbol, and
+        SCALE -> (N, 6, 1) w.r.t. the scale (only the names in ``wrt``; empty when ``wrt``
+        is None).  ``s -> s + ds`` moves the scaled pose ``M_s = [R, s t]`` by
+        ``M_s Exp([0; R^T t ds])``, so ``de/ds = J_M [0; R^T t]``.
     """
     left, right = model.structure
     n = stack.n
-    mats, invs, ads, ads_inv = _symbol_data(model, unknowns, stack)
+    mats, invs, ads, ads_inv = _symbol_data(model, unknowns, stack, scale)
     L = _chain_product(left, mats, invs)
     Rinv = _chain_product(right, mats, invs, inverse=True)
     D_mats = Rinv @ L
@@ -254,6 +291,12 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
     for i, d in enumerate(D):
         e[i] = gtsam.Pose3.Logmap(d, h_log[:, :, i])
     h_log = h_log.transpose(2, 0, 1)
+    wrt = list(wrt)
+    want_scale = SCALE in wrt
+    if want_scale:
+        if model.scaled is None:
+            raise ValueError(f"{model.name}: no scaled pose, so no {SCALE} to differentiate by")
+        wrt = [w for w in wrt if w != SCALE] + ([model.scaled] if model.scaled not in wrt else [])
     targets = set(wrt)
     sum_l, ad_l_inv = _chain_terms(left, ads, ads_inv, targets)
     sum_r, _ = _chain_terms(right, ads, ads_inv, targets)
@@ -272,6 +315,10 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
         else:
             j = jl if jr is None else jl - jr
         J[name] = j if j.shape == (n, 6, 6) else np.broadcast_to(j, (n, 6, 6))
+    if want_scale and model.scaled is not None:
+        M = stack.matrices[model.scaled]
+        v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])        # R^T t (unscaled t)
+        J[SCALE] = J[model.scaled][:, :, 3:] @ v[..., None]
     return e, J
 
 
@@ -331,7 +378,7 @@ class _LazyInverse(dict):
         return self[key]
 
 
-def noise_transfers(model: LoopModel, unknowns: Sequence, measured) -> dict:
+def noise_transfers(model: LoopModel, unknowns: Sequence, measured, scale: float | None = None) -> dict:
     """How each measured pose's noise enters the residual, to first order, for N measurements.
 
     Returns name -> (N, 6, 6) ``T_M = sum_left t_k - sum_right t_k`` over the items of
@@ -343,10 +390,17 @@ def noise_transfers(model: LoopModel, unknowns: Sequence, measured) -> dict:
     unknowns : sequence of gtsam.Pose3
         Reference values of the unknowns (``model.unknowns`` order).
     measured : MeasurementStack, or mapping name -> (N, 6, 6) ``Ad(M_i^-1)``
+    scale : value of the scale variable (a model with a ``scaled`` pose: the transfers are
+        those of the metric pose ``[R, s t]``)
     """
     fwd, inv = _forward_adjoints(measured)
     n = len(next(iter(inv.values())))
     ads, ads_inv = dict(fwd) if not isinstance(fwd, _LazyInverse) else fwd, dict(inv)
+    if model.scaled is not None:
+        if scale is None:
+            raise ValueError(f"{model.name}: {model.scaled} is scaled: give the value of {SCALE}")
+        m = model.scaled
+        ads[m], ads_inv[m] = _scaled_translation(ads[m], scale, True), _scaled_translation(ads_inv[m], scale, True)
     for name, T in zip(model.unknowns, unknowns):
         ads[name], ads_inv[name] = T.AdjointMap(), T.inverse().AdjointMap()
     wrt = set(model.measurements)
@@ -361,14 +415,14 @@ def noise_transfers(model: LoopModel, unknowns: Sequence, measured) -> dict:
 
 
 def residual_covariances(model: LoopModel, unknowns: Sequence, measured,
-                         covariances: Mapping) -> np.ndarray:
+                         covariances: Mapping, scale: float | None = None) -> np.ndarray:
     """First-order residual covariances of N measurements, vectorized:
     ``Sigma_e = sum_M T_M Sigma_M T_M^T`` (see :func:`noise_transfers`).
 
     ``covariances``: name -> (N, 6, 6) noise of each measured pose (rotation first, right
     perturbation) or None (noise-free); ``measured`` as in :func:`noise_transfers`.
     """
-    transfers = noise_transfers(model, unknowns, measured)
+    transfers = noise_transfers(model, unknowns, measured, scale)
     n = len(next(iter(transfers.values())))
     total = np.zeros((n, 6, 6))
     for name, T in transfers.items():
@@ -400,7 +454,8 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
         ``Loop("A X B^-1 = Y C Z")``: each symbol is a graph variable (in ``keys``) or a
         measured pose (in ``measured``).  A LoopModel fixes which symbols are variables.
     keys : mapping symbol -> gtsam key of a Pose3 value, or (LoopModel) a sequence of keys
-        in ``model.unknowns`` order
+        in ``model.unknowns`` order; a loop with a scaled pose also needs the key of its
+        scale (mapping key :data:`SCALE`, or last in the sequence), a gtsam Vector of dim 1
     measured : mapping symbol -> gtsam.Pose3 or 4x4 array (``T_a_b``, metres)
     noise : gtsam noise model of the 6-dim residual (rotation first): Gaussian, diagonal,
         isotropic or robust; e.g. ``gtsam.noiseModel.Gaussian.Covariance(residual_covariance(...))``
@@ -412,6 +467,12 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
     if isinstance(loop, Loop):
         if not isinstance(keys, Mapping):
             raise TypeError(f"loop {loop}: keys must map each variable symbol to a gtsam key")
+        keys = dict(keys)
+        scale_key = keys.pop(SCALE, None)
+        if loop.scaled is not None and scale_key is None:
+            raise ValueError(f"loop {loop}: {loop.scaled} is scaled: keys needs {SCALE!r} (a gtsam Vector of dimension 1)")
+        if loop.scaled is None and scale_key is not None:
+            raise ValueError(f"loop {loop}: a {SCALE!r} key needs Loop(..., scaled=...)")
         both = sorted(set(keys) & set(measured))
         if both:
             raise ValueError(f"loop {loop}: {both} are given both as variables (keys) and as measured")
@@ -422,14 +483,17 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
                 ([f"no key or measured pose for {missing}"] if missing else []) +
                 ([f"{extra} are not symbols of the loop"] if extra else [])))
         model = loop.model(tuple(s for s in loop.symbols if s in keys))
+        if scale_key is not None:
+            keys[SCALE] = scale_key
     else:
         model = loop
+    names = model.unknowns + ((SCALE,) if model.scaled else ())
     if isinstance(keys, Mapping):
-        key_list = [int(keys[name]) for name in model.unknowns]
+        key_list = [int(keys[name]) for name in names]
     else:
         key_list = [int(k) for k in keys]
-    if len(key_list) != len(model.unknowns):
-        raise ValueError(f"{model.name}: expected {len(model.unknowns)} keys, got {len(key_list)}")
+    if len(key_list) != len(names):
+        raise ValueError(f"{model.name}: expected {len(names)} keys ({', '.join(names)}), got {len(key_list)}")
     if noise.dim() != 6:
         raise ValueError(f"{model.name}: the noise model must be 6-dimensional, got {noise.dim()}")
     missing = [m for m in model.measurements if m not in measured]
@@ -437,12 +501,15 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
         raise ValueError(f"{model.name}: missing measured poses {missing}")
     stack = _stack_of({m: measured[m] for m in model.measurements})
 
+    n_pose = len(model.unknowns)
+
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs = [values.atPose3(k) for k in key_list]
+        xs = [values.atPose3(k) for k in key_list[:n_pose]]
+        s = float(values.atVector(key_list[-1])[0]) if model.scaled else None
         if jacobians is None:
-            return loop_residuals(model, xs, stack)[0][0]
-        e, J = loop_residuals(model, xs, stack, wrt=model.unknowns)
-        for j, name in enumerate(model.unknowns):
+            return loop_residuals(model, xs, stack, scale=s)[0][0]
+        e, J = loop_residuals(model, xs, stack, wrt=names, scale=s)
+        for j, name in enumerate(names):
             jacobians[j] = J[name][0]
         return e[0]
 
