@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_cli.py
 	$(PY) benchmarks/bench_outliers.py
 	$(PY) benchmarks/bench_default_vs_ref.py
+	$(PY) benchmarks/bench_online.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

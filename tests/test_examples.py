@@ -27,3 +27,16 @@ def test_poses_example(capsys):
     assert "paper's linear method" in capsys.readouterr().out
     for r in runs.values():
         assert r.X is not None and r.Y is not None and r.Z is not None
+
+
+def test_online_slam_example(capsys):
+    """Camera poses as variables of a VO graph, X and Y in ISAM2: X within 5 sigma of the
+    truth (each tangent axis) and its sigma shrinking as poses arrive."""
+    import numpy as np
+    from axbycz.metrics import tangent_error
+    out = load("online_slam").main(seed=2, n=30, every=10)
+    assert "1-sigma" in capsys.readouterr().out
+    xi = tangent_error(out["X"], out["truth"]["X"])
+    assert np.all(np.abs(xi) < 5 * out["sigma_X"]), xi / out["sigma_X"]
+    rot = [h[1] for h in out["history"]]
+    assert rot == sorted(rot, reverse=True)

@@ -1,0 +1,284 @@
+"""Online calibration: measurements arrive one by one (or in chunks), the estimate follows on
+gtsam.ISAM2.
+
+Design
+------
+* **Not ready, no ISAM2.**  Measurements are buffered until the data determine every unknown:
+  readiness is a full :func:`axbycz.calibrate` on the buffer (tried at the least number of
+  measurements, then each time the buffer grows by ``READY_GROWTH``), so poorly excited
+  partial data never reach ISAM2 (whose first update on an indeterminate system would throw)
+  and :meth:`OnlineCalibration.result` raises that DegenerateDataError, naming the missing
+  direction, while not ready.
+* **Chunked batch factors.**  Once ready, the measurements go into ISAM2 as batch factors of
+  ``chunk`` measurements each (axbycz.factors.batch, whitened inside), so an update that
+  relinearizes X, Y, Z re-evaluates N / chunk vectorized Python callbacks instead of N; a
+  measurement waits in a pending buffer until its chunk is full (``add`` is then O(1)).
+* **Weights follow the estimate.**  A chunk's weights are its residual covariances propagated
+  at the estimate of the moment; they are refreshed (every factor replaced through
+  ``removeFactorIndices``) when the estimate has moved by more than ``refresh_sigma`` posterior
+  sigmas since the last weighting, and at each *epoch*: when the data have doubled since the
+  last one, the noise (if estimated) and the weights are re-estimated by a full calibrate()
+  on all data from the current estimate, and ISAM2 is rebuilt on them.  The cost is O(N) per
+  epoch, O(1) amortized per measurement.
+* :meth:`OnlineCalibration.result` gives the full CalibrationResult: calibrate() on all the
+  data from the current estimate (so it is within convergence tolerance of the batch
+  result on the same data); :attr:`estimates` and :meth:`sigmas` are ISAM2's current ones,
+  cheap enough to print as the estimate converges.
+
+Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
+``T * Exp(xi)``, ``xi = [rot; trans]``).
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import gtsam
+import numpy as np
+
+from axbycz.calibration import _SPECS, _scaled_model, calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.errors import DegenerateDataError
+from axbycz.factors.batch import parameter_names, whitened_batch_factor
+from axbycz.factors.loop import SCALE, residual_covariances
+from axbycz.factors.measurements import measurement_stack
+from axbycz.graph import default_keys, initial_values, read_estimates
+from axbycz.result import CalibrationResult
+from axbycz.validation import as_pose_array
+
+__all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
+
+#: While not ready, readiness is tried again once the buffer has grown by this factor.
+READY_GROWTH = 1.25
+#: A new epoch (noise and weights re-estimated on all data) when the data have grown by this factor.
+EPOCH_GROWTH = 2.0
+
+_FIT: dict[str, Callable[..., CalibrationResult]] = {
+    "AXB=YCZ": calibrate, "AX=XB": calibrate_axxb, "AX=YB": calibrate_axyb}
+
+
+class OnlineCalibration:
+    """Incremental calibration of ``problem`` ("AXB=YCZ", "AX=YB" or "AX=XB") on gtsam.ISAM2.
+
+    Parameters
+    ----------
+    problem : str
+    cov_A, cov_B, cov_C : 6x6 covariance, 6 sigmas, None (noise-free) or "estimate" per
+        measured pose, as calibrate() takes them (one for all measurements); nothing given:
+        every pose's noise is estimated.
+    robust, scale, params, **options : as calibrate() (used at every epoch and by result()).
+    chunk : measurements per ISAM2 factor.
+    refresh_sigma : re-weight when the estimate moved by more than this many posterior sigmas.
+    """
+
+    def __init__(self, problem: str = "AXB=YCZ", *, cov_A=None, cov_B=None, cov_C=None, robust="auto",
+                 scale: str | None = None, params=None, chunk: int = 50, refresh_sigma: float = 0.1,
+                 **options):
+        if problem not in _SPECS:
+            raise ValueError(f"problem must be one of {sorted(_SPECS)}, got {problem!r}")
+        if chunk < 1:
+            raise ValueError(f"chunk must be at least 1, got {chunk}")
+        spec = _SPECS[problem]
+        self.problem = problem
+        self.model = _scaled_model(spec.model) if scale else spec.model
+        self._min = spec.min_measurements
+        covs = {"A": cov_A, "B": cov_B, "C": cov_C}
+        self._covs = {m: covs[m] for m in self.model.measurements}
+        self._fit_kw = dict(robust=robust, scale=scale, params=params, **options)
+        self._fit_kw.update({f"cov_{m}": c for m, c in self._covs.items()})
+        self.chunk = int(chunk)
+        self.refresh_sigma = float(refresh_sigma)
+        self.keys = default_keys(self.model)
+        self._names = parameter_names(self.model)
+        self._poses: dict = {m: [] for m in self.model.measurements}
+        self.n = 0
+        self._isam: gtsam.ISAM2 | None = None
+        self._in_isam = 0                  # measurements in ISAM2's factors
+        self._factors: list = []           # (ISAM2 factor index, first, last) per chunk
+        self._pose_covs: dict = {}         # measured pose -> 6x6 used for the weights
+        self._weighted_at: dict = {}       # the estimate the weights were computed at
+        self._epoch_n = 0
+        self._next_try = self._min
+        self._not_ready: DegenerateDataError | None = None
+        self.last_result: CalibrationResult | None = None
+
+    # ------------------------------------------------------------------ data in
+    def add(self, *poses) -> None:
+        """Add one measurement (one 4x4 pose per measured pose, in ``model.measurements``
+        order: A, B, C for AXB=YCZ) or a chunk of them ((k, 4, 4) each)."""
+        if len(poses) != len(self.model.measurements):
+            raise ValueError(f"{self.problem}: add({', '.join(self.model.measurements)}) takes "
+                             f"{len(self.model.measurements)} poses, got {len(poses)}")
+        arrays = {}
+        for m, T in zip(self.model.measurements, poses):
+            a = np.asarray(T, dtype=float)
+            arrays[m] = as_pose_array(a[None] if a.shape == (4, 4) else a, m)
+        k = len(arrays[self.model.measurements[0]])
+        if any(len(a) != k for a in arrays.values()):
+            raise ValueError(f"{self.problem}: add() got different numbers of poses per measured pose")
+        for m, a in arrays.items():
+            self._poses[m].append(a)
+        self.n += k
+        if self._isam is None:
+            if self.n >= self._next_try:
+                self._try_start()
+            return
+        if self.n >= EPOCH_GROWTH * self._epoch_n:
+            self._epoch()
+        elif self.n - self._in_isam >= self.chunk:
+            self._flush()
+
+    @property
+    def ready(self) -> bool:
+        """The data determine every unknown (ISAM2 is running)."""
+        return self._isam is not None
+
+    def _arrays(self) -> dict:
+        return {m: np.concatenate(v) for m, v in self._poses.items()}
+
+    def _calibrate(self, guess=None) -> CalibrationResult:
+        a = self._arrays()
+        kw = dict(self._fit_kw)
+        if guess:
+            kw["guess"] = {k: v for k, v in guess.items() if k != SCALE}
+        return _FIT[self.problem](*(a[m] for m in self.model.measurements), **kw)
+
+    def _try_start(self) -> None:
+        try:
+            r = self._calibrate()
+        except DegenerateDataError as exc:
+            self._not_ready = exc
+            self._next_try = max(self.n + 1, math.ceil(READY_GROWTH * self.n))
+            return
+        self._not_ready = None
+        self._rebuild(r)
+
+    # ------------------------------------------------------------------ ISAM2
+    def _noise_covs(self, r: CalibrationResult) -> dict:
+        """Per measured pose, the 6x6 covariance the weights use: the given one, or from the
+        estimated components (a pooled component's variance split equally between its poses)."""
+        out = {}
+        for m in self.model.measurements:
+            c = self._covs[m]
+            if c is None or isinstance(c, str):
+                out[m] = np.zeros((6, 6))
+            else:
+                c = np.asarray(c, dtype=float)
+                out[m] = np.diag(c ** 2) if c.shape == (6,) else c
+        for comp in r.noise.components:
+            var = comp["sigma"] ** 2 / len(comp["poses"])
+            block = slice(0, 3) if comp["kind"] == "rotation" else slice(3, 6)
+            for pose in comp["poses"]:
+                idx = np.arange(6)[block] if comp["axis"] is None else [block.start + comp["axis"]]
+                out[pose][idx, idx] += var
+        return out
+
+    def _chunk_factor(self, first: int, last: int, est: dict):
+        a = self._arrays()
+        stack = measurement_stack({m: v[first:last] for m, v in a.items()})
+        xs = [est[k] for k in self.model.unknowns]
+        covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
+        S = residual_covariances(self.model, xs, stack, covs, scale=est.get(SCALE))
+        S = S + 1e-18 * np.eye(6)              # noise-free data: keep the whitening finite
+        return whitened_batch_factor(self.model, [self.keys[k] for k in self._names], stack, S)
+
+    def _rebuild(self, r: CalibrationResult) -> None:
+        """A new epoch's ISAM2 from result ``r``: its noise, weights at its estimate."""
+        self.last_result = r
+        est = dict(r.estimates)
+        if self.model.scaled:
+            est[SCALE] = r.scale
+        self._pose_covs = self._noise_covs(r)
+        self._isam = gtsam.ISAM2(gtsam.ISAM2Params())
+        self._factors = []
+        graph = gtsam.NonlinearFactorGraph()
+        for first in range(0, self.n, self.chunk):
+            last = min(first + self.chunk, self.n)
+            graph.add(self._chunk_factor(first, last, est))
+            self._factors.append((first, last))
+        res = self._isam.update(graph, initial_values(self.keys, est))
+        self._factors = [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), self._factors)]
+        self._in_isam = self.n
+        self._epoch_n = self.n
+        self._weighted_at = est
+
+    def _epoch(self) -> None:
+        self._rebuild(self._calibrate(self.estimates))
+
+    def _flush(self) -> None:
+        """Pending measurements into ISAM2 as chunk factors; re-weight if the estimate moved."""
+        if self._isam is None or self._in_isam >= self.n:
+            return
+        est = self._current()
+        graph = gtsam.NonlinearFactorGraph()
+        spans = []
+        for first in range(self._in_isam, self.n, self.chunk):
+            last = min(first + self.chunk, self.n)
+            graph.add(self._chunk_factor(first, last, est))
+            spans.append((first, last))
+        res = self._isam.update(graph, gtsam.Values())
+        self._factors += [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), spans)]
+        self._in_isam = self.n
+        if self._moved(self._current()) > self.refresh_sigma:
+            self._reweight()
+
+    def _moved(self, est: dict) -> float:
+        """Largest move since the last weighting, in posterior sigmas (Mahalanobis per unknown)."""
+        assert self._isam is not None
+        worst = 0.0
+        for k in self.model.unknowns:
+            xi = self._weighted_at[k].localCoordinates(est[k])
+            P = np.asarray(self._isam.marginalCovariance(self.keys[k]))
+            worst = max(worst, float(np.sqrt(max(xi @ np.linalg.solve(P, xi), 0.0))))
+        return worst
+
+    def _reweight(self) -> None:
+        """Replace every chunk factor by one weighted at the current estimate."""
+        assert self._isam is not None
+        est = self._current()
+        graph = gtsam.NonlinearFactorGraph()
+        remove = []
+        for idx, first, last in self._factors:
+            graph.add(self._chunk_factor(first, last, est))
+            remove.append(idx)
+        res = self._isam.update(graph, gtsam.Values(), remove)
+        self._factors = [(i, f, l) for i, (_, f, l) in zip(res.getNewFactorsIndices(), self._factors)]
+        self._weighted_at = est
+
+    def _current(self) -> dict:
+        assert self._isam is not None
+        return read_estimates(self._isam.calculateEstimate(), self.keys, self.model)
+
+    # ------------------------------------------------------------------ results out
+    def _require_ready(self) -> None:
+        if self._isam is None:
+            if self._not_ready is not None:
+                raise DegenerateDataError(f"not ready after {self.n} measurement(s): {self._not_ready}",
+                                          self._not_ready.directions)
+            raise DegenerateDataError(
+                f"{self.problem}: not ready: {self.n} measurement(s), at least {self._min} needed", [])
+
+    @property
+    def estimates(self) -> dict:
+        """ISAM2's current estimate (name -> gtsam.Pose3, and SCALE -> float when estimated),
+        pending measurements included; DegenerateDataError while not ready."""
+        self._require_ready()
+        self._flush()
+        return self._current()
+
+    def sigmas(self, name: str) -> tuple:
+        """ISAM2's current 1-sigma of unknown ``name``: (rotation x, y, z deg, translation
+        x, y, z mm) from its marginal covariance (GTSAM Pose3 tangent, right perturbation)."""
+        self._require_ready()
+        self._flush()
+        assert self._isam is not None
+        s = np.sqrt(np.diag(np.asarray(self._isam.marginalCovariance(self.keys[name]))))
+        return np.degrees(s[:3]), 1e3 * s[3:]
+
+    def result(self) -> CalibrationResult:
+        """The full CalibrationResult of all data so far: calibrate() from the current estimate
+        (estimates, covariances, noise, residuals, diagnostics); DegenerateDataError naming the
+        missing direction while not ready."""
+        self._require_ready()
+        r = self._calibrate(self.estimates)
+        self.last_result = r
+        return r

@@ -1,0 +1,96 @@
+"""OnlineCalibration on ISAM2: not-ready behaviour, chunks against the batch result, noise."""
+import gtsam
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.errors import DegenerateDataError
+from axbycz.metrics import tangent_error
+from axbycz.online import OnlineCalibration
+from axbycz.sim.noise import isotropic_covariance
+from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_pose, random_problem
+
+COV = isotropic_covariance(1e-3, 1e-3)
+
+
+def _data(n, seed, make=random_problem):
+    rng = np.random.default_rng(seed)
+    p = make(n, rng)
+    return p, p.noisy({k: COV for k in p.measurements}, rng)
+
+
+def _sigma_distance(est, ref, cov):
+    d = tangent_error(est, ref.matrix())
+    return float(np.sqrt(d @ np.linalg.solve(cov, d)))
+
+
+def test_not_ready_on_poorly_excited_data_then_ready():
+    """Arm 1 rotating about one axis only: no ISAM2 crash, ready False, result() and the
+    estimates raise DegenerateDataError naming the direction; generic data make it ready."""
+    rng = np.random.default_rng(1)
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    oc = OnlineCalibration(cov_A=COV, cov_B=COV, cov_C=COV)
+    for _ in range(15):
+        A = gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), rng.uniform(-0.5, 0.5, 3)).matrix()
+        C = random_pose(rng)
+        B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
+        oc.add(A, B, C)
+    assert not oc.ready
+    with pytest.raises(DegenerateDataError, match="not ready after 15") as exc:
+        oc.result()
+    assert exc.value.directions or "rotat" in str(exc.value)
+    with pytest.raises(DegenerateDataError):
+        oc.estimates
+    p, m = _data(20, 2)
+    oc2 = OnlineCalibration(cov_A=COV, cov_B=COV, cov_C=COV)
+    oc2.add(m["A"][:2], m["B"][:2], m["C"][:2])
+    assert not oc2.ready
+    with pytest.raises(DegenerateDataError, match="at least 3"):
+        oc2.result()
+    oc2.add(m["A"][2:], m["B"][2:], m["C"][2:])
+    assert oc2.ready
+
+
+@pytest.mark.parametrize("given", [True, False], ids=["given_noise", "estimated_noise"])
+def test_online_follows_the_batch_result(given):
+    """300 measurements added one by one (chunks of 50): ISAM2's estimate within 0.05 sigma
+    of calibrate() on the same data, result() equal to it within its convergence tolerance,
+    ISAM2's sigmas within 5% of the batch ones."""
+    p, m = _data(300, 3)
+    kw = {f"cov_{k}": COV for k in "ABC"} if given else {}
+    oc = OnlineCalibration(**kw)
+    for i in range(300):
+        oc.add(m["A"][i], m["B"][i], m["C"][i])
+    batch = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
+    est = oc.estimates
+    r = oc.result()
+    for k in "XYZ":
+        P = batch.covariance(k)
+        assert _sigma_distance(est[k], batch.estimates[k], P) < 0.05
+        assert _sigma_distance(r.estimates[k], batch.estimates[k], P) < 0.02
+        np.testing.assert_allclose(np.concatenate(oc.sigmas(k)), np.concatenate(batch.sigmas(k)), rtol=0.05)
+    assert r.noise.source == batch.noise.source
+
+
+@pytest.mark.parametrize("problem, make", [("AX=XB", random_axxb_problem), ("AX=YB", random_axyb_problem)])
+def test_special_cases_online_in_chunks(problem, make):
+    p, m = _data(120, 4, make)
+    oc = OnlineCalibration(problem, chunk=16)
+    for i in range(0, 120, 7):                      # chunks of 7 measurements per add
+        oc.add(m["A"][i:i + 7], m["B"][i:i + 7])
+    fit = axbycz.calibrate_axxb if problem == "AX=XB" else axbycz.calibrate_axyb
+    batch = fit(m["A"], m["B"])
+    for k in p.truth:
+        assert _sigma_distance(oc.estimates[k], batch.estimates[k], batch.covariance(k)) < 0.05
+
+
+def test_online_bad_input():
+    with pytest.raises(ValueError, match="problem must be one of"):
+        OnlineCalibration("AX=ZB")
+    oc = OnlineCalibration()
+    with pytest.raises(ValueError, match="takes 3 poses"):
+        oc.add(np.eye(4), np.eye(4))
+    with pytest.raises(ValueError, match="B\\[0\\]"):
+        oc.add(np.eye(4), np.full((4, 4), np.nan), np.eye(4))
+    with pytest.raises(ValueError, match="chunk"):
+        OnlineCalibration(chunk=0)
