@@ -23,12 +23,13 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result_io import load_result
 from axbycz.plausibility import PlausibilityLimits
 from axbycz.joints import calibrate_joints
+from axbycz.stream_calibration import calibrate_streams
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_joints",
+    "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_joints", "calibrate_streams",
     "load_result", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
     "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "__version__",
 ]

@@ -110,18 +110,25 @@ def _line_hint(msg: str, first_line: int) -> str:
 
 
 # ------------------------------------------------------------------------------ commands
-def _calibrate_dataset(ds, args):
-    import axbycz
-    guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
-             for k in "XYZ" if getattr(args, f"guess_{k}", None)}
-    noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
-    kw = dict(guess=guess or None, robust=None if args.robust == "none" else args.robust, method=args.method,
+def _fit_options(args) -> dict:
+    """calibrate() keywords from the common options (robust, method, covariance, ...)."""
+    kw = dict(robust=None if args.robust == "none" else args.robust, method=args.method,
               covariance=args.covariance, noise_model=args.noise_model, outlier_alpha=args.outlier_alpha,
               check_plausibility=not args.no_plausibility)
     if getattr(args, "max_iterations", None) is not None:
         if args.max_iterations < 0:
             raise UsageError("--max-iterations must be >= 0")
         kw["max_iterations"] = args.max_iterations
+    return kw
+
+
+def _calibrate_dataset(ds, args):
+    import axbycz
+    guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
+             for k in "XYZ" if getattr(args, f"guess_{k}", None)}
+    noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
+    kw = _fit_options(args)
+    kw["guess"] = guess or None
     if ds.kind == "joints" and getattr(args, "scale", None):
         raise UsageError("--scale applies to pose files (A, B, C), not to joint readings")
     if ds.kind == "joints":
@@ -162,11 +169,77 @@ def _apply_inversions(ds, items) -> list:
     return done
 
 
+def _time_offset_arg(text):
+    """--time-offset: 'estimate', one value for every robot stream, or A=v,C=w (seconds)."""
+    if text in (None, "estimate"):
+        return text
+    try:
+        if "=" not in text:
+            return float(text)
+        out = {}
+        for part in text.split(","):
+            name, _, v = part.partition("=")
+            if name not in ("A", "C"):
+                raise ValueError
+            out[name] = float(v)
+        return out
+    except ValueError:
+        raise UsageError(f"--time-offset: expected 'estimate', SECONDS or A=SECONDS,C=SECONDS, got {text!r}") from None
+
+
+def _calibrate_streams(args, out):
+    """--stream NAME=SPEC ...: timestamped streams, B the sensor clock."""
+    import axbycz
+    from axbycz.result_io import result_to_dict, save_result
+    from axbycz.report import format_report
+    from axbycz.stream_calibration import calibrate_streams
+    t0 = time.perf_counter()
+    specs = {}
+    for item in args.stream:
+        name, eq, spec = item.partition("=")
+        if not eq or name not in ("A", "B", "C") or not spec:
+            raise UsageError(f"--stream: expected NAME=FILE or NAME=BAG:TOPIC with NAME in A/B/C, got {item!r}")
+        if name in specs:
+            raise UsageError(f"--stream: {name} given twice")
+        specs[name] = spec
+    if "B" not in specs:
+        raise UsageError("--stream: the sensor stream B (the clock) is needed")
+    offset = "estimate" if args.time_offset is None else _time_offset_arg(args.time_offset)
+    if isinstance(offset, float):
+        offset = {k: offset for k in specs if k != "B"}
+    noise = parse_noise(args.noise, tuple(specs))
+    kw = _fit_options(args)
+    kw.update({f"cov_{k}": v for k, v in noise.items()})
+    if getattr(args, "scale", None):
+        kw["scale"] = args.scale
+    result = calibrate_streams(specs, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
+    source = ", ".join(f"{k}={v}" for k, v in specs.items())
+    print(format_report(result, source=source, truth=_truth_for(args)), file=out)
+    if not result.converged:
+        print("error: the optimization did not converge; no output written", file=sys.stderr)
+        return EXIT_NO_CONVERGENCE
+    if args.out:
+        fmt = args.format or ("yaml" if args.out.lower().endswith((".yaml", ".yml")) else "json")
+        data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
+                              extra={"input": source, "elapsed_s": time.perf_counter() - t0})
+        save_result(args.out, data, fmt)
+        print(f"\nresult written to {args.out} ({fmt})", file=out)
+    return EXIT_OK
+
+
 def cmd_calibrate(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
     from axbycz.io import load_dataset, result_to_dict, save_result
     from axbycz.report import format_report
+    if getattr(args, "stream", None):
+        if args.data:
+            raise UsageError("give either a data file or --stream ..., not both")
+        return _calibrate_streams(args, out)
+    if not args.data:
+        raise UsageError("calibrate needs a data file (or --stream NAME=FILE for timestamped streams)")
+    if getattr(args, "time_offset", None) is not None:
+        raise UsageError("--time-offset applies to --stream inputs")
     t0 = time.perf_counter()
     ds = load_dataset(args.data, _prefixes(args.prefix))
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
@@ -343,7 +416,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("calibrate", help="calibrate from a file of measurements",
                        epilog=CALIBRATE_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    c.add_argument("data", help="CSV (poses or joint readings) or JSON measurement file")
+    c.add_argument("data", nargs="?", help="CSV (poses or joint readings) or JSON measurement file")
+    c.add_argument("--stream", action="append", metavar="NAME=SPEC",
+                   help="timestamped stream of pose NAME (A, B, C; B the sensor clock): a TUM file, a "
+                        "stamped CSV, or BAG:TOPIC[#CHILD_FRAME]; repeatable (A, B, C: AXB=YCZ; A, B: AX=YB)")
+    c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S",
+                   help="with --stream: seconds added to a robot stream's stamps to put them on the sensor "
+                        "clock, or 'estimate' (default: estimate)")
+    c.add_argument("--max-gap-periods", type=float, default=3.0, metavar="K",
+                   help="with --stream: never interpolate across a gap longer than K periods (default 3)")
     c.add_argument("--out", help="result file (.json or .yaml); written only on success")
     c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
     c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")

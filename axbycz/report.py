@@ -102,6 +102,15 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
         sig = result.scale_sigma
         out.append(f"scale of B's translations (estimated)\n   s = {result.scale:.6g}"
                    + (f" +- {sig:.3g} (1-sigma; 3-sigma {3 * sig:.3g})" if sig is not None else ""))
+    if result.time_offsets:
+        out.append("time offsets (s added to each robot stream's stamps to put them on the sensor clock)")
+        for k, v in result.time_offsets.items():
+            sig = v.get("sigma")
+            out.append(f"   {k}: {1e3 * v['value']:+.3f} ms" + (f" +- {1e3 * sig:.3f} ms (1-sigma)" if sig else " (given)"))
+        if result.sync:
+            dropped = ", ".join(f"{k} {n}" for k, n in result.sync["dropped"].items())
+            out.append(f"   {result.sync['measurements']} of {result.sync['reference_samples']} sensor samples "
+                       f"matched (dropped, no robot sample within the gap limit: {dropped})")
     if result.joint_cov is None:
         out.append("   (no covariance: the linear method has no noise model)")
     else:

@@ -162,12 +162,16 @@ class Residuals:
         Translation norm of each residual, millimetres.
     whitened : (N,) array
         Mahalanobis norm ``sqrt(e^T Sigma_e^-1 e)`` under the (given or estimated) noise.
+    covariances : (N, 6, 6) array or None
+        The residual covariances ``Sigma_e`` of the final noise model (GTSAM Pose3 tangent of
+        the loop's end frame, rotation first).
     """
 
     vectors: np.ndarray
     rotation_deg: np.ndarray
     translation_mm: np.ndarray
     whitened: np.ndarray
+    covariances: np.ndarray | None = None
 
     @classmethod
     def from_vectors(cls, vectors: np.ndarray, residual_covs: np.ndarray,
@@ -179,7 +183,7 @@ class Residuals:
         return cls(vectors=vectors,
                    rotation_deg=np.degrees(np.linalg.norm(vectors[:, :3], axis=1)),
                    translation_mm=1e3 * np.linalg.norm(vectors[:, 3:], axis=1),
-                   whitened=np.sqrt(np.maximum(w, 0.0)))
+                   whitened=np.sqrt(np.maximum(w, 0.0)), covariances=np.asarray(residual_covs))
 
     def summary(self) -> dict:
         """RMS and max of rotation (deg), translation (mm) and whitened norm."""
@@ -261,6 +265,10 @@ class CalibrationResult:
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
     joint_angles: dict | None = None
     scale: float | None = None
+    #: calibrate_streams only: stream name -> {"value": s, "sigma": s} (seconds added to that
+    #: stream's stamps to put them on the sensor clock) and the synchronization report
+    time_offsets: dict | None = None
+    sync: dict | None = None
 
     @property
     def scale_sigma(self) -> float | None:

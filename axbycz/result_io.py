@@ -55,6 +55,8 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
         "scale": (None if result.scale is None else
                   {"value": float(result.scale), "sigma": result.scale_sigma,
                    "meaning": "the metric B is [R_B, scale * t_B]; last row/column of joint_covariance"}),
+        "time_offset_s": result.time_offsets,
+        "sync": result.sync,
         "iterations": int(result.iterations),
         "converged": bool(result.converged),
         "cost": float(result.cost),

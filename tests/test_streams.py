@@ -1,0 +1,191 @@
+"""Timestamped streams: readers, interpolation, synchronization, time offsets, bags, the CLI."""
+import json
+
+import gtsam
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.cli import main
+from axbycz.io import DataFormatError, xyzq_from_matrix
+from axbycz.metrics import tangent_error
+from axbycz.sim.noise import isotropic_covariance
+from axbycz.sim.streams import simulate_streams
+from axbycz.stream_calibration import calibrate_streams
+from axbycz.streams import (Stream, correlation_offset, interpolate, read_bag, read_stamped_csv, read_stream,
+                            read_tum, synchronize)
+
+COV_ROBOT, COV_SENSOR = isotropic_covariance(2e-4, 1e-4), isotropic_covariance(1e-3, 1e-3)
+
+
+def write_tum(path, stream, header="# timestamp tx ty tz qx qy qz qw"):
+    lines = [header] + [" ".join(repr(float(x)) for x in [t] + xyzq_from_matrix(T))
+                        for t, T in zip(stream.stamps, stream.poses)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_interpolation_is_exact_on_a_geodesic():
+    """A constant-twist trajectory T(t) = T0 Exp(t xi): interpolating its samples gives T(t)
+    and its body velocity xi; a query inside a gap longer than max_gap is invalid."""
+    xi = np.array([0.3, -0.2, 0.5, 0.1, 0.2, -0.3])
+    T0 = gtsam.Pose3(gtsam.Rot3.Rx(0.4), np.array([0.1, 0.2, 0.3]))
+    at = lambda t: T0.compose(gtsam.Pose3.Expmap(t * xi)).matrix()
+    stamps = np.array([0.0, 0.1, 0.2, 0.3, 1.0])
+    s = Stream(stamps, np.stack([at(t) for t in stamps]))
+    q = np.array([0.05, 0.17, 0.29, 0.6])
+    poses, vel, valid = interpolate(s, q, max_gap=0.3)
+    for k in range(3):
+        np.testing.assert_allclose(poses[k], at(q[k]), atol=1e-12)
+        np.testing.assert_allclose(vel[k], xi, atol=1e-12)
+    assert valid.tolist() == [True, True, True, False]
+
+
+def test_readers_tum_and_csv_agree(tmp_path):
+    sim = simulate_streams(3.0, seed=1)
+    s = sim.streams["A"]
+    tum, csv = tmp_path / "a.tum", tmp_path / "a.csv"
+    write_tum(tum, s)
+    csv.write_text("t,x,y,z,qx,qy,qz,qw\n" + "\n".join(
+        ",".join(repr(float(x)) for x in [t] + xyzq_from_matrix(T)) for t, T in zip(s.stamps, s.poses)) + "\n")
+    a, b = read_tum(str(tum)), read_stamped_csv(str(csv))
+    np.testing.assert_allclose(a.stamps, s.stamps)
+    np.testing.assert_allclose(a.poses, s.poses, atol=1e-12)
+    np.testing.assert_allclose(b.poses, a.poses, atol=1e-12)
+    assert read_stream(str(tum)).lines[0] == 2 and read_stream(str(csv)).lines[0] == 2
+
+
+@pytest.mark.parametrize("content, msg", [
+    ("1.0 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n", r"line 2: time stamps not increasing"),
+    ("1.0 0 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n", r"line 2: duplicate time stamp"),
+    ("1.0 0 0 0 0 0 1\n", r"line 1: expected 8 numbers"),
+    ("# c\n1.0 0 0 0 0 0 0 1\n2.0 0 0 x 0 0 0 1\n", r"line 3: not a number"),
+    ("1.0 0 0 0 0 0 0 2\n2.0 0 0 0 0 0 0 1\n", r"line 1: quaternion norm 2"),
+    ("# only a comment\n", r"no samples"),
+])
+def test_malformed_tum_names_file_and_line(tmp_path, content, msg):
+    p = tmp_path / "bad.tum"
+    p.write_text(content)
+    with pytest.raises(DataFormatError, match=msg) as exc:
+        read_tum(str(p))
+    assert str(p) in str(exc.value)
+
+
+def test_malformed_csv(tmp_path):
+    p = tmp_path / "bad.csv"
+    p.write_text("x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,1\n")
+    with pytest.raises(DataFormatError, match="no time column"):
+        read_stamped_csv(str(p))
+
+
+def test_gaps_drop_sensor_samples_and_are_counted():
+    sim = simulate_streams(6.0, seed=2)
+    a = sim.streams["A"]
+    keep = (a.stamps < 2.0) | (a.stamps > 3.0)           # a 1 s hole in robot A's stream
+    streams = dict(sim.streams, A=Stream(a.stamps[keep], a.poses[keep], "A"))
+    sync = synchronize(streams, "B", sim.offsets)
+    assert 25 <= sync.dropped["A"] <= 35                 # 30 Hz sensor over a 1 s gap
+    assert sync.dropped["C"] == 0
+    assert len(sync.stamps) == sync.n_reference - sync.dropped["A"]
+
+
+@pytest.mark.parametrize("problem, offsets", [("AXB=YCZ", {"A": 0.023, "C": -0.017}), ("AX=YB", {"A": 0.041})])
+def test_time_offsets_recovered_and_unknowns_honest(problem, offsets):
+    """125 Hz robots, a 30 Hz sensor, offsets of tens of ms: recovered to <= 1 ms and within 4
+    of their sigmas; X, Y (, Z) within 4 sigma of the truth; without the offsets the estimate
+    is far off."""
+    sim = simulate_streams(15.0, seed=3, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR, problem=problem,
+                           offsets=offsets)
+    r = calibrate_streams(sim.streams)
+    for k, d in offsets.items():
+        got = r.time_offsets[k]
+        assert abs(got["value"] - d) < 1e-3 and abs(got["value"] - d) < 4 * got["sigma"], (k, got, d)
+    for k, T in sim.truth.items():
+        xi = tangent_error(r.estimates[k], T)
+        assert np.all(np.abs(xi) < 4 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
+    r0 = calibrate_streams(sim.streams, time_offset=None, check_plausibility=False)
+    worst = max(np.abs(tangent_error(r0.estimates[k], T)[:3]).max() for k, T in sim.truth.items())
+    assert worst > 10 * max(np.sqrt(np.diag(r.covariance(k)))[:3].max() for k in sim.truth)
+
+
+@pytest.mark.slow
+def test_offset_estimation_as_accurate_as_synchronized_samples():
+    """Over 8 data sets, the RMS rotation error of X from unsynchronized streams with the
+    offsets estimated is at most 1.3x that from perfectly synchronized samples (target 1.2x;
+    the 0.1 margin is the ratio's sampling spread over 8 sets)."""
+    err = {"streams": [], "sync": []}
+    for seed in range(8):
+        sim = simulate_streams(15.0, seed=10 + seed, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR)
+        r = calibrate_streams(sim.streams)
+        s = sim.synchronized
+        rs = axbycz.calibrate(s["A"], s["B"], s["C"])
+        err["streams"].append(np.sum(tangent_error(r.X, sim.truth["X"])[:3] ** 2))
+        err["sync"].append(np.sum(tangent_error(rs.X, sim.truth["X"])[:3] ** 2))
+    ratio = np.sqrt(np.mean(err["streams"]) / np.mean(err["sync"]))
+    assert ratio <= 1.3, ratio
+
+
+def test_correlation_offset_for_a_hand_eye_pair():
+    sim = simulate_streams(15.0, seed=4, problem="AX=YB", offsets={"A": -0.035})
+    assert abs(correlation_offset(sim.streams["B"], sim.streams["A"]) + 0.035) < 0.005
+
+
+def _write_bag(path, stream, topic, ros1=False, kind="PoseStamped", child=None):
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = ts.types
+    msgtype = {"PoseStamped": "geometry_msgs/msg/PoseStamped", "TFMessage": "tf2_msgs/msg/TFMessage"}[kind]
+    if ros1:
+        from rosbags.rosbag1 import Writer
+        writer = Writer(path)
+    else:
+        from rosbags.rosbag2 import Writer
+        writer = Writer(path, version=8)
+    with writer:
+        conn = writer.add_connection(topic, msgtype, typestore=ts)
+        for t, P in zip(stream.stamps, stream.poses):
+            sec = int(np.floor(t))
+            stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)))
+            x, y, z, qx, qy, qz, qw = xyzq_from_matrix(P)
+            header = T["std_msgs/msg/Header"](**({"seq": 0} if ros1 else {}), stamp=stamp, frame_id="base")
+            if kind == "PoseStamped":
+                msg = T[msgtype](header=header, pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)))
+            else:
+                tr = T["geometry_msgs/msg/TransformStamped"](header=header, child_frame_id=child, transform=T[
+                    "geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+                                                   rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)))
+                msg = T[msgtype](transforms=[tr])
+            data = ts.serialize_ros1(msg, msgtype) if ros1 else ts.serialize_cdr(msg, msgtype)
+            writer.write(conn, int(t * 1e9) + 1, data)
+
+
+@pytest.mark.parametrize("ros1, kind", [(False, "PoseStamped"), (True, "PoseStamped"), (False, "TFMessage")])
+def test_bags_round_trip_without_ros(tmp_path, ros1, kind):
+    pytest.importorskip("rosbags")
+    sim = simulate_streams(2.0, seed=5)
+    s = sim.streams["B"]
+    path = tmp_path / ("b.bag" if ros1 else "b_bag")
+    _write_bag(path, s, "/camera/pose", ros1, kind, child="camera")
+    spec = f"{path}:/camera/pose" + ("#camera" if kind == "TFMessage" else "")
+    got = read_stream(spec)
+    np.testing.assert_allclose(got.stamps, s.stamps, atol=1e-9)
+    np.testing.assert_allclose(got.poses, s.poses, atol=1e-12)
+    with pytest.raises(DataFormatError, match=r"no topic '/nope' \(topics: /camera/pose\)"):
+        read_bag(str(path), "/nope")
+
+
+def test_cli_streams_round_trip(tmp_path, capsys):
+    sim = simulate_streams(12.0, seed=6, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR)
+    for k, s in sim.streams.items():
+        write_tum(tmp_path / f"{k}.tum", s)
+    out = tmp_path / "r.json"
+    argv = ["calibrate"] + [f"--stream={k}={tmp_path / (k + '.tum')}" for k in "ABC"] + ["--out", str(out)]
+    assert main(argv) == 0
+    assert "time offsets" in capsys.readouterr().out
+    d = json.loads(out.read_text())
+    for k, v in sim.offsets.items():
+        assert abs(d["time_offset_s"][k]["value"] - v) < 1e-3 and d["time_offset_s"][k]["sigma"] > 0
+    assert d["sync"]["dropped"] == {"A": 0, "C": 0}
+    assert main(["calibrate", "--stream", f"A={tmp_path / 'A.tum'}", "--stream", f"C={tmp_path / 'C.tum'}"]) == 2
+    assert main(["calibrate", str(tmp_path / "A.tum"), "--time-offset", "0.01"]) == 2
