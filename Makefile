@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_outliers.py
 	$(PY) benchmarks/bench_default_vs_ref.py
 	$(PY) benchmarks/bench_online.py
+	$(PY) benchmarks/bench_streams.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

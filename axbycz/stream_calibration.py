@@ -80,9 +80,9 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     model = _SPECS[problem].model
     guess = None
     sigma: dict = {k: None for k in robots}
-    # while the offsets are being found the loop may misfit beyond any plausible noise: the
-    # plausibility check applies to the final fit only
-    rounds_kw = {**kwargs, "check_plausibility": False} if estimate else kwargs
+    # while the offsets are being found the loop may misfit beyond any plausible noise, which
+    # also raises the noise-relative degeneracy floor: both checks apply to the final fit only
+    rounds_kw = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0} if estimate else kwargs
     for _ in range(MAX_ROUNDS if estimate else 1):
         sync = synchronize(streams, "B", offsets, max_gap_periods)
         r = fit(*(sync.arrays[m] for m in model.measurements), guess=guess, **rounds_kw)
