@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_default_vs_ref.py
 	$(PY) benchmarks/bench_online.py
 	$(PY) benchmarks/bench_streams.py
+	$(PY) benchmarks/bench_plan.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

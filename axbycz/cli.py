@@ -354,6 +354,67 @@ def _int_list(text: str, what: str) -> tuple:
         raise UsageError(f"{what}: expected comma-separated integers, got {text!r}") from None
 
 
+PLAN_EXAMPLES = """examples:
+  axbycz plan --arm1 ur5 --arm2 panda --nominal result.json --n 15 --criterion Y --out plan.csv
+  axbycz plan --arm1 puma560 --arm2 puma560 --n 12 --noise medium --fov 70 --range 0.2,1.6 --plot plan.png
+
+Writes the joint configurations (rad) in capture order, q1_0.. and q2_0.., with the predicted
+1-sigma of every unknown after each capture (deg, mm: root of the trace of each block of the
+Cramer-Rao bound, as in the study).  Without --nominal the bundled default cell's X, Y, Z are used.
+"""
+
+
+def cmd_plan(args, out=None) -> int:
+    out = out or sys.stdout
+    from axbycz.io import write_atomic
+    from axbycz.kinematics import Arm
+    from axbycz.plan import Camera, plan_poses
+    try:
+        lo, hi = (float(v) for v in args.range.split(","))
+    except ValueError:
+        raise UsageError(f"--range: expected MIN,MAX metres, got {args.range!r}") from None
+    if args.n < 1:
+        raise UsageError("--n must be at least 1")
+    arm1 = Arm.by_name(args.arm1)
+    arm2 = Arm.by_name(args.arm2) if args.arm2 else None
+    if args.nominal:
+        nominal = args.nominal
+    else:
+        from axbycz.sim.scenario import default_scenario
+        nominal = default_scenario(arm1, arm2 or arm1).truth
+    noise = parse_noise([args.noise], ("A", "B", "C") if arm2 else ("A", "B")) if args.noise else {}
+    if not noise:
+        raise UsageError("--noise: give low|medium|high or POSE=ROT_DEG,TRANS_MM for the poses")
+    camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence)
+    plan = plan_poses(arm1, arm2, nominal, args.n, noise, camera, criterion=args.criterion, seed=args.seed,
+                      candidates=args.candidates)
+    unknowns = list(plan.predicted)
+    header = [f"q1_{j}" for j in range(plan.q1.shape[1])]
+    if plan.q2 is not None:
+        header += [f"q2_{j}" for j in range(plan.q2.shape[1])]
+    header += [f"{u}_{k}" for u in unknowns for k in ("rot_deg", "trans_mm")]
+    rows = []
+    for k in range(args.n):
+        row = list(plan.q1[k]) + (list(plan.q2[k]) if plan.q2 is not None else [])
+        row += [plan.predicted_by_step[k][u][c] for u in unknowns for c in ("rot_deg", "trans_mm")]
+        rows.append(",".join(repr(float(v)) for v in row))
+    text = ",".join(header) + "\n" + "\n".join(rows) + "\n"
+    print(f"axbycz plan: {args.n} captures for {'AXB=YCZ' if arm2 else 'AX=YB'} ({plan.candidates} visible "
+          f"candidates, criterion {args.criterion}); predicted 1-sigma after all:", file=out)
+    for u, v in plan.predicted.items():
+        print(f"   {u}: {v['rot_deg']:.4g} deg, {v['trans_mm']:.4g} mm", file=out)
+    if args.out:
+        write_atomic(args.out, text)
+        print(f"plan written to {args.out}", file=out)
+    else:
+        print(text, file=out, end="")
+    if args.plot:
+        from axbycz.plots import plot_plan
+        plot_plan(plan, args.plot, arm1=arm1, arm2=arm2, nominal=nominal, noise=noise, camera=camera, seed=args.seed)
+        print(f"plot written to {args.plot}", file=out)
+    return EXIT_OK
+
+
 def cmd_study(args, out=None) -> int:
     out = out or sys.stdout
     from axbycz.io import write_atomic
@@ -477,6 +538,23 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", help="also write the result file")
     d.add_argument("--plot", metavar="PNG")
     d.set_defaults(func=cmd_demo)
+
+    pl = sub.add_parser("plan", help="plan which poses to capture (from the Cramer-Rao bound)",
+                        epilog=PLAN_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    pl.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
+    pl.add_argument("--arm2", default="puma560", help="arm holding the target/tool ('' for a fixed target: AX=YB)")
+    pl.add_argument("--nominal", metavar="RESULT", help="a result file with X, Y, Z (default: the bundled cell)")
+    pl.add_argument("--n", type=int, default=15, help="captures to plan")
+    pl.add_argument("--noise", default="medium", help="low|medium|high or POSE=ROT_DEG,TRANS_MM (repeatable via ;)")
+    pl.add_argument("--criterion", choices=["D", "X", "Y", "Z"], default="D")
+    pl.add_argument("--fov", type=float, default=70.0, metavar="DEG", help="camera field of view (full angle)")
+    pl.add_argument("--range", default="0.2,1.6", metavar="MIN,MAX", help="target distance range (m)")
+    pl.add_argument("--max-incidence", type=float, default=60.0, metavar="DEG")
+    pl.add_argument("--candidates", type=int, default=5000, help="visible candidates to choose from")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--out", help="CSV of the plan (default: stdout)")
+    pl.add_argument("--plot", metavar="PNG", help="predicted sigma vs captures, plan against random visible poses")
+    pl.set_defaults(func=cmd_plan)
 
     st = sub.add_parser("study", help="rerun the seed paper's simulation study (Fig. 2) with our MLE and the bound",
                         epilog=STUDY_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -164,12 +164,9 @@ class OnlineCalibration:
             else:
                 c = np.asarray(c, dtype=float)
                 out[m] = np.diag(c ** 2) if c.shape == (6,) else c
-        for comp in r.noise.components:
-            var = comp["sigma"] ** 2 / len(comp["poses"])
-            block = slice(0, 3) if comp["kind"] == "rotation" else slice(3, 6)
-            for pose in comp["poses"]:
-                idx = np.arange(6)[block] if comp["axis"] is None else [block.start + comp["axis"]]
-                out[pose][idx, idx] += var
+        for pose, c in r.noise.pose_covariances(self.model.measurements).items():
+            if c is not None:
+                out[pose] = out[pose] + c
         return out
 
     def _chunk_factor(self, first: int, last: int, est: dict):

@@ -228,6 +228,23 @@ class NoiseSummary:
     outlier_threshold: float | None = None
     outlier_rule: str = ""
 
+    def pose_covariances(self, measured) -> dict:
+        """Per measured pose, the 6x6 covariance of its *estimated* noise (GTSAM Pose3 tangent,
+        right perturbation, rotation first): a pooled component's variance split equally
+        between its poses; None for a pose with no estimated component."""
+        out: dict = {m: None for m in measured}
+        for comp in self.components:
+            var = comp["sigma"] ** 2 / len(comp["poses"])
+            block = slice(0, 3) if comp["kind"] == "rotation" else slice(3, 6)
+            for pose in comp["poses"]:
+                if pose not in out:
+                    continue
+                if out[pose] is None:
+                    out[pose] = np.zeros((6, 6))
+                idx = list(range(6))[block] if comp["axis"] is None else [block.start + comp["axis"]]
+                out[pose][idx, idx] += var
+        return out
+
     def sigma(self, pose: str, kind: str = "rotation") -> float | None:
         """The isotropic sigma (rad or m) of the component of ``kind`` that holds ``pose``."""
         for c in self.components:

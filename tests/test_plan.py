@@ -1,0 +1,134 @@
+"""Pose planning from the bound: constraints, data efficiency, honesty, next_best, the CLI."""
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.cli import main
+from axbycz.metrics import tangent_error
+from axbycz.plan import Camera, next_best, plan_poses, poses_needed
+from axbycz.plots import random_visible_sigmas
+from axbycz.presets import paper_covariances
+from axbycz.sim.noise import gaussian_noise
+from axbycz.sim.scenario import default_scenario
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return default_scenario()
+
+
+def test_camera_visibility():
+    cam = Camera(fov_deg=60, range_m=(0.2, 1.0), max_incidence_deg=45)
+    def target(p, normal):
+        T = np.eye(4)
+        z = np.asarray(normal, float) / np.linalg.norm(normal)
+        x = np.cross([0, 1, 0], z) if abs(z[1]) < 0.9 else np.cross([1, 0, 0], z)
+        x /= np.linalg.norm(x)
+        T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+        T[:3, 3] = p
+        return T
+    B = np.stack([target([0, 0, 0.5], [0, 0, -1]),        # straight ahead, facing: seen
+                  target([0, 0, 1.5], [0, 0, -1]),        # too far
+                  target([0.5, 0, 0.5], [0, 0, -1]),      # 45 deg off axis > 30
+                  target([0, 0, 0.5], [0, 0, 1]),         # facing away
+                  target([0, 0, 0.5], [0.6, 0, -1])])     # 31 deg incidence: seen
+    assert cam.visible(B).tolist() == [True, False, False, False, True]
+
+
+def test_plan_respects_constraints_and_is_deterministic(cell):
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 8, "medium", seed=3, candidates=800)
+    for arm, q in ((cell.arm1, plan.q1), (cell.arm2, plan.q2)):
+        lo = np.maximum(arm.limits[:, 0], -np.pi) + 0.05
+        hi = np.minimum(arm.limits[:, 1], np.pi) - 0.05
+        assert np.all((q >= lo - 1e-12) & (q <= hi + 1e-12))
+    A, C = cell.arm1.fk(plan.q1), cell.arm2.fk(plan.q2)
+    np.testing.assert_allclose(A, plan.poses["A"], atol=1e-12)
+    assert Camera().visible(cell.loop_b(A, C)).all()
+    again = plan_poses(cell.arm1, cell.arm2, cell.truth, 8, "medium", seed=3, candidates=800)
+    np.testing.assert_array_equal(plan.q1, again.q1)
+    steps = [s["Y"]["rot_deg"] for s in plan.predicted_by_step]
+    finite = [v for v in steps if np.isfinite(v)]
+    assert finite == sorted(finite, reverse=True) and np.isinf(steps[0])
+
+
+@pytest.mark.slow
+def test_fifteen_planned_poses_beat_thirty_random_visible_ones(cell):
+    """Criterion Y on the two-PUMA cell with medium noise: 15 planned captures give Y bounds
+    (rotation and translation) no larger than the median of 20 random visible sets of 30."""
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 15, "medium", criterion="Y", seed=0)
+    base = random_visible_sigmas(cell.arm1, cell.arm2, cell.truth, "medium", Camera(), [30], seed=0)[30]["Y"]
+    assert plan.predicted["Y"]["rot_deg"] <= base["rot_deg"], (plan.predicted["Y"], base)
+    assert plan.predicted["Y"]["trans_mm"] <= base["trans_mm"], (plan.predicted["Y"], base)
+
+
+def test_predicted_sigmas_are_honest(cell):
+    """40 simulations on the 15 planned captures with the noise as given: the RMS rotation and
+    translation errors of every unknown within 25% of the predicted sigmas."""
+    covs = paper_covariances("medium")
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 15, covs, criterion="D", seed=1, candidates=2000)
+    err = {k: [] for k in "XYZ"}
+    for t in range(40):
+        rng = np.random.default_rng(500 + t)
+        m = {k: gaussian_noise(plan.poses[k], covs[k], rng) for k in "ABC"}
+        r = axbycz.calibrate(m["A"], m["B"], m["C"], **{f"cov_{k}": covs[k] for k in "ABC"})
+        for k in "XYZ":
+            err[k].append(tangent_error(r.estimates[k], cell.truth[k]))
+    for k in "XYZ":
+        e = np.array(err[k])
+        rms_rot = np.degrees(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1))))
+        rms_trans = 1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1)))
+        assert abs(rms_rot / plan.predicted[k]["rot_deg"] - 1) < 0.25, (k, rms_rot, plan.predicted[k])
+        assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < 0.25, (k, rms_trans, plan.predicted[k])
+
+
+@pytest.mark.slow
+def test_next_best_and_poses_needed(cell):
+    covs = paper_covariances("medium")
+    rng = np.random.default_rng(7)
+    d = cell.sample(8, rng)
+    m = {k: gaussian_noise(getattr(d, k), covs[k], rng) for k in "ABC"}
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], **{f"cov_{k}": covs[k] for k in "ABC"})
+    nb = next_best(cell.arm1, cell.arm2, cell.truth, covs, r, candidates=1000)
+    assert nb.q1.shape == (1, cell.arm1.dof)
+    before = np.linalg.slogdet(r.information)[1]
+    assert np.linalg.slogdet(nb.information)[1] > before
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 12, covs, criterion="Y", seed=2, candidates=1500)
+    target = {"Y": (plan.predicted_by_step[9]["Y"]["rot_deg"], plan.predicted_by_step[9]["Y"]["trans_mm"])}
+    n, _ = poses_needed(target, cell.arm1, cell.arm2, cell.truth, covs, max_n=12, criterion="Y", seed=2,
+                        candidates=1500)
+    assert n <= 10
+    with pytest.raises(ValueError, match="do not reach"):
+        poses_needed({"Y": (1e-6, 1e-6)}, cell.arm1, cell.arm2, cell.truth, covs, max_n=5, candidates=500)
+
+
+def test_plan_for_a_fixed_target_ax_yb(cell):
+    X = cell.X
+    # a target 0.8 m in front of the sensor at the arm's zero configuration, facing it
+    T_sensor = cell.arm1.fk(np.zeros(cell.arm1.dof)) @ X
+    target = np.eye(4)
+    target[:3, :3] = T_sensor[:3, :3] @ np.diag([1, -1, -1])
+    target[:3, 3] = T_sensor[:3, 3] + 0.8 * T_sensor[:3, 2]
+    plan = plan_poses(cell.arm1, None, {"X": X, "Y": target}, 8, {"A": paper_covariances("low")["A"],
+                      "B": paper_covariances("low")["B"]}, seed=0, candidates=500)
+    assert set(plan.predicted) == {"X", "Y"} and plan.q2 is None
+    assert all(np.isfinite(v["trans_mm"]) for v in plan.predicted.values())
+
+
+def test_plan_bad_input(cell):
+    with pytest.raises(ValueError, match="criterion"):
+        plan_poses(cell.arm1, cell.arm2, cell.truth, 5, "medium", criterion="W")
+    with pytest.raises(ValueError, match="criterion"):
+        plan_poses(cell.arm1, None, {"X": cell.X, "Y": cell.Y}, 5, "medium", criterion="Z")
+    with pytest.raises(ValueError, match="noise must be"):
+        plan_poses(cell.arm1, cell.arm2, cell.truth, 5, "loud")
+    with pytest.raises(ValueError, match="nominal needs"):
+        plan_poses(cell.arm1, cell.arm2, {"X": cell.X}, 5, "medium")
+
+
+def test_plan_cli(tmp_path, capsys):
+    out = tmp_path / "plan.csv"
+    assert main(["plan", "--n", "6", "--candidates", "500", "--out", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("q1_0,") and "Y_rot_deg" in lines[0] and len(lines) == 7
+    assert "predicted 1-sigma" in capsys.readouterr().out
+    assert main(["plan", "--range", "0.2"]) == 2
