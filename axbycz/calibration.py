@@ -49,7 +49,7 @@ from axbycz.graph import build_graph, default_keys, initial_values, read_estimat
 from axbycz.marginals import information, joint_marginal_covariance
 from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors, residuals_and_jacobians
-from axbycz.initialization import initialize_axbycz, initialize_axxb, initialize_axyb
+from axbycz.initialization import CONSENSUS_MAX_SUBSETS, initialize_axbycz, initialize_axxb, initialize_axyb
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
@@ -91,6 +91,8 @@ WARN_P = 1e-3
 #: with B scaled (10 sigma is never noise; below 1% a scale error is a small bias, not a
 #: mistake).
 SCALE_Z, SCALE_MIN_REL = 10.0, 0.01
+#: Consensus subsets per candidate fix in the diagnosis of implausible data.
+DIAGNOSIS_SUBSETS = 60
 #: ... or whose translation residuals become this many times smaller with B scaled.
 SCALE_FIT = 2.0
 
@@ -134,6 +136,8 @@ class CalibrationParams:
         squared is not determined beyond the noise (axbycz.observability).
     seeds, seed : int
         Multi-start seeds and the seed of every random draw of the initializer.
+    consensus_subsets : int
+        At most this many random subsets are tried by the consensus initialization.
     check_plausibility : bool
         Refuse noise levels no sensor or arm has (ImplausibleDataError).
     limits : PlausibilityLimits
@@ -154,6 +158,7 @@ class CalibrationParams:
     degeneracy_ratio: float = 10.0
     seeds: int = 48
     seed: int = 0
+    consensus_subsets: int = CONSENSUS_MAX_SUBSETS
     check_plausibility: bool = True
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
@@ -184,7 +189,8 @@ class _Spec:
 def _robust_init(params, poses) -> dict:
     """Consensus options: the screen's family-wise rate and the largest plausible rotation noise."""
     return dict(seed=params.seed, alpha=params.outlier_alpha,
-                max_rot_sigma=params.limits.loop_rotation_sigma(poses, SENSOR))
+                max_rot_sigma=params.limits.loop_rotation_sigma(poses, SENSOR),
+                max_subsets=params.consensus_subsets)
 
 
 def _init_axbycz(arrays, guess, params, robust, scale=False):
@@ -622,7 +628,10 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     n = len(next(iter(arrays.values())))
     pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
-    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16), True, inp.scale)
+    # a diagnosis, not a calibration: fewer multi-start seeds and consensus subsets (a candidate
+    # fix that is right fits plainly; the wrong ones would spend the whole budget)
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16, consensus_subsets=DIAGNOSIS_SUBSETS),
+                               True, inp.scale)
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
     v, _ = residuals_and_jacobians(inp.model, est, measurement_stack(sub))
     med = chi2_quantile(0.5, 3)

@@ -109,7 +109,7 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
                       seeds: int = 48, seed: int = 0, poor_rotation_deg: float = 2.0,
                       max_iterations: int = 100, robust: bool = False,
                       alpha: float = 0.01, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA,
-                      scale: bool = False) -> Initialization:
+                      scale: bool = False, max_subsets: int = CONSENSUS_MAX_SUBSETS) -> Initialization:
     """Initial X, Y, Z for ``A_i X B_i = Y C_i Z`` from (N, 4, 4) arrays.
 
     guess: dict with any of "X", "Y", "Z" as gtsam.Pose3 (validated by the caller).
@@ -145,7 +145,7 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     if robust and n >= 2 * _AXBYCZ_SUBSET and method != "guess" and (
             best is None or rotation_rms_deg(best.cost, n) > poor_rotation_deg
             or _gross_misfits(_axbycz_misfit(RA, RB, RC, (best.RX, best.RY, best.RZ)), alpha).any()):
-        found = _consensus_axbycz(RA, RB, RC, g, seed, alpha, max_iterations, max_rot_sigma)
+        found = _consensus_axbycz(RA, RB, RC, g, seed, alpha, max_iterations, max_rot_sigma, max_subsets)
         if found is not None:
             cand, inliers, details.consensus_subsets = found
             m = int(inliers.sum())
@@ -187,7 +187,8 @@ def _axbycz_misfit(RA, RB, RC, rotations) -> np.ndarray:
 
 
 def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: float,
-               confidence: float = 0.99, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA):
+               confidence: float = 0.99, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA,
+               max_subsets: int = CONSENSUS_MAX_SUBSETS):
     """Least-median-of-squares consensus over random subsets of ``size`` measurements.
 
     fit(idx) -> hypothesis or None; misfit(hyp, idx) -> squared Frobenius rotation misfits
@@ -198,8 +199,8 @@ def _consensus(n: int, size: int, fit, misfit, rng: np.random.Generator, alpha: 
         np.sort(rng.choice(n, CONSENSUS_SCORE_SAMPLE, replace=False))
     h = (len(score_idx) + 1) // 2
     best = None
-    needed, tried = CONSENSUS_MAX_SUBSETS, 0
-    while tried < min(needed, CONSENSUS_MAX_SUBSETS):
+    needed, tried = max_subsets, 0
+    while tried < min(needed, max_subsets):
         tried += 1
         hyp = fit(np.sort(rng.choice(n, size, replace=False)))
         if hyp is None:
@@ -233,7 +234,7 @@ def _gross_misfits(d: np.ndarray, alpha: float) -> np.ndarray:
 
 
 def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iterations: int,
-                      max_rot_sigma: float):
+                      max_rot_sigma: float, max_subsets: int = CONSENSUS_MAX_SUBSETS):
     rng = np.random.default_rng([seed, 1])
     n = len(RA)
 
@@ -247,7 +248,8 @@ def _consensus_axbycz(RA, RB, RC, g: dict, seed: int, alpha: float, max_iteratio
     def misfit(hyp, idx):
         return _axbycz_misfit(RA[idx], RB[idx], RC[idx], hyp)
 
-    found = _consensus(n, _AXBYCZ_SUBSET, fit, misfit, rng, alpha, max_rot_sigma=max_rot_sigma)
+    found = _consensus(n, _AXBYCZ_SUBSET, fit, misfit, rng, alpha, max_rot_sigma=max_rot_sigma,
+                       max_subsets=max_subsets)
     if found is None:
         return None
     hyp, inliers, tried = found
@@ -306,7 +308,8 @@ def _multistart(RA, RB, RC, g: dict, seeds: int, seed: int, max_iterations: int,
 
 def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                     robust: bool = False, seed: int = 0, alpha: float = 0.01,
-                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA, scale: bool = False) -> Initialization:
+                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA, scale: bool = False,
+                    max_subsets: int = CONSENSUS_MAX_SUBSETS) -> Initialization:
     """Initial X for ``A_i X = X B_i`` (closed form, or the guess if it has X; consensus over
     subsets of 3 motions when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
@@ -323,7 +326,7 @@ def initialize_axxb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
         if robust and len(A) >= 2 * _PAIR_SUBSET and _gross_misfits(misfit(RX, slice(None)), alpha).any():
             fit = lambda idx: axxb_closed_form(RA[idx], tA[idx], RB[idx], tB[idx])[0]
             found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha,
-                               max_rot_sigma=max_rot_sigma)
+                               max_rot_sigma=max_rot_sigma, max_subsets=max_subsets)
             if found is not None:
                 _, inliers, details.consensus_subsets = found
                 RX, _ = axxb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
@@ -344,7 +347,8 @@ _PAIR_SUBSET = 3
 
 def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                     robust: bool = False, seed: int = 0, alpha: float = 0.01,
-                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA, scale: bool = False) -> Initialization:
+                    max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA, scale: bool = False,
+                    max_subsets: int = CONSENSUS_MAX_SUBSETS) -> Initialization:
     """Initial X, Y for ``A_i X = Y B_i`` (closed form; translations re-solved if guessed;
     consensus over subsets of 3 poses when ``robust`` and gross outliers are seen)."""
     RA, tA = _rt(A)
@@ -364,7 +368,7 @@ def initialize_axyb(A: np.ndarray, B: np.ndarray, guess: dict | None = None, *,
                 rx, _, ry, _ = axyb_closed_form(RA[idx], tA[idx], RB[idx], tB[idx])
                 return rx, ry
             found = _consensus(len(A), _PAIR_SUBSET, fit, misfit, np.random.default_rng([seed, 1]), alpha,
-                               max_rot_sigma=max_rot_sigma)
+                               max_rot_sigma=max_rot_sigma, max_subsets=max_subsets)
             if found is not None:
                 _, inliers, details.consensus_subsets = found
                 RX, tX, RY, tY = axyb_closed_form(RA[inliers], tA[inliers], RB[inliers], tB[inliers])
