@@ -43,7 +43,7 @@ from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
 from axbycz.factors.batch import parameter_names, whitening
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
-from axbycz.factors.loop import SCALE, LoopModel, noise_transfers
+from axbycz.factors.loop import SCALE, LoopModel, noise_transfers, shift_name
 from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
 from axbycz.graph import build_graph, default_keys, initial_values, read_estimates
 from axbycz.marginals import information, joint_marginal_covariance
@@ -267,6 +267,19 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
                       {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, params, options, scale)
 
 
+def _calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, guess=None, robust=ROBUST_DEFAULT,
+                       method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
+                       **options) -> CalibrationResult:
+    """calibrate() (or calibrate_axyb()) with the poses in ``velocities`` (name -> (N, 6) body
+    velocities) read from streams at adjustable times: each gets a time-shift variable in the
+    graph (axbycz.factors.loop.LoopModel.shifted), in ``r.time_shifts`` with its sigma and last
+    in the joint covariance (for axbycz.stream_calibration)."""
+    spec = _SPECS[problem]
+    covs = {m: options.pop(f"cov_{m}", None) for m in spec.model.measurements}
+    return _calibrate(spec, {m: arrays[m] for m in spec.model.measurements}, covs, guess, robust, method, params,
+                      options, scale, velocities)
+
+
 def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
                    method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
                    **options) -> CalibrationResult:
@@ -309,10 +322,11 @@ class _Input:
     params: CalibrationParams
     stack: MeasurementStack
     scale: bool = False         # B's translations up to a scale, estimated
+    shifted: tuple = ()         # poses read from streams at an adjustable time (calibrate_streams)
 
     @property
     def model(self) -> LoopModel:
-        return _scaled_model(self.spec.model) if self.scale else self.spec.model
+        return _variant(self.spec.model, self.scale, self.shifted)
 
     @property
     def names(self) -> tuple:
@@ -320,14 +334,22 @@ class _Input:
         return parameter_names(self.model)
 
 
-_SCALED: dict = {}
+_VARIANTS: dict = {}
+
+
+def _variant(model: LoopModel, scale: bool = False, shifted: tuple = ()) -> LoopModel:
+    """The loop with B known up to scale and/or measured poses shifted in time."""
+    if not scale and not shifted:
+        return model
+    key = (model, scale, tuple(shifted))
+    if key not in _VARIANTS:
+        _VARIANTS[key] = dataclasses.replace(model, scaled=SENSOR if scale else None, shifted=tuple(shifted))
+    return _VARIANTS[key]
 
 
 def _scaled_model(model: LoopModel) -> LoopModel:
     """The loop with the sensor pose B known up to scale."""
-    if model not in _SCALED:
-        _SCALED[model] = dataclasses.replace(model, scaled=SENSOR)
-    return _SCALED[model]
+    return _variant(model, True)
 
 
 def _params(params: CalibrationParams | None, options: dict) -> CalibrationParams:
@@ -373,7 +395,7 @@ def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
 
 
 def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
-              params: CalibrationParams, scale=None) -> _Input:
+              params: CalibrationParams, scale=None, shifts: dict | None = None) -> _Input:
     model = spec.model
     if scale not in (None, "estimate"):
         raise ValueError(f"scale must be None or 'estimate', got {scale!r}")
@@ -388,7 +410,8 @@ def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
             f"{model.name}: {n} measurement(s) cannot determine {', '.join(model.unknowns)}; "
             f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
     given, estimated = _noise_spec(model, covs, n)
-    p = 6 * len(model.unknowns) + (1 if scale else 0)
+    shifts = shifts or {}
+    p = 6 * len(model.unknowns) + (1 if scale else 0) + len(shifts)
     dof = 6 * n - p
     if estimated and dof < MIN_NOISE_DOF:
         need = math.ceil((MIN_NOISE_DOF + p) / 6)
@@ -399,8 +422,15 @@ def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
     if scale and np.max(np.linalg.norm(arrays[SENSOR][:, :3, 3], axis=1)) == 0:
         raise DegenerateDataError(f"{model.name}: every {SENSOR} translation is zero, so its scale is "
                                   f"undetermined; drop scale='estimate'", [])
+    stack = measurement_stack(arrays)
+    for name, v in shifts.items():
+        v = np.asarray(v, dtype=float)
+        if name not in model.measurements or name == SENSOR or v.shape != (n, 6) or not np.all(np.isfinite(v)):
+            raise ValueError(f"time shift of {name!r}: expected finite ({n}, 6) velocities of a robot pose")
+    if shifts:
+        stack = stack.with_velocities(shifts)
     return _Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
-                  measurement_stack(arrays), bool(scale))
+                  stack, bool(scale), tuple(shifts))
 
 
 # ----------------------------------------------------------------------------- initialize
@@ -534,6 +564,8 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
     est = dict(init.estimates)
     if inp.scale:
         est[SCALE] = init.scale
+    for m in inp.shifted:
+        est[shift_name(m)] = 0.0
     values = initial_values(keys, est)
     all_in = np.ones(inp.n, dtype=bool)
     start_in = init.inliers if init.inliers is not None else all_in
@@ -542,7 +574,7 @@ def _reweight_and_optimize(inp: _Input, init: Initialization, keys: dict) -> _Fi
         v, J = residuals_and_jacobians(inp.model, est, inp.stack)
     else:
         v = residual_vectors(inp.model, est, inp.stack)
-        J = np.zeros(v.shape + (6 * len(inp.model.unknowns) + (1 if inp.scale else 0),))
+        J = np.zeros(v.shape + (len(inp.model.unknowns) * 6 + len(inp.names) - len(inp.model.unknowns),))
     theta = noise.start(est, v, start_in) if comps else np.zeros(0)
     # REML at the initial estimate: its residuals are near the optimum's (the linear start is
     # within a few sigma), so the first optimization already runs under nearly final weights
@@ -1009,9 +1041,9 @@ def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: boo
 
 
 def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params,
-               options, scale=None) -> CalibrationResult:
+               options, scale=None, shifts=None) -> CalibrationResult:
     params = _params(params, options)
-    inp = _validate(spec, poses, covs, guess, robust, method, params, scale)
+    inp = _validate(spec, poses, covs, guess, robust, method, params, scale, shifts)
     init = _initialize(inp)
     keys = default_keys(inp.model)
     fit = _reweight_and_optimize(inp, init, keys)
@@ -1038,9 +1070,15 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
         warnings=_warnings(inp, condition, summary, converged, fit, cov), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst)
-    poses_est = {k: v for k, v in fit.estimates.items() if k != SCALE}
+    poses_est = {k: v for k, v in fit.estimates.items() if k in names}
+    shift_est = None
+    if inp.shifted:
+        off = 6 * len(names) + (1 if inp.scale else 0)
+        shift_est = {m: {"value": fit.estimates[shift_name(m)],
+                         "sigma": None if joint is None else float(np.sqrt(max(joint[off + j, off + j], 0.0)))}
+                     for j, m in enumerate(inp.shifted)}
     return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=poses_est,
-                             scale=fit.estimates.get(SCALE),
+                             scale=fit.estimates.get(SCALE), time_shifts=shift_est,
                              method=method, joint_cov=joint, residuals=residuals, outliers=outliers,
                              iterations=fit.iterations + (init.iterations if method == "linear" else 0),
                              cost=fit.cost, converged=converged, initialization=init, noise=summary,

@@ -13,7 +13,7 @@ import numpy as np
 
 from axbycz.factors.batch import parameter_names, whitened_batch_factor
 from axbycz.factors.measurements import MeasurementStack
-from axbycz.factors.loop import SCALE, LoopModel, loop_factor
+from axbycz.factors.loop import SCALE, SHIFT, LoopModel, loop_factor, shift_name
 from axbycz.factors.noise import m_estimator, residual_noise_model
 from axbycz.marginals import information, joint_marginal_covariance
 from axbycz.optimizer import OptimizationOutcome, optimize
@@ -30,6 +30,8 @@ def default_keys(model: LoopModel, index: int = 0) -> dict:
     keys = {name: gtsam.symbol(name.lower(), index) for name in model.unknowns}
     if model.scaled:
         keys[SCALE] = gtsam.symbol("s", index)
+    for j, m in enumerate(model.shifted):       # time shifts: symbol('t', 100 * index + j)
+        keys[shift_name(m)] = gtsam.symbol("t", 100 * index + j)
     return keys
 
 
@@ -38,6 +40,8 @@ def read_estimates(values: gtsam.Values, keys: Mapping, model: LoopModel) -> dic
     out: dict = {name: values.atPose3(keys[name]) for name in model.unknowns}
     if model.scaled:
         out[SCALE] = float(values.atVector(keys[SCALE])[0])
+    for m in model.shifted:
+        out[shift_name(m)] = float(values.atVector(keys[shift_name(m)])[0])
     return out
 
 
@@ -69,5 +73,5 @@ def initial_values(keys: Mapping, estimates: Mapping) -> gtsam.Values:
     values = gtsam.Values()
     for name, key in keys.items():
         v = estimates[name]
-        values.insert(key, np.array([float(v)]) if name == SCALE else v)
+        values.insert(key, np.array([float(v)]) if name == SCALE or name.startswith(SHIFT) else v)
     return values

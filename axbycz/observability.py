@@ -30,11 +30,12 @@ SCALAR_KIND = "scale"
 
 
 def _blocks(names) -> list:
-    """(name, first column, kinds) of each unknown: a Pose3 takes 6 columns, a scalar 1."""
+    """(name, first column, kinds) of each unknown: a Pose3 takes 6 columns, a scalar (the
+    scale, a time shift "dt_*") 1."""
     out: list = []
     start = 0
     for name in names:
-        if name in SCALAR_NAMES:
+        if name in SCALAR_NAMES or name.startswith("dt_"):
             out.append((name, start, ((SCALAR_KIND, slice(0, 1)),)))
             start += 1
         else:
@@ -121,7 +122,8 @@ def describe_directions(directions) -> str:
     more = len(shown) - _MAX_DESCRIBED
     for parts in shown[:_MAX_DESCRIBED]:
         desc = " coupled with ".join(
-            "the scale of B" if p["kind"] == SCALAR_KIND else
+            (f"the time offset of {p['unknown'][3:]}" if p["unknown"].startswith("dt_") else "the scale of B")
+            if p["kind"] == SCALAR_KIND else
             f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
             f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]" for p in parts)
         sig = parts[0]["sigma"]

@@ -286,6 +286,8 @@ class CalibrationResult:
     #: stream's stamps to put them on the sensor clock) and the synchronization report
     time_offsets: dict | None = None
     sync: dict | None = None
+    #: the time-shift variables of the graph (calibrate_streams' refinement): pose -> {"value", "sigma"}
+    time_shifts: dict | None = None
 
     @property
     def scale_sigma(self) -> float | None:

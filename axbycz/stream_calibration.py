@@ -3,15 +3,14 @@
 The sensor stream B is the clock; the robot streams are interpolated at its stamps
 (axbycz.streams.synchronize).  With ``time_offset="estimate"`` each robot stream's offset
 (seconds added to its stamps to put them on the sensor clock) is initialized by the
-cross-correlation of angular speeds and refined jointly with the unknowns: a robot pose read
-at ``t - d`` moves with d as ``A(t - d) = A Exp(-d v)`` (v its body velocity on the
-interpolation geodesic), so ``de/dd = -J_A v`` with J_A the loop Jacobian of the measured
-pose (axbycz.factors.loop.loop_residuals).  Each round re-synchronizes at the current offsets,
-calibrates (from the previous estimate), and takes the Gauss-Newton step of the offsets with
-the unknowns profiled out, under the fit's noise model; it stops when the step is below
-``OFFSET_TOL``.  The offsets' sigmas come from that joint information, and the unknowns'
-covariance is widened by what the offsets' uncertainty adds (``G Sigma_d G^T``,
-``G = -Lambda_tt^-1 Lambda_td``), so it stays honest.
+cross-correlation of angular speeds (AX=YB; AXB=YCZ from zero: its sensor turns with both arms,
+so its angular speed is neither arm's) and refined as variables of the graph: a robot pose read
+``d`` later moves as ``A(t - d) = A Exp(-d v)`` (v its body velocity on the interpolation
+geodesic), a time-shift variable per robot stream in the loop factor (``de/dd = -J_A v``,
+axbycz.factors.loop), estimated with X, Y, Z by calibrate()'s pipeline (noise estimation,
+robust loss, marginals).  Each round re-synchronizes at the offsets found and calibrates again
+(from the previous estimate) until the shift left is below ``OFFSET_TOL``; the offsets' sigmas
+are their GTSAM marginals and the unknowns' covariance is marginal over them.
 """
 from __future__ import annotations
 
@@ -19,11 +18,8 @@ import dataclasses
 
 import numpy as np
 
-from axbycz.calibration import _SPECS, calibrate, calibrate_axyb
-from axbycz.factors.loop import SCALE, loop_residuals
-from axbycz.factors.measurements import measurement_stack
+from axbycz.calibration import _SPECS, _calibrate_shifted, calibrate, calibrate_axyb
 from axbycz.result import CalibrationResult
-from axbycz.residuals import residuals_and_jacobians
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
 __all__ = ["calibrate_streams", "OFFSET_TOL", "MAX_ROUNDS"]
@@ -55,7 +51,8 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     kwargs : as calibrate() (noise, robust, scale, params, ...).
 
     The result carries ``time_offsets`` (name -> {"value", "sigma"}; sigma None unless
-    estimated) and ``sync`` (sensor samples, measurements kept, dropped per stream).
+    estimated) and ``sync`` (sensor samples, measurements kept, dropped per stream); with
+    estimated offsets the joint covariance ends with their rows (``time_shifts`` order).
     """
     streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
     problem = _problem_of(streams)
@@ -78,66 +75,32 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
         raise ValueError(f"time_offset must be 'estimate', None or a dict of seconds, got {time_offset!r}")
     estimate = time_offset == "estimate"
     model = _SPECS[problem].model
-    guess = None
-    sigma: dict = {k: None for k in robots}
-    # while the offsets are being found the loop may misfit beyond any plausible noise, which
-    # also raises the noise-relative degeneracy floor: both checks apply to the final fit only
-    rounds_kw = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0} if estimate else kwargs
-    for _ in range(MAX_ROUNDS if estimate else 1):
+    if not estimate:
         sync = synchronize(streams, "B", offsets, max_gap_periods)
-        r = fit(*(sync.arrays[m] for m in model.measurements), guess=guess, **rounds_kw)
-        guess = {k: v for k, v in r.estimates.items()}
-        if not estimate:
-            break
-        step, cov_d, G = _offset_step(r, sync, robots, model)
-        step = np.clip(step, -max_offset / 4, max_offset / 4)      # a trust region per round
-        offsets = {k: offsets[k] + float(step[j]) for j, k in enumerate(robots)}
-        sigma = {k: float(np.sqrt(max(cov_d[j, j], 0.0))) for j, k in enumerate(robots)}
-        if np.max(np.abs(step)) < OFFSET_TOL:
-            break
-    if estimate:
+        r = fit(*(sync.arrays[m] for m in model.measurements), **kwargs)
+        return dataclasses.replace(
+            r, time_offsets={k: {"value": offsets[k], "sigma": None} for k in robots}, sync=sync.report())
+    # the offsets are graph variables (time shifts of the robot poses through their velocities,
+    # axbycz.factors.loop.LoopModel.shifted); each round re-synchronizes at the offsets found,
+    # so the first-order shift stays small.  While they are being found the loop may misfit
+    # beyond any plausible noise, which also raises the noise-relative degeneracy floor: both
+    # checks apply to the final fit only
+    relaxed = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0}
+    guess = kwargs.pop("guess", None)
+    for _ in range(MAX_ROUNDS):
         sync = synchronize(streams, "B", offsets, max_gap_periods)
-        r = fit(*(sync.arrays[m] for m in model.measurements), guess=guess, **kwargs)
-        step, cov_d, G = _offset_step(r, sync, robots, model)
-        sigma = {k: float(np.sqrt(max(cov_d[j, j], 0.0))) for j, k in enumerate(robots)}
-        if r.joint_cov is not None:
-            widened = r.joint_cov.copy()
-            p = G.shape[0]
-            widened[:p, :p] += G @ cov_d @ G.T
-            r = dataclasses.replace(r, joint_cov=0.5 * (widened + widened.T))
+        r = _calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess, **relaxed)
+        guess = dict(r.estimates)
+        shifts = r.time_shifts or {}
+        step = {k: float(np.clip(shifts[k]["value"], -max_offset / 4, max_offset / 4)) for k in robots}
+        offsets = {k: offsets[k] + step[k] for k in robots}
+        if max(abs(v) for v in step.values()) < OFFSET_TOL:
+            break
+    sync = synchronize(streams, "B", offsets, max_gap_periods)
+    r = _calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
+                           **{k: v for k, v in kwargs.items() if k != "guess"})
+    shifts = r.time_shifts or {}
+    offsets = {k: offsets[k] + shifts[k]["value"] for k in robots}
     return dataclasses.replace(
-        r, time_offsets={k: {"value": offsets[k], "sigma": sigma[k]} for k in robots}, sync=sync.report())
-
-
-def _offset_step(r: CalibrationResult, sync, robots: list, model) -> tuple:
-    """(Gauss-Newton step of the offsets, their covariance, G = d theta / d offsets) at the fit
-    ``r``, the unknowns profiled out, under r's residual covariances (measurements used)."""
-    stack = measurement_stack({m: sync.arrays[m] for m in model.measurements})
-    est = dict(r.estimates)
-    if r.scale is not None:
-        est[SCALE] = r.scale
-    e, J = residuals_and_jacobians(model if r.scale is None else _scaled(model), est, stack)
-    xs = [r.estimates[k] for k in model.unknowns]
-    _, Jm = loop_residuals(model if r.scale is None else _scaled(model), xs, stack, wrt=robots, scale=r.scale)
-    Jd = np.stack([-(Jm[k] @ sync.velocities[k][..., None])[..., 0] for k in robots], axis=2)   # (N, 6, D)
-    used = r.diagnostics.used if r.diagnostics.used is not None else np.ones(len(e), dtype=bool)
-    used = used & ~np.isin(np.arange(len(e)), r.outliers)
-    Jall = np.concatenate([J, Jd], axis=2)[used]
-    covs = r.residuals.covariances
-    if covs is None:
-        raise ValueError("the fit has no residual covariances (method='linear'): use method='mle'")
-    W = np.linalg.inv(covs[used])
-    WJ = W @ Jall
-    H = np.einsum("nip,niq->pq", Jall, WJ)
-    b = -np.einsum("nip,ni->p", WJ, e[used])
-    p = J.shape[-1]
-    step = np.linalg.solve(H, b)
-    cov = np.linalg.inv(H)
-    G = -np.linalg.solve(H[:p, :p], H[:p, p:])
-    # the offsets' marginal covariance, and the unknowns' shift per offset
-    return step[p:], cov[p:, p:], G
-
-
-def _scaled(model):
-    from axbycz.calibration import _scaled_model
-    return _scaled_model(model)
+        r, time_offsets={k: {"value": offsets[k], "sigma": shifts[k]["sigma"]} for k in robots},
+        sync=sync.report())

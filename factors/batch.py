@@ -30,7 +30,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import SCALE, LoopModel, loop_residuals
+from axbycz.factors.loop import SCALE, LoopModel, loop_residuals, shift_name
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
 # MeasurementStack, measurement_stack and pose3_list live in axbycz.factors.measurements (a leaf
@@ -41,12 +41,13 @@ __all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening", 
 
 
 def parameter_names(model: LoopModel) -> tuple:
-    """The factor's variables in key order: the unknown poses, then SCALE for a scaled loop."""
-    return model.unknowns + ((SCALE,) if model.scaled else ())
+    """The factor's variables in key order: the unknown poses, then SCALE for a scaled loop,
+    then the time shifts of its shifted poses."""
+    return model.unknowns + ((SCALE,) if model.scaled else ()) + tuple(shift_name(m) for m in model.shifted)
 
 
 def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
-                jacobians: bool = False, scale: float | None = None):
+                jacobians: bool = False, scale: float | None = None, shifts: Mapping | None = None):
     """Residuals ``Log(R_i^-1 L_i)`` of all N measurements, optionally with their Jacobians
     (axbycz.factors.loop.loop_residuals, the one chain evaluator).
 
@@ -57,17 +58,20 @@ def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
         for the scale of a scaled loop (only if ``jacobians``).
     """
     if not jacobians:
-        return loop_residuals(model, unknowns, stack, scale=scale)[0]
+        return loop_residuals(model, unknowns, stack, scale=scale, shifts=shifts)[0]
     names = parameter_names(model)
-    e, J = loop_residuals(model, unknowns, stack, wrt=names, scale=scale)
+    e, J = loop_residuals(model, unknowns, stack, wrt=names, scale=scale, shifts=shifts)
     return e, [J[name] for name in names]
 
 
 def _read(values: gtsam.Values, keys: list, model: LoopModel) -> tuple:
-    """(poses, scale or None) of the factor's keys."""
+    """(poses, scale or None, shifts) of the factor's keys."""
     n = len(model.unknowns)
     xs = [values.atPose3(k) for k in keys[:n]]
-    return xs, (float(values.atVector(keys[n])[0]) if model.scaled else None)
+    s = float(values.atVector(keys[n])[0]) if model.scaled else None
+    off = n + (1 if model.scaled else 0)
+    shifts = {m: float(values.atVector(keys[off + j])[0]) for j, m in enumerate(model.shifted)}
+    return xs, s, shifts
 
 
 def _key_list(model: LoopModel, keys) -> list:
@@ -169,10 +173,10 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
     noise_model = _stacked_noise_model(_model_list(noise, stack.n, model.name), model.name)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs, s = _read(values, key_list, model)
+        xs, s, sh = _read(values, key_list, model)
         if jacobians is None:
-            return loop_residuals(model, xs, stack, scale=s)[0].reshape(-1)
-        e, J = loop_residuals(model, xs, stack, wrt=names, scale=s)
+            return loop_residuals(model, xs, stack, scale=s, shifts=sh)[0].reshape(-1)
+        e, J = loop_residuals(model, xs, stack, wrt=names, scale=s, shifts=sh)
         for j, name in enumerate(names):
             Jj = J[name]
             jacobians[j] = np.ascontiguousarray(Jj).reshape(-1, Jj.shape[-1])
@@ -250,11 +254,11 @@ def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: Measurem
     noise = gtsam.noiseModel.Unit.Create(6 * stack.n)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs, s = _read(values, keys, model)
+        xs, s, sh = _read(values, keys, model)
         if jacobians is None:
-            e = loop_errors(model, xs, stack, scale=s)
+            e = loop_errors(model, xs, stack, scale=s, shifts=sh)
         else:
-            e, J = loop_errors(model, xs, stack, jacobians=True, scale=s)
+            e, J = loop_errors(model, xs, stack, jacobians=True, scale=s, shifts=sh)
         we = (W @ e[..., None])[..., 0]
         scale = None
         if robust is not None:

@@ -43,8 +43,15 @@ from axbycz.factors.measurements import MeasurementStack, measurement_stack, pos
 
 #: Name of the scale variable of a loop with a ``scaled`` measured pose.
 SCALE = "scale"
+#: Prefix of the time-shift variable of a ``shifted`` measured pose: "dt_A" for A.
+SHIFT = "dt_"
 
-__all__ = ["SCALE", "Loop", "LoopModel", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
+
+def shift_name(pose: str) -> str:
+    """The name of the time-shift variable of measured pose ``pose``."""
+    return SHIFT + pose
+
+__all__ = ["SCALE", "SHIFT", "shift_name", "Loop", "LoopModel", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
            "residual_covariances", "loop_factor"]
 
 _SYMBOL = r"[A-Za-z_][A-Za-z0-9_]*"
@@ -162,6 +169,11 @@ class LoopModel:
         A measured pose whose translation is known up to a factor: the metric pose is
         ``[R, s t]`` with the scalar ``s`` a graph variable (named :data:`SCALE`, a gtsam
         Vector of dimension 1), e.g. a monocular camera's trajectory.
+    shifted : tuple of str
+        Measured poses read from a stream at an adjustable time: with ``d`` the time-shift
+        variable (named ``shift_name(pose)``, seconds, a gtsam Vector of dimension 1) the pose
+        is ``M Exp(-d v)``, v its body velocity there (``MeasurementStack.velocities``): the
+        stream's sample read ``d`` later on its own clock, to first order in ``d``.
     """
 
     name: str
@@ -170,6 +182,7 @@ class LoopModel:
     left: tuple
     right: tuple
     scaled: str | None = None
+    shifted: tuple = ()
     #: per chain, the items as (variable index or -1, symbol, inverted); set on creation
     structure: tuple = field(init=False, repr=False, compare=False, default=())
 
@@ -186,6 +199,9 @@ class LoopModel:
                 raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
         if self.scaled is not None and self.scaled not in self.measurements:
             raise ValueError(f"{self.name}: scaled={self.scaled!r} must be a measured pose")
+        bad = [s for s in self.shifted if s not in self.measurements or s == self.scaled]
+        if bad:
+            raise ValueError(f"{self.name}: shifted {bad} must be measured poses (and not the scaled one)")
         index = {name: j for j, name in enumerate(self.unknowns)}
         structure = tuple(tuple((index.get(n, -1), n, inv) for n, inv in map(_parse_item, chain))
                           for chain in (self.left, self.right))
@@ -204,8 +220,16 @@ def _scaled_translation(M: np.ndarray, s: float, block: bool = False) -> np.ndar
     return M
 
 
+def _shifted_poses(M: np.ndarray, v: np.ndarray, d: float) -> tuple:
+    """(matrices, inverses, Ad, Ad of inverses) of ``M_i Exp(-d v_i)``, from GTSAM."""
+    ps = [gtsam.Pose3(m).compose(gtsam.Pose3.Expmap(-d * vi)) for m, vi in zip(M, v)]
+    inv = [p.inverse() for p in ps]
+    return (np.array([p.matrix() for p in ps]), np.array([q.matrix() for q in inv]),
+            np.array([p.AdjointMap() for p in ps]), np.array([q.AdjointMap() for q in inv]))
+
+
 def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
-                 scale: float | None = None) -> tuple:
+                 scale: float | None = None, shifts: Mapping | None = None) -> tuple:
     """Per symbol: matrix, inverse matrix, Ad(T), Ad(T^-1); variables (4,4)/(6,6), measured
     (N,4,4)/(N,6,6), all from GTSAM (the scaled pose's from its measured ones: its inverse's
     translation and both adjoints' lower-left blocks are linear in the translation)."""
@@ -223,6 +247,10 @@ def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
         m = model.scaled
         mats[m], invs[m] = _scaled_translation(mats[m], scale), _scaled_translation(invs[m], scale)
         ads[m], ads_inv[m] = _scaled_translation(ads[m], scale, True), _scaled_translation(ads_inv[m], scale, True)
+    for m in model.shifted:
+        d = float((shifts or {}).get(m, 0.0))
+        if d != 0.0:
+            mats[m], invs[m], ads[m], ads_inv[m] = _shifted_poses(stack.matrices[m], stack.velocities[m], d)
     return mats, invs, ads, ads_inv
 
 
@@ -253,7 +281,8 @@ def _chain_product(chain, mats: Mapping, invs: Mapping, inverse: bool = False):
 
 
 def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
-                   wrt: Sequence[str] | None = None, scale: float | None = None) -> tuple:
+                   wrt: Sequence[str] | None = None, scale: float | None = None,
+                   shifts: Mapping | None = None) -> tuple:
     """Residuals ``Log(R_i^-1 L_i)`` of N measurements and their Jacobians: the one chain
     evaluator of the package.
 
@@ -265,6 +294,7 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
     wrt : symbols (variables or measured, or :data:`SCALE`) to differentiate by; None: no
         Jacobians
     scale : value of the scale variable (a model with a ``scaled`` pose only)
+    shifts : measured pose -> value of its time-shift variable (``shifted`` poses; 0 if absent)
 
     Returns
     -------
@@ -276,7 +306,7 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
     """
     left, right = model.structure
     n = stack.n
-    mats, invs, ads, ads_inv = _symbol_data(model, unknowns, stack, scale)
+    mats, invs, ads, ads_inv = _symbol_data(model, unknowns, stack, scale, shifts)
     L = _chain_product(left, mats, invs)
     Rinv = _chain_product(right, mats, invs, inverse=True)
     D_mats = Rinv @ L
@@ -297,6 +327,8 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
         if model.scaled is None:
             raise ValueError(f"{model.name}: no scaled pose, so no {SCALE} to differentiate by")
         wrt = [w for w in wrt if w != SCALE] + ([model.scaled] if model.scaled not in wrt else [])
+    want_shift = [m for m in model.shifted if shift_name(m) in wrt]
+    wrt = [w for w in wrt if not w.startswith(SHIFT)] + [m for m in want_shift if m not in wrt]
     targets = set(wrt)
     sum_l, ad_l_inv = _chain_terms(left, ads, ads_inv, targets)
     sum_r, _ = _chain_terms(right, ads, ads_inv, targets)
@@ -319,6 +351,8 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
         M = stack.matrices[model.scaled]
         v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])        # R^T t (unscaled t)
         J[SCALE] = J[model.scaled][:, :, 3:] @ v[..., None]
+    for m in want_shift:                     # d/dd of M Exp(-d v): the tangent -v, exactly
+        J[shift_name(m)] = -(J[m] @ stack.velocities[m][..., None])
     return e, J
 
 

@@ -5,7 +5,7 @@ user input all share these types without importing each other.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping
 
 import gtsam
@@ -36,6 +36,8 @@ class MeasurementStack:
     inverses : (N, 4, 4) T_i^-1
     inv_adjoints : (N, 6, 6) Ad(T_i^-1) (GTSAM Pose3 tangent, rotation first)
     adjoints : (N, 6, 6) Ad(T_i)
+    velocities : (N, 6) body velocity of a pose read from a stream at an adjustable time
+        (GTSAM tangent order, per second; only the poses of a loop's ``shifted`` names)
     """
 
     n: int
@@ -43,6 +45,7 @@ class MeasurementStack:
     inverses: dict
     inv_adjoints: dict
     adjoints: dict
+    velocities: dict = field(default_factory=dict)
 
     def measurement(self, i: int) -> dict:
         """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
@@ -53,7 +56,12 @@ class MeasurementStack:
         idx = np.arange(self.n)[index]
         pick = lambda d: {m: a[idx] for m, a in d.items()}
         return MeasurementStack(len(idx), pick(self.matrices), pick(self.inverses),
-                                pick(self.inv_adjoints), pick(self.adjoints))
+                                pick(self.inv_adjoints), pick(self.adjoints), pick(self.velocities))
+
+    def with_velocities(self, velocities: Mapping) -> "MeasurementStack":
+        """The same measurements with body velocities (name -> (N, 6)) of shifted poses."""
+        v = {k: np.asarray(a, dtype=float).reshape(self.n, 6) for k, a in velocities.items()}
+        return MeasurementStack(self.n, self.matrices, self.inverses, self.inv_adjoints, self.adjoints, v)
 
 
 def measurement_stack(measured: Mapping) -> MeasurementStack:

@@ -187,3 +187,23 @@ def test_scaled_loop_jacobians_match_numerical(spec):
     np.testing.assert_allclose(J[:, -1:], num, atol=1e-6)
     with pytest.raises(ValueError, match="needs 'scale'"):
         loop_factor(loop, {k: v for k, v in keys.items() if k != "scale"}, measured, gtsam.noiseModel.Unit.Create(6))
+
+
+def test_time_shift_jacobian_matches_numerical():
+    """A shifted measured pose M Exp(-d v): the Jacobian of the residual w.r.t. the time shift
+    d (axbycz.factors.loop, used by calibrate_streams) against a numerical derivative."""
+    rng = np.random.default_rng(6)
+    model = Loop("A X B = Y C Z").model(("X", "Y", "Z"))
+    import dataclasses
+    model = dataclasses.replace(model, shifted=("A", "C"))
+    xs = [pose(rng, "random") for _ in range(3)]
+    n = 4
+    meas = {m: np.stack([pose(rng, "random").matrix() for _ in range(n)]) for m in "ABC"}
+    stack = measurement_stack(meas).with_velocities({"A": rng.normal(size=(n, 6)), "C": rng.normal(size=(n, 6))})
+    sh = {"A": 0.013, "C": -0.02}
+    _, J = loop_residuals(model, xs, stack, wrt=("dt_A", "dt_C"), shifts=sh)
+    for m in "AC":
+        h = 1e-6
+        up = loop_residuals(model, xs, stack, shifts={**sh, m: sh[m] + h})[0]
+        dn = loop_residuals(model, xs, stack, shifts={**sh, m: sh[m] - h})[0]
+        np.testing.assert_allclose(J[f"dt_{m}"][..., 0], (up - dn) / (2 * h), atol=1e-6)
