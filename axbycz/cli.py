@@ -379,6 +379,8 @@ def cmd_plan(args, out=None) -> int:
     arm2 = Arm.by_name(args.arm2) if args.arm2 else None
     if args.nominal:
         nominal = args.nominal
+    elif arm2 is None:
+        raise UsageError("without --arm2 (AX=YB) give --nominal with X and Y")
     else:
         from axbycz.sim.scenario import default_scenario
         nominal = default_scenario(arm1, arm2 or arm1).truth
@@ -387,7 +389,7 @@ def cmd_plan(args, out=None) -> int:
         raise UsageError("--noise: give low|medium|high or POSE=ROT_DEG,TRANS_MM for the poses")
     camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence)
     plan = plan_poses(arm1, arm2, nominal, args.n, noise, camera, criterion=args.criterion, seed=args.seed,
-                      candidates=args.candidates)
+                      candidates=args.candidates, mount=args.mount)
     unknowns = list(plan.predicted)
     header = [f"q1_{j}" for j in range(plan.q1.shape[1])]
     if plan.q2 is not None:
@@ -551,6 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--range", default="0.2,1.6", metavar="MIN,MAX", help="target distance range (m)")
     pl.add_argument("--max-incidence", type=float, default=60.0, metavar="DEG")
     pl.add_argument("--candidates", type=int, default=5000, help="visible candidates to choose from")
+    pl.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"], default="eye_in_hand",
+                    help="without --arm2 (AX=YB): sensor on the arm and a fixed target, or the reverse")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--out", help="CSV of the plan (default: stdout)")
     pl.add_argument("--plot", metavar="PNG", help="predicted sigma vs captures, plan against random visible poses")

@@ -20,8 +20,8 @@ before).
 
 ``predicted`` sigmas are the Cramer-Rao bounds in the study's form: per unknown, the root of
 the trace of its rotation (deg) and translation (mm) blocks of the inverse information.
-AX=YB: one arm with the sensor and a fixed target (``B = Y^-1 A X`` with the package's AX=YB
-frames); the same machinery with the second arm absent.
+AX=YB (``arm2=None``, ``B = Y^-1 A X``): one arm with the sensor and a fixed target
+(``mount="eye_in_hand"``) or a fixed sensor and the target on the arm (``"eye_to_hand"``).
 
 Collision checking (self and arm-arm) is not done here: check the plan in your simulator.
 """
@@ -139,8 +139,11 @@ def _whitened_jacobians(model, nominal: dict, poses: dict, covs: dict) -> np.nda
     return np.linalg.solve(L, J)
 
 
+MOUNTS = ("eye_in_hand", "eye_to_hand")
+
+
 def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np.random.Generator,
-                   margin: float = 0.05, max_draws: int = 2_000_000) -> tuple:
+                   margin: float = 0.05, max_draws: int = 2_000_000, mount: str = "eye_in_hand") -> tuple:
     """(q1, q2, poses) of ``size`` visible candidates within the joint limits (``margin`` rad
     inside): uniform draws until a few hundred are visible, then random walks from visible
     ones (steps of 0.3 rad), kept when they stay visible and within the limits."""
@@ -151,7 +154,7 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
         A = arm1.fk(q1)
         if arm2 is None:
             B = np.linalg.inv(Y) @ A @ X
-            return {"A": A, "B": B}, _sensor_view({"A": A, "B": B}, X, Y, None)
+            return {"A": A, "B": B}, _sensor_view(B, mount)
         C = arm2.fk(q2)
         B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
         return {"A": A, "B": B, "C": C}, B
@@ -198,10 +201,12 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
     return Q1, (Q2 if arm2 is not None else None), poses
 
 
-def _sensor_view(poses, X, Y, Z) -> np.ndarray:
-    """The target in the sensor frame: for AX=YB, B = Y^-1 A X is the sensor in the target
-    frame, so the target in the sensor frame is B^-1."""
-    return np.linalg.inv(poses["B"])
+def _sensor_view(B: np.ndarray, mount: str) -> np.ndarray:
+    """The target in the sensor frame for AX=YB, ``B = Y^-1 A X``: with the sensor on the arm
+    (eye in hand: X = flange -> sensor, Y = base -> target) B is the sensor in the target
+    frame, so the view is B^-1; with a fixed sensor and the target on the arm (eye to hand:
+    X = flange -> target, Y = base -> sensor) B is the target in the sensor frame itself."""
+    return np.linalg.inv(B) if mount == "eye_in_hand" else B
 
 
 def predicted_sigmas(information: np.ndarray, unknowns) -> dict:
@@ -314,7 +319,7 @@ def _prior_information(existing, p: int) -> np.ndarray:
 
 def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
-               exchange: bool = True) -> Plan:
+               exchange: bool = True, mount: str = "eye_in_hand") -> Plan:
     """Plan ``n`` captures for AXB=YCZ (``arm2`` given) or AX=YB (``arm2`` None: the sensor on
     ``arm1``, a fixed target).
 
@@ -331,7 +336,12 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None,
         their information is the starting point
     seed : the candidate draws use ``numpy.random.default_rng(seed)`` (deterministic)
     candidates : size of the visible candidate pool
+    mount : AX=YB only: "eye_in_hand" (sensor on ``arm1``, fixed target; X = flange -> sensor,
+        Y = base -> target) or "eye_to_hand" (fixed sensor, target on ``arm1``; X = flange ->
+        target, Y = base -> sensor)
     """
+    if mount not in MOUNTS:
+        raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
     model, unknowns = _problem(arm2)
     if criterion not in CRITERIA or (criterion == "Z" and arm2 is None):
         raise ValueError(f"criterion must be one of {[c for c in CRITERIA if c in ('D',) + unknowns]}, got {criterion!r}")
@@ -341,7 +351,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None,
     nom = _nominal(nominal, unknowns)
     covs = _noise(noise, model.measurements)
     rng = np.random.default_rng(seed)
-    q1, q2, poses = candidate_pool(arm1, arm2, nom, sensor, candidates, rng, margin)
+    q1, q2, poses = candidate_pool(arm1, arm2, nom, sensor, candidates, rng, margin, mount=mount)
     L = _whitened_jacobians(model, nom, poses, covs)
     p = L.shape[-1]
     prior = _prior_information(existing, p)

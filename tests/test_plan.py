@@ -132,3 +132,19 @@ def test_plan_cli(tmp_path, capsys):
     assert lines[0].startswith("q1_0,") and "Y_rot_deg" in lines[0] and len(lines) == 7
     assert "predicted 1-sigma" in capsys.readouterr().out
     assert main(["plan", "--range", "0.2"]) == 2
+
+
+def test_plan_for_a_fixed_sensor_eye_to_hand(cell):
+    """A fixed camera 1.0 m in front of the arm looking back at it, the target on the flange."""
+    X = np.eye(4)
+    X[:3, 3] = [0.0, 0.0, 0.1]                                   # target 10 cm off the flange, facing +z
+    flange = cell.arm1.fk(np.zeros(cell.arm1.dof)) @ X
+    cam = np.eye(4)
+    cam[:3, :3] = flange[:3, :3] @ np.diag([1, -1, -1])          # looking back along -z of the target
+    cam[:3, 3] = flange[:3, 3] + 1.0 * flange[:3, 2]
+    plan = plan_poses(cell.arm1, None, {"X": X, "Y": cam}, 8, {"A": paper_covariances("low")["A"],
+                      "B": paper_covariances("low")["B"]}, seed=0, candidates=500, mount="eye_to_hand")
+    view = np.linalg.inv(cam) @ plan.poses["A"] @ X                # the target in the camera frame
+    assert Camera().visible(view).all()
+    with pytest.raises(ValueError, match="mount"):
+        plan_poses(cell.arm1, None, {"X": X, "Y": cam}, 3, "low", mount="eye_on_head")
