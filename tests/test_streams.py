@@ -189,3 +189,14 @@ def test_cli_streams_round_trip(tmp_path, capsys):
     assert d["sync"]["dropped"] == {"A": 0, "C": 0}
     assert main(["calibrate", "--stream", f"A={tmp_path / 'A.tum'}", "--stream", f"C={tmp_path / 'C.tum'}"]) == 2
     assert main(["calibrate", str(tmp_path / "A.tum"), "--time-offset", "0.01"]) == 2
+
+
+@pytest.mark.slow
+def test_axbycz_offsets_converge_from_zero_even_when_large():
+    """AXB=YCZ starts the offsets at zero (the sensor's angular speed is neither arm's): offsets
+    of several hundred ms, far beyond the 33 ms sensor period, are still recovered to < 1 ms."""
+    offsets = {"A": -0.4, "C": 0.3}
+    sim = simulate_streams(20.0, seed=1, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR, offsets=offsets)
+    r = calibrate_streams(sim.streams)
+    for k, d in offsets.items():
+        assert abs(r.time_offsets[k]["value"] - d) < 1e-3
