@@ -88,7 +88,7 @@ def _pose_of(v, where: str) -> np.ndarray:
 def read_tum(path: str) -> Stream:
     """A TUM trajectory file: ``timestamp tx ty tz qx qy qz qw`` per line (spaces or tabs),
     ``#`` comments and blank lines ignored."""
-    stamps, poses, lines = [], [], []
+    samples: tuple = ([], [], [])
     try:
         with open(path) as f:
             for k, line in enumerate(f, start=1):
@@ -103,15 +103,25 @@ def read_tum(path: str) -> Stream:
                     v = [float(c) for c in cells]
                 except ValueError:
                     raise DataFormatError(f"{path}: line {k}: not a number in {text!r}") from None
-                if not all(math.isfinite(x) for x in v):
-                    raise DataFormatError(f"{path}: line {k}: non-finite value")
-                stamps.append(v[0])
-                poses.append(_pose_of(v[1:], f"{path}: line {k}"))
-                lines.append(k)
+                _append(samples, v, f"{path}: line {k}", k)
     except UnicodeDecodeError:
         raise DataFormatError(f"{path}: not a text file") from None
-    if not stamps:
+    if not samples[0]:
         raise DataFormatError(f"{path}: no samples (expected lines 'timestamp tx ty tz qx qy qz qw')")
+    return _stream(samples, path)
+
+
+def _append(samples: tuple, v: list, where: str, line: int) -> None:
+    """Check one sample (stamp, x, y, z, qx, qy, qz, qw) and append it to (stamps, poses, lines)."""
+    if not all(math.isfinite(x) for x in v):
+        raise DataFormatError(f"{where}: non-finite value")
+    samples[0].append(v[0])
+    samples[1].append(_pose_of(v[1:], where))
+    samples[2].append(line)
+
+
+def _stream(samples: tuple, path: str) -> Stream:
+    stamps, poses, lines = samples
     return Stream(np.array(stamps), np.array(poses), path, np.array(lines))
 
 
@@ -138,18 +148,14 @@ def read_stamped_csv(path: str) -> Stream:
     names = next((n for n in _POSE_NAMES if all(c in index for c in n)), None)
     if names is None:
         raise DataFormatError(f"{path}: missing pose columns (x,y,z,qx,qy,qz,qw)")
-    stamps, poses, lines = [], [], []
+    samples: tuple = ([], [], [])
     for k, row in enumerate(rows[1:], start=2):
         try:
             v = [float(row[tcol])] + [float(row[index[c]]) for c in names]
         except (ValueError, IndexError):
             raise DataFormatError(f"{path}: line {k}: missing or non-numeric cell") from None
-        if not all(math.isfinite(x) for x in v):
-            raise DataFormatError(f"{path}: line {k}: non-finite value")
-        stamps.append(v[0])
-        poses.append(_pose_of(v[1:], f"{path}: line {k}"))
-        lines.append(k)
-    return Stream(np.array(stamps), np.array(poses), path, np.array(lines))
+        _append(samples, v, f"{path}: line {k}", k)
+    return _stream(samples, path)
 
 
 def read_bag(path: str, topic: str, child_frame: str | None = None) -> Stream:

@@ -60,7 +60,12 @@ def test_factor_jacobians_of_every_variable_match_numerical(spec, point):
     vals = gtsam.Values()
     for s, k in keys.items():
         vals.insert(k, values[s])
-    e = f.unwhitenedError(vals)
+    assert f.unwhitenedError(vals).shape == (6,)
+    _assert_pose_jacobians(f, vals, keys, variables, values)
+
+
+def _assert_pose_jacobians(f, vals, keys, variables, values):
+    """The factor's Jacobian blocks of the Pose3 ``variables`` against numerical derivatives."""
     J = f.linearize(vals).jacobian()[0]
     for j, s in enumerate(variables):
         def err(x, s=s):
@@ -68,7 +73,7 @@ def test_factor_jacobians_of_every_variable_match_numerical(spec, point):
             v.update(keys[s], x)
             return f.unwhitenedError(v)
         np.testing.assert_allclose(J[:, 6 * j:6 * j + 6], numericalDerivative11(err, values[s], 1e-6), atol=1e-6)
-    assert e.shape == (6,)
+    return J
 
 
 @pytest.mark.parametrize("spec", SPECS)
@@ -172,13 +177,8 @@ def test_scaled_loop_jacobians_match_numerical(spec):
     for s in variables:
         vals.insert(keys[s], values[s])
     vals.insert(keys["scale"], np.array([0.37]))
-    J = f.linearize(vals).jacobian()[0]
-    for j, s in enumerate(variables):
-        def err(x, s=s):
-            v = gtsam.Values(vals)
-            v.update(keys[s], x)
-            return f.unwhitenedError(v)
-        np.testing.assert_allclose(J[:, 6 * j:6 * j + 6], numericalDerivative11(err, values[s], 1e-6), atol=1e-6)
+    J = _assert_pose_jacobians(f, vals, keys, variables, values)
+
     def err_s(x):
         v = gtsam.Values(vals)
         v.update(keys["scale"], np.array([x[0]]))
