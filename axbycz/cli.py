@@ -102,11 +102,46 @@ def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
     return out
 
 
-def _line_hint(msg: str, first_line: int) -> str:
+def _line_hint(msg: str, ds) -> str:
     """Append the file line to 'B[3]'-style measurement references (CSV inputs)."""
-    if not first_line:
+    if ds.line_of(0) is None:
         return msg
-    return re.sub(r"\b(A|B|C|q1|q2)\[(\d+)\]", lambda m: f"{m.group(0)} (line {first_line + int(m.group(2))})", msg)
+
+    def sub(m):
+        i = int(m.group(2))
+        return f"{m.group(0)} (line {ds.line_of(i)})" if i < len(ds) else m.group(0)
+    return re.sub(r"\b(A|B|C|q1|q2)\[(\d+)\]", sub, msg)
+
+
+def _check_outputs(args, inputs) -> str:
+    """Everything the outputs need, before the solve: --out not an input, its folder writable,
+    PyYAML for YAML, matplotlib for --plot.  Returns the result format."""
+    fmt = args.format or ("yaml" if args.out and args.out.lower().endswith((".yaml", ".yml")) else "json")
+    targets = [t for t in (args.out, getattr(args, "plot", None)) if t and t != "-"]
+    for t in targets:
+        if any(os.path.exists(i) and os.path.exists(t) and os.path.samefile(i, t) for i in inputs):
+            raise UsageError(f"{t} is an input; the output must be another file")
+        folder = os.path.dirname(os.path.abspath(t))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+            raise UsageError(f"{folder}: not a writable folder for {t}")
+    if fmt == "yaml":
+        from axbycz.result_io import _yaml
+        _yaml()
+    if getattr(args, "plot", None):
+        from axbycz.plots import require_matplotlib
+        require_matplotlib()
+    return fmt
+
+
+def _emit_result(args, data: dict, fmt: str, out) -> None:
+    """The result document: to --out (atomically), or to stdout for --out - or --format alone."""
+    from axbycz.result_io import dumps_result, save_result
+    if args.out and args.out != "-":
+        save_result(args.out, data, fmt)
+        if not args.quiet:
+            print(f"\nresult written to {args.out} ({fmt})", file=out)
+    elif args.out == "-" or args.format:
+        sys.stdout.write(dumps_result(data, fmt))
 
 
 # ------------------------------------------------------------------------------ commands
@@ -190,7 +225,7 @@ def _time_offset_arg(text):
 def _calibrate_streams(args, out):
     """--stream NAME=SPEC ...: timestamped streams, B the sensor clock."""
     import axbycz
-    from axbycz.result_io import result_to_dict, save_result
+    from axbycz.result_io import result_to_dict
     from axbycz.report import format_report
     from axbycz.stream_calibration import calibrate_streams
     t0 = time.perf_counter()
@@ -212,25 +247,27 @@ def _calibrate_streams(args, out):
     kw.update({f"cov_{k}": v for k, v in noise.items()})
     if getattr(args, "scale", None):
         kw["scale"] = args.scale
+    inputs = [v.split(":")[0] for v in specs.values()]
+    fmt = _check_outputs(args, inputs)
+    report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
+    truth = _truth_for(args)
     result = calibrate_streams(specs, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
     source = ", ".join(f"{k}={v}" for k, v in specs.items())
-    print(format_report(result, source=source, truth=_truth_for(args)), file=out)
+    if not args.quiet:
+        print(format_report(result, source=source, truth=truth), file=report_to)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
-    if args.out:
-        fmt = args.format or ("yaml" if args.out.lower().endswith((".yaml", ".yml")) else "json")
-        data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
-                              extra={"input": source, "elapsed_s": time.perf_counter() - t0})
-        save_result(args.out, data, fmt)
-        print(f"\nresult written to {args.out} ({fmt})", file=out)
+    data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
+                          extra={"input": source, "elapsed_s": time.perf_counter() - t0})
+    _emit_result(args, data, fmt, report_to)
     return EXIT_OK
 
 
 def cmd_calibrate(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
-    from axbycz.io import load_dataset, result_to_dict, save_result
+    from axbycz.io import load_dataset, result_to_dict
     from axbycz.report import format_report
     if getattr(args, "stream", None):
         if args.data:
@@ -241,32 +278,43 @@ def cmd_calibrate(args, out=None) -> int:
     if getattr(args, "time_offset", None) is not None:
         raise UsageError("--time-offset applies to --stream inputs")
     t0 = time.perf_counter()
+    fmt = _check_outputs(args, [args.data] + ([args.truth] if getattr(args, "truth", None) else []))
+    # with the result document on stdout, the report goes to stderr
+    report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     ds = load_dataset(args.data, _prefixes(args.prefix))
+    truth = _truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
         ds.warnings.append(f"{name} inverted as asked (--invert {name})")
     try:
         result = _calibrate_dataset(ds, args)
     except ValueError as exc:
-        exc.args = (_line_hint(f"{ds.path}: {exc}", ds.first_line),) + exc.args[1:]
+        msg = str(exc)
+        exc.args = (_line_hint(msg if msg.startswith(ds.path) else f"{ds.path}: {msg}", ds),) + exc.args[1:]
         raise
-    truth = _truth_for(args)
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    print(format_report(result, source=ds.path, first_line=ds.first_line, truth=truth), file=out)
+    lines = [ds.line_of(i) for i in range(len(ds))] if ds.line_of(0) is not None else None
+    if not args.quiet:
+        print(format_report(result, source=ds.path, lines=lines, truth=truth), file=report_to)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
-    fmt = args.format or ("yaml" if args.out and args.out.lower().endswith((".yaml", ".yml")) else "json")
-    if args.out:
-        data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
-                              extra={"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0})
-        save_result(args.out, data, fmt)
-        print(f"\nresult written to {args.out} ({fmt})", file=out)
+    extra = {"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0}
+    if ds.kind == "joints":
+        from axbycz.kinematics import Arm
+        arms = {k: Arm.by_name(getattr(args, k)) for k in ("arm1", "arm2")}
+        extra["joints"] = {"arm1": {"name": args.arm1, "frame": arms["arm1"].frame},
+                           "arm2": {"name": args.arm2, "frame": arms["arm2"].frame},
+                           "encoder_sigma_deg": args.encoder_sigma, "encoder_mode": args.encoder_mode}
+    data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
+                          extra=extra, lines=lines)
+    _emit_result(args, data, fmt, report_to)
     if args.plot:
         from axbycz.plots import plot_residuals
-        plot_residuals(result, args.plot, first_line=ds.first_line)
-        print(f"residual plot written to {args.plot}", file=out)
+        plot_residuals(result, args.plot, lines=lines)
+        if not args.quiet:
+            print(f"residual plot written to {args.plot}", file=report_to)
     return EXIT_OK
 
 
@@ -300,6 +348,16 @@ def cmd_simulate(args, out=None) -> int:
     ext = os.path.splitext(args.out)[1].lower()
     if args.joints and ext == ".json":
         raise UsageError("--joints writes CSV only (joint columns q1_*, q2_*)")
+    tp = truth_path(args.out)
+    if os.path.exists(tp):              # never overwrite another data set's truth
+        import json
+        try:
+            with open(tp) as f:
+                owner = json.load(f).get("data")
+        except (OSError, ValueError):
+            owner = None
+        if owner != os.path.basename(args.out):
+            raise UsageError(f"{tp} is the truth of {owner or 'another data set'}; choose another --out")
     try:
         sim = simulate(args.n, seed=args.seed, arm1=args.arm1, arm2=args.arm2, noise=args.noise,
                        outliers=args.outliers, joints=args.joints, encoder_sigma_deg=args.encoder_sigma)
@@ -311,7 +369,7 @@ def cmd_simulate(args, out=None) -> int:
         write_pose_json(args.out, sim.A, sim.B, sim.C)
     else:
         write_pose_csv(args.out, sim.A, sim.B, sim.C)
-    write_truth(truth_path(args.out), sim.X, sim.Y, sim.Z, **sim.meta)
+    write_truth(truth_path(args.out), sim.X, sim.Y, sim.Z, data=os.path.basename(args.out), **sim.meta)
     print(f"wrote {args.n} measurements to {args.out} and the truth to {truth_path(args.out)}", file=out)
     return EXIT_OK
 
@@ -421,8 +479,9 @@ def cmd_study(args, out=None) -> int:
     out = out or sys.stdout
     from axbycz.io import write_atomic
     from axbycz.sim.study import StudyConfig, format_summary, plot_study, rows_to_csv, run_study, summarize
-    cfg = StudyConfig(trials=args.trials, ns=_int_list(args.ns, "--ns"), levels=tuple(args.levels.split(",")),
-                      methods=tuple(args.methods.split(",")), seed=args.seed, jobs=args.jobs)
+    cfg = StudyConfig(trials=args.trials, ns=_int_list(_joined(args.ns), "--ns"),
+                      levels=tuple(_joined(args.levels).split(",")), methods=tuple(_joined(args.methods).split(",")),
+                      seed=args.seed, jobs=args.jobs)
     total = cfg.trials * len(cfg.ns) * len(cfg.levels)
     bar = _progress_bar(total, args.quiet)
     t0 = time.perf_counter()
@@ -433,7 +492,7 @@ def cmd_study(args, out=None) -> int:
     summary = summarize(rows)
     if args.out:
         write_atomic(args.out, rows_to_csv(rows))
-    print(format_summary(summary, ns=set(_int_list(args.summary_ns, "--summary-ns")) or None), file=out)
+    print(format_summary(summary, ns=set(_int_list(_joined(args.summary_ns), "--summary-ns")) or None), file=out)
     per: dict[str, list] = {}
     for r in rows:
         per.setdefault(r["method"], []).append(r["solve_ms"])
@@ -469,6 +528,17 @@ def _progress_bar(total: int, quiet: bool):
 
 
 # ------------------------------------------------------------------------------ parser
+class _Help(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Examples kept as written; every option's default shown."""
+
+
+def _joined(value) -> str:
+    """A list option given as '--ns 10 20' or '--ns 10,20' (or both) -> '10,20'."""
+    if isinstance(value, (list, tuple)):
+        return ",".join(v.strip(",") for v in value if v.strip(","))
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="axbycz", description="Simultaneous hand-eye (X), robot-robot (Y) and "
                                 "tool-flange (Z) calibration: A X B = Y C Z.",
@@ -478,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("calibrate", help="calibrate from a file of measurements",
-                       epilog=CALIBRATE_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=CALIBRATE_EXAMPLES, formatter_class=_Help)
     c.add_argument("data", nargs="?", help="CSV (poses or joint readings) or JSON measurement file")
     c.add_argument("--stream", action="append", metavar="NAME=SPEC",
                    help="timestamped stream of pose NAME (A, B, C; B the sensor clock): a TUM file, a "
@@ -488,11 +558,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "clock, or 'estimate' (default: estimate)")
     c.add_argument("--max-gap-periods", type=float, default=3.0, metavar="K",
                    help="with --stream: never interpolate across a gap longer than K periods (default 3)")
-    c.add_argument("--out", help="result file (.json or .yaml); written only on success")
+    c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")
+    c.add_argument("--quiet", action="store_true", help="no report (warnings and errors still on stderr)")
     c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
     c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
-    c.add_argument("--encoder-sigma", type=float, metavar="DEG", help="joint-encoder 1-sigma in degrees")
-    c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated")
+    c.add_argument("--encoder-sigma", type=float, metavar="DEG",
+                   help="joint-encoder 1-sigma in degrees (the API's encoder_sigma is in radians)")
+    c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated",
+                   help="encoder noise propagated to the flange poses, or joint angles as graph variables")
     c.add_argument("--limits", choices=["refuse", "warn", "ignore"], default="refuse",
                    help="joint readings outside the limits (default: refuse)")
     c.add_argument("--arm1", help="arm 1 (sensor): example-robot-data name, puma560, or URDF path[:frame]")
@@ -513,7 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
     c.add_argument("--scale", choices=["estimate"],
                    help="B's translations known up to a scale (e.g. monocular visual odometry): estimate it")
-    c.add_argument("--method", choices=["mle", "linear"], default="mle")
+    c.add_argument("--method", choices=["mle", "linear"], default="mle",
+                   help="maximum likelihood on the factor graph, or the paper's linear method")
     c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
@@ -522,27 +596,28 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     s = sub.add_parser("simulate", help="write a simulated dataset and its truth",
-                       epilog=SIMULATE_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    s.add_argument("--arm1", default="puma560")
-    s.add_argument("--arm2", default="puma560")
-    s.add_argument("--n", type=int, default=50)
-    s.add_argument("--noise", choices=["none", "low", "medium", "high"], default="medium")
-    s.add_argument("--seed", type=int, default=0)
+                       epilog=SIMULATE_EXAMPLES, formatter_class=_Help)
+    s.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
+    s.add_argument("--arm2", default="puma560", help="arm holding the tool")
+    s.add_argument("--n", type=int, default=50, help="measurements")
+    s.add_argument("--noise", choices=["none", "low", "medium", "high"], default="medium",
+                   help="the paper's Table I level on A, B and C")
+    s.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     s.add_argument("--joints", action="store_true", help="write joint readings (q1_*, q2_*) instead of A and C")
     s.add_argument("--encoder-sigma", type=float, metavar="DEG", help="encoder noise for --joints (degrees)")
     s.add_argument("--outliers", type=float, default=0.0, metavar="FRACTION", help="corrupt this fraction of B")
-    s.add_argument("--out", required=True)
+    s.add_argument("--out", required=True, help="data file (.csv or .json); the truth goes to <stem>.truth.json")
     s.set_defaults(func=cmd_simulate)
 
     d = sub.add_parser("demo", help="calibrate the bundled default dataset and compare with its truth",
                        epilog="example:\n  axbycz demo --out demo_result.json",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       formatter_class=_Help)
     d.add_argument("--out", help="also write the result file")
     d.add_argument("--plot", metavar="PNG")
     d.set_defaults(func=cmd_demo)
 
     pl = sub.add_parser("plan", help="plan which poses to capture (from the Cramer-Rao bound)",
-                        epilog=PLAN_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+                        epilog=PLAN_EXAMPLES, formatter_class=_Help)
     pl.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
     pl.add_argument("--arm2", default="puma560", help="arm holding the target/tool ('' for a fixed target: AX=YB)")
     pl.add_argument("--nominal", metavar="RESULT", help="a result file with X, Y, Z (default: the bundled cell)")
@@ -561,18 +636,19 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plan)
 
     st = sub.add_parser("study", help="rerun the seed paper's simulation study (Fig. 2) with our MLE and the bound",
-                        epilog=STUDY_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    st.add_argument("--trials", type=int, default=500)
-    st.add_argument("--ns", default=",".join(str(n) for n in range(5, 101, 5)), help="numbers of measurements")
-    st.add_argument("--levels", default="low,medium,high")
-    st.add_argument("--methods", default="mle,linear,two_step,three_step",
-                    help="comma-separated, from mle, mle_estimated (the default call: noise not given), "
-                         "linear, two_step, three_step (default: mle,linear,two_step,three_step)")
-    st.add_argument("--seed", type=int, default=0)
+                        epilog=STUDY_EXAMPLES, formatter_class=_Help)
+    st.add_argument("--trials", type=int, default=500, help="data sets per (level, N)")
+    st.add_argument("--ns", nargs="+", default=",".join(str(n) for n in range(5, 101, 5)),
+                    help="numbers of measurements: '10 20 30' or '10,20,30'")
+    st.add_argument("--levels", nargs="+", default="low,medium,high", help="Table I noise levels")
+    st.add_argument("--methods", nargs="+", default="mle,linear,two_step,three_step",
+                    help="from mle, mle_estimated (the default call: noise not given), linear, two_step, three_step")
+    st.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     st.add_argument("--out", metavar="CSV", help="write the tidy rows")
     st.add_argument("--plot", metavar="PNG", help="write the Fig. 2 layout plot")
-    st.add_argument("--summary-ns", default="10,20,60,100", help="N values printed in the summary ('' for all)")
+    st.add_argument("--summary-ns", nargs="+", default="10,20,60,100",
+                    help="N values printed in the summary ('' for all)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
     st.set_defaults(func=cmd_study)
 

@@ -65,6 +65,14 @@ class Dataset:
     warnings: list = field(default_factory=list)
     sha256: str = ""
     first_line: int = 2
+    #: file line of each measurement (CSV; blank lines and comments keep the true numbers)
+    lines: np.ndarray | None = None
+
+    def line_of(self, i: int) -> int | None:
+        """File line of measurement i (None for a JSON file)."""
+        if self.lines is not None:
+            return int(self.lines[i])
+        return self.first_line + i if self.first_line else None
 
     def __len__(self) -> int:
         return len(self.poses["B"])
@@ -101,6 +109,8 @@ def _sha256(path: str) -> str:
 
 
 def _number(cell: str, path: str, line: int, col: str) -> float:
+    if "_" in cell:                  # Python's float reads 1_0.5 as 10.5; a data file must not
+        raise DataFormatError(f"{path}: line {line}, column {col}: not a number ({cell!r})")
     try:
         v = float(cell)
     except (TypeError, ValueError):
@@ -116,18 +126,27 @@ def read_pose_csv(path: str, prefixes: dict | None = None) -> Dataset:
     prefixes: optional column prefixes per pose, e.g. ``{"A": "robot1"}`` reads ``robot1_x``...
     """
     prefixes = {"A": "A", "B": "B", "C": "C", **(prefixes or {})}
+    rows, line_of = [], []
     try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
+        with open(path, newline="", encoding="utf-8-sig") as f:        # a UTF-8 BOM is read
+            reader = csv.reader(f)
+            for row in reader:
+                if any(c.strip() for c in row):
+                    rows.append(row)
+                    line_of.append(reader.line_num)
     except UnicodeDecodeError:
         raise DataFormatError(f"{path}: not a text CSV file") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
+    except csv.Error as exc:          # e.g. a field over the csv module's size limit
+        raise DataFormatError(f"{path}: line {len(line_of) + 1} or after: not a CSV row ({exc})") from None
     if not rows:
         raise DataFormatError(f"{path}: empty file (expected a header row and measurements)")
     header = [h.strip() for h in rows[0]]
     body = rows[1:]
     if not body:
         raise DataFormatError(f"{path}: no measurements after the header")
+    dup = sorted({h for h in header if header.count(h) > 1 and h})
+    if dup:
+        raise DataFormatError(f"{path}: line {line_of[0]}: duplicated column name(s) {', '.join(dup)}")
     index = {h: i for i, h in enumerate(header)}
     joints = "q1_0" in index or "q2_0" in index
     names = ("B",) if joints else ("A", "B", "C")
@@ -147,7 +166,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None) -> Dataset:
         raise DataFormatError(f"{path}: {exc}") from None
     jvals = {arm: np.empty((len(body), len(c))) for arm, c in jcols.items()}
     for r, row in enumerate(body):
-        line = r + 2
+        line = line_of[r + 1]
         if len(row) < len(header):
             raise DataFormatError(f"{path}: line {line}: {len(row)} cells, the header has {len(header)}")
         for n in names:
@@ -165,7 +184,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None) -> Dataset:
         for arm, cols in jcols.items():
             jvals[arm][r] = [_number(row[index[c]], path, line, c) for c in cols]
     return Dataset(path=path, kind="joints" if joints else "poses", poses=poses, joints=jvals,
-                   warnings=warnings, sha256=_sha256(path))
+                   warnings=warnings, sha256=_sha256(path), first_line=line_of[1], lines=np.array(line_of[1:]))
 
 
 def _joint_columns(index: dict, arm: str) -> list:
@@ -227,6 +246,9 @@ def write_atomic(path: str, text: str | bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(text.encode() if isinstance(text, str) else text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)        # as open() would make it (mkstemp makes 0600)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

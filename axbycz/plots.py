@@ -29,12 +29,12 @@ def save_figure(fig, path: str) -> None:
     write_atomic(path, buf.getvalue())
 
 
-def plot_residuals(result: CalibrationResult, path: str, *, first_line: int | None = None) -> None:
+def plot_residuals(result: CalibrationResult, path: str, *, first_line: int | None = None, lines=None) -> None:
     """Per-measurement rotation (deg), translation (mm) and whitened residual norms as a PNG,
     outliers in red; the whitened panel shows the outlier threshold."""
     plt = require_matplotlib()
     r = result.residuals
-    idx = np.arange(len(r.whitened)) + (first_line or 0)
+    idx = np.asarray(lines) if lines is not None else np.arange(len(r.whitened)) + (first_line or 0)
     out = np.zeros(len(r.whitened), dtype=bool)
     out[result.outliers] = True
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
@@ -48,7 +48,7 @@ def plot_residuals(result: CalibrationResult, path: str, *, first_line: int | No
     axes[2].axhline(np.sqrt(chi2_quantile(0.999, 6)), color="k", ls="--", lw=1, label="outlier threshold")
     axes[2].set_ylim(0, max(axes[2].get_ylim()[1], 1.25 * np.sqrt(chi2_quantile(0.999, 6))))
     axes[2].legend(loc="upper right")
-    axes[2].set_xlabel("file line" if first_line else "measurement")
+    axes[2].set_xlabel("file line" if (first_line or lines is not None) else "measurement")
     axes[0].set_title(f"{result.problem} residuals ({result.method})")
     save_figure(fig, path)
     plt.close(fig)

@@ -82,10 +82,11 @@ def _noise_lines(result: CalibrationResult) -> list:
 
 
 def format_report(result: CalibrationResult, *, source: str = "", first_line: int | None = None,
-                  truth: dict | None = None) -> str:
+                  truth: dict | None = None, lines=None) -> str:
     """The full text report: estimates with uncertainty, residuals, convergence, warnings.
 
-    first_line: file line of measurement 0, to print outliers as file lines.
+    first_line: file line of measurement 0, to print outliers as file lines; lines: the file
+    line of every measurement (takes precedence: blank lines in a file shift the numbers).
     """
     n = len(result.residuals.whitened)
     out = [f"axbycz {result.problem} calibration" + (f" of {source}" if source else ""),
@@ -122,8 +123,10 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
             f"   whitened    RMS {res['whitened']['rms']:.3g}, max {res['whitened']['max']:.3g}"
             f" (about sqrt(6) = 2.45 expected)"]
     if len(result.outliers):
+        line = (lambda i: int(lines[i])) if lines is not None else \
+            ((lambda i: first_line + i) if first_line else (lambda i: None))
         where = ", ".join(
-            (f"line {first_line + i} (#{i})" if first_line else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
+            (f"line {line(i)} (#{i})" if line(i) is not None else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
             for i in result.outliers)
         used = result.diagnostics.used
         left = used is not None and not np.any(np.asarray(used)[result.outliers])

@@ -34,7 +34,7 @@ def _pose_entry(pose: gtsam.Pose3, cov) -> dict:
 
 
 def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measurements: int | None = None,
-                   version: str = "", extra: dict | None = None) -> dict:
+                   version: str = "", extra: dict | None = None, lines=None) -> dict:
     """The result as plain data with the documented keys (JSON / YAML contract)."""
     has_cov = result.joint_cov is not None
     res = result.residuals
@@ -45,9 +45,11 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
     out.update({
         "joint_covariance": result.joint_covariance().tolist() if has_cov else None,
         "covariance_convention": COVARIANCE_CONVENTION,
-        "residuals": [{"index": i, "rotation_deg": float(r), "translation_mm": float(t), "whitened": float(w),
+        "residuals": [{"index": i, **({"line": int(lines[i])} if lines is not None else {}),
+                       "rotation_deg": float(r), "translation_mm": float(t), "whitened": float(w),
                        "outlier": bool(i in flagged), "used": bool(used[i])}
                       for i, (r, t, w) in enumerate(zip(res.rotation_deg, res.translation_mm, res.whitened))],
+        "outlier_lines": None if lines is None else [int(lines[i]) for i in result.outliers],
         "problem": result.problem,
         "method": result.method,
         "initialization": {"method": result.initialization.method,
@@ -68,7 +70,7 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
                   "outlier_rule": result.noise.outlier_rule},
         "covariance_kind": result.diagnostics.covariance,
         "robust": result.diagnostics.robust,
-        "outliers": [int(i) for i in result.outliers],
+        "outliers": [int(i) for i in result.outliers],          # 0-based measurement indices
         "warnings": result.warnings,
         "n_measurements": int(n_measurements if n_measurements is not None else len(res.whitened)),
         "version": version,
