@@ -279,6 +279,11 @@ def cmd_calibrate(args, out=None) -> int:
         raise UsageError("--time-offset applies to --stream inputs")
     t0 = time.perf_counter()
     fmt = _check_outputs(args, [args.data] + ([args.truth] if getattr(args, "truth", None) else []))
+    from axbycz.export import parse_frames
+    try:
+        frames = parse_frames(getattr(args, "frames", None))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     # with the result document on stdout, the report goes to stderr
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     ds = load_dataset(args.data, _prefixes(args.prefix))
@@ -300,7 +305,7 @@ def cmd_calibrate(args, out=None) -> int:
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
-    extra = {"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0}
+    extra = {"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0, "frames": frames}
     if ds.kind == "joints":
         from axbycz.kinematics import Arm
         arms = {k: Arm.by_name(getattr(args, k)) for k in ("arm1", "arm2")}
@@ -475,6 +480,27 @@ def cmd_plan(args, out=None) -> int:
     return EXIT_OK
 
 
+def cmd_export(args, out=None) -> int:
+    """Write one calibrated transform in a robot format: to --out, or to stdout (nothing else)."""
+    out = out or sys.stdout
+    from axbycz.export import export_transform, frames_of, parse_frames
+    from axbycz.io import write_atomic
+    from axbycz.result_io import load_result
+    stored = load_result(args.result)
+    if args.unknown not in stored.data or not isinstance(stored.data[args.unknown], dict):
+        raise UsageError(f"{args.result}: no unknown {args.unknown} (unknowns: {', '.join(stored.unknowns)})")
+    frames = frames_of(stored.data)
+    if args.frames:
+        frames.update({k: v for k, v in parse_frames(args.frames).items()
+                       if f"{k}=" in args.frames})
+    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames)
+    if args.out:
+        write_atomic(args.out, text)
+    else:
+        out.write(text)
+    return EXIT_OK
+
+
 def cmd_study(args, out=None) -> int:
     out = out or sys.stdout
     from axbycz.io import write_atomic
@@ -560,6 +586,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --stream: never interpolate across a gap longer than K periods (default 3)")
     c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")
     c.add_argument("--quiet", action="store_true", help="no report (warnings and errors still on stderr)")
+    c.add_argument("--frames", metavar="ROLE=NAME,...",
+                   help="frame names kept in the result for exports (roles base1, flange1, sensor, base2, "
+                        "flange2, tool; default: the role names)")
     c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
     c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
     c.add_argument("--encoder-sigma", type=float, metavar="DEG",
@@ -634,6 +663,18 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", help="CSV of the plan (default: stdout)")
     pl.add_argument("--plot", metavar="PNG", help="predicted sigma vs captures, plan against random visible poses")
     pl.set_defaults(func=cmd_plan)
+
+    ex = sub.add_parser("export", help="write a calibrated transform for ROS, a URDF, easy_handeye or OpenCV",
+                        formatter_class=_Help)
+    ex.add_argument("result", help="a result file of axbycz calibrate (.json or .yaml)")
+    ex.add_argument("--to", required=True, choices=["urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml"],
+                    help="output format")
+    ex.add_argument("--unknown", default="X", choices=["X", "Y", "Z"],
+                    help="X = flange1 -> sensor, Y = base1 -> base2, Z = flange2 -> tool")
+    ex.add_argument("--frames", help="override frame names: ROLE=NAME,... (roles base1, flange1, sensor, base2, "
+                                     "flange2, tool; default: the result file's)")
+    ex.add_argument("--out", help="output file (default: stdout, nothing else written there)")
+    ex.set_defaults(func=cmd_export)
 
     st = sub.add_parser("study", help="rerun the seed paper's simulation study (Fig. 2) with our MLE and the bound",
                         epilog=STUDY_EXAMPLES, formatter_class=_Help)
