@@ -157,6 +157,24 @@ def _fit_options(args) -> dict:
     return kw
 
 
+def _special_case(ds, args, problem: str):
+    """hand-eye (AX=XB from absolute poses) or robot-world (A X B = Y) on a pose file."""
+    from axbycz.handeye import hand_eye, robot_world
+    guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
+             for k in "XY" if getattr(args, f"guess_{k}", None)}
+    noise = parse_noise(args.noise, ("A", "B"))
+    kw = _fit_options(args)
+    kw["guess"] = guess or None
+    covs = {f"cov_{k}": v for k, v in noise.items()}
+    for k, c in ds.covariances.items():
+        covs.setdefault(f"cov_{k}", c)
+    if getattr(args, "scale", None):
+        kw["scale"] = args.scale
+    if problem == "hand-eye":
+        return hand_eye(ds.poses["A"], ds.poses["B"], pairs=args.pairs, **covs, **kw)
+    return robot_world(ds.poses["A"], ds.poses["B"], **covs, **kw)
+
+
 def _calibrate_dataset(ds, args):
     import axbycz
     guess = {k: _pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
@@ -286,20 +304,24 @@ def cmd_calibrate(args, out=None) -> int:
         raise UsageError(str(exc)) from None
     # with the result document on stdout, the report goes to stderr
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
-    ds = load_dataset(args.data, _prefixes(args.prefix))
+    problem = getattr(args, "problem", "AXB=YCZ")
+    ds = load_dataset(args.data, _prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"))
     truth = _truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
         ds.warnings.append(f"{name} inverted as asked (--invert {name})")
     try:
-        result = _calibrate_dataset(ds, args)
+        result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
     except ValueError as exc:
         msg = str(exc)
-        exc.args = (_line_hint(msg if msg.startswith(ds.path) else f"{ds.path}: {msg}", ds),) + exc.args[1:]
+        msg = msg if msg.startswith(ds.path) else f"{ds.path}: {msg}"
+        # hand-eye residuals are motions between rows, not rows: no line hints
+        exc.args = (_line_hint(msg, ds) if problem != "hand-eye" else msg,) + exc.args[1:]
         raise
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    lines = [ds.line_of(i) for i in range(len(ds))] if ds.line_of(0) is not None else None
+    lines = [ds.line_of(i) for i in range(len(ds))] \
+        if ds.line_of(0) is not None and problem != "hand-eye" else None
     if not args.quiet:
         print(format_report(result, source=ds.path, lines=lines, truth=truth), file=report_to)
     if not result.converged:
@@ -554,6 +576,80 @@ def _progress_bar(total: int, quiet: bool):
 
 
 # ------------------------------------------------------------------------------ parser
+def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: str) -> None:
+    """The options of calibrate (problem "AXB=YCZ", also streams and joint readings) and of the
+    pose-file special cases hand-eye and robot-world (same report, result file, noise options,
+    exit codes)."""
+    full = problem == "AXB=YCZ"
+    poses = ("A", "B", "C") if full else ("A", "B")
+    unknowns = {"AXB=YCZ": "XYZ", "hand-eye": "X", "robot-world": "XY"}[problem]
+    c = sub.add_parser(name, help=help_text, epilog=epilog, formatter_class=_Help)
+    c.add_argument("data", nargs="?", help="CSV (poses or joint readings) or JSON measurement file")
+    if full:
+        c.add_argument("--stream", action="append", metavar="NAME=SPEC",
+                       help="timestamped stream of pose NAME (A, B, C; B the sensor clock): a TUM file, a "
+                            "stamped CSV, or BAG:TOPIC[#CHILD_FRAME]; repeatable (A, B, C: AXB=YCZ; A, B: AX=YB)")
+        c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S",
+                       help="with --stream: seconds added to a robot stream's stamps to put them on the sensor "
+                            "clock, or 'estimate' (default: estimate)")
+        c.add_argument("--max-gap-periods", type=float, default=3.0, metavar="K",
+                       help="with --stream: never interpolate across a gap longer than K periods (default 3)")
+    c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")
+    c.add_argument("--quiet", action="store_true", help="no report (warnings and errors still on stderr)")
+    c.add_argument("--frames", metavar="ROLE=NAME,...",
+                   help="frame names kept in the result for exports (roles base1, flange1, sensor, base2, "
+                        "flange2, tool; default: the role names)")
+    c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
+    c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
+    if full:
+        c.add_argument("--encoder-sigma", type=float, metavar="DEG",
+                       help="joint-encoder 1-sigma in degrees (the API's encoder_sigma is in radians)")
+        c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated",
+                       help="encoder noise propagated to the flange poses, or joint angles as graph variables")
+        c.add_argument("--limits", choices=["refuse", "warn", "ignore"], default="refuse",
+                       help="joint readings outside the limits (default: refuse)")
+        c.add_argument("--arm1", help="arm 1 (sensor): example-robot-data name, puma560, or URDF path[:frame]")
+        c.add_argument("--arm2", help="arm 2 (tool): as --arm1")
+    for k in unknowns:
+        c.add_argument(f"--guess-{k}", metavar="x,y,z,qx,qy,qz,qw", help=f"initial guess of {k} (m, quaternion)")
+    c.add_argument("--robust", choices=["auto", "cauchy", "huber", "none"], default="auto",
+                   help="outlier handling (default auto: consensus + Cauchy, then flagged measurements left out)")
+    c.add_argument("--outlier-alpha", type=float, default=0.01, metavar="A",
+                   help="family-wise false-flag rate on clean data (default 0.01)")
+    c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
+                   help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
+    c.add_argument("--noise-model", choices=["isotropic", "per_axis"], default="isotropic",
+                   help="estimated noise: isotropic per pose, or per axis for the sensor B (default isotropic)")
+    c.add_argument("--invert", action="append", choices=list(poses), metavar="POSE",
+                   help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
+    c.add_argument("--no-plausibility", action="store_true",
+                   help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
+    c.add_argument("--scale", choices=["estimate"],
+                   help="B's translations known up to a scale (e.g. monocular visual odometry): estimate it")
+    c.add_argument("--method", choices=["mle", "linear"], default="mle",
+                   help="maximum likelihood on the factor graph, or the paper's linear method")
+    c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
+    c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
+    c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
+                   help="read pose POSE from columns PREFIX_x.. (default: the pose's name)")
+    if problem == "hand-eye":
+        c.add_argument("--pairs", choices=["disjoint", "consecutive", "all"], default="disjoint",
+                       help="motions between poses 0-1, 2-3, ... (independent: honest covariance), between "
+                            "consecutive poses, or all pairs (more motions, optimistic covariance)")
+    c.add_argument("--truth", metavar="JSON", help="a truth file (from simulate) to report errors against")
+    c.set_defaults(func=cmd_calibrate, problem=problem)
+
+
+HANDEYE_EXAMPLES = """examples:
+  axbycz hand-eye poses.csv --out x.json             # columns A_* (base->flange), B_* (target in the camera)
+  axbycz hand-eye poses.csv --pairs all --noise B=0.05,0.3
+  axbycz robot-world poses.csv --out xy.json         # X = flange->camera, Y = base->target
+
+The same columns as calibrate's files with the same meaning: A_x..A_qw the flange in the robot's
+base frame, B_x..B_qw the target in the sensor frame (OpenCV's target2cam, solvePnP's output).
+"""
+
+
 class _Help(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
     """Examples kept as written; every option's default shown."""
 
@@ -573,56 +669,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"axbycz {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    c = sub.add_parser("calibrate", help="calibrate from a file of measurements",
-                       epilog=CALIBRATE_EXAMPLES, formatter_class=_Help)
-    c.add_argument("data", nargs="?", help="CSV (poses or joint readings) or JSON measurement file")
-    c.add_argument("--stream", action="append", metavar="NAME=SPEC",
-                   help="timestamped stream of pose NAME (A, B, C; B the sensor clock): a TUM file, a "
-                        "stamped CSV, or BAG:TOPIC[#CHILD_FRAME]; repeatable (A, B, C: AXB=YCZ; A, B: AX=YB)")
-    c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S",
-                   help="with --stream: seconds added to a robot stream's stamps to put them on the sensor "
-                        "clock, or 'estimate' (default: estimate)")
-    c.add_argument("--max-gap-periods", type=float, default=3.0, metavar="K",
-                   help="with --stream: never interpolate across a gap longer than K periods (default 3)")
-    c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")
-    c.add_argument("--quiet", action="store_true", help="no report (warnings and errors still on stderr)")
-    c.add_argument("--frames", metavar="ROLE=NAME,...",
-                   help="frame names kept in the result for exports (roles base1, flange1, sensor, base2, "
-                        "flange2, tool; default: the role names)")
-    c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
-    c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
-    c.add_argument("--encoder-sigma", type=float, metavar="DEG",
-                   help="joint-encoder 1-sigma in degrees (the API's encoder_sigma is in radians)")
-    c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated",
-                   help="encoder noise propagated to the flange poses, or joint angles as graph variables")
-    c.add_argument("--limits", choices=["refuse", "warn", "ignore"], default="refuse",
-                   help="joint readings outside the limits (default: refuse)")
-    c.add_argument("--arm1", help="arm 1 (sensor): example-robot-data name, puma560, or URDF path[:frame]")
-    c.add_argument("--arm2", help="arm 2 (tool): as --arm1")
-    for k in "XYZ":
-        c.add_argument(f"--guess-{k}", metavar="x,y,z,qx,qy,qz,qw", help=f"initial guess of {k} (m, quaternion)")
-    c.add_argument("--robust", choices=["auto", "cauchy", "huber", "none"], default="auto",
-                   help="outlier handling (default auto: consensus + Cauchy, then flagged measurements left out)")
-    c.add_argument("--outlier-alpha", type=float, default=0.01, metavar="A",
-                   help="family-wise false-flag rate on clean data (default 0.01)")
-    c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
-                   help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
-    c.add_argument("--noise-model", choices=["isotropic", "per_axis"], default="isotropic",
-                   help="estimated noise: isotropic per pose, or per axis for the sensor B (default isotropic)")
-    c.add_argument("--invert", action="append", choices=["A", "B", "C"], metavar="POSE",
-                   help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
-    c.add_argument("--no-plausibility", action="store_true",
-                   help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
-    c.add_argument("--scale", choices=["estimate"],
-                   help="B's translations known up to a scale (e.g. monocular visual odometry): estimate it")
-    c.add_argument("--method", choices=["mle", "linear"], default="mle",
-                   help="maximum likelihood on the factor graph, or the paper's linear method")
-    c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
-    c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
-    c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
-                   help="read pose POSE from columns PREFIX_x.. (default: A_, B_, C_)")
-    c.add_argument("--truth", metavar="JSON", help="a truth file (from simulate) to report errors against")
-    c.set_defaults(func=cmd_calibrate)
+    _add_calibrate_parser(sub, "calibrate", "calibrate from a file of measurements", CALIBRATE_EXAMPLES, "AXB=YCZ")
+    _add_calibrate_parser(sub, "hand-eye", "hand-eye X (AX=XB) from absolute poses A (base->flange), B (target "
+                          "in the sensor frame)", HANDEYE_EXAMPLES, "hand-eye")
+    _add_calibrate_parser(sub, "robot-world", "robot-world X and Y (A X B = Y) from poses A (base->flange), B "
+                          "(target in the sensor frame)", HANDEYE_EXAMPLES, "robot-world")
 
     s = sub.add_parser("simulate", help="write a simulated dataset and its truth",
                        epilog=SIMULATE_EXAMPLES, formatter_class=_Help)

@@ -120,10 +120,11 @@ def _number(cell: str, path: str, line: int, col: str) -> float:
     return v
 
 
-def read_pose_csv(path: str, prefixes: dict | None = None) -> Dataset:
+def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C")) -> Dataset:
     """Read a pose CSV or a joint CSV (detected by its ``q1_0`` column).
 
-    prefixes: optional column prefixes per pose, e.g. ``{"A": "robot1"}`` reads ``robot1_x``...
+    prefixes: optional column prefixes per pose, e.g. ``{"A": "robot1"}`` reads ``robot1_x``...;
+    poses: the measured poses a pose file must have (A, B for hand-eye and robot-world).
     """
     prefixes = {"A": "A", "B": "B", "C": "C", **(prefixes or {})}
     rows, line_of = [], []
@@ -149,7 +150,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None) -> Dataset:
         raise DataFormatError(f"{path}: line {line_of[0]}: duplicated column name(s) {', '.join(dup)}")
     index = {h: i for i, h in enumerate(header)}
     joints = "q1_0" in index or "q2_0" in index
-    names = ("B",) if joints else ("A", "B", "C")
+    names = ("B",) if joints else tuple(poses)
     needed = [c for n in names for c in pose_columns(prefixes[n])]
     if joints:
         for arm in ("q1", "q2"):
@@ -197,7 +198,7 @@ def _joint_columns(index: dict, arm: str) -> list:
     return cols
 
 
-def _read_json(path: str) -> Dataset:
+def _read_json(path: str, names: tuple = ("A", "B", "C")) -> Dataset:
     try:
         with open(path) as f:
             doc = json.load(f)
@@ -206,10 +207,10 @@ def _read_json(path: str) -> Dataset:
     ms = doc.get("measurements") if isinstance(doc, dict) else None
     if not isinstance(ms, list) or not ms:
         raise DataFormatError(f"{path}: expected {{\"measurements\": [{{\"A\": 4x4, \"B\": 4x4, \"C\": 4x4}}, ...]}}")
-    poses = {n: np.empty((len(ms), 4, 4)) for n in "ABC"}
+    poses = {n: np.empty((len(ms), 4, 4)) for n in names}
     covs: dict = {}
     for i, m in enumerate(ms):
-        for n in "ABC":
+        for n in names:
             if not isinstance(m, dict) or n not in m:
                 raise DataFormatError(f"{path}: measurements[{i}]: missing pose {n!r}")
             try:
@@ -229,13 +230,14 @@ def _read_json(path: str) -> Dataset:
     return Dataset(path=path, kind="poses", poses=poses, covariances=covs, sha256=_sha256(path), first_line=0)
 
 
-def load_dataset(path: str, prefixes: dict | None = None) -> Dataset:
-    """Read a measurement file by its extension (.json, else CSV)."""
+def load_dataset(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C")) -> Dataset:
+    """Read a measurement file by its extension (.json, else CSV); ``poses``: the measured poses
+    it must hold."""
     if not os.path.isfile(path):
         raise DataFormatError(f"{path}: no such file")
     if path.lower().endswith(".json"):
-        return _read_json(path)
-    return read_pose_csv(path, prefixes)
+        return _read_json(path, tuple(poses))
+    return read_pose_csv(path, prefixes, tuple(poses))
 
 
 # ------------------------------------------------------------------------------- writing

@@ -15,20 +15,22 @@ from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 __all__ = ["format_pose", "format_report", "format_errors"]
 
 _NAMES = {"X": "X  flange1 -> sensor", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> tool"}
+#: AX=YB (robot-world, A X B = Y): Y is the base -> target transform
+_NAMES_AXYB = {"X": "X  flange -> sensor", "Y": "Y  base -> target"}
 
 
 def _vec(v, fmt: str = "{:+9.3f}") -> str:
     return "[" + ", ".join(fmt.format(x) for x in v) + "]"
 
 
-def format_pose(name: str, pose: gtsam.Pose3, cov: np.ndarray | None = None) -> str:
+def format_pose(name: str, pose: gtsam.Pose3, cov: np.ndarray | None = None, label: str | None = None) -> str:
     """A few lines: translation (mm), axis-angle (deg), quaternion, and their sigmas."""
     T = pose.matrix()
     w = gtsam.Rot3.Logmap(pose.rotation())
     angle = np.linalg.norm(w)
     axis = w / angle if angle > 1e-12 else np.array([0.0, 0.0, 1.0])
     q = pose.rotation().toQuaternion()
-    lines = [f"{_NAMES.get(name, name)}",
+    lines = [label or f"{_NAMES.get(name, name)}",
              f"   translation (mm)  {_vec(1e3 * T[:3, 3])}",
              f"   rotation          {np.degrees(angle):.4f} deg about {_vec(axis, '{:+.4f}')}",
              f"   quaternion xyzw   {_vec([q.x(), q.y(), q.z(), q.w()], '{:+.6f}')}"]  # type: ignore[attr-defined]
@@ -98,7 +100,8 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     out.append("")
     for name in result.unknowns:
         cov = result.covariance(name) if result.joint_cov is not None else None
-        out.append(format_pose(name, result.estimates[name], cov))
+        label = _NAMES_AXYB.get(name) if result.problem == "AX=YB" else None
+        out.append(format_pose(name, result.estimates[name], cov, label))
     if result.scale is not None:
         sig = result.scale_sigma
         out.append(f"scale of B's translations (estimated)\n   s = {result.scale:.6g}"

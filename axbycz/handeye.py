@@ -1,0 +1,98 @@
+"""Hand-eye (AX=XB) and robot-world (A X B = Y) calibration from absolute poses, in the file
+conventions of every command: A_i = base -> flange, B_i = the target as the sensor measures it
+(target in the sensor frame: OpenCV's target2cam, solvePnP's output).
+
+* **Hand-eye**: the sensor X = flange -> sensor on the arm, the target fixed in the base frame,
+  so ``A_i X B_i`` is the same for every i, and each pair (i, j) gives the relative motions
+  ``A_ij = A_j^-1 A_i``, ``B_ij = B_j B_i^-1`` with ``A_ij X = X B_ij`` (calibrate_axxb).  First
+  order, ``Sigma(A_ij) = Sigma_Ai + Ad(A_ij^-1) Sigma_Aj Ad(A_ij^-1)^T`` and
+  ``Sigma(B_ij) = Ad(B_i)(Sigma_Bi + Sigma_Bj)Ad(B_i)^T`` (GTSAM adjoints; right perturbations).
+  ``pairs="disjoint"`` (default) uses (0, 1), (2, 3), ...: motions that share no pose are
+  independent, so the covariance is honest; ``"consecutive"`` (i, i+1) and ``"all"`` use more
+  motions, but motions sharing a pose are correlated and the reported covariance is then
+  optimistic (the result warns; measured mean NEES 8.5 for consecutive pairs).  The same data
+  calibrated as robot-world (the target pose as a second unknown) use every pose with an honest
+  covariance.
+* **Robot-world**: ``A_i X B_i = Y`` with Y = base -> target, i.e. the package's AX=YB model
+  ``A X = Y B'`` with ``B' = B^-1`` (calibrate_axyb), ``Sigma(B') = Ad(B) Sigma_B Ad(B)^T``.
+
+Covariances are 6x6 in GTSAM's Pose3 tangent (right perturbation, rotation first).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+
+from axbycz.calibration import calibrate_axxb, calibrate_axyb
+from axbycz.result import CalibrationResult
+from axbycz.validation import as_covariances, as_pose_array, check_same_length
+
+__all__ = ["hand_eye", "robot_world", "PAIRS"]
+
+PAIRS = ("disjoint", "consecutive", "all")
+
+
+def _adjoints(T: np.ndarray) -> np.ndarray:
+    return np.stack([gtsam.Pose3(t).AdjointMap() for t in T])
+
+
+def _pair_index(n: int, pairs: str) -> tuple:
+    if pairs == "disjoint":
+        i = np.arange(0, n - 1, 2)
+        return i, i + 1
+    if pairs == "consecutive":
+        i = np.arange(n - 1)
+        return i, i + 1
+    if pairs == "all":
+        i, j = np.triu_indices(n, 1)
+        return i, j
+    raise ValueError(f"pairs must be one of {PAIRS}, got {pairs!r}")
+
+
+def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str = "disjoint", **kwargs) -> CalibrationResult:
+    """X = flange -> sensor from absolute poses A (base -> flange) and B (target in the sensor
+    frame), the target fixed; kwargs as calibrate_axxb (noise "estimate", robust, ...)."""
+    A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
+    n = check_same_length(A=A, B=B)
+    i, j = _pair_index(n, pairs)
+    if len(i) < 2:
+        raise ValueError(f"hand-eye needs at least 2 motions: {n} poses give {len(i)} with pairs={pairs!r}")
+    Ar = np.linalg.inv(A[j]) @ A[i]
+    Br = B[j] @ np.linalg.inv(B[i])
+    covs = {}
+    for name, cov, rel, T in (("A", cov_A, Ar, A), ("B", cov_B, Br, B)):
+        if cov is None or isinstance(cov, str):
+            covs[name] = cov
+            continue
+        S = as_covariances(cov, n, f"cov_{name}")
+        assert S is not None
+        if name == "A":
+            Ad = _adjoints(np.linalg.inv(rel))
+            covs[name] = S[i] + Ad @ S[j] @ np.swapaxes(Ad, 1, 2)
+        else:
+            Ad = _adjoints(T[i])
+            covs[name] = Ad @ (S[i] + S[j]) @ np.swapaxes(Ad, 1, 2)
+    r = calibrate_axxb(Ar, Br, cov_A=covs["A"], cov_B=covs["B"], **kwargs)
+    if pairs != "disjoint":
+        note = (f"pairs={pairs!r}: motions sharing a pose are correlated, so the reported covariance is "
+                "optimistic; pairs='disjoint' or robot-world on the same poses give an honest one")
+        r = dataclasses.replace(r, diagnostics=dataclasses.replace(
+            r.diagnostics, warnings=r.diagnostics.warnings + [note]))
+    return r
+
+
+def robot_world(A, B, *, cov_A=None, cov_B=None, **kwargs) -> CalibrationResult:
+    """X = flange -> sensor and Y = base -> target from ``A_i X B_i = Y`` (A base -> flange, B
+    the target in the sensor frame); kwargs as calibrate_axyb."""
+    A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
+    n = check_same_length(A=A, B=B)
+    Bi = np.linalg.inv(B)
+    cov_Bi = cov_B
+    if cov_B is not None and not isinstance(cov_B, str):
+        S = as_covariances(cov_B, n, "cov_B")
+        assert S is not None
+        Ad = _adjoints(B)
+        cov_Bi = Ad @ S @ np.swapaxes(Ad, 1, 2)
+    return calibrate_axyb(A, Bi, cov_A=cov_A, cov_B=cov_Bi, **kwargs)

@@ -1,0 +1,76 @@
+"""Hand-eye (AX=XB from absolute poses) and robot-world (A X B = Y) in the file conventions:
+A = base -> flange, B = the target in the sensor frame."""
+import json
+
+import numpy as np
+import pytest
+
+from axbycz.cli import main
+from axbycz.handeye import hand_eye, robot_world
+from axbycz.io import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
+from axbycz.metrics import nees, tangent_error
+from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+from axbycz.sim.synthetic import random_pose
+
+CA, CB = isotropic_covariance(2e-4, 2e-4), isotropic_covariance(1e-3, 1e-3)
+
+
+def _cell(n, seed, noisy=True):
+    rng = np.random.default_rng(seed)
+    X, T = random_pose(rng), random_pose(rng)                 # flange -> camera, base -> target
+    A = np.stack([random_pose(rng) for _ in range(n)])
+    B = np.linalg.inv(X) @ np.linalg.inv(A) @ T              # the target in the camera: A X B = T
+    if noisy:
+        A, B = gaussian_noise(A, CA, rng), gaussian_noise(B, CB, rng)
+    return X, T, A, B
+
+
+@pytest.mark.parametrize("pairs", ["disjoint", "consecutive", "all"])
+def test_noise_free_hand_eye_and_robot_world_are_exact(pairs):
+    X, T, A, B = _cell(8, 1, noisy=False)
+    r = hand_eye(A, B, cov_A=CA, cov_B=CB, pairs=pairs)
+    assert np.abs(tangent_error(r.X, X)).max() < 1e-9
+    assert (pairs != "disjoint") == any("optimistic" in w for w in r.warnings)
+    rw = robot_world(A, B, cov_A=CA, cov_B=CB)
+    assert np.abs(tangent_error(rw.X, X)).max() < 1e-9 and np.abs(tangent_error(rw.Y, T)).max() < 1e-9
+
+
+@pytest.mark.slow
+def test_given_noise_propagates_honestly():
+    """100 data sets: mean NEES of X (hand-eye, disjoint pairs) and of X, Y (robot-world)
+    with the pose covariances propagated to the relative motions / inverted B, inside the
+    family-wise 99% interval of the mean of 100 chi2_6 variables (generous: 4.6-7.6)."""
+    from axbycz.stats import chi2_quantile
+    he, rx, ry = [], [], []
+    for t in range(100):
+        X, T, A, B = _cell(20, 100 + t)
+        r = hand_eye(A, B, cov_A=CA, cov_B=CB)
+        he.append(nees(r.X, X, r.covariance("X")))
+        rw = robot_world(A, B, cov_A=CA, cov_B=CB)
+        rx.append(nees(rw.X, X, rw.covariance("X")))
+        ry.append(nees(rw.Y, T, rw.covariance("Y")))
+    q = 0.01 / 2 / 3
+    lo, hi = chi2_quantile(q, 600) / 100, chi2_quantile(1 - q, 600) / 100
+    for name, v in (("hand-eye X", he), ("robot-world X", rx), ("robot-world Y", ry)):
+        assert lo <= np.mean(v) <= hi, (name, np.mean(v), lo, hi)
+
+
+def test_commands_round_trip(tmp_path, capsys):
+    X, T, A, B = _cell(20, 2)
+    data = tmp_path / "poses.csv"
+    write_atomic(str(data), _csv_text(pose_columns("A") + pose_columns("B"),
+                                      [xyzq_from_matrix(a) + xyzq_from_matrix(b) for a, b in zip(A, B)]))
+    out = tmp_path / "x.json"
+    assert main(["hand-eye", str(data), "--out", str(out)]) == 0
+    assert "X  flange1 -> sensor" in capsys.readouterr().out
+    d = json.loads(out.read_text())
+    xi = tangent_error(np.array(d["X"]["matrix"]), X)
+    assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(np.array(d["X"]["covariance"]))))
+    out2 = tmp_path / "xy.json"
+    assert main(["robot-world", str(data), "--out", str(out2)]) == 0
+    assert "Y  base -> target" in capsys.readouterr().out
+    d2 = json.loads(out2.read_text())
+    assert d2["method"] == "mle" and "Y" in d2 and d2["residuals"][0]["line"] == 2
+    with pytest.raises(SystemExit):                                    # no C in these commands
+        main(["hand-eye", str(data), "--invert", "C"])
+    assert main(["robot-world", str(tmp_path / "missing.csv")]) == 2
