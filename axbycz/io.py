@@ -160,7 +160,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     if missing:
         raise DataFormatError(f"{path}: missing column(s) {', '.join(missing)}")
     warnings: list = []
-    poses = {n: np.empty((len(body), 4, 4)) for n in names}
+    arrays = {n: np.empty((len(body), 4, 4)) for n in names}
     try:
         jcols = {arm: _joint_columns(index, arm) for arm in ("q1", "q2")} if joints else {}
     except ValueError as exc:
@@ -181,10 +181,10 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
             if dev > QUAT_WARN:
                 warnings.append(f"{path}: line {line}: {n} quaternion norm {np.linalg.norm(q):.9g} normalized")
             v[3:] = q / np.linalg.norm(q)
-            poses[n][r] = matrix_from_xyzq(v)
+            arrays[n][r] = matrix_from_xyzq(v)
         for arm, cols in jcols.items():
             jvals[arm][r] = [_number(row[index[c]], path, line, c) for c in cols]
-    return Dataset(path=path, kind="joints" if joints else "poses", poses=poses, joints=jvals,
+    return Dataset(path=path, kind="joints" if joints else "poses", poses=arrays, joints=jvals,
                    warnings=warnings, sha256=_sha256(path), first_line=line_of[1], lines=np.array(line_of[1:]))
 
 
