@@ -305,7 +305,13 @@ def cmd_calibrate(args, out=None) -> int:
     # with the result document on stdout, the report goes to stderr
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     problem = getattr(args, "problem", "AXB=YCZ")
-    ds = load_dataset(args.data, _prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"))
+    from axbycz.io import PoseFormat
+    try:
+        fmt_in = PoseFormat(args.units, args.rotation, args.quat_order)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    ds = load_dataset(args.data, _prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"),
+                      fmt_in)
     truth = _truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
@@ -632,6 +638,12 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
                    help="read pose POSE from columns PREFIX_x.. (default: the pose's name)")
+    c.add_argument("--units", choices=["m", "mm"], default="m", help="translations in the file")
+    c.add_argument("--rotation", default="quat", metavar="quat|rotvec|euler:SEQ[:deg]",
+                   help="rotation columns: P_qx..P_qw, P_rx..P_rz (rotation vector, rad: UR), or P_e1..P_e3 "
+                        "(Euler angles in scipy's sequence SEQ, e.g. euler:ZYX:deg for KUKA A, B, C)")
+    c.add_argument("--quat-order", choices=["xyzw", "wxyz"],
+                   help="positional quaternion columns P_q1..P_q4 in this order (ABB: wxyz)")
     if problem == "hand-eye":
         c.add_argument("--pairs", choices=["disjoint", "consecutive", "all"], default="disjoint",
                        help="motions between poses 0-1, 2-3, ... (independent: honest covariance), between "

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-__all__ = ["DataFormatError", "Dataset", "load_dataset", "read_pose_csv", "write_pose_csv",
+__all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pose_csv", "write_pose_csv",
            "write_joint_csv", "write_pose_json", "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix",
            "QUAT_WARN", "QUAT_REFUSE", "truth_path", "write_truth", "read_truth"]
 
@@ -82,6 +82,72 @@ def pose_columns(prefix: str) -> list:
     return [f"{prefix}_{f}" for f in _FIELDS]
 
 
+@dataclass(frozen=True)
+class PoseFormat:
+    """How a pose file writes each pose (robot controllers' own conventions).
+
+    units : "m" or "mm" (translations)
+    rotation : "quat" (columns P_qx, P_qy, P_qz, P_qw), "rotvec" (P_rx, P_ry, P_rz, radians:
+        Universal Robots), or "euler:SEQ[:deg]" (P_e1, P_e2, P_e3 in scipy's sequence SEQ, e.g.
+        "euler:ZYX:deg" for KUKA's A, B, C: intrinsic z, y', x''; lower case = extrinsic)
+    quat_order : None (named columns), or "xyzw" / "wxyz" for positional columns P_q1..P_q4
+        (ABB writes w first)
+    """
+
+    units: str = "m"
+    rotation: str = "quat"
+    quat_order: str | None = None
+
+    def __post_init__(self):
+        if self.units not in ("m", "mm"):
+            raise ValueError(f"units must be 'm' or 'mm', got {self.units!r}")
+        if self.quat_order not in (None, "xyzw", "wxyz"):
+            raise ValueError(f"quat_order must be 'xyzw' or 'wxyz', got {self.quat_order!r}")
+        kind = self.rotation.split(":")[0]
+        if kind not in ("quat", "rotvec", "euler"):
+            raise ValueError(f"rotation must be quat, rotvec or euler:SEQ[:deg], got {self.rotation!r}")
+        if kind == "euler":
+            parts = self.rotation.split(":")
+            seq = parts[1] if len(parts) > 1 else ""
+            if not (len(seq) == 3 and (seq.isupper() or seq.islower()) and set(seq.lower()) <= set("xyz")
+                    and seq[0] != seq[1] and seq[1] != seq[2]) or \
+                    (len(parts) > 2 and parts[2] != "deg") or len(parts) > 3:
+                raise ValueError(f"rotation {self.rotation!r}: expected euler:SEQ[:deg] with SEQ as scipy names it "
+                                 f"(e.g. ZYX intrinsic, xyz extrinsic)")
+
+    def columns(self, prefix: str) -> list:
+        kind = self.rotation.split(":")[0]
+        rot = {"quat": ["q1", "q2", "q3", "q4"] if self.quat_order else ["qx", "qy", "qz", "qw"],
+               "rotvec": ["rx", "ry", "rz"], "euler": ["e1", "e2", "e3"]}[kind]
+        return [f"{prefix}_{f}" for f in ["x", "y", "z"] + rot]
+
+    def matrix(self, v: list, where: str, warnings: list, name: str) -> np.ndarray:
+        """4x4 pose (metres) from the columns' values ``v``; a quaternion slightly off unit
+        norm is normalized with a warning, far off refused."""
+        t = np.array(v[:3]) * (1e-3 if self.units == "mm" else 1.0)
+        kind = self.rotation.split(":")[0]
+        T = np.eye(4)
+        T[:3, 3] = t
+        if kind == "rotvec":
+            T[:3, :3] = gtsam.Rot3.Expmap(np.array(v[3:6])).matrix()
+            return T
+        if kind == "euler":
+            from scipy.spatial.transform import Rotation
+            parts = self.rotation.split(":")
+            T[:3, :3] = Rotation.from_euler(parts[1], v[3:6], degrees=len(parts) > 2).as_matrix()
+            return T
+        q = np.array(v[3:7])
+        if self.quat_order == "wxyz":
+            q = np.r_[q[1:], q[0]]
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > QUAT_REFUSE:
+            raise DataFormatError(f"{where}: quaternion norm {norm:.6g} is not 1 (off by more than {QUAT_REFUSE:g})")
+        if abs(norm - 1.0) > QUAT_WARN:
+            warnings.append(f"{where}: {name} quaternion norm {norm:.9g} normalized")
+        T[:3, :3] = matrix_from_xyzq([0.0, 0.0, 0.0] + list(q / norm))[:3, :3]
+        return T
+
+
 def matrix_from_xyzq(v) -> np.ndarray:
     """4x4 pose from (x, y, z, qx, qy, qz, qw) with a unit quaternion."""
     x, y, z, qx, qy, qz, qw = v
@@ -120,12 +186,15 @@ def _number(cell: str, path: str, line: int, col: str) -> float:
     return v
 
 
-def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C")) -> Dataset:
+def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C"),
+                  fmt: PoseFormat | None = None) -> Dataset:
     """Read a pose CSV or a joint CSV (detected by its ``q1_0`` column).
 
     prefixes: optional column prefixes per pose, e.g. ``{"A": "robot1"}`` reads ``robot1_x``...;
-    poses: the measured poses a pose file must have (A, B for hand-eye and robot-world).
+    poses: the measured poses a pose file must have (A, B for hand-eye and robot-world);
+    fmt: the robot's units and rotation convention (:class:`PoseFormat`; joint files: B only).
     """
+    fmt = fmt or PoseFormat()
     prefixes = {"A": "A", "B": "B", "C": "C", **(prefixes or {})}
     rows, line_of = [], []
     try:
@@ -151,7 +220,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     index = {h: i for i, h in enumerate(header)}
     joints = "q1_0" in index or "q2_0" in index
     names = ("B",) if joints else tuple(poses)
-    needed = [c for n in names for c in pose_columns(prefixes[n])]
+    needed = [c for n in names for c in fmt.columns(prefixes[n])]
     if joints:
         for arm in ("q1", "q2"):
             if f"{arm}_0" not in index:
@@ -171,17 +240,9 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
         if len(row) < len(header):
             raise DataFormatError(f"{path}: line {line}: {len(row)} cells, the header has {len(header)}")
         for n in names:
-            cols = pose_columns(prefixes[n])
+            cols = fmt.columns(prefixes[n])
             v = [_number(row[index[c]], path, line, c) for c in cols]
-            q = np.array(v[3:])
-            dev = abs(np.linalg.norm(q) - 1.0)
-            if dev > QUAT_REFUSE:
-                raise DataFormatError(f"{path}: line {line}, columns {cols[3]}..{cols[6]}: quaternion norm "
-                                      f"{np.linalg.norm(q):.6g} is not 1 (off by more than {QUAT_REFUSE:g})")
-            if dev > QUAT_WARN:
-                warnings.append(f"{path}: line {line}: {n} quaternion norm {np.linalg.norm(q):.9g} normalized")
-            v[3:] = q / np.linalg.norm(q)
-            arrays[n][r] = matrix_from_xyzq(v)
+            arrays[n][r] = fmt.matrix(v, f"{path}: line {line}, columns {cols[3]}..{cols[-1]}", warnings, n)
         for arm, cols in jcols.items():
             jvals[arm][r] = [_number(row[index[c]], path, line, c) for c in cols]
     return Dataset(path=path, kind="joints" if joints else "poses", poses=arrays, joints=jvals,
@@ -230,14 +291,15 @@ def _read_json(path: str, names: tuple = ("A", "B", "C")) -> Dataset:
     return Dataset(path=path, kind="poses", poses=poses, covariances=covs, sha256=_sha256(path), first_line=0)
 
 
-def load_dataset(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C")) -> Dataset:
+def load_dataset(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C"),
+                 fmt: PoseFormat | None = None) -> Dataset:
     """Read a measurement file by its extension (.json, else CSV); ``poses``: the measured poses
     it must hold."""
     if not os.path.isfile(path):
         raise DataFormatError(f"{path}: no such file")
     if path.lower().endswith(".json"):
         return _read_json(path, tuple(poses))
-    return read_pose_csv(path, prefixes, tuple(poses))
+    return read_pose_csv(path, prefixes, tuple(poses), fmt)
 
 
 # ------------------------------------------------------------------------------- writing

@@ -1,0 +1,1 @@
+"""Drop-in front ends with other libraries' argument names (axbycz.compat.opencv)."""
