@@ -529,13 +529,49 @@ def cmd_export(args, out=None) -> int:
     return EXIT_OK
 
 
+BATCH_EXAMPLES = """examples:
+  axbycz batch cells/*.csv --out-dir results --jobs 2
+  axbycz batch cells/*.csv --out-dir results --executor dask --scheduler tcp://10.0.0.5:8786 \\
+      --calibrate-options '--noise medium'
+
+Calibrates each file as 'axbycz calibrate FILE --quiet --out DIR/<stem>.json [--calibrate-options]'
+and writes DIR/summary.csv (file, status, exit_code, message, residual_rms_whitened, the largest
+1-sigma of each unknown in deg and mm).  A bad file never stops the rest; the command exits 0 when
+every file calibrated, 1 otherwise.
+"""
+
+
+def cmd_batch(args, out=None) -> int:
+    out = out or sys.stdout
+    from axbycz.batch import run_batch, summary_csv
+    from axbycz.io import write_atomic
+    os.makedirs(args.out_dir, exist_ok=True)
+    if not os.access(args.out_dir, os.W_OK):
+        raise UsageError(f"{args.out_dir}: not a writable folder")
+    stems = [os.path.splitext(os.path.basename(f))[0] for f in args.files]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise UsageError(f"files with the same name would share a result: {', '.join(dup)}")
+    import shlex
+    options = shlex.split(args.calibrate_options)
+    rows = run_batch(args.files, args.out_dir, options, jobs=args.jobs, executor=args.executor,
+                     scheduler=args.scheduler)
+    path = os.path.join(args.out_dir, "summary.csv")
+    write_atomic(path, summary_csv(rows))
+    bad = [r for r in rows if r["status"] != "ok"]
+    print(f"{len(rows) - len(bad)} of {len(rows)} calibrated; summary in {path}", file=out)
+    for r in bad:
+        print(f"   {r['file']}: exit {r['exit_code']}: {r['message']}", file=out)
+    return EXIT_OK if not bad else 1
+
+
 def cmd_study(args, out=None) -> int:
     out = out or sys.stdout
     from axbycz.io import write_atomic
     from axbycz.sim.study import StudyConfig, format_summary, plot_study, rows_to_csv, run_study, summarize
     cfg = StudyConfig(trials=args.trials, ns=_int_list(_joined(args.ns), "--ns"),
                       levels=tuple(_joined(args.levels).split(",")), methods=tuple(_joined(args.methods).split(",")),
-                      seed=args.seed, jobs=args.jobs)
+                      seed=args.seed, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler)
     total = cfg.trials * len(cfg.ns) * len(cfg.levels)
     bar = _progress_bar(total, args.quiet)
     t0 = time.perf_counter()
@@ -739,6 +775,19 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", help="output file (default: stdout, nothing else written there)")
     ex.set_defaults(func=cmd_export)
 
+    b = sub.add_parser("batch", help="calibrate many data sets (a fleet), a result each and a summary",
+                       epilog=BATCH_EXAMPLES, formatter_class=_Help)
+    b.add_argument("files", nargs="+", help="data files (as calibrate reads them)")
+    b.add_argument("--out-dir", required=True, help="folder for <stem>.json and summary.csv")
+    b.add_argument("--jobs", type=int, default=None, help="parallel calibrations (default: all cores)")
+    b.add_argument("--executor", choices=["processes", "dask"], default="processes",
+                   help="this machine's processes, or dask.distributed (extra 'dask')")
+    b.add_argument("--scheduler", metavar="ADDR", help="with --executor dask: a scheduler address "
+                                                       "(default: a local cluster)")
+    b.add_argument("--calibrate-options", default="", metavar="'OPTIONS'",
+                   help="options for every calibrate, quoted as one argument, e.g. '--noise medium'")
+    b.set_defaults(func=cmd_batch)
+
     st = sub.add_parser("study", help="rerun the seed paper's simulation study (Fig. 2) with our MLE and the bound",
                         epilog=STUDY_EXAMPLES, formatter_class=_Help)
     st.add_argument("--trials", type=int, default=500, help="data sets per (level, N)")
@@ -749,6 +798,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="from mle, mle_estimated (the default call: noise not given), linear, two_step, three_step")
     st.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    st.add_argument("--executor", choices=["processes", "dask"], default="processes",
+                    help="this machine's processes, or dask.distributed (extra 'dask')")
+    st.add_argument("--scheduler", metavar="ADDR", help="with --executor dask: a scheduler address "
+                                                        "(default: a local cluster)")
     st.add_argument("--out", metavar="CSV", help="write the tidy rows")
     st.add_argument("--plot", metavar="PNG", help="write the Fig. 2 layout plot")
     st.add_argument("--summary-ns", nargs="+", default="10,20,60,100",

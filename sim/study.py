@@ -22,9 +22,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +30,7 @@ import numpy as np
 from axbycz.bounds import crlb, crlb_sigmas
 from axbycz.calibration import calibrate
 from axbycz.errors import DegenerateDataError
+from axbycz.executors import map_tasks
 from axbycz.factors.measurements import pose3_list
 from axbycz.initialization import initialize_axbycz
 from axbycz.metrics import pose_errors
@@ -64,6 +63,8 @@ class StudyConfig:
     jobs: int | None = None
     arm1: str = "puma560"
     arm2: str = "puma560"
+    executor: str = "processes"        # or "dask" (axbycz.executors)
+    scheduler: str | None = None       # a Dask scheduler address (default: a LocalCluster)
 
     def __post_init__(self):
         bad = [m for m in self.methods if m not in METHODS]
@@ -178,25 +179,15 @@ def run_study(cfg: StudyConfig, progress=None, chunk: int = 25) -> list:
     trials complete (the core prints nothing)."""
     tasks = [(lv, n, t) for lv in cfg.levels for n in cfg.ns for t in range(cfg.trials)]
     chunks = [tasks[i:i + chunk] for i in range(0, len(tasks), chunk)]
-    jobs = cfg.jobs or os.cpu_count() or 1
-    results: dict = {}
-    done = 0
-    if jobs == 1:
-        for i, c in enumerate(chunks):
-            results[i] = _run_chunk(cfg, c)
-            done += len(c)
-            if progress:
-                progress(done, len(tasks))
-    else:
-        pool = ProcessPoolExecutor(max_workers=jobs)
-        with pool:
-            futures = {pool.submit(_run_chunk, cfg, c): i for i, c in enumerate(chunks)}
-            for f in as_completed(futures):
-                results[futures[f]] = f.result()
-                done += len(chunks[futures[f]])
-                if progress:
-                    progress(done, len(tasks))
-    return [row for i in range(len(chunks)) for row in results[i]]
+    done = [0]
+
+    def on_done(i):
+        done[0] += len(chunks[i])
+        if progress:
+            progress(done[0], len(tasks))
+    results = map_tasks(_run_chunk, [(cfg, c) for c in chunks], jobs=cfg.jobs, executor=cfg.executor,
+                        scheduler=cfg.scheduler, on_done=on_done)
+    return [row for chunk_rows in results for row in chunk_rows]
 
 
 def rows_to_csv(rows: list) -> str:
