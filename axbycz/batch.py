@@ -32,7 +32,7 @@ def calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
             print(f"error: {type(exc).__name__}: {exc}", file=err)
             code = 1
     messages = [line[len("error: "):] for line in err.getvalue().splitlines() if line.startswith("error")]
-    row = {c: "" for c in SUMMARY_COLUMNS}
+    row: dict = {c: "" for c in SUMMARY_COLUMNS}
     row.update(file=path, status="ok" if code == 0 else "error", exit_code=code,
                message=messages[-1] if messages else "")
     if code == 0:

@@ -44,9 +44,9 @@ def map_tasks(fn: Callable, args: Sequence, *, jobs: int | None = None, executor
                                                    dashboard_address=None)
     client = Client(scheduler or cluster)
     try:
-        futures = [client.submit(fn, *a, pure=False) for a in args]
-        index = {f.key: i for i, f in enumerate(futures)}
-        for f in dask_completed(futures):
+        submitted = [client.submit(fn, *a, pure=False) for a in args]
+        index = {f.key: i for i, f in enumerate(submitted)}
+        for f in dask_completed(submitted):
             results[index[f.key]] = f.result()
             if on_done:
                 on_done(index[f.key])
