@@ -227,7 +227,7 @@ _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
 
 def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
               method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
-              **options) -> CalibrationResult:
+              placement=None, robot=None, tool=None, **options) -> CalibrationResult:
     """Solve ``A_i X B_i = Y C_i Z`` for X (flange1->sensor), Y (base1->base2), Z (flange2->tool).
 
     Parameters
@@ -247,6 +247,10 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
         "estimate": B's translations are known up to a factor s (a monocular camera, a
         visual-odometry trajectory): the metric B is ``[R_B, s t_B]``; s is estimated with
         X, Y, Z (``r.scale``, ``r.scale_sigma``, last row/column of the joint covariance).
+    placement, robot, tool : optional, a label per measurement
+        Several placements of robot 2's base (one Y per label), several robots with robot 1's
+        sensor (one Y and one Z per label) or several tools (one Z per label): estimates keyed
+        ``"Y[label]"``, ``"Z[label]"`` (axbycz.groups).
     {options}
 
     Returns
@@ -263,6 +267,11 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
     ImplausibleDataError
         The data fit only with a noise level no sensor or arm has; names the likely mistake.
     """
+    if placement is not None or robot is not None or tool is not None:
+        from axbycz.groups import calibrate_groups
+        return calibrate_groups(A, B, C, placement=placement, robot=robot, tool=tool, cov_A=cov_A, cov_B=cov_B,
+                                cov_C=cov_C, guess=guess, robust=robust, method=method, params=params, scale=scale,
+                                **options)
     return _calibrate(_SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C},
                       {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, params, options, scale)
 

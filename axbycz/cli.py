@@ -204,8 +204,10 @@ def _calibrate_dataset(ds, args):
     covs = {f"cov_{k}": v for k, v in noise.items()}
     for k, c in ds.covariances.items():
         covs.setdefault(f"cov_{k}", c)
+    groups = {g: ds.labels[getattr(args, f"{g}_column")] for g in ("placement", "robot", "tool")
+              if getattr(args, f"{g}_column", None)}
     return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, scale=getattr(args, "scale", None),
-                            **kw)
+                            **groups, **kw)
 
 
 def _apply_inversions(ds, items) -> list:
@@ -310,8 +312,12 @@ def cmd_calibrate(args, out=None) -> int:
         fmt_in = PoseFormat(args.units, args.rotation, args.quat_order)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    group_cols = {g: getattr(args, f"{g}_column", None) for g in ("placement", "robot", "tool")}
+    group_cols = {g: c for g, c in group_cols.items() if c}
+    if len(group_cols) > 1:
+        raise UsageError("give at most one of --placement-column, --robot-column, --tool-column")
     ds = load_dataset(args.data, _prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"),
-                      fmt_in)
+                      fmt_in, tuple(group_cols.values()))
     truth = _truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
@@ -675,6 +681,12 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
                    help="read pose POSE from columns PREFIX_x.. (default: the pose's name)")
     c.add_argument("--units", choices=["m", "mm"], default="m", help="translations in the file")
+    if full:
+        c.add_argument("--placement-column", metavar="NAME",
+                       help="a column labelling robot 2's base placement: one Y per label, X and Z shared")
+        c.add_argument("--robot-column", metavar="NAME",
+                       help="a column labelling the robot: one Y and one Z per label, X shared")
+        c.add_argument("--tool-column", metavar="NAME", help="a column labelling the tool: one Z per label")
     c.add_argument("--rotation", default="quat", metavar="quat|rotvec|euler:SEQ[:deg]",
                    help="rotation columns: P_qx..P_qw, P_rx..P_rz (rotation vector, rad: UR), or P_e1..P_e3 "
                         "(Euler angles in scipy's sequence SEQ, e.g. euler:ZYX:deg for KUKA A, B, C)")

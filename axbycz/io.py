@@ -67,6 +67,8 @@ class Dataset:
     first_line: int = 2
     #: file line of each measurement (CSV; blank lines and comments keep the true numbers)
     lines: np.ndarray | None = None
+    #: label columns asked for (e.g. a placement column): name -> (N,) strings
+    labels: dict = field(default_factory=dict)
 
     def line_of(self, i: int) -> int | None:
         """File line of measurement i (None for a JSON file)."""
@@ -187,7 +189,7 @@ def _number(cell: str, path: str, line: int, col: str) -> float:
 
 
 def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C"),
-                  fmt: PoseFormat | None = None) -> Dataset:
+                  fmt: PoseFormat | None = None, label_columns: tuple = ()) -> Dataset:
     """Read a pose CSV or a joint CSV (detected by its ``q1_0`` column).
 
     prefixes: optional column prefixes per pose, e.g. ``{"A": "robot1"}`` reads ``robot1_x``...;
@@ -225,7 +227,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
         for arm in ("q1", "q2"):
             if f"{arm}_0" not in index:
                 raise DataFormatError(f"{path}: missing column {arm}_0 (joint readings need q1_* and q2_*)")
-    missing = [c for c in needed if c not in index]
+    missing = [c for c in needed + list(label_columns) if c not in index]
     if missing:
         raise DataFormatError(f"{path}: missing column(s) {', '.join(missing)}")
     warnings: list = []
@@ -245,8 +247,10 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
             arrays[n][r] = fmt.matrix(v, f"{path}: line {line}, columns {cols[3]}..{cols[-1]}", warnings, n)
         for arm, cols in jcols.items():
             jvals[arm][r] = [_number(row[index[c]], path, line, c) for c in cols]
+    labels = {c: np.array([row[index[c]].strip() for row in body]) for c in label_columns}
     return Dataset(path=path, kind="joints" if joints else "poses", poses=arrays, joints=jvals,
-                   warnings=warnings, sha256=_sha256(path), first_line=line_of[1], lines=np.array(line_of[1:]))
+                   warnings=warnings, sha256=_sha256(path), first_line=line_of[1], lines=np.array(line_of[1:]),
+                   labels=labels)
 
 
 def _joint_columns(index: dict, arm: str) -> list:
@@ -292,14 +296,16 @@ def _read_json(path: str, names: tuple = ("A", "B", "C")) -> Dataset:
 
 
 def load_dataset(path: str, prefixes: dict | None = None, poses: tuple = ("A", "B", "C"),
-                 fmt: PoseFormat | None = None) -> Dataset:
+                 fmt: PoseFormat | None = None, label_columns: tuple = ()) -> Dataset:
     """Read a measurement file by its extension (.json, else CSV); ``poses``: the measured poses
     it must hold."""
     if not os.path.isfile(path):
         raise DataFormatError(f"{path}: no such file")
     if path.lower().endswith(".json"):
+        if label_columns:
+            raise DataFormatError(f"{path}: label columns ({', '.join(label_columns)}) need a CSV file")
         return _read_json(path, tuple(poses))
-    return read_pose_csv(path, prefixes, tuple(poses), fmt)
+    return read_pose_csv(path, prefixes, tuple(poses), fmt, tuple(label_columns))
 
 
 # ------------------------------------------------------------------------------- writing

@@ -288,6 +288,8 @@ class CalibrationResult:
     sync: dict | None = None
     #: the time-shift variables of the graph (calibrate_streams' refinement): pose -> {"value", "sigma"}
     time_shifts: dict | None = None
+    #: calibrate(..., placement= / robot= / tool=): the grouping, its labels and their sizes
+    groups: dict | None = None
 
     @property
     def scale_sigma(self) -> float | None:

@@ -1,0 +1,125 @@
+"""Several placements, robots or tools in one calibration: shared and per-group unknowns.
+
+* ``placement=labels``: robot 2's base moved between captures: one Y per label, X and Z shared;
+* ``robot=labels``: several robots work with robot 1's sensor: one Y and one Z per label, X shared;
+* ``tool=labels``: one Z per label, X and Y shared.
+
+Each group is first calibrated on its own (:func:`axbycz.calibrate`: initialization, noise
+estimation, outlier flags, refusals), then one joint graph refines every unknown at once: a
+batch loop factor per group on the keys of its unknowns (``X``, ``Y[label]``, ``Z[label]``),
+weighted by that group's residual covariances, started from the group estimates (a shared
+unknown from the largest group).  Estimates are keyed ``"Y[label]"`` / ``"Z[label]"``; the
+joint covariance is ordered as ``r.unknowns``: X, the other shared unknown (Y or Z, if any), then
+each group's unknowns in the order the labels first appear; degeneracy is checked for every unknown on the joint information.  Covariances are 6x6
+in GTSAM's Pose3 tangent at the estimate (right perturbation, rotation first).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+
+from axbycz.calibration import calibrate
+from axbycz.errors import DegenerateDataError
+from axbycz.factors.axbycz import AXBYCZ
+from axbycz.factors.batch import whitened_batch_factor
+from axbycz.factors.measurements import measurement_stack
+from axbycz.marginals import information, joint_marginal_covariance
+from axbycz.observability import check_observability
+from axbycz.optimizer import optimize
+from axbycz.residuals import residual_vectors
+from axbycz.result import CalibrationResult, Residuals
+from axbycz.validation import as_pose_array, check_same_length
+
+__all__ = ["calibrate_groups", "GROUPINGS"]
+
+#: grouping -> the unknowns that get one value per label
+GROUPINGS = {"placement": ("Y",), "robot": ("Y", "Z"), "tool": ("Z",)}
+
+
+def _key_name(name: str, label, grouped: tuple) -> str:
+    return f"{name}[{label}]" if name in grouped else name
+
+
+def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs) -> CalibrationResult:
+    """AXB=YCZ with per-group unknowns: exactly one of ``placement``, ``robot``, ``tool`` is a
+    sequence of N labels (one per measurement); kwargs as :func:`axbycz.calibrate` (per group).
+    """
+    given = {k: v for k, v in (("placement", placement), ("robot", robot), ("tool", tool)) if v is not None}
+    if len(given) != 1:
+        raise ValueError("give exactly one of placement=, robot=, tool= (a label per measurement)")
+    (grouping, labels), = given.items()
+    grouped = GROUPINGS[grouping]
+    A, B, C = as_pose_array(A, "A"), as_pose_array(B, "B"), as_pose_array(C, "C")
+    n = check_same_length(A=A, B=B, C=C)
+    labels = np.asarray(labels)
+    if labels.shape != (n,):
+        raise ValueError(f"{grouping}: expected {n} labels (one per measurement), got shape {labels.shape}")
+    groups = list(dict.fromkeys(labels.tolist()))
+    if len(groups) < 2:
+        raise ValueError(f"{grouping}: all measurements have the label {groups[0]!r}; use calibrate()")
+    idx = {g: np.flatnonzero(labels == g) for g in groups}
+    per = {}
+    for g in groups:
+        try:
+            per[g] = calibrate(A[idx[g]], B[idx[g]], C[idx[g]], **kwargs)
+        except DegenerateDataError as exc:
+            raise DegenerateDataError(f"{grouping} {g!r} ({len(idx[g])} measurements): {exc}", exc.directions) from None
+    biggest = max(groups, key=lambda g: len(idx[g]))
+    names = ["X"] + (["Y"] if "Y" not in grouped else []) + (["Z"] if "Z" not in grouped else [])
+    names += [_key_name(u, g, grouped) for g in groups for u in ("Y", "Z") if u in grouped]
+    keys = {name: gtsam.symbol("g", j) for j, name in enumerate(names)}
+    values = gtsam.Values()
+    for name in names:
+        base, _, rest = name.partition("[")
+        source = per[biggest] if not rest else per[_label(rest, groups)]
+        values.insert(keys[name], source.estimates[base])
+    graph = gtsam.NonlinearFactorGraph()
+    used_all = np.zeros(n, dtype=bool)
+    covs_all = np.zeros((n, 6, 6))
+    for g in groups:
+        r = per[g]
+        use = r.diagnostics.used if r.diagnostics.used is not None else np.ones(len(idx[g]), dtype=bool)
+        use = use & ~np.isin(np.arange(len(idx[g])), r.outliers)
+        assert r.residuals.covariances is not None
+        sel = idx[g][use]
+        used_all[sel] = True
+        covs_all[idx[g]] = r.residuals.covariances
+        stack = measurement_stack({"A": A[sel], "B": B[sel], "C": C[sel]})
+        kl = [keys[_key_name(u, g, grouped)] for u in AXBYCZ.unknowns]
+        graph.add(whitened_batch_factor(AXBYCZ, kl, stack, r.residuals.covariances[use]))
+    out = optimize(graph, values, max_iterations=kwargs.get("max_iterations", 100))
+    lin = graph.linearize(out.values)
+    Lam, _ = information(lin, keys, names)
+    condition = check_observability(Lam, names, "AXB=YCZ")
+    joint = joint_marginal_covariance(gtsam.Marginals(lin, out.values), keys, names)
+    est = {name: out.values.atPose3(keys[name]) for name in names}
+    vectors = np.zeros((n, 6))
+    for g in groups:
+        e = {u: est[_key_name(u, g, grouped)] for u in AXBYCZ.unknowns}
+        vectors[idx[g]] = residual_vectors(AXBYCZ, e, measurement_stack({"A": A[idx[g]], "B": B[idx[g]],
+                                                                          "C": C[idx[g]]}))
+    outliers = np.sort(np.concatenate([idx[g][per[g].outliers] for g in groups]).astype(int))
+    warnings = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].warnings]
+    warnings.append(f"noise estimated (or given) per {grouping}; the report shows {biggest!r}'s")
+    if out.hit_max_iterations:
+        warnings.append("the joint refinement did not converge")
+    ref = per[biggest]
+    diagnostics = dataclasses.replace(ref.diagnostics, used=used_all, warnings=warnings, condition=condition,
+                                      model_covariance=joint, sandwich_covariance=None)
+    return dataclasses.replace(
+        ref, unknowns=tuple(names), estimates=est, joint_cov=joint,
+        residuals=Residuals.from_vectors(vectors, covs_all), outliers=outliers,
+        iterations=out.iterations, cost=out.error, converged=all(per[g].converged for g in groups)
+        and not out.hit_max_iterations, information=Lam, diagnostics=diagnostics,
+        groups={"grouping": grouping, "labels": [str(g) for g in groups],
+                "measurements": {str(g): int(len(idx[g])) for g in groups}})
+
+
+def _label(rest: str, groups: list):
+    text = rest[:-1]
+    for g in groups:
+        if str(g) == text:
+            return g
+    raise KeyError(text)
