@@ -121,3 +121,32 @@ def test_joint_readings_result_records_arms_and_encoders(tmp_path):
     j = json.loads(res.read_text())["joints"]
     assert j["arm1"]["name"] == "ur5" and j["arm1"]["frame"] and j["encoder_sigma_deg"] == 0.01
     assert j["encoder_mode"] == "propagated"
+
+
+def test_messages_name_the_path_once_and_outliers_carry_lines(tmp_path, data, capsys):
+    lines = _lines(data)
+    nan = tmp_path / "nan.csv"
+    cells = lines[3].split(",")
+    cells[0] = "nan"
+    nan.write_text("\n".join(lines[:3] + [",".join(cells)] + lines[4:]) + "\n")
+    few = tmp_path / "few.csv"
+    few.write_text("\n".join(lines[:3]) + "\n")
+    for bad, code in ((nan, 2), (few, 3)):
+        assert main(["calibrate", str(bad)]) == code
+        err = capsys.readouterr().err
+        assert err.count(str(bad)) == 1, err
+    # a gross outlier after two blank lines: the report and the JSON give its file line and index
+    import numpy as np
+    from axbycz.io import load_dataset, write_pose_csv
+    ds = load_dataset(str(data))
+    B = ds.poses["B"].copy()
+    B[10, :3, 3] += 0.3
+    out = tmp_path / "o.csv"
+    write_pose_csv(str(out), ds.poses["A"], B, ds.poses["C"])
+    text = out.read_text().splitlines()
+    out.write_text("\n".join(text[:5] + ["", ""] + text[5:]) + "\n")        # measurement 10 is on line 14
+    res = tmp_path / "o.json"
+    assert main(["calibrate", str(out), "--out", str(res)]) == 0
+    assert "line 14 (#10)" in capsys.readouterr().out
+    d = json.loads(res.read_text())
+    assert d["outliers"] == [10] and d["outlier_lines"] == [14] and d["residuals"][10]["line"] == 14
