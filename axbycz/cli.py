@@ -486,7 +486,9 @@ def cmd_plan(args, out=None) -> int:
         raise UsageError("--noise: give low|medium|high or POSE=ROT_DEG,TRANS_MM for the poses")
     camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence)
     plan = plan_poses(arm1, arm2, nominal, args.n, noise, camera, criterion=args.criterion, seed=args.seed,
-                      candidates=args.candidates, mount=args.mount)
+                      candidates=args.candidates, mount=args.mount, collision=args.collision)
+    for note in plan.notes:
+        print(f"warning: {note}", file=sys.stderr)
     unknowns = list(plan.predicted)
     header = [f"q1_{j}" for j in range(plan.q1.shape[1])]
     if plan.q2 is not None:
@@ -768,6 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--range", default="0.2,1.6", metavar="MIN,MAX", help="target distance range (m)")
     pl.add_argument("--max-incidence", type=float, default=60.0, metavar="DEG")
     pl.add_argument("--candidates", type=int, default=5000, help="visible candidates to choose from")
+    pl.add_argument("--collision", action="store_true",
+                    help="reject self- and arm-arm collisions (URDF collision geometry; not for DH arms)")
     pl.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"], default="eye_in_hand",
                     help="without --arm2 (AX=YB): sensor on the arm and a fixed target, or the reverse")
     pl.add_argument("--seed", type=int, default=0)

@@ -23,7 +23,9 @@ the trace of its rotation (deg) and translation (mm) blocks of the inverse infor
 AX=YB (``arm2=None``, ``B = Y^-1 A X``): one arm with the sensor and a fixed target
 (``mount="eye_in_hand"``) or a fixed sensor and the target on the arm (``"eye_to_hand"``).
 
-Collision checking (self and arm-arm) is not done here: check the plan in your simulator.
+With ``collision=True`` candidates in self-collision or arm-arm collision are rejected, using the
+URDF's collision geometry (axbycz.kinematics.collision: Pinocchio and coal, the SRDF's disabled
+pairs); arms without geometry are not checked (the plan's ``notes`` say so).
 """
 from __future__ import annotations
 
@@ -85,6 +87,7 @@ class Plan:
     poses: dict = field(default_factory=dict)
     information: np.ndarray | None = None
     candidates: int = 0
+    notes: list = field(default_factory=list)
 
 
 def _as_matrix(T) -> np.ndarray:
@@ -142,11 +145,39 @@ def _whitened_jacobians(model, nominal: dict, poses: dict, covs: dict) -> np.nda
 MOUNTS = ("eye_in_hand", "eye_to_hand")
 
 
+def _collision_filter(arm1, arm2, nominal: dict, notes: list):
+    """keep(q1, q2) -> bool mask: no self-collision of either arm and (two arms) no arm-arm
+    contact with arm 2's base at the nominal Y; arms without URDF geometry are not checked."""
+    from axbycz.kinematics.collision import arms_collide, collision_model
+    m1 = collision_model(arm1)
+    m2 = collision_model(arm2) if arm2 is not None else None
+    for arm, m in ((arm1, m1), (arm2, m2)):
+        if arm is not None and m is None:
+            notes.append(f"{arm.name} has no collision geometry (no URDF): its collisions are not checked")
+    Y = nominal["Y"].matrix()
+
+    def keep(q1, q2) -> np.ndarray:
+        ok = np.ones(len(q1), dtype=bool)
+        for k in range(len(q1)):
+            if m1 is not None and m1.self_collision(q1[k]):
+                ok[k] = False
+            elif m2 is not None and m2.self_collision(q2[k]):
+                ok[k] = False
+            elif m1 is not None and m2 is not None and arms_collide(m1, q1[k], m2, q2[k], Y):
+                ok[k] = False
+        return ok
+    return keep
+
+
 def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np.random.Generator,
-                   margin: float = 0.05, max_draws: int = 2_000_000, mount: str = "eye_in_hand") -> tuple:
+                   margin: float = 0.05, max_draws: int = 2_000_000, mount: str = "eye_in_hand",
+                   collision: bool = False, notes: list | None = None) -> tuple:
     """(q1, q2, poses) of ``size`` visible candidates within the joint limits (``margin`` rad
     inside): uniform draws until a few hundred are visible, then random walks from visible
-    ones (steps of 0.3 rad), kept when they stay visible and within the limits."""
+    ones (steps of 0.3 rad), kept when they stay visible and within the limits; with
+    ``collision``, also free of self- and arm-arm collisions (URDF geometry)."""
+    notes = notes if notes is not None else []
+    free = _collision_filter(arm1, arm2, nominal, notes) if collision else None
     X, Y = nominal["X"].matrix(), nominal["Y"].matrix()
     Z = nominal["Z"].matrix() if "Z" in nominal else None
 
@@ -178,6 +209,8 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
         q1, q2 = arm1.random_configurations(k, rng, margin), draw2(k)
         _, view = poses_of(q1, q2)
         vis = sensor.visible(view)
+        if free is not None:
+            vis[vis] = free(q1[vis], q2[vis])
         keep_q1.append(q1[vis])
         keep_q2.append(q2[vis])
         drawn += k
@@ -194,6 +227,8 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
         q1, q2 = q1[ok], q2[ok]
         _, view = poses_of(q1, q2)
         vis = sensor.visible(view)
+        if free is not None:
+            vis[vis] = free(q1[vis], q2[vis])
         Q1, Q2 = np.concatenate([Q1, q1[vis]]), np.concatenate([Q2, q2[vis]])
         drawn += k
     Q1, Q2 = Q1[:size], Q2[:size]
@@ -319,7 +354,7 @@ def _prior_information(existing, p: int) -> np.ndarray:
 
 def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
-               exchange: bool = True, mount: str = "eye_in_hand") -> Plan:
+               exchange: bool = True, mount: str = "eye_in_hand", collision: bool = False) -> Plan:
     """Plan ``n`` captures for AXB=YCZ (``arm2`` given) or AX=YB (``arm2`` None: the sensor on
     ``arm1``, a fixed target).
 
@@ -339,6 +374,9 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None,
     mount : AX=YB only: "eye_in_hand" (sensor on ``arm1``, fixed target; X = flange -> sensor,
         Y = base -> target) or "eye_to_hand" (fixed sensor, target on ``arm1``; X = flange ->
         target, Y = base -> sensor)
+    collision : reject candidates in self-collision or arm-arm collision (URDF collision geometry
+        through Pinocchio and coal; arms without it, such as the DH PUMA 560, are not checked and
+        the plan's ``notes`` say so)
     """
     if mount not in MOUNTS:
         raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
@@ -351,7 +389,9 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None,
     nom = _nominal(nominal, unknowns)
     covs = _noise(noise, model.measurements)
     rng = np.random.default_rng(seed)
-    q1, q2, poses = candidate_pool(arm1, arm2, nom, sensor, candidates, rng, margin, mount=mount)
+    notes: list = []
+    q1, q2, poses = candidate_pool(arm1, arm2, nom, sensor, candidates, rng, margin, mount=mount,
+                                   collision=collision, notes=notes)
     L = _whitened_jacobians(model, nom, poses, covs)
     p = L.shape[-1]
     prior = _prior_information(existing, p)
@@ -383,7 +423,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None,
     M = sel.info(chosen)
     return Plan(q1=q1[chosen], q2=None if q2 is None else q2[chosen], predicted=by_step[-1],
                 predicted_by_step=by_step, criterion=criterion,
-                poses={k: v[chosen] for k, v in poses.items()}, information=M, candidates=len(q1))
+                poses={k: v[chosen] for k, v in poses.items()}, information=M, candidates=len(q1), notes=notes)
 
 
 def next_best(arm1, arm2, nominal, noise, existing, **kwargs) -> Plan:

@@ -94,6 +94,7 @@ class Arm:
         self.dof = model.nq
         self.limits = np.stack([model.lowerPositionLimit, model.upperPositionLimit], axis=1).copy()
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        self.urdf: str | None = None        # the URDF it came from (collision geometry), if any
 
     def __repr__(self) -> str:
         return f"Arm({self.name!r}, frame={self.frame!r}, dof={self.dof})"
@@ -109,7 +110,9 @@ class Arm:
         except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError
             raise ValueError(f"{path}: not a valid URDF ({exc})") from None
         frame = frame or model.frames[len(model.frames) - 1].name
-        return cls(model, frame, name or os.path.splitext(os.path.basename(path))[0])
+        arm = cls(model, frame, name or os.path.splitext(os.path.basename(path))[0])
+        arm.urdf = path
+        return arm
 
     @classmethod
     def from_robot_data(cls, name: str, frame: str | None = None) -> "Arm":

@@ -148,3 +148,23 @@ def test_plan_for_a_fixed_sensor_eye_to_hand(cell):
     assert Camera().visible(view).all()
     with pytest.raises(ValueError, match="mount"):
         plan_poses(cell.arm1, None, {"X": X, "Y": cam}, 3, "low", mount="eye_on_head")
+
+
+def test_plan_rejects_collisions_with_urdf_geometry():
+    """Two UR5s facing each other: with collision=True no planned capture has a self- or an
+    arm-arm collision; a DH arm without geometry is planned with a note."""
+    pytest.importorskip("coal")
+    from axbycz.kinematics.collision import arms_collide, collision_model
+    cell = default_scenario("ur5", "ur5")
+    cell.Y[:3, 3] = [0.9, 0.0, 0.0]                      # bases 0.9 m apart: the arms can touch
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 6, "medium", seed=0, candidates=300, collision=True)
+    m = collision_model(cell.arm1)
+    for q1, q2 in zip(plan.q1, plan.q2):
+        assert not m.self_collision(q1) and not m.self_collision(q2)
+        assert not arms_collide(m, q1, m, q2, cell.Y)
+    rng = np.random.default_rng(0)
+    qs = cell.arm1.random_configurations(300, rng, 0.05)
+    assert any(m.self_collision(q) for q in qs)          # the check can fail: random poses do collide
+    puma = default_scenario()
+    p2 = plan_poses(puma.arm1, puma.arm2, puma.truth, 4, "medium", seed=0, candidates=200, collision=True)
+    assert any("no collision geometry" in n for n in p2.notes)
