@@ -168,3 +168,15 @@ def test_plan_rejects_collisions_with_urdf_geometry():
     puma = default_scenario()
     p2 = plan_poses(puma.arm1, puma.arm2, puma.truth, 4, "medium", seed=0, candidates=200, collision=True)
     assert any("no collision geometry" in n for n in p2.notes)
+
+
+def test_next_best_from_an_online_calibration(cell):
+    from axbycz.online import OnlineCalibration
+    covs = paper_covariances("medium")
+    rng = np.random.default_rng(9)
+    d = cell.sample(10, rng)
+    oc = OnlineCalibration(cov_A=covs["A"], cov_B=covs["B"], cov_C=covs["C"])
+    oc.add(*(gaussian_noise(getattr(d, k), covs[k], rng) for k in "ABC"))
+    assert oc.ready
+    nb = next_best(cell.arm1, cell.arm2, cell.truth, covs, oc, candidates=500)
+    assert np.linalg.slogdet(nb.information)[1] > np.linalg.slogdet(oc.last_result.information)[1]
