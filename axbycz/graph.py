@@ -62,9 +62,7 @@ def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
         graph.add(whitened_batch_factor(model, key_list, stack, residual_covs, est))
         return graph
     for i, cov in enumerate(residual_covs):
-        ads = {m: a[i] for m, a in stack.inv_adjoints.items()}
-        graph.add(loop_factor(model, key_list, stack.measurement(i),
-                              residual_noise_model(cov, robust, threshold), ads))
+        graph.add(loop_factor(model, key_list, stack.measurement(i), residual_noise_model(cov, robust, threshold)))
     return graph
 
 

@@ -169,8 +169,7 @@ class OnlineCalibration:
                 out[pose] = out[pose] + c
         return out
 
-    def _chunk_factor(self, first: int, last: int, est: dict):
-        a = self._arrays()
+    def _chunk_factor(self, a: dict, first: int, last: int, est: dict):
         stack = measurement_stack({m: v[first:last] for m, v in a.items()})
         xs = [est[k] for k in self.model.unknowns]
         covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
@@ -188,9 +187,10 @@ class OnlineCalibration:
         self._isam = gtsam.ISAM2(gtsam.ISAM2Params())
         self._factors = []
         graph = gtsam.NonlinearFactorGraph()
+        a = self._arrays()
         for first in range(0, self.n, self.chunk):
             last = min(first + self.chunk, self.n)
-            graph.add(self._chunk_factor(first, last, est))
+            graph.add(self._chunk_factor(a, first, last, est))
             self._factors.append((first, last))
         res = self._isam.update(graph, initial_values(self.keys, est))
         self._factors = [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), self._factors)]
@@ -208,9 +208,10 @@ class OnlineCalibration:
         est = self._current()
         graph = gtsam.NonlinearFactorGraph()
         spans = []
+        a = self._arrays()
         for first in range(self._in_isam, self.n, self.chunk):
             last = min(first + self.chunk, self.n)
-            graph.add(self._chunk_factor(first, last, est))
+            graph.add(self._chunk_factor(a, first, last, est))
             spans.append((first, last))
         res = self._isam.update(graph, gtsam.Values())
         self._factors += [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), spans)]
@@ -234,8 +235,9 @@ class OnlineCalibration:
         est = self._current()
         graph = gtsam.NonlinearFactorGraph()
         remove = []
+        a = self._arrays()
         for idx, first, last in self._factors:
-            graph.add(self._chunk_factor(first, last, est))
+            graph.add(self._chunk_factor(a, first, last, est))
             remove.append(idx)
         res = self._isam.update(graph, gtsam.Values(), remove)
         self._factors = [(i, f, l) for i, (_, f, l) in zip(res.getNewFactorsIndices(), self._factors)]
