@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import gtsam
 import numpy as np
 
 from axbycz.calibration import calibrate_axxb, calibrate_axyb
+from axbycz.factors.measurements import measurement_stack
 from axbycz.result import CalibrationResult
 from axbycz.validation import as_covariances, as_pose_array, check_same_length
 
@@ -35,7 +35,8 @@ PAIRS = ("disjoint", "consecutive", "all")
 
 
 def _adjoints(T: np.ndarray) -> np.ndarray:
-    return np.stack([gtsam.Pose3(t).AdjointMap() for t in T])
+    """(N, 6, 6) GTSAM adjoints of poses (N, 4, 4), as the measurement stack computes them."""
+    return measurement_stack({"T": T}).adjoints["T"]
 
 
 def _pair_index(n: int, pairs: str) -> tuple:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.io import QUAT_REFUSE, DataFormatError, matrix_from_xyzq
+from axbycz.io import DataFormatError, PoseFormat
 
 __all__ = ["Stream", "read_tum", "read_stamped_csv", "read_bag", "read_stream", "Synchronized",
            "synchronize", "interpolate", "correlation_offset", "MAX_GAP_PERIODS"]
@@ -78,11 +78,11 @@ class Stream:
 
 
 def _pose_of(v, where: str) -> np.ndarray:
-    q = np.array(v[3:], dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not math.isfinite(norm) or abs(norm - 1.0) > QUAT_REFUSE:
-        raise DataFormatError(f"{where}: quaternion norm {norm:.6g} is not 1")
-    return matrix_from_xyzq(list(v[:3]) + list(q / norm))
+    """4x4 pose of (x, y, z, qx, qy, qz, qw): the quaternion check and normalization of the pose
+    files (axbycz.io.PoseFormat; a stream keeps no warnings of its own)."""
+    if not all(math.isfinite(x) for x in v):
+        raise DataFormatError(f"{where}: non-finite value")
+    return PoseFormat().matrix(list(v), where, [], "pose")
 
 
 def read_tum(path: str) -> Stream:
