@@ -53,7 +53,7 @@ from axbycz.initialization import CONSENSUS_MAX_SUBSETS, initialize_axbycz, init
 from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
-from axbycz.observability import check_motion_excitation, check_observability
+from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
 from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose, scale_mistake
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
@@ -95,6 +95,9 @@ SCALE_Z, SCALE_MIN_REL = 10.0, 0.01
 DIAGNOSIS_SUBSETS = 60
 #: ... or whose translation residuals become this many times smaller with B scaled.
 SCALE_FIT = 2.0
+#: The sandwich covariance is advised only when it raises some parameter's sigma by this factor: on real sets the model covariance is within 0.3-1.8x of a jackknife and the
+#: sandwich within 0.5-1.4x, so smaller differences change nothing a user would do.
+SANDWICH_MATTERS = 1.5
 
 
 @dataclass
@@ -133,7 +136,12 @@ class CalibrationParams:
         Posterior sigmas (rad, m) above which a direction counts as undetermined.
     degeneracy_ratio : float
         A direction whose scaled information is below this times the relative noise level
-        squared is not determined beyond the noise (axbycz.observability).
+        squared is not determined beyond the noise, and refused (axbycz.observability: on
+        exactly degenerate sets the noise alone makes 0.05-0.13 of it, so 1 leaves a margin
+        of 8 above them).
+    weak_ratio : float
+        A direction below this times the relative noise level squared (but above the
+        refusal) is weakly determined: the result says so in a note, with its sigma.
     seeds, seed : int
         Multi-start seeds and the seed of every random draw of the initializer.
     consensus_subsets : int
@@ -155,7 +163,8 @@ class CalibrationParams:
     outlier_quantile: float | None = None
     max_sigma_rot: float = 0.5
     max_sigma_trans: float = 1.0
-    degeneracy_ratio: float = 10.0
+    degeneracy_ratio: float = 1.0
+    weak_ratio: float = 10.0
     seeds: int = 48
     seed: int = 0
     consensus_subsets: int = CONSENSUS_MAX_SUBSETS
@@ -665,7 +674,8 @@ def _check_regular(covs: np.ndarray) -> None:
 # ----------------------------------------------------------------------------- plausibility
 def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     """Robust (median-based) rotation and translation sigma of the loop of ``arrays`` after
-    the guess-free linear initialization on at most 200 of its measurements (for diagnose)."""
+    the guess-free linear initialization on at most 200 of its measurements, and the length
+    of X's translation there, m (for diagnose)."""
     n = len(next(iter(arrays.values())))
     pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
@@ -674,10 +684,13 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16, consensus_subsets=DIAGNOSIS_SUBSETS),
                                True, inp.scale)
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
-    v, _ = residuals_and_jacobians(inp.model, est, measurement_stack(sub))
+    # the poses as given (a time shift needs velocities the candidate fixes do not carry; the
+    # diagnosis compares fixes at zero shift)
+    v, _ = residuals_and_jacobians(_variant(inp.spec.model, inp.scale), est, measurement_stack(sub))
     med = chi2_quantile(0.5, 3)
-    return tuple(math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med)
-                 for sl in (slice(0, 3), slice(3, 6)))
+    r, t = (math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med) for sl in (slice(0, 3), slice(3, 6)))
+    # the hand-eye offset: how far the fit puts the sensor from the flange (for ranking fixes)
+    return r, t, float(np.linalg.norm(est["X"].translation()))
 
 
 def _quick_scale(inp: _Input, arrays: dict) -> float:
@@ -742,10 +755,6 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
     findings = findings_of(inp, audited or fit)
     if not findings:
         return
-    # a fit of motions that do not rotate about two axes fails too: that is degeneracy
-    check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
-                             for pose, frame, unknowns, relative in inp.spec.arms],
-                            inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                                scale_of)
@@ -811,6 +820,29 @@ def _finish(inp: _Input, fit: _Fit, keys: dict) -> tuple:
         fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
         lin, Lam, step = _information(inp, fit, keys)
     return lin, Lam, step
+
+
+def _check_excitation(inp: _Input) -> None:
+    """Refuse, before any fit, arms whose rotations do not span two axes beyond the largest
+    plausible arm noise (PlausibilityLimits.arm_rot_deg): the unknowns on that arm's side are
+    then undetermined whatever the noise (rotations about parallel axes, pure translations,
+    one pose repeated)."""
+    check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
+                             for pose, frame, unknowns, relative in inp.spec.arms],
+                            inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
+
+
+def _weak_note(inp: _Input, fit: _Fit, Lam: np.ndarray) -> list:
+    """A note naming the directions determined, but weakly (scaled information between the
+    refusal floor and ``weak_ratio`` times the relative noise squared), with their sigmas."""
+    p = inp.params
+    if p.weak_ratio <= p.degeneracy_ratio:
+        return []
+    dirs = weak_directions(Lam, inp.names, p.weak_ratio * _relative_noise_sq(inp, fit))
+    if not dirs:
+        return []
+    return [f"weakly excited: {describe_weak(dirs)}; motions with larger rotations about other axes "
+            f"would sharpen them (the sigmas reported account for it)"]
 
 
 def _check_degeneracy(inp: _Input, fit: _Fit, Lam: np.ndarray, relative: bool = True) -> float:
@@ -1018,41 +1050,72 @@ def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
             f", times the residuals' own scale {_residual_scale(w2):.3g}" if _residual_scale(w2) > 1 else ""))
 
 
-def _warnings(inp: _Input, condition: float, noise: NoiseSummary, converged: bool, fit: _Fit,
-              cov: _CovarianceOutcome) -> list:
-    w = []
+def _sigma_ratios(model: np.ndarray, sandwich: np.ndarray) -> np.ndarray:
+    """Sandwich over model marginal sigma of every parameter."""
+    return np.sqrt(np.clip(np.diag(sandwich), 0.0, None) / np.maximum(np.diag(model), 1e-300))
+
+
+def _warnings(inp: _Input, noise: NoiseSummary, converged: bool, fit: _Fit,
+              cov: _CovarianceOutcome) -> tuple:
+    """(warnings, notes): a warning says what to do and is given only when it changes the
+    answer; a note is information on what the run decided."""
+    w: list = []
+    notes: list = []
     n = inp.n
-    if condition > 1e6:
-        w.append(f"weak excitation: the scaled information matrix has condition number "
-                 f"{condition:.2g}; add motions with rotations about different axes")
     if noise.source == "given" and noise.dof > 0 and noise.p_value < WARN_P:
         w.append(f"residuals are inconsistent with the given noise (chi2/dof = "
                  f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
-                 f"likely too optimistic or the data hold outliers")
+                 f"likely too optimistic or the data hold outliers; give the noise as 'estimate' "
+                 f"or check the data")
     ad = cov.adequacy or {}
     if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P \
-            and inp.params.covariance == "model":
-        w.append(f"the noise model does not describe the residuals' structure (adequacy p = "
-                 f"{ad['p_value']:.2g}; the sandwich covariance is {cov.inflation:.3g}x the "
-                 f"model's on average over directions): consider covariance='sandwich' or "
-                 f"noise_model='per_axis'")
+            and cov.sandwich is not None and cov.model is not None:
+        # advised only where the model is overconfident: a sandwich that is smaller is no
+        # more trustworthy than the model it would replace (both 0.5-1.8x of a jackknife)
+        ratios = _sigma_ratios(cov.model, cov.sandwich)
+        k = int(np.argmax(ratios))
+        worst = float(ratios[k])
+        where = _parameter_label(inp.names, k)
+        if inp.params.covariance == "model" and worst >= SANDWICH_MATTERS:
+            w.append(f"the noise model does not describe the residuals (adequacy p = {ad['p_value']:.2g}) and "
+                     f"the sandwich covariance puts the sigma of {where} {worst:.2g}x higher: use "
+                     f"covariance='sandwich' (CLI: --covariance sandwich)")
+        elif inp.params.covariance == "model":
+            notes.append(f"the adequacy test rejects the noise model's structure (p = {ad['p_value']:.2g}), but "
+                         f"the sandwich covariance raises no sigma by {SANDWICH_MATTERS:g}x or more (at most "
+                         f"{worst:.2g}x, {where}): the model covariance stands")
     if inp.method == "mle" and not converged:
-        w.append("the optimization did not converge")
+        w.append("the optimization did not converge: raise max_iterations or give a guess")
     k = int(fit.flags.sum())
     if k:
         left = " and left out of the fit" if not fit.used[fit.flags].any() else ""
-        w.append(f"{k} of {n} measurement(s) flagged as outliers{left}")
-    pooled = [c["name"] for c in noise.components if c["pooled"]]
-    if pooled and any(c["kind"] == "rotation" for c in noise.components if c["pooled"]):
-        w.append(f"the data cannot separate the rotation noise of {', '.join(p for p in pooled if 'rot' in p)}: "
-                 f"pooled (sigma is their root-sum-square)")
-    return w
+        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left} ({noise.outlier_rule})")
+    pooled = [c["name"] for c in noise.components if c["pooled"] and c["kind"] == "rotation"]
+    if pooled:
+        notes.append(f"the data cannot separate the noise of {', '.join(pooled)}: each pooled (its sigma is "
+                     f"the root-sum-square of its poses')")
+    return w, notes
+
+
+def _parameter_label(names, k: int) -> str:
+    """The name of parameter column ``k`` (e.g. 'X translation y', 'scale')."""
+    start = 0
+    for name in names:
+        width = 1 if name == SCALE or name.startswith("dt_") else 6
+        if k < start + width:
+            if width == 1:
+                return name
+            r = k - start
+            return f"{name} {'rotation' if r < 3 else 'translation'} {'xyz'[r % 3]}"
+        start += width
+    return f"parameter {k}"
 
 
 def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params,
                options, scale=None, shifts=None) -> CalibrationResult:
     params = _params(params, options)
     inp = _validate(spec, poses, covs, guess, robust, method, params, scale, shifts)
+    _check_excitation(inp)
     init = _initialize(inp)
     keys = default_keys(inp.model)
     fit = _reweight_and_optimize(inp, init, keys)
@@ -1073,10 +1136,11 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     residuals = Residuals.from_vectors(fit.vectors, fit.covs, fit.whitened())
     outliers = np.flatnonzero(fit.flags)
     summary = _noise_summary(inp, fit, cov.adequacy)
+    warns, notes = _warnings(inp, summary, converged, fit, cov)
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=_warnings(inp, condition, summary, converged, fit, cov), covariance=cov.kind,
+        warnings=warns, notes=_weak_note(inp, fit, Lam) + notes, covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst)
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}

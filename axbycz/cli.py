@@ -10,6 +10,7 @@ output untouched.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import re
 import sys
@@ -271,7 +272,15 @@ def _calibrate_streams(args, out):
     fmt = _check_outputs(args, inputs)
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     truth = _truth_for(args)
-    result = calibrate_streams(specs, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
+    from axbycz.streams import read_stream
+    streams = {k: read_stream(v) for k, v in specs.items()}
+    for name in dict.fromkeys(getattr(args, "invert", None) or []):
+        if name not in streams:
+            raise UsageError(f"--invert: {name} is not one of the streams ({', '.join(streams)})")
+        s = streams[name]
+        streams[name] = dataclasses.replace(s, poses=np.linalg.inv(s.poses),
+                                            notes=s.notes + [f"{name} inverted as asked (--invert {name})"])
+    result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
     source = ", ".join(f"{k}={v}" for k, v in specs.items())
     if not args.quiet:
         print(format_report(result, source=source, truth=truth), file=report_to)

@@ -102,11 +102,12 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
                                                                           "C": C[idx[g]]}))
     outliers = np.sort(np.concatenate([idx[g][per[g].outliers] for g in groups]).astype(int))
     warnings = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].warnings]
-    warnings.append(f"noise estimated (or given) per {grouping}; the report shows {biggest!r}'s")
+    notes = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].notes]
+    notes.append(f"noise estimated (or given) per {grouping}; the report shows {biggest!r}'s")
     if out.hit_max_iterations:
         warnings.append("the joint refinement did not converge")
     ref = per[biggest]
-    diagnostics = dataclasses.replace(ref.diagnostics, used=used_all, warnings=warnings, condition=condition,
+    diagnostics = dataclasses.replace(ref.diagnostics, used=used_all, warnings=warnings, notes=notes, condition=condition,
                                       model_covariance=joint, sandwich_covariance=None)
     return dataclasses.replace(
         ref, unknowns=tuple(names), estimates=est, joint_cov=joint,

@@ -84,16 +84,23 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str = "disjoint", **kwargs)
     return r
 
 
+def inverse_measurement(B, cov_B=None) -> tuple:
+    """(B^-1, its covariance): the sensor poses in the AX=YB model's form ``A X = Y B'`` from
+    the target in the sensor frame B, ``Sigma(B^-1) = Ad(B) Sigma_B Ad(B)^T`` (right
+    perturbations; ``cov_B`` None or "estimate" passes through)."""
+    B = as_pose_array(B, "B")
+    if cov_B is None or isinstance(cov_B, str):
+        return np.linalg.inv(B), cov_B
+    S = as_covariances(cov_B, len(B), "cov_B")
+    assert S is not None
+    Ad = _adjoints(B)
+    return np.linalg.inv(B), Ad @ S @ np.swapaxes(Ad, 1, 2)
+
+
 def robot_world(A, B, *, cov_A=None, cov_B=None, **kwargs) -> CalibrationResult:
     """X = flange -> sensor and Y = base -> target from ``A_i X B_i = Y`` (A base -> flange, B
     the target in the sensor frame); kwargs as calibrate_axyb."""
     A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
-    n = check_same_length(A=A, B=B)
-    Bi = np.linalg.inv(B)
-    cov_Bi = cov_B
-    if cov_B is not None and not isinstance(cov_B, str):
-        S = as_covariances(cov_B, n, "cov_B")
-        assert S is not None
-        Ad = _adjoints(B)
-        cov_Bi = Ad @ S @ np.swapaxes(Ad, 1, 2)
+    check_same_length(A=A, B=B)
+    Bi, cov_Bi = inverse_measurement(B, cov_B)
     return calibrate_axyb(A, Bi, cov_A=cov_A, cov_B=cov_Bi, **kwargs)

@@ -21,7 +21,7 @@ import numpy as np
 from axbycz.errors import DegenerateDataError
 
 __all__ = ["undetermined_directions", "check_observability", "describe_directions",
-           "motion_excitation", "check_motion_excitation"]
+           "motion_excitation", "check_motion_excitation", "weak_directions"]
 
 _KINDS = (("rotation", slice(0, 3)), ("translation", slice(3, 6)))
 #: A scalar unknown (the scale of a sensor known up to scale) is one column of Lambda.
@@ -110,6 +110,49 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
                              "share": 1.0, "sigma": float(np.sqrt(cw[-1]))})
                 g += 1
     return dirs, condition
+
+
+def weak_directions(Lam: np.ndarray, names, noise_floor: float) -> list:
+    """Directions whose scaled information is below ``noise_floor`` though the matrix is
+    regular: determined, but weakly (a note, not a refusal).  As undetermined_directions,
+    each part with ``sigma`` its posterior standard deviation along its own axis (rad or m;
+    for the scalar parts, in their unit)."""
+    dirs, _ = undetermined_directions(Lam, names, max_sigma_rot=np.inf, max_sigma_trans=np.inf,
+                                      noise_floor=noise_floor)
+    if not dirs:
+        return []
+    cov = np.linalg.inv(0.5 * (Lam + Lam.T))
+    starts = {name: (start, kinds) for name, start, kinds in _blocks(names)}
+    for p in dirs:
+        start, kinds = starts[p["unknown"]]
+        if p["kind"] == SCALAR_KIND:
+            p["sigma"] = float(np.sqrt(max(cov[start, start], 0.0)))
+            continue
+        sl = dict(kinds)[p["kind"]]
+        idx = np.arange(start, start + 6)[sl]
+        a = p["axis"]
+        p["sigma"] = float(np.sqrt(max(a @ cov[np.ix_(idx, idx)] @ a, 0.0)))
+    return dirs
+
+
+def describe_weak(directions) -> str:
+    """One clause per weakly determined direction with its posterior sigma."""
+    groups: dict = {}
+    for p in directions:
+        groups.setdefault(p["group"], []).append(p)
+    out = []
+    for parts in list(groups.values())[:_MAX_DESCRIBED]:
+        txt = []
+        for p in parts:
+            if p["kind"] == SCALAR_KIND:
+                txt.append(f"{p['unknown']} (sigma {p['sigma']:.3g})")
+                continue
+            val, unit = ((np.degrees(p["sigma"]), "deg") if p["kind"] == "rotation" else (1e3 * p["sigma"], "mm"))
+            txt.append(f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
+                       f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}] (sigma {val:.3g} {unit})")
+        out.append(" coupled with ".join(txt))
+    more = len(groups) - _MAX_DESCRIBED
+    return "; ".join(out) + (f"; and {more} more" if more > 0 else "")
 
 
 def describe_directions(directions) -> str:

@@ -9,6 +9,8 @@ data (rows out of order, wrong pairing, or a wrong arm model).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from dataclasses import dataclass
 from typing import Callable, Mapping
@@ -19,6 +21,8 @@ __all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scal
 
 #: A candidate fix must make the loop fit at least this many times better to be named.
 FIT_FACTOR = 10.0
+#: Two fixes whose fit factors are within this ratio fit alike (ranked by plausibility).
+FIT_TIE = 1.5
 
 
 @dataclass(frozen=True)
@@ -128,15 +132,18 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
     rot_lim = limits.loop_limit(poses, "rotation", sensor)
     trans_lim = limits.loop_limit(poses, "translation", sensor)
 
-    def badness(d):
+    offsets: dict = {}
+
+    def badness(d, key=None):
         try:
-            r, t = misfit(d)
+            r, t, *rest = misfit(d)
         except (ValueError, np.linalg.LinAlgError):
             return float("inf")
+        if rest:
+            offsets[key] = float(rest[0])
         return max(r / rot_lim, t / trans_lim)
 
     base = badness(dict(arrays))
-    best = (None, 1.0)
     candidates = _mistakes(poses)
     if scale_of is not None and sensor in poses:
         try:
@@ -146,11 +153,31 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
         # millimetres are the specific case of a scale of 1e-3: named as such
         if np.isfinite(s) and s > 0 and abs(s - 1) > 1e-3 and abs(s / 1e-3 - 1) > 0.1:
             candidates.append(scale_mistake(sensor, s))
+    fits = []          # the fixes that make the loop plausible, with their fit factors
     for m in candidates:
-        b = badness(m.apply(dict(arrays)))
-        factor = base / max(b, 1e-300)
-        # a fitted scale has a free parameter: it must beat a fixed fix clearly to be named
-        margin = 2.0 if m.key.startswith("scale") and best[0] is not None else 1.0
-        if b <= 1.0 and factor >= FIT_FACTOR and factor > margin * best[1]:
-            best = (m, factor)
+        b = badness(m.apply(dict(arrays)), m.key)
+        if b <= 1.0:
+            fits.append((m, base / max(b, 1e-300)))
+    if not fits or max(f for _, f in fits) < FIT_FACTOR:
+        return None, 1.0
+    fits.sort(key=lambda mf: -mf[1])
+    # a fitted scale has a free parameter: it must beat a fixed fix clearly to be named
+    fixed = [mf for mf in fits if not mf[0].key.startswith("scale")]
+    scaled = [mf for mf in fits if mf[0].key.startswith("scale")]
+    if scaled and fixed and fixed[0][1] >= FIT_FACTOR and scaled[0][1] <= 2.0 * fixed[0][1]:
+        fits = fixed
+    best = fits[0]
+    # two fixes that fit alike (AX=YB: inverting A or B fits with X and Y exchanged): the one
+    # whose hand-eye offset X is shorter is the likely one (a sensor sits near the flange;
+    # the other solution puts it where the target is)
+    ties = [mf for mf in fits[1:] if mf[1] * FIT_TIE >= best[1] and mf[0].key in offsets]
+    if ties and best[0].key in offsets:
+        m2, f2 = min(ties, key=lambda mf: offsets[mf[0].key])
+        if offsets[m2.key] < offsets[best[0].key]:
+            (m2, f2), best = best, (m2, f2)
+        m1 = best[0]
+        x1, x2 = offsets[m1.key], offsets[m2.key]
+        symptom = (f"{m1.symptom} (undoing '{m2.key}' fits as well, {f2:.3g}x, but puts the sensor {x2:.3g} m "
+                   f"from the flange against {x1:.3g} m)")
+        best = (dataclasses.replace(m1, symptom=symptom), best[1])
     return best

@@ -14,6 +14,11 @@ from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 
 __all__ = ["format_pose", "format_report", "format_errors"]
 
+#: A noise component with a smaller sigma (rad or m) sits at its floor: shown as not resolved.
+UNRESOLVED_SIGMA = 1e-9
+#: Lists in a report (outliers) show this many entries, then a count.
+MAX_LISTED = 20
+
 _NAMES = {"X": "X  flange1 -> sensor", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> tool"}
 #: AX=YB (robot-world, A X B = Y): Y is the base -> target transform
 _NAMES_AXYB = {"X": "X  flange -> sensor", "Y": "Y  base -> target"}
@@ -64,10 +69,15 @@ def _noise_lines(result: CalibrationResult) -> list:
         out.append(f"   noise: {nz.source} ({nz.estimated_pose}; {nz.model}, REML from the residuals), 1-sigma:")
         for c in nz.components:
             val, unit = ((np.degrees(c["sigma"]), "deg") if c["kind"] == "rotation" else (1e3 * c["sigma"], "mm"))
+            pooled = "   (pooled: not separable, root-sum-square)" if c["pooled"] else ""
+            if c["sigma"] < UNRESOLVED_SIGMA:
+                # an estimate at its floor: the data show no noise of this pose beyond the others'
+                out.append(f"      {c['name']:<14s} ~0 {unit} (not resolved: the residuals hold no noise of "
+                           f"its own beyond the other components'){pooled}")
+                continue
             se = c["sigma_se"]
             se_txt = "" if not np.isfinite(se) else (f" +- {np.degrees(se):.2g}" if c["kind"] == "rotation"
                                                      else f" +- {1e3 * se:.2g}")
-            pooled = "   (pooled: not separable, root-sum-square)" if c["pooled"] else ""
             out.append(f"      {c['name']:<14s} {val:.4g}{se_txt} {unit}{pooled}")
     ad = nz.adequacy or {}
     if ad.get("p_value") is not None and np.isfinite(ad.get("p_value", np.nan)):
@@ -130,12 +140,17 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
             ((lambda i: first_line + i) if first_line else (lambda i: None))
         where = ", ".join(
             (f"line {line(i)} (#{i})" if line(i) is not None else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
-            for i in result.outliers)
+            for i in result.outliers[:MAX_LISTED])
+        if len(result.outliers) > MAX_LISTED:
+            where += f" and {len(result.outliers) - MAX_LISTED} more (all in the result file)"
         used = result.diagnostics.used
         left = used is not None and not np.any(np.asarray(used)[result.outliers])
-        out.append(f"   flagged outliers (whitened norm){', left out of the fit' if left else ''}: {where}")
+        out.append(f"   {len(result.outliers)} flagged outlier(s) (whitened norm)"
+                   f"{', left out of the fit' if left else ''}: {where}")
     else:
         out.append("   no outliers flagged")
+    if result.notes:
+        out += ["", "Notes:"] + [f"   - {w}" for w in result.notes]
     if result.warnings:
         out += ["", "Warnings:"] + [f"   - {w}" for w in result.warnings]
     if truth is not None:

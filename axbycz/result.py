@@ -123,6 +123,10 @@ class Diagnostics(_ReadAsMapping):
     noise_iterations : int
         Fisher-scoring iterations of the noise estimation, all passes.
     warnings : list of str
+        What to act on: each says what to do, and appears only when it changes the answer.
+    notes : list of str
+        Information: what the run decided on its own (outliers left out, components pooled,
+        duplicate stamps dropped, weakly determined directions and their sigmas).
     covariance : str or None
         Which covariance the result reports: "model" or "sandwich" (None: no covariance).
     model_covariance, sandwich_covariance : (6U, 6U) arrays or None
@@ -140,12 +144,23 @@ class Diagnostics(_ReadAsMapping):
     used: np.ndarray | None = None
     noise_iterations: int = 0
     warnings: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
     covariance: str | None = None
     model_covariance: np.ndarray | None = None
     sandwich_covariance: np.ndarray | None = None
     covariance_inflation: float | None = None
     covariance_inflation_worst: float | None = None
     encoder_mode: str | None = None
+
+    def with_notes(self, notes) -> "Diagnostics":
+        """A copy with ``notes`` added (before the run's own)."""
+        from dataclasses import replace
+        return replace(self, notes=list(notes) + list(self.notes))
+
+    def with_warnings(self, warnings_) -> "Diagnostics":
+        """A copy with ``warnings_`` added (after the run's own)."""
+        from dataclasses import replace
+        return replace(self, warnings=list(self.warnings) + list(warnings_))
 
 
 @dataclass
@@ -294,10 +309,12 @@ class CalibrationResult:
     @property
     def scale_sigma(self) -> float | None:
         """1-sigma of the estimated scale of B's translations (None if not estimated or no
-        covariance); the scale is the last row/column of the joint covariance."""
+        covariance); the scale's row/column follows the unknowns' blocks in the joint
+        covariance (time shifts, when estimated, come after it)."""
         if self.scale is None or self.joint_cov is None:
             return None
-        return float(np.sqrt(max(self.joint_cov[-1, -1], 0.0)))
+        k = 6 * len(self.unknowns)
+        return float(np.sqrt(max(self.joint_cov[k, k], 0.0)))
 
     @property
     def joints(self) -> dict | None:
@@ -320,7 +337,13 @@ class CalibrationResult:
 
     @property
     def warnings(self) -> list:
+        """What to act on (each says what to do)."""
         return list(self.diagnostics.warnings)
+
+    @property
+    def notes(self) -> list:
+        """Information on what the run decided (no action needed)."""
+        return list(self.diagnostics.notes)
 
     def _block(self, name: str) -> slice:
         if name not in self.unknowns:

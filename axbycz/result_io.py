@@ -72,6 +72,7 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
         "robust": result.diagnostics.robust,
         "outliers": [int(i) for i in result.outliers],          # 0-based measurement indices
         "warnings": result.warnings,
+        "notes": result.notes,
         "n_measurements": int(n_measurements if n_measurements is not None else len(res.whitened)),
         "version": version,
         "input_sha256": input_sha256,

@@ -19,6 +19,7 @@ import dataclasses
 import numpy as np
 
 from axbycz.calibration import _SPECS, _calibrate_shifted, calibrate, calibrate_axyb
+from axbycz.handeye import inverse_measurement
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
@@ -44,6 +45,10 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     """Calibrate from timestamped streams: name ("A", "B", "C"; B the sensor and the clock)
     -> Stream or a file spec for :func:`axbycz.streams.read_stream`.
 
+    B is what the sensor reports in every problem: the target (AX=YB: the fixed target, Y =
+    base -> target, as :func:`axbycz.robot_world`; AXB=YCZ: the tool) in the sensor frame.
+    A and C are base -> flange.
+
     time_offset : "estimate", None (0 for every stream) or a dict name -> seconds (the value
         added to that stream's stamps to put them on the sensor clock).
     max_gap_periods : interpolation never bridges a longer gap (in the stream's median periods).
@@ -56,6 +61,13 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     """
     streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
     problem = _problem_of(streams)
+    notes = [n for s in streams.values() for n in s.notes]
+    if problem == "AX=YB":
+        # the robot-world loop A X B = Y as the AX=YB model A X = Y B^-1 (the sensor stream is
+        # the reference clock, never interpolated: inverting its samples is exact)
+        b = streams["B"]
+        Bi, kwargs["cov_B"] = inverse_measurement(b.poses, kwargs.get("cov_B"))
+        streams = {**streams, "B": dataclasses.replace(b, poses=Bi, notes=[])}
     fit = calibrate if problem == "AXB=YCZ" else calibrate_axyb
     robots = [k for k in streams if k != "B"]
     if time_offset is None:
@@ -79,7 +91,8 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
         sync = synchronize(streams, "B", offsets, max_gap_periods)
         r = fit(*(sync.arrays[m] for m in model.measurements), **kwargs)
         return dataclasses.replace(
-            r, time_offsets={k: {"value": offsets[k], "sigma": None} for k in robots}, sync=sync.report())
+            r, time_offsets={k: {"value": offsets[k], "sigma": None} for k in robots}, sync=sync.report(),
+            diagnostics=r.diagnostics.with_notes(notes))
     # the offsets are graph variables (time shifts of the robot poses through their velocities,
     # axbycz.factors.loop.LoopModel.shifted); each round re-synchronizes at the offsets found,
     # so the first-order shift stays small.  While they are being found the loop may misfit
@@ -103,4 +116,4 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     offsets = {k: offsets[k] + shifts[k]["value"] for k in robots}
     return dataclasses.replace(
         r, time_offsets={k: {"value": offsets[k], "sigma": shifts[k]["sigma"]} for k in robots},
-        sync=sync.report())
+        sync=sync.report(), diagnostics=r.diagnostics.with_notes(notes))

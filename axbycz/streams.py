@@ -37,6 +37,10 @@ __all__ = ["Stream", "read_tum", "read_stamped_csv", "read_bag", "read_stream", 
 
 #: Interpolation never bridges a gap longer than this many periods (median) of the stream.
 MAX_GAP_PERIODS = 3.0
+#: A note lists at most this many places (then a count).
+MAX_LISTED = 20
+#: The column order of a CSV without a header (ethz-asl's hand_eye_calibration, TUM).
+HEADERLESS_ORDER = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
 
 @dataclass
@@ -48,6 +52,8 @@ class Stream:
     poses: np.ndarray
     source: str = ""
     lines: np.ndarray | None = None
+    #: what reading the stream decided (duplicate stamps dropped, the column order assumed)
+    notes: list = field(default_factory=list)
 
     def __post_init__(self):
         self.stamps = np.asarray(self.stamps, dtype=float)
@@ -62,10 +68,25 @@ class Stream:
         bad = np.flatnonzero(~np.isfinite(self.stamps))
         if len(bad):
             raise DataFormatError(f"{where(bad[0])}: non-finite time stamp")
-        d = np.diff(self.stamps)
+        d = np.diff(self.stamps) if self.stamps.ndim == 1 else np.zeros(0)
         if np.any(d == 0):
-            i = int(np.flatnonzero(d == 0)[0]) + 1
-            raise DataFormatError(f"{where(i)}: duplicate time stamp {self.stamps[i]!r} (as the sample before)")
+            # real logs repeat a stamp now and then (a driver re-publishing): keep the first
+            # sample of each stamp, say which were dropped
+            dup = np.flatnonzero(d == 0) + 1
+            places = [where(int(i)).split(": ", 1)[-1] if self.source else f"sample {int(i)}" for i in dup]
+            shown = ", ".join(places[:MAX_LISTED]) + (f" and {len(places) - MAX_LISTED} more"
+                                                      if len(places) > MAX_LISTED else "")
+            self.notes.append(f"{self.source or 'stream'}: {len(dup)} duplicate time stamp(s) dropped, "
+                              f"the first sample of each stamp kept ({shown})")
+            keep = np.ones(len(self.stamps), dtype=bool)
+            keep[dup] = False
+            self.stamps, self.poses = self.stamps[keep], self.poses[keep]
+            if self.lines is not None:
+                self.lines = np.asarray(self.lines)[keep]
+            d = np.diff(self.stamps)
+            if len(self.stamps) < 2:
+                raise DataFormatError(f"{self.source or 'stream'}: {len(self.stamps)} sample(s) after dropping "
+                                      f"duplicate stamps, at least 2 needed")
         if np.any(d < 0):
             i = int(np.flatnonzero(d < 0)[0]) + 1
             raise DataFormatError(f"{where(i)}: time stamps not increasing ({self.stamps[i]!r} after "
@@ -130,32 +151,52 @@ _POSE_NAMES = [("x", "y", "z", "qx", "qy", "qz", "qw"), ("tx", "ty", "tz", "qx",
                ("p_x", "p_y", "p_z", "q_x", "q_y", "q_z", "q_w"), ("x", "y", "z", "q_x", "q_y", "q_z", "q_w")]
 
 
+def _numeric(row) -> bool:
+    try:
+        [float(c) for c in row]
+    except ValueError:
+        return False
+    return True
+
+
 def read_stamped_csv(path: str) -> Stream:
     """A CSV with a header: a time column (``t``, ``timestamp``, ``time`` or ``stamp``, seconds)
-    and the pose columns ``x,y,z,qx,qy,qz,qw`` (or ``tx,ty,tz``, ``p_x..``, ``q_x..``)."""
+    and the pose columns ``x,y,z,qx,qy,qz,qw`` (or ``tx,ty,tz``, ``p_x..``, ``q_x..``); or
+    without a header, eight numbers a line in the order ``t, x, y, z, qx, qy, qz, qw`` (the
+    format of ethz-asl's hand_eye_calibration; the stream's notes say it was assumed).
+    Errors and notes give the file's own line numbers (blank lines counted)."""
     try:
         with open(path, newline="") as f:
-            rows = [r for r in csv.reader(f) if any(c.strip() for c in r)]
+            rows = [(k, r) for k, r in enumerate(csv.reader(f), start=1) if any(c.strip() for c in r)]
     except UnicodeDecodeError:
         raise DataFormatError(f"{path}: not a text CSV file") from None
-    if len(rows) < 2:
-        raise DataFormatError(f"{path}: expected a header row and samples")
-    header = [re.sub(r"\s+", "", h).lower().lstrip("#") for h in rows[0]]
+    notes = []
+    if rows and len(rows[0][1]) == len(HEADERLESS_ORDER) and _numeric(rows[0][1]):
+        header, body = list(HEADERLESS_ORDER), rows
+        notes.append(f"{path}: no header; columns read as {', '.join(HEADERLESS_ORDER)} "
+                     f"(seconds, metres, Hamilton quaternion scalar last)")
+    elif len(rows) >= 2:
+        header, body = [re.sub(r"\s+", "", h).lower().lstrip("#") for h in rows[0][1]], rows[1:]
+    else:
+        raise DataFormatError(f"{path}: expected a header row and samples (or, without a header, lines "
+                              f"{', '.join(HEADERLESS_ORDER)})")
     index = {h: i for i, h in enumerate(header)}
     tcol = next((index[t] for t in _TIME if t in index), None)
     if tcol is None:
-        raise DataFormatError(f"{path}: no time column (one of {', '.join(_TIME)})")
+        raise DataFormatError(f"{path}: no time column (one of {', '.join(_TIME)}; or no header and the "
+                              f"columns {', '.join(HEADERLESS_ORDER)})")
     names = next((n for n in _POSE_NAMES if all(c in index for c in n)), None)
     if names is None:
         raise DataFormatError(f"{path}: missing pose columns (x,y,z,qx,qy,qz,qw)")
     samples: tuple = ([], [], [])
-    for k, row in enumerate(rows[1:], start=2):
+    for k, row in body:
         try:
             v = [float(row[tcol])] + [float(row[index[c]]) for c in names]
         except (ValueError, IndexError):
             raise DataFormatError(f"{path}: line {k}: missing or non-numeric cell") from None
         _append(samples, v, f"{path}: line {k}", k)
-    return _stream(samples, path)
+    stamps, poses, lines = samples
+    return Stream(np.array(stamps), np.array(poses), path, np.array(lines), notes)
 
 
 def read_bag(path: str, topic: str, child_frame: str | None = None) -> Stream:

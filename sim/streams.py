@@ -44,7 +44,10 @@ def smooth_trajectory(rng: np.random.Generator, rot_amp: float = 0.6, trans_amp:
 def simulate_streams(duration: float = 20.0, *, seed: int = 0, robot_rate: float = 125.0,
                      sensor_rate: float = 30.0, offsets: dict | None = None, cov_robot=None,
                      cov_sensor=None, problem: str = "AXB=YCZ") -> SimulatedStreams:
-    """Streams of ``problem`` ("AXB=YCZ": A, B, C; "AX=YB": A, B) over ``duration`` seconds."""
+    """Streams of ``problem`` ("AXB=YCZ": A, B, C; "AX=YB": A, B) over ``duration`` seconds.
+
+    B is what the sensor reports: the tool (AXB=YCZ) or the fixed target (AX=YB, Y = base ->
+    target) in the sensor frame, as calibrate_streams takes it."""
     rng = np.random.default_rng(seed)
     offsets = dict(offsets if offsets is not None else ({"A": 0.023, "C": -0.017} if problem == "AXB=YCZ"
                                                         else {"A": 0.023}))
@@ -59,7 +62,7 @@ def simulate_streams(duration: float = 20.0, *, seed: int = 0, robot_rate: float
         A = arms["A"](t)
         if problem == "AXB=YCZ":
             return np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ arms["C"](t) @ Z
-        return np.linalg.inv(Y) @ A @ X
+        return np.linalg.inv(X) @ np.linalg.inv(A) @ Y      # the target in the sensor frame
 
     def noisy(T, cov):
         return T if cov is None else gaussian_noise(T, cov, rng)

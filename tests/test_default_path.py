@@ -294,7 +294,7 @@ def test_robust_none_is_a_pure_gaussian_fit(cell):
         pass
     else:
         assert set(bad.tolist()) <= set(r0.outliers.tolist())
-        assert any(f"{len(r0.outliers)} of 60 measurement(s) flagged as outliers" in w for w in r0.warnings)
+        assert any(f"{len(r0.outliers)} of 60 measurement(s) flagged as outliers" in w for w in r0.notes)
         assert r0.noise.adequacy["p_value"] < 1e-3
     r = call({**m, "B": B}, robust=None, check_plausibility=False, degeneracy_ratio=0.0)
     assert r.diagnostics.used.all()                     # every measurement in the fit

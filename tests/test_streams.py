@@ -56,7 +56,7 @@ def test_readers_tum_and_csv_agree(tmp_path):
 
 @pytest.mark.parametrize("content, msg", [
     ("1.0 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n", r"line 2: time stamps not increasing"),
-    ("1.0 0 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n", r"line 2: duplicate time stamp"),
+    ("1.0 0 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n", r"1 sample\(s\) after dropping duplicate stamps"),
     ("1.0 0 0 0 0 0 1\n", r"line 1: expected 8 numbers"),
     ("# c\n1.0 0 0 0 0 0 0 1\n2.0 0 0 x 0 0 0 1\n", r"line 3: not a number"),
     ("1.0 0 0 0 0 0 0 2\n2.0 0 0 0 0 0 0 1\n", r"line 1: quaternion norm 2"),
