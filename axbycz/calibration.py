@@ -95,6 +95,9 @@ SCALE_Z, SCALE_MIN_REL = 10.0, 0.01
 DIAGNOSIS_SUBSETS = 60
 #: ... or whose translation residuals become this many times smaller with B scaled.
 SCALE_FIT = 2.0
+#: Arm rotations spanning a second axis by less than this (rad RMS; 0.2 arcsec, finer than any
+#: arm reports) rotate about one axis exactly: refused before any fit.
+EXACT_EXCITATION_RAD = 1e-6
 #: The sandwich covariance is advised only when it raises some parameter's sigma by this factor: on real sets the model covariance is within 0.3-1.8x of a jackknife and the
 #: sandwich within 0.5-1.4x, so smaller differences change nothing a user would do.
 SANDWICH_MATTERS = 1.5
@@ -755,6 +758,11 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
     findings = findings_of(inp, audited or fit)
     if not findings:
         return
+    # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
+    # fails too: that is degeneracy, not a mistake in the data
+    check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
+                             for pose, frame, unknowns, relative in inp.spec.arms],
+                            inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                                scale_of)
@@ -823,13 +831,14 @@ def _finish(inp: _Input, fit: _Fit, keys: dict) -> tuple:
 
 
 def _check_excitation(inp: _Input) -> None:
-    """Refuse, before any fit, arms whose rotations do not span two axes beyond the largest
-    plausible arm noise (PlausibilityLimits.arm_rot_deg): the unknowns on that arm's side are
-    then undetermined whatever the noise (rotations about parallel axes, pure translations,
-    one pose repeated)."""
+    """Refuse, before any fit, arms whose rotations span fewer than two axes exactly (below
+    EXACT_EXCITATION_RAD: rotations about one axis to the digits given, no rotation, one pose
+    repeated): the unknowns on that arm's side are undetermined whatever the noise, and the
+    optimizer would only meet a singular system.  Degeneracy under noise is judged after the
+    fit, on the information matrix (check_observability)."""
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
                              for pose, frame, unknowns, relative in inp.spec.arms],
-                            inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
+                            inp.model.name, EXACT_EXCITATION_RAD, what="numerical precision")
 
 
 def _weak_note(inp: _Input, fit: _Fit, Lam: np.ndarray) -> list:

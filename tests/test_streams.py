@@ -200,3 +200,31 @@ def test_axbycz_offsets_converge_from_zero_even_when_large():
     r = calibrate_streams(sim.streams)
     for k, d in offsets.items():
         assert abs(r.time_offsets[k]["value"] - d) < 1e-3
+
+
+def test_headerless_csv_and_duplicate_stamps_are_read_with_notes(tmp_path):
+    """The ETH format (no header, ``t, x, y, z, qx, qy, qz, qw``) is read, and a repeated
+    stamp keeps its first sample; both are said in the stream's notes with the file's lines."""
+    s = simulate_streams(2.0, seed=5).streams["A"]
+    rows = [", ".join(repr(float(x)) for x in [t] + xyzq_from_matrix(T)) for t, T in zip(s.stamps, s.poses)]
+    rows.insert(10, rows[9])                       # line 11 repeats line 10's stamp
+    p = tmp_path / "eth.csv"
+    p.write_text("\n".join(rows) + "\n")
+    got = read_stream(str(p))
+    np.testing.assert_allclose(got.stamps, s.stamps)
+    np.testing.assert_allclose(got.poses, s.poses, atol=1e-12)
+    assert "no header" in got.notes[0] and "t, x, y, z, qx, qy, qz, qw" in got.notes[0]
+    assert "1 duplicate time stamp(s) dropped" in got.notes[1] and "line 11" in got.notes[1]
+    assert got.lines[10] == 12
+
+
+def test_scale_sigma_is_the_scales_not_a_time_offsets():
+    """Streams with a scale: the scale's row follows the poses in the joint covariance; the time
+    shift's comes after it."""
+    sim = simulate_streams(10.0, seed=6, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR, problem="AX=YB",
+                           offsets={"A": 0.02})
+    r = calibrate_streams(sim.streams, scale="estimate")
+    k = 6 * len(r.unknowns)
+    assert r.scale_sigma == pytest.approx(np.sqrt(r.joint_cov[k, k]))
+    assert r.scale_sigma != pytest.approx(r.time_offsets["A"]["sigma"], rel=1e-3)
+    assert abs(r.scale - 1) < 5 * r.scale_sigma

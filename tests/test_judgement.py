@@ -1,0 +1,91 @@
+"""Judgement on data like users': no false refusals on real capture protocols, the right
+diagnosis when two fixes fit alike, notes instead of warnings for information."""
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.errors import ImplausibleDataError
+from axbycz.handeye import robot_world
+from axbycz.metrics import nees
+from axbycz.report import format_report
+from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+from axbycz.sim.protocols import one_arm_still
+from axbycz.sim.synthetic import random_pose
+from axbycz.stats import chi2_quantile
+
+COV_ARM = isotropic_covariance(np.radians(0.05), 0.2e-3)
+COV_SENSOR = isotropic_covariance(np.radians(0.1), 1e-3)
+
+
+def _noisy(problem, rng):
+    return problem.noisy({"A": COV_ARM, "B": COV_SENSOR, "C": COV_ARM}, rng)
+
+
+@pytest.mark.parametrize("rot_deg", [25.0, 10.0])
+def test_one_arm_still_protocol_is_calibrated_not_refused(rot_deg):
+    """Six trials of 50, one arm still in each (the published dual-arm protocol), motions of
+    up to 25 or 10 deg: the bare default call never refuses (0 of 6 sets; a false-refusal rate
+    of 1% would refuse none with probability 0.94), warns of nothing, and the estimates are
+    honest (mean NEES of X, Y, Z within the family-wise 99% interval of chi2_{6T}/T)."""
+    T = 6
+    e = {k: [] for k in "XYZ"}
+    for seed in range(T):
+        rng = np.random.default_rng(7_000 + seed)
+        p = one_arm_still(rng, rot_deg=rot_deg)
+        m = _noisy(p, rng)
+        r = axbycz.calibrate(m["A"], m["B"], m["C"])
+        assert not r.warnings, r.warnings
+        for k in "XYZ":
+            e[k].append(nees(r.estimates[k], p.truth[k], r.covariance(k)))
+    lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
+    for k in "XYZ":
+        assert lo <= np.mean(e[k]) <= hi, (k, np.mean(e[k]))
+
+
+def test_weakly_excited_direction_is_a_note_with_its_sigma():
+    """Motions of at most 2 deg: determined, but weakly relative to the noise; the result is
+    given, the note names the direction and its sigma, and there is no warning about it."""
+    rng = np.random.default_rng(11)
+    p = one_arm_still(rng, rot_deg=2.0, trans_m=0.02)
+    m = _noisy(p, rng)
+    r = axbycz.calibrate(m["A"], m["B"], m["C"])
+    weak = [n for n in r.notes if n.startswith("weakly excited")]
+    assert weak and "sigma" in weak[0] and ("deg" in weak[0] or "mm" in weak[0]), r.notes
+    assert not any("excit" in w for w in r.warnings)
+
+
+def test_inverted_target_in_robot_world_is_named_not_the_arm():
+    """robot-world with B given as the sensor in the target frame (inverted): inverting A
+    fits as well, with X and Y exchanged, but puts the sensor metres from the flange; the
+    diagnosis names B, mentions the alternative, and the named fix calibrates."""
+    rng = np.random.default_rng(3)
+    X = random_pose(rng, trans_scale=0.08)
+    Y = random_pose(rng, trans_scale=1.5)
+    Y[:3, 3] += [1.0, 0.0, 0.0]
+    A = np.stack([random_pose(rng) for _ in range(30)])
+    B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y                  # target in the sensor frame
+    B = gaussian_noise(B, COV_SENSOR, rng)
+    A = gaussian_noise(A, COV_ARM, rng)
+    with pytest.raises(ImplausibleDataError) as exc:
+        robot_world(A, np.linalg.inv(B))
+    assert exc.value.cause == "invert B", str(exc.value)
+    assert "B looks inverted" in str(exc.value) and "'invert A' fits as well" in str(exc.value)
+    r = robot_world(A, B)
+    assert np.linalg.norm(r.X.translation() - X[:3, 3]) < 0.01
+
+
+def test_report_shows_unresolved_components_and_cuts_long_lists():
+    """A component at its floor is 'not resolved', never 1e-12 +- 1e7; outliers beyond 20 are
+    counted, and information is under Notes."""
+    rng = np.random.default_rng(5)
+    p = one_arm_still(rng, trials=6, per_trial=50)
+    m = _noisy(p, rng)
+    B = m["B"].copy()
+    bad = rng.choice(len(B), 30, replace=False)
+    B[bad] = np.stack([random_pose(rng) for _ in bad])
+    r = axbycz.calibrate(m["A"], B, m["C"])
+    text = format_report(r)
+    assert "e-1" not in text.split("noise model adequacy")[0].split("1-sigma:")[1] or "not resolved" in text
+    assert len(r.outliers) >= 25 and "more (all in the result file)" in text
+    assert "Notes:" in text and any("flagged as outliers" in n for n in r.notes)
+    assert not any("outliers" in w for w in r.warnings)
