@@ -146,12 +146,13 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         else np.ones(n, dtype=bool)
     loss = None if robust == ROBUST_DEFAULT else robust
     for i in range(n):
-        if not used[i]:
-            continue
-        graph.add(kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2}, {"A": ka[i], "C": kc[i]},
-                                        {"B": Bs[i]}, residual_noise_model(cov_B[i], loss, threshold)))
+        # every reading keeps its prior (a flagged one is then its reading, with the encoder
+        # covariance); only the measurements used enter the loop
         graph.add(gtsam.PriorFactorVector(ka[i], q1[i], prior1))
         graph.add(gtsam.PriorFactorVector(kc[i], q2[i], prior2))
+        if used[i]:
+            graph.add(kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2}, {"A": ka[i], "C": kc[i]},
+                                            {"B": Bs[i]}, residual_noise_model(cov_B[i], loss, threshold)))
     values = initial_values(keys, r0.estimates)
     for i in range(n):
         values.insert(ka[i], q1[i])

@@ -156,3 +156,20 @@ def test_kinematic_factor_jacobians_match_numerical():
     from axbycz.factors import axbycz_error
     direct = axbycz_error(X, Y, Z, gtsam.Pose3(a1.fk(q1)), B, gtsam.Pose3(a2.fk(q2)))
     np.testing.assert_allclose(f.unwhitenedError(v), direct, atol=1e-14)
+
+
+def test_joint_space_with_a_flagged_measurement(cell):
+    """A gross outlier in B, joint-space mode (the README's own call): flagged, left out of the
+    loop, its joint angles keep their readings (prior only), and the rest calibrates."""
+    rng = np.random.default_rng(8)
+    d = cell.sample(30, rng)
+    q1 = encoder_noise(d.q1, 1e-4, rng)
+    q2 = encoder_noise(d.q2, 1e-4, rng)
+    B = gaussian_noise(d.B, isotropic_covariance(1e-3, 5e-4), rng)
+    B[7] = B[7] @ gaussian_noise(np.eye(4)[None], np.eye(6) * 0.05, rng)[0]
+    r = axbycz.calibrate_joints(q1, B, q2, cell.arm1, cell.arm2, encoder_sigma=1e-4, mode="joint_space")
+    assert 7 in r.outliers
+    np.testing.assert_allclose(r.joint_angles["q1"][7], q1[7], atol=1e-12)
+    for k in "XYZ":
+        xi = tangent_error(r.estimates[k], cell.truth[k])
+        assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
