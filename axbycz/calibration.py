@@ -40,7 +40,7 @@ import numpy as np
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
-from axbycz.factors.axyb import AXYB
+from axbycz.factors.axyb import AXBY, AXYB
 from axbycz.factors.batch import parameter_names, whitening
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
 from axbycz.factors.loop import SCALE, LoopModel, noise_transfers, shift_name
@@ -57,9 +57,9 @@ from axbycz.observability import check_motion_excitation, check_observability, d
 from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose, scale_mistake
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
-from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf
+from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
 
-__all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "CalibrationParams", "METHODS",
+__all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "CalibrationParams", "METHODS",
            "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF"]
 
 METHODS = ("mle", "linear")
@@ -86,11 +86,16 @@ LEVERAGE_FLOOR = 1e-6
 ADEQUACY_MIN_N = 8
 #: p-value below which a test (given noise, model adequacy) raises a warning.
 WARN_P = 1e-3
-#: Without scale="estimate", data whose one-step scale estimate of B's translations is more
-#: than SCALE_Z posterior sigmas and SCALE_MIN_REL away from 1 are refused: they fit far better
-#: with B scaled (10 sigma is never noise; below 1% a scale error is a small bias, not a
-#: mistake).
-SCALE_Z, SCALE_MIN_REL = 10.0, 0.01
+#: Without scale="estimate", data whose one-step scale estimate of B's translations is
+#: SCALE_GROSS_REL or more from 1 and more than SCALE_Z posterior sigmas from it (10 sigma is
+#: never noise) ...
+SCALE_Z = 10.0
+#: A scale this far from 1 is no metric sensor's calibration error (a camera's focal length or
+#: a depth bias err by a few percent): refused when significant; nearer 1 it is warned of.
+SCALE_GROSS_REL = 0.2
+#: Two-sided level of the score test of B's scale s = 1 that warns (z beyond its quantile).
+SCALE_WARN_ALPHA = 1e-3
+SCALE_WARN_Z = float(norm_isf(SCALE_WARN_ALPHA / 2))
 #: Consensus subsets per candidate fix in the diagnosis of implausible data.
 DIAGNOSIS_SUBSETS = 60
 #: ... or whose translation residuals become this many times smaller with B scaled.
@@ -220,11 +225,19 @@ def _init_axyb(arrays, guess, params, robust, scale=False):
                            **_robust_init(params, "AB"))
 
 
+def _init_axby(arrays, guess, params, robust, scale=False):
+    # A X B = Y is A X = Y B^-1: the closed forms take the inverse (a scale of B's
+    # translations scales B^-1's too)
+    return initialize_axyb(arrays["A"], np.linalg.inv(arrays["B"]), guess, robust=robust, scale=scale,
+                           **_robust_init(params, "AB"))
+
+
 _SPECS = {
     "AXB=YCZ": _Spec(AXBYCZ, 3, _init_axbycz, (("A", "flange1", ("X", "Y"), True),
                                                 ("C", "flange2", ("Z", "Y"), True))),
     "AX=XB": _Spec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),)),
     "AX=YB": _Spec(AXYB, 3, _init_axyb, (("A", "flange", ("X", "Y"), True),)),
+    "AXB=Y": _Spec(AXBY, 3, _init_axby, (("A", "flange", ("X", "Y"), True),)),
 }
 
 _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
@@ -321,6 +334,17 @@ def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
     method="linear" is the Kronecker closed form.
     """
     return _calibrate(_SPECS["AX=YB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
+                      guess, robust, method, params, options, scale)
+
+
+def calibrate_axby(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
+                   method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
+                   **options) -> CalibrationResult:
+    """Robot-world calibration ``A_i X B_i = Y`` from N absolute poses (same options):
+    A_i = base -> flange, B_i = the target in the sensor frame (as the sensor reports it),
+    X = flange -> sensor, Y = base -> target.  The noise of B is estimated (or given) on B
+    itself.  method="linear" is the Kronecker closed form (on B^-1)."""
+    return _calibrate(_SPECS["AXB=Y"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
                       guess, robust, method, params, options, scale)
 
 
@@ -896,23 +920,36 @@ def _scale_step(inp: _Input, fit: _Fit) -> tuple:
     return float(step[-1]), float(np.sqrt(max(var, 1e-300))), rms(e) / max(rms(after), 1e-300)
 
 
-def _check_scale(inp: _Input, fit: _Fit) -> None:
-    """Refuse data that fit far better with B's translations scaled (unless the scale is
-    estimated): a sensor known only up to scale, or in the wrong units.  Far better: the scale
-    step is at least SCALE_MIN_REL and either beyond SCALE_Z sigmas or it makes the
-    translation residuals at least SCALE_FIT times smaller (the noise estimate absorbs a scale
-    error, so its sigma alone saturates)."""
+def _check_scale(inp: _Input, fit: _Fit) -> list:
+    """The score test of B's scale s = 1 (unless the scale is estimated): the one-step joint
+    estimate ds of a scale of B's translations and its posterior sigma under the fit's noise
+    model (chi2_1 under the model: z = |ds| / sigma).
+
+    * Refused: a sensor known only up to scale or in other units: |ds| >= SCALE_GROSS_REL (no
+      metric sensor is off that much) and either z > SCALE_Z or the translation residuals
+      SCALE_FIT times smaller (the noise estimate absorbs a scale error, so z alone saturates).
+      Without it the result would be meaningless; a smaller scale is a calibration error of
+      the sensor, which the warning below names.
+    * Warned (returned): z > SCALE_WARN_Z (two-sided level SCALE_WARN_ALPHA: on data the model
+      describes, one run in a thousand), a sensor whose scale is off (a camera's intrinsics,
+      a depth bias): estimating it changes the answer."""
     if inp.scale or not inp.params.check_plausibility or inp.method != "mle":
-        return
+        return []
     ds, sigma, ratio = _scale_step(inp, fit)
-    if abs(ds) >= SCALE_MIN_REL and (abs(ds) > SCALE_Z * sigma or ratio >= SCALE_FIT):
+    z = abs(ds) / sigma
+    if abs(ds) >= SCALE_GROSS_REL and (z > SCALE_Z or ratio >= SCALE_FIT):
         mistake = scale_mistake(SENSOR, 1 + ds)
         finding = (f"the loop fits far better with {SENSOR}'s translations times {1 + ds:.4g}: translation "
-                   f"residuals {ratio:.3g}x smaller, {abs(ds) / sigma:.3g} sigma from 1")
+                   f"residuals {ratio:.3g}x smaller, {z:.3g} sigma from 1")
         raise ImplausibleDataError(
             f"{inp.model.name}: implausible data ({finding}). {mistake.fix[0].upper() + mistake.fix[1:]}. "
             f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
             cause=mistake.key, factor=ratio, findings=[finding])
+    if z > SCALE_WARN_Z:
+        return [f"{SENSOR}'s translations fit better times {1 + ds:.5g} ({z:.3g} sigma from 1, score test at "
+                f"level {SCALE_WARN_ALPHA:g}): the sensor's scale looks off (a camera's intrinsics, a depth "
+                f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"]
+    return []
 
 
 def _check_unique(inp: _Input, init: Initialization) -> None:
@@ -1132,7 +1169,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     _check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
     _check_plausibility(inp, fit, _noise_findings)
     condition = _check_degeneracy(inp, fit, Lam)
-    _check_scale(inp, fit)
+    scale_warnings = _check_scale(inp, fit)
     _check_unique(inp, init)
     _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns
@@ -1149,7 +1186,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=warns, notes=_weak_note(inp, fit, Lam) + notes, covariance=cov.kind,
+        warnings=warns + scale_warnings, notes=_weak_note(inp, fit, Lam) + notes, covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst)
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}

@@ -172,7 +172,8 @@ def _special_case(ds, args, problem: str):
     if getattr(args, "scale", None):
         kw["scale"] = args.scale
     if problem == "hand-eye":
-        return hand_eye(ds.poses["A"], ds.poses["B"], pairs=args.pairs, **covs, **kw)
+        return hand_eye(ds.poses["A"], ds.poses["B"], pairs=None if args.pairs == "none" else args.pairs,
+                        **covs, **kw)
     return robot_world(ds.poses["A"], ds.poses["B"], **covs, **kw)
 
 
@@ -704,9 +705,11 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
     c.add_argument("--quat-order", choices=["xyzw", "wxyz"],
                    help="positional quaternion columns P_q1..P_q4 in this order (ABB: wxyz)")
     if problem == "hand-eye":
-        c.add_argument("--pairs", choices=["disjoint", "consecutive", "all"], default="disjoint",
-                       help="motions between poses 0-1, 2-3, ... (independent: honest covariance), between "
-                            "consecutive poses, or all pairs (more motions, optimistic covariance)")
+        c.add_argument("--pairs", choices=["none", "disjoint", "consecutive", "all"], default="none",
+                       help="none: every pose in the robot-world loop A X B = Y, the target pose a second "
+                            "unknown (honest covariance, every pose used once); or the motions between poses "
+                            "0-1, 2-3, ... (disjoint: honest), consecutive poses or all pairs (optimistic "
+                            "covariance)")
     c.add_argument("--truth", metavar="JSON", help="a truth file (from simulate) to report errors against")
     c.set_defaults(func=cmd_calibrate, problem=problem)
 

@@ -4,7 +4,10 @@ conventions of every command: A_i = base -> flange, B_i = the target as the sens
 
 * **Hand-eye**: the sensor X = flange -> sensor on the arm, the target fixed in the base frame,
   so ``A_i X B_i`` is the same for every i, and each pair (i, j) gives the relative motions
-  ``A_ij = A_j^-1 A_i``, ``B_ij = B_j B_i^-1`` with ``A_ij X = X B_ij`` (calibrate_axxb).  First
+  ``A_ij = A_j^-1 A_i``, ``B_ij = B_j B_i^-1`` with ``A_ij X = X B_ij`` (calibrate_axxb).  The
+  default (``pairs=None``) forms no pairs: it solves the robot-world loop ``A_i X B_i = Y`` on
+  every absolute pose with the fixed target's pose Y as a second unknown, so every pose is used
+  once, its noise is estimated where it is measured and the covariance is honest.  First
   order, ``Sigma(A_ij) = Sigma_Ai + Ad(A_ij^-1) Sigma_Aj Ad(A_ij^-1)^T`` and
   ``Sigma(B_ij) = Ad(B_i)(Sigma_Bi + Sigma_Bj)Ad(B_i)^T`` (GTSAM adjoints; right perturbations).
   ``pairs="disjoint"`` (default) uses (0, 1), (2, 3), ...: motions that share no pose are
@@ -13,8 +16,9 @@ conventions of every command: A_i = base -> flange, B_i = the target as the sens
   optimistic (the result warns; measured mean NEES 8.5 for consecutive pairs).  The same data
   calibrated as robot-world (the target pose as a second unknown) use every pose with an honest
   covariance.
-* **Robot-world**: ``A_i X B_i = Y`` with Y = base -> target, i.e. the package's AX=YB model
-  ``A X = Y B'`` with ``B' = B^-1`` (calibrate_axyb), ``Sigma(B') = Ad(B) Sigma_B Ad(B)^T``.
+* **Robot-world**: ``A_i X B_i = Y`` with Y = base -> target (calibrate_axby): B enters the
+  loop as measured, so its noise (given or estimated) is B's own; the closed forms run on
+  ``B^-1`` (the AX=YB form ``A X = Y B^-1``).
 
 Covariances are 6x6 in GTSAM's Pose3 tangent (right perturbation, rotation first).
 """
@@ -24,14 +28,15 @@ import dataclasses
 
 import numpy as np
 
-from axbycz.calibration import calibrate_axxb, calibrate_axyb
+from axbycz.calibration import calibrate_axby, calibrate_axxb
 from axbycz.factors.measurements import measurement_stack
 from axbycz.result import CalibrationResult
 from axbycz.validation import as_covariances, as_pose_array, check_same_length
 
 __all__ = ["hand_eye", "robot_world", "PAIRS"]
 
-PAIRS = ("disjoint", "consecutive", "all")
+#: Motions formed from the absolute poses (None: none, the robot-world loop on every pose).
+PAIRS = (None, "disjoint", "consecutive", "all")
 
 
 def _adjoints(T: np.ndarray) -> np.ndarray:
@@ -52,9 +57,20 @@ def _pair_index(n: int, pairs: str) -> tuple:
     raise ValueError(f"pairs must be one of {PAIRS}, got {pairs!r}")
 
 
-def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str = "disjoint", **kwargs) -> CalibrationResult:
+def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs) -> CalibrationResult:
     """X = flange -> sensor from absolute poses A (base -> flange) and B (target in the sensor
-    frame), the target fixed; kwargs as calibrate_axxb (noise "estimate", robust, ...)."""
+    frame), the target fixed; kwargs as calibrate_axxb (noise "estimate", robust, ...).
+
+    pairs : None (default), "disjoint", "consecutive" or "all"
+        None: every pose in the robot-world loop ``A_i X B_i = Y``, the target's pose Y
+        (base -> target) a second unknown (in the result beside X); else the relative motions
+        of those pairs of poses in ``A X = X B`` (module docstring).
+    """
+    if pairs is None:
+        r = robot_world(A, B, cov_A=cov_A, cov_B=cov_B, **kwargs)
+        return dataclasses.replace(r, diagnostics=r.diagnostics.with_notes(
+            ["hand-eye from every pose through the robot-world loop A X B = Y: Y (base -> target) is "
+             "estimated with X"]))
     A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
     n = check_same_length(A=A, B=B)
     i, j = _pair_index(n, pairs)
@@ -78,29 +94,13 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str = "disjoint", **kwargs)
     r = calibrate_axxb(Ar, Br, cov_A=covs["A"], cov_B=covs["B"], **kwargs)
     if pairs != "disjoint":
         note = (f"pairs={pairs!r}: motions sharing a pose are correlated, so the reported covariance is "
-                "optimistic; pairs='disjoint' or robot-world on the same poses give an honest one")
+                "optimistic; the default (pairs=None: every pose in the robot-world loop) gives an honest one")
         r = dataclasses.replace(r, diagnostics=dataclasses.replace(
             r.diagnostics, warnings=r.diagnostics.warnings + [note]))
     return r
 
 
-def inverse_measurement(B, cov_B=None) -> tuple:
-    """(B^-1, its covariance): the sensor poses in the AX=YB model's form ``A X = Y B'`` from
-    the target in the sensor frame B, ``Sigma(B^-1) = Ad(B) Sigma_B Ad(B)^T`` (right
-    perturbations; ``cov_B`` None or "estimate" passes through)."""
-    B = as_pose_array(B, "B")
-    if cov_B is None or isinstance(cov_B, str):
-        return np.linalg.inv(B), cov_B
-    S = as_covariances(cov_B, len(B), "cov_B")
-    assert S is not None
-    Ad = _adjoints(B)
-    return np.linalg.inv(B), Ad @ S @ np.swapaxes(Ad, 1, 2)
-
-
 def robot_world(A, B, *, cov_A=None, cov_B=None, **kwargs) -> CalibrationResult:
     """X = flange -> sensor and Y = base -> target from ``A_i X B_i = Y`` (A base -> flange, B
-    the target in the sensor frame); kwargs as calibrate_axyb."""
-    A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
-    check_same_length(A=A, B=B)
-    Bi, cov_Bi = inverse_measurement(B, cov_B)
-    return calibrate_axyb(A, Bi, cov_A=cov_A, cov_B=cov_Bi, **kwargs)
+    the target in the sensor frame); kwargs as calibrate_axby."""
+    return calibrate_axby(A, B, cov_A=cov_A, cov_B=cov_B, **kwargs)

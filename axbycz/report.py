@@ -110,7 +110,7 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     out.append("")
     for name in result.unknowns:
         cov = result.covariance(name) if result.joint_cov is not None else None
-        label = _NAMES_AXYB.get(name) if result.problem == "AX=YB" else None
+        label = _NAMES_AXYB.get(name) if result.problem in ("AX=YB", "AXB=Y") else None
         out.append(format_pose(name, result.estimates[name], cov, label))
     if result.scale is not None:
         sig = result.scale_sigma

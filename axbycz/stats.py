@@ -1,11 +1,11 @@
-"""Chi-square distribution functions (scipy.stats), in the names the package uses."""
+"""Chi-square and normal distribution functions (scipy.stats), in the names the package uses."""
 from __future__ import annotations
 
 import functools
 
 from scipy import stats
 
-__all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile", "chi2_isf"]
+__all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile", "chi2_isf", "norm_isf"]
 
 
 def chi2_cdf(x: float, dof: float) -> float:
@@ -36,3 +36,10 @@ def chi2_isf(q: float, dof: float) -> float:
     if not 0.0 < q < 1.0:
         raise ValueError(f"q must lie in (0, 1), got {q}")
     return float(stats.chi2.isf(q, dof))
+
+
+def norm_isf(q: float) -> float:
+    """z with P(N(0, 1) > z) = q."""
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"q must lie in (0, 1), got {q}")
+    return float(stats.norm.isf(q))

@@ -3,7 +3,7 @@
 The sensor stream B is the clock; the robot streams are interpolated at its stamps
 (axbycz.streams.synchronize).  With ``time_offset="estimate"`` each robot stream's offset
 (seconds added to its stamps to put them on the sensor clock) is initialized by the
-cross-correlation of angular speeds (AX=YB; AXB=YCZ from zero: its sensor turns with both arms,
+cross-correlation of angular speeds (robot-world AXB=Y; AXB=YCZ from zero: its sensor turns with both arms,
 so its angular speed is neither arm's) and refined as variables of the graph: a robot pose read
 ``d`` later moves as ``A(t - d) = A Exp(-d v)`` (v its body velocity on the interpolation
 geodesic), a time-shift variable per robot stream in the loop factor (``de/dd = -J_A v``,
@@ -18,8 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from axbycz.calibration import _SPECS, _calibrate_shifted, calibrate, calibrate_axyb
-from axbycz.handeye import inverse_measurement
+from axbycz.calibration import _SPECS, _calibrate_shifted, calibrate, calibrate_axby
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
@@ -36,8 +35,8 @@ def _problem_of(names) -> str:
     if names == {"A", "B", "C"}:
         return "AXB=YCZ"
     if names == {"A", "B"}:
-        return "AX=YB"
-    raise ValueError(f"streams must be A, B, C (AXB=YCZ) or A, B (AX=YB), got {', '.join(sorted(names))}")
+        return "AXB=Y"          # robot-world: B the target in the sensor frame
+    raise ValueError(f"streams must be A, B, C (AXB=YCZ) or A, B (robot-world A X B = Y), got {', '.join(sorted(names))}")
 
 
 def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
@@ -45,8 +44,9 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     """Calibrate from timestamped streams: name ("A", "B", "C"; B the sensor and the clock)
     -> Stream or a file spec for :func:`axbycz.streams.read_stream`.
 
-    B is what the sensor reports in every problem: the target (AX=YB: the fixed target, Y =
-    base -> target, as :func:`axbycz.robot_world`; AXB=YCZ: the tool) in the sensor frame.
+    B is what the sensor reports in every problem: the target (A, B: the fixed target of the
+    robot-world loop A X B = Y, Y = base -> target, as :func:`axbycz.handeye.robot_world`;
+    AXB=YCZ: the tool) in the sensor frame.
     A and C are base -> flange.
 
     time_offset : "estimate", None (0 for every stream) or a dict name -> seconds (the value
@@ -62,13 +62,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
     problem = _problem_of(streams)
     notes = [n for s in streams.values() for n in s.notes]
-    if problem == "AX=YB":
-        # the robot-world loop A X B = Y as the AX=YB model A X = Y B^-1 (the sensor stream is
-        # the reference clock, never interpolated: inverting its samples is exact)
-        b = streams["B"]
-        Bi, kwargs["cov_B"] = inverse_measurement(b.poses, kwargs.get("cov_B"))
-        streams = {**streams, "B": dataclasses.replace(b, poses=Bi, notes=[])}
-    fit = calibrate if problem == "AXB=YCZ" else calibrate_axyb
+    fit = calibrate if problem == "AXB=YCZ" else calibrate_axby
     robots = [k for k in streams if k != "B"]
     if time_offset is None:
         offsets = {k: 0.0 for k in robots}
@@ -78,11 +72,11 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
             raise ValueError(f"time_offset has streams {sorted(bad)}; the robot streams are {robots}")
         offsets = {k: float(time_offset.get(k, 0.0)) for k in robots}
     elif time_offset == "estimate":
-        # AX=YB: B's angular speed is A's (B = Y^-1 A X), so their cross-correlation finds the
+        # robot-world: B's angular speed is A's (B = X^-1 A^-1 Y), so their cross-correlation finds the
         # offset; AXB=YCZ: B turns with both arms, its speed is no arm's, so the joint
         # refinement starts from zero (it converges from offsets far beyond the sensor period)
         offsets = ({k: correlation_offset(streams["B"], streams[k], max_offset) for k in robots}
-                   if problem == "AX=YB" else {k: 0.0 for k in robots})
+                   if problem == "AXB=Y" else {k: 0.0 for k in robots})
     else:
         raise ValueError(f"time_offset must be 'estimate', None or a dict of seconds, got {time_offset!r}")
     estimate = time_offset == "estimate"

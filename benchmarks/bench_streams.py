@@ -40,7 +40,7 @@ def main(argv=None) -> str:
             r = calibrate_streams(sim.streams)
             secs.append(time.perf_counter() - t)
             s = sim.synchronized
-            fit = axbycz.calibrate if problem == "AXB=YCZ" else axbycz.calibrate_axyb
+            fit = axbycz.calibrate if problem == "AXB=YCZ" else axbycz.calibrate_axby
             rs = fit(*(s[k] for k in ("A", "B", "C") if k in s))
             for k, d in offsets.items():
                 v = r.time_offsets[k]

@@ -15,8 +15,11 @@ from axbycz.factors.loop import Loop, loop_error, loop_factor, residual_covarian
 
 #: The loop ``A X = Y B`` with X, Y the variables.
 AXYB = Loop("A X = Y B").model(("X", "Y"), name="AX=YB")
+#: Robot-world with the sensor's measurement as it reports it: ``A X B = Y`` (B the target
+#: in the sensor frame, Y = base -> target).  Its noise is that of B itself, not of B^-1.
+AXBY = Loop("A X B = Y").model(("X", "Y"), name="AXB=Y")
 
-__all__ = ["AXYB", "axyb_error", "axyb_covariance", "axyb_factor"]
+__all__ = ["AXYB", "AXBY", "axyb_error", "axyb_covariance", "axyb_factor"]
 
 
 def axyb_error(X, Y, A, B, H=None) -> np.ndarray:

@@ -25,12 +25,12 @@ def _cell(n, seed, noisy=True):
     return X, T, A, B
 
 
-@pytest.mark.parametrize("pairs", ["disjoint", "consecutive", "all"])
+@pytest.mark.parametrize("pairs", [None, "disjoint", "consecutive", "all"])
 def test_noise_free_hand_eye_and_robot_world_are_exact(pairs):
     X, T, A, B = _cell(8, 1, noisy=False)
     r = hand_eye(A, B, cov_A=CA, cov_B=CB, pairs=pairs)
     assert np.abs(tangent_error(r.X, X)).max() < 1e-9
-    assert (pairs != "disjoint") == any("optimistic" in w for w in r.warnings)
+    assert (pairs not in (None, "disjoint")) == any("optimistic" in w for w in r.warnings)
     rw = robot_world(A, B, cov_A=CA, cov_B=CB)
     assert np.abs(tangent_error(rw.X, X)).max() < 1e-9 and np.abs(tangent_error(rw.Y, T)).max() < 1e-9
 
@@ -44,7 +44,7 @@ def test_given_noise_propagates_honestly():
     he, rx, ry = [], [], []
     for t in range(100):
         X, T, A, B = _cell(20, 100 + t)
-        r = hand_eye(A, B, cov_A=CA, cov_B=CB)
+        r = hand_eye(A, B, cov_A=CA, cov_B=CB, pairs="disjoint")
         he.append(nees(r.X, X, r.covariance("X")))
         rw = robot_world(A, B, cov_A=CA, cov_B=CB)
         rx.append(nees(rw.X, X, rw.covariance("X")))
@@ -62,7 +62,7 @@ def test_commands_round_trip(tmp_path, capsys):
                                       [xyzq_from_matrix(a) + xyzq_from_matrix(b) for a, b in zip(A, B)]))
     out = tmp_path / "x.json"
     assert main(["hand-eye", str(data), "--out", str(out)]) == 0
-    assert "X  flange1 -> sensor" in capsys.readouterr().out
+    assert "X  flange -> sensor" in capsys.readouterr().out          # every pose: robot-world's X
     d = json.loads(out.read_text())
     xi = tangent_error(np.array(d["X"]["matrix"]), X)
     assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(np.array(d["X"]["covariance"]))))

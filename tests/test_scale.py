@@ -55,8 +55,7 @@ def test_scale_estimated_with_noise_within_its_sigma(problem):
     assert "scale of B's translations (estimated)" in format_report(r)
 
 
-@pytest.mark.parametrize("s_true", [0.9, pytest.param(0.37, marks=pytest.mark.slow),
-                                    pytest.param(3.0, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("s_true", [0.37, pytest.param(3.0, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("problem", sorted(PROBLEMS))
 def test_scaled_data_without_scale_are_refused_naming_it(problem, s_true):
     p, m, fit = _scaled_data(problem, 25, 3, s_true)
@@ -65,6 +64,35 @@ def test_scaled_data_without_scale_are_refused_naming_it(problem, s_true):
     assert exc.value.cause == "scale B"
     named = float(re.search(r"times ([0-9.]+)", str(exc.value)).group(1))
     assert named == pytest.approx(s_true, rel=0.05), str(exc.value)
+
+
+@pytest.mark.parametrize("s_true", [0.9, 0.99])
+@pytest.mark.parametrize("problem", sorted(PROBLEMS))
+def test_a_scale_near_one_is_warned_of_naming_the_option(problem, s_true):
+    """A 10% or 1% scale (a camera's intrinsics, not a unit mistake): calibrated, with a
+    warning naming the scale found and scale='estimate'; that option removes the warning and
+    recovers the scale."""
+    p, m, fit = _scaled_data(problem, 60, 3, s_true)
+    r = fit(*(m[k] for k in p.measurements), cov_A=COV, cov_B=COV, **({"cov_C": COV} if "C" in m else {}))
+    warned = [w for w in r.warnings if "scale='estimate'" in w]
+    assert warned, r.warnings
+    named = float(re.search(r"times ([0-9.]+)", warned[0]).group(1))
+    assert named == pytest.approx(s_true, rel=0.01)
+    rs = fit(*(m[k] for k in p.measurements), scale="estimate")
+    assert not [w for w in rs.warnings if "scale" in w] and abs(rs.scale - s_true) < 4 * rs.scale_sigma
+
+
+@pytest.mark.slow
+def test_score_test_false_alarm_rate_on_metric_data():
+    """Metric data, noise given: the scale warning's false-alarm rate is its level (0.001):
+    none in 100 sets per problem (binomial: P(>= 1) = 0.1 at that rate; a rate of 5% would
+    pass with probability 0.6%)."""
+    for problem in sorted(PROBLEMS):
+        for seed in range(100):
+            p, m, fit = _scaled_data(problem, 30, 500 + seed, 1.0)
+            covs = {f"cov_{k}": COV for k in m}
+            r = fit(*(m[k] for k in p.measurements), **covs)
+            assert not [w for w in r.warnings if "scale" in w], (problem, seed, r.warnings)
 
 
 @pytest.mark.parametrize("problem", sorted(PROBLEMS))
