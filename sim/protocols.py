@@ -15,7 +15,7 @@ from scipy.stats import uniform_direction
 
 from axbycz.sim.synthetic import Problem, random_pose
 
-__all__ = ["one_arm_still"]
+__all__ = ["one_arm_still", "eye_in_hand"]
 
 
 def _near(rng: np.random.Generator, rot_deg: float, trans_m: float) -> np.ndarray:
@@ -49,3 +49,24 @@ def one_arm_still(rng: np.random.Generator, *, trials: int = 6, per_trial: int =
     B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
     return Problem(truth={"X": X, "Y": Y, "Z": Z}, measurements={"A": A, "B": B, "C": C},
                    info={"trial": np.array(trial)})
+
+
+def eye_in_hand(rng: np.random.Generator, n: int, *, distance_m=(0.5, 1.5), tilt_deg: float = 35.0,
+                lateral_m: float = 0.15) -> Problem:
+    """Noise-free poses of a camera on the flange looking at a fixed target: ``A_i X B_i = Y``
+    with B_i the target in the camera frame (as PnP reports it), at ``distance_m`` along the
+    optical axis (metres), ``lateral_m`` off it, the target turned by up to ``tilt_deg`` from
+    facing the camera; the arm's pose A_i follows (``A_i = Y B_i^-1 X^-1``).  X is a camera
+    within 10 cm of the flange, Y the target about a metre from the base."""
+    X = random_pose(rng, trans_scale=0.1)
+    Y = random_pose(rng, trans_scale=1.0)
+    facing = gtsam.Rot3.Rx(np.pi)                  # the target's z axis towards the camera
+    B = []
+    for _ in range(n):
+        t = np.r_[rng.uniform(-lateral_m, lateral_m, 2), rng.uniform(*distance_m)]
+        axis = uniform_direction(3).rvs(random_state=rng)
+        R = facing.compose(gtsam.Rot3.Expmap(axis * np.radians(tilt_deg) * rng.uniform(0, 1)))
+        B.append(gtsam.Pose3(R, t).matrix())
+    B = np.array(B)
+    A = Y @ np.linalg.inv(B) @ np.linalg.inv(X)
+    return Problem(truth={"X": X, "Y": Y}, measurements={"A": A, "B": B})
