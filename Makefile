@@ -41,6 +41,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_online.py
 	$(PY) benchmarks/bench_streams.py
 	$(PY) benchmarks/bench_plan.py
+	$(PY) benchmarks/bench_refusals.py
+	$(PY) benchmarks/bench_special_cases.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -96,6 +96,15 @@ SCALE_GROSS_REL = 0.2
 #: Two-sided level of the score test of B's scale s = 1 that warns (z beyond its quantile).
 SCALE_WARN_ALPHA = 1e-3
 SCALE_WARN_Z = float(norm_isf(SCALE_WARN_ALPHA / 2))
+#: Data whose misfit at the initial estimate exceeds this many times the plausibility limits are refused
+#: before the full fit (see _screen_plausibility).
+EARLY_FACTOR = 3.0
+#: The diagnosis compares candidate fixes on at most this many measurements (evenly spread: a
+#: median misfit from 100 residuals is good to about 10%, far finer than the factor 10 it judges).
+DIAGNOSIS_N = 100
+#: Multi-start seeds per candidate fix in the diagnosis (the right fix fits plainly: its closed
+#: form needs no search; the wrong ones would spend the whole budget).
+DIAGNOSIS_SEEDS = 4
 #: Consensus subsets per candidate fix in the diagnosis of implausible data.
 DIAGNOSIS_SUBSETS = 60
 #: ... or whose translation residuals become this many times smaller with B scaled.
@@ -701,14 +710,14 @@ def _check_regular(covs: np.ndarray) -> None:
 # ----------------------------------------------------------------------------- plausibility
 def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     """Robust (median-based) rotation and translation sigma of the loop of ``arrays`` after
-    the guess-free linear initialization on at most 200 of its measurements, and the length
-    of X's translation there, m (for diagnose)."""
+    the guess-free linear initialization on at most DIAGNOSIS_N of its measurements, and the
+    length of X's translation there, m (for diagnose)."""
     n = len(next(iter(arrays.values())))
-    pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
+    pick = np.linspace(0, n - 1, min(n, DIAGNOSIS_N)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
     # a diagnosis, not a calibration: fewer multi-start seeds and consensus subsets (a candidate
     # fix that is right fits plainly; the wrong ones would spend the whole budget)
-    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=16, consensus_subsets=DIAGNOSIS_SUBSETS),
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=DIAGNOSIS_SEEDS, consensus_subsets=DIAGNOSIS_SUBSETS),
                                True, inp.scale)
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
     # the poses as given (a time shift needs velocities the candidate fixes do not carry; the
@@ -722,10 +731,10 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
 
 def _quick_scale(inp: _Input, arrays: dict) -> float:
     """The factor of B's translations that fits best: the linear initialization with a scale
-    on at most 200 of the measurements (for diagnose; plain, not robust, few multi-start seeds:
-    cheap on data that fit no loop)."""
+    on at most DIAGNOSIS_N of the measurements (for diagnose; plain, not robust, few multi-start
+    seeds: cheap on data that fit no loop)."""
     n = len(next(iter(arrays.values())))
-    pick = np.linspace(0, n - 1, min(n, 200)).round().astype(int)
+    pick = np.linspace(0, n - 1, min(n, DIAGNOSIS_N)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
     # no consensus and few seeds: a scale is only worth naming when the rotations fit plainly
     init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=4), False, True)
@@ -780,8 +789,13 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
         return
     audited = _audit(inp, fit) if findings_of is _noise_findings else None
     findings = findings_of(inp, audited or fit)
-    if not findings:
-        return
+    if findings:
+        _refuse_implausible(inp, findings)
+
+
+def _refuse_implausible(inp: _Input, findings: list, base_misfit=None) -> None:
+    """Raise ImplausibleDataError for ``findings``, naming the likely mistake (or
+    DegenerateDataError when the arms barely rotate: then no fit can succeed)."""
     # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
     # fails too: that is degeneracy, not a mistake in the data
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
@@ -789,7 +803,7 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
                             inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
-                               scale_of)
+                               scale_of, base_misfit=base_misfit)
     what = "; ".join(findings)
     if mistake is not None:
         cause = f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}"
@@ -802,6 +816,31 @@ def _check_plausibility(inp: _Input, fit: _Fit, findings_of) -> None:
         f"check_plausibility=False (--no-plausibility).",
         cause=None if mistake is None else mistake.key, factor=None if mistake is None else factor,
         findings=findings)
+
+
+def _screen_plausibility(inp: _Input, init: Initialization) -> None:
+    """Refuse at once data no fit can make plausible: the robust (median-based) misfit of the
+    loop at the initialization (closed forms, the paper's iteration, consensus when outliers
+    are seen) beyond EARLY_FACTOR times the plausibility limits.  The start is within a few
+    sigma of the optimum on data that fit, and the median ignores outliers up to half the
+    data, so genuine data sit far below; a full fit would only take longer to the same
+    refusal."""
+    p = inp.params
+    if not p.check_plausibility or inp.method != "mle" or inp.shifted:
+        return
+    est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
+    v = residual_vectors(_variant(inp.spec.model, inp.scale), est, inp.stack)
+    med = chi2_quantile(0.5, 3)
+    r, t = (math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med) for sl in (slice(0, 3), slice(3, 6)))
+    poses = inp.model.measurements
+    rot_lim = p.limits.loop_limit(poses, "rotation", SENSOR)
+    trans_lim = p.limits.loop_limit(poses, "translation", SENSOR)
+    if max(r / rot_lim, t / trans_lim) <= EARLY_FACTOR:
+        return
+    finding = (f"at the initial estimate the loop misfits by {math.degrees(r):.3g} deg and {1e3 * t:.3g} mm "
+               f"(median-based), beyond {EARLY_FACTOR:g}x the largest plausible noise "
+               f"({math.degrees(rot_lim):.3g} deg, {1e3 * trans_lim:.3g} mm)")
+    _refuse_implausible(inp, [finding])
 
 
 # ----------------------------------------------------------------------------- information
@@ -1163,6 +1202,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     inp = _validate(spec, poses, covs, guess, robust, method, params, scale, shifts)
     _check_excitation(inp)
     init = _initialize(inp)
+    _screen_plausibility(inp, init)
     keys = default_keys(inp.model)
     fit = _reweight_and_optimize(inp, init, keys)
     lin, Lam, step = _finish(inp, fit, keys)

@@ -117,7 +117,8 @@ def scale_mistake(sensor: str, s: float) -> Mistake:
 
 
 def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,
-             sensor: str = "B", scale_of: Callable[[dict], float] | None = None) -> tuple:
+             sensor: str = "B", scale_of: Callable[[dict], float] | None = None,
+             base_misfit: tuple | None = None) -> tuple:
     """The likely mistake behind implausible data.
 
     arrays: name -> (N, 4, 4) measured poses; misfit(arrays) -> (rotation sigma rad,
@@ -126,7 +127,8 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
     ``FIT_FACTOR`` times better (in units of the plausibility limits) and plausible, and that
     factor.  scale_of(arrays) -> the factor of the sensor's translations that fits best (from
     the linear method with a scale): tried after the usual mistakes, named only when it fits
-    twice as well as the best of them (a millimetre file is named as such).
+    twice as well as the best of them (a millimetre file is named as such).  base_misfit:
+    misfit(arrays) if the caller has it already.
     """
     poses = tuple(arrays)
     rot_lim = limits.loop_limit(poses, "rotation", sensor)
@@ -134,16 +136,16 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
 
     offsets: dict = {}
 
-    def badness(d, key=None):
+    def badness(d, key=None, known=None):
         try:
-            r, t, *rest = misfit(d)
+            r, t, *rest = known if known is not None else misfit(d)
         except (ValueError, np.linalg.LinAlgError):
             return float("inf")
         if rest:
             offsets[key] = float(rest[0])
         return max(r / rot_lim, t / trans_lim)
 
-    base = badness(dict(arrays))
+    base = badness(dict(arrays), known=base_misfit)
     candidates = _mistakes(poses)
     if scale_of is not None and sensor in poses:
         try:
