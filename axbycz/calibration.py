@@ -901,7 +901,7 @@ def _check_excitation(inp: _Input) -> None:
     fit, on the information matrix (check_observability)."""
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
                              for pose, frame, unknowns, relative in inp.spec.arms],
-                            inp.model.name, EXACT_EXCITATION_RAD, what="numerical precision")
+                            inp.model.name, EXACT_EXCITATION_RAD, limit_name="numerical precision")
 
 
 def _weak_note(inp: _Input, fit: _Fit, Lam: np.ndarray) -> list:

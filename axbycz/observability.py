@@ -219,7 +219,7 @@ def motion_excitation(rotations: np.ndarray, relative: bool = True) -> tuple:
 
 
 def check_motion_excitation(arms, problem: str, limit_rad: float,
-                            what: str = "largest plausible arm noise") -> None:
+                            limit_name: str = "largest plausible arm noise") -> None:
     """Refuse arms whose rotations do not span two axes by more than ``limit_rad`` (the
     largest plausible arm noise): then the unknowns on that arm's side are undetermined
     whatever the noise, and no fit is needed to say so.
@@ -247,7 +247,7 @@ def check_motion_excitation(arms, problem: str, limit_rad: float,
         raise DegenerateDataError(
             f"{problem}: degenerate data: the {pose} poses {what}: their rotations span "
             f"{'any axis' if none else 'a second axis'} by {spread:.3g} deg RMS, less than the "
-            f"{what} ({np.degrees(limit_rad):.3g} deg), so {unknowns[0]} rotation "
+            f"{limit_name} ({np.degrees(limit_rad):.3g} deg), so {unknowns[0]} rotation "
             f"{'' if none else 'about and translation along that axis '}"
             f"{'and ' + ', '.join(unknowns[1:]) + ' ' if len(unknowns) > 1 else ''}"
             f"{'are' if len(unknowns) > 1 else 'is'} not determined. Add measurements with "

@@ -154,5 +154,6 @@ def test_weak_excitation_posterior_sigma_refused(rng):
     B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
     from axbycz.sim.noise import gaussian_noise
     B = gaussian_noise(B, np.eye(6) * 1e-6, rng)
-    with pytest.raises(axbycz.DegenerateDataError, match="sigma|beyond what the noise"):
+    with pytest.raises(axbycz.DegenerateDataError,
+                       match="sigma|beyond what the noise|span a second axis by 0.005.* deg RMS, less than the largest"):
         axbycz.calibrate(A, B, C, cov_B=np.eye(6) * 1e-6)
