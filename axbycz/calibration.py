@@ -310,17 +310,18 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
                       {"A": cov_A, "B": cov_B, "C": cov_C}, guess, robust, method, params, options, scale)
 
 
-def _calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, guess=None, robust=ROBUST_DEFAULT,
-                       method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
-                       **options) -> CalibrationResult:
-    """calibrate() (or calibrate_axyb()) with the poses in ``velocities`` (name -> (N, 6) body
-    velocities) read from streams at adjustable times: each gets a time-shift variable in the
+def _calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, estimate: bool = True, guess=None,
+                       robust=ROBUST_DEFAULT, method: str = "mle", params: CalibrationParams | None = None,
+                       scale: str | None = None, **options) -> CalibrationResult:
+    """calibrate() (or calibrate_axby()) with the poses in ``velocities`` (name -> (N, 6) body
+    velocities) read from streams: with ``estimate`` each gets a time-shift variable in the
     graph (axbycz.factors.loop.LoopModel.shifted), in ``r.time_shifts`` with its sigma and last
-    in the joint covariance (for axbycz.stream_calibration)."""
+    in the joint covariance; else the velocities only serve the score test of a clock offset
+    left unestimated (for axbycz.stream_calibration)."""
     spec = _SPECS[problem]
     covs = {m: options.pop(f"cov_{m}", None) for m in spec.model.measurements}
     return _calibrate(spec, {m: arrays[m] for m in spec.model.measurements}, covs, guess, robust, method, params,
-                      options, scale, velocities)
+                      options, scale, velocities if estimate else None, None if estimate else velocities)
 
 
 def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
@@ -377,6 +378,7 @@ class _Input:
     stack: MeasurementStack
     scale: bool = False         # B's translations up to a scale, estimated
     shifted: tuple = ()         # poses read from streams at an adjustable time (calibrate_streams)
+    probed: tuple = ()          # poses from streams at fixed offsets: velocities for the score test only
 
     @property
     def model(self) -> LoopModel:
@@ -449,7 +451,8 @@ def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
 
 
 def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
-              params: CalibrationParams, scale=None, shifts: dict | None = None) -> _Input:
+              params: CalibrationParams, scale=None, shifts: dict | None = None,
+              probe: dict | None = None) -> _Input:
     model = spec.model
     if scale not in (None, "estimate"):
         raise ValueError(f"scale must be None or 'estimate', got {scale!r}")
@@ -477,14 +480,15 @@ def _validate(spec: _Spec, poses: dict, covs: dict, guess, robust, method,
         raise DegenerateDataError(f"{model.name}: every {SENSOR} translation is zero, so its scale is "
                                   f"undetermined; drop scale='estimate'", [])
     stack = measurement_stack(arrays)
-    for name, v in shifts.items():
+    probe = probe or {}
+    for name, v in {**shifts, **probe}.items():
         v = np.asarray(v, dtype=float)
         if name not in model.measurements or name == SENSOR or v.shape != (n, 6) or not np.all(np.isfinite(v)):
             raise ValueError(f"time shift of {name!r}: expected finite ({n}, 6) velocities of a robot pose")
-    if shifts:
-        stack = stack.with_velocities(shifts)
+    if shifts or probe:
+        stack = stack.with_velocities({**probe, **shifts})
     return _Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
-                  stack, bool(scale), tuple(shifts))
+                  stack, bool(scale), tuple(shifts), tuple(probe))
 
 
 # ----------------------------------------------------------------------------- initialize
@@ -929,20 +933,18 @@ def _check_degeneracy(inp: _Input, fit: _Fit, Lam: np.ndarray, relative: bool = 
                                noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit))
 
 
-def _scale_step(inp: _Input, fit: _Fit) -> tuple:
-    """(ds, sigma of s, fit ratio): the Gauss-Newton step of a scale of B's translations from
-    s = 1 jointly with the other unknowns, to first order (``de/ds = T_B [0; R_B^T t_B]``
-    with T_B B's noise transfer, axbycz.factors.loop.noise_transfers), its posterior sigma
-    under the fit's noise model, and how many times smaller the translation residuals' RMS
-    is after the step."""
+def _joint_step(inp: _Input, fit: _Fit, columns: np.ndarray) -> tuple:
+    """The Gauss-Newton step of k extra parameters from 0 jointly with the unknowns, to first
+    order, under the fit's noise model (weights of the final graph): columns (N, 6, k) are the
+    residuals' derivatives by them.  Returns (steps (k,), posterior sigmas (k,), how many times
+    smaller the translation residuals' RMS is after the step); sigmas inf where the data
+    cannot tell."""
+    k = columns.shape[-1]
     used = np.flatnonzero(fit.used & ~fit.flags) if fit.loss is None else np.flatnonzero(fit.used)
-    T = noise_transfers(inp.model, [fit.estimates[k] for k in inp.model.unknowns], inp.stack)[SENSOR]
-    M = inp.arrays[SENSOR]
-    v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])
-    Js = (T[:, :, 3:] @ v[..., None])[used]                         # (n, 6, 1)
-    J = np.concatenate([fit.jacobians[used], Js], axis=2)
+    J = np.concatenate([fit.jacobians[used], columns[used]], axis=2)
+    none = (np.zeros(k), np.full(k, np.inf), 1.0)
     if 6 * len(used) - J.shape[-1] < MIN_NOISE_DOF:     # too few residuals to tell
-        return 0.0, float("inf"), 1.0
+        return none
     e = fit.vectors[used]
     w = np.ones(len(used)) if fit.loss is None else \
         _robust_weights(inp, fit)[np.searchsorted(np.flatnonzero(fit.used), used)]
@@ -951,12 +953,49 @@ def _scale_step(inp: _Input, fit: _Fit) -> tuple:
     b = -np.einsum("nip,ni->p", WJ, e)
     try:
         step = np.linalg.solve(H, b)
-        var = float(np.linalg.inv(H)[-1, -1])
+        var = np.diag(np.linalg.inv(H))[-k:]
     except np.linalg.LinAlgError:
-        return 0.0, float("inf"), 1.0
+        return none
     after = e + (J @ step)
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x[:, 3:] ** 2, axis=1))))
-    return float(step[-1]), float(np.sqrt(max(var, 1e-300))), rms(e) / max(rms(after), 1e-300)
+    return step[-k:], np.sqrt(np.maximum(var, 1e-300)), rms(e) / max(rms(after), 1e-300)
+
+
+def _transfers(inp: _Input, fit: _Fit) -> dict:
+    """The measured poses' noise transfers at the estimate (the residual's Jacobian by a right
+    perturbation of each, axbycz.factors.loop.noise_transfers)."""
+    return noise_transfers(inp.model, [fit.estimates[k] for k in inp.model.unknowns], inp.stack)
+
+
+def _scale_step(inp: _Input, fit: _Fit) -> tuple:
+    """(ds, sigma of s, fit ratio): the joint step of a scale of B's translations from s = 1
+    (``de/ds = T_B [0; R_B^T t_B]`` with T_B B's noise transfer), its posterior sigma and how
+    many times smaller the translation residuals' RMS is after it."""
+    T = _transfers(inp, fit)[SENSOR]
+    M = inp.arrays[SENSOR]
+    v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])
+    step, sigma, ratio = _joint_step(inp, fit, T[:, :, 3:] @ v[..., None])
+    return float(step[0]), float(sigma[0]), ratio
+
+
+def _check_time_offsets(inp: _Input, fit: _Fit) -> list:
+    """Streams synchronized at given offsets (velocities probed, not estimated): the score test
+    of a further time shift of each robot stream (``de/dd = -T_M v_M``, the joint step from 0
+    and its sigma; chi2_1 under the model).  Warned when z > SCALE_WARN_Z (level
+    SCALE_WARN_ALPHA): the residuals follow the arm's velocity, a clock offset not estimated."""
+    if not inp.probed or inp.method != "mle":
+        return []
+    T = _transfers(inp, fit)
+    cols = np.concatenate([-(T[m] @ inp.stack.velocities[m][..., None]) for m in inp.probed], axis=2)
+    step, sigma, _ = _joint_step(inp, fit, cols)
+    out = []
+    for m, d, sg in zip(inp.probed, step, sigma):
+        z = abs(d) / sg
+        if z > SCALE_WARN_Z:
+            out.append(f"the residuals follow {m}'s velocity: its clock looks offset by a further "
+                       f"{1e3 * d:+.3g} ms ({z:.3g} sigma, score test at level {SCALE_WARN_ALPHA:g}); estimate "
+                       f"the offsets with time_offset='estimate' (CLI: --time-offset estimate)")
+    return out
 
 
 def _check_scale(inp: _Input, fit: _Fit) -> list:
@@ -1197,9 +1236,9 @@ def _parameter_label(names, k: int) -> str:
 
 
 def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params,
-               options, scale=None, shifts=None) -> CalibrationResult:
+               options, scale=None, shifts=None, probe=None) -> CalibrationResult:
     params = _params(params, options)
-    inp = _validate(spec, poses, covs, guess, robust, method, params, scale, shifts)
+    inp = _validate(spec, poses, covs, guess, robust, method, params, scale, shifts, probe)
     _check_excitation(inp)
     init = _initialize(inp)
     _screen_plausibility(inp, init)
@@ -1209,7 +1248,7 @@ def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, para
     _check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
     _check_plausibility(inp, fit, _noise_findings)
     condition = _check_degeneracy(inp, fit, Lam)
-    scale_warnings = _check_scale(inp, fit)
+    scale_warnings = _check_scale(inp, fit) + _check_time_offsets(inp, fit)
     _check_unique(inp, init)
     _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns

@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from axbycz.calibration import _SPECS, _calibrate_shifted, calibrate, calibrate_axby
+from axbycz.calibration import _calibrate_shifted
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
@@ -62,7 +62,6 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
     problem = _problem_of(streams)
     notes = [n for s in streams.values() for n in s.notes]
-    fit = calibrate if problem == "AXB=YCZ" else calibrate_axby
     robots = [k for k in streams if k != "B"]
     if time_offset is None:
         offsets = {k: 0.0 for k in robots}
@@ -80,10 +79,10 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     else:
         raise ValueError(f"time_offset must be 'estimate', None or a dict of seconds, got {time_offset!r}")
     estimate = time_offset == "estimate"
-    model = _SPECS[problem].model
     if not estimate:
         sync = synchronize(streams, "B", offsets, max_gap_periods)
-        r = fit(*(sync.arrays[m] for m in model.measurements), **kwargs)
+        # the velocities probe the residuals for a clock offset left unestimated (a warning)
+        r = _calibrate_shifted(problem, sync.arrays, sync.velocities, estimate=False, **kwargs)
         return dataclasses.replace(
             r, time_offsets={k: {"value": offsets[k], "sigma": None} for k in robots}, sync=sync.report(),
             diagnostics=r.diagnostics.with_notes(notes))

@@ -228,3 +228,28 @@ def test_scale_sigma_is_the_scales_not_a_time_offsets():
     assert r.scale_sigma == pytest.approx(np.sqrt(r.joint_cov[k, k]))
     assert r.scale_sigma != pytest.approx(r.time_offsets["A"]["sigma"], rel=1e-3)
     assert abs(r.scale - 1) < 5 * r.scale_sigma
+
+
+@pytest.mark.parametrize("problem, offsets", [("AXB=YCZ", {"A": 0.04, "C": 0.0}), ("AX=YB", {"A": 0.04})])
+def test_a_clock_offset_not_estimated_is_warned_of(problem, offsets):
+    """time_offset=None on streams whose clock is 40 ms off: the residuals follow that arm's
+    velocity; the warning names the stream, the offset (to 5 ms) and time_offset='estimate'."""
+    sim = simulate_streams(15.0, seed=3, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR, problem=problem,
+                           offsets=offsets)
+    r = calibrate_streams(sim.streams, time_offset=None)
+    warned = [w for w in r.warnings if "time_offset='estimate'" in w]
+    assert len(warned) == 1 and "A's velocity" in warned[0], r.warnings
+    ms = float(warned[0].split("further ")[1].split(" ms")[0])
+    assert abs(ms - 40.0) < 5.0
+
+
+@pytest.mark.slow
+def test_clock_offset_score_test_false_alarms():
+    """Synchronized clocks (offset 0, given as None): no clock warning in 12 sets per problem
+    (level 0.001: P(any) = 1.2%)."""
+    for problem, names in (("AXB=YCZ", ("A", "C")), ("AX=YB", ("A",))):
+        for seed in range(12):
+            sim = simulate_streams(10.0, seed=300 + seed, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR,
+                                   problem=problem, offsets={k: 0.0 for k in names})
+            r = calibrate_streams(sim.streams, time_offset=None)
+            assert not [w for w in r.warnings if "velocity" in w], (problem, seed, r.warnings)
