@@ -61,12 +61,12 @@ def eye_in_hand(rng: np.random.Generator, n: int, *, distance_m=(0.5, 1.5), tilt
     X = random_pose(rng, trans_scale=0.1)
     Y = random_pose(rng, trans_scale=1.0)
     facing = gtsam.Rot3.Rx(np.pi)                  # the target's z axis towards the camera
-    B = []
+    Bs = []
     for _ in range(n):
         t = np.r_[rng.uniform(-lateral_m, lateral_m, 2), rng.uniform(*distance_m)]
         axis = uniform_direction(3).rvs(random_state=rng)
         R = facing.compose(gtsam.Rot3.Expmap(axis * np.radians(tilt_deg) * rng.uniform(0, 1)))
-        B.append(gtsam.Pose3(R, t).matrix())
-    B = np.array(B)
+        Bs.append(gtsam.Pose3(R, t).matrix())
+    B = np.array(Bs)
     A = Y @ np.linalg.inv(B) @ np.linalg.inv(X)
     return Problem(truth={"X": X, "Y": Y}, measurements={"A": A, "B": B})
