@@ -214,8 +214,10 @@ def _calibrate_dataset(ds, args):
 
 def _apply_inversions(ds, items) -> list:
     """--invert POSE: replace that pose by its inverse in the dataset (in memory)."""
-    done = []
+    done: list = []
     for name in items or []:
+        if name in done:
+            raise UsageError(f"--invert {name} given twice (twice cancels out: give it once, or not at all)")
         if name not in ds.poses or (ds.kind == "joints" and name != "B"):
             raise UsageError(f"--invert: {name} is not a measured pose of this file "
                              f"({'B' if ds.kind == 'joints' else 'A, B, C'})")
@@ -331,7 +333,7 @@ def cmd_calibrate(args, out=None) -> int:
     truth = _truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
-        ds.warnings.append(f"{name} inverted as asked (--invert {name})")
+        ds.notes.append(f"{name} inverted as asked (--invert {name})")
     try:
         result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
     except ValueError as exc:
@@ -342,6 +344,8 @@ def cmd_calibrate(args, out=None) -> int:
         raise
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
+    if ds.notes:
+        result = dataclasses.replace(result, diagnostics=result.diagnostics.with_notes(ds.notes))
     lines = [ds.line_of(i) for i in range(len(ds))] \
         if ds.line_of(0) is not None and problem != "hand-eye" else None
     if not args.quiet:

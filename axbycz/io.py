@@ -63,6 +63,8 @@ class Dataset:
     joints: dict = field(default_factory=dict)
     covariances: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    #: what reading decided (quaternions normalized, one line per pose): information, not warnings
+    notes: list = field(default_factory=list)
     sha256: str = ""
     first_line: int = 2
     #: file line of each measurement (CSV; blank lines and comments keep the true numbers)
@@ -249,8 +251,31 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
             jvals[arm][r] = [_number(row[index[c]], path, line, c) for c in cols]
     labels = {c: np.array([row[index[c]].strip() for row in body]) for c in label_columns}
     return Dataset(path=path, kind="joints" if joints else "poses", poses=arrays, joints=jvals,
-                   warnings=warnings, sha256=_sha256(path), first_line=line_of[1], lines=np.array(line_of[1:]),
-                   labels=labels)
+                   notes=_normalized_notes(path, warnings), sha256=_sha256(path), first_line=line_of[1],
+                   lines=np.array(line_of[1:]), labels=labels)
+
+
+#: A note lists at most this many lines, then a count.
+MAX_LISTED = 20
+
+
+def _normalized_notes(path: str, events: list) -> list:
+    """One note per pose for the quaternions normalized (``events``: PoseFormat.matrix's
+    messages '...: line L, columns ...: NAME quaternion norm X normalized'), with their lines
+    (the first MAX_LISTED and a count) and the largest deviation from unit norm."""
+    by_pose: dict = {}
+    for e in events:
+        m = re.search(r"line (\d+), columns \S+: (\w+) quaternion norm ([0-9.eE+-]+)", e)
+        if m:
+            by_pose.setdefault(m.group(2), []).append((int(m.group(1)), float(m.group(3))))
+    out = []
+    for name, items in by_pose.items():
+        lines = [str(k) for k, _ in items]
+        shown = ", ".join(lines[:MAX_LISTED]) + (f" and {len(lines) - MAX_LISTED} more" if len(lines) > MAX_LISTED else "")
+        worst = max(abs(v - 1.0) for _, v in items)
+        out.append(f"{path}: {len(items)} {name} quaternion(s) off unit norm by up to {worst:.2g}, normalized "
+                   f"(line{'s' if len(lines) > 1 else ''} {shown})")
+    return out
 
 
 def _joint_columns(index: dict, arm: str) -> list:

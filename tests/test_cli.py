@@ -250,7 +250,10 @@ def test_bare_cli_on_an_inverted_pose_exits_5_names_it_and_invert_fixes_it(tmp_p
     assert "B looks inverted" in err and "--invert B" in err and err.count(str(path)) == 1
     assert out.read_text() == "PRIOR"
     assert run("calibrate", path, "--invert", "B", "--out", out) == 0
-    assert "B inverted as asked" in capsys.readouterr().err
+    assert "B inverted as asked" in capsys.readouterr().out          # a note of the report
+    assert "B inverted as asked" in " ".join(load_result(str(out)).data["notes"])
+    assert run("calibrate", path, "--invert", "B", "--invert", "B", "--out", out) == 2
+    assert "given twice" in capsys.readouterr().err
     assert load_result(str(out)).data["converged"] is True
     assert run("calibrate", path, "--no-plausibility") != 5
 

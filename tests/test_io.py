@@ -59,7 +59,7 @@ def test_quaternion_norm_normalized_warned_or_refused(tmp_path, poses, scale, ou
     R = ds.poses["B"][3, :3, :3]
     np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)          # normalized, a rotation
     np.testing.assert_allclose(ds.poses["B"][3], poses["B"][3], atol=1e-9)
-    warned = [w for w in ds.warnings if "line 5" in w and "normalized" in w]
+    warned = [w for w in ds.notes if "line 5" in w and "normalized" in w]
     assert len(warned) == (1 if outcome == "warn" else 0)
 
 
@@ -78,3 +78,19 @@ def test_truth_file_round_trip_and_errors(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(DataFormatError, match="cannot read the truth file"):
         read_truth(str(bad))
+
+
+def test_normalized_quaternions_are_one_note_per_pose(tmp_path):
+    """50 rows whose quaternions are printed to 5 digits: one note per pose with the count, the
+    largest deviation and the first 20 lines, no warning (normalizing changes no answer)."""
+    rng = np.random.default_rng(3)
+    from axbycz.io import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
+    p = random_problem(50, rng)
+    rows = [[round(x, 5) for x in xyzq_from_matrix(a) + xyzq_from_matrix(b) + xyzq_from_matrix(c)]
+            for a, b, c in zip(*(p.measurements[k] for k in "ABC"))]
+    path = tmp_path / "d.csv"
+    write_atomic(str(path), _csv_text(pose_columns("A") + pose_columns("B") + pose_columns("C"), rows))
+    ds = load_dataset(str(path))
+    assert not ds.warnings
+    assert 1 <= len(ds.notes) <= 3 and all("normalized" in n and "quaternion(s)" in n for n in ds.notes)
+    assert all(n.count(",") <= 25 for n in ds.notes)
