@@ -96,6 +96,8 @@ SCALE_GROSS_REL = 0.2
 #: Two-sided level of the score test of B's scale s = 1 that warns (z beyond its quantile).
 SCALE_WARN_ALPHA = 1e-3
 SCALE_WARN_Z = float(norm_isf(SCALE_WARN_ALPHA / 2))
+#: ... and only when the scale is at least this far from 1 (see _check_scale).
+SCALE_WARN_REL = 1e-3
 #: Data whose misfit at the initial estimate exceeds this many times the plausibility limits are refused
 #: before the full fit (see _screen_plausibility).
 EARLY_FACTOR = 3.0
@@ -1009,8 +1011,10 @@ def _check_scale(inp: _Input, fit: _Fit) -> list:
       Without it the result would be meaningless; a smaller scale is a calibration error of
       the sensor, which the warning below names.
     * Warned (returned): z > SCALE_WARN_Z (two-sided level SCALE_WARN_ALPHA: on data the model
-      describes, one run in a thousand), a sensor whose scale is off (a camera's intrinsics,
-      a depth bias): estimating it changes the answer."""
+      describes, one run in a thousand) and |ds| >= SCALE_WARN_REL, a sensor whose scale is
+      off (a camera's intrinsics, a depth bias): estimating it changes the answer.  Below
+      SCALE_WARN_REL no camera's scale is known better, and unmodelled arm errors alone make
+      significant scales of 0.01-0.03% on long captures (axbycz.sim.realistic): nothing to act on."""
     if inp.scale or not inp.params.check_plausibility or inp.method != "mle":
         return []
     ds, sigma, ratio = _scale_step(inp, fit)
@@ -1023,7 +1027,7 @@ def _check_scale(inp: _Input, fit: _Fit) -> list:
             f"{inp.model.name}: implausible data ({finding}). {mistake.fix[0].upper() + mistake.fix[1:]}. "
             f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
             cause=mistake.key, factor=ratio, findings=[finding])
-    if z > SCALE_WARN_Z:
+    if z > SCALE_WARN_Z and abs(ds) >= SCALE_WARN_REL:
         return [f"{SENSOR}'s translations fit better times {1 + ds:.5g} ({z:.3g} sigma from 1, score test at "
                 f"level {SCALE_WARN_ALPHA:g}): the sensor's scale looks off (a camera's intrinsics, a depth "
                 f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"]

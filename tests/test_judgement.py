@@ -89,3 +89,39 @@ def test_report_shows_unresolved_components_and_cuts_long_lists():
     assert len(r.outliers) >= 25 and "more (all in the result file)" in text
     assert "Notes:" in text and any("flagged as outliers" in n for n in r.notes)
     assert not any("outliers" in w for w in r.warnings)
+
+
+def _realistic_cells():
+    from axbycz.sim.realistic import realistic_cell, realistic_eye_in_hand
+    from axbycz.sim.scenario import default_scenario
+    ur5_panda = default_scenario("ur5", "panda")
+    return {"two PUMAs": lambda rng, **k: realistic_cell(60, rng, **k),
+            "two PUMAs, one arm still": lambda rng, **k: realistic_cell(300, rng, protocol="one_arm_still", **k),
+            "UR5 + Panda": lambda rng, **k: realistic_cell(60, rng, scenario=ur5_panda, **k),
+            "UR5 eye-in-hand": lambda rng, **k: realistic_eye_in_hand(30, rng, **k)}
+
+
+def _default_call(d):
+    if d.problem == "AXB=YCZ":
+        return axbycz.calibrate(*(d.measured[k] for k in "ABC"))
+    return robot_world(d.measured["A"], d.measured["B"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cell", ["two PUMAs", "two PUMAs, one arm still", "UR5 + Panda", "UR5 eye-in-hand"])
+def test_realistic_data_are_not_refused_and_a_one_percent_scale_is_named(cell):
+    """B from PnP of a chessboard (anisotropic, depth-heavy, pose-dependent noise), arm
+    kinematic errors the model lacks (0.1 mm / 0.1 mrad per joint), 17-bit encoders: the bare
+    default call refuses none of 5 sets and warns of no scale; the same sets with B's
+    translations 1% long are calibrated with a warning naming the factor that fixes them
+    (1 / 1.01, to 0.2%) and the option (the score test's power at 1%: every set)."""
+    make = _realistic_cells()[cell]
+    for s in range(5):
+        d = make(np.random.default_rng(500 + s))
+        r = _default_call(d)
+        assert not [w for w in r.warnings if "scale" in w], r.warnings
+        d = make(np.random.default_rng(500 + s), scale=1.01)
+        r = _default_call(d)
+        warned = [w for w in r.warnings if "scale='estimate'" in w]
+        assert warned, r.warnings
+        assert abs(float(warned[0].split("times ")[1].split(" ")[0]) - 1 / 1.01) < 2e-3, warned[0]
