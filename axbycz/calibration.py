@@ -137,9 +137,12 @@ class CalibrationParams:
     step_tol_sigma : float
         Converged when the remaining Gauss-Newton step is below this many posterior standard
         deviations (Mahalanobis length; 0.01 sigma is far below what the data resolve).
-    noise_model : "isotropic" or "per_axis"
+    noise_model : "isotropic", "per_axis" or "camera"
         Estimated noise per pose: isotropic rotation and translation variances, or, for the
-        sensor pose B, one variance per axis of its own tangent (the target frame).
+        sensor pose B, one variance per axis of its own tangent (the target frame), or, for B
+        the target seen by a camera (PnP), noise in the camera frame shaped as PnP's: rotation
+        and lateral translation growing as the distance, depth as its square (not for AX=XB,
+        whose B are motions).
     covariance : "model" or "sandwich"
         Reported covariance: the inverse information under the noise model, or the
         Huber-White sandwich (per-measurement scores, leverage-corrected), honest when the
@@ -1162,7 +1165,8 @@ def _noise_summary(inp: _Input, fit: _Fit, adequacy: dict) -> NoiseSummary:
     has_given = any(c is not None for c in inp.given.values())
     source = "given" if not inp.estimated else ("given+estimated" if has_given else "estimated")
     sig, se = component_sigmas(fit.theta, fit.theta_cov)
-    comps = [{"name": c.name, "kind": c.kind, "poses": list(c.poses), "axis": c.axis, "pooled": c.pooled,
+    comps = [{"name": c.name, "kind": c.kind, "poses": list(c.poses), "axis": c.axis, "shape": c.shape,
+              "pooled": c.pooled,
               "sigma": float(sig[k]), "sigma_se": float(se[k])} for k, c in enumerate(fit.components)]
     sensor = [c for c in comps if SENSOR in c["poses"] and c["axis"] is None]
     rot = next((c["sigma"] for c in sensor if c["kind"] == "rotation"), None)

@@ -682,8 +682,10 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
                    help="family-wise false-flag rate on clean data (default 0.01)")
     c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
                    help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
-    c.add_argument("--noise-model", choices=["isotropic", "per_axis"], default="isotropic",
-                   help="estimated noise: isotropic per pose, or per axis for the sensor B (default isotropic)")
+    c.add_argument("--noise-model", choices=["isotropic", "per_axis", "camera"], default="isotropic",
+                   help="estimated noise: isotropic per pose, per axis for the sensor B, or camera: B's noise "
+                        "shaped as PnP's (rotation and lateral translation growing with the distance, depth "
+                        "with its square) (default isotropic)")
     c.add_argument("--invert", action="append", choices=list(poses), metavar="POSE",
                    help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
     c.add_argument("--no-plausibility", action="store_true",

@@ -57,7 +57,12 @@ CAP_FACTOR = 10.0
 #: arms of the other poses' rotation noise could otherwise stand in for all translation
 #: noise and leave translations nearly exact (NEES of 100+ seen at N = 10 without it).
 BASE_FLOOR = 0.05
-NOISE_MODELS = ("isotropic", "per_axis")
+NOISE_MODELS = ("isotropic", "per_axis", "camera")
+#: The camera model's components of the sensor pose (a target seen by a camera, as PnP
+#: gives it): noise in the camera frame, rotation and lateral translation growing as the
+#: target's distance d, depth (along the line of sight) as d^2 (the PnP Cramer-Rao bound's
+#: shape; variances relative to the median distance).
+CAMERA_SHAPES = ("rot", "lateral", "depth")
 
 _KIND_SLICE = {"rotation": slice(0, 3), "translation": slice(3, 6)}
 
@@ -73,10 +78,16 @@ class NoiseComponent:
     kind: str
     poses: tuple
     axis: int | None = None
+    #: None, or one of CAMERA_SHAPES: the camera model's component of the sensor pose
+    shape: str | None = None
 
     @property
     def name(self) -> str:
         ax = "" if self.axis is None else "_" + "xyz"[self.axis]
+        if self.shape is not None:
+            growth = "d^2" if self.shape == "depth" else "d"
+            what = "rot" if self.shape == "rot" else f"tra_{self.shape}"
+            return f"{'+'.join(self.poses)} {what} (camera, ~{growth})"
         return f"{'+'.join(self.poses)} {self.kind[:3]}{ax}"
 
     @property
@@ -98,13 +109,24 @@ def candidate_components(estimated: tuple, noise_model: str = "isotropic",
 
     Translation components of isotropic poses are pooled from the start (identical residual
     covariances).  With ``noise_model="per_axis"`` the ``sensor`` pose gets per-axis
-    components and the other poses' isotropic translation is pooled into its axes.
+    components and the other poses' isotropic translation is pooled into its axes.  With
+    ``noise_model="camera"`` the sensor pose gets the three camera components (CAMERA_SHAPES)
+    and the others' translations are pooled among themselves.
     """
     if noise_model not in NOISE_MODELS:
         raise ValueError(f"noise_model must be one of {NOISE_MODELS}, got {noise_model!r}")
     estimated = tuple(estimated)
     if not estimated:
         return []
+    if noise_model == "camera" and sensor in estimated:
+        others = tuple(p for p in estimated if p != sensor)
+        comps = [NoiseComponent("rotation", (sensor,), shape="rot")]
+        comps += [NoiseComponent("rotation", (pose,)) for pose in others]
+        comps += [NoiseComponent("translation", (sensor,), shape="lateral"),
+                  NoiseComponent("translation", (sensor,), shape="depth")]
+        if others:
+            comps.append(NoiseComponent("translation", others))
+        return comps
     per_axis = noise_model == "per_axis" and sensor in estimated
     comps = []
     for pose in estimated:
@@ -160,6 +182,10 @@ class ResidualNoise:
         out = np.zeros((len(components), self.n, 6, 6))
         for k, c in enumerate(components):
             for pose in c.poses:
+                if c.shape is not None:
+                    U = camera_unit_covariances(self.stack.matrices[pose], c.shape)
+                    out[k] += T[pose] @ U @ np.swapaxes(T[pose], 1, 2)
+                    continue
                 Tc = T[pose][:, :, c.columns]            # T U T^T for a 0/1 diagonal U
                 out[k] += Tc @ np.swapaxes(Tc, 1, 2)
             out[k] /= len(c.poses)
@@ -171,6 +197,33 @@ class ResidualNoise:
         if len(V) == 0:
             return P.copy()
         return P + np.einsum("k,knij->nij", np.asarray(theta, dtype=float), V)
+
+
+def camera_unit_covariances(B: np.ndarray, shape: str) -> np.ndarray:
+    """(N, 6, 6) unit covariance, in the right tangent of the target pose B (target in the
+    camera frame), of one camera component: noise of the target about and along its own origin
+    in the camera's axes (``B Exp(xi)`` with ``xi = [R_B^T w; R_B^T v]``; the shape of PnP's
+    error, whose rotation and translation are nearly uncorrelated there), with covariance
+    ``(d/d0)^2 I`` on the rotation ("rot"), ``(d/d0)^2 (I - u u^T)`` on the translation across
+    the line of sight u ("lateral") or ``(d/d0)^4 u u^T`` along it ("depth"); d the target's
+    distance, d0 the median."""
+    R, t = B[:, :3, :3], B[:, :3, 3]
+    d = np.linalg.norm(t, axis=1)
+    d0 = max(float(np.median(d)), 1e-12)
+    r = np.maximum(d, 1e-12) / d0
+    u = t / np.maximum(d, 1e-12)[:, None]
+    U = np.zeros((len(B), 6, 6))
+    if shape == "rot":
+        U[:, :3, :3] = np.eye(3) * (r ** 2)[:, None, None]
+        return U
+    if shape == "lateral":
+        E = (np.eye(3) - u[:, :, None] * u[:, None, :]) * (r ** 2)[:, None, None]
+    elif shape == "depth":
+        E = u[:, :, None] * u[:, None, :] * (r ** 4)[:, None, None]
+    else:
+        raise ValueError(f"camera component shape must be one of {CAMERA_SHAPES}, got {shape!r}")
+    U[:, 3:, 3:] = np.swapaxes(R, 1, 2) @ E @ R
+    return U
 
 
 def component_sigmas(theta: np.ndarray, theta_cov: np.ndarray) -> tuple:
@@ -259,8 +312,9 @@ def component_floors(components: list, sensor: str = "B") -> tuple:
     the sensor's components (they alone span their block), 0 for the others.  Per-axis
     components share the floor of their block equally."""
     block = np.array([0 if c.kind == "rotation" else 1 for c in components], dtype=int)
-    rel = np.array([(BASE_FLOOR if c.axis is None else BASE_FLOOR / 3) if sensor in c.poses else 0.0
-                    for c in components])
+    share = {None: 1.0, "rot": 1.0, "lateral": 2 / 3, "depth": 1 / 3}
+    rel = np.array([(BASE_FLOOR * share[c.shape] if c.axis is None else BASE_FLOOR / 3) if sensor in c.poses
+                    else 0.0 for c in components])
     return block, rel
 
 
@@ -337,7 +391,7 @@ def pool_to_budget(components: list, theta: np.ndarray, dof: int, sensor: str = 
     budget = max(2, dof // DOF_PER_COMPONENT)
     components, theta = list(components), np.asarray(theta, dtype=float)
     while len(components) > budget:
-        iso = [k for k, c in enumerate(components) if c.kind == "rotation" and c.axis is None]
+        iso = [k for k, c in enumerate(components) if c.kind == "rotation" and c.axis is None and c.shape is None]
         others = [k for k in iso if sensor not in components[k].poses]
         pair = others[:2] if len(others) >= 2 else iso[:2]
         if len(pair) < 2:
@@ -367,7 +421,8 @@ def pool_step(components: list, theta: np.ndarray, theta_cov: np.ndarray):
         bad = {k for k in group if se[k] > POOL_REL_SE * total}
         for a, k in enumerate(group):
             for l in group[a + 1:]:
-                if components[k].axis != components[l].axis or not ({k, l} & bad):
+                if components[k].axis != components[l].axis or not ({k, l} & bad) \
+                        or components[k].shape is not None or components[l].shape is not None:
                     continue
                 r = theta_cov[k, l] / max(se[k] * se[l], 1e-300)
                 if best is None or r < best[0]:

@@ -246,10 +246,14 @@ class NoiseSummary:
     def pose_covariances(self, measured) -> dict:
         """Per measured pose, the 6x6 covariance of its *estimated* noise (GTSAM Pose3 tangent,
         right perturbation, rotation first): a pooled component's variance split equally
-        between its poses; None for a pose with no estimated component."""
+        between its poses; None for a pose with no estimated component.  The camera model's
+        components (noise growing with the distance) are summarized at the median distance."""
         out: dict = {m: None for m in measured}
+        # a camera component (noise_model="camera") at the median distance, its lateral and depth
+        # parts spread over the three axes (2/3 and 1/3 of the block): an isotropic summary
+        share = {None: 1.0, "rot": 1.0, "lateral": 2 / 3, "depth": 1 / 3}
         for comp in self.components:
-            var = comp["sigma"] ** 2 / len(comp["poses"])
+            var = comp["sigma"] ** 2 / len(comp["poses"]) * share[comp.get("shape")]
             block = slice(0, 3) if comp["kind"] == "rotation" else slice(3, 6)
             for pose in comp["poses"]:
                 if pose not in out:

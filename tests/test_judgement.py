@@ -6,7 +6,7 @@ import pytest
 import axbycz
 from axbycz.errors import ImplausibleDataError
 from axbycz.handeye import robot_world
-from axbycz.metrics import nees
+from axbycz.metrics import nees, tangent_error
 from axbycz.report import format_report
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance
 from axbycz.sim.protocols import one_arm_still
@@ -125,3 +125,27 @@ def test_realistic_data_are_not_refused_and_a_one_percent_scale_is_named(cell):
         warned = [w for w in r.warnings if "scale='estimate'" in w]
         assert warned, r.warnings
         assert abs(float(warned[0].split("times ")[1].split(" ")[0]) - 1 / 1.01) < 2e-3, warned[0]
+
+
+@pytest.mark.slow
+def test_camera_noise_model_is_nearer_the_bound_on_pnp_data():
+    """B from PnP (noise growing with the distance, depth as its square): noise_model="camera"
+    estimates B's noise in that shape; X's RMS error over 20 eye-in-hand sets is at most 0.85x
+    the isotropic model's (measured 0.71x / 0.59x in rotation / translation on 30 sets, where the
+    isotropic model is 1.7x / 2.0x the call given the true PnP covariances and the camera model
+    1.2x), with fewer false outlier flags."""
+    from axbycz.sim.realistic import realistic_eye_in_hand
+    sq = {"isotropic": [], "camera": []}
+    flags = {"isotropic": 0, "camera": 0}
+    for s in range(20):
+        rng = np.random.default_rng(700 + s)
+        d = realistic_eye_in_hand(30, rng, kinematic_error=(0, 0), encoder_bits=None,
+                                  arm_cov=np.diag([1e-8] * 6))
+        for k in sq:
+            r = robot_world(d.measured["A"], d.measured["B"], noise_model=k)
+            e = tangent_error(r.X, d.truth["X"])
+            sq[k].append((np.sum(e[:3] ** 2), np.sum(e[3:] ** 2)))
+            flags[k] += len(r.outliers)
+    ratio = np.sqrt(np.mean(sq["camera"], axis=0) / np.mean(sq["isotropic"], axis=0))
+    assert np.all(ratio <= 0.85), ratio
+    assert flags["camera"] <= flags["isotropic"], flags
