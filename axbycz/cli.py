@@ -3,9 +3,9 @@
 Exit codes: 0 success; 2 bad usage or bad input (the message names file, line and
 column); 3 degenerate data (which unknown, which direction) or too little data for the noise
 model; 4 no convergence; 5 implausible data (a noise level no sensor or arm has: a gross
-mistake such as an inverted pose, named when it can be found).  Output
-files are written only by a successful run, atomically, so a failed run leaves any existing
-output untouched.
+mistake such as an inverted pose, named when it can be found); 130 interrupted (Ctrl-C).
+Output files are written only by a successful run, atomically, so a failed run leaves any
+existing output untouched.  A run longer than 2 s says so on stderr every 5 s (not with --quiet).
 """
 from __future__ import annotations
 
@@ -19,6 +19,38 @@ import time
 import numpy as np
 
 EXIT_OK, EXIT_INPUT, EXIT_DEGENERATE, EXIT_NO_CONVERGENCE, EXIT_IMPLAUSIBLE = 0, 2, 3, 4, 5
+#: Ctrl-C: the shell's code for SIGINT (128 + 2); outputs are written atomically, so none is partial.
+EXIT_INTERRUPTED = 130
+#: A call running longer than this (s) says so on stderr, then every PROGRESS_EVERY seconds.
+PROGRESS_AFTER, PROGRESS_EVERY = 2.0, 5.0
+
+
+class progress:
+    """Context manager: while the block runs longer than PROGRESS_AFTER seconds, a line on stderr
+    every PROGRESS_EVERY seconds saying what runs and for how long (nothing with ``quiet``)."""
+
+    def __init__(self, what: str, quiet: bool = False):
+        import threading
+        self.what, self.quiet = what, quiet
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        t0 = time.perf_counter()
+        wait = PROGRESS_AFTER
+        while not self.stop.wait(wait):
+            print(f"axbycz: {self.what}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+            wait = PROGRESS_EVERY
+
+    def __enter__(self):
+        if not self.quiet:
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        if self.thread.is_alive():
+            self.thread.join()
 
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
@@ -40,7 +72,7 @@ keeps every measurement in a Gaussian fit.
 
 exit codes: 0 ok, 2 bad input, 3 degenerate data or too few measurements for the noise model,
 4 not converged, 5 implausible data (e.g. an inverted pose: the likely mistake is named;
---invert POSE applies the fix, --no-plausibility calibrates anyway).
+--invert POSE applies the fix, --no-plausibility calibrates anyway), 130 interrupted.
 """
 
 SIMULATE_EXAMPLES = """examples:
@@ -283,7 +315,8 @@ def _calibrate_streams(args, out):
         s = streams[name]
         streams[name] = dataclasses.replace(s, poses=np.linalg.inv(s.poses),
                                             notes=s.notes + [f"{name} inverted as asked (--invert {name})"])
-    result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
+    with progress(f"calibrating the streams {', '.join(streams)}", args.quiet):
+        result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
     source = ", ".join(f"{k}={v}" for k, v in specs.items())
     if not args.quiet:
         print(format_report(result, source=source, truth=truth), file=report_to)
@@ -335,9 +368,16 @@ def cmd_calibrate(args, out=None) -> int:
     for name in inverted:
         ds.notes.append(f"{name} inverted as asked (--invert {name})")
     try:
-        result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
+        with progress(f"calibrating {len(ds)} measurements of {ds.path}", args.quiet):
+            result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
     except ValueError as exc:
         msg = str(exc)
+        undone = [n for n in inverted if getattr(exc, "cause", None) == f"invert {n}"]
+        if undone:
+            # the fix named is the inversion the user asked for: the pose was right as given
+            n = undone[0]
+            msg = (f"implausible data with --invert {n}: the loop fits {exc.factor:.3g}x better without it, "  # type: ignore[attr-defined]
+                   f"so {n} was right as given; drop --invert {n}")
         msg = msg if msg.startswith(ds.path) else f"{ds.path}: {msg}"
         # hand-eye residuals are motions between rows, not rows: no line hints
         exc.args = (_line_hint(msg, ds) if problem != "hand-eye" else msg,) + exc.args[1:]
@@ -852,6 +892,9 @@ def main(argv=None) -> int:
     from axbycz.errors import DegenerateDataError, ImplausibleDataError
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted: no output written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except DegenerateDataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_DEGENERATE

@@ -78,16 +78,53 @@ def _millimetres(name):
     return f
 
 
+#: No arm's flange is farther than this from its base (m): arm translations beyond it are
+#: millimetres; nearer than MIN_REACH_M, metres read as millimetres.
+MAX_REACH_M, MIN_REACH_M = 10.0, 0.005
+
+
+def _all_scaled(poses, s):
+    def f(d):
+        out = dict(d)
+        for p in poses:
+            T = np.array(d[p], dtype=float)
+            T[:, :3, 3] *= s
+            out[p] = T
+        return out
+    return f
+
+
+def _unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
+    """Every translation in millimetres (the arms' flanges beyond any reach) or metres read as
+    millimetres (the flanges within millimetres of their bases): a scaled world closes the loop
+    as well, so the arms' reach decides."""
+    arms = [p for p in poses if p != sensor]
+    if not arms:
+        return []
+    reach = float(np.median(np.concatenate([np.linalg.norm(np.asarray(arrays[p])[:, :3, 3], axis=1)
+                                            for p in arms])))
+    names = ", ".join(poses)
+    if reach > MAX_REACH_M:
+        return [Mistake("mm all", f"every translation looks like millimetres (the flanges {reach:.3g} m from "
+                        f"their bases, beyond any arm's reach)", f"give the translations of {names} in metres "
+                        f"(Python: divide them by 1000; CLI: --units mm)", _all_scaled(poses, 1e-3))]
+    if reach < MIN_REACH_M:
+        return [Mistake("m as mm", f"every translation looks like metres read as millimetres (the flanges "
+                        f"{1e3 * reach:.3g} mm from their bases)", "give the translations in metres (CLI: "
+                        "drop --units mm)", _all_scaled(poses, 1e3))]
+    return []
+
+
 def _mistakes(poses: tuple) -> list:
     out = []
     for p in poses:
         out.append(Mistake(f"invert {p}", f"{p} looks inverted",
-                           f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data or pass --invert {p}",
-                           _inverted(p)))
+                           f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data (Python: pass its inverse; "
+                           f"CLI: --invert {p})", _inverted(p)))
     if "A" in poses and "C" in poses:
         out.append(Mistake("swap A C", "A and C look swapped",
                            "A must come from the arm holding the sensor, C from the arm holding the "
-                           "tool; swap the columns (or --prefix A=... C=...)",
+                           "tool; swap them (CLI: swap the columns, or --prefix A=... C=...)",
                            lambda d: {**d, "A": d["C"], "C": d["A"]}))
     # (all translations in millimetres is self-consistent, a scaled world: no fit can tell)
     for p in poses:
@@ -146,7 +183,7 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
         return max(r / rot_lim, t / trans_lim)
 
     base = badness(dict(arrays), known=base_misfit)
-    candidates = _mistakes(poses)
+    candidates = _mistakes(poses) + _unit_mistakes(arrays, poses, sensor)
     if scale_of is not None and sensor in poses:
         try:
             s = float(scale_of(dict(arrays)))

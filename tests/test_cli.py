@@ -277,3 +277,48 @@ def test_cli_options_reach_the_result(tmp_path, table1_data, capsys):
     with pytest.raises(SystemExit) as exc:                         # argparse refuses the choice
         run("calibrate", path, "--invert", "Q")
     assert exc.value.code == 2
+
+
+def test_a_wrong_invert_is_named_as_such(tmp_path, table1_data, capsys):
+    """--invert B on correct data: exit 5, the message says B was right and to drop the
+    option (not 'pass --invert B'), no output written."""
+    path = _write(tmp_path, "ok.csv", table1_data)
+    out = tmp_path / "r.json"
+    assert run("calibrate", path, "--invert", "B", "--out", out) == 5
+    err = capsys.readouterr().err
+    assert "drop --invert B" in err and "right as given" in err and "pass --invert" not in err
+    assert not out.exists()
+
+
+def test_every_translation_in_millimetres_is_named(tmp_path, table1_data, capsys):
+    """A controller file entirely in millimetres (the flanges metres beyond any reach): the
+    units are named, with --units mm, which then calibrates."""
+    mm = {k: v.copy() for k, v in table1_data.items()}
+    for v in mm.values():
+        v[:, :3, 3] *= 1e3
+    path = _write(tmp_path, "mm.csv", mm)
+    assert run("calibrate", path) == 5
+    err = capsys.readouterr().err
+    assert "millimetres" in err and "--units mm" in err, err
+    assert run("calibrate", path, "--units", "mm") == 0
+
+
+def test_progress_on_stderr_and_ctrl_c_exits_130(monkeypatch, capsys, tmp_path, dataset):
+    """A long call says what runs on stderr (not with --quiet); Ctrl-C is exit 130 with no
+    traceback and no output."""
+    import time as _time
+    import axbycz.cli as cli
+    monkeypatch.setattr(cli, "PROGRESS_AFTER", 0.05)
+    with cli.progress("working", quiet=False):
+        _time.sleep(0.2)
+    with cli.progress("silent", quiet=True):
+        _time.sleep(0.2)
+    err = capsys.readouterr().err
+    assert "axbycz: working: 0 s" in err and "silent" not in err
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(axbycz, "calibrate", interrupted)
+    out = tmp_path / "r.json"
+    assert run("calibrate", dataset, "--out", out) == 130
+    assert "interrupted: no output written" in capsys.readouterr().err and not out.exists()
