@@ -54,7 +54,7 @@ from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
-from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose, scale_mistake
+from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose, scale_mistake, unit_mistakes
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
@@ -1218,6 +1218,10 @@ def _warnings(inp: _Input, noise: NoiseSummary, converged: bool, fit: _Fit,
                          f"{worst:.2g}x, {where}): the model covariance stands")
     if inp.method == "mle" and not converged:
         w.append("the optimization did not converge: raise max_iterations or give a guess")
+    units = unit_mistakes(inp.arrays, inp.model.measurements, SENSOR)
+    if units:
+        # a scaled world closes the loop as well: only the arms' reach tells the units
+        w.append(f"{units[0].symptom}: {units[0].fix}")
     k = int(fit.flags.sum())
     if k:
         left = " and left out of the fit" if not fit.used[fit.flags].any() else ""

@@ -17,12 +17,19 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "FIT_FACTOR"]
+__all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "unit_mistakes",
+           "FIT_FACTOR"]
 
 #: A candidate fix must make the loop fit at least this many times better to be named.
 FIT_FACTOR = 10.0
 #: Two fixes whose fit factors are within this ratio fit alike (ranked by plausibility).
 FIT_TIE = 1.5
+#: Of two fixes that fit alike, the one whose sensor offset |t_X| is shorter is named when the
+#: other's is OFFSET_RATIO times longer and beyond SENSOR_OFFSET_M (no sensor sits half a
+#: metre from its flange); else both are named.
+OFFSET_RATIO, SENSOR_OFFSET_M = 2.0, 0.5
+#: Fixes whose misfits are both below this fraction of the plausible noise fit exactly: alike.
+TIE_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -94,7 +101,7 @@ def _all_scaled(poses, s):
     return f
 
 
-def _unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
+def unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
     """Every translation in millimetres (the arms' flanges beyond any reach) or metres read as
     millimetres (the flanges within millimetres of their bases): a scaled world closes the loop
     as well, so the arms' reach decides."""
@@ -183,7 +190,7 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
         return max(r / rot_lim, t / trans_lim)
 
     base = badness(dict(arrays), known=base_misfit)
-    candidates = _mistakes(poses) + _unit_mistakes(arrays, poses, sensor)
+    candidates = _mistakes(poses) + unit_mistakes(arrays, poses, sensor)
     if scale_of is not None and sensor in poses:
         try:
             s = float(scale_of(dict(arrays)))
@@ -209,14 +216,23 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
     # two fixes that fit alike (AX=YB: inverting A or B fits with X and Y exchanged): the one
     # whose hand-eye offset X is shorter is the likely one (a sensor sits near the flange;
     # the other solution puts it where the target is)
-    ties = [mf for mf in fits[1:] if mf[1] * FIT_TIE >= best[1] and mf[0].key in offsets]
+    # alike: within FIT_TIE, or both exact (misfits below TIE_FLOOR of the plausible noise)
+    exact = base / TIE_FLOOR
+    ties = [mf for mf in fits[1:] if (mf[1] * FIT_TIE >= best[1] or mf[1] >= exact) and mf[0].key in offsets]
     if ties and best[0].key in offsets:
         m2, f2 = min(ties, key=lambda mf: offsets[mf[0].key])
         if offsets[m2.key] < offsets[best[0].key]:
             (m2, f2), best = best, (m2, f2)
         m1 = best[0]
         x1, x2 = offsets[m1.key], offsets[m2.key]
-        symptom = (f"{m1.symptom} (undoing '{m2.key}' fits as well, {f2:.3g}x, but puts the sensor {x2:.3g} m "
-                   f"from the flange against {x1:.3g} m)")
+        if x2 > max(OFFSET_RATIO * x1, SENSOR_OFFSET_M):
+            symptom = (f"{m1.symptom} (undoing '{m2.key}' fits as well, {f2:.3g}x, but puts the sensor {x2:.3g} m "
+                       f"from the flange against {x1:.3g} m)")
+        else:
+            # an exact equivalence (AXB=YCZ: B inverted or A and C swapped, X and Z exchanged;
+            # AX=XB: A or B inverted, X inverted): the data cannot tell which
+            symptom = (f"{m1.symptom}, or {m2.symptom}: the two fit alike "
+                       f"({best[1]:.3g}x and {f2:.3g}x; the sensor {x1:.3g} m and {x2:.3g} m from the flange), "
+                       f"so check which")
         best = (dataclasses.replace(m1, symptom=symptom), best[1])
     return best

@@ -1,0 +1,97 @@
+"""The confusion matrix of the diagnosis: each usual mistake x each problem x noise-free and
+noisy data.  The cause named is the mistake (or, where two mistakes fit exactly alike, one of
+the pair, with both named), and the named fix applied gives a clean calibration."""
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.errors import ImplausibleDataError
+from axbycz.handeye import hand_eye, robot_world
+from axbycz.metrics import tangent_error
+from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+from axbycz.sim.protocols import eye_in_hand
+from axbycz.sim.scenario import default_scenario
+from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
+
+NOISE = isotropic_covariance(np.radians(0.05), 0.3e-3)
+
+
+def _puma(rng):
+    cell = default_scenario()
+    d = cell.sample(40, rng)
+    return {"A": d.A, "B": d.B, "C": d.C}
+
+
+PROBLEMS = {
+    "AXB=YCZ random": (lambda rng: random_problem(40, rng).measurements, lambda m: axbycz.calibrate(**m)),
+    "AXB=YCZ two PUMAs": (_puma, lambda m: axbycz.calibrate(**m)),
+    "robot-world": (lambda rng: eye_in_hand(rng, 30).measurements, lambda m: robot_world(m["A"], m["B"])),
+    "hand-eye": (lambda rng: eye_in_hand(rng, 30).measurements, lambda m: hand_eye(m["A"], m["B"])),
+    "AX=YB": (lambda rng: random_axyb_problem(30, rng).measurements, lambda m: axbycz.calibrate_axyb(**m)),
+    "AX=XB": (lambda rng: random_axxb_problem(30, rng).measurements, lambda m: axbycz.calibrate_axxb(**m)),
+}
+#: Mistakes that fit exactly alike with other unknowns (AXB=YCZ: B inverted or A and C swapped,
+#: with X and Z exchanged and Y inverted; AX=XB: A or B inverted, with X inverted).
+ALIKE = {"AXB=YCZ": [{"invert B", "swap A C"}], "AX=XB": [{"invert A", "invert B"}]}
+
+
+def _mm(T, s=1e3):
+    T = np.array(T, dtype=float)
+    T[:, :3, 3] *= s
+    return T
+
+
+def _apply(key, m, undo=False):
+    """The mistake ``key`` made on (or, with ``undo``, removed from) the measurements ``m``."""
+    if key.startswith("invert "):
+        p = key.split()[1]
+        return {**m, p: np.linalg.inv(m[p])}
+    if key == "swap A C":
+        return {**m, "A": m["C"], "C": m["A"]}
+    if key == "shuffled":
+        return {**m, "B": m["B"][np.random.default_rng(0).permutation(len(m["B"]))]}
+    s = 1e-3 if undo else 1e3
+    if key == "mm all":
+        return {k: _mm(v, s) for k, v in m.items()}
+    if key == "m as mm":
+        return {k: _mm(v, 1 / s) for k, v in m.items()}
+    return {**m, key.split()[1]: _mm(m[key.split()[1]], s)}
+
+
+def _mistakes(poses):
+    keys = [f"invert {p}" for p in poses] + [f"mm {p}" for p in poses] + ["mm all", "m as mm", "shuffled"]
+    return keys + (["swap A C"] if "C" in poses else [])
+
+
+CASES = [(name, noisy, key) for name, (make, _) in PROBLEMS.items() for noisy in (False, True)
+         for key in _mistakes(("A", "B", "C") if name.startswith("AXB=YCZ") else ("A", "B"))]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, noisy, key", CASES, ids=[f"{n}-{'noisy' if z else 'exact'}-{k}" for n, z, k in CASES])
+def test_the_mistake_is_named_and_its_fix_works(name, noisy, key):
+    make, fit = PROBLEMS[name]
+    rng = np.random.default_rng(5)
+    clean = make(rng)
+    if noisy:
+        clean = {k: gaussian_noise(v, NOISE, rng) for k, v in clean.items()}
+    ref = fit(clean)
+    bad = _apply(key, clean)
+    family = name.split()[0] if name.startswith("AX") else name
+    alike = next((group for group in ALIKE.get(family, []) if key in group), {key})
+    try:
+        r = fit(bad)
+    except ImplausibleDataError as exc:
+        if key == "shuffled":           # no fix to name: the message says what to check
+            assert exc.cause is None and "rows" in str(exc) and "belong together" in str(exc), str(exc)
+            return
+        assert exc.cause in alike, (exc.cause, str(exc))
+        if len(alike) > 1:
+            assert "fit alike" in str(exc), str(exc)
+        fixed = fit(_apply(key, bad, undo=True))
+        for k in ref.unknowns:
+            assert np.abs(tangent_error(fixed.estimates[k], ref.estimates[k].matrix())).max() < 1e-6
+        return
+    # a scaled world closes the loop: only the arms' reach names the units, as a warning
+    assert key in ("mm all", "m as mm"), (key, r.warnings)
+    assert any("millimetres" in w and "--units mm" in w for w in r.warnings), r.warnings
