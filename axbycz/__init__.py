@@ -18,7 +18,7 @@ if not _os.path.isdir(_os.path.join(__path__[0], "factors")) and \
         _os.path.isfile(_os.path.join(_root, "pyproject.toml")):
     __path__.append(_root)
 
-from axbycz.calibration import CalibrationParams, calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.calibration import CalibrationParams, calibrate, calibrate_axby, calibrate_axxb, calibrate_axyb
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result_io import load_result
 from axbycz.plausibility import PlausibilityLimits
@@ -29,7 +29,7 @@ from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary
 __version__ = "0.1.0"
 
 __all__ = [
-    "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_joints", "calibrate_streams",
+    "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "calibrate_joints", "calibrate_streams",
     "load_result", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
     "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "__version__",
 ]
