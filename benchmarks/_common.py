@@ -36,3 +36,11 @@ def write_atomic(path: str, text: str) -> None:
     with os.fdopen(fd, "w") as f:
         f.write(text)
     os.replace(tmp, path)
+
+
+def publish(path: str, text: str) -> int:
+    """Write a benchmark's markdown results to ``path`` (atomically) and to stdout; exit code 0."""
+    import sys
+    write_atomic(path, text)
+    sys.stdout.write(text)
+    return 0

@@ -18,6 +18,9 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import publish  # noqa: E402
+
 import axbycz
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.handeye import robot_world
@@ -76,10 +79,7 @@ def main(argv=None) -> int:
         "covariance is optimistic, from the unmodelled arm errors).", "",
         "| cell | sets | refused | sets warned (kind) | outliers flagged | mean NEES | s |",
         "|---|---|---|---|---|---|---|"] + rows) + "\n"
-    with open(args.out, "w") as f:
-        f.write(text)
-    sys.stdout.write(text)
-    return 0
+    return publish(args.out, text)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,9 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import publish  # noqa: E402
+
 import axbycz
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.presets import isotropic_covariance
@@ -58,10 +61,7 @@ def main(argv=None) -> int:
                       f"two-PUMA data (N = {args.n}, arm and sensor noise 0.05 deg / 0.2 mm) with one usual mistake; "
                       "median of 3 runs (this VM's speed drifts by up to 2x).", "",
                       "| mistake | outcome | seconds |", "|---|---|---|"] + rows) + "\n"
-    with open(args.out, "w") as f:
-        f.write(text)
-    sys.stdout.write(text)
-    return 0
+    return publish(args.out, text)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,9 @@ import sys
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import publish  # noqa: E402
+
 from axbycz.handeye import hand_eye, robot_world
 from axbycz.metrics import nees, tangent_error
 from axbycz.sim.noise import isotropic_covariance
@@ -93,10 +96,7 @@ def main(argv=None) -> int:
                      f"{d[0] / g[0]:.3f}, {d[1] / g[1]:.3f} | {h[0]:.4f} / {h[1]:.3f} | {o[0]:.4f} / {o[1]:.3f} | "
                      f"{ne['default']:.2f} / {ne['given']:.2f} / {ne['hand-eye']:.2f} |")
     text = "\n".join(lines) + "\n"
-    with open(args.out, "w") as f:
-        f.write(text)
-    sys.stdout.write(text)
-    return 0
+    return publish(args.out, text)
 
 
 if __name__ == "__main__":
