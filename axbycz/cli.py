@@ -146,17 +146,58 @@ def _line_hint(msg: str, ds) -> str:
     return re.sub(r"\b(A|B|C|q1|q2)\[(\d+)\]", sub, msg)
 
 
-def _check_outputs(args, inputs) -> str:
-    """Everything the outputs need, before the solve: --out not an input, its folder writable,
-    PyYAML for YAML, matplotlib for --plot.  Returns the result format."""
-    fmt = args.format or ("yaml" if args.out and args.out.lower().endswith((".yaml", ".yml")) else "json")
-    targets = [t for t in (args.out, getattr(args, "plot", None)) if t and t != "-"]
-    for t in targets:
-        if any(os.path.exists(i) and os.path.exists(t) and os.path.samefile(i, t) for i in inputs):
-            raise UsageError(f"{t} is an input; the output must be another file")
-        folder = os.path.dirname(os.path.abspath(t))
+def _same_file(a: str, b: str) -> bool:
+    """The two paths name one file: the same after resolving links, or (existing) the same
+    inode (hard links)."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+#: The extensions each kind of output may have (a mismatch is refused, never written).
+OUTPUT_EXTENSIONS = {"result": (".json", ".yaml", ".yml"), "plot": (".png", ".pdf", ".svg"),
+                     "data": (".csv", ".json"), "table": (".csv",)}
+
+
+def guard_outputs(outputs: dict, inputs) -> None:
+    """Before any work: every output (option -> (path, kind)) differs from every input and from
+    the other outputs (links and hard links resolved), has an extension of its kind, is not a
+    truth file (``*.truth.json``: simulate's alone) and lies in a writable folder."""
+    named = [(opt, p, kind) for opt, (p, kind) in outputs.items() if p and p != "-"]
+    for k, (opt, path, kind) in enumerate(named):
+        for i in inputs:
+            if i and _same_file(i, path):
+                raise UsageError(f"{opt} {path}: that file is an input; the output must be another file")
+        for opt2, path2, _ in named[:k]:
+            if _same_file(path, path2):
+                raise UsageError(f"{opt} {path}: the same file as {opt2}; give each output its own file")
+        ext = os.path.splitext(path)[1].lower()
+        allowed = OUTPUT_EXTENSIONS.get(kind)
+        if allowed and ext not in allowed:
+            raise UsageError(f"{opt} {path}: a {kind} file ends with {' or '.join(allowed)}, not {ext or 'nothing'}")
+        if kind != "truth" and path.lower().endswith(".truth.json"):
+            raise UsageError(f"{opt} {path}: a name for a truth file (simulate writes them); choose another")
+        if os.path.isdir(path):
+            raise UsageError(f"{opt} {path}: is a folder; give a file name")
+        folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-            raise UsageError(f"{folder}: not a writable folder for {t}")
+            raise UsageError(f"{folder}: not a writable folder for {path}")
+
+
+def _check_outputs(args, inputs) -> str:
+    """Everything the outputs need, before the solve: guard_outputs, the format and the
+    extension agreeing, PyYAML for YAML, matplotlib for --plot.  Returns the result format."""
+    by_ext = None
+    if args.out and args.out != "-":
+        ext = os.path.splitext(args.out)[1].lower()
+        by_ext = "yaml" if ext in (".yaml", ".yml") else ("json" if ext == ".json" else None)
+    if args.format and by_ext and args.format != by_ext:
+        raise UsageError(f"--format {args.format} with --out {args.out}: the extension says {by_ext}")
+    fmt = args.format or by_ext or "json"
+    guard_outputs({"--out": (args.out, "result"), "--plot": (getattr(args, "plot", None), "plot")}, inputs)
     if fmt == "yaml":
         from axbycz.result_io import _yaml
         _yaml()
@@ -442,6 +483,7 @@ def cmd_simulate(args, out=None) -> int:
     if args.joints and ext == ".json":
         raise UsageError("--joints writes CSV only (joint columns q1_*, q2_*)")
     tp = truth_path(args.out)
+    guard_outputs({"--out": (args.out, "data"), "its truth": (tp, "truth")}, [])
     if os.path.exists(tp):              # never overwrite another data set's truth
         import json
         try:
@@ -526,6 +568,7 @@ def cmd_plan(args, out=None) -> int:
         raise UsageError(f"--range: expected MIN,MAX metres, got {args.range!r}") from None
     if args.n < 1:
         raise UsageError("--n must be at least 1")
+    guard_outputs({"--out": (args.out, "table"), "--plot": (args.plot, "plot")}, [args.nominal])
     arm1 = Arm.by_name(args.arm1)
     arm2 = Arm.by_name(args.arm2) if args.arm2 else None
     if args.nominal:
@@ -576,6 +619,7 @@ def cmd_export(args, out=None) -> int:
     from axbycz.export import export_transform, frames_of, parse_frames
     from axbycz.io import write_atomic
     from axbycz.result_io import load_result
+    guard_outputs({"--out": (args.out, None)}, [args.result])
     stored = load_result(args.result)
     if args.unknown not in stored.data or not isinstance(stored.data[args.unknown], dict):
         raise UsageError(f"{args.result}: no unknown {args.unknown} (unknowns: {', '.join(stored.unknowns)})")
@@ -607,13 +651,19 @@ def cmd_batch(args, out=None) -> int:
     out = out or sys.stdout
     from axbycz.batch import run_batch, summary_csv
     from axbycz.io import write_atomic
-    os.makedirs(args.out_dir, exist_ok=True)
-    if not os.access(args.out_dir, os.W_OK):
-        raise UsageError(f"{args.out_dir}: not a writable folder")
+    if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
+        raise UsageError(f"--out-dir {args.out_dir}: a file, not a folder")
     stems = [os.path.splitext(os.path.basename(f))[0] for f in args.files]
     dup = sorted({s for s in stems if stems.count(s) > 1})
     if dup:
         raise UsageError(f"files with the same name would share a result: {', '.join(dup)}")
+    outputs = {"summary": (os.path.join(args.out_dir, "summary.csv"), "table")}
+    outputs.update({f"result of {f}": (os.path.join(args.out_dir, s + ".json"), "result")
+                    for f, s in zip(args.files, stems)})
+    os.makedirs(args.out_dir, exist_ok=True)
+    if not os.access(args.out_dir, os.W_OK):
+        raise UsageError(f"{args.out_dir}: not a writable folder")
+    guard_outputs(outputs, args.files)
     import shlex
     options = shlex.split(args.calibrate_options)
     rows = run_batch(args.files, args.out_dir, options, jobs=args.jobs, executor=args.executor,
@@ -634,6 +684,7 @@ def cmd_study(args, out=None) -> int:
     cfg = StudyConfig(trials=args.trials, ns=_int_list(_joined(args.ns), "--ns"),
                       levels=tuple(_joined(args.levels).split(",")), methods=tuple(_joined(args.methods).split(",")),
                       seed=args.seed, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler)
+    guard_outputs({"--out": (args.out, "table"), "--plot": (args.plot, "plot")}, [])
     total = cfg.trials * len(cfg.ns) * len(cfg.levels)
     bar = _progress_bar(total, args.quiet)
     t0 = time.perf_counter()
