@@ -426,9 +426,55 @@ def _params(params: CalibrationParams | None, options: dict) -> CalibrationParam
         raise ValueError(f"noise_model must be one of {NOISE_MODELS}, got {params.noise_model!r}")
     if params.covariance not in COVARIANCES:
         raise ValueError(f"covariance must be one of {COVARIANCES}, got {params.covariance!r}")
-    if not 0 < params.outlier_alpha < 1:
-        raise ValueError(f"outlier_alpha must lie in (0, 1), got {params.outlier_alpha}")
+    for name, ok, what in _PARAM_RANGES:
+        value = getattr(params, name)
+        if value is None and name in _OPTIONAL_PARAMS:
+            continue
+        try:
+            good = bool(ok(value))
+        except TypeError:
+            good = False
+        if not good:
+            raise ValueError(f"{name} must be {what}, got {value!r}")
+    if not isinstance(params.limits, PlausibilityLimits):
+        raise TypeError(f"limits must be a PlausibilityLimits, got {type(params.limits).__name__}")
+    for f in dataclasses.fields(PlausibilityLimits):
+        v = getattr(params.limits, f.name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0) or \
+                (f.name == "max_outlier_fraction" and v >= 1):
+            raise ValueError(f"limits.{f.name} must be {'in (0, 1)' if f.name == 'max_outlier_fraction' else 'a positive number'}, "
+                             f"got {v!r}")
     return params
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_pos(v) -> bool:
+    return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and \
+        math.isfinite(v) and v > 0
+
+
+#: CalibrationParams' ranges: (field, test, the range in words); refused with a ValueError naming both.
+_PARAM_RANGES = (
+    ("max_iterations", lambda v: _is_int(v) and v >= 0, "an integer >= 0"),
+    ("noise_passes", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+    ("noise_tol", _is_pos, "a positive number"),
+    ("step_tol_sigma", _is_pos, "a positive number"),
+    ("robust_threshold", _is_pos, "a positive number (or None: the default 3.55)"),
+    ("outlier_alpha", lambda v: 0 < v < 1, "in (0, 1)"),
+    ("outlier_quantile", lambda v: 0 < v < 1, "in (0, 1) (or None)"),
+    ("max_sigma_rot", _is_pos, "a positive number of radians"),
+    ("max_sigma_trans", _is_pos, "a positive number of metres"),
+    ("degeneracy_ratio", lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
+    ("weak_ratio", lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
+    ("seeds", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+    ("seed", _is_int, "an integer"),
+    ("consensus_subsets", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+    ("check_plausibility", lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
+)
+_OPTIONAL_PARAMS = ("robust_threshold", "outlier_quantile")
 
 
 def _guess(guess, model: LoopModel) -> dict:

@@ -92,3 +92,24 @@ def test_deprecated_names_still_work_and_warn():
         from axbycz.graph import optimize
         from axbycz.optimizer import optimize as moved
         assert optimize is moved
+
+
+@pytest.mark.parametrize("option, value", [
+    ("max_iterations", -1), ("noise_passes", 0), ("noise_tol", -0.1), ("step_tol_sigma", 0.0),
+    ("robust_threshold", -1.0), ("outlier_alpha", 1.5), ("outlier_quantile", 0.0), ("max_sigma_rot", 0),
+    ("max_sigma_trans", float("nan")), ("degeneracy_ratio", -1.0), ("weak_ratio", float("inf")),
+    ("seeds", 0), ("seed", 1.5), ("consensus_subsets", 0), ("check_plausibility", "no"),
+])
+def test_options_out_of_range_name_the_option_and_its_range(option, value):
+    """Every CalibrationParams field is checked before any work: a ValueError naming the option,
+    its range and the value given."""
+    _, m = _data(12, 9)
+    with pytest.raises(ValueError, match=rf"^{option} must be .*got"):
+        axbycz.calibrate(m["A"], m["B"], m["C"], **{option: value})
+
+
+def test_limits_out_of_range_are_refused():
+    from axbycz import PlausibilityLimits
+    _, m = _data(12, 9)
+    with pytest.raises(ValueError, match="limits.arm_rot_deg must be a positive number"):
+        axbycz.calibrate(m["A"], m["B"], m["C"], limits=PlausibilityLimits(arm_rot_deg=-2))
