@@ -952,7 +952,9 @@ def main(argv=None) -> int:
     except ImplausibleDataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_IMPLAUSIBLE
-    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (ValueError, OSError) as exc:
+        # files that cannot be read or written, a scheduler that cannot be reached: the
+        # message says which
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INPUT
 

@@ -385,6 +385,8 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None,
         raise ValueError(f"criterion must be one of {[c for c in CRITERIA if c in ('D',) + unknowns]}, got {criterion!r}")
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
+    if candidates < n:
+        raise ValueError(f"candidates must be at least n ({n}) to choose n captures from, got {candidates}")
     sensor = sensor or Camera()
     nom = _nominal(nominal, unknowns)
     covs = _noise(noise, model.measurements)

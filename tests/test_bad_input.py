@@ -157,3 +157,9 @@ def test_weak_excitation_posterior_sigma_refused(rng):
     with pytest.raises(axbycz.DegenerateDataError,
                        match="sigma|beyond what the noise|span a second axis by 0.005.* deg RMS, less than the largest"):
         axbycz.calibrate(A, B, C, cov_B=np.eye(6) * 1e-6)
+
+
+def test_plan_with_fewer_candidates_than_captures_is_a_clear_error(capsys):
+    from axbycz.cli import main
+    assert main(["plan", "--n", "15", "--candidates", "5"]) == 2
+    assert "candidates must be at least n (15)" in capsys.readouterr().err
