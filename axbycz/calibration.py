@@ -452,8 +452,8 @@ def _is_int(v) -> bool:
 
 
 def _is_pos(v) -> bool:
-    return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and \
-        math.isfinite(v) and v > 0
+    return bool(isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) and
+                math.isfinite(v) and v > 0)
 
 
 #: CalibrationParams' ranges: (field, test, the range in words); refused with a ValueError naming both.
