@@ -2,7 +2,7 @@
 from absolute poses of an eye-in-hand camera, default call (noise estimated) against the same
 call given the true covariances and against OpenCV's hand-eye methods, on the same data.
 
-    python benchmarks/bench_special_cases.py [--sets 60] [--n 30]
+    python benchmarks/bench_special_cases.py [--sets 60] [--ns 15,30,100]
 
 Writes benchmarks/results_special_cases.md: per noise structure, the X RMS (deg, mm) of each,
 the ratio default / given, and the mean NEES of X with its 99% interval.
@@ -51,19 +51,20 @@ def _opencv_errors(A, B, X) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", type=int, default=60)
-    ap.add_argument("--n", type=int, default=30)
+    ap.add_argument("--ns", default="15,30,100", help="poses per set, comma-separated")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results_special_cases.md"))
     args = ap.parse_args(argv)
     lo, hi = chi2_quantile(0.005, 6 * args.sets) / args.sets, chi2_quantile(0.995, 6 * args.sets) / args.sets
     rows = []
-    for label, (ar, at, sr, st) in STRUCTURES.items():
+    ns = [int(v) for v in args.ns.split(",")]
+    for n, (label, (ar, at, sr, st)) in ((n, item) for n in ns for item in STRUCTURES.items()):
         cA = isotropic_covariance(np.radians(ar), at * 1e-3)
         cB = isotropic_covariance(np.radians(sr), st * 1e-3)
         err = {k: [] for k in ("default", "given", "hand-eye") + OPENCV_METHODS}
         ne = {k: [] for k in ("default", "given", "hand-eye")}
         for s in range(args.sets):
             rng = np.random.default_rng(23_000 + s)
-            p = eye_in_hand(rng, args.n)
+            p = eye_in_hand(rng, n)
             m = p.noisy({"A": cA, "B": cB}, rng)
             X = p.truth["X"]
             fits = {"default": robot_world(m["A"], m["B"]),
@@ -79,10 +80,11 @@ def main(argv=None) -> int:
         # the best OpenCV method: the smallest RMS rotation error, then translation
         best = min(OPENCV_METHODS, key=lambda k: rms[k][0] / rms["given"][0] + rms[k][1] / rms["given"][1])
         rms["opencv"] = rms[best]
-        rows.append((label + f"; OpenCV best: {best.lower()}", rms, {k: float(np.mean(v)) for k, v in ne.items()}))
+        rows.append((f"N = {n}, {label}; OpenCV best: {best.lower()}", rms,
+                     {k: float(np.mean(v)) for k, v in ne.items()}))
     lines = ["# Special cases: the default call against the bound", "",
-             f"`python benchmarks/bench_special_cases.py --sets {args.sets} --n {args.n}`: eye-in-hand camera "
-             f"(axbycz.sim.protocols.eye_in_hand: target 0.5-1.5 m away), {args.sets} sets of {args.n} poses per "
+             f"`python benchmarks/bench_special_cases.py --sets {args.sets} --ns {args.ns}`: eye-in-hand camera "
+             f"(axbycz.sim.protocols.eye_in_hand: target 0.5-1.5 m away), {args.sets} sets of N poses per "
              "noise structure, Gaussian per-axis noise; X RMS error (rotation deg, translation mm). "
              "'given': the same call with the true covariances; 'opencv best': of Tsai, Park, Horaud, Andreff, "
              f"Daniilidis the one with the smallest RMS errors (rotation and translation relative to 'given', summed) "
