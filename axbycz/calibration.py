@@ -107,6 +107,8 @@ DIAGNOSIS_N = 100
 #: Multi-start seeds per candidate fix in the diagnosis (the right fix fits plainly: its closed
 #: form needs no search; the wrong ones would spend the whole budget).
 DIAGNOSIS_SEEDS = 4
+#: Iterations of the paper's rotation iteration per start in the diagnosis (one round).
+DIAGNOSIS_ITERATIONS = 30
 #: Consensus subsets per candidate fix in the diagnosis of implausible data.
 DIAGNOSIS_SUBSETS = 60
 #: ... or whose translation residuals become this many times smaller with B scaled.
@@ -224,22 +226,25 @@ def _robust_init(params, poses) -> dict:
                 max_subsets=params.consensus_subsets)
 
 
-def _init_axbycz(arrays, guess, params, robust, scale=False):
+def _init_axbycz(arrays, guess, params, robust, scale=False, quick=False):
+    # quick (the diagnosis' candidate fixes): one multi-start round of short iterations; a
+    # fix that is right fits by the closed form, a wrong one would spend the whole budget
+    extra = dict(max_iterations=DIAGNOSIS_ITERATIONS, multistart_rounds=1) if quick else {}
     return initialize_axbycz(arrays["A"], arrays["B"], arrays["C"], guess, seeds=params.seeds,
-                             robust=robust, scale=scale, **_robust_init(params, "ABC"))
+                             robust=robust, scale=scale, **_robust_init(params, "ABC"), **extra)
 
 
-def _init_axxb(arrays, guess, params, robust, scale=False):
+def _init_axxb(arrays, guess, params, robust, scale=False, quick=False):
     return initialize_axxb(arrays["A"], arrays["B"], guess, robust=robust, scale=scale,
                            **_robust_init(params, "AB"))
 
 
-def _init_axyb(arrays, guess, params, robust, scale=False):
+def _init_axyb(arrays, guess, params, robust, scale=False, quick=False):
     return initialize_axyb(arrays["A"], arrays["B"], guess, robust=robust, scale=scale,
                            **_robust_init(params, "AB"))
 
 
-def _init_axby(arrays, guess, params, robust, scale=False):
+def _init_axby(arrays, guess, params, robust, scale=False, quick=False):
     # A X B = Y is A X = Y B^-1: the closed forms take the inverse (a scale of B's
     # translations scales B^-1's too)
     return initialize_axyb(arrays["A"], np.linalg.inv(arrays["B"]), guess, robust=robust, scale=scale,
@@ -772,8 +777,9 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     sub = {k: v[pick] for k, v in arrays.items()}
     # a diagnosis, not a calibration: fewer multi-start seeds and consensus subsets (a candidate
     # fix that is right fits plainly; the wrong ones would spend the whole budget)
-    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=DIAGNOSIS_SEEDS, consensus_subsets=DIAGNOSIS_SUBSETS),
-                               True, inp.scale)
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=DIAGNOSIS_SEEDS,
+                                                            consensus_subsets=DIAGNOSIS_SUBSETS),
+                               True, inp.scale, quick=True)
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
     # the poses as given (a time shift needs velocities the candidate fixes do not carry; the
     # diagnosis compares fixes at zero shift)
@@ -792,7 +798,8 @@ def _quick_scale(inp: _Input, arrays: dict) -> float:
     pick = np.linspace(0, n - 1, min(n, DIAGNOSIS_N)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
     # no consensus and few seeds: a scale is only worth naming when the rotations fit plainly
-    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=4), False, True)
+    init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=DIAGNOSIS_SEEDS), False, True,
+                               quick=True)
     return float("nan") if init.scale is None else float(init.scale)
 
 

@@ -109,7 +109,8 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
                       seeds: int = 48, seed: int = 0, poor_rotation_deg: float = 2.0,
                       max_iterations: int = 100, robust: bool = False,
                       alpha: float = 0.01, max_rot_sigma: float = PLAUSIBLE_ROT_SIGMA,
-                      scale: bool = False, max_subsets: int = CONSENSUS_MAX_SUBSETS) -> Initialization:
+                      scale: bool = False, max_subsets: int = CONSENSUS_MAX_SUBSETS,
+                      multistart_rounds: int = 3) -> Initialization:
     """Initial X, Y, Z for ``A_i X B_i = Y C_i Z`` from (N, 4, 4) arrays.
 
     guess: dict with any of "X", "Y", "Z" as gtsam.Pose3 (validated by the caller).
@@ -117,7 +118,8 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
     robust: look for gross outliers and, if there are any, initialize by consensus.
     alpha: family-wise rate of the consensus' outlier screen; max_rot_sigma: the largest
     plausible rotation noise of the loop (rad); scale: B's translations are known up to a
-    factor, solved for with the translations (``Initialization.scale``).
+    factor, solved for with the translations (``Initialization.scale``).  multistart_rounds:
+    rounds of the multi-start (each doubling its starts) while the fit stays poor.
     """
     guess = guess or {}
     RA, tA = _rt(A)
@@ -155,7 +157,7 @@ def initialize_axbycz(A: np.ndarray, B: np.ndarray, C: np.ndarray, guess: dict |
                 inliers = None
     if method != "guess" and method != "consensus" and (
             best is None or rotation_rms_deg(best.cost, n) > poor_rotation_deg):
-        ms = _multistart(RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg)
+        ms = _multistart(RA, RB, RC, g, seeds, seed, max_iterations, poor_rotation_deg, multistart_rounds)
         details.other_minima, details.seeds = ms.other_minima, ms.seeds
         if best is None or ms.best.cost < best.cost:
             best, method = ms.best, "multistart"

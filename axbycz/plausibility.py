@@ -122,8 +122,28 @@ def unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
     return []
 
 
+def _requaternioned(name, order):
+    """The rotations of ``name`` re-read with their quaternion's components in another order:
+    ``order`` maps the true (x, y, z, w) to the positions they were read from."""
+    def f(d):
+        from scipy.spatial.transform import Rotation
+        T = np.array(d[name], dtype=float)
+        q = Rotation.from_matrix(T[:, :3, :3]).as_quat()          # as read: (x, y, z, w)
+        T[:, :3, :3] = Rotation.from_quat(q[:, order]).as_matrix()
+        return {**d, name: T}
+    return f
+
+
 def _mistakes(poses: tuple) -> list:
     out = []
+    for p in poses:
+        # written w, x, y, z into columns read as x, y, z, w: the true x is in the y column, ...
+        out.append(Mistake(f"wxyz {p}", f"{p}'s quaternions look written w, x, y, z but read as x, y, z, w",
+                           f"give {p}'s quaternion columns in the documented order (CLI: name them {p}_q1..{p}_q4 "
+                           f"and pass --quat-order wxyz)", _requaternioned(p, [1, 2, 3, 0])))
+        out.append(Mistake(f"xyzw {p}", f"{p}'s quaternions look written x, y, z, w but read as w, x, y, z",
+                           "give them in the documented order (CLI: drop --quat-order wxyz)",
+                           _requaternioned(p, [3, 0, 1, 2])))
     for p in poses:
         out.append(Mistake(f"invert {p}", f"{p} looks inverted",
                            f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data (Python: pass its inverse; "

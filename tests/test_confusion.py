@@ -48,6 +48,16 @@ def _apply(key, m, undo=False):
         return {**m, p: np.linalg.inv(m[p])}
     if key == "swap A C":
         return {**m, "A": m["C"], "C": m["A"]}
+    if key.startswith(("wxyz ", "xyzw ")):
+        from scipy.spatial.transform import Rotation
+        p = key.split()[1]
+        T = np.array(m[p], dtype=float)
+        q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+        # the mistake: w-first written, read x-first (wxyz) or the reverse; undo is the inverse map
+        order = {("wxyz", False): [3, 0, 1, 2], ("wxyz", True): [1, 2, 3, 0],
+                 ("xyzw", False): [1, 2, 3, 0], ("xyzw", True): [3, 0, 1, 2]}[(key.split()[0], undo)]
+        T[:, :3, :3] = Rotation.from_quat(q[:, order]).as_matrix()
+        return {**m, p: T}
     if key == "shuffled":
         return {**m, "B": m["B"][np.random.default_rng(0).permutation(len(m["B"]))]}
     s = 1e-3 if undo else 1e3
@@ -60,6 +70,7 @@ def _apply(key, m, undo=False):
 
 def _mistakes(poses):
     keys = [f"invert {p}" for p in poses] + [f"mm {p}" for p in poses] + ["mm all", "m as mm", "shuffled"]
+    keys += [f"wxyz {p}" for p in poses]
     return keys + (["swap A C"] if "C" in poses else [])
 
 
