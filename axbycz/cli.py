@@ -301,6 +301,18 @@ def _apply_inversions(ds, items) -> list:
     return done
 
 
+def _has_pose_columns(path: str, pose: str) -> bool:
+    """The CSV's header names columns of ``pose`` (e.g. C_x): a file for another problem."""
+    if not path.lower().endswith(".csv"):
+        return False
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            header = f.readline()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return any(c.strip().startswith(f"{pose}_") for c in header.split(","))
+
+
 def _time_offset_arg(text):
     """--time-offset: 'estimate', one value for every robot stream, or A=v,C=w (seconds)."""
     if text in (None, "estimate"):
@@ -419,6 +431,9 @@ def cmd_calibrate(args, out=None) -> int:
             n = undone[0]
             msg = (f"implausible data with --invert {n}: the loop fits {exc.factor:.3g}x better without it, "  # type: ignore[attr-defined]
                    f"so {n} was right as given; drop --invert {n}")
+        if problem != "AXB=YCZ" and getattr(exc, "findings", None) and _has_pose_columns(ds.path, "C"):
+            msg += (f" The file also has C columns (a second arm): for two arms use 'axbycz calibrate "
+                    f"{ds.path}'")
         msg = msg if msg.startswith(ds.path) else f"{ds.path}: {msg}"
         # hand-eye residuals are motions between rows, not rows: no line hints
         exc.args = (_line_hint(msg, ds) if problem != "hand-eye" else msg,) + exc.args[1:]

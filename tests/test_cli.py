@@ -322,3 +322,12 @@ def test_progress_on_stderr_and_ctrl_c_exits_130(monkeypatch, capsys, tmp_path, 
     out = tmp_path / "r.json"
     assert run("calibrate", dataset, "--out", out) == 130
     assert "interrupted: no output written" in capsys.readouterr().err and not out.exists()
+
+
+def test_a_two_arm_file_given_to_hand_eye_is_named(tmp_path, table1_data, capsys):
+    """An AXB=YCZ file (arm 2 moving) given to hand-eye: refused as implausible, and the message
+    says the file has a second arm's columns and which command takes it."""
+    path = _write(tmp_path, "two.csv", table1_data)
+    assert run("hand-eye", path) == 5
+    err = capsys.readouterr().err
+    assert "C columns (a second arm)" in err and "axbycz calibrate" in err, err
