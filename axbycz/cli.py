@@ -385,7 +385,8 @@ def _calibrate_streams(args, out):
 def cmd_calibrate(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
-    from axbycz.io import load_dataset, result_to_dict
+    from axbycz.io import load_dataset
+    from axbycz.result_io import result_to_dict
     from axbycz.report import format_report
     if getattr(args, "stream", None):
         if args.data:

@@ -28,15 +28,6 @@ __all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pos
            "write_joint_csv", "write_pose_json", "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix",
            "QUAT_WARN", "QUAT_REFUSE", "truth_path", "write_truth", "read_truth"]
 
-_RESULT_NAMES = ("result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult")
-
-
-def __getattr__(name: str):
-    # result files moved to axbycz.result_io (imported lazily: it imports this module)
-    if name in _RESULT_NAMES:
-        from axbycz import result_io
-        return getattr(result_io, name)
-    raise AttributeError(f"module 'axbycz.io' has no attribute {name!r}")
 
 #: Quaternions whose norm is off by more than QUAT_WARN are normalized with a warning;
 #: off by more than QUAT_REFUSE, refused.

@@ -8,7 +8,7 @@ import pytest
 
 import axbycz
 from axbycz.cli import main
-from axbycz.io import load_result
+from axbycz.result_io import load_result
 from axbycz.metrics import tangent_error
 
 

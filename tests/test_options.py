@@ -85,10 +85,8 @@ def test_deprecated_names_still_work_and_warn():
     from axbycz.kinematics import encoder_covariance, joint_covariance
     with pytest.warns(DeprecationWarning, match="encoder_covariance"):
         np.testing.assert_array_equal(joint_covariance(0.1, 3), encoder_covariance(0.1, 3))
-    from axbycz import io, result_io
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert io.load_result is result_io.load_result
         from axbycz.graph import optimize
         from axbycz.optimizer import optimize as moved
         assert optimize is moved
