@@ -348,7 +348,11 @@ def correlation_offset(reference: Stream, other: Stream, max_offset: float = 0.5
     dt = min(reference.period, other.period) / 2
     lo, hi = max(tr[0], to[0]), min(tr[-1], to[-1])
     if hi - lo <= 2 * max_offset:
-        raise ValueError("the streams overlap too little in time to estimate their offset")
+        raise ValueError(
+            f"the streams overlap too little in time to estimate their offset: {reference.source or 'the sensor'} "
+            f"covers {tr[0]:.3f}-{tr[-1]:.3f} s, {other.source or 'the robot stream'} {to[0]:.3f}-{to[-1]:.3f} s "
+            f"(offsets are searched within +-{max_offset:g} s); if the clocks differ by more, give the offset "
+            f"(time_offset={{NAME: seconds}}, CLI --time-offset NAME=SECONDS)")
     grid = np.arange(lo, hi, dt)
     a = np.interp(grid, tr, wr)
     a = (a - a.mean()) / max(a.std(), 1e-12)

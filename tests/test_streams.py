@@ -253,3 +253,13 @@ def test_clock_offset_score_test_false_alarms():
                                    problem=problem, offsets={k: 0.0 for k in names})
             r = calibrate_streams(sim.streams, time_offset=None)
             assert not [w for w in r.warnings if "velocity" in w], (problem, seed, r.warnings)
+
+
+def test_streams_that_do_not_overlap_say_their_time_ranges():
+    """Recordings that do not overlap (as the real Tango triplet's files): the error gives both
+    time ranges and the option to pass a larger offset."""
+    sim = simulate_streams(6.0, seed=2, problem="AX=YB")
+    a = sim.streams["A"]
+    late = Stream(a.stamps + 100.0, a.poses, "late A")
+    with pytest.raises(ValueError, match=r"overlap too little.*late A covers .*--time-offset NAME=SECONDS"):
+        calibrate_streams({"A": late, "B": sim.streams["B"]})
