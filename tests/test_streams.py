@@ -261,5 +261,5 @@ def test_streams_that_do_not_overlap_say_their_time_ranges():
     sim = simulate_streams(6.0, seed=2, problem="AX=YB")
     a = sim.streams["A"]
     late = Stream(a.stamps + 100.0, a.poses, "late A")
-    with pytest.raises(ValueError, match=r"overlap too little.*late A covers .*--time-offset NAME=SECONDS"):
+    with pytest.raises(ValueError, match=r"overlap too little.*sensor covers .*late A 99.* s .*--time-offset NAME=SECONDS"):
         calibrate_streams({"A": late, "B": sim.streams["B"]})
