@@ -43,11 +43,13 @@ def smooth_trajectory(rng: np.random.Generator, rot_amp: float = 0.6, trans_amp:
 
 def simulate_streams(duration: float = 20.0, *, seed: int = 0, robot_rate: float = 125.0,
                      sensor_rate: float = 30.0, offsets: dict | None = None, cov_robot=None,
-                     cov_sensor=None, problem: str = "AXB=YCZ") -> SimulatedStreams:
+                     cov_sensor=None, problem: str = "AXB=YCZ", jitter_s: float = 0.0) -> SimulatedStreams:
     """Streams of ``problem`` ("AXB=YCZ": A, B, C; "AX=YB": A, B) over ``duration`` seconds.
 
     B is what the sensor reports: the tool (AXB=YCZ) or the fixed target (AX=YB, Y = base ->
-    target) in the sensor frame, as calibrate_streams takes it."""
+    target) in the sensor frame, as calibrate_streams takes it.  ``jitter_s``: the sensor's
+    stamps are off its true capture times by Gaussian jitter of that 1-sigma (seconds; a
+    camera's exposure-to-stamp latency varies), kept increasing."""
     rng = np.random.default_rng(seed)
     offsets = dict(offsets if offsets is not None else ({"A": 0.023, "C": -0.017} if problem == "AXB=YCZ"
                                                         else {"A": 0.023}))
@@ -67,7 +69,10 @@ def simulate_streams(duration: float = 20.0, *, seed: int = 0, robot_rate: float
     def noisy(T, cov):
         return T if cov is None else gaussian_noise(T, cov, rng)
 
-    streams = {"B": Stream(tb, noisy(sensor_at(tb), cov_sensor), "sensor")}
+    stamped = tb
+    if jitter_s > 0:        # kept strictly increasing
+        stamped = np.maximum.accumulate(tb + rng.normal(scale=jitter_s, size=len(tb)) + np.arange(len(tb)) * 1e-9)
+    streams = {"B": Stream(stamped, noisy(sensor_at(tb), cov_sensor), "sensor")}
     sync = {"B": streams["B"].poses}
     for name, traj in arms.items():
         tr = np.arange(0.0, duration, 1.0 / robot_rate)          # true times of the robot samples

@@ -263,3 +263,14 @@ def test_streams_that_do_not_overlap_say_their_time_ranges():
     late = Stream(a.stamps + 100.0, a.poses, "late A")
     with pytest.raises(ValueError, match=r"overlap too little.*sensor covers .*late A 99.* s .*--time-offset NAME=SECONDS"):
         calibrate_streams({"A": late, "B": sim.streams["B"]})
+
+
+def test_offsets_recovered_under_stamp_jitter():
+    """The sensor's stamps off its capture times by 2 ms jitter (1-sigma): the offsets are still
+    recovered to 1.5 ms and X within 5 sigma (the jitter is extra noise the model lacks)."""
+    sim = simulate_streams(15.0, seed=7, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR, problem="AX=YB",
+                           offsets={"A": 0.03}, jitter_s=0.002)
+    r = calibrate_streams(sim.streams)
+    assert abs(r.time_offsets["A"]["value"] - 0.03) < 1.5e-3, r.time_offsets
+    xi = tangent_error(r.X, sim.truth["X"])
+    assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(r.covariance("X")))), xi
