@@ -312,13 +312,14 @@ class CalibrationResult:
 
     @property
     def scale_sigma(self) -> float | None:
-        """1-sigma of the estimated scale of B's translations (None if not estimated or no
-        covariance); the scale's row/column follows the unknowns' blocks in the joint
-        covariance (time shifts, when estimated, come after it)."""
+        """1-sigma of the estimated scale of B's translations (None if not estimated or not in
+        the joint covariance); its row follows the unknowns' blocks (``index("scale")``)."""
         if self.scale is None or self.joint_cov is None:
             return None
-        k = 6 * len(self.unknowns)
-        return float(np.sqrt(max(self.joint_cov[k, k], 0.0)))
+        try:
+            return float(np.sqrt(max(self.covariance("scale")[0, 0], 0.0)))
+        except KeyError:          # not in the joint covariance (grouped refinement)
+            return None
 
     @property
     def joints(self) -> dict | None:
@@ -349,22 +350,44 @@ class CalibrationResult:
         """Information on what the run decided (no action needed)."""
         return list(self.diagnostics.notes)
 
+    @property
+    def parameters(self) -> tuple:
+        """The joint covariance's parameters in order: the unknown poses (6 columns each), then
+        "scale" when estimated, then a time shift "dt_<pose>" per shifted stream (1 each)."""
+        return tuple(self.unknowns) + (("scale",) if self.scale is not None else ()) + \
+            tuple(f"dt_{m}" for m in (self.time_shifts or {}))
+
+    def index(self, name: str) -> slice:
+        """The rows / columns of parameter ``name`` (see ``parameters``) in the joint covariance."""
+        start = 0
+        for p in self.parameters:
+            width = 6 if p in self.unknowns else 1
+            if p == name:
+                if self.joint_cov is not None and start + width > len(self.joint_cov):
+                    # placements / robots / tools refine the poses jointly, not the scale
+                    raise KeyError(f"{name!r} is not in this result's joint covariance (its "
+                                   f"{len(self.joint_cov)} rows hold {', '.join(self.unknowns)})")
+                return slice(start, start + width)
+            start += width
+        raise KeyError(f"{self.problem} has no parameter {name!r}; parameters are {self.parameters}")
+
     def _block(self, name: str) -> slice:
         if name not in self.unknowns:
             raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {self.unknowns}")
-        j = self.unknowns.index(name)
-        return slice(6 * j, 6 * j + 6)
+        return self.index(name)
 
     def joint_covariance(self) -> np.ndarray:
-        """(6U, 6U) joint marginal covariance, blocks in ``unknowns`` order (X, Y, Z); with an
-        estimated scale (6U + 1, 6U + 1), the scale last."""
+        """The joint marginal covariance of ``parameters`` (6 rows per unknown pose in
+        ``unknowns`` order, then the scale and the time shifts when estimated, 1 row each); use
+        ``index(name)`` for a parameter's rows."""
         if self.joint_cov is None:
             raise ValueError(f"method={self.method!r} gives no covariance; use method='mle'")
         return self.joint_cov.copy()
 
     def covariance(self, name: str) -> np.ndarray:
-        """6x6 marginal covariance of unknown ``name`` (see COVARIANCE_CONVENTION)."""
-        b = self._block(name)
+        """Marginal covariance of parameter ``name``: 6x6 for an unknown pose (see
+        COVARIANCE_CONVENTION), 1x1 for "scale" or a time shift "dt_<pose>" (s^2)."""
+        b = self.index(name)
         return self.joint_covariance()[b, b]
 
     def sigmas(self, name: str) -> tuple:

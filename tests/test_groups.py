@@ -97,3 +97,18 @@ def test_cli_placement_column(tmp_path, cell, capsys):
     assert {"X", "Z", "Y[g0]", "Y[g1]", "Y[g2]"} <= set(d) and np.array(d["joint_covariance"]).shape == (30, 30)
     assert main(["calibrate", str(data), "--placement-column", "nope"]) == 2
     assert "missing column(s) nope" in capsys.readouterr().err
+
+
+def test_scale_with_groups_never_reads_another_parameter():
+    """Tools with scale='estimate': the grouped refinement's joint covariance holds the poses
+    only, so scale_sigma is None (not a Z variance, as it was) and asking for the scale's rows
+    says why."""
+    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+    from axbycz.sim.synthetic import random_problem
+    rng = np.random.default_rng(1)
+    p = random_problem(60, rng)
+    m = {k: gaussian_noise(v, isotropic_covariance(1e-3, 1e-3), rng) for k, v in p.measurements.items()}
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], tool=np.repeat(["a", "b"], 30), scale="estimate")
+    assert r.scale is not None and r.scale_sigma is None
+    with pytest.raises(KeyError, match="not in this result's joint covariance"):
+        r.covariance("scale")

@@ -274,3 +274,18 @@ def test_offsets_recovered_under_stamp_jitter():
     assert abs(r.time_offsets["A"]["value"] - 0.03) < 1.5e-3, r.time_offsets
     xi = tangent_error(r.X, sim.truth["X"])
     assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(r.covariance("X")))), xi
+
+
+def test_joint_covariance_indexed_by_name():
+    """Streams with a scale: every parameter's rows by name; the scale's follow the poses, the
+    time shift's the scale; the covariance of each is its block."""
+    sim = simulate_streams(10.0, seed=6, cov_robot=COV_ROBOT, cov_sensor=COV_SENSOR, problem="AX=YB",
+                           offsets={"A": 0.02})
+    r = calibrate_streams(sim.streams, scale="estimate")
+    assert r.parameters == ("X", "Y", "scale", "dt_A")
+    assert r.index("scale") == slice(12, 13) and r.index("dt_A") == slice(13, 14)
+    J = r.joint_covariance()
+    assert r.covariance("dt_A")[0, 0] == J[13, 13] and r.covariance("Y").shape == (6, 6)
+    assert r.time_offsets["A"]["sigma"] == pytest.approx(np.sqrt(J[13, 13]))
+    with pytest.raises(KeyError, match="parameters are"):
+        r.index("Z")
