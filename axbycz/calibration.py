@@ -888,7 +888,7 @@ def _screen_plausibility(inp: _Input, init: Initialization) -> None:
     data, so genuine data sit far below; a full fit would only take longer to the same
     refusal."""
     p = inp.params
-    if not p.check_plausibility or inp.method != "mle" or inp.shifted:
+    if not p.check_plausibility or inp.method != "mle":
         return
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
     v = residual_vectors(_variant(inp.spec.model, inp.scale), est, inp.stack)

@@ -93,9 +93,14 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     # checks apply to the final fit only
     relaxed = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0}
     guess = kwargs.pop("guess", None)
-    for _ in range(MAX_ROUNDS):
+    for k in range(MAX_ROUNDS):
         sync = synchronize(streams, "B", offsets, max_gap_periods)
-        r = _calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess, **relaxed)
+        # robot-world: the correlation puts the offsets within a few ms, so data no fit can make
+        # plausible (an inverted pose, the wrong streams) are refused in the first round, by the
+        # screen at the initial estimate, not after every round
+        screen = k == 0 and problem == "AXB=Y" and kwargs.get("check_plausibility", True)
+        r = _calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
+                               **({**relaxed, "check_plausibility": True} if screen else relaxed))
         guess = dict(r.estimates)
         shifts = r.time_shifts or {}
         step = {k: float(np.clip(shifts[k]["value"], -max_offset / 4, max_offset / 4)) for k in robots}
