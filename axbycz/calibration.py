@@ -768,6 +768,14 @@ def _check_regular(covs: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------- plausibility
+def _median_misfit(v: np.ndarray) -> tuple:
+    """Robust rotation and translation sigmas (rad, m) of loop residuals v (N, 6): the median
+    squared norm of each block over chi2_3's median (outliers up to half the data ignored)."""
+    med = chi2_quantile(0.5, 3)
+    return tuple(math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med)
+                 for sl in (slice(0, 3), slice(3, 6)))
+
+
 def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     """Robust (median-based) rotation and translation sigma of the loop of ``arrays`` after
     the guess-free linear initialization on at most DIAGNOSIS_N of its measurements, and the
@@ -784,8 +792,7 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     # the poses as given (a time shift needs velocities the candidate fixes do not carry; the
     # diagnosis compares fixes at zero shift)
     v, _ = residuals_and_jacobians(_variant(inp.spec.model, inp.scale), est, measurement_stack(sub))
-    med = chi2_quantile(0.5, 3)
-    r, t = (math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med) for sl in (slice(0, 3), slice(3, 6)))
+    r, t = _median_misfit(v)
     # the hand-eye offset: how far the fit puts the sensor from the flange (for ranking fixes)
     return r, t, float(np.linalg.norm(est["X"].translation()))
 
@@ -860,9 +867,7 @@ def _refuse_implausible(inp: _Input, findings: list, base_misfit=None) -> None:
     DegenerateDataError when the arms barely rotate: then no fit can succeed)."""
     # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
     # fails too: that is degeneracy, not a mistake in the data
-    check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
-                             for pose, frame, unknowns, relative in inp.spec.arms],
-                            inp.model.name, math.radians(inp.params.limits.arm_rot_deg))
+    _check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                                scale_of, base_misfit=base_misfit)
@@ -892,8 +897,7 @@ def _screen_plausibility(inp: _Input, init: Initialization) -> None:
         return
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
     v = residual_vectors(_variant(inp.spec.model, inp.scale), est, inp.stack)
-    med = chi2_quantile(0.5, 3)
-    r, t = (math.sqrt(float(np.median(np.sum(v[:, sl] ** 2, axis=1))) / med) for sl in (slice(0, 3), slice(3, 6)))
+    r, t = _median_misfit(v)
     poses = inp.model.measurements
     rot_lim = p.limits.loop_limit(poses, "rotation", SENSOR)
     trans_lim = p.limits.loop_limit(poses, "translation", SENSOR)
@@ -961,9 +965,15 @@ def _check_excitation(inp: _Input) -> None:
     repeated): the unknowns on that arm's side are undetermined whatever the noise, and the
     optimizer would only meet a singular system.  Degeneracy under noise is judged after the
     fit, on the information matrix (check_observability)."""
+    _check_arms(inp, EXACT_EXCITATION_RAD, "numerical precision")
+
+
+def _check_arms(inp: _Input, limit_rad: float, limit_name: str) -> None:
+    """check_motion_excitation on the spec's arm poses (their rotations must span two axes by
+    more than ``limit_rad``)."""
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
                              for pose, frame, unknowns, relative in inp.spec.arms],
-                            inp.model.name, EXACT_EXCITATION_RAD, limit_name="numerical precision")
+                            inp.model.name, limit_rad, limit_name)
 
 
 def _weak_note(inp: _Input, fit: _Fit, Lam: np.ndarray) -> list:

@@ -78,27 +78,12 @@ def _inverted(name):
 
 
 def _millimetres(name):
-    def f(d):
-        T = np.array(d[name], dtype=float)
-        T[:, :3, 3] *= 1e-3
-        return {**d, name: T}
-    return f
+    return _scaled((name,), 1e-3)
 
 
 #: No arm's flange is farther than this from its base (m): arm translations beyond it are
 #: millimetres; nearer than MIN_REACH_M, metres read as millimetres.
 MAX_REACH_M, MIN_REACH_M = 10.0, 0.005
-
-
-def _all_scaled(poses, s):
-    def f(d):
-        out = dict(d)
-        for p in poses:
-            T = np.array(d[p], dtype=float)
-            T[:, :3, 3] *= s
-            out[p] = T
-        return out
-    return f
 
 
 def unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
@@ -114,11 +99,11 @@ def unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
     if reach > MAX_REACH_M:
         return [Mistake("mm all", f"every translation looks like millimetres (the flanges {reach:.3g} m from "
                         f"their bases, beyond any arm's reach)", f"give the translations of {names} in metres "
-                        f"(Python: divide them by 1000; CLI: --units mm)", _all_scaled(poses, 1e-3))]
+                        f"(Python: divide them by 1000; CLI: --units mm)", _scaled(poses, 1e-3))]
     if reach < MIN_REACH_M:
         return [Mistake("m as mm", f"every translation looks like metres read as millimetres (the flanges "
                         f"{1e3 * reach:.3g} mm from their bases)", "give the translations in metres (CLI: "
-                        "drop --units mm)", _all_scaled(poses, 1e3))]
+                        "drop --units mm)", _scaled(poses, 1e3))]
     return []
 
 
@@ -165,11 +150,15 @@ _FRAME_TEXT = {"A": "base1 -> flange1 (the flange in the base frame)",
                "C": "base2 -> flange2 (the flange in the base frame)"}
 
 
-def _scaled(name, s):
+def _scaled(poses: tuple, s: float):
+    """The measurements with the translations of ``poses`` times s."""
     def f(d):
-        T = np.array(d[name], dtype=float)
-        T[:, :3, 3] *= s
-        return {**d, name: T}
+        out = dict(d)
+        for p in poses:
+            T = np.array(d[p], dtype=float)
+            T[:, :3, 3] *= s
+            out[p] = T
+        return out
     return f
 
 
@@ -177,7 +166,7 @@ def scale_mistake(sensor: str, s: float) -> Mistake:
     """The sensor's translations known only up to scale: the loop fits with them times s."""
     return Mistake(f"scale {sensor}", f"{sensor}'s translations look scaled (the loop fits with them "
                    f"times {s:.4g})", f"{sensor} may be known only up to scale (e.g. monocular visual "
-                   f"odometry): pass scale='estimate' (--scale estimate), or fix its units", _scaled(sensor, s))
+                   f"odometry): pass scale='estimate' (--scale estimate), or fix its units", _scaled((sensor,), s))
 
 
 def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,
