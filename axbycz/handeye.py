@@ -10,7 +10,10 @@ conventions of every command: A_i = base -> flange, B_i = the target as the sens
   once, its noise is estimated where it is measured and the covariance is honest.  First
   order, ``Sigma(A_ij) = Sigma_Ai + Ad(A_ij^-1) Sigma_Aj Ad(A_ij^-1)^T`` and
   ``Sigma(B_ij) = Ad(B_i)(Sigma_Bi + Sigma_Bj)Ad(B_i)^T`` (GTSAM adjoints; right perturbations).
-  ``pairs="disjoint"`` (default) uses (0, 1), (2, 3), ...: motions that share no pose are
+  With pairs, the noise to estimate is estimated on the absolute poses (by the robot-world
+  loop on the same data) and propagated exactly to the motions, never as a component of a
+  motion (which would misread B's rotation noise acting through the target's distance).
+  ``pairs="disjoint"`` uses (0, 1), (2, 3), ...: motions that share no pose are
   independent, so the covariance is honest; ``"consecutive"`` (i, i+1) and ``"all"`` use more
   motions, but motions sharing a pose are correlated and the reported covariance is then
   optimistic (the result warns; measured mean NEES 8.5 for consecutive pairs).  The same data
@@ -64,7 +67,8 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs
     pairs : None (default), "disjoint", "consecutive" or "all"
         None: every pose in the robot-world loop ``A_i X B_i = Y``, the target's pose Y
         (base -> target) a second unknown (in the result beside X); else the relative motions
-        of those pairs of poses in ``A X = X B`` (module docstring).
+        of those pairs of poses in ``A X = X B`` (module docstring), with the noise of A and B
+        (unless given) estimated on the absolute poses and propagated to the motions.
     """
     if pairs is None:
         r = robot_world(A, B, cov_A=cov_A, cov_B=cov_B, **kwargs)
@@ -78,6 +82,7 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs
         raise ValueError(f"hand-eye needs at least 2 motions: {n} poses give {len(i)} with pairs={pairs!r}")
     Ar = np.linalg.inv(A[j]) @ A[i]
     Br = B[j] @ np.linalg.inv(B[i])
+    cov_A, cov_B, absolute = _noise_on_absolute_poses(A, B, cov_A, cov_B, kwargs)
     covs = {}
     for name, cov, rel, T in (("A", cov_A, Ar, A), ("B", cov_B, Br, B)):
         if cov is None or isinstance(cov, str):
@@ -92,12 +97,37 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs
             Ad = _adjoints(T[i])
             covs[name] = Ad @ (S[i] + S[j]) @ np.swapaxes(Ad, 1, 2)
     r = calibrate_axxb(Ar, Br, cov_A=covs["A"], cov_B=covs["B"], **kwargs)
+    if absolute is not None:
+        r = dataclasses.replace(r, noise=dataclasses.replace(
+            absolute.noise, chi2=r.noise.chi2, dof=r.noise.dof, p_value=r.noise.p_value,
+            adequacy=r.noise.adequacy, outlier_threshold=r.noise.outlier_threshold,
+            outlier_rule=r.noise.outlier_rule), diagnostics=r.diagnostics.with_notes(
+            [f"the noise of {absolute.noise.estimated_pose} estimated on the absolute poses (robot-world loop "
+             "A X B = Y) and propagated exactly to the motions"]))
     if pairs != "disjoint":
         note = (f"pairs={pairs!r}: motions sharing a pose are correlated, so the reported covariance is "
                 "optimistic; the default (pairs=None: every pose in the robot-world loop) gives an honest one")
         r = dataclasses.replace(r, diagnostics=dataclasses.replace(
             r.diagnostics, warnings=r.diagnostics.warnings + [note]))
     return r
+
+
+def _noise_on_absolute_poses(A, B, cov_A, cov_B, options: dict) -> tuple:
+    """The noise to estimate (cov None or "estimate"; both when neither is given) estimated
+    where it is measured, on the absolute poses, by the robot-world loop on the same data and
+    options; returns (cov_A, cov_B, that result or None).  A relative motion's noise is then
+    the exact propagation of its two poses' (never a component of its own: an isotropic
+    component on ``B_j B_i^-1`` would misread B's rotation noise, which acts on the motion
+    through the target's distance, and weight the motions wrongly)."""
+    none_given = cov_A is None and cov_B is None
+    wanted = [name for name, cov in (("A", cov_A), ("B", cov_B))
+              if (isinstance(cov, str) and cov == "estimate") or (cov is None and none_given)]
+    if not wanted:
+        return cov_A, cov_B, None
+    r = robot_world(A, B, cov_A=cov_A, cov_B=cov_B, **options)
+    est = r.noise.pose_covariances(("A", "B"))
+    filled = {name: (est[name] if est[name] is not None else np.zeros((6, 6))) for name in wanted}
+    return filled.get("A", cov_A), filled.get("B", cov_B), r
 
 
 def robot_world(A, B, *, cov_A=None, cov_B=None, **kwargs) -> CalibrationResult:

@@ -24,7 +24,7 @@ import numpy as np
 
 from axbycz.linear import chordal_mean
 
-__all__ = ["BaselineFailed", "tsai_axxb", "li_axyb", "three_step", "two_step", "usable_tsai_pairs"]
+__all__ = ["BaselineFailed", "tsai_axxb", "opencv_hand_eye", "HAND_EYE_METHODS", "li_axyb", "three_step", "two_step", "usable_tsai_pairs"]
 
 #: The motion-pair rotation window OpenCV's Tsai keeps (degrees), see the module docstring.
 TSAI_WINDOW_DEG = (17.0, 116.0)
@@ -77,6 +77,25 @@ def tsai_axxb(G: np.ndarray, H: np.ndarray) -> np.ndarray:
     X = _compose(R, t)
     if not np.all(np.isfinite(X)) or (np.allclose(R, np.eye(3), atol=1e-12) and np.allclose(t, 0, atol=1e-12)):
         raise BaselineFailed("Tsai returned the identity (no usable motion pairs)")
+    return X
+
+
+#: OpenCV's hand-eye methods (cv2.CALIB_HAND_EYE_<name>).
+HAND_EYE_METHODS = ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS")
+
+
+def opencv_hand_eye(G: np.ndarray, H: np.ndarray, method: str) -> np.ndarray:
+    """X (cam2gripper) by OpenCV's hand-eye ``method`` (one of HAND_EYE_METHODS) with
+    ``G_i X H_i = const`` (G = gripper2base, H = target2cam; (N, 4, 4), metres)."""
+    if method not in HAND_EYE_METHODS:
+        raise ValueError(f"method must be one of {HAND_EYE_METHODS}, got {method!r}")
+    if method == "TSAI":
+        return tsai_axxb(G, H)
+    cv2 = _cv2()
+    R, t = cv2.calibrateHandEye(*_split(G), *_split(H), method=getattr(cv2, f"CALIB_HAND_EYE_{method}"))
+    X = _compose(R, t)
+    if not np.all(np.isfinite(X)):
+        raise BaselineFailed(f"OpenCV {method.lower()} returned a non-finite result")
     return X
 
 

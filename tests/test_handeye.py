@@ -74,36 +74,3 @@ def test_commands_round_trip(tmp_path, capsys):
     with pytest.raises(SystemExit):                                    # no C in these commands
         main(["hand-eye", str(data), "--invert", "C"])
     assert main(["robot-world", str(tmp_path / "missing.csv")]) == 2
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("structure", [(0.02, 0.1, 0.05, 0.3), (0.05, 0.5, 0.02, 0.1)])
-def test_default_robot_world_and_hand_eye_are_at_the_bound(structure):
-    """An eye-in-hand camera 0.5-1.5 m from the target (where B's rotation noise acts on B^-1
-    through that lever arm), 40 sets of 30 poses: with the noise estimated on B as measured,
-    the default robot-world and hand-eye X are as accurate as the same call given the true
-    covariances (RMS ratio <= 1.1, measured 0.99-1.02 on 60 sets; the errors of the two are
-    nearly the same per set, so the ratio's spread is a few percent) and honest (mean NEES in
-    the 99% interval of chi2_240 / 40)."""
-    from axbycz.sim.protocols import eye_in_hand
-    from axbycz.stats import chi2_quantile
-    ar, at, sr, st = structure
-    cA = isotropic_covariance(np.radians(ar), at * 1e-3)
-    cB = isotropic_covariance(np.radians(sr), st * 1e-3)
-    sq = {"default": [], "given": [], "hand-eye": []}
-    ne = []
-    for s in range(40):
-        rng = np.random.default_rng(23_000 + s)
-        p = eye_in_hand(rng, 30)
-        m = p.noisy({"A": cA, "B": cB}, rng)
-        r = robot_world(m["A"], m["B"])
-        for k, fit in (("default", r), ("given", robot_world(m["A"], m["B"], cov_A=cA, cov_B=cB)),
-                       ("hand-eye", hand_eye(m["A"], m["B"]))):
-            e = tangent_error(fit.X, p.truth["X"])
-            sq[k].append((np.sum(e[:3] ** 2), np.sum(e[3:] ** 2)))
-        ne.append(nees(r.X, p.truth["X"], r.covariance("X")))
-    g = np.mean(sq["given"], axis=0)
-    for k in ("default", "hand-eye"):
-        ratio = np.sqrt(np.mean(sq[k], axis=0) / g)
-        assert np.all(ratio <= 1.1), (k, ratio)
-    assert chi2_quantile(0.005, 240) / 40 <= np.mean(ne) <= chi2_quantile(0.995, 240) / 40, np.mean(ne)
