@@ -54,7 +54,8 @@ from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
-from axbycz.plausibility import PlausibilityLimits, component_limit, diagnose, scale_mistake, unit_mistakes
+from axbycz.plausibility import (PlausibilityLimits, absolute_motion_mistake, component_limit, diagnose, scale_mistake,
+                                 unit_mistakes)
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
@@ -217,6 +218,7 @@ class _Spec:
     min_measurements: int
     initialize: Callable[..., Initialization]
     arms: tuple = ()
+    mistakes: tuple = ()          # the problem's own candidate mistakes for the diagnosis
 
 
 def _robust_init(params, poses) -> dict:
@@ -254,7 +256,7 @@ def _init_axby(arrays, guess, params, robust, scale=False, quick=False):
 _SPECS = {
     "AXB=YCZ": _Spec(AXBYCZ, 3, _init_axbycz, (("A", "flange1", ("X", "Y"), True),
                                                 ("C", "flange2", ("Z", "Y"), True))),
-    "AX=XB": _Spec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),)),
+    "AX=XB": _Spec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),), (absolute_motion_mistake(),)),
     "AX=YB": _Spec(AXYB, 3, _init_axyb, (("A", "flange", ("X", "Y"), True),)),
     "AXB=Y": _Spec(AXBY, 3, _init_axby, (("A", "flange", ("X", "Y"), True),)),
 }
@@ -870,7 +872,7 @@ def _refuse_implausible(inp: _Input, findings: list, base_misfit=None) -> None:
     _check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
-                               scale_of, base_misfit=base_misfit)
+                               scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes)
     what = "; ".join(findings)
     if mistake is not None:
         cause = f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}"

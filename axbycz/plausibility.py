@@ -3,7 +3,9 @@
 A fit whose estimated noise exceeds what any real sensor or arm has (``PlausibilityLimits``),
 or whose outliers are most of the data, is not a calibration but a symptom: the data hold a
 gross mistake.  :func:`diagnose` then tries the usual ones (each measured pose inverted, A and
-C swapped, translations in millimetres in a metre file) with a quick linear fit each, and
+C swapped, translations in millimetres in a metre file, quaternions in another order, the
+sensor's rows shifted by one, a sensor scale, and the problem's own: absolute poses given as
+AX=XB motions) with a quick linear fit each, and
 names the one under which the loop fits far better; when none does, no rigid loop fits the
 data (rows out of order, wrong pairing, or a wrong arm model).
 """
@@ -18,7 +20,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 __all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "unit_mistakes",
-           "FIT_FACTOR"]
+           "shift_mistakes", "absolute_motion_mistake", "FIT_FACTOR"]
 
 #: A candidate fix must make the loop fit at least this many times better to be named.
 FIT_FACTOR = 10.0
@@ -145,6 +147,40 @@ def _mistakes(poses: tuple) -> list:
     return out
 
 
+def shift_mistakes(poses: tuple, sensor: str) -> list:
+    """The sensor's rows shifted by one against the others' (an image missing or a header read
+    as data at the top of one column): the loop fits with the sensor's row i +- 1 paired with
+    the others' row i (one row fewer)."""
+    if sensor not in poses or len(poses) < 2:
+        return []
+    others = ", ".join(p for p in poses if p != sensor)
+
+    def shifted(k):
+        def f(d):
+            out = {p: (np.asarray(v)[k:] if p == sensor else np.asarray(v)[:len(v) - k]) if k > 0 else
+                   (np.asarray(v)[:len(v) + k] if p == sensor else np.asarray(v)[-k:]) for p, v in d.items()}
+            return out
+        return f
+    return [Mistake(f"shift {sensor} +1", f"{sensor}'s rows look shifted by one against {others}'s (its row "
+                    f"i + 1 belongs with their row i)", f"drop {sensor}'s first row and the last row of {others}",
+                    shifted(1)),
+            Mistake(f"shift {sensor} -1", f"{sensor}'s rows look shifted by one against {others}'s (its row "
+                    f"i - 1 belongs with their row i)", f"drop {sensor}'s last row and the first row of {others}",
+                    shifted(-1))]
+
+
+def absolute_motion_mistake() -> Mistake:
+    """AX=XB given absolute poses (the flange in the base, the target in the sensor) instead
+    of relative motions: the loop fits with the motions of disjoint pairs formed from them."""
+    def f(d):
+        A, B = np.asarray(d["A"]), np.asarray(d["B"])
+        i = np.arange(0, len(A) - 1, 2)
+        return {"A": np.linalg.inv(A[i + 1]) @ A[i], "B": B[i + 1] @ np.linalg.inv(B[i])}
+    return Mistake("absolute poses", "A and B look like absolute poses (the flange in the base frame, the target "
+                   "in the sensor frame), not relative motions", "calibrate absolute poses with hand_eye(A, B) "
+                   "(CLI: axbycz hand-eye), which uses every pose", f)
+
+
 _FRAME_TEXT = {"A": "base1 -> flange1 (the flange in the base frame)",
                "B": "sensor -> tool (the target in the sensor frame, as OpenCV's target2cam)",
                "C": "base2 -> flange2 (the flange in the base frame)"}
@@ -171,7 +207,7 @@ def scale_mistake(sensor: str, s: float) -> Mistake:
 
 def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,
              sensor: str = "B", scale_of: Callable[[dict], float] | None = None,
-             base_misfit: tuple | None = None) -> tuple:
+             base_misfit: tuple | None = None, extra: tuple = ()) -> tuple:
     """The likely mistake behind implausible data.
 
     arrays: name -> (N, 4, 4) measured poses; misfit(arrays) -> (rotation sigma rad,
@@ -181,7 +217,8 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
     factor.  scale_of(arrays) -> the factor of the sensor's translations that fits best (from
     the linear method with a scale): tried after the usual mistakes, named only when it fits
     twice as well as the best of them (a millimetre file is named as such).  base_misfit:
-    misfit(arrays) if the caller has it already.
+    misfit(arrays) if the caller has it already.  extra: the problem's own candidate mistakes
+    (e.g. absolute_motion_mistake for AX=XB).
     """
     poses = tuple(arrays)
     rot_lim = limits.loop_limit(poses, "rotation", sensor)
@@ -199,7 +236,8 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
         return max(r / rot_lim, t / trans_lim)
 
     base = badness(dict(arrays), known=base_misfit)
-    candidates = _mistakes(poses) + unit_mistakes(arrays, poses, sensor)
+    candidates = (_mistakes(poses) + unit_mistakes(arrays, poses, sensor) + shift_mistakes(poses, sensor)
+                  + list(extra))
     if scale_of is not None and sensor in poses:
         try:
             s = float(scale_of(dict(arrays)))

@@ -31,8 +31,10 @@ PROBLEMS = {
     "AX=XB": (lambda rng: random_axxb_problem(30, rng).measurements, lambda m: axbycz.calibrate_axxb(**m)),
 }
 #: Mistakes that fit exactly alike with other unknowns (AXB=YCZ: B inverted or A and C swapped,
-#: with X and Z exchanged and Y inverted; AX=XB: A or B inverted, with X inverted).
-ALIKE = {"AXB=YCZ": [{"invert B", "swap A C"}], "AX=XB": [{"invert A", "invert B"}]}
+#: with X and Z exchanged and Y inverted; AX=XB: A or B inverted, with X inverted, or either
+#: read as absolute poses: the motions of an inverted A, A_j A_i^-1 = X B_j B_i^-1 X^-1, are
+#: what absolute poses would give).
+ALIKE = {"AXB=YCZ": [{"invert B", "swap A C"}], "AX=XB": [{"invert A", "invert B", "absolute poses"}]}
 
 
 def _mm(T, s=1e3):
@@ -60,6 +62,10 @@ def _apply(key, m, undo=False):
         return {**m, p: T}
     if key == "shuffled":
         return {**m, "B": m["B"][np.random.default_rng(0).permutation(len(m["B"]))]}
+    if key == "shift B":            # B's row i + 1 written beside the others' row i
+        if undo:                    # the named fix: drop B's last row and the others' first
+            return {k: (v[:-1] if k == "B" else v[1:]) for k, v in m.items()}
+        return {k: (v[1:] if k == "B" else v[:-1]) for k, v in m.items()}
     s = 1e-3 if undo else 1e3
     if key == "mm all":
         return {k: _mm(v, s) for k, v in m.items()}
@@ -69,7 +75,8 @@ def _apply(key, m, undo=False):
 
 
 def _mistakes(poses):
-    keys = [f"invert {p}" for p in poses] + [f"mm {p}" for p in poses] + ["mm all", "m as mm", "shuffled"]
+    keys = [f"invert {p}" for p in poses] + [f"mm {p}" for p in poses] + ["mm all", "m as mm", "shuffled",
+                                                                           "shift B"]
     keys += [f"wxyz {p}" for p in poses]
     return keys + (["swap A C"] if "C" in poses else [])
 
@@ -86,10 +93,12 @@ def test_the_mistake_is_named_and_its_fix_works(name, noisy, key):
     clean = make(rng)
     if noisy:
         clean = {k: gaussian_noise(v, NOISE, rng) for k, v in clean.items()}
-    ref = fit(clean)
+    # the reference: the clean rows the fix keeps (the shift and its fix lose the first and last)
+    ref = fit({k: v[1:-1] for k, v in clean.items()} if key == "shift B" else clean)
     bad = _apply(key, clean)
     family = name.split()[0] if name.startswith("AX") else name
-    alike = next((group for group in ALIKE.get(family, []) if key in group), {key})
+    alike = next((group for group in ALIKE.get(family, []) if key in group),
+                 {"shift B -1"} if key == "shift B" else {key})
     try:
         r = fit(bad)
     except ImplausibleDataError as exc:
@@ -106,3 +115,18 @@ def test_the_mistake_is_named_and_its_fix_works(name, noisy, key):
     # a scaled world closes the loop: only the arms' reach names the units, as a warning
     assert key in ("mm all", "m as mm"), (key, r.warnings)
     assert any("millimetres" in w and "--units mm" in w for w in r.warnings), r.warnings
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_absolute_poses_given_to_calibrate_axxb_are_named(noisy):
+    """Absolute poses (the flange in the base, the target in the camera) passed as AX=XB motions:
+    named, and the named fix (hand_eye on the same poses) gives the calibration."""
+    rng = np.random.default_rng(7)
+    p = eye_in_hand(rng, 30)
+    m = {k: gaussian_noise(v, NOISE, rng) for k, v in p.measurements.items()} if noisy else p.measurements
+    with pytest.raises(ImplausibleDataError) as exc:
+        axbycz.calibrate_axxb(m["A"], m["B"])
+    assert exc.value.cause == "absolute poses" and "hand_eye(A, B)" in str(exc.value), str(exc.value)
+    r = hand_eye(m["A"], m["B"])
+    e = tangent_error(r.X, p.truth["X"])
+    assert np.abs(e).max() < (5 * np.sqrt(np.diag(r.covariance("X")))).max() + 1e-9
