@@ -812,7 +812,7 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
         c.add_argument("--robot-column", metavar="NAME",
                        help="a column labelling the robot: one Y and one Z per label, X shared")
         c.add_argument("--tool-column", metavar="NAME", help="a column labelling the tool: one Z per label")
-    c.add_argument("--rotation", default="quat", metavar="quat|rotvec|euler:SEQ[:deg]",
+    c.add_argument("--rotation", default="quat", metavar="quat|rotvec[:deg]|euler:SEQ[:deg]",
                    help="rotation columns: P_qx..P_qw, P_rx..P_rz (rotation vector, rad: UR), or P_e1..P_e3 "
                         "(Euler angles in scipy's sequence SEQ, e.g. euler:ZYX:deg for KUKA A, B, C)")
     c.add_argument("--quat-order", choices=["xyzw", "wxyz"],

@@ -82,9 +82,12 @@ class PoseFormat:
     """How a pose file writes each pose (robot controllers' own conventions).
 
     units : "m" or "mm" (translations)
-    rotation : "quat" (columns P_qx, P_qy, P_qz, P_qw), "rotvec" (P_rx, P_ry, P_rz, radians:
-        Universal Robots), or "euler:SEQ[:deg]" (P_e1, P_e2, P_e3 in scipy's sequence SEQ, e.g.
-        "euler:ZYX:deg" for KUKA's A, B, C: intrinsic z, y', x''; lower case = extrinsic)
+    rotation : "quat" (columns P_qx, P_qy, P_qz, P_qw), "rotvec[:deg]" (P_rx, P_ry, P_rz,
+        radians: Universal Robots; ":deg" degrees), or "euler:SEQ[:deg]" (P_e1, P_e2, P_e3 in
+        scipy's sequence SEQ, e.g. "euler:ZYX:deg" for KUKA's A, B, C: intrinsic z, y', x'';
+        lower case = extrinsic).  Angles read as radians beyond 2 pi are refused as degrees
+        (no controller writes them); angles read as degrees all within +-pi get a warning (they
+        look like radians: every pose within a few degrees of the base's axes)
     quat_order : None (named columns), or "xyzw" / "wxyz" for positional columns P_q1..P_q4
         (ABB writes w first)
     """
@@ -100,7 +103,9 @@ class PoseFormat:
             raise ValueError(f"quat_order must be 'xyzw' or 'wxyz', got {self.quat_order!r}")
         kind = self.rotation.split(":")[0]
         if kind not in ("quat", "rotvec", "euler"):
-            raise ValueError(f"rotation must be quat, rotvec or euler:SEQ[:deg], got {self.rotation!r}")
+            raise ValueError(f"rotation must be quat, rotvec[:deg] or euler:SEQ[:deg], got {self.rotation!r}")
+        if kind == "rotvec" and self.rotation not in ("rotvec", "rotvec:deg"):
+            raise ValueError(f"rotation {self.rotation!r}: expected rotvec or rotvec:deg")
         if kind == "euler":
             parts = self.rotation.split(":")
             seq = parts[1] if len(parts) > 1 else ""
@@ -109,6 +114,34 @@ class PoseFormat:
                     (len(parts) > 2 and parts[2] != "deg") or len(parts) > 3:
                 raise ValueError(f"rotation {self.rotation!r}: expected euler:SEQ[:deg] with SEQ as scipy names it "
                                  f"(e.g. ZYX intrinsic, xyz extrinsic)")
+
+    @property
+    def degrees(self) -> bool:
+        """Angles (rotvec, euler) in degrees."""
+        return self.rotation.endswith(":deg")
+
+    def angle_check(self, path: str, name: str, cols: list, angles: np.ndarray, warnings: list) -> None:
+        """Refuse angles read as radians beyond 2 pi (degrees: no controller writes a radian
+        angle or rotation vector beyond a turn), warn when angles read as degrees are all
+        within +-pi (radians read as degrees).  ``angles``: (N, 3) as written."""
+        if self.rotation.split(":")[0] == "quat" or len(angles) == 0:
+            return
+        size = (np.linalg.norm(angles, axis=1) if self.rotation.startswith("rotvec")
+                else np.abs(angles).max(axis=1))
+        worst = int(np.argmax(size))
+        deg_form = self.rotation + ":deg"
+        if not self.degrees and size[worst] > 2 * np.pi:
+            raise DataFormatError(
+                f"{path}: {name}'s angles (columns {cols[3]}..{cols[-1]}) reach {size[worst]:.4g}, beyond 2 pi: "
+                f"they look like degrees; read them as degrees (Python: PoseFormat(rotation={deg_form!r}); "
+                f"CLI: --rotation {deg_form})")
+        if self.degrees and len(angles) >= 3 and size.max() <= np.pi:
+            rad_form = self.rotation[:-len(":deg")]
+            warnings.append(
+                f"{path}: {name}'s angles read as degrees (columns {cols[3]}..{cols[-1]}) are all within "
+                f"+-{size.max():.3g}: they look like radians (every pose within a few degrees of the base's "
+                f"axes); if so read them as radians (Python: PoseFormat(rotation={rad_form!r}); "
+                f"CLI: --rotation {rad_form})")
 
     def columns(self, prefix: str) -> list:
         kind = self.rotation.split(":")[0]
@@ -124,7 +157,7 @@ class PoseFormat:
         T = np.eye(4)
         T[:3, 3] = t
         if kind == "rotvec":
-            T[:3, :3] = gtsam.Rot3.Expmap(np.array(v[3:6])).matrix()
+            T[:3, :3] = gtsam.Rot3.Expmap(np.array(v[3:6]) * (np.pi / 180 if self.degrees else 1.0)).matrix()
             return T
         if kind == "euler":
             from scipy.spatial.transform import Rotation
@@ -230,6 +263,7 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     except ValueError as exc:
         raise DataFormatError(f"{path}: {exc}") from None
     jvals = {arm: np.empty((len(body), len(c))) for arm, c in jcols.items()}
+    angles = {n: np.empty((len(body), 3)) for n in names}
     for r, row in enumerate(body):
         line = line_of[r + 1]
         if len(row) < len(header):
@@ -238,11 +272,16 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
             cols = fmt.columns(prefixes[n])
             v = [_number(row[index[c]], path, line, c) for c in cols]
             arrays[n][r] = fmt.matrix(v, f"{path}: line {line}, columns {cols[3]}..{cols[-1]}", warnings, n)
+            angles[n][r] = v[3:6]
         for arm, cols in jcols.items():
             jvals[arm][r] = [_number(row[index[c]], path, line, c) for c in cols]
+    unit_warnings: list = []
+    for n in names:
+        fmt.angle_check(path, n, fmt.columns(prefixes[n]), angles[n], unit_warnings)
     labels = {c: np.array([row[index[c]].strip() for row in body]) for c in label_columns}
     return Dataset(path=path, kind="joints" if joints else "poses", poses=arrays, joints=jvals,
-                   notes=_normalized_notes(path, warnings), sha256=_sha256(path), first_line=line_of[1],
+                   notes=_normalized_notes(path, warnings), warnings=unit_warnings, sha256=_sha256(path),
+                   first_line=line_of[1],
                    lines=np.array(line_of[1:]), labels=labels)
 
 

@@ -55,6 +55,23 @@ def _as_joints(q, arm, name: str) -> np.ndarray:
     return q
 
 
+def _check_radians(q: np.ndarray, arm, name: str) -> None:
+    """Refuse readings of revolute joints beyond a turn and beyond the arm's limits: degrees
+    (no radian reading of a calibration capture exceeds both; a degree reading of any pose
+    but one within 6 degrees of zero in every joint does)."""
+    rev = np.asarray(arm.revolute, dtype=bool)
+    if not rev.any() or q.size == 0:
+        return
+    bound = max(2 * np.pi, float(np.max(np.abs(arm.limits[rev]))) if np.all(np.isfinite(arm.limits[rev])) else 0.0)
+    size = np.abs(q[:, rev])
+    if size.max() > bound + 1e-9:
+        i, k = np.unravel_index(int(np.argmax(size)), size.shape)
+        j = int(np.flatnonzero(rev)[k])
+        raise ValueError(f"{name}[{i}]: joint {j} ({arm.joint_names[j]}) reads {q[i, j]:.6g}, beyond a turn and "
+                         f"{arm.name}'s limits: the readings look like degrees; give them in radians "
+                         f"(Python: np.radians({name}); CLI: the joint columns in radians)")
+
+
 def _limit_violations(q: np.ndarray, arm, name: str) -> list:
     lo, hi = arm.limits[:, 0], arm.limits[:, 1]
     out = []
@@ -92,6 +109,8 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     q2 = _as_joints(q2, arm2, "q2")
     B = as_pose_array(B, "B")
     n = check_same_length(q1=q1, B=B, q2=q2)
+    _check_radians(q1, arm1, "q1")
+    _check_radians(q2, arm2, "q2")
     violations = [] if limits == "ignore" else _limit_violations(q1, arm1, "q1") + _limit_violations(q2, arm2, "q2")
     if violations and limits == "refuse":
         more = f" (and {len(violations) - 1} more)" if len(violations) > 1 else ""

@@ -77,6 +77,8 @@ class Arm:
     limits : (dof, 2) array
         Lower and upper joint limits, radians (metres for prismatic joints).
     joint_names : list of str
+    revolute : (dof,) bool array
+        True for a revolute joint (radians), False for a prismatic one (metres).
     """
 
     def __init__(self, model: pin.Model, frame: str, name: str = "arm"):
@@ -94,6 +96,9 @@ class Arm:
         self.dof = model.nq
         self.limits = np.stack([model.lowerPositionLimit, model.upperPositionLimit], axis=1).copy()
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        #: (dof,) bool: the joint turns (its reading in radians), else it slides (metres)
+        self.revolute = np.array([model.joints[i].shortname().startswith("JointModelR")     # RX.., Revolute..
+                                  for i in range(1, model.njoints)], dtype=bool)
         self.urdf: str | None = None        # the URDF it came from (collision geometry), if any
 
     def __repr__(self) -> str:

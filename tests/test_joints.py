@@ -98,6 +98,10 @@ def test_bad_joint_input(cell):
     B[3] = cell.loop_b(cell.arm1.fk(d.q1[3:4]), cell.arm2.fk(q2[3:4]))[0]
     r = call(q2=q2, B=B, limits="warn")
     assert any("q2[3]" in w for w in r.warnings)
+    # readings in degrees: named as such, whatever the limits policy (not "outside its limits")
+    for policy in ("refuse", "ignore"):
+        with pytest.raises(ValueError, match=r"q1\[\d+\]: joint \d .* beyond a turn .* look like degrees.*np.radians"):
+            call(q1=np.degrees(d.q1), limits=policy)
     with pytest.raises(ValueError, match="mismatched numbers of measurements"):
         call(B=d.B[:5])
     with pytest.raises(ValueError, match="mode must be"):

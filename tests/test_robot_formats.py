@@ -79,3 +79,41 @@ def test_opencv_front_end_matches_the_truth_and_opencv():
     np.testing.assert_allclose(Rgc, Rgc_cv, atol=1e-6)
     np.testing.assert_allclose(tgc.ravel(), tgc_cv.ravel(), atol=1e-6)
     assert np.abs(tangent_error(np.linalg.inv(np.block([[Rbw, tbw], [np.zeros((1, 3)), np.ones((1, 1))]])), T)).max() < 1e-9
+
+
+@pytest.mark.parametrize("written, read", [("euler:ZYX:deg", "euler:ZYX"), ("rotvec:deg", "rotvec")])
+def test_degrees_read_as_radians_are_refused_with_the_fix(tmp_path, written, read):
+    """Angles read as radians beyond 2 pi cannot be radians: refused, the message naming the
+    pose, the columns and the format that reads them (which then reads the true poses)."""
+    from axbycz.io import DataFormatError
+    p = random_problem(12, np.random.default_rng(3)).measurements
+    deg = PoseFormat("m", written)
+
+    def angles(T):
+        R = Rotation.from_matrix(T[:3, :3])
+        return list(R.as_euler("ZYX", degrees=True) if written.startswith("euler") else R.as_rotvec(degrees=True))
+    path = tmp_path / "deg.csv"
+    _write(path, [c for n in "ABC" for c in deg.columns(n)],
+           [[v for T in (a, b, c) for v in list(T[:3, 3]) + angles(T)] for a, b, c in zip(p["A"], p["B"], p["C"])])
+    with pytest.raises(DataFormatError, match=r"look like degrees.*" + written.replace(":", ":")) as exc:
+        load_dataset(str(path), fmt=PoseFormat("m", read))
+    assert "A's angles" in str(exc.value) and "beyond 2 pi" in str(exc.value)
+    ds = load_dataset(str(path), fmt=deg)
+    for k in "ABC":
+        np.testing.assert_allclose(ds.poses[k], p[k], atol=1e-12)
+    assert not ds.warnings
+    # radians read as degrees: every angle within +-pi, a warning naming the radian format
+    rad = tmp_path / "rad.csv"
+    _write(rad, [c for n in "ABC" for c in deg.columns(n)],
+           [[v for T in (a, b, c) for v in list(T[:3, 3]) + [x * np.pi / 180 for x in angles(T)]]
+            for a, b, c in zip(p["A"], p["B"], p["C"])])
+    ds = load_dataset(str(rad), fmt=deg)
+    assert len(ds.warnings) == 3 and all("look like radians" in w and read in w for w in ds.warnings), ds.warnings
+
+
+def test_rotvec_in_degrees_is_read():
+    T = random_pose(np.random.default_rng(4))
+    v = list(T[:3, 3]) + list(Rotation.from_matrix(T[:3, :3]).as_rotvec(degrees=True))
+    np.testing.assert_allclose(PoseFormat("m", "rotvec:deg").matrix(v, "x", [], "A"), T, atol=1e-12)
+    with pytest.raises(ValueError, match="rotvec or rotvec:deg"):
+        PoseFormat("m", "rotvec:rad")
