@@ -1,7 +1,11 @@
 """Exceptions of axbycz: each names what is wrong and where."""
 from __future__ import annotations
 
-__all__ = ["DegenerateDataError", "ImplausibleDataError"]
+__all__ = ["DegenerateDataError", "ImplausibleDataError", "DataFormatError"]
+
+
+class DataFormatError(ValueError):
+    """A malformed measurement file; the message names file, line and column."""
 
 
 class DegenerateDataError(ValueError):

@@ -12,7 +12,6 @@ on disk) live in :mod:`axbycz.result_io`; their names stay importable from here.
 """
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -24,6 +23,9 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from axbycz.csvfile import csv_rows
+from axbycz.errors import DataFormatError
+
 __all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pose_csv", "write_pose_csv",
            "write_joint_csv", "write_pose_json", "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix",
            "QUAT_WARN", "QUAT_REFUSE", "truth_path", "write_truth", "read_truth"]
@@ -33,10 +35,6 @@ __all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pos
 #: off by more than QUAT_REFUSE, refused.
 QUAT_WARN, QUAT_REFUSE = 1e-6, 1e-3
 _FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
-
-
-class DataFormatError(ValueError):
-    """A malformed measurement file; the message names file, line and column."""
 
 
 @dataclass
@@ -224,18 +222,9 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     """
     fmt = fmt or PoseFormat()
     prefixes = {"A": "A", "B": "B", "C": "C", **(prefixes or {})}
-    rows, line_of = [], []
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:        # a UTF-8 BOM is read
-            reader = csv.reader(f)
-            for row in reader:
-                if any(c.strip() for c in row):
-                    rows.append(row)
-                    line_of.append(reader.line_num)
-    except UnicodeDecodeError:
-        raise DataFormatError(f"{path}: not a text CSV file") from None
-    except csv.Error as exc:          # e.g. a field over the csv module's size limit
-        raise DataFormatError(f"{path}: line {len(line_of) + 1} or after: not a CSV row ({exc})") from None
+    numbered, read_notes = csv_rows(path)          # encoding, delimiter and decimal mark
+    rows = [r for _, r in numbered]
+    line_of = [k for k, _ in numbered]
     if not rows:
         raise DataFormatError(f"{path}: empty file (expected a header row and measurements)")
     header = [h.strip() for h in rows[0]]
@@ -279,10 +268,31 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     for n in names:
         fmt.angle_check(path, n, fmt.columns(prefixes[n]), angles[n], unit_warnings)
     labels = {c: np.array([row[index[c]].strip() for row in body]) for c in label_columns}
-    return Dataset(path=path, kind="joints" if joints else "poses", poses=arrays, joints=jvals,
-                   notes=_normalized_notes(path, warnings), warnings=unit_warnings, sha256=_sha256(path),
-                   first_line=line_of[1],
-                   lines=np.array(line_of[1:]), labels=labels)
+    lines = np.array(line_of[1:])
+    keep = _first_of_repeats(path, [*arrays.values(), *jvals.values()], lines, unit_warnings)
+    return Dataset(path=path, kind="joints" if joints else "poses", poses={k: v[keep] for k, v in arrays.items()},
+                   joints={k: v[keep] for k, v in jvals.items()},
+                   notes=read_notes + _normalized_notes(path, warnings), warnings=unit_warnings, sha256=_sha256(path),
+                   first_line=int(lines[keep][0]), lines=lines[keep], labels={k: v[keep] for k, v in labels.items()})
+
+
+def _first_of_repeats(path: str, columns: list, lines: np.ndarray, warnings: list) -> np.ndarray:
+    """(N,) bool: rows that repeat no earlier row exactly (every value equal).  Measured poses
+    never repeat to the last digit (sensor noise), so a repeat is a row pasted twice: counted
+    once it would be weighted twice and shrink the sigmas; the repeats are dropped with a
+    warning naming their lines."""
+    n = len(lines)
+    flat = np.concatenate([np.asarray(c).reshape(n, -1) for c in columns], axis=1)
+    _, first = np.unique(flat, axis=0, return_index=True)
+    keep = np.zeros(n, dtype=bool)
+    keep[first] = True
+    if not keep.all():
+        rep = [str(int(k)) for k in lines[~keep]]
+        shown = ", ".join(rep[:MAX_LISTED]) + (f" and {len(rep) - MAX_LISTED} more" if len(rep) > MAX_LISTED else "")
+        warnings.append(f"{path}: {len(rep)} row(s) repeat an earlier row exactly (lines {shown}): a row pasted "
+                        f"twice? kept once; measured poses never repeat to the last digit (if these are "
+                        f"distinct captures, check how the file was written)")
+    return keep
 
 
 #: A note lists at most this many lines, then a count.
@@ -354,6 +364,8 @@ def load_dataset(path: str, prefixes: dict | None = None, poses: tuple = ("A", "
                  fmt: PoseFormat | None = None, label_columns: tuple = ()) -> Dataset:
     """Read a measurement file by its extension (.json, else CSV); ``poses``: the measured poses
     it must hold."""
+    if os.path.isdir(path):
+        raise DataFormatError(f"{path}: is a folder, not a measurement file")
     if not os.path.isfile(path):
         raise DataFormatError(f"{path}: no such file")
     if path.lower().endswith(".json"):

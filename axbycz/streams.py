@@ -21,7 +21,6 @@ no ROS installation).  Errors name the file and the line (or the message index).
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
 import re
@@ -30,6 +29,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from axbycz.csvfile import csv_rows
 from axbycz.io import DataFormatError, PoseFormat
 
 __all__ = ["Stream", "read_tum", "read_stamped_csv", "read_bag", "read_stream", "Synchronized",
@@ -165,12 +165,7 @@ def read_stamped_csv(path: str) -> Stream:
     without a header, eight numbers a line in the order ``t, x, y, z, qx, qy, qz, qw`` (the
     format of ethz-asl's hand_eye_calibration; the stream's notes say it was assumed).
     Errors and notes give the file's own line numbers (blank lines counted)."""
-    try:
-        with open(path, newline="") as f:
-            rows = [(k, r) for k, r in enumerate(csv.reader(f), start=1) if any(c.strip() for c in r)]
-    except UnicodeDecodeError:
-        raise DataFormatError(f"{path}: not a text CSV file") from None
-    notes = []
+    rows, notes = csv_rows(path)          # encoding, delimiter and decimal mark
     if rows and len(rows[0][1]) == len(HEADERLESS_ORDER) and _numeric(rows[0][1]):
         header, body = list(HEADERLESS_ORDER), rows
         notes.append(f"{path}: no header; columns read as {', '.join(HEADERLESS_ORDER)} "
