@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from axbycz.export import DEFAULT_FRAMES, FORMATS as EXPORT_FORMATS
+
 EXIT_OK, EXIT_INPUT, EXIT_DEGENERATE, EXIT_NO_CONVERGENCE, EXIT_IMPLAUSIBLE = 0, 2, 3, 4, 5
 #: Ctrl-C: the shell's code for SIGINT (128 + 2); outputs are written atomically, so none is partial.
 EXIT_INTERRUPTED = 130
@@ -637,13 +639,13 @@ def cmd_export(args, out=None) -> int:
     from axbycz.result_io import load_result
     guard_outputs({"--out": (args.out, None)}, [args.result])
     stored = load_result(args.result)
-    if args.unknown not in stored.data or not isinstance(stored.data[args.unknown], dict):
+    if args.unknown not in stored.unknowns:
         raise UsageError(f"{args.result}: no unknown {args.unknown} (unknowns: {', '.join(stored.unknowns)})")
-    frames = frames_of(stored.data)
+    frames = frames_of(stored.data, args.result)
     if args.frames:
         frames.update({k: v for k, v in parse_frames(args.frames).items()
                        if f"{k}=" in args.frames})
-    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames)
+    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames, stored.data.get("problem"))
     if args.out:
         write_atomic(args.out, text)
     else:
@@ -907,12 +909,12 @@ def build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="write a calibrated transform for ROS, a URDF, easy_handeye or OpenCV",
                         formatter_class=_Help)
     ex.add_argument("result", help="a result file of axbycz calibrate (.json or .yaml)")
-    ex.add_argument("--to", required=True, choices=["urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml"],
-                    help="output format")
-    ex.add_argument("--unknown", default="X", choices=["X", "Y", "Z"],
-                    help="X = flange1 -> sensor, Y = base1 -> base2, Z = flange2 -> tool")
-    ex.add_argument("--frames", help="override frame names: ROLE=NAME,... (roles base1, flange1, sensor, base2, "
-                                     "flange2, tool; default: the result file's)")
+    ex.add_argument("--to", required=True, choices=list(EXPORT_FORMATS), help="output format")
+    ex.add_argument("--unknown", default="X", metavar="X|Y|Z|Y[label]",
+                    help="X = flange1 -> sensor, Y = base1 -> base2 (robot-world, AX=YB: base1 -> target), "
+                         "Z = flange2 -> tool; a group's by its name in the result (e.g. Y[left])")
+    ex.add_argument("--frames", help="override frame names: ROLE=NAME,... (roles " + ", ".join(DEFAULT_FRAMES)
+                    + "; default: the result file's)")
     ex.add_argument("--out", help="output file (default: stdout, nothing else written there)")
     ex.set_defaults(func=cmd_export)
 

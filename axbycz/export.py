@@ -2,24 +2,64 @@
 OpenCV.
 
 Each unknown is a transform ``T_parent_child`` (points of the child frame into the parent
-frame, metres): X = flange1 -> sensor, Y = base1 -> base2, Z = flange2 -> tool.  Frame names
-come from the result file (``frames``, set by ``axbycz calibrate --frames``) or ``DEFAULT_FRAMES``.
+frame, metres): X = flange1 -> sensor, Y = base1 -> base2, Z = flange2 -> tool; in robot-world
+and AX=YB results (and hand-eye's default) Y = base1 -> target (:func:`frame_roles`).  Frame
+names come from the result file (``frames``, set by ``axbycz calibrate --frames``) or
+``DEFAULT_FRAMES``; each must be a ROS-style name (letters, digits, ``_ / . ~ -``), which a
+URDF, a YAML file and a shell all read as written.  The transform is validated (finite,
+orthonormal rotation with determinant +1, bottom row 0 0 0 1) before anything is written.
+The URDF is a complete ``<robot>`` (the two links and the fixed joint), loadable on its own.
 Numbers are written with 17 significant digits (round-trip exact).  URDF ``rpy`` is
 roll-pitch-yaw about the fixed x, y, z axes (``R = Rz(yaw) Ry(pitch) Rx(roll)``, GTSAM's
 ``Rot3.rpy``); quaternions are (x, y, z, w) with w >= 0.
 """
 from __future__ import annotations
 
-import gtsam
+import re
+
 import numpy as np
 
-__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "frames_of", "export_transform", "parse_frames"]
+__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "frames_of", "frame_roles", "export_transform",
+           "parse_frames", "check_frames"]
 
 DEFAULT_FRAMES = {"base1": "base1", "flange1": "flange1", "sensor": "sensor", "base2": "base2",
-                  "flange2": "flange2", "tool": "tool"}
-#: (parent, child) frame roles of each unknown
+                  "flange2": "flange2", "tool": "tool", "target": "target"}
+#: (parent, child) frame roles of each unknown of AXB=YCZ (and AX=XB's X)
 UNKNOWN_FRAMES = {"X": ("flange1", "sensor"), "Y": ("base1", "base2"), "Z": ("flange2", "tool")}
+#: problems whose Y is the base -> target transform (the target fixed in arm 1's base frame)
+_TARGET_Y = ("AXB=Y", "AX=YB")
 FORMATS = ("urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml")
+#: a frame name every format reads as written (ROS names: letters, digits, _ / ~, plus . -)
+_FRAME_NAME = re.compile(r"^[A-Za-z0-9_~/][A-Za-z0-9_~/.-]*$")
+
+
+def frame_roles(unknown: str, problem: str | None = None) -> tuple:
+    """(parent, child) roles of ``unknown`` ("X", "Y", "Z", or a group's "Y[label]") in a
+    result of ``problem`` (None: AXB=YCZ)."""
+    base = unknown.split("[", 1)[0]
+    if base not in UNKNOWN_FRAMES:
+        raise ValueError(f"unknown must be X, Y or Z (or a group's, e.g. Y[label]), got {unknown!r}")
+    if base == "Y" and problem in _TARGET_Y:
+        return ("base1", "target")
+    return UNKNOWN_FRAMES[base]
+
+
+def check_frames(frames, where: str = "frames") -> dict:
+    """The frame names ``frames`` (role -> name) merged over DEFAULT_FRAMES, each role known
+    and each name one every format reads as written; ValueError naming the role otherwise."""
+    if frames is None:
+        return dict(DEFAULT_FRAMES)
+    if not isinstance(frames, dict):
+        raise ValueError(f"{where}: expected a mapping role -> frame name, got {type(frames).__name__}")
+    bad = [r for r in frames if r not in DEFAULT_FRAMES]
+    if bad:
+        raise ValueError(f"{where}: unknown role(s) {', '.join(map(str, bad))}; roles are {', '.join(DEFAULT_FRAMES)}")
+    for role, name in frames.items():
+        if not isinstance(name, str) or not _FRAME_NAME.match(name):
+            raise ValueError(f"{where}: the frame name of {role}, {name!r}, is not a ROS frame name (letters, "
+                             f"digits, _ / ~ . -, not starting with . or -): a URDF, a YAML file or a shell "
+                             f"would misread it")
+    return {**DEFAULT_FRAMES, **frames}
 
 
 def _f(v: float) -> str:
@@ -37,15 +77,16 @@ def parse_frames(text: str | None) -> dict:
         if not eq or role not in DEFAULT_FRAMES or not name.strip():
             raise ValueError(f"--frames: expected ROLE=NAME with ROLE in {', '.join(DEFAULT_FRAMES)}, got {part!r}")
         out[role] = name.strip()
-    return out
+    return check_frames(out, "--frames")
 
 
-def frames_of(data: dict) -> dict:
-    """The frame names recorded in a result file's data (defaults where absent)."""
-    return {**DEFAULT_FRAMES, **(data.get("frames") or {})}
+def frames_of(data: dict, where: str = "the result file") -> dict:
+    """The frame names recorded in a result file's data (defaults where absent), checked."""
+    return check_frames(data.get("frames") or {}, f"{where}: frames")
 
 
 def _xyzq(T: np.ndarray) -> tuple:
+    import gtsam
     q = gtsam.Rot3(T[:3, :3]).toQuaternion()
     xyzw = np.array([q.x(), q.y(), q.z(), q.w()])  # type: ignore[attr-defined]
     if xyzw[3] < 0:
@@ -53,22 +94,29 @@ def _xyzq(T: np.ndarray) -> tuple:
     return T[:3, 3], xyzw
 
 
-def export_transform(T, unknown: str, fmt: str, frames: dict | None = None) -> str:
-    """The text of transform ``T`` (4x4 or gtsam.Pose3) of ``unknown`` in format ``fmt``."""
+def export_transform(T, unknown: str, fmt: str, frames: dict | None = None, problem: str | None = None) -> str:
+    """The text of transform ``T`` (4x4 or gtsam.Pose3, validated) of ``unknown`` (X, Y, Z or a
+    group's Y[label]) of a ``problem`` result (frame_roles) in format ``fmt``."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    if unknown not in UNKNOWN_FRAMES:
-        raise ValueError(f"unknown must be one of X, Y, Z, got {unknown!r}")
-    T = T.matrix() if isinstance(T, gtsam.Pose3) else np.asarray(T, dtype=float)
-    frames = {**DEFAULT_FRAMES, **(frames or {})}
-    parent, child = (frames[r] for r in UNKNOWN_FRAMES[unknown])
+    import gtsam                        # (imported here: the CLI's parser reads this module's names)
+
+    from axbycz.validation import as_pose3
+    roles = frame_roles(unknown, problem)
+    T = as_pose3(T, unknown).matrix()
+    frames = check_frames(frames)
+    parent, child = (frames[r] for r in roles)
+    if parent == child:
+        raise ValueError(f"{unknown}: parent and child frame are both named {parent!r}")
     t, q = _xyzq(T)
     if fmt == "urdf":
         rpy = gtsam.Rot3(T[:3, :3]).rpy()
-        return (f'<joint name="{parent}_to_{child}" type="fixed">\n'
-                f'  <parent link="{parent}"/>\n  <child link="{child}"/>\n'
-                f'  <origin xyz="{" ".join(_f(v) for v in t)}" rpy="{" ".join(_f(v) for v in rpy)}"/>\n'
-                f'</joint>\n')
+        return (f'<?xml version="1.0"?>\n<robot name="{parent}_to_{child}">\n'
+                f'  <link name="{parent}"/>\n  <link name="{child}"/>\n'
+                f'  <joint name="{parent}_to_{child}" type="fixed">\n'
+                f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+                f'    <origin xyz="{" ".join(_f(v) for v in t)}" rpy="{" ".join(_f(v) for v in rpy)}"/>\n'
+                f'  </joint>\n</robot>\n')
     if fmt == "ros2-static":
         return ("ros2 run tf2_ros static_transform_publisher "
                 f"--x {_f(t[0])} --y {_f(t[1])} --z {_f(t[2])} "
@@ -80,9 +128,9 @@ def export_transform(T, unknown: str, fmt: str, frames: dict | None = None) -> s
                 f"  rotation: {{x: {_f(q[0])}, y: {_f(q[1])}, z: {_f(q[2])}, w: {_f(q[3])}}}\n")
     if fmt == "easy-handeye":
         # easy_handeye: eye on hand = the camera on the effector (our X); eye to hand for Y, Z
-        eye_on_hand = unknown == "X"
-        base = frames["base1"] if unknown != "Z" else frames["base2"]
-        effector = frames["flange1"] if unknown != "Z" else frames["flange2"]
+        eye_on_hand = roles == UNKNOWN_FRAMES["X"]
+        base = frames["base1"] if roles[0] != "flange2" else frames["base2"]
+        effector = frames["flange1"] if roles[0] != "flange2" else frames["flange2"]
         return (f"eye_on_hand: {'true' if eye_on_hand else 'false'}\n"
                 f"robot_base_frame: {base}\nrobot_effector_frame: {effector}\n"
                 f"tracking_base_frame: {frames['sensor']}\ntracking_marker_frame: {frames['tool']}\n"

@@ -7,6 +7,7 @@ Written atomically: a failed run never overwrites or truncates an earlier output
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from axbycz.io import write_atomic, xyzq_from_matrix
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
+from axbycz.validation import as_pose3
 
 __all__ = ["result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult"]
 
@@ -126,13 +128,37 @@ class StoredResult:
     """A result file loaded back: estimates as gtsam.Pose3 and covariances as arrays."""
 
     data: dict
+    where: str = "the result file"       # the file's path, for messages
 
     @property
     def unknowns(self) -> tuple:
-        return tuple(k for k in ("X", "Y", "Z") if k in self.data)
+        """The stored unknowns: X, Y, Z and groups' (e.g. Y[left])."""
+        return tuple(k for k, v in self.data.items()
+                     if k.split("[", 1)[0] in ("X", "Y", "Z") and isinstance(v, dict) and "matrix" in v)
 
     def pose(self, name: str) -> gtsam.Pose3:
-        return gtsam.Pose3(np.array(self.data[name]["matrix"]))
+        """The stored ``name`` (its "matrix", validated), refused when its ``translation_m`` or
+        ``quaternion_xyzw`` disagree with the matrix (an edited file: which one is meant?)."""
+        entry = self.data.get(name)
+        if not isinstance(entry, dict) or "matrix" not in entry:
+            raise ValueError(f"{self.where}: no unknown {name} with a 'matrix' (unknowns: {', '.join(self.unknowns)})")
+        try:
+            T = as_pose3(np.array(entry["matrix"], dtype=float), f"{self.where}: {name}").matrix()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(str(exc) if "matrix" in str(exc) or ":" in str(exc) else
+                             f"{self.where}: {name}: 'matrix' is not a 4x4 numeric matrix") from None
+        for key, value in (("translation_m", T[:3, 3]), ("quaternion_xyzw", np.array(xyzq_from_matrix(T)[3:]))):
+            if key in entry and entry[key] is not None:
+                try:
+                    stored = np.array(entry[key], dtype=float).reshape(value.shape)
+                except (TypeError, ValueError):
+                    raise ValueError(f"{self.where}: {name}: {key} is not {len(value)} numbers") from None
+                if not (np.allclose(stored, value, rtol=0, atol=1e-9)
+                        or (key == "quaternion_xyzw" and np.allclose(stored, -value, rtol=0, atol=1e-9))):
+                    raise ValueError(f"{self.where}: {name}: {key} {stored.tolist()} disagrees with its matrix "
+                                     f"({value.tolist()}): the file was edited; make the two agree (the matrix "
+                                     f"is what is read)")
+        return gtsam.Pose3(T)
 
     @property
     def X(self):
@@ -160,13 +186,29 @@ class StoredResult:
 
 def load_result(path: str) -> StoredResult:
     """Load a result file written by ``axbycz calibrate`` (JSON or YAML)."""
-    with open(path) as f:
-        text = f.read()
+    if os.path.isdir(path):
+        raise ValueError(f"{path}: is a folder, not a result file")
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (an axbycz result is JSON or YAML)") from None
     if path.lower().endswith((".yaml", ".yml")):
-        data = _yaml().safe_load(text)
+        yaml = _yaml()
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            at = f"line {mark.line + 1}: " if mark is not None else ""
+            raise ValueError(f"{path}: {at}not valid YAML ({getattr(exc, 'problem', None) or exc})") from None
     else:
-        data = json.loads(text)
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg}); truncated?") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not an axbycz result file (expected a mapping at the top)")
     for k in ("covariance_convention", "method", "converged"):
         if k not in data:
             raise ValueError(f"{path}: not an axbycz result file (no {k!r})")
-    return StoredResult(data)
+    return StoredResult(data, path)

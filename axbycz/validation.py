@@ -25,7 +25,10 @@ def as_pose3(T, name: str = "pose") -> gtsam.Pose3:
     """One pose (gtsam.Pose3 or 4x4 array) as a validated gtsam.Pose3."""
     if isinstance(T, gtsam.Pose3):
         return T
-    return gtsam.Pose3(as_pose_array([T], name)[0])
+    try:
+        return gtsam.Pose3(as_pose_array([T], name)[0])
+    except ValueError as exc:                 # one pose: name it without an index
+        raise ValueError(str(exc).replace(f"{name}[0]", name, 1)) from None
 
 
 def as_pose_array(poses, name: str) -> np.ndarray:

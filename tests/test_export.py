@@ -12,11 +12,9 @@ T = gtsam.Pose3(gtsam.Rot3.RzRyRx(0.3, -1.1, 2.6), np.array([0.12, -0.034, 0.567
 FRAMES = parse_frames("flange1=tool0,sensor=camera_link")
 
 
-def test_urdf_joint_loaded_by_pinocchio_equals_the_transform():
+def test_urdf_loaded_by_pinocchio_on_its_own_equals_the_transform():
     pin = pytest.importorskip("pinocchio")
-    joint = export_transform(T, "X", "urdf", FRAMES)
-    xml = f'<robot name="r"><link name="tool0"/><link name="camera_link"/>{joint}</robot>'
-    model = pin.buildModelFromXML(xml)
+    model = pin.buildModelFromXML(export_transform(T, "X", "urdf", FRAMES))
     frame = model.frames[model.getFrameId("camera_link")]
     np.testing.assert_allclose(frame.placement.homogeneous, T, atol=1e-14)
 
@@ -71,3 +69,69 @@ def test_export_cli(tmp_path, capsys):
     assert capsys.readouterr().out == "" and 'child link="robot2_base"' in f.read_text()
     assert main(["calibrate", str(data), "--quiet", "--frames", "elbow=x"]) == 2
     assert set(FORMATS) == {"urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml"}
+
+
+def _result(tmp_path, edit):
+    data, res = tmp_path / "d.csv", tmp_path / "r.json"
+    assert main(["simulate", "--n", "20", "--out", str(data)]) == 0
+    assert main(["calibrate", str(data), "--quiet", "--out", str(res), "--noise", "medium"]) == 0
+    d = json.loads(res.read_text())
+    edit(d)
+    res.write_text(json.dumps(d))
+    return res
+
+
+def _set(entry, i, j, v):
+    entry["matrix"][i][j] = v
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: _set(d["X"], 0, 0, d["X"]["matrix"][0][0] * 1.1), "X: rotation is not orthonormal"),
+    (lambda d: _set(d["X"], 1, 2, float("nan")), "X: non-finite entry at row 1, column 2"),
+    (lambda d: _set(d["X"], 3, 0, 0.5), "X: bottom row must be"),
+    (lambda d: d["X"].update(matrix=[r[:3] for r in d["X"]["matrix"][:3]]), r"X: expected shape \(4, 4\)"),
+    (lambda d: d["X"].update(matrix=[[-v if j == 0 and i < 3 else v for j, v in enumerate(r)]
+                                     for i, r in enumerate(d["X"]["matrix"])]), "determinant -1"),
+    (lambda d: d["X"].update(translation_m=[0.1, 0.2, 0.3]), "translation_m .* disagrees with its matrix"),
+    (lambda d: d.update(frames=["a", "b"]), "frames: expected a mapping"),
+    (lambda d: d.update(frames={"camera": "cam"}), "unknown role"),
+    (lambda d: d.update(frames={"sensor": 'cam">x'}), "not a ROS frame name"),
+    (lambda d: d.update(X2=d.pop("X")), "no unknown X"),
+], ids=["not-orthonormal", "nan", "bottom-row", "3x3", "reflection", "edited-translation", "frames-list",
+        "unknown-role", "unsafe-name", "renamed"])
+def test_export_refuses_what_it_cannot_write_faithfully(tmp_path, capsys, edit, message):
+    import re
+    res = _result(tmp_path, edit)
+    out = tmp_path / "x.urdf"
+    capsys.readouterr()
+    assert main(["export", str(res), "--to", "urdf", "--out", str(out)]) == 2
+    assert re.search(message, capsys.readouterr().err) and not out.exists()
+
+
+def test_truncated_results_and_unsafe_frame_options_are_named(tmp_path, capsys):
+    res = _result(tmp_path, lambda d: None)
+    cut = tmp_path / "cut.json"
+    cut.write_text(res.read_text()[:400])
+    assert main(["export", str(cut), "--to", "urdf"]) == 2
+    assert "cut.json: line" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("X: [1, 2\nmethod: mle\n")
+    assert main(["export", str(bad), "--to", "urdf"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.yaml: line" in err and "not valid YAML" in err
+    assert main(["export", str(res), "--to", "ros2-static", "--frames", "sensor=cam;rm -rf x"]) == 2
+    assert "not a ROS frame name" in capsys.readouterr().err
+
+
+def test_robot_world_y_is_exported_as_base_to_target(tmp_path, capsys):
+    from axbycz.handeye import robot_world
+    from axbycz.result_io import result_to_dict, save_result
+    from axbycz.sim.protocols import eye_in_hand
+    p = eye_in_hand(np.random.default_rng(3), 12)
+    res = tmp_path / "rw.json"
+    save_result(str(res), result_to_dict(robot_world(p.measurements["A"], p.measurements["B"],
+                                                     cov_A=np.eye(6) * 1e-8, cov_B=np.eye(6) * 1e-8)))
+    capsys.readouterr()
+    assert main(["export", str(res), "--to", "ros2-static", "--unknown", "Y", "--frames", "target=board"]) == 0
+    out = capsys.readouterr().out
+    assert "--frame-id base1 --child-frame-id board" in out
