@@ -60,8 +60,8 @@ from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_sam
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
 
-__all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "CalibrationParams", "METHODS",
-           "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF"]
+__all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "CalibrationParams", "resolve_params",
+           "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF"]
 
 METHODS = ("mle", "linear")
 ROBUST_DEFAULT = "auto"
@@ -420,7 +420,10 @@ def _scaled_model(model: LoopModel) -> LoopModel:
     return _variant(model, True)
 
 
-def _params(params: CalibrationParams | None, options: dict) -> CalibrationParams:
+def resolve_params(params: CalibrationParams | None, options: dict) -> CalibrationParams:
+    """``params`` (default CalibrationParams()) with the keyword ``options`` applied, every field
+    checked against its range: TypeError for an unknown option, ValueError naming the option
+    and its range."""
     params = CalibrationParams() if params is None else params
     if not isinstance(params, CalibrationParams):
         raise TypeError(f"params must be a CalibrationParams, got {type(params).__name__}")
@@ -1314,7 +1317,7 @@ def _parameter_label(names, k: int) -> str:
 
 def _calibrate(spec: _Spec, poses: dict, covs: dict, guess, robust, method, params,
                options, scale=None, shifts=None, probe=None) -> CalibrationResult:
-    params = _params(params, options)
+    params = resolve_params(params, options)
     inp = _validate(spec, poses, covs, guess, robust, method, params, scale, shifts, probe)
     _check_excitation(inp)
     init = _initialize(inp)

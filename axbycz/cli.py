@@ -261,6 +261,13 @@ def _calibrate_dataset(ds, args):
     kw["guess"] = guess or None
     if ds.kind == "joints" and getattr(args, "scale", None):
         raise UsageError("--scale applies to pose files (A, B, C), not to joint readings")
+    if ds.kind != "joints":
+        given = [f for f, v in (("--encoder-sigma", getattr(args, "encoder_sigma", None)),
+                                ("--arm1", getattr(args, "arm1", None)), ("--arm2", getattr(args, "arm2", None)))
+                 if v is not None]
+        if given:
+            raise UsageError(f"{ds.path}: {', '.join(given)} apply to joint readings (columns q1_*, q2_*); this "
+                             f"file holds poses")
     if ds.kind == "joints":
         from axbycz.kinematics import Arm
         if not args.arm1 or not args.arm2:
@@ -495,8 +502,8 @@ def cmd_simulate(args, out=None) -> int:
     out = out or sys.stdout
     from axbycz.io import truth_path, write_joint_csv, write_pose_csv, write_pose_json, write_truth
     from axbycz.sim.dataset import simulate
-    if args.n < 1:
-        raise UsageError("--n must be at least 1")
+    if args.encoder_sigma is not None and not args.joints:
+        raise UsageError("--encoder-sigma is the encoder noise of joint readings: add --joints")
     ext = os.path.splitext(args.out)[1].lower()
     if args.joints and ext == ".json":
         raise UsageError("--joints writes CSV only (joint columns q1_*, q2_*)")
@@ -584,8 +591,11 @@ def cmd_plan(args, out=None) -> int:
         lo, hi = (float(v) for v in args.range.split(","))
     except ValueError:
         raise UsageError(f"--range: expected MIN,MAX metres, got {args.range!r}") from None
-    if args.n < 1:
-        raise UsageError("--n must be at least 1")
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
+        raise UsageError(f"--range: expected 0 < MIN < MAX metres, got {args.range!r}")
+    if args.arm2 and args.mount is not None:
+        raise UsageError("--mount is for a fixed target or camera (without --arm2, AX=YB); with two arms the "
+                         "sensor is on arm 1")
     guard_outputs({"--out": (args.out, "table"), "--plot": (args.plot, "plot")}, [args.nominal])
     arm1 = Arm.by_name(args.arm1)
     arm2 = Arm.by_name(args.arm2) if args.arm2 else None
@@ -601,7 +611,7 @@ def cmd_plan(args, out=None) -> int:
         raise UsageError("--noise: give low|medium|high or POSE=ROT_DEG,TRANS_MM for the poses")
     camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence)
     plan = plan_poses(arm1, arm2, nominal, args.n, noise, camera, criterion=args.criterion, seed=args.seed,
-                      candidates=args.candidates, mount=args.mount, collision=args.collision)
+                      candidates=args.candidates, mount=args.mount or "eye_in_hand", collision=args.collision)
     for note in plan.notes:
         print(f"warning: {note}", file=sys.stderr)
     unknowns = list(plan.predicted)
@@ -765,7 +775,7 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
         c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S",
                        help="with --stream: seconds added to a robot stream's stamps to put them on the sensor "
                             "clock, or 'estimate' (default: estimate)")
-        c.add_argument("--max-gap-periods", type=float, default=3.0, metavar="K",
+        c.add_argument("--max-gap-periods", type=_ranged(float, 0, lo_open=True), default=3.0, metavar="K",
                        help="with --stream: never interpolate across a gap longer than K periods (default 3)")
     c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")
     c.add_argument("--quiet", action="store_true", help="no report (warnings and errors still on stderr)")
@@ -775,7 +785,7 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
     c.add_argument("--format", choices=["json", "yaml"], help="result format (default: by the extension)")
     c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
     if full:
-        c.add_argument("--encoder-sigma", type=float, metavar="DEG",
+        c.add_argument("--encoder-sigma", type=_SIGMA, metavar="DEG",
                        help="joint-encoder 1-sigma in degrees (the API's encoder_sigma is in radians)")
         c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated",
                        help="encoder noise propagated to the flange poses, or joint angles as graph variables")
@@ -787,7 +797,7 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
         c.add_argument(f"--guess-{k}", metavar="x,y,z,qx,qy,qz,qw", help=f"initial guess of {k} (m, quaternion)")
     c.add_argument("--robust", choices=["auto", "cauchy", "huber", "none"], default="auto",
                    help="outlier handling (default auto: consensus + Cauchy, then flagged measurements left out)")
-    c.add_argument("--outlier-alpha", type=float, default=0.01, metavar="A",
+    c.add_argument("--outlier-alpha", type=_ranged(float, 0, 1, lo_open=True, hi_open=True), default=0.01, metavar="A",
                    help="family-wise false-flag rate on clean data (default 0.01)")
     c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
                    help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
@@ -803,7 +813,7 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
                    help="B's translations known up to a scale (e.g. monocular visual odometry): estimate it")
     c.add_argument("--method", choices=["mle", "linear"], default="mle",
                    help="maximum likelihood on the factor graph, or the paper's linear method")
-    c.add_argument("--max-iterations", type=int, metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
+    c.add_argument("--max-iterations", type=_ranged(int, 0), metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
                    help="read pose POSE from columns PREFIX_x.. (default: the pose's name)")
@@ -839,6 +849,32 @@ base frame, B_x..B_qw the target in the sensor frame (OpenCV's target2cam, solve
 """
 
 
+def _ranged(kind, lo=None, hi=None, *, lo_open=False, hi_open=False):
+    """An argparse type: ``kind`` (int or float) within [lo, hi] (open ends where asked), its
+    error naming the range."""
+    lo_s = "" if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
+    hi_s = "" if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
+    what = " and ".join(x for x in (lo_s, hi_s) if x)
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        ok = (lo is None or (v > lo if lo_open else v >= lo)) and (hi is None or (v < hi if hi_open else v <= hi))
+        if not ok or (kind is float and not np.isfinite(v)):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return v
+    parse.__name__ = kind.__name__            # argparse names the type in its messages
+    return parse
+
+
+_COUNT = _ranged(int, 1)                      # measurements, captures, trials, workers, iterations
+_SEED = _ranged(int, 0)
+_SIGMA = _ranged(float, 0, lo_open=True)
+
+
 class _Help(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
     """Examples kept as written; every option's default shown."""
 
@@ -868,13 +904,13 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=SIMULATE_EXAMPLES, formatter_class=_Help)
     s.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
     s.add_argument("--arm2", default="puma560", help="arm holding the tool")
-    s.add_argument("--n", type=int, default=50, help="measurements")
+    s.add_argument("--n", type=_COUNT, default=50, help="measurements")
     s.add_argument("--noise", choices=["none", "low", "medium", "high"], default="medium",
                    help="the paper's Table I level on A, B and C")
-    s.add_argument("--seed", type=int, default=0, help="seed of every random draw")
+    s.add_argument("--seed", type=_SEED, default=0, help="seed of every random draw")
     s.add_argument("--joints", action="store_true", help="write joint readings (q1_*, q2_*) instead of A and C")
-    s.add_argument("--encoder-sigma", type=float, metavar="DEG", help="encoder noise for --joints (degrees)")
-    s.add_argument("--outliers", type=float, default=0.0, metavar="FRACTION", help="corrupt this fraction of B")
+    s.add_argument("--encoder-sigma", type=_SIGMA, metavar="DEG", help="encoder noise for --joints (degrees)")
+    s.add_argument("--outliers", type=_ranged(float, 0, 1, hi_open=True), default=0.0, metavar="FRACTION", help="corrupt this fraction of B")
     s.add_argument("--out", required=True, help="data file (.csv or .json); the truth goes to <stem>.truth.json")
     s.set_defaults(func=cmd_simulate)
 
@@ -890,18 +926,19 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
     pl.add_argument("--arm2", default="puma560", help="arm holding the target/tool ('' for a fixed target: AX=YB)")
     pl.add_argument("--nominal", metavar="RESULT", help="a result file with X, Y, Z (default: the bundled cell)")
-    pl.add_argument("--n", type=int, default=15, help="captures to plan")
+    pl.add_argument("--n", type=_COUNT, default=15, help="captures to plan")
     pl.add_argument("--noise", default="medium", help="low|medium|high or POSE=ROT_DEG,TRANS_MM (repeatable via ;)")
     pl.add_argument("--criterion", choices=["D", "X", "Y", "Z"], default="D")
-    pl.add_argument("--fov", type=float, default=70.0, metavar="DEG", help="camera field of view (full angle)")
+    pl.add_argument("--fov", type=_ranged(float, 0, 180, lo_open=True, hi_open=True), default=70.0, metavar="DEG", help="camera field of view (full angle)")
     pl.add_argument("--range", default="0.2,1.6", metavar="MIN,MAX", help="target distance range (m)")
-    pl.add_argument("--max-incidence", type=float, default=60.0, metavar="DEG")
-    pl.add_argument("--candidates", type=int, default=5000, help="visible candidates to choose from")
+    pl.add_argument("--max-incidence", type=_ranged(float, 0, 90, lo_open=True), default=60.0, metavar="DEG")
+    pl.add_argument("--candidates", type=_COUNT, default=5000, help="visible candidates to choose from")
     pl.add_argument("--collision", action="store_true",
                     help="reject self- and arm-arm collisions (URDF collision geometry; not for DH arms)")
-    pl.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"], default="eye_in_hand",
-                    help="without --arm2 (AX=YB): sensor on the arm and a fixed target, or the reverse")
-    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"],
+                    help="without --arm2 (AX=YB): sensor on the arm and a fixed target, or the reverse "
+                         "(default eye_in_hand)")
+    pl.add_argument("--seed", type=_SEED, default=0)
     pl.add_argument("--out", help="CSV of the plan (default: stdout)")
     pl.add_argument("--plot", metavar="PNG", help="predicted sigma vs captures, plan against random visible poses")
     pl.set_defaults(func=cmd_plan)
@@ -922,7 +959,7 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=BATCH_EXAMPLES, formatter_class=_Help)
     b.add_argument("files", nargs="+", help="data files (as calibrate reads them)")
     b.add_argument("--out-dir", required=True, help="folder for <stem>.json and summary.csv")
-    b.add_argument("--jobs", type=int, default=None, help="parallel calibrations (default: all cores)")
+    b.add_argument("--jobs", type=_COUNT, default=None, help="parallel calibrations (default: all cores)")
     b.add_argument("--executor", choices=["processes", "dask"], default="processes",
                    help="this machine's processes, or dask.distributed (extra 'dask')")
     b.add_argument("--scheduler", metavar="ADDR", help="with --executor dask: a scheduler address "
@@ -933,14 +970,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("study", help="rerun the seed paper's simulation study (Fig. 2) with our MLE and the bound",
                         epilog=STUDY_EXAMPLES, formatter_class=_Help)
-    st.add_argument("--trials", type=int, default=500, help="data sets per (level, N)")
+    st.add_argument("--trials", type=_COUNT, default=500, help="data sets per (level, N)")
     st.add_argument("--ns", nargs="+", default=",".join(str(n) for n in range(5, 101, 5)),
                     help="numbers of measurements: '10 20 30' or '10,20,30'")
     st.add_argument("--levels", nargs="+", default="low,medium,high", help="Table I noise levels")
     st.add_argument("--methods", nargs="+", default="mle,linear,two_step,three_step",
                     help="from mle, mle_estimated (the default call: noise not given), linear, two_step, three_step")
-    st.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    st.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    st.add_argument("--seed", type=_SEED, default=0, help="seed of every random draw")
+    st.add_argument("--jobs", type=_COUNT, default=None, help="worker processes (default: all cores)")
     st.add_argument("--executor", choices=["processes", "dask"], default="processes",
                     help="this machine's processes, or dask.distributed (extra 'dask')")
     st.add_argument("--scheduler", metavar="ADDR", help="with --executor dask: a scheduler address "

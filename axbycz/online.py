@@ -36,7 +36,8 @@ from typing import Callable
 import gtsam
 import numpy as np
 
-from axbycz.calibration import _SPECS, _scaled_model, calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.calibration import (_SPECS, _scaled_model, calibrate, calibrate_axxb, calibrate_axyb,
+                                resolve_params)
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.batch import parameter_names, whitened_batch_factor
 from axbycz.factors.loop import SCALE, residual_covariances
@@ -75,8 +76,11 @@ class OnlineCalibration:
                  **options):
         if problem not in _SPECS:
             raise ValueError(f"problem must be one of {sorted(_SPECS)}, got {problem!r}")
-        if chunk < 1:
-            raise ValueError(f"chunk must be at least 1, got {chunk}")
+        if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+            raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+        if not (isinstance(refresh_sigma, (int, float)) and np.isfinite(refresh_sigma) and refresh_sigma > 0):
+            raise ValueError(f"refresh_sigma must be a number > 0, got {refresh_sigma!r}")
+        resolve_params(params, options)              # an unknown or out-of-range option: now, not at the first fit
         spec = _SPECS[problem]
         self.problem = problem
         self.model = _scaled_model(spec.model) if scale else spec.model

@@ -331,3 +331,38 @@ def test_a_two_arm_file_given_to_hand_eye_is_named(tmp_path, table1_data, capsys
     assert run("hand-eye", path) == 5
     err = capsys.readouterr().err
     assert "C columns (a second arm)" in err and "axbycz calibrate" in err, err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["batch", "x.csv", "--out-dir", "o", "--jobs", "0"], "--jobs: must be >= 1, got 0"),
+    (["batch", "x.csv", "--out-dir", "o", "--jobs", "-2"], "--jobs: must be >= 1"),
+    (["study", "--jobs", "0"], "--jobs: must be >= 1"),
+    (["study", "--trials", "0"], "--trials: must be >= 1"),
+    (["plan", "--fov", "400"], "--fov: must be > 0 and < 180, got 400"),
+    (["plan", "--max-incidence", "95"], "--max-incidence: must be > 0 and <= 90"),
+    (["plan", "--n", "0"], "--n: must be >= 1"),
+    (["plan", "--candidates", "-5"], "--candidates: must be >= 1"),
+    (["simulate", "--out", "s.csv", "--outliers", "1.5"], "--outliers: must be >= 0 and < 1"),
+    (["simulate", "--out", "s.csv", "--seed", "-1"], "--seed: must be >= 0"),
+    (["simulate", "--out", "s.csv", "--encoder-sigma", "-1"], "--encoder-sigma: must be > 0"),
+    (["calibrate", "x.csv", "--encoder-sigma", "nan"], "--encoder-sigma: must be > 0"),
+    (["calibrate", "x.csv", "--outlier-alpha", "1"], "--outlier-alpha: must be > 0 and < 1"),
+    (["calibrate", "x.csv", "--max-iterations", "-1"], "--max-iterations: must be >= 0"),
+    (["calibrate", "x.csv", "--stream", "B=b.csv", "--max-gap-periods", "0"], "--max-gap-periods: must be > 0"),
+    (["plan", "--n", "abc"], "--n: expected an integer, got 'abc'"),
+])
+def test_numeric_options_are_checked_with_their_range_at_parse_time(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_options_that_would_be_ignored_are_refused(tmp_path, dataset, capsys):
+    assert main(["simulate", "--n", "10", "--encoder-sigma", "0.1", "--out", str(tmp_path / "s.csv")]) == 2
+    assert "add --joints" in capsys.readouterr().err and not (tmp_path / "s.csv").exists()
+    assert main(["calibrate", str(dataset), "--encoder-sigma", "0.1", "--arm1", "ur5"]) == 2
+    assert "--encoder-sigma, --arm1 apply to joint readings" in capsys.readouterr().err
+    assert main(["plan", "--n", "5", "--mount", "eye_to_hand"]) == 2
+    assert "--mount is for a fixed target" in capsys.readouterr().err
+    assert main(["plan", "--n", "5", "--range", "1.6,0.2"]) == 2
+    assert "0 < MIN < MAX" in capsys.readouterr().err

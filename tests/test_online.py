@@ -94,3 +94,15 @@ def test_online_bad_input():
         oc.add(np.eye(4), np.full((4, 4), np.nan), np.eye(4))
     with pytest.raises(ValueError, match="chunk"):
         OnlineCalibration(chunk=0)
+
+
+@pytest.mark.parametrize("kw, error, message", [
+    (dict(max_iter=3), TypeError, r"unknown option\(s\) \['max_iter'\]"),
+    (dict(max_iterations=-1), ValueError, "max_iterations must be an integer >= 0"),
+    (dict(chunk=0), ValueError, "chunk must be an integer >= 1"),
+    (dict(refresh_sigma=-1.0), ValueError, "refresh_sigma must be a number > 0"),
+])
+def test_online_options_are_checked_when_made(kw, error, message):
+    from axbycz.online import OnlineCalibration
+    with pytest.raises(error, match=message):
+        OnlineCalibration(**kw)
