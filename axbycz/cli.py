@@ -694,10 +694,15 @@ def cmd_batch(args, out=None) -> int:
     guard_outputs(outputs, args.files)
     import shlex
     options = shlex.split(args.calibrate_options)
-    rows = run_batch(args.files, args.out_dir, options, jobs=args.jobs, executor=args.executor,
-                     scheduler=args.scheduler)
+    rows, complete = run_batch(args.files, args.out_dir, options, jobs=args.jobs, executor=args.executor,
+                               scheduler=args.scheduler)
     path = os.path.join(args.out_dir, "summary.csv")
     write_atomic(path, summary_csv(rows))
+    if not complete:
+        done = sum(r["status"] != "interrupted" for r in rows)
+        print(f"interrupted: {done} of {len(rows)} files finished; {path} lists them (the others "
+              f"'interrupted')", file=sys.stderr)
+        return EXIT_INTERRUPTED
     bad = [r for r in rows if r["status"] != "ok"]
     print(f"{len(rows) - len(bad)} of {len(rows)} calibrated; summary in {path}", file=out)
     for r in bad:

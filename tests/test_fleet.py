@@ -65,3 +65,87 @@ def test_batch_and_study_identical_on_dask(tmp_path, fleet):
     rows_d = run_study(StudyConfig(**cfg, executor="dask"))
     assert [(r["method"], r["trial"], r["unknown"], r["rot_err_deg"]) for r in rows_p] == \
         [(r["method"], r["trial"], r["unknown"], r["rot_err_deg"]) for r in rows_d]
+
+
+def _slow_square(x):
+    import time
+    time.sleep(0.2)
+    return x * x
+
+
+def test_ctrl_c_in_map_tasks_stops_the_workers_and_keeps_what_finished():
+    import os
+    import signal
+    import threading
+    import time
+    from axbycz.executors import TasksInterrupted
+    timer = threading.Timer(0.7, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(TasksInterrupted) as exc:
+        map_tasks(_slow_square, [(i,) for i in range(200)], jobs=2)
+    assert time.perf_counter() - t0 < 2.5                      # not the 20 s the tasks would take
+    assert 0 < len(exc.value.done) < 200 and all(v == k * k for k, v in exc.value.done.items())
+
+
+def _pgroup_alive(pgid):
+    import os
+    alive = []
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                if int(fields[2]) == pgid and fields[0] != "Z":
+                    alive.append(int(pid))
+            except (OSError, IndexError, ValueError):
+                pass
+    return alive
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["batch", "study"])
+def test_ctrl_c_stops_batch_and_study_within_2_s(tmp_path, command):
+    """Ctrl-C at a terminal (SIGINT to the process group): the command and every worker stop
+    within 2 s, exit 130, no traceback; a batch writes the summary of what finished (the rest
+    'interrupted'), a study writes nothing."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    if command == "batch":
+        files = []
+        f = tmp_path / "c0.csv"
+        assert main(["simulate", "--n", "400", "--out", str(f)]) == 0
+        for i in range(1, 40):                       # the same data under 40 names: a long batch
+            (tmp_path / f"c{i}.csv").write_bytes(f.read_bytes())
+        files = [str(tmp_path / f"c{i}.csv") for i in range(40)]
+        argv = ["batch", *files, "--out-dir", str(tmp_path / "res"), "--jobs", "2"]
+    else:
+        argv = ["study", "--trials", "400", "--jobs", "2", "--quiet", "--out", str(tmp_path / "study.csv")]
+    proc = subprocess.Popen([sys.executable, "-m", "axbycz", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.perf_counter() + 30
+    while command == "batch" and not list((tmp_path / "res").glob("c*.json")) and time.perf_counter() < deadline:
+        time.sleep(0.05)                             # until the first result is written
+    time.sleep(0.5 if command == "batch" else 3.0)
+    assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGINT)
+    t0 = time.perf_counter()
+    out, err = proc.communicate(timeout=10)
+    assert time.perf_counter() - t0 < 2.0 and proc.returncode == 130, (out, err)
+    assert "Traceback" not in err and "interrupted" in err
+    deadline = time.perf_counter() + 2.0
+    while _pgroup_alive(proc.pid) and time.perf_counter() < deadline:
+        time.sleep(0.05)
+    assert not _pgroup_alive(proc.pid)
+    if command == "batch":
+        rows = _summary(tmp_path / "res")
+        assert len(rows) == 40 and {r["status"] for r in rows} <= {"ok", "interrupted"}
+        assert any(r["status"] == "interrupted" for r in rows)
+        for r in rows:
+            stem = os.path.splitext(os.path.basename(r["file"]))[0]
+            assert (tmp_path / "res" / f"{stem}.json").exists() == (r["status"] == "ok")
+    else:
+        assert not (tmp_path / "study.csv").exists()
