@@ -1,53 +1,34 @@
-"""Many data sets at once (one per cell of a fleet): each calibrated as ``axbycz calibrate``
-would, its result written to ``<out_dir>/<stem>.json``, a summary row per file; a bad file
-never stops the rest."""
+"""Many data sets at once (one per cell of a fleet): each calibrated by a worker (the CLI's:
+as ``axbycz calibrate`` would), its result written to ``<out_dir>/<stem>.json``, a summary row
+per file; a bad file never stops the rest."""
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
 import os
 import time
+from typing import Callable
 
-__all__ = ["SUMMARY_COLUMNS", "calibrate_file", "run_batch", "summary_csv"]
+__all__ = ["SUMMARY_COLUMNS", "result_path", "summary_row", "run_batch", "summary_csv"]
 
 SUMMARY_COLUMNS = ("file", "status", "exit_code", "message", "residual_rms_whitened",
                    "X_sigma_rot_deg", "X_sigma_trans_mm", "Y_sigma_rot_deg", "Y_sigma_trans_mm",
                    "Z_sigma_rot_deg", "Z_sigma_trans_mm")
 
 
-def calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
-    """Run ``axbycz calibrate PATH --quiet --out OUT_DIR/<stem>.json OPTIONS`` in this process
-    and return its summary row (the command's exit code and last error message)."""
-    from axbycz.cli import EXIT_INTERRUPTED, main
-    out = _result_path(path, out_dir)
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            code = main(["calibrate", path, "--quiet", "--out", out, *options])
-            if code == EXIT_INTERRUPTED:              # Ctrl-C stops the batch, not just this file
-                raise KeyboardInterrupt
-        except SystemExit as exc:                     # argparse usage errors
-            code = int(exc.code or 2)
-        except Exception as exc:                      # never let one file stop the batch
-            print(f"error: {type(exc).__name__}: {exc}", file=err)
-            code = 1
-    messages = [line[len("error: "):] for line in err.getvalue().splitlines() if line.startswith("error")]
-    if code == 0:
-        return _ok_row(path, out)
-    row: dict = {c: "" for c in SUMMARY_COLUMNS}
-    row.update(file=path, status="error", exit_code=code, message=messages[-1] if messages else "")
-    return row
-
-
-def _result_path(path: str, out_dir: str) -> str:
+def result_path(path: str, out_dir: str) -> str:
+    """Where the batch writes the result of ``path``: ``<out_dir>/<stem>.json``."""
     return os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0] + ".json")
 
 
-def _ok_row(path: str, out: str) -> dict:
-    """The summary row of a file calibrated into the result ``out``."""
+def summary_row(path: str, out: str | None, code, message: str = "") -> dict:
+    """The summary row of ``path``: calibrated into the result ``out`` (its whitened residual
+    RMS and largest sigmas read from it), or not (out None: the exit code and message)."""
     row: dict = {c: "" for c in SUMMARY_COLUMNS}
+    if out is None:
+        row.update(file=path, status="error", exit_code=code, message=message)
+        return row
     row.update(file=path, status="ok", exit_code=0, message="")
     with open(out) as f:
         data = json.load(f)
@@ -61,15 +42,16 @@ def _ok_row(path: str, out: str) -> dict:
     return row
 
 
-def run_batch(files, out_dir: str, options=(), *, jobs: int | None = None, executor: str = "processes",
-              scheduler: str | None = None) -> tuple:
-    """(summary rows of every file in the given order, complete): see :func:`calibrate_file`.
-    After Ctrl-C (every worker stopped) the files not finished get the status "interrupted"
-    and complete is False."""
+def run_batch(files, out_dir: str, worker: Callable, options=(), *, jobs: int | None = None,
+              executor: str = "processes", scheduler: str | None = None) -> tuple:
+    """(summary rows of every file in the given order, complete): ``worker(path, out_dir,
+    options)`` (a module-level function: it runs in other processes) calibrates one file into
+    :func:`result_path` and returns its :func:`summary_row`.  After Ctrl-C (every worker
+    stopped) the files not finished get the status "interrupted" and complete is False."""
     from axbycz.executors import TasksInterrupted, map_tasks
     started = time.time()
     try:
-        return map_tasks(calibrate_file, [(f, out_dir, tuple(options)) for f in files], jobs=jobs,
+        return map_tasks(worker, [(f, out_dir, tuple(options)) for f in files], jobs=jobs,
                          executor=executor, scheduler=scheduler), True
     except TasksInterrupted as stop:
         rows = []
@@ -77,9 +59,9 @@ def run_batch(files, out_dir: str, options=(), *, jobs: int | None = None, execu
             if i in stop.done:
                 rows.append(stop.done[i])
                 continue
-            out = _result_path(f, out_dir)
+            out = result_path(f, out_dir)
             if os.path.exists(out) and os.path.getmtime(out) >= started:     # written (atomically) by this run
-                rows.append(_ok_row(f, out))                                  # as the interrupt came
+                rows.append(summary_row(f, out, 0))                           # as the interrupt came
                 continue
             row = {c: "" for c in SUMMARY_COLUMNS}
             row.update(file=f, status="interrupted", exit_code="",

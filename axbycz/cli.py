@@ -694,8 +694,8 @@ def cmd_batch(args, out=None) -> int:
     guard_outputs(outputs, args.files)
     import shlex
     options = shlex.split(args.calibrate_options)
-    rows, complete = run_batch(args.files, args.out_dir, options, jobs=args.jobs, executor=args.executor,
-                               scheduler=args.scheduler)
+    rows, complete = run_batch(args.files, args.out_dir, batch_calibrate_file, options, jobs=args.jobs,
+                               executor=args.executor, scheduler=args.scheduler)
     path = os.path.join(args.out_dir, "summary.csv")
     write_atomic(path, summary_csv(rows))
     if not complete:
@@ -997,26 +997,55 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def run(argv=None) -> tuple:
+    """(exit code, error message or "") of the command ``argv``: the known errors mapped to
+    their exit codes (main prints the message)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     from axbycz.errors import DegenerateDataError, ImplausibleDataError
     try:
-        return args.func(args)
+        return args.func(args), ""
     except KeyboardInterrupt:
-        print("interrupted: no output written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return EXIT_INTERRUPTED, ""
     except DegenerateDataError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_DEGENERATE
+        return EXIT_DEGENERATE, str(exc)
     except ImplausibleDataError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_IMPLAUSIBLE
+        return EXIT_IMPLAUSIBLE, str(exc)
     except (ValueError, OSError) as exc:
         # files that cannot be read or written, a scheduler that cannot be reached: the
         # message says which
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
+        return EXIT_INPUT, str(exc)
+
+
+def main(argv=None) -> int:
+    code, message = run(argv)
+    if code == EXIT_INTERRUPTED and not message:
+        print("interrupted: no output written", file=sys.stderr)
+    elif message:
+        print(f"error: {message}", file=sys.stderr)
+    return code
+
+
+def batch_calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
+    """The batch's worker: ``axbycz calibrate PATH --quiet --out OUT_DIR/<stem>.json OPTIONS``
+    in this process (its report and warnings kept off the batch's output), as a summary row."""
+    import contextlib
+    import io
+
+    from axbycz.batch import result_path, summary_row
+    out = result_path(path, out_dir)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code, message = run(["calibrate", path, "--quiet", "--out", out, *options])
+        except SystemExit as exc:                     # argparse usage errors: its own last line
+            lines = err.getvalue().strip().splitlines()
+            code, message = int(exc.code or 2), (lines[-1] if lines else "bad --calibrate-options")
+        except Exception as exc:                      # never let one file stop the batch
+            code, message = 1, f"{type(exc).__name__}: {exc}"
+    if code == EXIT_INTERRUPTED:                      # Ctrl-C stops the batch, not just this file
+        raise KeyboardInterrupt
+    return summary_row(path, out if code == EXIT_OK else None, code, message)
 
 
 if __name__ == "__main__":
