@@ -201,8 +201,8 @@ def _check_outputs(args, inputs) -> str:
     fmt = args.format or by_ext or "json"
     guard_outputs({"--out": (args.out, "result"), "--plot": (getattr(args, "plot", None), "plot")}, inputs)
     if fmt == "yaml":
-        from axbycz.result_io import _yaml
-        _yaml()
+        from axbycz.result_io import yaml_module
+        yaml_module()
     if getattr(args, "plot", None):
         from axbycz.plots import require_matplotlib
         require_matplotlib()
@@ -636,7 +636,8 @@ def cmd_plan(args, out=None) -> int:
         print(text, file=out, end="")
     if args.plot:
         from axbycz.plots import plot_plan
-        plot_plan(plan, args.plot, arm1=arm1, arm2=arm2, nominal=nominal, noise=noise, camera=camera, seed=args.seed)
+        plot_plan(plan, args.plot, arm1=arm1, arm2=arm2, nominal=nominal, noise=noise, camera=camera, seed=args.seed,
+                  mount=args.mount or "eye_in_hand", collision=args.collision)
         print(f"plot written to {args.plot}", file=out)
     return EXIT_OK
 

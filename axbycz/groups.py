@@ -8,7 +8,8 @@ Each group is first calibrated on its own (:func:`axbycz.calibrate`: initializat
 estimation, outlier flags, refusals), then one joint graph refines every unknown at once: a
 batch loop factor per group on the keys of its unknowns (``X``, ``Y[label]``, ``Z[label]``),
 weighted by that group's residual covariances, started from the group estimates (a shared
-unknown from the largest group).  Estimates are keyed ``"Y[label]"`` / ``"Z[label]"``; the
+unknown from the largest group); with ``scale="estimate"`` the sensor's scale is one more
+shared variable (last in the joint covariance).  Estimates are keyed ``"Y[label]"`` / ``"Z[label]"``; the
 joint covariance is ordered as ``r.unknowns``: X, the other shared unknown (Y or Z, if any), then
 each group's unknowns in the order the labels first appear; degeneracy is checked for every unknown on the joint information.  Covariances are 6x6
 in GTSAM's Pose3 tangent at the estimate (right perturbation, rotation first).
@@ -20,10 +21,11 @@ import dataclasses
 import gtsam
 import numpy as np
 
-from axbycz.calibration import calibrate
+from axbycz.engine import calibrate_axbycz, resolve_params, scaled_model
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.axbycz import AXBYCZ
-from axbycz.factors.batch import whitened_batch_factor
+from axbycz.factors.batch import parameter_names, whitened_batch_factor
+from axbycz.factors.loop import SCALE
 from axbycz.factors.measurements import measurement_stack
 from axbycz.marginals import information, joint_marginal_covariance
 from axbycz.observability import check_observability
@@ -51,6 +53,9 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
         raise ValueError("give exactly one of placement=, robot=, tool= (a label per measurement)")
     (grouping, labels), = given.items()
     grouped = GROUPINGS[grouping]
+    options = {k: v for k, v in kwargs.items() if k not in ("cov_A", "cov_B", "cov_C", "guess", "robust", "method",
+                                                           "params", "scale")}
+    params = resolve_params(kwargs.get("params"), options)
     A, B, C = as_pose_array(A, "A"), as_pose_array(B, "B"), as_pose_array(C, "C")
     n = check_same_length(A=A, B=B, C=C)
     labels = np.asarray(labels)
@@ -63,18 +68,25 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     per = {}
     for g in groups:
         try:
-            per[g] = calibrate(A[idx[g]], B[idx[g]], C[idx[g]], **kwargs)
+            per[g] = calibrate_axbycz(A[idx[g]], B[idx[g]], C[idx[g]], **kwargs)
         except DegenerateDataError as exc:
             raise DegenerateDataError(f"{grouping} {g!r} ({len(idx[g])} measurements): {exc}", exc.directions) from None
     biggest = max(groups, key=lambda g: len(idx[g]))
     names = ["X"] + (["Y"] if "Y" not in grouped else []) + (["Z"] if "Z" not in grouped else [])
     names += [_key_name(u, g, grouped) for g in groups for u in ("Y", "Z") if u in grouped]
+    # a sensor scale is one more shared variable (the sensor is robot 1's in every grouping)
+    model = scaled_model(AXBYCZ) if kwargs.get("scale") is not None else AXBYCZ
+    params_all = names + ([SCALE] if model.scaled else [])
     keys = {name: gtsam.symbol("g", j) for j, name in enumerate(names)}
     values = gtsam.Values()
     for name in names:
         base, _, rest = name.partition("[")
         source = per[biggest] if not rest else per[_label(rest, groups)]
         values.insert(keys[name], source.estimates[base])
+    if model.scaled:
+        keys[SCALE] = gtsam.symbol("s", 0)
+        s0 = per[biggest].scale
+        values.insert(keys[SCALE], np.array([1.0 if s0 is None else float(s0)]))
     graph = gtsam.NonlinearFactorGraph()
     used_all = np.zeros(n, dtype=bool)
     covs_all = np.zeros((n, 6, 6))
@@ -87,19 +99,22 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
         used_all[sel] = True
         covs_all[idx[g]] = r.residuals.covariances
         stack = measurement_stack({"A": A[sel], "B": B[sel], "C": C[sel]})
-        kl = [keys[_key_name(u, g, grouped)] for u in AXBYCZ.unknowns]
-        graph.add(whitened_batch_factor(AXBYCZ, kl, stack, r.residuals.covariances[use]))
-    out = optimize(graph, values, max_iterations=kwargs.get("max_iterations", 100))
+        kl = [keys[p if p == SCALE else _key_name(p, g, grouped)] for p in parameter_names(model)]
+        graph.add(whitened_batch_factor(model, kl, stack, r.residuals.covariances[use]))
+    out = optimize(graph, values, max_iterations=params.max_iterations)
     lin = graph.linearize(out.values)
-    Lam, _ = information(lin, keys, names)
-    condition = check_observability(Lam, names, "AXB=YCZ")
-    joint = joint_marginal_covariance(gtsam.Marginals(lin, out.values), keys, names)
+    Lam, _ = information(lin, keys, params_all)
+    condition = check_observability(Lam, params_all, "AXB=YCZ")
+    joint = joint_marginal_covariance(gtsam.Marginals(lin, out.values), keys, params_all)
     est = {name: out.values.atPose3(keys[name]) for name in names}
+    scale = float(out.values.atVector(keys[SCALE])[0]) if model.scaled else None
     vectors = np.zeros((n, 6))
     for g in groups:
-        e = {u: est[_key_name(u, g, grouped)] for u in AXBYCZ.unknowns}
-        vectors[idx[g]] = residual_vectors(AXBYCZ, e, measurement_stack({"A": A[idx[g]], "B": B[idx[g]],
-                                                                          "C": C[idx[g]]}))
+        e: dict = {u: est[_key_name(u, g, grouped)] for u in AXBYCZ.unknowns}
+        if scale is not None:
+            e[SCALE] = scale
+        vectors[idx[g]] = residual_vectors(model, e, measurement_stack({"A": A[idx[g]], "B": B[idx[g]],
+                                                                        "C": C[idx[g]]}))
     outliers = np.sort(np.concatenate([idx[g][per[g].outliers] for g in groups]).astype(int))
     warnings = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].warnings]
     notes = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].notes]
@@ -110,7 +125,7 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     diagnostics = dataclasses.replace(ref.diagnostics, used=used_all, warnings=warnings, notes=notes, condition=condition,
                                       model_covariance=joint, sandwich_covariance=None)
     return dataclasses.replace(
-        ref, unknowns=tuple(names), estimates=est, joint_cov=joint,
+        ref, unknowns=tuple(names), estimates=est, joint_cov=joint, scale=scale,
         residuals=Residuals.from_vectors(vectors, covs_all), outliers=outliers,
         iterations=out.iterations, cost=out.error, converged=all(per[g].converged for g in groups)
         and not out.hit_max_iterations, information=Lam, diagnostics=diagnostics,

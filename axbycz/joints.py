@@ -20,7 +20,7 @@ import dataclasses
 import gtsam
 import numpy as np
 
-from axbycz.calibration import ROBUST_DEFAULT, calibrate
+from axbycz.engine import ROBUST_DEFAULT, calibrate_axbycz
 from axbycz.errors import ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.measurements import measurement_stack
@@ -121,7 +121,7 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     A, _, cov_A = flange_poses_and_covariances(arm1, q1, S1)
     C, _, cov_C = flange_poses_and_covariances(arm2, q2, S2)
     try:
-        result = calibrate(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
+        result = calibrate_axbycz(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
                            robust=robust, method=method, **options)
     except ImplausibleDataError as exc:
         if exc.cause is not None:       # a named mistake of B (e.g. inverted) stands as it is

@@ -36,8 +36,8 @@ from typing import Callable
 import gtsam
 import numpy as np
 
-from axbycz.calibration import (_SPECS, _scaled_model, calibrate, calibrate_axxb, calibrate_axyb,
-                                resolve_params)
+from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
+from axbycz.engine import SPECS, resolve_params, scaled_model
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.batch import parameter_names, whitened_batch_factor
 from axbycz.factors.loop import SCALE, residual_covariances
@@ -74,16 +74,16 @@ class OnlineCalibration:
     def __init__(self, problem: str = "AXB=YCZ", *, cov_A=None, cov_B=None, cov_C=None, robust="auto",
                  scale: str | None = None, params=None, chunk: int = 50, refresh_sigma: float = 0.1,
                  **options):
-        if problem not in _SPECS:
-            raise ValueError(f"problem must be one of {sorted(_SPECS)}, got {problem!r}")
+        if problem not in SPECS:
+            raise ValueError(f"problem must be one of {sorted(SPECS)}, got {problem!r}")
         if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
         if not (isinstance(refresh_sigma, (int, float)) and np.isfinite(refresh_sigma) and refresh_sigma > 0):
             raise ValueError(f"refresh_sigma must be a number > 0, got {refresh_sigma!r}")
         resolve_params(params, options)              # an unknown or out-of-range option: now, not at the first fit
-        spec = _SPECS[problem]
+        spec = SPECS[problem]
         self.problem = problem
-        self.model = _scaled_model(spec.model) if scale else spec.model
+        self.model = scaled_model(spec.model) if scale else spec.model
         self._min = spec.min_measurements
         covs = {"A": cov_A, "B": cov_B, "C": cov_C}
         self._covs = {m: covs[m] for m in self.model.measurements}

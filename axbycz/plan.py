@@ -43,7 +43,7 @@ from axbycz.presets import PAPER_LEVELS, paper_covariances
 from axbycz.residuals import residuals_and_jacobians
 
 __all__ = ["Camera", "Plan", "plan_poses", "next_best", "poses_needed", "candidate_pool", "predicted_sigmas",
-           "CRITERIA"]
+           "random_visible_sigmas", "CRITERIA"]
 
 CRITERIA = ("D", "X", "Y", "Z")
 #: Information added before the set is full rank (relative to a measurement's): keeps the
@@ -446,3 +446,24 @@ def poses_needed(target: dict, arm1, arm2, nominal, noise, max_n: int = 60, **kw
     last = plan.predicted_by_step[-1]
     raise ValueError(f"{max_n} planned poses do not reach {target} (they give "
                      f"{ {u: (round(last[u]['rot_deg'], 4), round(last[u]['trans_mm'], 3)) for u in target} })")
+
+
+def random_visible_sigmas(arm1, arm2, nominal, noise, camera, ns, seed: int = 0, draws: int = 20, *,
+                          mount: str = "eye_in_hand", collision: bool = False) -> dict:
+    """Median predicted 1-sigma of each unknown after n random visible captures, per n in ns
+    ({n: {unknown: {"rot_deg", "trans_mm"}}}) over ``draws`` random sets drawn as plan_poses
+    draws its candidates (``mount``, ``collision``): the baseline a plan is measured against."""
+    model, unknowns = _problem(arm2)
+    nom = _nominal(nominal, unknowns)
+    rng = np.random.default_rng(seed + 1)
+    _, _, poses = candidate_pool(arm1, arm2, nom, camera, 3000, rng, mount=mount, collision=collision)
+    L = _whitened_jacobians(model, nom, poses, _noise(noise, model.measurements))
+    out = {}
+    for n in ns:
+        vals = []
+        for d in range(draws):
+            idx = np.random.default_rng([seed, d, n]).choice(len(L), n, replace=False)
+            vals.append(predicted_sigmas(np.einsum("nip,niq->pq", L[idx], L[idx]), unknowns))
+        out[n] = {u: {k: float(np.median([v[u][k] for v in vals])) for k in ("rot_deg", "trans_mm")}
+                  for u in unknowns}
+    return out

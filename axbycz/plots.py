@@ -54,35 +54,17 @@ def plot_residuals(result: CalibrationResult, path: str, *, first_line: int | No
     plt.close(fig)
 
 
-def random_visible_sigmas(arm1, arm2, nominal, noise, camera, ns, seed: int = 0, draws: int = 20) -> dict:
-    """Median predicted 1-sigma of each unknown after n random visible captures, per n in ns
-    ({n: {unknown: {"rot_deg", "trans_mm"}}}) over ``draws`` random sets: the baseline a plan
-    is measured against."""
-    from axbycz.plan import _noise, _nominal, _problem, _whitened_jacobians, candidate_pool, predicted_sigmas
-    model, unknowns = _problem(arm2)
-    nom = _nominal(nominal, unknowns)
-    rng = np.random.default_rng(seed + 1)
-    _, _, poses = candidate_pool(arm1, arm2, nom, camera, 3000, rng)
-    L = _whitened_jacobians(model, nom, poses, _noise(noise, model.measurements))
-    out = {}
-    for n in ns:
-        vals = []
-        for d in range(draws):
-            idx = np.random.default_rng([seed, d, n]).choice(len(L), n, replace=False)
-            vals.append(predicted_sigmas(np.einsum("nip,niq->pq", L[idx], L[idx]), unknowns))
-        out[n] = {u: {k: float(np.median([v[u][k] for v in vals])) for k in ("rot_deg", "trans_mm")}
-                  for u in unknowns}
-    return out
-
-
-def plot_plan(plan, path: str, *, arm1, arm2, nominal, noise, camera, seed: int = 0) -> None:
+def plot_plan(plan, path: str, *, arm1, arm2, nominal, noise, camera, seed: int = 0, mount: str = "eye_in_hand",
+              collision: bool = False) -> None:
     """Predicted 1-sigma (rotation deg, translation mm) of each unknown against the number of
-    captures: the plan (in capture order) and the median of random visible sets."""
+    captures: the plan (in capture order) and the median of random visible sets (drawn as the
+    plan's candidates: the same mount and collision filter)."""
+    from axbycz.plan import random_visible_sigmas
     plt = require_matplotlib()
     n = len(plan.predicted_by_step)
     unknowns = list(plan.predicted)
     ns = list(range(4, 2 * n + 1, max(1, n // 5)))
-    base = random_visible_sigmas(arm1, arm2, nominal, noise, camera, ns, seed)
+    base = random_visible_sigmas(arm1, arm2, nominal, noise, camera, ns, seed, mount=mount, collision=collision)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, key, unit in ((axes[0], "rot_deg", "deg"), (axes[1], "trans_mm", "mm")):
         for u in unknowns:

@@ -18,7 +18,7 @@ from axbycz.io import write_atomic, xyzq_from_matrix
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 from axbycz.validation import as_pose3
 
-__all__ = ["result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult"]
+__all__ = ["result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
 
 
 def _pose_entry(pose: gtsam.Pose3, cov) -> dict:
@@ -101,7 +101,8 @@ def _plain(v):
     return v
 
 
-def _yaml():
+def yaml_module():
+    """PyYAML (the ``yaml`` extra), or ValueError saying how to install it."""
     try:
         import yaml
     except ImportError:
@@ -113,7 +114,7 @@ def dumps_result(data: dict, fmt: str = "json") -> str:
     if fmt == "json":
         return json.dumps(data, indent=2) + "\n"
     if fmt == "yaml":
-        return _yaml().safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
+        return yaml_module().safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
     raise ValueError(f"format must be 'json' or 'yaml', got {fmt!r}")
 
 
@@ -194,7 +195,7 @@ def load_result(path: str) -> StoredResult:
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not a text file (an axbycz result is JSON or YAML)") from None
     if path.lower().endswith((".yaml", ".yml")):
-        yaml = _yaml()
+        yaml = yaml_module()
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:

@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from axbycz.calibration import _calibrate_shifted
+from axbycz.engine import calibrate_shifted
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
@@ -82,7 +82,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     if not estimate:
         sync = synchronize(streams, "B", offsets, max_gap_periods)
         # the velocities probe the residuals for a clock offset left unestimated (a warning)
-        r = _calibrate_shifted(problem, sync.arrays, sync.velocities, estimate=False, **kwargs)
+        r = calibrate_shifted(problem, sync.arrays, sync.velocities, estimate=False, **kwargs)
         return dataclasses.replace(
             r, time_offsets={k: {"value": offsets[k], "sigma": None} for k in robots}, sync=sync.report(),
             diagnostics=r.diagnostics.with_notes(notes))
@@ -99,7 +99,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
         # plausible (an inverted pose, the wrong streams) are refused in the first round, by the
         # screen at the initial estimate, not after every round
         screen = k == 0 and problem == "AXB=Y" and kwargs.get("check_plausibility", True)
-        r = _calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
+        r = calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
                                **({**relaxed, "check_plausibility": True} if screen else relaxed))
         guess = dict(r.estimates)
         shifts = r.time_shifts or {}
@@ -108,7 +108,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
         if max(abs(v) for v in step.values()) < OFFSET_TOL:
             break
     sync = synchronize(streams, "B", offsets, max_gap_periods)
-    r = _calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
+    r = calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
                            **{k: v for k, v in kwargs.items() if k != "guess"})
     shifts = r.time_shifts or {}
     offsets = {k: offsets[k] + shifts[k]["value"] for k in robots}

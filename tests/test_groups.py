@@ -99,16 +99,21 @@ def test_cli_placement_column(tmp_path, cell, capsys):
     assert "missing column(s) nope" in capsys.readouterr().err
 
 
-def test_scale_with_groups_never_reads_another_parameter():
-    """Tools with scale='estimate': the grouped refinement's joint covariance holds the poses
-    only, so scale_sigma is None (not a Z variance, as it was) and asking for the scale's rows
-    says why."""
+def test_scale_with_groups_is_refined_jointly():
+    """Tools with scale='estimate' and B's translations off by 2%: the sensor's scale is one
+    shared variable of the joint refinement (it was left out: X off by 0.1 m), last in the joint
+    covariance; the estimates are as good as calibrate() with the truth's grouping can be, and
+    the scale within 4 sigma of the truth."""
+    from axbycz.metrics import tangent_error
     from axbycz.sim.noise import gaussian_noise, isotropic_covariance
     from axbycz.sim.synthetic import random_problem
     rng = np.random.default_rng(1)
     p = random_problem(60, rng)
     m = {k: gaussian_noise(v, isotropic_covariance(1e-3, 1e-3), rng) for k, v in p.measurements.items()}
+    m["B"] = m["B"].copy()
+    m["B"][:, :3, 3] /= 1.02                                  # the metric B is [R, 1.02 t]
     r = axbycz.calibrate(m["A"], m["B"], m["C"], tool=np.repeat(["a", "b"], 30), scale="estimate")
-    assert r.scale is not None and r.scale_sigma is None
-    with pytest.raises(KeyError, match="not in this result's joint covariance"):
-        r.covariance("scale")
+    assert r.scale is not None and r.scale_sigma is not None and abs(r.scale - 1.02) < 4 * r.scale_sigma
+    assert r.parameters[-1] == "scale" and r.covariance("scale").shape == (1, 1)
+    e = tangent_error(r.X, p.truth["X"])
+    assert np.all(np.abs(e) < 5 * np.sqrt(np.diag(r.covariance("X")))), e

@@ -6,7 +6,7 @@ import axbycz
 from axbycz.cli import main
 from axbycz.metrics import tangent_error
 from axbycz.plan import Camera, next_best, plan_poses, poses_needed
-from axbycz.plots import random_visible_sigmas
+from axbycz.plan import random_visible_sigmas
 from axbycz.presets import paper_covariances
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.scenario import default_scenario
