@@ -1,8 +1,7 @@
 """Factor graph of a loop calibration: keys, factors, initial values.
 
 Optimization lives in :mod:`axbycz.optimizer`, information and marginals in
-:mod:`axbycz.marginals`, residual evaluation in :mod:`axbycz.residuals` (their names stay
-importable from here).
+:mod:`axbycz.marginals`, residual evaluation in :mod:`axbycz.residuals`.
 """
 from __future__ import annotations
 
@@ -15,13 +14,8 @@ from axbycz.factors.batch import parameter_names, whitened_batch_factor
 from axbycz.factors.measurements import MeasurementStack
 from axbycz.factors.loop import SCALE, SHIFT, LoopModel, loop_factor, shift_name
 from axbycz.factors.noise import m_estimator, residual_noise_model
-from axbycz.marginals import information, joint_marginal_covariance
-from axbycz.optimizer import OptimizationOutcome, optimize
-from axbycz.residuals import residual_vectors, residuals_and_jacobians
 
-__all__ = ["default_keys", "read_estimates", "build_graph", "initial_values", "optimize", "information",
-           "joint_marginal_covariance", "residual_vectors", "residuals_and_jacobians",
-           "OptimizationOutcome"]
+__all__ = ["default_keys", "read_estimates", "build_graph", "initial_values"]
 
 
 def default_keys(model: LoopModel, index: int = 0) -> dict:

@@ -8,7 +8,7 @@ free and other columns are ignored.  Joint CSV: ``q1_0..q1_{n-1}``, ``q2_0..q2_{
 
 Every file is written atomically (temporary file, then rename), so a failed run never
 overwrites or truncates an earlier output.  Result files (the schema of a CalibrationResult
-on disk) live in :mod:`axbycz.result_io`; their names stay importable from here.
+on disk) live in :mod:`axbycz.result_io`.
 """
 from __future__ import annotations
 

@@ -5,8 +5,7 @@ Covariances are 6x6 blocks in GTSAM's Pose3 tangent at the estimate: right pertu
 """
 from __future__ import annotations
 
-import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
@@ -20,33 +19,8 @@ COVARIANCE_CONVENTION = (
 )
 
 
-class _ReadAsMapping:
-    """Read access by key, as when the record was a dict: ``rec["name"]``, ``rec.get("name")``,
-    ``"name" in rec`` (deprecated since 0.2: use the attributes)."""
-
-    def _field(self, key: str):
-        warnings.warn(f"{type(self).__name__}[{key!r}] is deprecated: use the attribute .{key}",
-                      DeprecationWarning, stacklevel=3)
-        if key not in {f.name for f in fields(self)}:  # type: ignore[arg-type]
-            raise KeyError(key)
-        return getattr(self, key)
-
-    def __getitem__(self, key: str):
-        return self._field(key)
-
-    def get(self, key: str, default=None):
-        try:
-            value = self._field(key)
-        except KeyError:
-            return default
-        return default if value is None else value
-
-    def __contains__(self, key: str) -> bool:
-        return key in {f.name for f in fields(self)} and getattr(self, key) is not None  # type: ignore[arg-type]
-
-
 @dataclass
-class InitializationDetails(_ReadAsMapping):
+class InitializationDetails:
     """What the initializer found on the way (None where it did not apply).
 
     Attributes
@@ -104,7 +78,7 @@ class Initialization:
 
 
 @dataclass
-class Diagnostics(_ReadAsMapping):
+class Diagnostics:
     """How a calibration ran (``CalibrationResult.diagnostics``).
 
     Attributes
@@ -320,13 +294,6 @@ class CalibrationResult:
             return float(np.sqrt(max(self.covariance("scale")[0, 0], 0.0)))
         except KeyError:          # not in the joint covariance (grouped refinement)
             return None
-
-    @property
-    def joints(self) -> dict | None:
-        """Deprecated name of ``joint_angles``."""
-        warnings.warn("CalibrationResult.joints is deprecated: use .joint_angles", DeprecationWarning,
-                      stacklevel=2)
-        return self.joint_angles
 
     @property
     def X(self) -> gtsam.Pose3 | None:

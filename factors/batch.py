@@ -24,7 +24,6 @@ covariances into those models.  calibrate() whitens inside its own graph instead
 """
 from __future__ import annotations
 
-import warnings
 from typing import Mapping, Sequence
 
 import gtsam
@@ -151,8 +150,7 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
     noise : gtsam noise model of one 6-dim loop residual (rotation first), shared by all N,
         or a sequence of N of them (e.g. :func:`propagated_noise_models`): Unit, Isotropic,
         Diagonal or Gaussian; Robust only for N = 1 (a robust loss acts per measurement).
-        Deprecated: an (N, 6, 6) array of residual covariances, which gives the factor of
-        :func:`whitened_batch_factor` (``robust``: an m-estimator applied per measurement).
+        (For an (N, 6, 6) array of residual covariances use :func:`whitened_batch_factor`.)
 
     The factor's error function returns the stacked loop residuals ``[e_1; ...; e_N]`` (6N)
     and its noise model is theirs: ``unwhitenedError()`` is the residuals, ``noiseModel()``
@@ -161,10 +159,8 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
     cost, linearization and marginals are those of N :func:`axbycz.factors.loop.loop_factor` s.
     """
     if isinstance(noise, np.ndarray):
-        warnings.warn("batch_loop_factor with an array of covariances is deprecated: pass gtsam noise models "
-                      "(e.g. propagated_noise_models(...)), or use whitened_batch_factor", DeprecationWarning,
-                      stacklevel=2)
-        return whitened_batch_factor(model, _key_list(model, keys), stack, noise, robust)
+        raise TypeError("batch_loop_factor takes gtsam noise models (e.g. propagated_noise_models(...)); for an "
+                        "(N, 6, 6) array of residual covariances use whitened_batch_factor")
     key_list = _key_list(model, keys)
     names = parameter_names(model)
     missing = [m for m in model.measurements if m not in stack.matrices]

@@ -3,7 +3,7 @@
 ``Arm`` (and the PUMA 560 DH table) load Pinocchio on first use, so importing axbycz for
 pose-only calibration does not pay for it.
 """
-from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances, joint_covariance  # noqa: F401 (deprecated name)
+from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances
 
 __all__ = ["Arm", "PUMA560_DH", "dh_transform", "flange_poses_and_covariances", "encoder_covariance"]
 

@@ -1,7 +1,6 @@
 """Joint-encoder noise: readings, their covariance, and its first-order effect on flange poses."""
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 
@@ -18,14 +17,6 @@ def encoder_covariance(sigma, dof: int, name: str = "encoder_sigma") -> np.ndarr
     if not np.all(np.isfinite(s)) or np.any(s < 0):
         raise ValueError(f"{name}: sigmas must be finite and non-negative, got {s.tolist()}")
     return np.diag(s ** 2)
-
-
-def joint_covariance(sigma, dof: int, name: str = "encoder_sigma") -> np.ndarray:
-    """Deprecated name of :func:`encoder_covariance` ("joint covariance" is the calibration's
-    covariance of X, Y, Z)."""
-    warnings.warn("joint_covariance is deprecated: use axbycz.kinematics.encoder_covariance",
-                  DeprecationWarning, stacklevel=2)
-    return encoder_covariance(sigma, dof, name)
 
 
 def flange_poses_and_covariances(arm, q: np.ndarray, cov_q: np.ndarray) -> tuple:

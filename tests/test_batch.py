@@ -241,7 +241,7 @@ def test_batch_factor_refusals_chunks_and_robust(rng):
         batch_loop_factor(AXBYCZ, keys, big, full)
     chunks = batch_loop_factors(AXBYCZ, keys, big, full, chunk=40)
     assert [f.noiseModel().dim() // 6 for f in chunks] == [40, 40, 21]
-    with pytest.warns(DeprecationWarning, match="gtsam noise models"):
+    with pytest.raises(TypeError, match="use whitened_batch_factor"):
         batch_loop_factor(AXBYCZ, [keys[k] for k in "XYZ"], stack, random_covariances(rng, n))
 
 

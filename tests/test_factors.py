@@ -32,6 +32,7 @@ def test_axbycz_jacobians(point, rng):
     e = axbycz_error(X, Y, Z, A, B, C, H)
     f = lambda x, y, z: axbycz_error(x, y, z, A, B, C)
     np.testing.assert_allclose(e, f(X, Y, Z), atol=1e-15)
+    assert len(H) == 3 and all(J.shape == (6, 6) for J in H)        # zip would pass on an empty list
     for J, nd in zip(H, (numericalDerivative31, numericalDerivative32, numericalDerivative33)):
         np.testing.assert_allclose(J, nd(f, X, Y, Z, 1e-6), atol=1e-7)
 
@@ -139,6 +140,7 @@ def test_precomputed_adjoints_give_the_same_jacobians(rng):
     e1 = loop_error(AXBYCZ, (X, Y, Z), meas, H1)
     e2 = loop_error(AXBYCZ, (X, Y, Z), meas, H2, ads)
     np.testing.assert_array_equal(e1, e2)
+    assert len(H1) == len(H2) == 3
     for a, b in zip(H1, H2):
         np.testing.assert_allclose(a, b, atol=1e-14)
 

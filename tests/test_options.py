@@ -1,6 +1,5 @@
 """Options that reach calibrate()'s result: information at the truth, outlier_quantile,
 max_sigma_*, and the deprecated names that keep working."""
-import warnings
 
 import numpy as np
 import pytest
@@ -68,28 +67,20 @@ def test_max_sigma_limits_refuse_directions_beyond_them(option, kind):
     assert {d["unknown"] for d in exc.value.directions} == {"X", "Y", "Z"}
 
 
-def test_deprecated_names_still_work_and_warn():
+def test_no_deprecated_layers_remain():
+    """Nothing was released, so no alias is kept: records are read by attribute only, and the
+    old names are gone (an AttributeError / ImportError / TypeError naming the new way)."""
     _, m = _data(20, 4)
     r = axbycz.calibrate(m["A"], m["B"], m["C"])
-    with pytest.warns(DeprecationWarning, match="attribute .step_sigma"):
-        assert r.diagnostics["step_sigma"] == r.diagnostics.step_sigma
-    with pytest.warns(DeprecationWarning):
-        assert r.diagnostics.get("missing", 7) == 7
-    with pytest.warns(DeprecationWarning):
-        assert r.initialization.details["converged"] is r.initialization.details.converged
-    with pytest.warns(DeprecationWarning, match="joint_angles"):
-        assert r.joints is None
-    with pytest.warns(DeprecationWarning, match="axbycz.validation"):
-        from axbycz import poses
-        assert poses.as_pose_array is axbycz.validation.as_pose_array
-    from axbycz.kinematics import encoder_covariance, joint_covariance
-    with pytest.warns(DeprecationWarning, match="encoder_covariance"):
-        np.testing.assert_array_equal(joint_covariance(0.1, 3), encoder_covariance(0.1, 3))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        from axbycz.graph import optimize
-        from axbycz.optimizer import optimize as moved
-        assert optimize is moved
+    with pytest.raises(TypeError):
+        r.diagnostics["step_sigma"]
+    assert not hasattr(r, "joints") and r.joint_angles is None
+    with pytest.raises(ImportError):
+        from axbycz import poses  # noqa: F401
+    with pytest.raises(ImportError):
+        from axbycz.kinematics import joint_covariance  # noqa: F401
+    with pytest.raises(ImportError):
+        from axbycz.graph import optimize  # noqa: F401
 
 
 @pytest.mark.parametrize("option, value", [
