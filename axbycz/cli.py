@@ -610,7 +610,7 @@ def cmd_plan(args, out=None) -> int:
     if not noise:
         raise UsageError("--noise: give low|medium|high or POSE=ROT_DEG,TRANS_MM for the poses")
     camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence)
-    plan = plan_poses(arm1, arm2, nominal, args.n, noise, camera, criterion=args.criterion, seed=args.seed,
+    plan = plan_poses(arm1, arm2, nominal, args.n, noise, sensor=camera, criterion=args.criterion, seed=args.seed,
                       candidates=args.candidates, mount=args.mount or "eye_in_hand", collision=args.collision)
     for note in plan.notes:
         print(f"warning: {note}", file=sys.stderr)

@@ -32,6 +32,7 @@ import dataclasses
 import numpy as np
 
 from axbycz.calibration import calibrate_axby, calibrate_axxb
+from axbycz.errors import DegenerateDataError
 from axbycz.factors.measurements import measurement_stack
 from axbycz.result import CalibrationResult
 from axbycz.validation import as_covariances, as_pose_array, check_same_length
@@ -78,8 +79,9 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs
     A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
     n = check_same_length(A=A, B=B)
     i, j = _pair_index(n, pairs)
-    if len(i) < 2:
-        raise ValueError(f"hand-eye needs at least 2 motions: {n} poses give {len(i)} with pairs={pairs!r}")
+    if len(i) < 2:           # as calibrate_axxb says of fewer than 2 motions
+        raise DegenerateDataError(f"AX=XB: {n} poses give {len(i)} motion(s) with pairs={pairs!r}, which cannot "
+                                  f"determine X; at least 2 with rotations about non-parallel axes are needed")
     Ar = np.linalg.inv(A[j]) @ A[i]
     Br = B[j] @ np.linalg.inv(B[i])
     cov_A, cov_B, absolute = _noise_on_absolute_poses(A, B, cov_A, cov_B, kwargs)

@@ -268,13 +268,20 @@ class OnlineCalibration:
         self._flush()
         return self._current()
 
-    def sigmas(self, name: str) -> tuple:
-        """ISAM2's current 1-sigma of unknown ``name``: (rotation x, y, z deg, translation
-        x, y, z mm) from its marginal covariance (GTSAM Pose3 tangent, right perturbation)."""
+    def covariance(self, name: str) -> np.ndarray:
+        """ISAM2's current marginal covariance of unknown ``name`` (6x6, GTSAM Pose3 tangent at
+        the estimate, right perturbation, rotation rad first, then translation m)."""
         self._require_ready()
         self._flush()
         assert self._isam is not None
-        s = np.sqrt(np.diag(np.asarray(self._isam.marginalCovariance(self.keys[name]))))
+        if name not in self.keys:
+            raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {tuple(self.keys)}")
+        return np.asarray(self._isam.marginalCovariance(self.keys[name]))
+
+    def sigmas_deg_mm(self, name: str) -> tuple:
+        """ISAM2's current 1-sigma of unknown ``name``: (rotation x, y, z deg, translation
+        x, y, z mm), from :meth:`covariance`."""
+        s = np.sqrt(np.diag(self.covariance(name)))
         return np.degrees(s[:3]), 1e3 * s[3:]
 
     def result(self) -> CalibrationResult:

@@ -352,7 +352,7 @@ def _prior_information(existing, p: int) -> np.ndarray:
     return 0.5 * (info + info.T)
 
 
-def plan_poses(arm1, arm2, nominal, n: int, noise, sensor: Camera | None = None, criterion: str = "D",
+def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
                exchange: bool = True, mount: str = "eye_in_hand", collision: bool = False) -> Plan:
     """Plan ``n`` captures for AXB=YCZ (``arm2`` given) or AX=YB (``arm2`` None: the sensor on

@@ -357,7 +357,7 @@ class CalibrationResult:
         b = self.index(name)
         return self.joint_covariance()[b, b]
 
-    def sigmas(self, name: str) -> tuple:
+    def sigmas_deg_mm(self, name: str) -> tuple:
         """1-sigma of unknown ``name``: (rotation about x, y, z in deg, translation x, y, z in mm)."""
         s = np.sqrt(np.diag(self.covariance(name)))
         return np.degrees(s[:3]), 1e3 * s[3:]

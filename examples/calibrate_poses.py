@@ -34,7 +34,7 @@ def main(seed: int = 0, n: int = 50) -> dict:
             rot, trans = pose_errors(r.estimates[k], cell.truth[k])
             sig = ""
             if r.joint_cov is not None:
-                s_rot, s_trans = r.sigmas(k)
+                s_rot, s_trans = r.sigmas_deg_mm(k)
                 sig = f"   (1-sigma ~{np.linalg.norm(s_rot):.4f} deg, ~{np.linalg.norm(s_trans):.3f} mm)"
             print(f"   {k}: error {np.degrees(rot):.4f} deg, {1e3 * trans:.3f} mm{sig}")
     return runs

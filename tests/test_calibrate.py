@@ -102,7 +102,7 @@ def test_result_contract(rng):
     assert r.noise.source == "given" and r.noise.dof == 6 * 30 - 18
     assert r.initialization.method == "kronecker"
     assert r.outliers.dtype.kind == "i"
-    rot_deg, trans_mm = r.sigmas("Y")
+    rot_deg, trans_mm = r.sigmas_deg_mm("Y")
     np.testing.assert_allclose(rot_deg, np.degrees(np.sqrt(np.diag(r.covariance("Y"))[:3])))
     with pytest.raises(KeyError):
         r.covariance("W")

@@ -74,3 +74,26 @@ def test_commands_round_trip(tmp_path, capsys):
     with pytest.raises(SystemExit):                                    # no C in these commands
         main(["hand-eye", str(data), "--invert", "C"])
     assert main(["robot-world", str(tmp_path / "missing.csv")]) == 2
+
+
+def test_too_few_motions_is_the_same_error_as_calibrate_axxb():
+    """Fewer than two motions is DegenerateDataError (CLI exit 3) in hand_eye as in calibrate_axxb."""
+    import axbycz
+    X, T, A, B = _cell(3, 2)
+    with pytest.raises(axbycz.DegenerateDataError, match="at least 2"):
+        hand_eye(A, B, pairs="disjoint")                      # 3 poses: one disjoint motion
+    with pytest.raises(axbycz.DegenerateDataError, match="at least 2"):
+        axbycz.calibrate_axxb(A[:1], B[:1])
+    assert axbycz.hand_eye is hand_eye and callable(axbycz.load_dataset)
+
+
+def test_online_covariance_by_name():
+    from axbycz.online import OnlineCalibration
+    X, T, A, B = _cell(20, 3)
+    oc = OnlineCalibration("AX=YB", cov_A=CA, cov_B=CB)
+    oc.add(A, np.linalg.inv(B))
+    C = oc.covariance("X")
+    assert C.shape == (6, 6) and np.allclose(C, C.T)
+    np.testing.assert_allclose(np.degrees(np.sqrt(np.diag(C))[:3]), oc.sigmas_deg_mm("X")[0])
+    with pytest.raises(KeyError, match="no unknown 'Z'"):
+        oc.covariance("Z")

@@ -68,7 +68,7 @@ def test_online_follows_the_batch_result(given):
         P = batch.covariance(k)
         assert _sigma_distance(est[k], batch.estimates[k], P) < 0.05
         assert _sigma_distance(r.estimates[k], batch.estimates[k], P) < 0.02
-        np.testing.assert_allclose(np.concatenate(oc.sigmas(k)), np.concatenate(batch.sigmas(k)), rtol=0.05)
+        np.testing.assert_allclose(np.concatenate(oc.sigmas_deg_mm(k)), np.concatenate(batch.sigmas_deg_mm(k)), rtol=0.05)
     assert r.noise.source == batch.noise.source
 
 
