@@ -72,6 +72,7 @@ class Dataset:
 
 
 def pose_columns(prefix: str) -> list:
+    """The column names of one pose: PREFIX_x, _y, _z, _qx, _qy, _qz, _qw."""
     return [f"{prefix}_{f}" for f in _FIELDS]
 
 
@@ -400,6 +401,8 @@ def _csv_text(header: list, rows: list) -> str:
 
 
 def write_pose_csv(path: str, A, B, C) -> None:
+    """Write poses A, B, C ((N, 4, 4), metres) as a pose CSV (named columns P_x..P_qw, unit
+    quaternions, w >= 0), atomically."""
     header = [c for n in "ABC" for c in pose_columns(n)]
     rows = [xyzq_from_matrix(a) + xyzq_from_matrix(b) + xyzq_from_matrix(c) for a, b, c in zip(A, B, C)]
     write_atomic(path, _csv_text(header, rows))
@@ -413,6 +416,8 @@ def write_pose_json(path: str, A, B, C) -> None:
 
 
 def write_joint_csv(path: str, q1, B, q2) -> None:
+    """Write joint readings q1, q2 ((N, dof), radians) and sensor poses B as a joint CSV
+    (columns q1_0.., q2_0.., B_x..B_qw), atomically."""
     header = [f"q1_{j}" for j in range(q1.shape[1])] + [f"q2_{j}" for j in range(q2.shape[1])] + pose_columns("B")
     rows = [list(a) + list(c) + xyzq_from_matrix(b) for a, b, c in zip(q1, B, q2)]
     write_atomic(path, _csv_text(header, rows))

@@ -111,6 +111,7 @@ def yaml_module():
 
 
 def dumps_result(data: dict, fmt: str = "json") -> str:
+    """The text of a result dict (see result_to_dict) as JSON or YAML (``fmt``)."""
     if fmt == "json":
         return json.dumps(data, indent=2) + "\n"
     if fmt == "yaml":
