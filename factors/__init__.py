@@ -20,5 +20,7 @@ __all__ = [
     "propagated_noise_models", "whitened_batch_factor",
 ]
 from axbycz.factors.kinematic import kinematic_loop_factor, with_kinematic_poses  # noqa: E402
+from axbycz.factors.serialize import FactorDescription, build, describe, load_graph, save_graph  # noqa: E402
 
-__all__ += ["kinematic_loop_factor", "with_kinematic_poses"]
+__all__ += ["kinematic_loop_factor", "with_kinematic_poses", "FactorDescription", "describe", "build", "save_graph",
+            "load_graph"]

@@ -29,6 +29,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
+from axbycz.factors.description import FactorDescription, described
 from axbycz.factors.loop import SCALE, LoopModel, loop_residuals, shift_name
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
@@ -166,7 +167,8 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
     missing = [m for m in model.measurements if m not in stack.matrices]
     if missing:
         raise ValueError(f"{model.name}: missing measured poses {missing}")
-    noise_model = _stacked_noise_model(_model_list(noise, stack.n, model.name), model.name)
+    models = _model_list(noise, stack.n, model.name)
+    noise_model = _stacked_noise_model(models, model.name)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
         xs, s, sh = _read(values, key_list, model)
@@ -178,7 +180,9 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
             jacobians[j] = np.ascontiguousarray(Jj).reshape(-1, Jj.shape[-1])
         return e.reshape(-1)
 
-    return gtsam.CustomFactor(noise_model, key_list, error)
+    desc = FactorDescription("batch", model, tuple(key_list), dict(stack.matrices), list(models),
+                             dict(stack.velocities))
+    return gtsam.CustomFactor(noise_model, key_list, described(error, desc))
 
 
 def batch_loop_factors(model: LoopModel, keys, stack: MeasurementStack, noise, chunk: int = 50) -> list:
@@ -273,4 +277,6 @@ def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: Measurem
                 jacobians[j] = WJ.reshape(-1, Jj.shape[-1])
         return we.reshape(-1)
 
-    return gtsam.CustomFactor(noise, keys, error)
+    desc = FactorDescription("whitened", model, tuple(keys), dict(stack.matrices), covariances.copy(),
+                             dict(stack.velocities), robust)
+    return gtsam.CustomFactor(noise, keys, described(error, desc))

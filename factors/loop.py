@@ -39,6 +39,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
+from axbycz.factors.description import FactorDescription, described
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
 #: Name of the scale variable of a loop with a ``scaled`` measured pose.
@@ -547,7 +548,9 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
             jacobians[j] = J[name][0]
         return e[0]
 
-    return gtsam.CustomFactor(noise, key_list, error)
+    desc = FactorDescription("loop", model, tuple(key_list), {m: np.asarray(stack.matrices[m]).reshape(1, 4, 4) for m in model.measurements},
+                             noise)
+    return gtsam.CustomFactor(noise, key_list, described(error, desc))
 
 
 def _as_pose3(T) -> gtsam.Pose3:
