@@ -15,15 +15,18 @@ Design
   measurement waits in a pending buffer until its chunk is full (``add`` is then O(1)).
 * **Weights follow the estimate.**  A chunk's weights are its residual covariances propagated
   at the estimate of the moment; they are refreshed (every factor replaced through
-  ``removeFactorIndices``) when the estimate has moved by more than ``refresh_sigma`` posterior
-  sigmas since the last weighting, and at each *epoch*: when the data have doubled since the
+  ``removeFactorIndices``) when they would change by more than ``reweight_tol`` (relative, on
+  the newest chunk's residual covariances: the estimate's efficiency loss from weights off by
+  a fraction e is of order e^2, so 1% costs nothing measurable, while re-weighting whenever
+  the estimate moves a tenth of a shrinking sigma re-weighted at every chunk), and at each *epoch*: when the data have doubled since the
   last one, the noise (if estimated) and the weights are re-estimated by a full calibrate()
   on all data from the current estimate, and ISAM2 is rebuilt on them.  The cost is O(N) per
   epoch, O(1) amortized per measurement.
 * :meth:`OnlineCalibration.result` gives the full CalibrationResult: calibrate() on all the
   data from the current estimate (so it is within convergence tolerance of the batch
-  result on the same data); :attr:`estimates` and :meth:`sigmas` are ISAM2's current ones,
-  cheap enough to print as the estimate converges.
+  result on the same data); :attr:`estimates`, :meth:`covariance` and :meth:`sigmas_deg_mm`
+  are ISAM2's current ones over the measurements in it (a partial chunk waits: :meth:`flush`
+  puts it in), cheap enough to read after every add.
 
 Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 ``T * Exp(xi)``, ``xi = [rot; trans]``).
@@ -52,6 +55,8 @@ __all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
 READY_GROWTH = 1.25
 #: A new epoch (noise and weights re-estimated on all data) when the data have grown by this factor.
 EPOCH_GROWTH = 2.0
+#: Chunk factors kept as such; older ones are summarized into one linear factor (below).
+COMPACT_AFTER = 4
 
 _FIT: dict[str, Callable[..., CalibrationResult]] = {
     "AXB=YCZ": calibrate, "AX=XB": calibrate_axxb, "AX=YB": calibrate_axyb}
@@ -68,18 +73,19 @@ class OnlineCalibration:
         every pose's noise is estimated.
     robust, scale, params, **options : as calibrate() (used at every epoch and by result()).
     chunk : measurements per ISAM2 factor.
-    refresh_sigma : re-weight when the estimate moved by more than this many posterior sigmas.
+    reweight_tol : re-weight when the residual covariances at the current estimate differ from
+        the weights' by more than this fraction (Frobenius norm, relative).
     """
 
     def __init__(self, problem: str = "AXB=YCZ", *, cov_A=None, cov_B=None, cov_C=None, robust="auto",
-                 scale: str | None = None, params=None, chunk: int = 50, refresh_sigma: float = 0.1,
+                 scale: str | None = None, params=None, chunk: int = 50, reweight_tol: float = 0.01,
                  **options):
         if problem not in SPECS:
             raise ValueError(f"problem must be one of {sorted(SPECS)}, got {problem!r}")
         if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
-        if not (isinstance(refresh_sigma, (int, float)) and np.isfinite(refresh_sigma) and refresh_sigma > 0):
-            raise ValueError(f"refresh_sigma must be a number > 0, got {refresh_sigma!r}")
+        if not (isinstance(reweight_tol, (int, float)) and np.isfinite(reweight_tol) and reweight_tol > 0):
+            raise ValueError(f"reweight_tol must be a number > 0, got {reweight_tol!r}")
         resolve_params(params, options)              # an unknown or out-of-range option: now, not at the first fit
         spec = SPECS[problem]
         self.problem = problem
@@ -90,7 +96,7 @@ class OnlineCalibration:
         self._fit_kw = dict(robust=robust, scale=scale, params=params, **options)
         self._fit_kw.update({f"cov_{m}": c for m, c in self._covs.items()})
         self.chunk = int(chunk)
-        self.refresh_sigma = float(refresh_sigma)
+        self.reweight_tol = float(reweight_tol)
         self.keys = default_keys(self.model)
         self._names = parameter_names(self.model)
         self._poses: dict = {m: [] for m in self.model.measurements}
@@ -98,6 +104,7 @@ class OnlineCalibration:
         self._isam: gtsam.ISAM2 | None = None
         self._in_isam = 0                  # measurements in ISAM2's factors
         self._factors: list = []           # (ISAM2 factor index, first, last) per chunk
+        self._summaries: list = []         # (ISAM2 factor index, first, last) per linear summary
         self._pose_covs: dict = {}         # measured pose -> 6x6 used for the weights
         self._weighted_at: dict = {}       # the estimate the weights were computed at
         self._epoch_n = 0
@@ -126,7 +133,7 @@ class OnlineCalibration:
             if self.n >= self._next_try:
                 self._try_start()
             return
-        if self.n >= EPOCH_GROWTH * self._epoch_n:
+        if self.n >= EPOCH_GROWTH * self._epoch_n and self._noise_estimated():
             self._epoch()
         elif self.n - self._in_isam >= self.chunk:
             self._flush()
@@ -188,8 +195,10 @@ class OnlineCalibration:
         if self.model.scaled:
             est[SCALE] = r.scale
         self._pose_covs = self._noise_covs(r)
-        self._isam = gtsam.ISAM2(gtsam.ISAM2Params())
+        params = gtsam.ISAM2Params()
+        self._isam = gtsam.ISAM2(params)
         self._factors = []
+        self._summaries = []
         graph = gtsam.NonlinearFactorGraph()
         a = self._arrays()
         for first in range(0, self.n, self.chunk):
@@ -220,18 +229,50 @@ class OnlineCalibration:
         res = self._isam.update(graph, gtsam.Values())
         self._factors += [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), spans)]
         self._in_isam = self.n
-        if self._moved(self._current()) > self.refresh_sigma:
+        if self._weights_change(self._current(), a, spans[-1]) > self.reweight_tol:
             self._reweight()
+        if len(self._factors) > COMPACT_AFTER:
+            self._compact(self._factors[:-1])
 
-    def _moved(self, est: dict) -> float:
-        """Largest move since the last weighting, in posterior sigmas (Mahalanobis per unknown)."""
+    def _noise_estimated(self) -> bool:
+        return self.last_result is not None and self.last_result.noise.source != "given"
+
+    def _compact(self, entries: list) -> None:
+        """Summarize the chunk factors ``entries`` into one linear factor on the unknowns (their
+        Hessian at the current estimate, gtsam.LinearContainerFactor).  ISAM2 re-eliminates
+        every factor on X, Y, Z at each update (they are all the variables, so it takes its
+        batch path): summarized, the old measurements cost a small dense factor instead of
+        their loop residuals.  Their weights are settled by then (re-weighting changes them by
+        less than ``reweight_tol``); the next epoch rebuilds from every measurement."""
         assert self._isam is not None
-        worst = 0.0
-        for k in self.model.unknowns:
-            xi = self._weighted_at[k].localCoordinates(est[k])
-            P = np.asarray(self._isam.marginalCovariance(self.keys[k]))
-            worst = max(worst, float(np.sqrt(max(xi @ np.linalg.solve(P, xi), 0.0))))
-        return worst
+        values = self._isam.calculateEstimate()
+        factors = self._isam.getFactorsUnsafe()
+        linear = gtsam.GaussianFactorGraph()
+        for idx, _, _ in entries:
+            linear.push_back(factors.at(idx).linearize(values))
+        summary = gtsam.NonlinearFactorGraph()
+        summary.push_back(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
+        res = self._isam.update(summary, gtsam.Values(), [idx for idx, _, _ in entries])
+        self._summaries.append((res.getNewFactorsIndices()[0], entries[0][1], entries[-1][2]))
+        self._factors = [e for e in self._factors if e not in entries]
+
+    def flush(self) -> None:
+        """Put the measurements still waiting for a full chunk into ISAM2 now."""
+        self._flush()
+
+    def _weights_change(self, est: dict, a: dict, span: tuple) -> float:
+        """Largest relative change (Frobenius) of the residual covariances of the measurements
+        ``span`` of ``a`` between the weights' estimate and ``est``."""
+        first, last = span
+        stack = measurement_stack({m: a[m][first:last] for m in self.model.measurements})
+        covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
+        S = {}
+        for label, e in (("new", est), ("old", self._weighted_at)):
+            S[label] = residual_covariances(self.model, [e[k] for k in self.model.unknowns], stack, covs,
+                                            scale=e.get(SCALE))
+        num = np.linalg.norm(S["new"] - S["old"], axis=(1, 2))
+        den = np.maximum(np.linalg.norm(S["old"], axis=(1, 2)), 1e-300)
+        return float(np.max(num / den))
 
     def _reweight(self) -> None:
         """Replace every chunk factor by one weighted at the current estimate."""
@@ -262,17 +303,16 @@ class OnlineCalibration:
 
     @property
     def estimates(self) -> dict:
-        """ISAM2's current estimate (name -> gtsam.Pose3, and SCALE -> float when estimated),
-        pending measurements included; DegenerateDataError while not ready."""
+        """ISAM2's current estimate (name -> gtsam.Pose3, and SCALE -> float when estimated)
+        over the measurements in ISAM2 (a partial chunk waits until full or :meth:`flush`);
+        DegenerateDataError while not ready."""
         self._require_ready()
-        self._flush()
         return self._current()
 
     def covariance(self, name: str) -> np.ndarray:
         """ISAM2's current marginal covariance of unknown ``name`` (6x6, GTSAM Pose3 tangent at
         the estimate, right perturbation, rotation rad first, then translation m)."""
         self._require_ready()
-        self._flush()
         assert self._isam is not None
         if name not in self.keys:
             raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {tuple(self.keys)}")

@@ -32,17 +32,24 @@ def run(n: int, given: bool, seed: int = 0) -> list:
     kw = {f"cov_{k}": cov for k in "ABC"} if given else {}
     oc = OnlineCalibration(**kw)
     lat = np.empty(n)
+    reads = []
     for i in range(n):
         t = time.perf_counter()
         oc.add(m["A"][i], m["B"][i], m["C"][i])
         lat[i] = time.perf_counter() - t
+        if oc.ready:                              # a user printing the estimate after every add
+            t = time.perf_counter()
+            oc.estimates
+            reads.append(time.perf_counter() - t)
     batch = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
+    oc.flush()
     est = oc.estimates
     dist = max(float(np.sqrt(d @ np.linalg.solve(batch.covariance(k), d)))
                for k in "XYZ" for d in [tangent_error(est[k], batch.estimates[k].matrix())])
     window = lat[int(0.8 * n):] * 1e3          # the adds near N (the last 20%)
     return ["given" if given else "estimated", n, f"{np.median(window):.3f}", f"{np.percentile(window, 95):.3f}",
-            f"{window.max():.1f}", f"{1e3 * lat.sum() / n:.3f}", f"{dist:.3g}"]
+            f"{np.percentile(window, 99):.2f}", f"{window.max():.1f}", f"{1e3 * lat.max():.1f}",
+            f"{1e3 * np.median(reads):.3f} / {1e3 * np.max(reads):.2f}", f"{1e3 * lat.sum() / n:.3f}", f"{dist:.3g}"]
 
 
 def main(argv=None) -> str:
@@ -53,11 +60,13 @@ def main(argv=None) -> str:
     rows = [run(args.n, True), run(args.n, False)]
     text = ("# OnlineCalibration latency\n\n"
             f"Machine: {machine()}. Measurements added one at a time; latency of the adds among the last "
-            "20% (up to N), chunks of 50 measurements per ISAM2 factor; the max is an epoch (noise and "
-            "weights re-estimated on all data when they have doubled). Distance: ISAM2's estimate "
+            "20% (up to N), chunks of 50 measurements per ISAM2 factor, re-weighted when the residual "
+            "covariances would change by 1%; 'max all' over every add: an epoch (noise and weights "
+            "re-estimated by calibrate() on all data when they have doubled: at 2x the ready size, 4x, ...). "
+            "`.estimates` read after every add (median / max). Distance: ISAM2's estimate (after flush()) "
             "from calibrate() on the same data, in posterior sigmas (worst unknown).\n\n"
-            + table(["noise", "N", "median (ms)", "p95 (ms)", "max (ms)", "mean over all adds (ms)",
-                     "distance (sigma)"], rows) + "\n")
+            + table(["noise", "N", "median (ms)", "p95 (ms)", "p99 (ms)", "max (ms)", "max all (ms)",
+                     ".estimates (ms)", "mean over all adds (ms)", "distance (sigma)"], rows) + "\n")
     write_atomic(args.out, text)
     print(text)
     return text

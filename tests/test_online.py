@@ -62,6 +62,7 @@ def test_online_follows_the_batch_result(given):
     for i in range(300):
         oc.add(m["A"][i], m["B"][i], m["C"][i])
     batch = axbycz.calibrate(m["A"], m["B"], m["C"], **kw)
+    oc.flush()                                               # the partial chunk in, then compare
     est = oc.estimates
     r = oc.result()
     for k in "XYZ":
@@ -80,6 +81,7 @@ def test_special_cases_online_in_chunks(problem, make):
         oc.add(m["A"][i:i + 7], m["B"][i:i + 7])
     fit = axbycz.calibrate_axxb if problem == "AX=XB" else axbycz.calibrate_axyb
     batch = fit(m["A"], m["B"])
+    oc.flush()
     for k in p.truth:
         assert _sigma_distance(oc.estimates[k], batch.estimates[k], batch.covariance(k)) < 0.05
 
@@ -100,9 +102,29 @@ def test_online_bad_input():
     (dict(max_iter=3), TypeError, r"unknown option\(s\) \['max_iter'\]"),
     (dict(max_iterations=-1), ValueError, "max_iterations must be an integer >= 0"),
     (dict(chunk=0), ValueError, "chunk must be an integer >= 1"),
-    (dict(refresh_sigma=-1.0), ValueError, "refresh_sigma must be a number > 0"),
+    (dict(reweight_tol=-1.0), ValueError, "reweight_tol must be a number > 0"),
 ])
 def test_online_options_are_checked_when_made(kw, error, message):
     from axbycz.online import OnlineCalibration
     with pytest.raises(error, match=message):
         OnlineCalibration(**kw)
+
+
+def test_estimates_are_cheap_and_lag_a_partial_chunk_until_flush():
+    """.estimates reads ISAM2 (no factor made): measurements waiting for a full chunk are not in
+    it until flush(), after which it changes; reading it never changes what ISAM2 holds."""
+    p, m = _data(130, 5)
+    oc = OnlineCalibration(cov_A=COV, cov_B=COV, cov_C=COV, chunk=50)
+    oc.add(m["A"][:100], m["B"][:100], m["C"][:100])
+    before = oc.estimates
+    for i in range(100, 130):
+        oc.add(m["A"][i], m["B"][i], m["C"][i])
+        oc.estimates
+    same = oc.estimates
+    assert all(np.array_equal(before[k].matrix(), same[k].matrix()) for k in "XYZ")
+    oc.flush()
+    after = oc.estimates
+    assert any(not np.allclose(same[k].matrix(), after[k].matrix(), atol=1e-12) for k in "XYZ")
+    batch = axbycz.calibrate(m["A"][:130], m["B"][:130], m["C"][:130], cov_A=COV, cov_B=COV, cov_C=COV)
+    for k in "XYZ":
+        assert _sigma_distance(after[k], batch.estimates[k], batch.covariance(k)) < 0.05
