@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 # redone to link it
 PKG_DIRS := axbycz factors kinematics sim
 
-.PHONY: install demo test quick typecheck bench clean
+.PHONY: install demo test quick typecheck bench docs clean
 
 $(STAMP): pyproject.toml $(PKG_DIRS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -42,7 +42,12 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_streams.py
 	$(PY) benchmarks/bench_plan.py
 	$(PY) benchmarks/bench_refusals.py
-	$(PY) benchmarks/bench_special_cases.py
+	$(PY) benchmarks/bench_efficiency.py
+	$(PY) benchmarks/bench_judgement.py
+
+# the API reference from the docstrings (tests/test_docs.py fails when it lags the code)
+docs: $(STAMP)
+	$(PY) docs/api_reference.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
