@@ -344,7 +344,6 @@ def _calibrate_streams(args, out):
     """--stream NAME=SPEC ...: timestamped streams, B the sensor clock."""
     import axbycz
     from axbycz.result_io import result_to_dict
-    from axbycz.report import format_report
     from axbycz.stream_calibration import calibrate_streams
     t0 = time.perf_counter()
     specs = {}
@@ -380,8 +379,7 @@ def _calibrate_streams(args, out):
     with progress(f"calibrating the streams {', '.join(streams)}", args.quiet):
         result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
     source = ", ".join(f"{k}={v}" for k, v in specs.items())
-    if not args.quiet:
-        print(format_report(result, source=source, truth=truth), file=report_to)
+    _report(args, result, report_to, source=source, truth=truth)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
@@ -396,7 +394,6 @@ def cmd_calibrate(args, out=None) -> int:
     import axbycz
     from axbycz.io import load_dataset
     from axbycz.result_io import result_to_dict
-    from axbycz.report import format_report
     if getattr(args, "stream", None):
         if args.data:
             raise UsageError("give either a data file or --stream ..., not both")
@@ -454,8 +451,7 @@ def cmd_calibrate(args, out=None) -> int:
         result = dataclasses.replace(result, diagnostics=result.diagnostics.with_notes(ds.notes))
     lines = [ds.line_of(i) for i in range(len(ds))] \
         if ds.line_of(0) is not None and problem != "hand-eye" else None
-    if not args.quiet:
-        print(format_report(result, source=ds.path, lines=lines, truth=truth), file=report_to)
+    _report(args, result, report_to, source=ds.path, lines=lines, truth=truth)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
@@ -475,6 +471,16 @@ def cmd_calibrate(args, out=None) -> int:
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)
     return EXIT_OK
+
+
+def _report(args, result, report_to, **kw) -> None:
+    """The report (its warnings in it), or with --quiet the warnings alone on stderr."""
+    from axbycz.report import format_report
+    if not args.quiet:
+        print(format_report(result, **kw), file=report_to)
+        return
+    for w in result.warnings:
+        print(f"warning: {w}", file=sys.stderr)
 
 
 def _prefixes(items) -> dict:

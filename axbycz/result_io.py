@@ -175,7 +175,10 @@ class StoredResult:
         return self.pose("Z") if "Z" in self.data else None
 
     def covariance(self, name: str) -> np.ndarray:
-        c = self.data[name]["covariance"]
+        """The stored 6x6 covariance of ``name`` (GTSAM Pose3 tangent at the estimate, right
+        perturbation, rotation first); ValueError when the file has none."""
+        self.pose(name)                               # the unknown exists and is sound
+        c = self.data[name].get("covariance")
         if c is None:
             raise ValueError(f"the stored result (method {self.data.get('method')!r}) has no covariance")
         return np.array(c)
