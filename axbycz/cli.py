@@ -438,6 +438,13 @@ def cmd_calibrate(args, out=None) -> int:
             n = undone[0]
             msg = (f"implausible data with --invert {n}: the loop fits {exc.factor:.3g}x better without it, "  # type: ignore[attr-defined]
                    f"so {n} was right as given; drop --invert {n}")
+        if getattr(exc, "findings", None) is not None and getattr(exc, "cause", None) is None:
+            from axbycz.readings import better_euler_sequence
+            loop = "AXB=YCZ" if problem == "AXB=YCZ" else "AXB=Y"
+            found = better_euler_sequence(ds.path, loop, fmt_in, _prefixes(args.prefix), tuple(ds.poses))
+            if found is not None:
+                msg += (f" The angles fit as Euler sequence {found[0].split(':')[1]!r} ({found[1]:.3g}x better than "
+                        f"{fmt_in.rotation.split(':')[1]!r}): pass --rotation {found[0]}")
         if problem != "AXB=YCZ" and getattr(exc, "findings", None) and _has_pose_columns(ds.path, "C"):
             msg += (f" The file also has C columns (a second arm): for two arms use 'axbycz calibrate "
                     f"{ds.path}'")

@@ -63,7 +63,7 @@ from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_sam
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
 
-__all__ = ["solve", "calibrate_axbycz", "calibrate_shifted", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
+__all__ = ["solve", "calibrate_axbycz", "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
            "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF"]
 
 METHODS = ("mle", "linear")
@@ -715,6 +715,32 @@ def _quick_misfit(inp: _Input, arrays: dict) -> tuple:
     r, t = _median_misfit(v)
     # the hand-eye offset: how far the fit puts the sensor from the flange (for ranking fixes)
     return r, t, float(np.linalg.norm(est["X"].translation()))
+
+
+def loop_misfit(problem: str, arrays: dict, params: CalibrationParams | None = None) -> float:
+    """How badly the loop ``problem`` fits ``arrays`` (name -> (N, 4, 4) measured poses) after
+    the diagnosis' quick guess-free initialization: the median-based rotation and translation
+    misfits over the largest plausible noise (``params.limits``), the larger of the two; <= 1
+    fits plausibly, inf when no initialization is possible.  For comparing readings of the
+    same file (e.g. Euler sequences) without a full calibration each."""
+    spec = SPECS[problem]
+    p = resolve_params(params, {})
+    inp = _QuickInput(spec, p)
+    try:
+        r, t, _ = _quick_misfit(inp, {m: np.asarray(arrays[m], dtype=float) for m in spec.model.measurements})  # type: ignore[arg-type]
+    except (ValueError, np.linalg.LinAlgError, RuntimeError):
+        return float("inf")
+    poses = spec.model.measurements
+    return max(r / p.limits.loop_limit(poses, "rotation", SENSOR), t / p.limits.loop_limit(poses, "translation", SENSOR))
+
+
+@dataclass
+class _QuickInput:
+    """What _quick_misfit reads of an _Input, for loop_misfit."""
+
+    spec: ProblemSpec
+    params: CalibrationParams
+    scale: bool = False
 
 
 def _quick_scale(inp: _Input, arrays: dict) -> float:

@@ -117,3 +117,22 @@ def test_rotvec_in_degrees_is_read():
     np.testing.assert_allclose(PoseFormat("m", "rotvec:deg").matrix(v, "x", [], "A"), T, atol=1e-12)
     with pytest.raises(ValueError, match="rotvec or rotvec:deg"):
         PoseFormat("m", "rotvec:rad")
+
+
+@pytest.mark.parametrize("written, read", [("ZYX", "XYZ"), ("zyx", "ZYX")])
+def test_a_wrong_euler_sequence_is_named_and_the_named_one_calibrates(tmp_path, capsys, written, read):
+    """Euler angles written in one sequence and read in another: refused as implausible (exit
+    5), the message naming the sequence that fits; with it the file calibrates."""
+    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+    rng = np.random.default_rng(6)
+    p = random_problem(30, rng).measurements
+    p = {k: gaussian_noise(v, isotropic_covariance(np.radians(0.02), 1e-4), rng) for k, v in p.items()}
+    fmt = PoseFormat("m", f"euler:{written}:deg")
+    path = tmp_path / "kuka.csv"
+    _write(path, [c for n in "ABC" for c in fmt.columns(n)],
+           [[v for T in (a, b, c) for v in list(T[:3, 3]) + list(Rotation.from_matrix(T[:3, :3]).as_euler(written, degrees=True))]
+            for a, b, c in zip(p["A"], p["B"], p["C"])])
+    assert main(["calibrate", str(path), "--rotation", f"euler:{read}:deg"]) == 5
+    err = capsys.readouterr().err
+    assert f"The angles fit as Euler sequence '{written}'" in err and f"--rotation euler:{written}:deg" in err, err
+    assert main(["calibrate", str(path), "--rotation", f"euler:{written}:deg", "--quiet"]) == 0
