@@ -5,6 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
 from typing import Callable, Sequence
 
 __all__ = ["EXECUTORS", "map_tasks", "TasksInterrupted"]
@@ -76,6 +77,8 @@ def map_tasks(fn: Callable, args: Sequence, *, jobs: int | None = None, executor
         from dask.distributed import as_completed as dask_completed
     except ImportError:
         raise ValueError("executor 'dask' needs dask.distributed: pip install 'axbycz[dask]'") from None
+    # a LocalCluster may install its own Ctrl-C handler in this process: restore ours after it
+    handler = signal.getsignal(signal.SIGINT)
     cluster = None if scheduler else LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                                    dashboard_address=None)
     client = Client(scheduler or cluster)
@@ -94,4 +97,6 @@ def map_tasks(fn: Callable, args: Sequence, *, jobs: int | None = None, executor
         client.close()
         if cluster is not None:
             cluster.close()
+        if threading.current_thread() is threading.main_thread() and handler is not None:
+            signal.signal(signal.SIGINT, handler)
     return [results[i] for i in range(len(args))]

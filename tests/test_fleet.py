@@ -67,25 +67,44 @@ def test_batch_and_study_identical_on_dask(tmp_path, fleet):
         [(r["method"], r["trial"], r["unknown"], r["rot_err_deg"]) for r in rows_d]
 
 
-def _slow_square(x):
-    import time
+_INTERRUPT_SCRIPT = """
+import os, signal, threading, time, sys
+from axbycz.executors import TasksInterrupted, map_tasks
+def slow_square(x):
     time.sleep(0.2)
     return x * x
-
-
-def test_ctrl_c_in_map_tasks_stops_the_workers_and_keeps_what_finished():
-    import os
-    import signal
-    import threading
-    import time
-    from axbycz.executors import TasksInterrupted
-    timer = threading.Timer(0.7, lambda: os.kill(os.getpid(), signal.SIGINT))
-    timer.start()
+if __name__ == "__main__":
+    threading.Timer(0.7, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
     t0 = time.perf_counter()
-    with pytest.raises(TasksInterrupted) as exc:
-        map_tasks(_slow_square, [(i,) for i in range(200)], jobs=2)
-    assert time.perf_counter() - t0 < 2.5                      # not the 20 s the tasks would take
-    assert 0 < len(exc.value.done) < 200 and all(v == k * k for k, v in exc.value.done.items())
+    try:
+        map_tasks(slow_square, [(i,) for i in range(200)], jobs=int(sys.argv[1]))
+        print("NOT INTERRUPTED")
+    except TasksInterrupted as exc:
+        ok = all(v == k * k for k, v in exc.done.items())
+        print(len(exc.done), round(time.perf_counter() - t0, 2), ok)
+"""
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_ctrl_c_in_map_tasks_stops_the_workers_and_keeps_what_finished(tmp_path, jobs):
+    """In its own process (a SIGINT must not reach pytest's): Ctrl-C 0.7 s into 200 tasks of
+    0.2 s raises TasksInterrupted at once with the results that finished."""
+    import subprocess
+    import sys
+    script = tmp_path / "interrupt.py"
+    script.write_text(_INTERRUPT_SCRIPT)
+    r = subprocess.run([sys.executable, str(script), str(jobs)], capture_output=True, text=True, timeout=60,
+                       preexec_fn=_interactive)
+    assert "Traceback" not in r.stderr, r.stderr
+    done, elapsed, ok = r.stdout.split()
+    assert 0 < int(done) < 200 and float(elapsed) < 2.5 and ok == "True", r.stdout
+
+
+def _interactive():
+    """In the child: Ctrl-C as at a terminal (a test run started in the background inherits
+    SIGINT ignored, and Python keeps an ignored SIGINT ignored)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _pgroup_alive(pgid):
@@ -125,7 +144,7 @@ def test_ctrl_c_stops_batch_and_study_within_2_s(tmp_path, command):
     else:
         argv = ["study", "--trials", "400", "--jobs", "2", "--quiet", "--out", str(tmp_path / "study.csv")]
     proc = subprocess.Popen([sys.executable, "-m", "axbycz", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_interactive)
     deadline = time.perf_counter() + 30
     while command == "batch" and not list((tmp_path / "res").glob("c*.json")) and time.perf_counter() < deadline:
         time.sleep(0.05)                             # until the first result is written
