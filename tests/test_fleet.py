@@ -85,6 +85,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_ctrl_c_in_map_tasks_stops_the_workers_and_keeps_what_finished(tmp_path, jobs):
     """In its own process (a SIGINT must not reach pytest's): Ctrl-C 0.7 s into 200 tasks of

@@ -119,6 +119,7 @@ def test_rotvec_in_degrees_is_read():
         PoseFormat("m", "rotvec:rad")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("written, read", [("ZYX", "XYZ"), ("zyx", "ZYX")])
 def test_a_wrong_euler_sequence_is_named_and_the_named_one_calibrates(tmp_path, capsys, written, read):
     """Euler angles written in one sequence and read in another: refused as implausible (exit
