@@ -123,6 +123,9 @@ EXACT_EXCITATION_RAD = 1e-6
 #: The sandwich covariance is advised only when it raises some parameter's sigma by this factor: on real sets the model covariance is within 0.3-1.8x of a jackknife and the
 #: sandwich within 0.5-1.4x, so smaller differences change nothing a user would do.
 SANDWICH_MATTERS = 1.5
+#: The adequacy p-value and the sandwich inflation beyond which the residuals are no noise the
+#: model knows (a rejection at 1e-12 with sigmas 10x off): the diagnosis looks for a mistake.
+GROSS_ADEQUACY_P, GROSS_INFLATION = 1e-12, 10.0
 
 
 @dataclass
@@ -831,6 +834,31 @@ def _refuse_implausible(inp: _Input, findings: list, base_misfit=None) -> None:
         findings=findings)
 
 
+def _check_misspecified(inp: _Input, cov: "_CovarianceOutcome") -> None:
+    """Data the noise model cannot describe at all (the adequacy test beyond GROSS_ADEQUACY_P
+    and the sandwich sigmas GROSS_INFLATION times the model's somewhere) may hold a gross
+    mistake that still fits within the noise limits (small motions, e.g. one arm still while
+    the other moves a few degrees: an inverted pose then misfits by little): the diagnosis
+    runs, and only a fix that fits FIT_FACTOR times better and plausibly refuses the data;
+    without one the result stands with its warnings (genuine data whose noise is merely not
+    isotropic: no fix fits better)."""
+    p = cov.adequacy["p_value"] if cov.adequacy else None
+    if (not inp.params.check_plausibility or p is None or not p < GROSS_ADEQUACY_P
+            or cov.inflation_worst is None or cov.inflation_worst < GROSS_INFLATION):
+        return
+    # a sensor scale has its own score test and policy (_check_scale): not a refusal here
+    mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
+                               None, extra=inp.spec.mistakes)
+    if mistake is None:
+        return
+    finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, the sandwich "
+               f"sigma up to {cov.inflation_worst:.3g}x the model's)")
+    raise ImplausibleDataError(
+        f"{inp.model.name}: implausible data ({finding}). {mistake.symptom[0].upper() + mistake.symptom[1:]}: the "
+        f"loop fits {factor:.3g}x better with it undone; {mistake.fix}. To calibrate anyway pass "
+        f"check_plausibility=False (--no-plausibility).", cause=mistake.key, factor=factor, findings=[finding])
+
+
 def _screen_plausibility(inp: _Input, init: Initialization) -> None:
     """Refuse at once data no fit can make plausible: the robust (median-based) misfit of the
     loop at the initialization (closed forms, the paper's iteration, consensus when outliers
@@ -1127,7 +1155,11 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tup
     model_cov = bread
     if fit.components:
         assert fit.V is not None            # the component matrices of fit.components
-        model_cov = bread + _estimated_noise_correction(inp, fit, fit.V, bread)
+        corrected = bread + _estimated_noise_correction(inp, fit, fit.V, bread)
+        # the correction is a first-order term: where it would make the covariance indefinite
+        # (components the data barely determine) it is not applied
+        if np.linalg.eigvalsh(corrected)[0] > 0:
+            model_cov = corrected
     u, u3, WJ = _standardized(inp, fit, Lam)
     adequacy = _adequacy(u, len(fit.components))
     out = _CovarianceOutcome(inp.params.covariance, model_cov, adequacy)
@@ -1280,6 +1312,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     names = inp.model.unknowns
     if method == "mle":
         joint, cov = _covariance(inp, fit, lin, Lam, keys)
+        _check_misspecified(inp, cov)
         converged = step <= params.step_tol_sigma
     else:
         joint, cov = None, _CovarianceOutcome()

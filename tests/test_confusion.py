@@ -22,13 +22,38 @@ def _puma(rng):
     return {"A": d.A, "B": d.B, "C": d.C}
 
 
+def _far(rng):
+    return eye_in_hand(rng, 30, distance_m=(1.5, 3.0), lateral_m=0.3, tilt_deg=20.0).measurements
+
+
+def _still(rng):
+    from axbycz.sim.protocols import one_arm_still
+    return one_arm_still(rng, trials=4, per_trial=10).measurements
+
+
+def _eye_in_hand_camera_pose(rng):
+    m = eye_in_hand(rng, 30).measurements        # AX=YB's B: the camera in the target frame
+    return {"A": m["A"], "B": np.linalg.inv(m["B"])}
+
+
+def _eye_in_hand_motions(rng):
+    m = eye_in_hand(rng, 61).measurements        # AX=XB from the motions of disjoint pairs
+    i = np.arange(0, 60, 2)
+    return {"A": np.linalg.inv(m["A"][i + 1]) @ m["A"][i], "B": m["B"][i + 1] @ np.linalg.inv(m["B"][i])}
+
+
 PROBLEMS = {
     "AXB=YCZ random": (lambda rng: random_problem(40, rng).measurements, lambda m: axbycz.calibrate(**m)),
     "AXB=YCZ two PUMAs": (_puma, lambda m: axbycz.calibrate(**m)),
+    "AXB=YCZ one arm still": (_still, lambda m: axbycz.calibrate(**m)),
     "robot-world": (lambda rng: eye_in_hand(rng, 30).measurements, lambda m: robot_world(m["A"], m["B"])),
+    "robot-world far": (_far, lambda m: robot_world(m["A"], m["B"])),
     "hand-eye": (lambda rng: eye_in_hand(rng, 30).measurements, lambda m: hand_eye(m["A"], m["B"])),
+    "hand-eye far": (_far, lambda m: hand_eye(m["A"], m["B"])),
     "AX=YB": (lambda rng: random_axyb_problem(30, rng).measurements, lambda m: axbycz.calibrate_axyb(**m)),
+    "AX=YB eye in hand": (_eye_in_hand_camera_pose, lambda m: axbycz.calibrate_axyb(**m)),
     "AX=XB": (lambda rng: random_axxb_problem(30, rng).measurements, lambda m: axbycz.calibrate_axxb(**m)),
+    "AX=XB eye in hand": (_eye_in_hand_motions, lambda m: axbycz.calibrate_axxb(**m)),
 }
 #: Mistakes that fit exactly alike with other unknowns (AXB=YCZ: B inverted or A and C swapped,
 #: with X and Z exchanged and Y inverted; AX=XB: A or B inverted, with X inverted, or either
@@ -81,12 +106,19 @@ def _mistakes(poses):
     return keys + (["swap A C"] if "C" in poses else [])
 
 
-CASES = [(name, noisy, key) for name, (make, _) in PROBLEMS.items() for noisy in (False, True)
+#: Known misses (the one-arm-still protocol's small motions: an inverted arm pose misfits by
+#: little there and the diagnosis does not find the fix yet); strict, so a fix shows.
+KNOWN_MISSES = {("AXB=YCZ one arm still", False, "invert A"), ("AXB=YCZ one arm still", False, "wxyz C"),
+                ("AXB=YCZ one arm still", True, "invert C")}
+CASES = [pytest.param(name, noisy, key, marks=[pytest.mark.xfail(strict=True, reason="known miss")]
+                      if (name, noisy, key) in KNOWN_MISSES else [])
+         for name, (make, _) in PROBLEMS.items() for noisy in (False, True)
          for key in _mistakes(("A", "B", "C") if name.startswith("AXB=YCZ") else ("A", "B"))]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, noisy, key", CASES, ids=[f"{n}-{'noisy' if z else 'exact'}-{k}" for n, z, k in CASES])
+@pytest.mark.parametrize("name, noisy, key", CASES,
+                         ids=[f"{c.values[0]}-{'noisy' if c.values[1] else 'exact'}-{c.values[2]}" for c in CASES])
 def test_the_mistake_is_named_and_its_fix_works(name, noisy, key):
     make, fit = PROBLEMS[name]
     rng = np.random.default_rng(5)
