@@ -820,6 +820,12 @@ def _refuse_implausible(inp: _Input, findings: list, base_misfit=None) -> None:
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                                scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes)
+    raise _implausible(inp, findings, mistake, factor)
+
+
+def _implausible(inp: _Input, findings: list, mistake, factor: float) -> ImplausibleDataError:
+    """The ImplausibleDataError of ``findings``, naming ``mistake`` and its fix (or, None, what
+    to check)."""
     what = "; ".join(findings)
     if mistake is not None:
         cause = f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}"
@@ -827,7 +833,7 @@ def _refuse_implausible(inp: _Input, findings: list, base_misfit=None) -> None:
         cause = (f"no rigid loop fits the data: check that the rows of {', '.join(inp.model.measurements)} "
                  f"belong together (same order, same instants) and that each pose is in the documented frames")
     cause = cause[0].upper() + cause[1:]
-    raise ImplausibleDataError(
+    return ImplausibleDataError(
         f"{inp.model.name}: implausible data ({what}). {cause}. To calibrate anyway pass "
         f"check_plausibility=False (--no-plausibility).",
         cause=None if mistake is None else mistake.key, factor=None if mistake is None else factor,
@@ -853,10 +859,7 @@ def _check_misspecified(inp: _Input, cov: "_CovarianceOutcome") -> None:
         return
     finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, the sandwich "
                f"sigma up to {cov.inflation_worst:.3g}x the model's)")
-    raise ImplausibleDataError(
-        f"{inp.model.name}: implausible data ({finding}). {mistake.symptom[0].upper() + mistake.symptom[1:]}: the "
-        f"loop fits {factor:.3g}x better with it undone; {mistake.fix}. To calibrate anyway pass "
-        f"check_plausibility=False (--no-plausibility).", cause=mistake.key, factor=factor, findings=[finding])
+    raise _implausible(inp, [finding], mistake, factor)
 
 
 def _screen_plausibility(inp: _Input, init: Initialization) -> None:
