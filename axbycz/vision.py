@@ -1,0 +1,392 @@
+"""Calibration targets and their detection in images (the ``vision`` extra: OpenCV).
+
+A :class:`Board` holds its points in the target frame (metres, the z = 0 plane), in OpenCV's
+conventions: a chessboard's origin is its first inner corner, x along the ``cols`` corners of
+a row, y along the ``rows``; the square diagonally outside the origin is black (the usual
+printed board, whose corner squares are black).  Pixels are OpenCV's: the centre of the top-left
+pixel is (0, 0).  :func:`detect` finds a board in each image (sub-pixel corners, ids); images
+where it is not found are listed, not fatal.  Detections made by other tools are read from a
+CSV with columns ``image, point_id, u, v`` (:func:`read_corners`).
+"""
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from axbycz.errors import DataFormatError
+
+__all__ = ["Board", "ImageCorners", "Observations", "detect", "read_corners", "write_corners", "parse_board"]
+
+KINDS = ("chessboard", "charuco", "circles")
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
+
+
+@dataclass(frozen=True)
+class Board:
+    """A calibration target.  ``cols`` x ``rows``: inner corners (chessboard), squares
+    (ChArUco) or circles; ``square_m``: square side or circle spacing, metres."""
+
+    kind: str
+    cols: int
+    rows: int
+    square_m: float
+    marker_m: float | None = None
+    dictionary: str | None = None
+    asymmetric: bool = False
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"board kind must be one of {KINDS}, got {self.kind!r}")
+        if int(self.cols) != self.cols or int(self.rows) != self.rows or self.cols < 2 or self.rows < 2:
+            raise ValueError(f"a board has at least 2 x 2 points, got {self.cols} x {self.rows}")
+        if not (np.isfinite(self.square_m) and self.square_m > 0):
+            raise ValueError(f"the board's square / spacing must be positive metres, got {self.square_m}")
+        if self.kind == "charuco":
+            if self.marker_m is None or not 0 < self.marker_m < self.square_m:
+                raise ValueError(f"a ChArUco board's marker side must be between 0 and the square side "
+                                 f"({self.square_m} m), got {self.marker_m}")
+
+    @classmethod
+    def chessboard(cls, cols: int, rows: int, square_m: float) -> "Board":
+        """A chessboard of ``cols`` x ``rows`` inner corners (OpenCV's pattern size)."""
+        return cls("chessboard", cols, rows, square_m)
+
+    @classmethod
+    def charuco(cls, cols: int, rows: int, square_m: float, marker_m: float,
+                dictionary: str = "DICT_4X4_50") -> "Board":
+        """A ChArUco board of ``cols`` x ``rows`` squares (its inner corners are the points)."""
+        return cls("charuco", cols, rows, square_m, marker_m, dictionary)
+
+    @classmethod
+    def circles(cls, cols: int, rows: int, spacing_m: float, asymmetric: bool = False) -> "Board":
+        """A grid of ``cols`` x ``rows`` circles (OpenCV's pattern size), ``spacing_m`` apart."""
+        return cls("circles", cols, rows, spacing_m, asymmetric=asymmetric)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def points(self) -> np.ndarray:
+        """(M, 3) the board's points in the target frame, metres, in OpenCV's order (ids 0..M-1)."""
+        if self.kind == "charuco":
+            return np.asarray(self.cv_board().getChessboardCorners(), dtype=float).reshape(-1, 3)
+        j, i = np.mgrid[0:self.rows, 0:self.cols]
+        i, j = i.ravel().astype(float), j.ravel().astype(float)
+        if self.kind == "circles" and self.asymmetric:
+            i = 2 * i + (j % 2)
+        return np.stack([i * self.square_m, j * self.square_m, np.zeros(i.size)], axis=1)
+
+    @property
+    def half_turn_ambiguous(self) -> bool:
+        """A half turn of the board maps it onto itself, so detections cannot tell its origin from
+        the opposite corner (chessboards with cols + rows even, symmetric circle grids)."""
+        if self.kind == "chessboard":
+            return (self.cols + self.rows) % 2 == 0
+        return self.kind == "circles" and not self.asymmetric
+
+    def cv_board(self):
+        """The OpenCV ChArUco board (ChArUco only)."""
+        import cv2
+
+        if self.kind != "charuco":
+            raise ValueError("cv_board() is for ChArUco boards")
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, str(self.dictionary)))
+        return cv2.aruco.CharucoBoard((int(self.cols), int(self.rows)), float(self.square_m), float(self.marker_m or 0.0), d)
+
+    def spec(self) -> str:
+        """The board as :func:`parse_board` reads it."""
+        if self.kind == "charuco":
+            return f"charuco:{self.cols}x{self.rows}:{self.square_m}:{self.marker_m}:{self.dictionary}"
+        if self.kind == "circles":
+            return f"circles:{self.cols}x{self.rows}:{self.square_m}" + (":asymmetric" if self.asymmetric else "")
+        return f"chessboard:{self.cols}x{self.rows}:{self.square_m}"
+
+
+def parse_board(text: str) -> Board:
+    """A board from ``chessboard:9x6:0.025``, ``charuco:5x7:0.04:0.03[:DICT_4X4_50]`` or
+    ``circles:4x11:0.02[:asymmetric]`` (metres)."""
+    parts = str(text).split(":")
+    m = re.fullmatch(r"(\d+)x(\d+)", parts[1]) if len(parts) >= 3 else None
+    if not m or parts[0] not in KINDS:
+        raise ValueError(f"board {text!r}: expected KIND:COLSxROWS:SIZE_M (e.g. chessboard:9x6:0.025, "
+                         f"charuco:5x7:0.04:0.03, circles:4x11:0.02:asymmetric)")
+    cols, rows = int(m.group(1)), int(m.group(2))
+    try:
+        size = float(parts[2])
+        if parts[0] == "charuco":
+            if len(parts) < 4:
+                raise ValueError("a ChArUco board needs the marker side: charuco:COLSxROWS:SQUARE_M:MARKER_M")
+            return Board.charuco(cols, rows, size, float(parts[3]), *(parts[4:5] or ["DICT_4X4_50"]))
+        if parts[0] == "circles":
+            return Board.circles(cols, rows, size, asymmetric=parts[3:4] == ["asymmetric"])
+        return Board.chessboard(cols, rows, size)
+    except ValueError as e:
+        raise ValueError(f"board {text!r}: {e}") from None
+
+
+@dataclass(frozen=True)
+class ImageCorners:
+    """The board points found in one image: ``ids`` (k,) into ``Board.points``, ``uv`` (k, 2) px."""
+
+    name: str
+    ids: np.ndarray
+    uv: np.ndarray
+
+
+@dataclass
+class Observations:
+    """Detections of ``board`` in a sequence of images, in image order.
+
+    ``images``: the images where the board was found; ``missing``: the names of those where it
+    was not (with the reason); ``size``: (width, height) px of the images (None if unknown);
+    ``notes``: what the detection decided; ``order``: the names of all images in order, found or
+    not (the order the arms' poses follow)."""
+
+    board: Board
+    images: list
+    missing: list = field(default_factory=list)
+    size: tuple | None = None
+    notes: list = field(default_factory=list)
+    order: list = field(default_factory=list)
+
+    @property
+    def names(self) -> list:
+        return [im.name for im in self.images]
+
+    def points(self, i: int) -> np.ndarray:
+        """(k, 3) target points of image ``i``."""
+        return self.board.points[self.images[i].ids]
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+def _natural_key(name: str):
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def image_files(folder: str) -> list:
+    """The image files of ``folder`` in natural order (img2 before img10)."""
+    if not os.path.isdir(folder):
+        raise DataFormatError(f"{folder}: not a folder of images")
+    names = [f for f in os.listdir(folder) if f.lower().endswith(IMAGE_EXTENSIONS)]
+    if not names:
+        raise DataFormatError(f"{folder}: no image files ({', '.join(IMAGE_EXTENSIONS)})")
+    return [os.path.join(folder, f) for f in sorted(names, key=_natural_key)]
+
+
+def _gray(image, name: str) -> np.ndarray:
+    import cv2
+
+    if isinstance(image, (str, os.PathLike)):
+        img = cv2.imread(os.fspath(image), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise DataFormatError(f"{image}: not an image OpenCV can read")
+        return img
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2:
+        raise ValueError(f"image {name}: expected a gray or colour image array, got shape {img.shape}")
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    return img
+
+
+def _sample(gray: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Mean intensity in a 3x3 neighbourhood of each pixel position (nan outside the image)."""
+    h, w = gray.shape
+    out = np.full(len(uv), np.nan)
+    for n, (u, v) in enumerate(np.rint(uv).astype(int)):
+        if 1 <= u < w - 1 and 1 <= v < h - 1:
+            out[n] = gray[v - 1:v + 2, u - 1:u + 2].mean()
+    return out
+
+
+def _handedness(P: np.ndarray, uv: np.ndarray) -> float:
+    """Sign of the board -> image map at the board's centre: positive when the board's z axis
+    points away from the camera (its printed side seen from the front)."""
+    import cv2
+
+    H, _ = cv2.findHomography(P, uv)
+    if H is None:
+        return 0.0
+    c = P.mean(axis=0)
+    d = 1e-3 * max(np.ptp(P[:, 0]), np.ptp(P[:, 1]))
+    q = cv2.perspectiveTransform(np.array([c, c + [d, 0], c + [0, d]]).reshape(-1, 1, 2), H).reshape(-1, 2)
+    a, b = q[1] - q[0], q[2] - q[0]
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _grid_orders(uv: np.ndarray, cols: int, rows: int) -> list:
+    """The four row-major orders of a cols x rows grid of detections: as found, a half turn,
+    rows reversed, columns reversed (OpenCV returns any of them)."""
+    g = uv.reshape(rows, cols, 2)
+    return [g, g[::-1, ::-1], g[::-1, :], g[:, ::-1]]
+
+
+def _oriented(gray: np.ndarray, board: Board, uv: np.ndarray) -> tuple:
+    """(the grid's points in the board's order or None, why not).  Of the orders OpenCV may
+    return, the board seen from its printed side (z away from the camera: right-handed in the
+    image) leaves two, a half turn apart; the square diagonally outside corner 0 is dark and
+    its two neighbours light (chessboards; boards that look the same after a half turn keep
+    OpenCV's choice)."""
+    import cv2
+
+    P = board.points[:, :2]
+    cands = [g.reshape(-1, 2) for g in _grid_orders(uv, int(board.cols), int(board.rows))]
+    cands = [c for c in cands if _handedness(P, c) > 0]
+    if not cands:
+        return None, "the board's corners could not be ordered"
+    if board.kind != "chessboard" or board.half_turn_ambiguous:
+        return cands[0], ""
+    s = board.square_m
+    probes = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]]) * s
+    best = None
+    for cand in cands:
+        H, _ = cv2.findHomography(P, cand)
+        if H is None:
+            continue
+        q = cv2.perspectiveTransform(probes.reshape(-1, 1, 2), H).reshape(-1, 2)
+        dark, light1, light2 = _sample(gray, q)
+        contrast = 0.5 * (light1 + light2) - dark
+        if np.isfinite(contrast) and (best is None or contrast > best[0]):
+            best = (contrast, cand)
+    if best is None or best[0] <= 0:
+        return None, "the board's origin (the corner next to the black corner square) could not be told"
+    return best[1], ""
+
+
+def _detect_one(gray: np.ndarray, board: Board):
+    import cv2
+
+    if board.kind == "chessboard":
+        size = (int(board.cols), int(board.rows))
+        found, c = cv2.findChessboardCorners(gray, size, None,
+                                             cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not found:
+            found, c = cv2.findChessboardCornersSB(gray, size, None,
+                                                   cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not found:
+                return None, "the chessboard was not found"
+            uv = c.reshape(-1, 2).astype(float)
+        else:
+            uv = c.reshape(-1, 2).astype(float)
+            spacing = np.min(np.linalg.norm(np.diff(uv.reshape(size[1], size[0], 2), axis=1), axis=-1))
+            win = int(np.clip(0.4 * spacing, 2, 11))
+            crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+            uv = cv2.cornerSubPix(gray, uv.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1),
+                                  crit).reshape(-1, 2).astype(float)
+        uv, why = _oriented(gray, board, uv)
+        return ((np.arange(len(uv)), uv), "") if uv is not None else (None, why)
+    if board.kind == "circles":
+        flags = cv2.CALIB_CB_ASYMMETRIC_GRID if board.asymmetric else cv2.CALIB_CB_SYMMETRIC_GRID
+        found, c = cv2.findCirclesGrid(gray, (int(board.cols), int(board.rows)), flags=flags)
+        if not found:
+            return None, "the circle grid was not found"
+        uv = c.reshape(-1, 2).astype(float)
+        if board.asymmetric:          # OpenCV's order is the board's; it must be seen from the front
+            ok = _handedness(board.points[:, :2], uv) > 0
+            return ((np.arange(len(uv)), uv), "") if ok else (None, "the circle grid is seen mirrored")
+        uv, why = _oriented(gray, board, uv)
+        return ((np.arange(len(uv)), uv), "") if uv is not None else (None, why)
+    det = cv2.aruco.CharucoDetector(board.cv_board())
+    corners, ids, _, _ = det.detectBoard(gray)
+    if ids is None or len(ids) < 4:
+        return None, f"{0 if ids is None else len(ids)} ChArUco corners found (at least 4 needed)"
+    return (ids.ravel().astype(int), corners.reshape(-1, 2).astype(float)), ""
+
+
+def detect(images, board: Board, names=None) -> Observations:
+    """Find ``board`` in each image: a folder (its image files in natural order), a list of
+    files, or a list of arrays (gray or BGR); ``names`` for arrays (default ``image_<i>``)."""
+    if isinstance(images, (str, os.PathLike)):
+        images = image_files(os.fspath(images))
+    images = list(images)
+    if names is None:
+        names = [os.path.basename(os.fspath(im)) if isinstance(im, (str, os.PathLike)) else f"image_{i}"
+                 for i, im in enumerate(images)]
+    if len(names) != len(images):
+        raise ValueError(f"{len(names)} names for {len(images)} images")
+    found, missing, size = [], [], None
+    for im, name in zip(images, names):
+        gray = _gray(im, name)
+        s = (gray.shape[1], gray.shape[0])
+        if size is None:
+            size = s
+        elif s != size:
+            raise DataFormatError(f"image {name} is {s[0]}x{s[1]} px, the first image {size[0]}x{size[1]}: "
+                                  f"one camera's images have one size")
+        out, why = _detect_one(gray, board)
+        if out is None:
+            missing.append((name, why))
+        else:
+            found.append(ImageCorners(name, *out))
+    notes = []
+    if board.half_turn_ambiguous:
+        notes.append(f"the board {board.spec()} looks the same after a half turn: its origin may be taken at "
+                     f"the opposite corner in some images (a chessboard with cols + rows odd, e.g. 9x6, or an "
+                     f"asymmetric circle grid avoids it)")
+    return Observations(board, found, missing, size, notes, list(names))
+
+
+def read_corners(path: str, board: Board, size: tuple | None = None) -> Observations:
+    """Detections from a CSV with a header ``image, point_id, u, v`` (pixels, OpenCV's
+    convention; one row per point found; images in order of first appearance)."""
+    from axbycz.csvfile import csv_rows
+
+    if not os.path.isfile(path):
+        raise DataFormatError(f"{path}: no such corners file")
+    table, notes = csv_rows(path)
+    if not table:
+        raise DataFormatError(f"{path}: empty (a corners file has a header image, point_id, u, v)")
+    header = table[0][1]
+    rows, lines = [r for _, r in table[1:]], [ln for ln, _ in table[1:]]
+    need = ("image", "point_id", "u", "v")
+    col = {h.strip().lower(): k for k, h in enumerate(header)}
+    miss = [c for c in need if c not in col]
+    if miss:
+        raise DataFormatError(f"{path}: missing column(s) {', '.join(miss)} (a corners file has image, point_id, u, v)")
+    order: list = []
+    by_image: dict = {}
+    M = board.n_points
+    for r, line in zip(rows, lines):
+        if len(r) != len(header):
+            raise DataFormatError(f"{path}, line {line}: {len(r)} fields, the header has {len(header)}")
+        name = r[col["image"]].strip()
+        try:
+            pid = int(r[col["point_id"]])
+            u, v = float(r[col["u"]]), float(r[col["v"]])
+        except ValueError:
+            raise DataFormatError(f"{path}, line {line}: point_id must be an integer and u, v numbers") from None
+        if not 0 <= pid < M:
+            raise DataFormatError(f"{path}, line {line}: point_id {pid} is not a point of {board.spec()} (0..{M - 1})")
+        if not (np.isfinite(u) and np.isfinite(v)):
+            raise DataFormatError(f"{path}, line {line}: u, v must be finite")
+        if name not in by_image:
+            order.append(name)
+            by_image[name] = {}
+        if pid in by_image[name]:
+            raise DataFormatError(f"{path}, line {line}: point {pid} of image {name!r} given twice")
+        by_image[name][pid] = (u, v)
+    if not order:
+        raise DataFormatError(f"{path}: no corners")
+    ims = []
+    for name in order:
+        ids = np.array(sorted(by_image[name]))
+        ims.append(ImageCorners(name, ids, np.array([by_image[name][i] for i in ids], dtype=float)))
+    return Observations(board, ims, [], size, notes, list(order))
+
+
+def write_corners(path: str, obs: Observations) -> None:
+    """Write detections as the CSV :func:`read_corners` reads, atomically."""
+    from axbycz.io import write_atomic
+
+    lines = ["image,point_id,u,v"]
+    for im in obs.images:
+        lines += [f"{im.name},{int(i)},{u!r},{v!r}" for i, (u, v) in zip(im.ids, im.uv.tolist())]
+    write_atomic(path, "\n".join(lines) + "\n")

@@ -1,0 +1,397 @@
+"""Calibration from images: the projection and the reprojection factor's Jacobians, targets and
+their detection in rendered images, camera files, corners files, and the calibration itself
+(exact recovery, outliers, bad input; NEES and accuracy against PnP + the pose fit in the
+slow tests)."""
+from __future__ import annotations
+
+import os
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.utils.numerical_derivative import numericalDerivative11
+
+cv2 = pytest.importorskip("cv2")
+
+from axbycz.camera import CameraModel, camera_info_yaml, load_camera, save_camera_info  # noqa: E402
+from axbycz.errors import DataFormatError  # noqa: E402
+from axbycz.factors.reprojection import CHAINS, project, reprojection_error, reprojection_factor  # noqa: E402
+from axbycz.images import calibrate_from_observations, pnp_poses  # noqa: E402
+from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario, projected_corners  # noqa: E402
+from axbycz.vision import Board, ImageCorners, Observations, detect, parse_board, read_corners, write_corners  # noqa: E402
+
+K9 = DEFAULT_CAMERA.params
+BOARD = Board.chessboard(9, 6, 0.025)
+
+
+def _pose(rng, rot=1.0, trans=0.3):
+    return gtsam.Pose3(gtsam.Rot3.Expmap(rng.uniform(-rot, rot, 3)), rng.uniform(-trans, trans, 3))
+
+
+def _err(T, E) -> float:
+    e = gtsam.Pose3.Logmap(gtsam.Pose3(T).between(E if isinstance(E, gtsam.Pose3) else gtsam.Pose3(E)))
+    return float(np.abs(e).max())
+
+
+# ----------------------------------------------------------------------------- projection, factor
+def test_projection_is_opencvs():
+    rng = np.random.default_rng(0)
+    p = rng.uniform([-0.3, -0.2, 0.4], [0.3, 0.2, 1.2], (40, 3))
+    ref, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), DEFAULT_CAMERA.K, DEFAULT_CAMERA.dist)
+    np.testing.assert_allclose(project(p, K9), ref[:, 0], atol=1e-9)
+
+
+def test_projection_jacobians_match_numerical():
+    rng = np.random.default_rng(1)
+    p = rng.uniform([-0.3, -0.2, 0.4], [0.3, 0.2, 1.2], (7, 3))
+    _, Jp, Jk = project(p, K9, jacobians=True)
+    for m in range(len(p)):
+        num_p = numericalDerivative11(lambda q: project(q[None], K9)[0], p[m], 1e-7)
+        np.testing.assert_allclose(Jp[m], num_p, rtol=1e-5, atol=1e-4)
+    num_k = numericalDerivative11(lambda k: project(p, k).ravel(), K9, 1e-7)
+    np.testing.assert_allclose(Jk.reshape(-1, 9), num_k, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("problem", list(CHAINS))
+@pytest.mark.parametrize("at", ["identity", "random"])
+def test_reprojection_jacobians_match_numerical(problem, at):
+    rng = np.random.default_rng(2)
+    left_names, right_names = CHAINS[problem]
+    names = left_names + right_names
+    if at == "identity":
+        poses = {n: gtsam.Pose3() for n in names}
+        # the target 0.6 m in front of the camera (the last pose of the target chain)
+        poses[right_names[-1]] = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, 0.6]))
+    else:
+        B = gtsam.Pose3(gtsam.Rot3.Expmap(rng.uniform(-0.4, 0.4, 3)), np.array([0.05, -0.03, 0.6]))
+        poses = {n: _pose(rng) for n in names}
+        # make the chains close on a target in front of the camera: fix the last pose of the right chain
+        L = poses[left_names[0]]
+        for n in left_names[1:]:
+            L = L.compose(poses[n])
+        R_head = gtsam.Pose3()
+        for n in right_names[:-1]:
+            R_head = R_head.compose(poses[n])
+        poses[right_names[-1]] = R_head.inverse().compose(L).compose(B)
+    P = BOARD.points - BOARD.points.mean(axis=0)
+    uv = np.zeros((len(P), 2))
+
+    def f(poses_, k=K9):
+        return reprojection_error([poses_[n] for n in left_names], [poses_[n] for n in right_names], k, P, uv)
+
+    H: list = []
+    e = reprojection_error([poses[n] for n in left_names], [poses[n] for n in right_names], K9, P, uv, H)
+    np.testing.assert_allclose(e, f(poses))                     # the H-is-None path
+    for j, n in enumerate(names):
+        num = numericalDerivative11(lambda T: f({**poses, n: T}), poses[n], 1e-6)
+        np.testing.assert_allclose(H[j], num, rtol=1e-5, atol=1e-3)
+    num_k = numericalDerivative11(lambda k: f(poses, k), K9, 1e-6)
+    np.testing.assert_allclose(H[-1], num_k, rtol=1e-5, atol=1e-3)
+
+
+def test_reprojection_factor_linearizes_as_the_error_function():
+    rng = np.random.default_rng(3)
+    sc = image_scenario(3, rng, problem="eye_in_hand")
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    X, Y, A = gtsam.Pose3(sc.truth["X"]), gtsam.Pose3(sc.truth["Y"]), gtsam.Pose3(sc.A[0])
+    P, uv = obs.points(0), obs.images[0].uv + 0.3
+    noise = gtsam.noiseModel.Unit.Create(2 * len(P))
+    kx, ky, ka, kk = (gtsam.symbol(c, 0) for c in "xyak")
+    f = reprojection_factor("eye_in_hand", {"X": kx, "Y": ky, "A": ka}, {}, P, uv, noise, kk)
+    fixed = reprojection_factor("eye_in_hand", {"X": kx, "Y": ky}, {"A": A}, P, uv, noise, K9)
+    v = gtsam.Values()
+    for k, T in ((kx, X), (ky, Y), (ka, A)):
+        v.insert(k, T)
+    v.insert(kk, K9)
+    H: list = []
+    e = reprojection_error([A, X], [Y], K9, P, uv, H)
+    lin = f.linearize(v)
+    Ab, b = lin.jacobian()
+    np.testing.assert_allclose(-b, e, atol=1e-12)
+    order = [ka, kx, ky]                   # H: left chain (A, X), right (Y), then k
+    cols = {k: j for j, k in enumerate(f.keys())}
+    for k, Hk in zip(order, H[:3]):
+        np.testing.assert_allclose(Ab[:, 6 * cols[k]:6 * cols[k] + 6] if k != kk else None, Hk, atol=1e-12)
+    np.testing.assert_allclose(Ab[:, -9:], H[3], atol=1e-12)
+    np.testing.assert_allclose(fixed.error(v), 0.5 * e @ e, rtol=1e-12)
+    with pytest.raises(ValueError, match="2 rows per point"):
+        reprojection_factor("eye_in_hand", {"X": kx, "Y": ky, "A": ka}, {}, P, uv[:-1], noise, kk)
+    with pytest.raises(ValueError, match="neither a key nor measured"):
+        reprojection_factor("eye_in_hand", {"X": kx}, {}, P, uv, noise, kk)
+
+
+# ----------------------------------------------------------------------------- boards, detection
+def test_boards_points_and_specs():
+    assert BOARD.points.shape == (54, 3) and np.allclose(BOARD.points[1], [0.025, 0, 0])
+    assert np.allclose(BOARD.points[9], [0, 0.025, 0])           # row-major: x along cols
+    a = Board.circles(4, 11, 0.02, asymmetric=True)
+    assert np.allclose(a.points[4], [0.02, 0.02, 0]) and not a.half_turn_ambiguous
+    ch = Board.charuco(5, 7, 0.04, 0.03)
+    assert ch.points.shape == (24, 3)
+    for b in (BOARD, a, ch, Board.circles(5, 5, 0.03)):
+        assert parse_board(b.spec()) == b
+    assert Board.chessboard(8, 6, 0.03).half_turn_ambiguous
+    for bad in ("chessboard:9x6", "squares:9x6:0.02", "chessboard:9x6:-1", "charuco:5x7:0.04", "chessboard:1x6:0.02"):
+        with pytest.raises(ValueError, match="board"):
+            parse_board(bad)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    rng = np.random.default_rng(11)
+    sc = image_scenario(8, rng, problem="eye_in_hand")
+    r = Renderer(DEFAULT_CAMERA, supersample=2)
+    imgs = [r.render(BOARD, B, rng) for B in sc.B]
+    return sc, imgs
+
+
+@pytest.mark.slow
+def test_detection_in_rendered_images_is_subpixel_and_oriented(rendered):
+    sc, imgs = rendered
+    obs = detect(imgs, BOARD)
+    truth = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    assert len(obs.images) >= 5 and obs.order == [f"image_{i}" for i in range(8)]
+    assert len(obs.images) + len(obs.missing) == 8
+    for im in obs.images:
+        i = obs.order.index(im.name)
+        ref = truth.images[i]
+        assert len(ref.ids) == 54 and np.array_equal(im.ids, np.arange(54))
+        d = im.uv - ref.uv                                    # same ids, same order: oriented
+        assert np.sqrt(np.mean(d ** 2)) < 0.1 and np.abs(d).max() < 0.4
+    for name, why in obs.missing:                             # partly outside the image
+        assert len(truth.images[obs.order.index(name)].ids) < 54 and "not found" in why
+
+
+@pytest.mark.slow
+def test_detection_of_charuco_and_asymmetric_circles():
+    rng = np.random.default_rng(12)
+    r = Renderer(DEFAULT_CAMERA, supersample=2)
+    for board in (Board.charuco(6, 8, 0.03, 0.022), Board.circles(4, 11, 0.02, asymmetric=True)):
+        B = np.eye(4)
+        B[:3, :3] = gtsam.Rot3.Ypr(0.1, 0.15, -0.1).matrix()
+        B[:3, 3] = -B[:3, :3] @ board.points.mean(axis=0) + [0.0, 0.0, 0.45]
+        obs = detect([r.render(board, B, rng, noise=1.0)], board)
+        assert len(obs.images) == 1, obs.missing
+        im = obs.images[0]
+        ref = DEFAULT_CAMERA.project(board.points[im.ids] @ B[:3, :3].T + B[:3, 3])
+        assert len(im.ids) >= 0.8 * board.n_points
+        assert np.sqrt(np.mean((im.uv - ref) ** 2)) < 0.3
+
+
+@pytest.mark.slow
+def test_detect_reads_a_folder_in_natural_order(tmp_path, rendered):
+    _, imgs = rendered
+    for i in (0, 1, 10):
+        cv2.imwrite(str(tmp_path / f"img{i}.png"), imgs[i % len(imgs)])
+    (tmp_path / "notes.txt").write_text("not an image")
+    obs = detect(str(tmp_path), BOARD)
+    assert obs.order == ["img0.png", "img1.png", "img10.png"]
+    os.makedirs(tmp_path / "nothing")
+    with pytest.raises(DataFormatError, match="no image files"):
+        detect(str(tmp_path / "nothing"), BOARD)
+    with pytest.raises(DataFormatError, match="first image"):
+        detect([imgs[0], imgs[1][:200, :300]], BOARD)
+
+
+def test_corners_file_roundtrip_and_errors(tmp_path):
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, image_scenario(3, np.random.default_rng(4)).B)
+    p = str(tmp_path / "corners.csv")
+    write_corners(p, obs)
+    back = read_corners(p, BOARD)
+    assert back.order == obs.order
+    for a, b in zip(obs.images, back.images):
+        assert np.array_equal(a.ids, b.ids) and np.array_equal(a.uv, b.uv)
+    cases = {"image,u,v\na,1,2\n": "missing column", "image,point_id,u,v\na,54,1,2\n": "not a point",
+             "image,point_id,u,v\na,1,1,2\na,1,3,4\n": "given twice", "image,point_id,u,v\na,x,1,2\n": "integer",
+             "image,point_id,u,v\na,1,1\n": "fields"}
+    for text, msg in cases.items():
+        with open(p, "w") as f:
+            f.write(text)
+        with pytest.raises(DataFormatError, match=msg):
+            read_corners(p, BOARD)
+
+
+# ----------------------------------------------------------------------------- camera files
+def test_camera_files_roundtrip(tmp_path):
+    pytest.importorskip("yaml")
+    cam = CameraModel(610.5, 612.25, 321.0, 239.5, (-0.1, 0.05, 1e-3, -2e-3, 0.01), size=(640, 480))
+    p = str(tmp_path / "camera_info.yaml")
+    save_camera_info(p, cam, cov=np.eye(9))
+    assert load_camera(p) == cam
+    fs_path = str(tmp_path / "opencv.yml")
+    fs = cv2.FileStorage(fs_path, cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 640)
+    fs.write("image_height", 480)
+    fs.write("camera_matrix", cam.K)
+    fs.write("distortion_coefficients", cam.dist.reshape(1, 5))
+    fs.release()
+    assert load_camera(fs_path) == cam
+    ros2 = str(tmp_path / "ros2.yaml")
+    with open(ros2, "w") as f:
+        f.write(f"width: 640\nheight: 480\nk: {cam.K.ravel().tolist()}\nd: {list(cam.distortion)}\n"
+                f"distortion_model: plumb_bob\n")
+    assert load_camera(ros2) == cam
+    assert "plumb_bob" in camera_info_yaml(cam)
+
+
+def test_camera_file_errors(tmp_path):
+    pytest.importorskip("yaml")
+    p = str(tmp_path / "cam.yaml")
+    for text, msg in (("foo: 1\n", "no camera matrix"), ("camera_matrix: {data: [1, 2, 3]}\n", "not 9"),
+                      ("k: [600, 0, 320, 0, 600, 240, 0, 0, 1]\ndistortion_model: equidistant\n", "not OpenCV"),
+                      ("k: [600, 0, 320, 0, 600, 240, 0, 0, 1]\nd: [0.1, 0, 0, 0, 0, 0.2, 0, 0]\n", "k4"),
+                      ("k: [-600, 0, 320, 0, 600, 240, 0, 0, 1]\n", "positive"), ("[1, 2\n", "YAML")):
+        with open(p, "w") as f:
+            f.write(text)
+        with pytest.raises(DataFormatError, match=msg):
+            load_camera(p)
+    with pytest.raises(DataFormatError, match="no such"):
+        load_camera(str(tmp_path / "missing.yaml"))
+
+
+# ----------------------------------------------------------------------------- calibration
+@pytest.mark.parametrize("problem", ["eye_in_hand", "eye_to_hand",
+                                     pytest.param("AXB=YCZ", marks=pytest.mark.slow)])
+def test_exact_recovery_from_noise_free_corners(problem):
+    rng = np.random.default_rng(5)
+    sc = image_scenario(12, rng, problem=problem)
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    for camera in (DEFAULT_CAMERA, None):
+        r = calibrate_from_observations(sc.A, obs, problem=problem, C=sc.C, camera=camera)
+        assert r.intrinsics == ("fixed" if camera else "estimate")
+        for u in r.unknowns:
+            assert _err(sc.truth[u], r.estimates[u]) < 1e-8, (u, camera)
+        np.testing.assert_allclose(r.camera.params, DEFAULT_CAMERA.params, rtol=1e-8, atol=1e-8)
+        assert r.rms < 1e-6 and not r.outlier_images and not r.warnings
+
+
+def test_outlier_corners_and_images_are_left_out():
+    rng = np.random.default_rng(6)
+    sc = image_scenario(20, rng, problem="eye_in_hand", arm_sigma=(1e-4, 1e-4))
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
+    obs.images[3].uv[7] += [12.0, -9.0]                      # a bad corner
+    A = sc.A.copy()
+    A[11] = sc.A[12]                                         # an image whose pose is another's
+    r = calibrate_from_observations(A, obs, camera=DEFAULT_CAMERA)
+    assert r.outlier_corners.get("image_3") == [7]
+    assert "image_11" in r.outlier_images and len(r.outlier_images) <= 2
+    assert any("image_11" in w for w in r.warnings)
+    assert _err(sc.truth["X"], r.X) < 1e-3 and 0.25 < r.pixel_sigma < 0.35
+
+
+def test_bad_input_is_named():
+    rng = np.random.default_rng(7)
+    sc = image_scenario(6, rng)
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    with pytest.raises(ValueError, match="6 images and 5 poses"):
+        calibrate_from_observations(sc.A[:5], obs, camera=DEFAULT_CAMERA)
+    with pytest.raises(ValueError, match="problem must be"):
+        calibrate_from_observations(sc.A, obs, problem="hand_eye")
+    with pytest.raises(ValueError, match="needs C"):
+        calibrate_from_observations(sc.A, obs, problem="AXB=YCZ")
+    with pytest.raises(ValueError, match="not the observations' board"):
+        calibrate_from_observations(sc.A, obs, Board.chessboard(9, 6, 0.03))
+    with pytest.raises(TypeError, match="CameraModel"):
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA.K)
+    with pytest.raises(ValueError, match="intrinsics must be"):
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="free")
+    with pytest.raises(ValueError, match="have no pose"):
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, image_names=[f"x{i}" for i in range(6)])
+    nosize = Observations(BOARD, obs.images, [], None)
+    with pytest.raises(ValueError, match="needs their size"):
+        calibrate_from_observations(sc.A, nosize)
+
+
+def test_images_matched_by_name():
+    rng = np.random.default_rng(8)
+    sc = image_scenario(10, rng)
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    perm = rng.permutation(10)
+    names = [obs.order[i] for i in perm]
+    r = calibrate_from_observations(sc.A[perm], obs, camera=DEFAULT_CAMERA, image_names=names)
+    assert _err(sc.truth["X"], r.X) < 1e-8 and "by image name" in " ".join(r.notes)
+
+
+def _heldout_rms(r, sc, obs, idx, problem):
+    """Reprojection RMS (px) of images ``idx`` predicted from the arms' poses and the estimate."""
+    from axbycz.factors.reprojection import CHAINS
+
+    left, right = CHAINS[problem]
+    out = []
+    for i in idx:
+        poses = dict(r.estimates)
+        poses["A"] = gtsam.Pose3(sc.A[i])
+        if sc.C is not None:
+            poses["C"] = gtsam.Pose3(sc.C[i])
+        e = reprojection_error([poses[n] for n in left], [poses[n] for n in right], r.camera.params
+                               if hasattr(r, "camera") else K9, obs.points(i), obs.images[i].uv)
+        out.append(e)
+    e = np.concatenate(out)
+    return float(np.sqrt(np.mean(e.reshape(-1, 2) ** 2) * 2))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("problem", ["eye_in_hand", "eye_to_hand"])
+def test_pixel_fit_is_honest_and_beats_pnp_then_poses(problem):
+    """30 sets of 20 images (0.3 px corners, 0.1 mrad / 0.1 mm arm noise): mean NEES of X and Y
+    within the 99% band of chi2_6 / 30, RMS error below PnP + the default pose fit and PnP +
+    OpenCV's closed forms; held-out images reprojected no worse than by the pose fit."""
+    from scipy.stats import chi2
+
+    from axbycz import calibrate_axyb, robot_world
+    from axbycz.sim.baselines import HAND_EYE_METHODS, BaselineFailed, opencv_hand_eye
+
+    trials, n = 30, 20
+    nees, err_pix, err_pose, err_cv = {"X": [], "Y": []}, [], [], []
+    held_pix, held_pose = [], []
+    for s in range(trials):
+        rng = np.random.default_rng(300 + s)
+        sc = image_scenario(n + 5, rng, problem=problem, arm_sigma=(1e-4, 1e-4))
+        obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
+        train = Observations(BOARD, obs.images[:n], [], obs.size, [], obs.order[:n])
+        r = calibrate_from_observations(sc.A[:n], train, problem=problem, camera=DEFAULT_CAMERA)
+        B = pnp_poses(train, DEFAULT_CAMERA).B
+        rp = robot_world(sc.A[:n], B) if problem == "eye_in_hand" else calibrate_axyb(sc.A[:n], B)
+        for u in ("X", "Y"):
+            e = gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth[u]).between(r.estimates[u]))
+            nees[u].append(e @ np.linalg.solve(r.covariance(u), e))
+        ex = [gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth["X"]).between(q.X)) for q in (r, rp)]
+        err_pix.append(ex[0])
+        err_pose.append(ex[1])
+        if problem == "eye_in_hand":
+            best = np.inf
+            for m in HAND_EYE_METHODS:
+                try:
+                    best = min(best, np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth["X"]).between(
+                        gtsam.Pose3(opencv_hand_eye(sc.A[:n], B, m))))[3:]))
+                except BaselineFailed:
+                    pass
+            err_cv.append(best)
+        held = range(n, n + 5)
+        held_pix.append(_heldout_rms(r, sc, obs, held, problem))
+        held_pose.append(_heldout_rms(rp, sc, obs, held, problem))
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * trials) / trials
+    for u in ("X", "Y"):
+        assert lo < np.mean(nees[u]) < hi, (u, np.mean(nees[u]))
+    rms = [np.sqrt(np.mean(np.sum(np.array(e)[:, sl] ** 2, axis=1)))
+           for e in (err_pix, err_pose) for sl in (slice(0, 3), slice(3, 6))]
+    assert rms[0] < rms[2] and rms[1] < rms[3], rms
+    if err_cv:
+        assert rms[1] < 0.5 * np.sqrt(np.mean(np.square(err_cv)))
+    assert np.mean(held_pix) <= np.mean(held_pose) * 1.01
+
+
+@pytest.mark.slow
+def test_from_rendered_images_end_to_end(rendered):
+    """Detect the board in rendered images (blur, sensor noise, partial views) and calibrate with the
+    intrinsics estimated: X and Y within a few sigma of the truth."""
+    rng = np.random.default_rng(13)
+    sc = image_scenario(16, rng, problem="eye_in_hand")
+    r0 = Renderer(DEFAULT_CAMERA, supersample=2)
+    obs = detect([r0.render(BOARD, B, rng) for B in sc.B], BOARD)
+    r = calibrate_from_observations(sc.A, obs)
+    for u in ("X", "Y"):
+        e = gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth[u]).between(r.estimates[u]))
+        assert e @ np.linalg.solve(r.covariance(u), e) < 30, u
+    assert r.pixel_sigma < 0.2 and set(r.images) <= set(obs.names)
+    assert r.camera_sigmas()["fx"] < 5
