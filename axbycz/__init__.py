@@ -21,6 +21,7 @@ if not _os.path.isdir(_os.path.join(__path__[0], "factors")) and \
 from axbycz.calibration import CalibrationParams, calibrate, calibrate_axby, calibrate_axxb, calibrate_axyb
 from axbycz.errors import DataFormatError, DegenerateDataError, ImplausibleDataError
 from axbycz.handeye import hand_eye, robot_world
+from axbycz.images import ImageCalibrationResult, calibrate_from_observations
 from axbycz.io import load_dataset
 from axbycz.result_io import load_result
 from axbycz.plausibility import PlausibilityLimits
@@ -32,6 +33,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "calibrate_joints", "calibrate_streams",
-    "hand_eye", "robot_world", "load_dataset", "load_result", "DataFormatError", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
+    "hand_eye", "robot_world", "calibrate_from_observations", "ImageCalibrationResult", "load_dataset", "load_result", "DataFormatError", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
     "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "__version__",
 ]

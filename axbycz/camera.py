@@ -17,7 +17,7 @@ import numpy as np
 from axbycz.errors import DataFormatError
 from axbycz.factors.reprojection import INTRINSICS, project
 
-__all__ = ["CameraModel", "load_camera", "camera_info_yaml", "save_camera_info", "INTRINSICS"]
+__all__ = ["CameraModel", "load_camera", "camera_info_yaml", "save_camera_info", "calibrate_intrinsics", "INTRINSICS"]
 
 
 @dataclass(frozen=True)

@@ -18,41 +18,10 @@ import time
 
 import numpy as np
 
-from axbycz.export import DEFAULT_FRAMES, FORMATS as EXPORT_FORMATS
-
-EXIT_OK, EXIT_INPUT, EXIT_DEGENERATE, EXIT_NO_CONVERGENCE, EXIT_IMPLAUSIBLE = 0, 2, 3, 4, 5
-#: Ctrl-C: the shell's code for SIGINT (128 + 2); outputs are written atomically, so none is partial.
-EXIT_INTERRUPTED = 130
-#: A call running longer than this (s) says so on stderr, then every PROGRESS_EVERY seconds.
-PROGRESS_AFTER, PROGRESS_EVERY = 2.0, 5.0
-
-
-class progress:
-    """Context manager: while the block runs longer than PROGRESS_AFTER seconds, a line on stderr
-    every PROGRESS_EVERY seconds saying what runs and for how long (nothing with ``quiet``)."""
-
-    def __init__(self, what: str, quiet: bool = False):
-        import threading
-        self.what, self.quiet = what, quiet
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        t0 = time.perf_counter()
-        wait = PROGRESS_AFTER
-        while not self.stop.wait(wait):
-            print(f"axbycz: {self.what}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-            wait = PROGRESS_EVERY
-
-    def __enter__(self):
-        if not self.quiet:
-            self.thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop.set()
-        if self.thread.is_alive():
-            self.thread.join()
+from axbycz.cliutil import (EXIT_DEGENERATE, EXIT_IMPLAUSIBLE, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_NO_CONVERGENCE,
+                            EXIT_OK, UsageError, check_outputs, emit_result, guard_outputs, parse_prefixes,
+                            print_report, progress)
+from axbycz.export import CAMERA_FORMAT, DEFAULT_FRAMES, FORMATS as EXPORT_FORMATS
 
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
@@ -60,6 +29,7 @@ CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --invert B --covariance sandwich
   axbycz calibrate data.csv --noise A=0.05,0.25 --noise C=0.05,0.25 --noise B=estimate
   axbycz calibrate joints.csv --arm1 ur5 --arm2 panda --encoder-sigma 0.01 --out result.yaml
+  axbycz calibrate --corners corners.csv --poses arms.csv --board chessboard:9x6:0.025 --camera cam.yaml
 
 noise: a preset of the seed paper's Table I (low, medium, high: uniform noise, given to the
 estimator as its equivalent covariance), or POSE=ROT_DEG,TRANS_MM (1-sigma, isotropic) per pose,
@@ -85,10 +55,6 @@ SIMULATE_EXAMPLES = """examples:
 Writes the dataset (CSV or JSON, by the extension of --out) and the truth next to it
 (<out stem>.truth.json: X, Y, Z, arms, noise, seed).
 """
-
-
-class UsageError(ValueError):
-    """Bad command-line values (exit code 2)."""
 
 
 # ------------------------------------------------------------------------------ parsing helpers
@@ -146,78 +112,6 @@ def _line_hint(msg: str, ds) -> str:
         i = int(m.group(2))
         return f"{m.group(0)} (line {ds.line_of(i)})" if i < len(ds) else m.group(0)
     return re.sub(r"\b(A|B|C|q1|q2)\[(\d+)\]", sub, msg)
-
-
-def _same_file(a: str, b: str) -> bool:
-    """The two paths name one file: the same after resolving links, or (existing) the same
-    inode (hard links)."""
-    if os.path.realpath(a) == os.path.realpath(b):
-        return True
-    try:
-        return os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
-#: The extensions each kind of output may have (a mismatch is refused, never written).
-OUTPUT_EXTENSIONS = {"result": (".json", ".yaml", ".yml"), "plot": (".png", ".pdf", ".svg"),
-                     "data": (".csv", ".json"), "table": (".csv",)}
-
-
-def guard_outputs(outputs: dict, inputs) -> None:
-    """Before any work: every output (option -> (path, kind)) differs from every input and from
-    the other outputs (links and hard links resolved), has an extension of its kind, is not a
-    truth file (``*.truth.json``: simulate's alone) and lies in a writable folder."""
-    named = [(opt, p, kind) for opt, (p, kind) in outputs.items() if p and p != "-"]
-    for k, (opt, path, kind) in enumerate(named):
-        for i in inputs:
-            if i and _same_file(i, path):
-                raise UsageError(f"{opt} {path}: that file is an input; the output must be another file")
-        for opt2, path2, _ in named[:k]:
-            if _same_file(path, path2):
-                raise UsageError(f"{opt} {path}: the same file as {opt2}; give each output its own file")
-        ext = os.path.splitext(path)[1].lower()
-        allowed = OUTPUT_EXTENSIONS.get(kind)
-        if allowed and ext not in allowed:
-            raise UsageError(f"{opt} {path}: a {kind} file ends with {' or '.join(allowed)}, not {ext or 'nothing'}")
-        if kind != "truth" and path.lower().endswith(".truth.json"):
-            raise UsageError(f"{opt} {path}: a name for a truth file (simulate writes them); choose another")
-        if os.path.isdir(path):
-            raise UsageError(f"{opt} {path}: is a folder; give a file name")
-        folder = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
-            raise UsageError(f"{folder}: not a writable folder for {path}")
-
-
-def _check_outputs(args, inputs) -> str:
-    """Everything the outputs need, before the solve: guard_outputs, the format and the
-    extension agreeing, PyYAML for YAML, matplotlib for --plot.  Returns the result format."""
-    by_ext = None
-    if args.out and args.out != "-":
-        ext = os.path.splitext(args.out)[1].lower()
-        by_ext = "yaml" if ext in (".yaml", ".yml") else ("json" if ext == ".json" else None)
-    if args.format and by_ext and args.format != by_ext:
-        raise UsageError(f"--format {args.format} with --out {args.out}: the extension says {by_ext}")
-    fmt = args.format or by_ext or "json"
-    guard_outputs({"--out": (args.out, "result"), "--plot": (getattr(args, "plot", None), "plot")}, inputs)
-    if fmt == "yaml":
-        from axbycz.result_io import yaml_module
-        yaml_module()
-    if getattr(args, "plot", None):
-        from axbycz.plots import require_matplotlib
-        require_matplotlib()
-    return fmt
-
-
-def _emit_result(args, data: dict, fmt: str, out) -> None:
-    """The result document: to --out (atomically), or to stdout for --out - or --format alone."""
-    from axbycz.result_io import dumps_result, save_result
-    if args.out and args.out != "-":
-        save_result(args.out, data, fmt)
-        if not args.quiet:
-            print(f"\nresult written to {args.out} ({fmt})", file=out)
-    elif args.out == "-" or args.format:
-        sys.stdout.write(dumps_result(data, fmt))
 
 
 # ------------------------------------------------------------------------------ commands
@@ -365,7 +259,7 @@ def _calibrate_streams(args, out):
     if getattr(args, "scale", None):
         kw["scale"] = args.scale
     inputs = [v.split(":")[0] for v in specs.values()]
-    fmt = _check_outputs(args, inputs)
+    fmt = check_outputs(args, inputs)
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     truth = _truth_for(args)
     from axbycz.streams import read_stream
@@ -379,13 +273,13 @@ def _calibrate_streams(args, out):
     with progress(f"calibrating the streams {', '.join(streams)}", args.quiet):
         result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
     source = ", ".join(f"{k}={v}" for k, v in specs.items())
-    _report(args, result, report_to, source=source, truth=truth)
+    print_report(args, result, report_to, source=source, truth=truth)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
     data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
                           extra={"input": source, "elapsed_s": time.perf_counter() - t0})
-    _emit_result(args, data, fmt, report_to)
+    emit_result(args, data, fmt, report_to)
     return EXIT_OK
 
 
@@ -394,6 +288,12 @@ def cmd_calibrate(args, out=None) -> int:
     import axbycz
     from axbycz.io import load_dataset
     from axbycz.result_io import result_to_dict
+    from axbycz.cli_images import cmd_images, uses_images
+    if uses_images(args):
+        return cmd_images(args, out)
+    if getattr(args, "poses", None) or getattr(args, "board", None) or getattr(args, "camera", None):
+        raise UsageError("--poses, --board and --camera are for a calibration from images: add --images DIR "
+                         "or --corners CSV")
     if getattr(args, "stream", None):
         if args.data:
             raise UsageError("give either a data file or --stream ..., not both")
@@ -403,7 +303,7 @@ def cmd_calibrate(args, out=None) -> int:
     if getattr(args, "time_offset", None) is not None:
         raise UsageError("--time-offset applies to --stream inputs")
     t0 = time.perf_counter()
-    fmt = _check_outputs(args, [args.data] + ([args.truth] if getattr(args, "truth", None) else []))
+    fmt = check_outputs(args, [args.data] + ([args.truth] if getattr(args, "truth", None) else []))
     from axbycz.export import parse_frames
     try:
         frames = parse_frames(getattr(args, "frames", None))
@@ -421,7 +321,7 @@ def cmd_calibrate(args, out=None) -> int:
     group_cols = {g: c for g, c in group_cols.items() if c}
     if len(group_cols) > 1:
         raise UsageError("give at most one of --placement-column, --robot-column, --tool-column")
-    ds = load_dataset(args.data, _prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"),
+    ds = load_dataset(args.data, parse_prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"),
                       fmt_in, tuple(group_cols.values()))
     truth = _truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
@@ -441,7 +341,7 @@ def cmd_calibrate(args, out=None) -> int:
         if getattr(exc, "findings", None) is not None and getattr(exc, "cause", None) is None:
             from axbycz.readings import better_euler_sequence
             loop = "AXB=YCZ" if problem == "AXB=YCZ" else "AXB=Y"
-            found = better_euler_sequence(ds.path, loop, fmt_in, _prefixes(args.prefix), tuple(ds.poses))
+            found = better_euler_sequence(ds.path, loop, fmt_in, parse_prefixes(args.prefix), tuple(ds.poses))
             if found is not None:
                 msg += (f" The angles fit as Euler sequence {found[0].split(':')[1]!r} ({found[1]:.3g}x better than "
                         f"{fmt_in.rotation.split(':')[1]!r}): pass --rotation {found[0]}")
@@ -458,7 +358,7 @@ def cmd_calibrate(args, out=None) -> int:
         result = dataclasses.replace(result, diagnostics=result.diagnostics.with_notes(ds.notes))
     lines = [ds.line_of(i) for i in range(len(ds))] \
         if ds.line_of(0) is not None and problem != "hand-eye" else None
-    _report(args, result, report_to, source=ds.path, lines=lines, truth=truth)
+    print_report(args, result, report_to, source=ds.path, lines=lines, truth=truth)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
@@ -471,33 +371,13 @@ def cmd_calibrate(args, out=None) -> int:
                            "encoder_sigma_deg": args.encoder_sigma, "encoder_mode": args.encoder_mode}
     data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
                           extra=extra, lines=lines)
-    _emit_result(args, data, fmt, report_to)
+    emit_result(args, data, fmt, report_to)
     if args.plot:
         from axbycz.plots import plot_residuals
         plot_residuals(result, args.plot, lines=lines)
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)
     return EXIT_OK
-
-
-def _report(args, result, report_to, **kw) -> None:
-    """The report (its warnings in it), or with --quiet the warnings alone on stderr."""
-    from axbycz.report import format_report
-    if not args.quiet:
-        print(format_report(result, **kw), file=report_to)
-        return
-    for w in result.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-
-
-def _prefixes(items) -> dict:
-    out = {}
-    for item in items or []:
-        name, eq, prefix = item.partition("=")
-        if not eq or name not in "ABC" or not prefix:
-            raise UsageError(f"--prefix: expected POSE=PREFIX with POSE in A/B/C, got {item!r}")
-        out[name] = prefix
-    return out
 
 
 def _truth_for(args):
@@ -663,6 +543,11 @@ def cmd_export(args, out=None) -> int:
     from axbycz.result_io import load_result
     guard_outputs({"--out": (args.out, None)}, [args.result])
     stored = load_result(args.result)
+    if args.to == CAMERA_FORMAT:
+        from axbycz.export import export_camera
+        text = export_camera(stored.data, args.result)
+        write_atomic(args.out, text) if args.out else out.write(text)
+        return EXIT_OK
     if args.unknown not in stored.unknowns:
         raise UsageError(f"{args.result}: no unknown {args.unknown} (unknowns: {', '.join(stored.unknowns)})")
     frames = frames_of(stored.data, args.result)
@@ -855,11 +740,15 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
                             "0-1, 2-3, ... (disjoint: honest), consecutive poses or all pairs (optimistic "
                             "covariance)")
     c.add_argument("--truth", metavar="JSON", help="a truth file (from simulate) to report errors against")
+    from axbycz.cli_images import add_image_options
+    add_image_options(c, full)
     c.set_defaults(func=cmd_calibrate, problem=problem)
 
 
 HANDEYE_EXAMPLES = """examples:
   axbycz hand-eye poses.csv --out x.json             # columns A_* (base->flange), B_* (target in the camera)
+  axbycz hand-eye --images shots/ --poses robot.csv --board chessboard:9x6:0.025 --out x.json
+  axbycz robot-world --corners corners.csv --poses robot.csv --board chessboard:9x6:0.025 --camera cam.yaml
   axbycz hand-eye poses.csv --pairs all --noise B=0.05,0.3
   axbycz robot-world poses.csv --out xy.json         # X = flange->camera, Y = base->target
 
@@ -965,7 +854,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="write a calibrated transform for ROS, a URDF, easy_handeye or OpenCV",
                         formatter_class=_Help)
     ex.add_argument("result", help="a result file of axbycz calibrate (.json or .yaml)")
-    ex.add_argument("--to", required=True, choices=list(EXPORT_FORMATS), help="output format")
+    ex.add_argument("--to", required=True, choices=list(EXPORT_FORMATS) + [CAMERA_FORMAT],
+                    help="output format (camera-info: the intrinsics of a calibration from images, ROS YAML)")
     ex.add_argument("--unknown", default="X", metavar="X|Y|Z|Y[label]",
                     help="X = flange1 -> sensor, Y = base1 -> base2 (robot-world, AX=YB: base1 -> target), "
                          "Z = flange2 -> tool; a group's by its name in the result (e.g. Y[left])")

@@ -19,7 +19,7 @@ import re
 
 import numpy as np
 
-__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "frames_of", "frame_roles", "export_transform",
+__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "CAMERA_FORMAT", "export_camera", "frames_of", "frame_roles", "export_transform",
            "parse_frames", "check_frames"]
 
 DEFAULT_FRAMES = {"base1": "base1", "flange1": "flange1", "sensor": "sensor", "base2": "base2",
@@ -27,8 +27,13 @@ DEFAULT_FRAMES = {"base1": "base1", "flange1": "flange1", "sensor": "sensor", "b
 #: (parent, child) frame roles of each unknown of AXB=YCZ (and AX=XB's X)
 UNKNOWN_FRAMES = {"X": ("flange1", "sensor"), "Y": ("base1", "base2"), "Z": ("flange2", "tool")}
 #: problems whose Y is the base -> target transform (the target fixed in arm 1's base frame)
-_TARGET_Y = ("AXB=Y", "AX=YB")
+_TARGET_Y = ("AXB=Y", "AX=YB", "eye_in_hand")
+#: a fixed camera and the target on the flange (calibration from images): X = flange1 -> target,
+#: Y = base1 -> sensor
+_EYE_TO_HAND = {"X": ("flange1", "target"), "Y": ("base1", "sensor")}
 FORMATS = ("urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml")
+#: the camera's intrinsics of a calibration from images (a ROS camera_info YAML)
+CAMERA_FORMAT = "camera-info"
 #: a frame name every format reads as written (ROS names: letters, digits, _ / ~, plus . -)
 _FRAME_NAME = re.compile(r"^[A-Za-z0-9_~/][A-Za-z0-9_~/.-]*$")
 
@@ -41,6 +46,8 @@ def frame_roles(unknown: str, problem: str | None = None) -> tuple:
         raise ValueError(f"unknown must be X, Y or Z (or a group's, e.g. Y[label]), got {unknown!r}")
     if base == "Y" and problem in _TARGET_Y:
         return ("base1", "target")
+    if problem == "eye_to_hand" and base in _EYE_TO_HAND:
+        return _EYE_TO_HAND[base]
     return UNKNOWN_FRAMES[base]
 
 
@@ -144,3 +151,19 @@ def export_transform(T, unknown: str, fmt: str, frames: dict | None = None, prob
             f"   data: [ {', '.join(_f(v) for v in R.reshape(-1))} ]\n"
             "t: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n"
             f"   data: [ {', '.join(_f(v) for v in t)} ]\n")
+
+
+def export_camera(data: dict, where: str = "the result file") -> str:
+    """The ROS camera_info YAML of a calibration-from-images result's ``camera`` entry (its
+    9x9 covariance, when estimated, as a comment)."""
+    from axbycz.camera import CameraModel, camera_info_yaml
+
+    cam = data.get("camera")
+    if not isinstance(cam, dict):
+        raise ValueError(f"{where}: no camera (only a calibration from images has intrinsics)")
+    try:
+        model = CameraModel.from_params(cam["params"], cam.get("size"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: camera: {exc}") from None
+    cov = cam.get("covariance")
+    return camera_info_yaml(model, None if cov is None else np.array(cov, dtype=float))

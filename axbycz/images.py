@@ -43,7 +43,7 @@ from axbycz.result import CalibrationResult
 from axbycz.validation import as_pose_array
 from axbycz.vision import Board, Observations
 
-__all__ = ["PROBLEMS", "ImageCalibrationResult", "calibrate_from_observations", "pnp_poses"]
+__all__ = ["PROBLEMS", "ImageCalibrationResult", "calibrate_from_observations", "pnp_poses", "PnPPoses"]
 
 #: The mounts calibrated from images (axbycz.factors.reprojection.CHAINS).
 PROBLEMS = tuple(CHAINS)
@@ -441,7 +441,10 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     obs = observations
     if board is not None and board != obs.board:
         raise ValueError(f"board {board.spec()} is not the observations' board {obs.board.spec()}")
-    p = resolve_params(params, options)
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(CalibrationParams)}
+    p = resolve_params(params, {k: v for k, v in options.items() if k in fields})
     A, C, rows, how = _match(A, C, obs, image_names, problem)
     camera, intrinsics, notes = _resolve_camera(camera, intrinsics, obs)
     notes = list(obs.notes) + [f"{len(obs.images)} images with the board, {how}"] + notes

@@ -68,7 +68,7 @@ class Dataset:
         return self.first_line + i if self.first_line else None
 
     def __len__(self) -> int:
-        return len(self.poses["B"])
+        return len(self.poses["B"] if "B" in self.poses else next(iter(self.poses.values())))
 
 
 def pose_columns(prefix: str) -> list:

@@ -22,6 +22,10 @@ MAX_LISTED = 20
 _NAMES = {"X": "X  flange1 -> sensor", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> tool"}
 #: AX=YB (robot-world, A X B = Y): Y is the base -> target transform
 _NAMES_AXYB = {"X": "X  flange -> sensor", "Y": "Y  base -> target"}
+#: calibrations from images: the frames of each mount
+_NAMES_IMAGES = {"eye_in_hand": {"X": "X  flange -> camera", "Y": "Y  base -> target"},
+                 "eye_to_hand": {"X": "X  flange -> target", "Y": "Y  base -> camera"},
+                 "AXB=YCZ": {"X": "X  flange1 -> camera", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> target"}}
 
 
 def _vec(v, fmt: str = "{:+9.3f}") -> str:
@@ -149,6 +153,47 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
                    f"{', left out of the fit' if left else ''}: {where}")
     else:
         out.append("   no outliers flagged")
+    if result.notes:
+        out += ["", "Notes:"] + [f"   - {w}" for w in result.notes]
+    if result.warnings:
+        out += ["", "Warnings:"] + [f"   - {w}" for w in result.warnings]
+    if truth is not None:
+        out += ["", format_errors(result, truth)]
+    return "\n".join(out)
+
+
+def format_image_report(result, *, source: str = "", truth: dict | None = None) -> str:
+    """The text report of a calibration from images (axbycz.images.ImageCalibrationResult):
+    the unknowns and the camera with their 1-sigma, the pixel fit, the images left out."""
+    from axbycz.camera import INTRINSICS
+
+    out = [f"axbycz {result.problem} calibration from images" + (f" of {source}" if source else ""),
+           f"   {len(result.images)} images used, corners' noise {result.pixel_sigma:.3f} px (estimated), "
+           f"reprojection RMS {result.rms:.3f} px"]
+    for arm, S in result.arm_covariances.items():
+        s = np.sqrt(np.diag(S))
+        out.append(f"   arm pose {arm} noise (1-sigma): {np.degrees(s[:3].mean()):.3g} deg, "
+                   f"{1e3 * s[3:].mean():.3g} mm")
+    out.append("")
+    for name in result.unknowns:
+        out.append(format_pose(name, result.estimates[name], result.covariance(name),
+                               _NAMES_IMAGES.get(result.problem, {}).get(name)))
+    cam = result.camera
+    est = result.intrinsics == "estimate"
+    sig = result.camera_sigmas() if est else {}
+    out.append(f"camera ({'estimated' if est else 'fixed, as given'})" +
+               (f", {cam.size[0]}x{cam.size[1]} px" if cam.size else ""))
+    vals = cam.params
+    out.append("   " + ", ".join(f"{n} {v:.6g}" + (f" +- {sig[n]:.2g}" if est else "")
+                                 for n, v in zip(INTRINSICS, vals)))
+    out.append(f"   covariance: {COVARIANCE_CONVENTION}; camera: 9x9 in that order (px for fx..cy)")
+    worst = sorted(result.image_rms.items(), key=lambda kv: -kv[1])[:5]
+    out += ["", "Reprojection per image (RMS, px), the worst: " + ", ".join(f"{k} {v:.3f}" for k, v in worst)]
+    if result.outlier_images:
+        out.append(f"   images left out: {', '.join(result.outlier_images[:MAX_LISTED])}")
+    if result.outlier_corners:
+        out.append(f"   corners left out: {sum(len(v) for v in result.outlier_corners.values())} in "
+                   f"{len(result.outlier_corners)} image(s)")
     if result.notes:
         out += ["", "Notes:"] + [f"   - {w}" for w in result.notes]
     if result.warnings:

@@ -18,7 +18,7 @@ from axbycz.io import write_atomic, xyzq_from_matrix
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 from axbycz.validation import as_pose3
 
-__all__ = ["result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
+__all__ = ["result_to_dict", "image_result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
 
 
 def _pose_entry(pose: gtsam.Pose3, cov) -> dict:
@@ -84,12 +84,48 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
     return _plain(out)
 
 
+def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", extra: dict | None = None) -> dict:
+    """A calibration from images (axbycz.images.ImageCalibrationResult) as plain data: the poses
+    as result_to_dict writes them, the camera (params in INTRINSICS order, 9x9 covariance when
+    estimated), the pixel statistics and the pose stage's noise."""
+    from axbycz.camera import INTRINSICS
+
+    out: dict[str, Any] = {name: _pose_entry(result.estimates[name], result.covariance(name))
+                           for name in result.unknowns}
+    cam = result.camera
+    out.update({
+        "joint_covariance": result.joint_covariance().tolist(),
+        "parameters": list(result.parameters),
+        "covariance_convention": COVARIANCE_CONVENTION + "; camera: 9x9 over " + ", ".join(INTRINSICS),
+        "problem": result.problem,
+        "method": "mle-pixels",
+        "converged": True,
+        "camera": {"params": cam.params.tolist(), "names": list(INTRINSICS), "size": cam.size,
+                   "intrinsics": result.intrinsics,
+                   "covariance": result.covariance("camera").tolist() if result.intrinsics == "estimate" else None},
+        "pixels": {"sigma_px": result.pixel_sigma, "rms_px": result.rms, "image_rms_px": result.image_rms,
+                   "outlier_images": result.outlier_images, "outlier_corners": result.outlier_corners,
+                   "images": result.images},
+        "arm_noise_covariance": {k: v.tolist() for k, v in result.arm_covariances.items()},
+        "iterations": int(result.iterations),
+        "warnings": result.warnings,
+        "notes": result.notes,
+        "version": version,
+        "input_sha256": input_sha256,
+    })
+    if extra:
+        out.update(extra)
+    return _plain(out)
+
+
 def _plain(v):
     """numpy scalars and arrays -> Python floats, ints and lists (for JSON and YAML)."""
     if isinstance(v, dict):
         return {k: _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
         return [_plain(x) for x in v]
+    if isinstance(v, (np.ndarray,)) and v.ndim == 0:
+        return _plain(v.item())
     if isinstance(v, np.ndarray):
         return _plain(v.tolist())
     if isinstance(v, np.bool_):

@@ -18,7 +18,8 @@ import numpy as np
 
 from axbycz.errors import DataFormatError
 
-__all__ = ["Board", "ImageCorners", "Observations", "detect", "read_corners", "write_corners", "parse_board"]
+__all__ = ["Board", "ImageCorners", "Observations", "detect", "read_corners", "write_corners", "parse_board",
+           "image_files"]
 
 KINDS = ("chessboard", "charuco", "circles")
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
@@ -232,11 +233,9 @@ def _grid_orders(uv: np.ndarray, cols: int, rows: int) -> list:
 def _oriented(gray: np.ndarray, board: Board, uv: np.ndarray) -> tuple:
     """(the grid's points in the board's order or None, why not).  Of the orders OpenCV may
     return, the board seen from its printed side (z away from the camera: right-handed in the
-    image) leaves two, a half turn apart; the square diagonally outside corner 0 is dark and
-    its two neighbours light (chessboards; boards that look the same after a half turn keep
-    OpenCV's choice)."""
-    import cv2
-
+    image) leaves two, a half turn apart; of those, the one whose inner squares are dark where
+    i + j is even (the square diagonally outside corner 0 black) is the board's order
+    (chessboards; boards that look the same after a half turn keep OpenCV's choice)."""
     P = board.points[:, :2]
     cands = [g.reshape(-1, 2) for g in _grid_orders(uv, int(board.cols), int(board.rows))]
     cands = [c for c in cands if _handedness(P, c) > 0]
@@ -244,20 +243,21 @@ def _oriented(gray: np.ndarray, board: Board, uv: np.ndarray) -> tuple:
         return None, "the board's corners could not be ordered"
     if board.kind != "chessboard" or board.half_turn_ambiguous:
         return cands[0], ""
-    s = board.square_m
-    probes = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5]]) * s
+    # the inner squares' colours: square (i, j) between corners (i, j) and (i+1, j+1) is black
+    # when i + j is even; a half turn of the order flips that pattern (cols + rows odd)
+    cols, rows = int(board.cols), int(board.rows)
     best = None
     for cand in cands:
-        H, _ = cv2.findHomography(P, cand)
-        if H is None:
-            continue
-        q = cv2.perspectiveTransform(probes.reshape(-1, 1, 2), H).reshape(-1, 2)
-        dark, light1, light2 = _sample(gray, q)
-        contrast = 0.5 * (light1 + light2) - dark
+        g = cand.reshape(rows, cols, 2)
+        centres = 0.25 * (g[:-1, :-1] + g[1:, :-1] + g[:-1, 1:] + g[1:, 1:])
+        level = _sample(gray, centres.reshape(-1, 2)).reshape(rows - 1, cols - 1)
+        j, i = np.mgrid[0:rows - 1, 0:cols - 1]
+        even = (i + j) % 2 == 0
+        contrast = float(np.nanmean(level[~even]) - np.nanmean(level[even]))
         if np.isfinite(contrast) and (best is None or contrast > best[0]):
             best = (contrast, cand)
     if best is None or best[0] <= 0:
-        return None, "the board's origin (the corner next to the black corner square) could not be told"
+        return None, "the board's origin (the corner next to a black corner square) could not be told"
     return best[1], ""
 
 

@@ -24,3 +24,7 @@ from axbycz.factors.serialize import FactorDescription, build, describe, load_gr
 
 __all__ += ["kinematic_loop_factor", "with_kinematic_poses", "FactorDescription", "describe", "build", "save_graph",
             "load_graph"]
+from axbycz.factors.reprojection import (CHAINS, INTRINSICS, project, reprojection_error,  # noqa: E402
+                                         reprojection_factor)
+
+__all__ += ["CHAINS", "INTRINSICS", "project", "reprojection_error", "reprojection_factor"]

@@ -29,9 +29,9 @@ __all__ = ["DEFAULT_CAMERA", "projected_corners", "Renderer", "ImageScenario", "
 #: A 640 x 480 camera with moderate barrel distortion.
 DEFAULT_CAMERA = CameraModel(620.0, 615.0, 322.0, 238.0, (-0.12, 0.08, 4e-4, -3e-4, -0.01), size=(640, 480))
 
-#: What the camera sees in the simulated cells: the board within 0.35-0.8 m, its centre within
-#: 30 deg of the optical axis (most views show the whole board).
-VIEW = Camera(fov_deg=30.0, range_m=(0.35, 0.8), max_incidence_deg=50.0)
+#: What the camera sees in the simulated cells: the board within 0.45-0.8 m, its centre within
+#: 12 deg of the optical axis (most views show the whole board).
+VIEW = Camera(fov_deg=24.0, range_m=(0.45, 0.8), max_incidence_deg=50.0)
 
 
 def projected_corners(board: Board, camera: CameraModel, B: np.ndarray, rng: np.random.Generator | None = None,

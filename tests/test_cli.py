@@ -308,7 +308,8 @@ def test_progress_on_stderr_and_ctrl_c_exits_130(monkeypatch, capsys, tmp_path, 
     traceback and no output."""
     import time as _time
     import axbycz.cli as cli
-    monkeypatch.setattr(cli, "PROGRESS_AFTER", 0.05)
+    import axbycz.cliutil as cliutil
+    monkeypatch.setattr(cliutil, "PROGRESS_AFTER", 0.05)
     with cli.progress("working", quiet=False):
         _time.sleep(0.2)
     with cli.progress("silent", quiet=True):

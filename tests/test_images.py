@@ -18,7 +18,7 @@ from axbycz.errors import DataFormatError  # noqa: E402
 from axbycz.factors.reprojection import CHAINS, project, reprojection_error, reprojection_factor  # noqa: E402
 from axbycz.images import calibrate_from_observations, pnp_poses  # noqa: E402
 from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario, projected_corners  # noqa: E402
-from axbycz.vision import Board, ImageCorners, Observations, detect, parse_board, read_corners, write_corners  # noqa: E402
+from axbycz.vision import Board, Observations, detect, parse_board, read_corners, write_corners  # noqa: E402
 
 K9 = DEFAULT_CAMERA.params
 BOARD = Board.chessboard(9, 6, 0.025)
@@ -395,3 +395,80 @@ def test_from_rendered_images_end_to_end(rendered):
         assert e @ np.linalg.solve(r.covariance(u), e) < 30, u
     assert r.pixel_sigma < 0.2 and set(r.images) <= set(obs.names)
     assert r.camera_sigmas()["fx"] < 5
+
+
+# ----------------------------------------------------------------------------- CLI
+def _write_poses(path, sc, names=None, with_c=False):
+    from axbycz.io import xyzq_from_matrix
+
+    cols = [f"A_{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+    if with_c:
+        cols += [f"C_{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+    with open(path, "w") as f:
+        f.write(",".join((["image"] if names else []) + cols) + "\n")
+        for i, A in enumerate(sc.A):
+            row = xyzq_from_matrix(A) + (xyzq_from_matrix(sc.C[i]) if with_c else [])
+            f.write(",".join(([names[i]] if names else []) + [repr(float(v)) for v in row]) + "\n")
+
+
+def test_cli_from_corners_writes_result_and_exports(tmp_path, capsys):
+    from axbycz.cli import main
+    from axbycz.result_io import load_result
+
+    rng = np.random.default_rng(9)
+    sc = image_scenario(14, rng, arm_sigma=(1e-4, 1e-4))
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.2)
+    corners, poses, cam, out = (str(tmp_path / n) for n in ("corners.csv", "robot.csv", "cam.yaml", "r.json"))
+    write_corners(corners, obs)
+    _write_poses(poses, sc, names=obs.order)
+    pytest.importorskip("yaml")
+    save_camera_info(cam, DEFAULT_CAMERA)
+    base = ["robot-world", "--corners", corners, "--poses", poses, "--board", BOARD.spec()]
+    assert main(base + ["--camera", cam, "--image-column", "image", "--out", out]) == 0
+    report = capsys.readouterr().out
+    assert "calibration from images" in report and "camera (fixed, as given)" in report
+    stored = load_result(out)
+    assert _err(sc.truth["X"], stored.X) < 2e-3 and stored.data["camera"]["intrinsics"] == "fixed"
+    assert main(["export", out, "--to", "urdf", "--unknown", "Y"]) == 0
+    assert 'child link="target"' in capsys.readouterr().out
+    # estimated intrinsics need the image size with --corners; then the camera exports
+    assert main(base + ["--out", out]) == 2
+    assert "size" in capsys.readouterr().err
+    assert main(base + ["--image-size", "640x480", "--out", out]) == 0
+    capsys.readouterr()
+    assert main(["export", out, "--to", "camera-info"]) == 0
+    text = capsys.readouterr().out
+    assert "plumb_bob" in text and "# 1-sigma of fx" in text
+    # options that mean nothing here are refused, not ignored; a failed run leaves the result
+    before = open(out).read()
+    for extra, msg in ((["--invert", "B"], "pose files"), (["--images", str(tmp_path)], "not both"),
+                       (["--intrinsics", "fixed"], "needs --camera"), (["--image-size", "640"], "WIDTHxHEIGHT")):
+        assert main(base + extra + ["--out", out]) == 2
+        assert msg in capsys.readouterr().err
+    assert main(["robot-world", "--poses", poses, "--board", BOARD.spec(), "--out", out]) == 2
+    assert "--images DIR or --corners" in capsys.readouterr().err
+    assert open(out).read() == before
+
+
+@pytest.mark.slow
+def test_cli_from_images_eye_to_hand(tmp_path, capsys):
+    from axbycz.cli import main
+    from axbycz.result_io import load_result
+
+    rng = np.random.default_rng(10)
+    sc = image_scenario(12, rng, problem="eye_to_hand", arm_sigma=(1e-4, 1e-4))
+    r = Renderer(DEFAULT_CAMERA, supersample=2)
+    folder = tmp_path / "shots"
+    folder.mkdir()
+    for i, B in enumerate(sc.B):
+        cv2.imwrite(str(folder / f"shot{i}.png"), r.render(BOARD, B, rng))
+    poses, out = str(tmp_path / "robot.csv"), str(tmp_path / "r.yaml")
+    _write_poses(poses, sc)
+    pytest.importorskip("yaml")
+    assert main(["hand-eye", "--images", str(folder), "--poses", poses, "--board", BOARD.spec(),
+                 "--mount", "eye_to_hand", "--quiet", "--out", out]) == 0
+    stored = load_result(out)
+    assert stored.data["problem"] == "eye_to_hand"
+    assert _err(sc.truth["Y"], stored.Y) < 5e-3
+    assert main(["export", out, "--to", "tf2-yaml", "--unknown", "Y"]) == 0
+    assert "child_frame_id: sensor" in capsys.readouterr().out

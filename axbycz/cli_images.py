@@ -1,0 +1,143 @@
+"""The CLI's calibration from images: ``hand-eye``, ``robot-world`` and ``calibrate`` with
+``--images DIR`` (the board detected in each image) or ``--corners FILE`` (detections made by
+another tool: ``image, point_id, u, v``), the arms' poses in ``--poses FILE`` (columns A_* and,
+for calibrate, C_*, as every pose file), the target in ``--board`` and the intrinsics in
+``--camera`` (estimated when not given).
+
+Images are matched to the poses' rows in order (one row per image, in the images' natural file
+order, including images where the board is not found), or by name with ``--image-column``.
+Same report, result file, exit codes and output guards as the pose commands.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from axbycz.cliutil import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress
+
+__all__ = ["add_image_options", "uses_images", "cmd_images"]
+
+MOUNTS = ("eye_in_hand", "eye_to_hand")
+
+
+def add_image_options(c, full: bool) -> None:
+    """The ``from images`` options of a calibrate / hand-eye / robot-world parser."""
+    g = c.add_argument_group("from images (instead of a pose file with B)")
+    g.add_argument("--images", metavar="DIR", help="a folder of images of the board (B is measured from them)")
+    g.add_argument("--corners", metavar="CSV", help="the board's detections: columns image, point_id, u, v (px)")
+    g.add_argument("--poses", metavar="CSV", help="the arms' poses, one row per image: A_* columns"
+                   + (" and C_*" if full else "") + " (same conventions as a pose file)")
+    g.add_argument("--board", metavar="SPEC", help="the target: chessboard:COLSxROWS:SQUARE_M (inner corners), "
+                   "charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT], circles:COLSxROWS:SPACING_M[:asymmetric]")
+    g.add_argument("--camera", metavar="FILE", help="intrinsics: a ROS camera_info or OpenCV YAML file (default: "
+                   "estimated from the images)")
+    g.add_argument("--intrinsics", choices=["fixed", "estimate"],
+                   help="keep the --camera intrinsics fixed or estimate them jointly (default: fixed when "
+                        "--camera is given)")
+    g.add_argument("--image-column", metavar="NAME",
+                   help="the --poses column naming each row's image (default: rows in the images' order)")
+    g.add_argument("--image-size", metavar="WxH", help="with --corners and no --camera: the images' size in px")
+    if not full:
+        g.add_argument("--mount", choices=list(MOUNTS), default="eye_in_hand",
+                       help="eye_in_hand: camera on the flange, board fixed (X = flange -> camera, Y = base -> "
+                            "board); eye_to_hand: camera fixed, board on the flange (X = flange -> board, Y = "
+                            "base -> camera)")
+
+
+def uses_images(args) -> bool:
+    return bool(getattr(args, "images", None) or getattr(args, "corners", None))
+
+
+def _image_size(text: str | None):
+    if not text:
+        return None
+    w, x, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = None
+    if not x or size is None or min(size) <= 0:
+        raise UsageError(f"--image-size: expected WIDTHxHEIGHT in pixels (e.g. 640x480), got {text!r}")
+    return size
+
+
+def _refuse_pose_options(args) -> None:
+    """Options of the pose-file path that mean nothing here."""
+    for attr in ("invert", "scale", "stream", "noise", "guess_X", "guess_Y", "guess_Z", "plot",
+                 "placement_column", "robot_column", "tool_column", "arm1", "arm2", "encoder_sigma"):
+        if getattr(args, attr, None):
+            raise UsageError(f"--{attr.replace('_', '-')} applies to pose files, not to a calibration from images")
+    if getattr(args, "pairs", "none") != "none":
+        raise UsageError("--pairs applies to pose files; from images every image is used once")
+    if args.method != "mle":
+        raise UsageError("--method linear applies to pose files; from images the fit is maximum likelihood")
+
+
+def cmd_images(args, out=None) -> int:
+    out = out or sys.stdout
+    import axbycz
+    from axbycz.export import parse_frames
+    from axbycz.images import calibrate_from_observations
+    from axbycz.io import PoseFormat, load_dataset
+    from axbycz.report import format_image_report
+    from axbycz.result_io import image_result_to_dict
+    from axbycz.vision import detect, parse_board, read_corners
+
+    t0 = time.perf_counter()
+    if args.data:
+        raise UsageError("give either a pose file or --images / --corners with --poses, not both")
+    if args.images and args.corners:
+        raise UsageError("give --images DIR or --corners CSV, not both")
+    if not args.poses:
+        raise UsageError("--images / --corners need --poses CSV (the arms' poses, one row per image)")
+    if not args.board:
+        raise UsageError("--images / --corners need --board (e.g. chessboard:9x6:0.025)")
+    _refuse_pose_options(args)
+    if args.intrinsics == "fixed" and not args.camera:
+        raise UsageError("--intrinsics fixed needs --camera FILE")
+    try:
+        board = parse_board(args.board)
+        frames = parse_frames(getattr(args, "frames", None))
+        fmt_in = PoseFormat(args.units, args.rotation, args.quat_order)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    size = _image_size(args.image_size)
+    inputs = [args.poses] + [p for p in (args.corners, args.camera) if p]
+    fmt = check_outputs(args, inputs)
+    report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
+    full = args.problem == "AXB=YCZ"
+    problem = "AXB=YCZ" if full else args.mount
+    ds = load_dataset(args.poses, parse_prefixes(args.prefix), ("A", "C") if full else ("A",), fmt_in,
+                      (args.image_column,) if args.image_column else ())
+    with progress(f"detecting {board.spec()}" if args.images else f"reading {args.corners}", args.quiet):
+        obs = detect(args.images, board) if args.images else read_corners(args.corners, board, size)
+    if size is not None and obs.size is None:
+        obs.size = size
+    names = list(ds.labels[args.image_column]) if args.image_column else None
+    options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
+                   noise_model=args.noise_model, outlier_alpha=args.outlier_alpha,
+                   check_plausibility=not args.no_plausibility)
+    if args.max_iterations is not None:
+        options["max_iterations"] = args.max_iterations
+    with progress(f"calibrating from {len(obs.images)} images", args.quiet):
+        result = calibrate_from_observations(ds.poses["A"], obs, problem=problem,
+                                             C=ds.poses.get("C"), camera=args.camera,
+                                             intrinsics=args.intrinsics, image_names=names, **options)
+    for w in ds.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    truth = None
+    if getattr(args, "truth", None):
+        from axbycz.io import read_truth
+        truth = read_truth(args.truth)
+    source = args.images or args.corners
+    if args.quiet:
+        for w in result.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+    else:
+        print(format_image_report(result, source=source, truth=truth), file=report_to)
+    extra = {"input": os.path.basename(args.poses), "images": os.path.abspath(source),
+             "board": board.spec(), "elapsed_s": time.perf_counter() - t0, "frames": frames}
+    data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)
+    emit_result(args, data, fmt, report_to)
+    return EXIT_OK
