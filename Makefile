@@ -44,6 +44,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_refusals.py
 	$(PY) benchmarks/bench_efficiency.py
 	$(PY) benchmarks/bench_judgement.py
+	$(PY) benchmarks/bench_images.py
 
 # the API reference from the docstrings (tests/test_docs.py fails when it lags the code)
 docs: $(STAMP)

@@ -2,6 +2,8 @@
 import importlib.util
 import os
 
+import pytest
+
 
 
 HERE = os.path.join(os.path.dirname(__file__), "..", "examples")
@@ -40,3 +42,15 @@ def test_online_slam_example(capsys):
     assert np.all(np.abs(xi) < 5 * out["sigma_X"]), xi / out["sigma_X"]
     rot = [h[1] for h in out["history"]]
     assert rot == sorted(rot, reverse=True)
+
+
+@pytest.mark.slow
+def test_from_images_example(capsys):
+    """Rendered images, detection, calibration with the intrinsics: X within 5 sigma per axis."""
+    import numpy as np
+    from axbycz.metrics import tangent_error
+    out = load("from_images").main(seed=3, n=12)
+    assert "images show the whole board" in capsys.readouterr().out
+    r = out["result"]
+    xi = tangent_error(r.X, out["truth"]["X"])
+    assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(r.covariance("X")))), xi
