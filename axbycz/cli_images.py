@@ -64,7 +64,7 @@ def _image_size(text: str | None):
 
 def _refuse_pose_options(args) -> None:
     """Options of the pose-file path that mean nothing here."""
-    for attr in ("invert", "scale", "stream", "noise", "guess_X", "guess_Y", "guess_Z", "plot",
+    for attr in ("invert", "scale", "stream", "noise", "guess_X", "guess_Y", "guess_Z",
                  "placement_column", "robot_column", "tool_column", "arm1", "arm2", "encoder_sigma"):
         if getattr(args, attr, None):
             raise UsageError(f"--{attr.replace('_', '-')} applies to pose files, not to a calibration from images")
@@ -140,4 +140,9 @@ def cmd_images(args, out=None) -> int:
              "board": board.spec(), "elapsed_s": time.perf_counter() - t0, "frames": frames}
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)
     emit_result(args, data, fmt, report_to)
+    if args.plot:
+        from axbycz.plots import plot_image_residuals
+        plot_image_residuals(result, obs, args.plot, images=args.images)
+        if not args.quiet:
+            print(f"residual plot written to {args.plot}", file=report_to)
     return EXIT_OK

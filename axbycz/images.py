@@ -76,7 +76,7 @@ class ImageCalibrationResult:
     ``image_rms``: image name -> reprojection RMS of its corners used (px); ``rms``: over all
     corners used; ``outlier_images`` (names) and ``outlier_corners`` (name -> point ids) left
     out; ``images``: the names of the images used; ``pose_result``: the pose-level fit (PnP
-    poses, stage 1)."""
+    poses, stage 1); ``predicted``: the fit's pixels of each used image's detected corners."""
 
     problem: str
     unknowns: tuple
@@ -93,6 +93,8 @@ class ImageCalibrationResult:
     images: list
     pose_result: CalibrationResult
     iterations: int = 0
+    #: image name -> (k, 2) the predicted pixels of its detected corners (in the detection's order)
+    predicted: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
 
@@ -558,4 +560,5 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
         image_rms=image_rms, rms=float(np.sqrt(np.mean(np.sum(all_used ** 2, axis=1)))),
         outlier_images=[obs.images[i].name for i in sorted(outlier_images)], outlier_corners=corner_out,
         images=[obs.images[i].name for i in pp.used], pose_result=pose_r, iterations=iterations,
+        predicted={obs.images[i].name: obs.images[i].uv + res[i] for i in pp.used},
         warnings=warnings, notes=notes)

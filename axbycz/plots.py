@@ -9,7 +9,7 @@ from axbycz.io import write_atomic
 from axbycz.result import CalibrationResult
 from axbycz.stats import chi2_quantile
 
-__all__ = ["plot_residuals", "require_matplotlib"]
+__all__ = ["plot_residuals", "plot_image_residuals", "require_matplotlib"]
 
 
 def require_matplotlib():
@@ -81,3 +81,59 @@ def plot_plan(plan, path: str, *, arm1, arm2, nominal, noise, camera, seed: int 
     fig.suptitle(f"Planned ({plan.criterion}-criterion) vs random visible captures")
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def plot_image_residuals(result, observations, path: str, *, images=None, worst: int = 2,
+                         magnify: float = 20.0) -> None:
+    """A calibration from images (axbycz.images.ImageCalibrationResult) as a PNG: the
+    reprojection RMS of every image used (px), and for the ``worst`` images the detected
+    corners (circles) against the fit's (crosses), the residuals drawn ``magnify`` times long,
+    corners left out in orange.  ``images``: image name -> array or file, or a folder (the
+    pictures under the overlays; without them, the corners alone)."""
+    import os
+
+    plt = require_matplotlib()
+    names = list(result.images)
+    rms = [result.image_rms[n] for n in names]
+    order = sorted(names, key=lambda n: -result.image_rms[n])[:max(worst, 0)]
+    fig, axes = plt.subplots(1, 1 + len(order), figsize=(5 + 4.5 * len(order), 4), squeeze=False)
+    ax = axes[0, 0]
+    ax.bar(range(len(names)), rms, color="tab:blue")
+    ax.axhline(result.rms, color="k", ls="--", lw=1, label=f"all corners {result.rms:.3f} px")
+    ax.set_xticks(range(len(names)))
+    ax.set_xticklabels(names, rotation=90, fontsize=6)
+    ax.set_ylabel("reprojection RMS (px)")
+    ax.set_title(f"{result.problem} from images: corners' noise {result.pixel_sigma:.3f} px")
+    ax.legend(fontsize=8)
+    by_name = {im.name: im for im in observations.images}
+    for ax, name in zip(axes[0, 1:], order):
+        im = by_name[name]
+        picture: object = None
+        if isinstance(images, (str, os.PathLike)) and os.path.isdir(images):
+            picture = os.path.join(images, name)
+        elif isinstance(images, dict):
+            picture = images.get(name)
+        if isinstance(picture, (str, os.PathLike)):
+            import cv2
+            picture = cv2.imread(os.fspath(picture), cv2.IMREAD_GRAYSCALE)
+        if picture is not None:
+            ax.imshow(picture, cmap="gray")
+        pred = result.predicted[name]
+        out = np.isin(im.ids, result.outlier_corners.get(name, []))
+        d = pred - im.uv
+        ax.scatter(im.uv[~out, 0], im.uv[~out, 1], s=14, facecolors="none", edgecolors="lime", label="detected")
+        ax.scatter(pred[:, 0], pred[:, 1], s=14, marker="+", color="red", label="fit")
+        ax.quiver(im.uv[:, 0], im.uv[:, 1], magnify * d[:, 0], magnify * d[:, 1], angles="xy", scale_units="xy",
+                  scale=1, color="yellow", width=0.003)
+        if out.any():
+            ax.scatter(im.uv[out, 0], im.uv[out, 1], s=30, color="orange", label="left out")
+        if observations.size is not None:
+            ax.set_xlim(-0.5, observations.size[0] - 0.5)
+            ax.set_ylim(observations.size[1] - 0.5, -0.5)
+        else:
+            ax.invert_yaxis()
+        ax.set_title(f"{name}: RMS {result.image_rms[name]:.3f} px (residuals x{magnify:g})", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)

@@ -472,3 +472,21 @@ def test_cli_from_images_eye_to_hand(tmp_path, capsys):
     assert _err(sc.truth["Y"], stored.Y) < 5e-3
     assert main(["export", out, "--to", "tf2-yaml", "--unknown", "Y"]) == 0
     assert "child_frame_id: sensor" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_image_residual_plot(tmp_path):
+    pytest.importorskip("matplotlib")
+    from axbycz.plots import plot_image_residuals
+
+    rng = np.random.default_rng(14)
+    sc = image_scenario(8, rng)
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
+    obs.images[2].uv[5] += 15.0
+    r = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA)
+    assert set(r.predicted) == set(r.images)
+    np.testing.assert_allclose(np.sqrt(np.mean(np.sum((r.predicted["image_0"] - obs.images[0].uv) ** 2, 1))),
+                               r.image_rms["image_0"])
+    path = str(tmp_path / "res.png")
+    plot_image_residuals(r, obs, path, images={"image_2": np.zeros((480, 640), np.uint8)})
+    assert open(path, "rb").read(4) == b"\x89PNG"
