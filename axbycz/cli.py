@@ -502,7 +502,21 @@ def cmd_plan(args, out=None) -> int:
     noise = parse_noise([args.noise], ("A", "B", "C") if arm2 else ("A", "B")) if args.noise else {}
     if not noise:
         raise UsageError("--noise: give low|medium|high or POSE=ROT_DEG,TRANS_MM for the poses")
-    camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence)
+    pixels = {}
+    if args.camera or args.board:
+        if not (args.camera and args.board):
+            raise UsageError("planning from pixels needs both --camera FILE and --board SPEC")
+        from axbycz.camera import load_camera
+        from axbycz.vision import parse_board
+        try:
+            pixels = dict(intrinsics=load_camera(args.camera), board=parse_board(args.board),
+                          pixel_sigma=args.pixel_sigma)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        if pixels["intrinsics"].size is None:
+            raise UsageError(f"--camera {args.camera}: the image size (image_width, image_height) is needed to "
+                             f"plan views that show the whole board")
+    camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence, **pixels)
     plan = plan_poses(arm1, arm2, nominal, args.n, noise, sensor=camera, criterion=args.criterion, seed=args.seed,
                       candidates=args.candidates, mount=args.mount or "eye_in_hand", collision=args.collision)
     for note in plan.notes:
@@ -841,6 +855,11 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--range", default="0.2,1.6", metavar="MIN,MAX", help="target distance range (m)")
     pl.add_argument("--max-incidence", type=_ranged(float, 0, 90, lo_open=True), default=60.0, metavar="DEG")
     pl.add_argument("--candidates", type=_COUNT, default=5000, help="visible candidates to choose from")
+    pl.add_argument("--camera", metavar="FILE", help="with --board: plan from pixels (intrinsics: camera_info / "
+                    "OpenCV YAML; B's noise from the board's corners, views that show the whole board)")
+    pl.add_argument("--board", metavar="SPEC", help="the target, e.g. chessboard:9x6:0.025 (with --camera)")
+    pl.add_argument("--pixel-sigma", type=_ranged(float, 0, lo_open=True), default=0.3, metavar="PX",
+                    help="with --camera/--board: the corners' 1-sigma noise (default 0.3 px)")
     pl.add_argument("--collision", action="store_true",
                     help="reject self- and arm-arm collisions (URDF collision geometry; not for DH arms)")
     pl.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"],

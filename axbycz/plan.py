@@ -55,21 +55,70 @@ _RIDGE = 1e-9
 class Camera:
     """A sensor looking along its +z: it sees a target whose position in the sensor frame is
     within ``range_m`` and ``fov_deg / 2`` of the +z axis, and whose +z normal points back at
-    the sensor within ``max_incidence_deg``."""
+    the sensor within ``max_incidence_deg``.
+
+    With ``intrinsics`` (axbycz.camera.CameraModel, with its image size) and ``board``
+    (axbycz.vision.Board) the target frame is the board's own (OpenCV's: origin at its first
+    corner, z away from a camera that sees the printed side; the frame calibrate_from_observations
+    reports), the cone and incidence tests apply to its centre and printed side
+    (:meth:`Board.centre_pose`), the camera sees the whole board in its image (every point in
+    front of it, ``margin_px`` inside the borders), and the target pose's noise is the PnP
+    Cramer-Rao covariance of its corners with ``pixel_sigma`` (px) noise each: planning from
+    pixels."""
 
     fov_deg: float = 70.0
     range_m: tuple = (0.2, 1.6)
     max_incidence_deg: float = 60.0
+    intrinsics: object = None
+    board: object = None
+    pixel_sigma: float = 0.3
+    margin_px: float = 2.0
+
+    @property
+    def pixels(self) -> bool:
+        """Planning from pixels: intrinsics and a board given."""
+        return self.intrinsics is not None and self.board is not None
 
     def visible(self, B: np.ndarray) -> np.ndarray:
         """(N,) bool: the target pose in the sensor frame, B (N, 4, 4), is seen."""
+        view = B
+        if self.pixels:                         # the cone tests on the board's centre, printed side
+            B = B @ np.linalg.inv(self.board.centre_pose())      # type: ignore[attr-defined]
         p = B[:, :3, 3]
         d = np.linalg.norm(p, axis=1)
         dirs = p / np.maximum(d, 1e-12)[:, None]
         off = np.degrees(np.arccos(np.clip(dirs[:, 2], -1.0, 1.0)))
         inc = np.degrees(np.arccos(np.clip(-np.einsum("ni,ni->n", B[:, :3, 2], dirs), -1.0, 1.0)))
-        return (d >= self.range_m[0]) & (d <= self.range_m[1]) & (off <= self.fov_deg / 2) & \
+        ok = (d >= self.range_m[0]) & (d <= self.range_m[1]) & (off <= self.fov_deg / 2) & \
             (inc <= self.max_incidence_deg)
+        if self.pixels and ok.any():
+            cam = self.intrinsics
+            w, h = cam.size                     # type: ignore[attr-defined]
+            P = self.board.points               # type: ignore[attr-defined]
+            pc = np.einsum("nij,mj->nmi", view[ok, :3, :3], P) + view[ok, None, :3, 3]
+            front = np.all(pc[..., 2] > 1e-3, axis=1)
+            uv = cam.project(np.where(pc[..., 2:] > 1e-3, pc, 1.0).reshape(-1, 3)).reshape(pc.shape[:2] + (2,))  # type: ignore[attr-defined]
+            m = self.margin_px
+            inside = np.all((uv[..., 0] > m - 0.5) & (uv[..., 0] < w - 0.5 - m) &
+                            (uv[..., 1] > m - 0.5) & (uv[..., 1] < h - 0.5 - m), axis=1)
+            ok[ok] = front & inside
+        return ok
+
+    def pixel_covariances(self, view: np.ndarray) -> np.ndarray:
+        """(N, 6, 6) PnP Cramer-Rao covariances of target poses ``view`` (N, 4, 4; the target
+        in the camera frame), GTSAM Pose3 tangent of the view (right perturbation, rotation
+        first): ``pixel_sigma^2 (J^T J)^-1``, J the corners' pixel Jacobian."""
+        from axbycz.factors.reprojection import reprojection_error
+
+        k = self.intrinsics.params               # type: ignore[attr-defined]
+        P = self.board.points                    # type: ignore[attr-defined]
+        ident = gtsam.Pose3()
+        out = np.empty((len(view), 6, 6))
+        for i, T in enumerate(view):
+            H: list = []
+            reprojection_error([ident], [gtsam.Pose3(T)], k, P, np.zeros((len(P), 2)), H)
+            out[i] = self.pixel_sigma ** 2 * np.linalg.inv(H[1].T @ H[1])
+        return out
 
 
 @dataclass
@@ -129,6 +178,24 @@ def _noise(noise, measured) -> dict:
     if all(c is None for c in out.values()):
         raise ValueError("noise gives no covariance for any measured pose")
     return out
+
+
+def _with_pixels(covs: dict, sensor: Camera, poses: dict, one_arm: bool, mount: str, notes: list) -> dict:
+    """The noise with B's from the pixels when the sensor has intrinsics and a board: per
+    candidate the PnP covariance of its view, mapped to the model's B (AX=YB eye in hand: B is
+    the view's inverse, ``Sigma_B = Ad(V) Sigma_V Ad(V)^T``)."""
+    if not sensor.pixels:
+        return covs
+    B = poses["B"]
+    inverse = one_arm and mount == "eye_in_hand"
+    view = np.linalg.inv(B) if inverse else B
+    S = sensor.pixel_covariances(view)
+    if inverse:
+        Ad = np.array([gtsam.Pose3(V).AdjointMap() for V in view])
+        S = Ad @ S @ np.swapaxes(Ad, 1, 2)
+    if covs.get("B") is not None:
+        notes.append("B's noise from the pixels (the camera's board and pixel_sigma), not from noise['B']")
+    return {**covs, "B": S}
 
 
 def _whitened_jacobians(model, nominal: dict, poses: dict, covs: dict) -> np.ndarray:
@@ -394,6 +461,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = No
     notes: list = []
     q1, q2, poses = candidate_pool(arm1, arm2, nom, sensor, candidates, rng, margin, mount=mount,
                                    collision=collision, notes=notes)
+    covs = _with_pixels(covs, sensor, poses, arm2 is None, mount, notes)
     L = _whitened_jacobians(model, nom, poses, covs)
     p = L.shape[-1]
     prior = _prior_information(existing, p)
@@ -457,7 +525,8 @@ def random_visible_sigmas(arm1, arm2, nominal, noise, camera, ns, seed: int = 0,
     nom = _nominal(nominal, unknowns)
     rng = np.random.default_rng(seed + 1)
     _, _, poses = candidate_pool(arm1, arm2, nom, camera, 3000, rng, mount=mount, collision=collision)
-    L = _whitened_jacobians(model, nom, poses, _noise(noise, model.measurements))
+    covs = _with_pixels(_noise(noise, model.measurements), camera, poses, arm2 is None, mount, [])
+    L = _whitened_jacobians(model, nom, poses, covs)
     out = {}
     for n in ns:
         vals = []

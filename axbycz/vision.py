@@ -89,6 +89,16 @@ class Board:
             return (self.cols + self.rows) % 2 == 0
         return self.kind == "circles" and not self.asymmetric
 
+    def centre_pose(self) -> np.ndarray:
+        """4x4 pose of the board frame in the *target frame* of planning and simulation
+        (axbycz.plan.Camera, axbycz.sim): that frame's origin at the board's centre and its z
+        axis towards a camera that sees the printed side (the board's own z points away):
+        ``P_target = Rx(pi) (P_board - centre)``."""
+        T = np.eye(4)
+        T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        T[:3, 3] = -T[:3, :3] @ self.points.mean(axis=0)
+        return T
+
     def cv_board(self):
         """The OpenCV ChArUco board (ChArUco only)."""
         import cv2

@@ -156,16 +156,6 @@ class ImageScenario:
     info: dict = field(default_factory=dict)
 
 
-def _centre(board: Board) -> np.ndarray:
-    """The board frame in the cells' target frame: the board's centre at the target's origin,
-    its z axis opposite (the cells' target z points back at the camera; a board's z points
-    away from a camera that sees its printed side): ``P_s = Rx(pi) (P_b - centre)``."""
-    T = np.eye(4)
-    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[:3, 3] = -T[:3, :3] @ board.points.mean(axis=0)
-    return T
-
-
 def image_scenario(n: int, rng: np.random.Generator, *, problem: str = "eye_in_hand",
                    board: Board | None = None, arm_sigma: tuple = (0.0, 0.0), view: Camera = VIEW,
                    arm: str = "ur5") -> ImageScenario:
@@ -174,7 +164,7 @@ def image_scenario(n: int, rng: np.random.Generator, *, problem: str = "eye_in_h
     from axbycz.kinematics import Arm
 
     board = board or Board.chessboard(9, 6, 0.025)
-    Tc = _centre(board)
+    Tc = board.centre_pose()        # the cells' target frame -> the board frame
     cov = np.diag([arm_sigma[0] ** 2] * 3 + [arm_sigma[1] ** 2] * 3) if max(arm_sigma) > 0 else None
 
     def noisy(T):

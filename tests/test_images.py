@@ -490,3 +490,37 @@ def test_image_residual_plot(tmp_path):
     path = str(tmp_path / "res.png")
     plot_image_residuals(r, obs, path, images={"image_2": np.zeros((480, 640), np.uint8)})
     assert open(path, "rb").read(4) == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_planning_from_pixels_predicts_the_pixel_fit():
+    """A plan with the camera's intrinsics and board: its views show the whole board, and its
+    predicted X sigma (from the corners' PnP information) is what calibrate_from_observations
+    reports on those captures (within 10%)."""
+    from axbycz.kinematics import Arm
+    from axbycz.plan import Camera, plan_poses
+    from axbycz.sim.noise import gaussian_noise
+
+    X = gtsam.Pose3(gtsam.Rot3.Rz(0.3), np.array([0.0, 0.05, 0.06]))
+    Y = gtsam.Pose3(gtsam.Rot3.Rx(np.pi).compose(gtsam.Rot3.Rz(0.4)), np.array([0.5, 0.1, 0.0]))
+    cam = Camera(fov_deg=24, range_m=(0.45, 0.8), max_incidence_deg=50, intrinsics=DEFAULT_CAMERA, board=BOARD,
+                 pixel_sigma=0.3)
+    cov_A = np.diag([1e-8] * 6)
+    Yb = Y.compose(gtsam.Pose3(BOARD.centre_pose()))                  # base -> the board's own frame
+    plan = plan_poses(Arm.by_name("ur5"), None, {"X": X, "Y": Yb}, 12, {"A": cov_A}, sensor=cam, criterion="X",
+                      candidates=400, seed=1)
+    views = np.linalg.inv(plan.poses["B"])                            # the board in the camera frame
+    rng = np.random.default_rng(0)
+    got = []
+    for _ in range(3):
+        obs = projected_corners(BOARD, DEFAULT_CAMERA, views, rng, sigma_px=0.3)
+        assert all(len(im.ids) == BOARD.n_points for im in obs.images)
+        r = calibrate_from_observations(gaussian_noise(plan.poses["A"], cov_A, rng), obs, camera=DEFAULT_CAMERA,
+                                        cov_A=cov_A)
+        C = r.covariance("X")
+        got.append([np.degrees(np.sqrt(np.trace(C[:3, :3]))), 1e3 * np.sqrt(np.trace(C[3:, 3:]))])
+    pred = plan.predicted["X"]
+    np.testing.assert_allclose(np.mean(got, axis=0), [pred["rot_deg"], pred["trans_mm"]], rtol=0.1)
+    plain = plan_poses(Arm.by_name("ur5"), None, {"X": X, "Y": Y}, 12, {"A": cov_A, "B": np.eye(6) * 1e-8},
+                       sensor=Camera(fov_deg=24, range_m=(0.45, 0.8), max_incidence_deg=50), candidates=400, seed=1)
+    assert plain.predicted["X"] != pred
