@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["FactorDescription", "described", "describe", "KINDS"]
 
-KINDS = ("loop", "batch", "whitened")
+KINDS = ("loop", "batch", "whitened", "reprojection")
 
 _PROBE = gtsam.Values()          # a Values no one else holds: asked with it, a factor says what it is
 _BOX: list = []
@@ -32,6 +32,9 @@ class FactorDescription:
     model : the LoopModel; keys : the gtsam keys in the factor's order
     measured : name -> (N, 4, 4) measured poses (metres); velocities : name -> (N, 6) body
         velocities of shifted poses (GTSAM tangent order, rad/s and m/s)
+    data : what else a kind needs ("reprojection": ``model`` the problem, ``measured`` the fixed
+        poses (4x4 each), ``data`` the pose keys by name, the target points (M, 3), the detected
+        pixels (M, 2) and the intrinsics (a key or the fixed (9,) values))
     """
 
     kind: str
@@ -41,6 +44,7 @@ class FactorDescription:
     noise: Any
     velocities: dict = field(default_factory=dict)
     robust: Any = None
+    data: dict = field(default_factory=dict)
 
 
 def described(error, description: FactorDescription):
@@ -62,6 +66,7 @@ def describe(factor) -> FactorDescription:
         _BOX.clear()
     if not _BOX:
         raise TypeError(f"{type(factor).__name__} on keys {list(factor.keys())} is not a factor of "
-                        f"axbycz.factors (loop_factor, batch_loop_factor, whitened_batch_factor): it cannot be "
+                        f"axbycz.factors (loop_factor, batch_loop_factor, whitened_batch_factor, reprojection_factor): it "
+                        f"cannot be "
                         f"described")
     return _BOX.pop()

@@ -19,7 +19,8 @@ p2 exchanged), ``u = fx x_d + cx``, ``v = fy y_d + cy`` (pixels).  GTSAM's Cal3D
 model without k3, hence the projection here.  The residual of one image is the (2M,) stack of
 ``(u, v)_predicted - (u, v)_detected``.
 
-Jacobians by the chain rule: the chains by GTSAM's ``Pose3.compose`` / ``between`` out-arguments,
+The factor describes itself (axbycz.factors.serialize: pickle, save_graph).  Jacobians by the
+chain rule: the chains by GTSAM's ``Pose3.compose`` / ``between`` out-arguments,
 the point by ``Pose3.transformFrom``'s (``dp/dxi = [-R [P]x, R]`` for ``B Exp(xi)``, evaluated
 for all points at once), the projection by hand (no GTSAM function has k3).  Right
 perturbations, rotation first, as everywhere.
@@ -28,6 +29,8 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+
+from axbycz.factors.description import FactorDescription, described
 
 __all__ = ["INTRINSICS", "CHAINS", "project", "chain", "camera_target_pose", "reprojection_error",
            "reprojection_factor"]
@@ -193,4 +196,8 @@ def reprojection_factor(problem: str, keys: dict, measured: dict, points: np.nda
                 H[len(var_names)] = HH[-1]
         return e
 
-    return gtsam.CustomFactor(noise, factor_keys, error)
+    desc = FactorDescription("reprojection", problem, tuple(factor_keys),
+                             {n: m.matrix() for n, m in fixed.items()}, noise,
+                             data={"keys": dict(keys), "points": P, "uv": D,
+                                   "intrinsics": k_key if k_key is not None else k_fixed.copy()})
+    return gtsam.CustomFactor(noise, factor_keys, described(error, desc))

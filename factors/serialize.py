@@ -2,7 +2,7 @@
 
 GTSAM's Python CustomFactor cannot be pickled or serialized (its error function is a Python
 callable).  Every factor this package builds (``loop_factor``, ``batch_loop_factor``,
-``whitened_batch_factor``) carries a :class:`FactorDescription` (the loop model, the keys,
+``whitened_batch_factor``, ``reprojection_factor``) carries a :class:`FactorDescription` (the loop model, the keys,
 the measured poses and their velocities, the noise): :func:`describe` returns it from the
 factor (also from a factor read back out of a graph or ISAM2), :func:`build` rebuilds the
 identical factor, and ``pickle`` of the factor itself works (a reducer registered for
@@ -44,6 +44,10 @@ def build(description: FactorDescription) -> gtsam.CustomFactor:
     d = description
     if d.kind not in KINDS:
         raise ValueError(f"factor kind must be one of {KINDS}, got {d.kind!r}")
+    if d.kind == "reprojection":
+        from axbycz.factors.reprojection import reprojection_factor
+        return reprojection_factor(d.model, d.data["keys"], d.measured, d.data["points"], d.data["uv"], d.noise,
+                                   d.data["intrinsics"])
     if d.kind == "loop":
         return loop_factor(d.model, list(d.keys), {m: np.asarray(v)[0] for m, v in d.measured.items()}, d.noise)
     stack = measurement_stack(d.measured)

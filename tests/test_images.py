@@ -524,3 +524,33 @@ def test_planning_from_pixels_predicts_the_pixel_fit():
     plain = plan_poses(Arm.by_name("ur5"), None, {"X": X, "Y": Y}, 12, {"A": cov_A, "B": np.eye(6) * 1e-8},
                        sensor=Camera(fov_deg=24, range_m=(0.45, 0.8), max_incidence_deg=50), candidates=400, seed=1)
     assert plain.predicted["X"] != pred
+
+
+def test_reprojection_factors_pickle_and_save_with_the_graph(tmp_path):
+    import pickle
+
+    from axbycz.factors import load_graph, save_graph
+
+    rng = np.random.default_rng(15)
+    sc = image_scenario(3, rng)
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
+    kx, ky, kk = (gtsam.symbol(c, 0) for c in "xyk")
+    noise = gtsam.noiseModel.Isotropic.Sigma(2 * len(obs.images[0].ids), 0.3)
+    f_var = reprojection_factor("eye_in_hand", {"X": kx, "Y": ky}, {"A": sc.A[0]}, obs.points(0), obs.images[0].uv,
+                                noise, kk)
+    f_fix = reprojection_factor("eye_in_hand", {"X": kx, "Y": ky}, {"A": sc.A[0]}, obs.points(0), obs.images[0].uv,
+                                noise, K9)
+    v = gtsam.Values()
+    v.insert(kx, gtsam.Pose3(sc.truth["X"]).retract(rng.normal(0, 1e-3, 6)))
+    v.insert(ky, gtsam.Pose3(sc.truth["Y"]))
+    v.insert(kk, K9 * 1.001)
+    for f in (f_var, f_fix):
+        g = pickle.loads(pickle.dumps(f))
+        assert list(g.keys()) == list(f.keys()) and g.error(v) == pytest.approx(f.error(v), rel=1e-14)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(f_var)
+    graph.add(gtsam.PriorFactorVector(kk, K9, gtsam.noiseModel.Isotropic.Sigma(9, 1.0)))
+    path = str(tmp_path / "g.pkl")
+    save_graph(path, graph, v)
+    g2, v2 = load_graph(path)
+    assert g2.size() == 2 and g2.error(v2) == pytest.approx(graph.error(v), rel=1e-14)
