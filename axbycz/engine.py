@@ -1043,7 +1043,7 @@ def _check_time_offsets(inp: _Input, fit: _Fit) -> list:
     return out
 
 
-def _check_scale(inp: _Input, fit: _Fit) -> list:
+def _check_scale(inp: _Input, fit: _Fit) -> tuple:
     """The score test of B's scale s = 1 (unless the scale is estimated): the one-step joint
     estimate ds of a scale of B's translations and its posterior sigma under the fit's noise
     model (chi2_1 under the model: z = |ds| / sigma).
@@ -1057,11 +1057,15 @@ def _check_scale(inp: _Input, fit: _Fit) -> list:
       describes, one run in a thousand) and |ds| >= SCALE_WARN_REL, a sensor whose scale is
       off (a camera's intrinsics, a depth bias): estimating it changes the answer.  Below
       SCALE_WARN_REL no camera's scale is known better, and unmodelled arm errors alone make
-      significant scales of 0.01-0.03% on long captures (axbycz.sim.realistic): nothing to act on."""
+      significant scales of 0.01-0.03% on long captures (axbycz.sim.realistic): nothing to act on.
+
+    Returns (warnings, the test: {"factor", "z", "warned"} or None when not run)."""
     if inp.scale or not inp.params.check_plausibility or inp.method != "mle":
-        return []
+        return [], None
     ds, sigma, ratio = _scale_step(inp, fit)
     z = abs(ds) / sigma
+    warned = bool(z > SCALE_WARN_Z and abs(ds) >= SCALE_WARN_REL)
+    test = {"factor": float(1 + ds), "z": float(z), "warned": warned}
     if abs(ds) >= SCALE_GROSS_REL and (z > SCALE_Z or ratio >= SCALE_FIT):
         mistake = scale_mistake(SENSOR, 1 + ds)
         finding = (f"the loop fits far better with {SENSOR}'s translations times {1 + ds:.4g}: translation "
@@ -1070,11 +1074,11 @@ def _check_scale(inp: _Input, fit: _Fit) -> list:
             f"{inp.model.name}: implausible data ({finding}). {mistake.fix[0].upper() + mistake.fix[1:]}. "
             f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
             cause=mistake.key, factor=ratio, findings=[finding])
-    if z > SCALE_WARN_Z and abs(ds) >= SCALE_WARN_REL:
+    if warned:
         return [f"{SENSOR}'s translations fit better times {1 + ds:.5g} ({z:.3g} sigma from 1, score test at "
                 f"level {SCALE_WARN_ALPHA:g}): the sensor's scale looks off (a camera's intrinsics, a depth "
-                f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"]
-    return []
+                f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"], test
+    return [], test
 
 
 def _check_unique(inp: _Input, init: Initialization) -> None:
@@ -1309,7 +1313,8 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     _check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
     _check_plausibility(inp, fit, _noise_findings)
     condition = _check_degeneracy(inp, fit, Lam)
-    scale_warnings = _check_scale(inp, fit) + _check_time_offsets(inp, fit)
+    scale_warnings, scale_test = _check_scale(inp, fit)
+    scale_warnings = scale_warnings + _check_time_offsets(inp, fit)
     _check_unique(inp, init)
     _check_plausibility(inp, fit, _outlier_findings)
     names = inp.model.unknowns
@@ -1329,7 +1334,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
         warnings=warns + scale_warnings, notes=_weak_note(inp, fit, Lam) + notes, covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
-        covariance_inflation_worst=cov.inflation_worst)
+        covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test)
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}
     shift_est = None
     if inp.shifted:

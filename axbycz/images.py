@@ -203,14 +203,47 @@ def pnp_poses(obs: Observations, camera: CameraModel) -> PnPPoses:
 
 
 def _pose_fit(problem: str, A, B, C, options: dict) -> CalibrationResult:
+    """The pose stage on the engine; its refusals say what they mean for images (the sensor's
+    rows are the images, its scale the board's size, an inverted pose the other mount)."""
     from axbycz.calibration import calibrate, calibrate_axyb
+    from axbycz.errors import ImplausibleDataError
     from axbycz.handeye import robot_world
 
-    if problem == "eye_in_hand":
-        return robot_world(A, B, **options)
-    if problem == "eye_to_hand":
-        return calibrate_axyb(A, B, **options)
-    return calibrate(A, B, C, **options)
+    try:
+        if problem == "eye_in_hand":
+            return robot_world(A, B, **options)
+        if problem == "eye_to_hand":
+            return calibrate_axyb(A, B, **options)
+        return calibrate(A, B, C, **options)
+    except ImplausibleDataError as exc:
+        hint = _image_hint(problem, exc.cause, A, B)
+        if hint is None:
+            raise
+        raise ImplausibleDataError(f"{hint} (the pose stage, on each image's PnP pose: {exc})", cause=exc.cause,
+                                   factor=exc.factor, findings=exc.findings) from None
+
+
+def _image_hint(problem: str, cause: str | None, A, B) -> str | None:
+    """What a pose-level mistake means for a calibration from images, or None."""
+    from axbycz.engine import loop_misfit
+
+    if cause is None:
+        return None
+    if cause.startswith("shift B"):
+        return ("the images look shifted by one against the arm's poses (an image missing, a pose row too many "
+                "or a header row read as data): match them by name (image_names=, CLI --image-column) or fix "
+                "the rows")
+    if cause.startswith("scale B"):
+        return "the board's size looks off (the fit wants its points scaled): check the board's square size"
+    if cause in ("invert A", "invert B") and problem in ("eye_in_hand", "eye_to_hand"):
+        other = "eye_to_hand" if problem == "eye_in_hand" else "eye_in_hand"
+        misfit = loop_misfit("AX=YB" if other == "eye_to_hand" else "AXB=Y", {"A": A, "B": B})
+        if misfit <= 1.0:
+            what = ("a fixed camera and the board on the flange" if other == "eye_to_hand"
+                    else "the camera on the flange and a fixed board")
+            return (f"the images fit {what}, not problem={problem!r}: pass problem={other!r} "
+                    f"(CLI --mount {other})")
+    return None
 
 
 # ----------------------------------------------------------------------------- stage 2: pixels
@@ -552,7 +585,13 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     if corner_out:
         notes.append(f"{sum(len(v) for v in corner_out.values())} corner(s) in {len(corner_out)} image(s) left out "
                      f"as outliers (chi2_2 quantile 1 - {p.outlier_alpha:g}/{n_corners})")
-    notes += [f"pose-level fit (PnP poses): {w}" for w in pose_r.warnings]
+    st = pose_r.diagnostics.scale_test
+    if st is not None and st["warned"]:
+        warnings.append(f"the board's points fit better scaled by {st['factor']:.5g} ({st['z']:.3g} sigma from 1): "
+                        f"its size looks off by {100 * (st['factor'] - 1):+.2g}% (a printer scales boards); "
+                        f"measure the squares and give the board's true size (every translation scales with it)")
+    notes += [f"pose-level fit (PnP poses): {w}" for w in pose_r.warnings
+              if not (st is not None and st["warned"] and "translations fit better times" in w)]
     return ImageCalibrationResult(
         problem=problem, unknowns=_unknowns(problem), estimates=estimates, camera=cam, intrinsics=intrinsics,
         joint_cov=joint, pixel_sigma=sig["px"],

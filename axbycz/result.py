@@ -109,6 +109,10 @@ class Diagnostics:
         Sandwich over model covariance: mean and worst over directions.
     encoder_mode : str or None
         calibrate_joints only: "propagated" or "joint_space".
+    scale_test : dict or None
+        The score test of the sensor's scale (s = 1; axbycz.engine, the scale check): ``factor`` (the
+        one-step estimate of B's translation scale), ``z`` (its distance from 1 in sigmas) and
+        ``warned`` (whether the result warns); None when not run (scale estimated, linear method).
     """
 
     condition: float = float("nan")
@@ -125,6 +129,7 @@ class Diagnostics:
     covariance_inflation: float | None = None
     covariance_inflation_worst: float | None = None
     encoder_mode: str | None = None
+    scale_test: dict | None = None
 
     def with_notes(self, notes) -> "Diagnostics":
         """A copy with ``notes`` added (before the run's own)."""

@@ -554,3 +554,24 @@ def test_reprojection_factors_pickle_and_save_with_the_graph(tmp_path):
     save_graph(path, graph, v)
     g2, v2 = load_graph(path)
     assert g2.size() == 2 and g2.error(v2) == pytest.approx(graph.error(v), rel=1e-14)
+
+
+def test_mistakes_are_named_for_images():
+    """The pose stage's diagnoses said in the terms of images: a board printed 1% small is a
+    warning about the board's size; images shifted against the poses and the wrong mount are
+    refused with the fix."""
+    from axbycz.errors import ImplausibleDataError
+
+    rng = np.random.default_rng(31)
+    sc = image_scenario(25, rng, arm_sigma=(1e-4, 1e-4))
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
+    small = Observations(Board.chessboard(9, 6, 0.025 * 1.01), obs.images, [], obs.size, [], obs.order)
+    r = calibrate_from_observations(sc.A, small, camera=DEFAULT_CAMERA)
+    assert any("board's points fit better scaled by 0.99" in w and "size looks off" in w for w in r.warnings)
+    clean = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA)
+    assert not clean.warnings and clean.pose_result.diagnostics.scale_test["warned"] is False
+    shifted = Observations(BOARD, obs.images[1:], [], obs.size, [], obs.order[1:])
+    with pytest.raises(ImplausibleDataError, match="images look shifted by one against the arm's poses"):
+        calibrate_from_observations(sc.A[:-1], shifted, camera=DEFAULT_CAMERA)
+    with pytest.raises(ImplausibleDataError, match="pass problem='eye_in_hand'"):
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, problem="eye_to_hand")
