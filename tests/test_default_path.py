@@ -172,12 +172,16 @@ def test_sandwich_is_honest_when_the_given_noise_is_wrong_and_adequacy_says_so()
     cAC = isotropic_covariance(1e-3, 5e-4)
     wrong = isotropic_covariance(2e-3, 1e-3)
     model, sandwich, p_wrong, p_right = [], [], [], []
+    # the gross-misspecification diagnosis (which looks for a mistake whenever the given noise is
+    # this wrong, 0.9 s a call, and finds none here) is tested elsewhere: off, the covariances are
+    # the same and the test takes 4 s instead of 2 min
+    quick = dict(check_plausibility=False)
     for t in range(80):
         rng = np.random.default_rng(90_000 + t)
         p = random_problem(50, rng)
         m = {k: gaussian_noise(v, cov_B if k == "B" else cAC, rng) for k, v in p.measurements.items()}
-        rm = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC)
-        rs = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, covariance="sandwich")
+        rm = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, **quick)
+        rs = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, covariance="sandwich", **quick)
         model.append(nees(rm.Y, p.truth["Y"], rm.covariance("Y")))
         sandwich.append(nees(rs.Y, p.truth["Y"], rs.covariance("Y")))
         p_wrong.append(rm.noise.adequacy["p_value"])
