@@ -28,7 +28,8 @@ noise: 6x6 per pose in GTSAM's Pose3 tangent at the estimate (right perturbation
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -37,10 +38,12 @@ from scipy.stats import chi2
 from axbycz.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
 from axbycz.errors import DegenerateDataError
-from axbycz.factors.reprojection import CHAINS, INTRINSICS, reprojection_factor
+from axbycz.factors.reprojection import CHAINS, reprojection_factor
 from axbycz.optimizer import optimize
 from axbycz.result import CalibrationResult
 from axbycz.validation import as_pose_array
+from axbycz.image_result import ImageCalibrationResult
+from axbycz.pnp import MIN_CORNERS, PnPPoses, pnp_poses
 from axbycz.vision import Board, Observations
 
 __all__ = ["PROBLEMS", "ImageCalibrationResult", "calibrate_from_observations", "pnp_poses", "PnPPoses"]
@@ -61,147 +64,9 @@ OUTLIER_ROUNDS = 4
 #: Pixel noise above which the detections are suspect (px): corners of a sharp board image
 #: are good to a few tenths of a pixel.
 PIXEL_WARN = 2.0
-MIN_CORNERS = 4
-
-
-@dataclass
-class ImageCalibrationResult:
-    """Estimates of a calibration from images and their uncertainty, indexed by name.
-
-    ``estimates``: unknown -> gtsam.Pose3; ``camera``: the intrinsics (estimated or as given);
-    ``joint_cov``: over ``parameters`` (6 rows per unknown pose, then 9 for "camera" when the
-    intrinsics are estimated); ``pixel_sigma``: the estimated corner noise (px);
-    ``arm_covariances``: arm pose -> 6x6 covariance of its reported poses (estimated at the pose
-    stage unless given; Pose3 tangent, rotation first);
-    ``image_rms``: image name -> reprojection RMS of its corners used (px); ``rms``: over all
-    corners used; ``outlier_images`` (names) and ``outlier_corners`` (name -> point ids) left
-    out; ``images``: the names of the images used; ``pose_result``: the pose-level fit (PnP
-    poses, stage 1); ``predicted``: the fit's pixels of each used image's detected corners."""
-
-    problem: str
-    unknowns: tuple
-    estimates: dict
-    camera: CameraModel
-    intrinsics: str
-    joint_cov: np.ndarray
-    pixel_sigma: float
-    arm_covariances: dict
-    image_rms: dict
-    rms: float
-    outlier_images: list
-    outlier_corners: dict
-    images: list
-    pose_result: CalibrationResult
-    iterations: int = 0
-    #: image name -> (k, 2) the predicted pixels of its detected corners (in the detection's order)
-    predicted: dict = field(default_factory=dict)
-    warnings: list = field(default_factory=list)
-    notes: list = field(default_factory=list)
-
-    @property
-    def X(self) -> gtsam.Pose3:
-        return self.estimates["X"]
-
-    @property
-    def Y(self) -> gtsam.Pose3:
-        return self.estimates["Y"]
-
-    @property
-    def Z(self) -> gtsam.Pose3 | None:
-        return self.estimates.get("Z")
-
-    @property
-    def parameters(self) -> tuple:
-        return tuple(self.unknowns) + (("camera",) if self.intrinsics == "estimate" else ())
-
-    def index(self, name: str) -> slice:
-        start = 0
-        for p in self.parameters:
-            width = 9 if p == "camera" else 6
-            if p == name:
-                return slice(start, start + width)
-            start += width
-        raise KeyError(f"{self.problem} from images has no parameter {name!r}; parameters are {self.parameters}")
-
-    def covariance(self, name: str) -> np.ndarray:
-        """6x6 of an unknown pose (GTSAM Pose3 tangent, right perturbation, rotation first), or
-        9x9 of "camera" (INTRINSICS order)."""
-        b = self.index(name)
-        return self.joint_cov[b, b].copy()
-
-    def joint_covariance(self) -> np.ndarray:
-        return self.joint_cov.copy()
-
-    def sigmas_deg_mm(self, name: str) -> tuple:
-        """1-sigma of unknown ``name``: (rotation about x, y, z in deg, translation x, y, z in mm)."""
-        s = np.sqrt(np.diag(self.covariance(name)))
-        return np.degrees(s[:3]), 1e3 * s[3:]
-
-    def camera_sigmas(self) -> dict:
-        """1-sigma of each intrinsic (INTRINSICS names; px for fx, fy, cx, cy)."""
-        s = np.sqrt(np.diag(self.covariance("camera")))
-        return dict(zip(INTRINSICS, s.tolist()))
 
 
 # ----------------------------------------------------------------------------- stage 1: poses
-@dataclass
-class PnPPoses:
-    """Per image: ``B`` (N, 4, 4) the target in the camera frame (NaN where PnP failed),
-    ``unit_cov`` (N, 6, 6) its covariance per unit pixel variance, ``(J^T J)^-1`` with J the
-    corners' pixel Jacobian (GTSAM Pose3 tangent of B, right perturbation, rotation first),
-    ``sq`` (N,) the sum of squared pixel residuals, ``corners`` (N,) the corners used."""
-
-    B: np.ndarray
-    unit_cov: np.ndarray
-    sq: np.ndarray
-    corners: np.ndarray
-
-    @property
-    def ok(self) -> np.ndarray:
-        return np.isfinite(self.B[:, 0, 0])
-
-    def pixel_sigma(self, idx) -> float:
-        """The corners' noise (px, per coordinate) from the PnP residuals of images ``idx``."""
-        dof = float(np.sum(2 * self.corners[idx] - 6))
-        return float(np.sqrt(np.sum(self.sq[idx]) / dof)) if dof > 0 else float("nan")
-
-
-def pnp_poses(obs: Observations, camera: CameraModel) -> PnPPoses:
-    """Each image's target pose by PnP: IPPE on the planar board, refined by
-    Levenberg-Marquardt on its corners."""
-    import cv2
-
-    from axbycz.factors.reprojection import reprojection_error
-
-    n = len(obs.images)
-    out = PnPPoses(np.full((n, 4, 4), np.nan), np.full((n, 6, 6), np.nan), np.zeros(n), np.zeros(n, int))
-    ident = gtsam.Pose3()
-    for i, im in enumerate(obs.images):
-        if len(im.ids) < MIN_CORNERS:
-            continue
-        P = obs.points(i).astype(np.float64)
-        uv = im.uv.astype(np.float64)
-        planar = np.ptp(P[:, 2]) < 1e-9
-        ok, rvec, tvec = cv2.solvePnP(P, uv, camera.K, camera.dist,
-                                      flags=cv2.SOLVEPNP_IPPE if planar else cv2.SOLVEPNP_ITERATIVE)
-        if not ok:
-            continue
-        rvec, tvec = cv2.solvePnPRefineLM(P, uv, camera.K, camera.dist, rvec, tvec)
-        T = np.eye(4)
-        T[:3, :3] = cv2.Rodrigues(rvec)[0]
-        T[:3, 3] = tvec.ravel()
-        if np.any(P @ T[:3, :3].T[:, 2] + T[2, 3] <= 0):
-            continue
-        H: list = []
-        e = reprojection_error([ident], [gtsam.Pose3(T)], camera.params, P, uv, H)
-        info = H[1].T @ H[1]
-        if np.linalg.cond(info) > 1e12:
-            continue
-        out.B[i], out.unit_cov[i] = T, np.linalg.inv(info)
-        out.sq[i], out.corners[i] = float(e @ e), len(P)
-    return out
-
-
 def _pose_fit(problem: str, A, B, C, options: dict) -> CalibrationResult:
     """The pose stage on the engine; its refusals say what they mean for images (the sensor's
     rows are the images, its scale the board's size, an inverted pose the other mount)."""
@@ -476,17 +341,37 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     obs = observations
     if board is not None and board != obs.board:
         raise ValueError(f"board {board.spec()} is not the observations' board {obs.board.spec()}")
-    import dataclasses
-
     fields = {f.name for f in dataclasses.fields(CalibrationParams)}
     p = resolve_params(params, {k: v for k, v in options.items() if k in fields})
     A, C, rows, how = _match(A, C, obs, image_names, problem)
     camera, intrinsics, notes = _resolve_camera(camera, intrinsics, obs)
-    notes = list(obs.notes) + [f"{len(obs.images)} images with the board, {how}"] + notes
-    if obs.missing:
-        notes.append(f"{len(obs.missing)} image(s) without the board, not used: " +
-                     ", ".join(f"{n} ({why})" for n, why in obs.missing[:10]) +
-                     (" ..." if len(obs.missing) > 10 else ""))
+    notes = list(obs.notes) + [f"{len(obs.images)} images with the board, {how}"] + notes + _missing_notes(obs)
+    stage = _pose_stage(problem, obs, camera, A, C, rows, options, params, notes)
+    pix = _pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha)
+    return _result(stage, pix, obs, camera, intrinsics, p.outlier_alpha, notes)
+
+
+def _missing_notes(obs: Observations) -> list:
+    if not obs.missing:
+        return []
+    return [f"{len(obs.missing)} image(s) without the board, not used: " +
+            ", ".join(f"{n} ({why})" for n, why in obs.missing[:10]) + (" ..." if len(obs.missing) > 10 else "")]
+
+
+@dataclass
+class _PoseStage:
+    problem: str
+    pnp: PnPPoses
+    good: list                       # images with a PnP pose
+    arms: dict                       # "A"/"C" -> (images, 4, 4) reported, in image order
+    pixel_sigma: float               # from the PnP residuals
+    result: CalibrationResult
+    outliers: set                    # images the pose stage flagged
+
+
+def _pose_stage(problem: str, obs: Observations, camera: CameraModel, A, C, rows: list, options: dict, params,
+                notes: list) -> _PoseStage:
+    """PnP per image, then the pose problem on the engine with B's covariance from the corners."""
     pnp = pnp_poses(obs, camera)
     good = [i for i in range(len(obs.images)) if pnp.ok[i]]
     failed = [obs.images[i].name for i in range(len(obs.images)) if i not in good]
@@ -497,7 +382,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
         raise DegenerateDataError(f"{len(good)} image(s) with a target pose: at least 3 are needed")
     arms = {"A": A[rows]} | ({"C": C[rows]} if C is not None else {})
     sel = np.array(good)
-    sig = {"px": max(pnp.pixel_sigma(sel), PIXEL_FLOOR)}
+    px = max(pnp.pixel_sigma(sel), PIXEL_FLOOR)
     pose_options = dict(options, params=params)
     for arm in _arms(problem):
         cov = pose_options.setdefault(f"cov_{arm}", "estimate")
@@ -505,41 +390,60 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
             if len(cov) != len(A):
                 raise ValueError(f"cov_{arm} has {len(cov)} covariances for {len(A)} poses")
             pose_options[f"cov_{arm}"] = np.asarray(cov, dtype=float)[np.asarray(rows)][sel]
-    pose_options["cov_B"] = sig["px"] ** 2 * pnp.unit_cov[sel]
-    pose_r = _pose_fit(problem, arms["A"][sel], pnp.B[sel], arms["C"][sel] if "C" in arms else None,
-                       pose_options)
-    notes.append(f"pose stage: B from PnP with its covariance from the corners ({sig['px']:.3f} px from the PnP "
-                 f"residuals), the arms' noise " + ("estimated" if any(
-                     isinstance(pose_options[f"cov_{a}"], str) for a in _arms(problem)) else "as given"))
-    pose_out = set(sel[pose_r.outliers].tolist())
-    used = list(good)
-    if pose_out:
-        notes.append(f"{len(pose_out)} image(s) whose pose disagrees with the others at the pose level "
-                     f"(PnP poses): {', '.join(obs.images[i].name for i in sorted(pose_out))}; judged again on "
+    pose_options["cov_B"] = px ** 2 * pnp.unit_cov[sel]
+    r = _pose_fit(problem, arms["A"][sel], pnp.B[sel], arms["C"][sel] if "C" in arms else None, pose_options)
+    estimated = any(isinstance(pose_options[f"cov_{a}"], str) for a in _arms(problem))
+    notes.append(f"pose stage: B from PnP with its covariance from the corners ({px:.3f} px from the PnP "
+                 f"residuals), the arms' noise {'estimated' if estimated else 'as given'}")
+    out = set(sel[r.outliers].tolist())
+    if out:
+        notes.append(f"{len(out)} image(s) whose pose disagrees with the others at the pose level "
+                     f"(PnP poses): {', '.join(obs.images[i].name for i in sorted(out))}; judged again on "
                      f"their pixels")
+    return _PoseStage(problem, pnp, good, arms, px, r, out)
+
+
+@dataclass
+class _PixelFit:
+    pp: _PixelProblem
+    keys: dict
+    values: gtsam.Values
+    graph: gtsam.NonlinearFactorGraph
+    sigma: float                     # the corners' noise, px
+    residuals: dict                  # image index -> (M, 2) px at the estimate
+    outlier_images: list
+    n_corners: int
+    iterations: int
+
+
+def _pixel_stage(stage: _PoseStage, obs: Observations, camera: CameraModel, intrinsics: str, options: dict,
+                 rows: list, alpha: float) -> _PixelFit:
+    """The pixel-level ML fit from the pose stage's estimate: a robust start when anything looks
+    off, then Gaussian fits leaving out the corners and images flagged, until none changes."""
+    problem, used = stage.problem, list(stage.good)
     keys = _keys(problem, len(obs.images))
     values = gtsam.Values()
     for u in _unknowns(problem):
-        values.insert(keys[u], pose_r.estimates[u])
+        values.insert(keys[u], stage.result.estimates[u])
     for arm in _arms(problem):
         for i in used:
-            values.insert(keys[(arm, i)], gtsam.Pose3(arms[arm][i]))
-    k_fixed = camera.params
+            values.insert(keys[(arm, i)], gtsam.Pose3(stage.arms[arm][i]))
     if intrinsics == "estimate":
         values.insert(keys["camera"], camera.params)
-    arm_covs = _arm_covariances(problem, options, pose_r, len(obs.images), rows)
-    pp = _PixelProblem(problem, obs, used, arms, {i: np.ones(len(obs.images[i].ids), bool) for i in used},
+    k_fixed = camera.params
+    arm_covs = _arm_covariances(problem, options, stage.result, len(obs.images), rows)
+    pp = _PixelProblem(problem, obs, used, stage.arms, {i: np.ones(len(obs.images[i].ids), bool) for i in used},
                        intrinsics, arm_covs)
-    outlier_images: list = []
-    iterations = 0
+    sig = {"px": stage.pixel_sigma}
     n_corners = sum(len(obs.images[i].ids) for i in used)
-    level = chi2.isf(min(p.outlier_alpha / max(n_corners, 1), 0.5), 2)
-    arm_level = chi2.isf(min(p.outlier_alpha / max(len(used), 1), 0.5), 6)
+    level = chi2.isf(min(alpha / max(n_corners, 1), 0.5), 2)
+    arm_level = chi2.isf(min(alpha / max(len(used), 1), 0.5), 6)
     res = _corner_residuals(pp, values, keys, k_fixed)
     w2 = np.concatenate([np.sum(res[i] ** 2, axis=1) for i in used]) / sig["px"] ** 2
-    if pose_out or np.any(w2 > level * max(1.0, np.median(w2) / chi2.median(2))):
-        values, sig, graph, its = _fit(pp, keys, values, sig, k_fixed, "huber")
-        iterations += its
+    iterations = 0
+    if stage.outliers or np.any(w2 > level * max(1.0, np.median(w2) / chi2.median(2))):
+        values, sig, graph, iterations = _fit(pp, keys, values, sig, k_fixed, "huber")
+    outlier_images: list = []
     for _ in range(OUTLIER_ROUNDS):
         values, sig, graph, its = _fit(pp, keys, values, sig, k_fixed, None)
         iterations += its
@@ -548,56 +452,59 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
         changed = False
         for i in list(pp.used):
             flag = np.sum(res[i] ** 2, axis=1) / sig["px"] ** 2 > level
-            new_keep = ~flag
-            if new_keep.sum() < MIN_CORNERS or flag.sum() > 0.5 * len(flag) or arm_w2[i] > arm_level:
+            if (~flag).sum() < MIN_CORNERS or flag.sum() > 0.5 * len(flag) or arm_w2[i] > arm_level:
                 pp.used.remove(i)
                 for arm in _arms(problem):
                     values.erase(keys[(arm, i)])
                 outlier_images.append(i)
                 changed = True
-            elif not np.array_equal(new_keep, pp.keep[i]):
-                pp.keep[i] = new_keep
+            elif not np.array_equal(~flag, pp.keep[i]):
+                pp.keep[i] = ~flag
                 changed = True
         if not changed:
             break
     if len(pp.used) < 3:
         raise DegenerateDataError(f"{len(pp.used)} images left for the pixel fit: at least 3 are needed")
+    return _PixelFit(pp, keys, values, graph, sig["px"], res, outlier_images, n_corners, iterations)
+
+
+def _result(stage: _PoseStage, pix: _PixelFit, obs: Observations, camera: CameraModel, intrinsics: str,
+            alpha: float, notes: list) -> ImageCalibrationResult:
+    problem, pp, keys, values, res = stage.problem, pix.pp, pix.keys, pix.values, pix.residuals
     marg_keys = [keys[u] for u in _unknowns(problem)] + ([keys["camera"]] if intrinsics == "estimate" else [])
-    joint = gtsam.Marginals(graph, values).jointMarginalCovariance(gtsam.KeyVector(marg_keys)).fullMatrix()
-    joint = 0.5 * (joint + joint.T)
-    estimates = {u: values.atPose3(keys[u]) for u in _unknowns(problem)}
+    joint = gtsam.Marginals(pix.graph, values).jointMarginalCovariance(gtsam.KeyVector(marg_keys)).fullMatrix()
     cam = CameraModel.from_params(values.atVector(keys["camera"]), obs.size, camera.name) \
         if intrinsics == "estimate" else camera
-    image_rms = {obs.images[i].name: float(np.sqrt(np.mean(np.sum(res[i][pp.keep[i]] ** 2, axis=1))))
-                 for i in pp.used}
-    all_used = np.concatenate([res[i][pp.keep[i]] for i in pp.used])
+    used_res = {i: res[i][pp.keep[i]] for i in pp.used}
     corner_out = {obs.images[i].name: obs.images[i].ids[~pp.keep[i]].tolist() for i in pp.used
                   if not pp.keep[i].all()}
     warnings = []
-    if sig["px"] > PIXEL_WARN:
-        warnings.append(f"the corners' noise is {sig['px']:.2f} px, more than a sharp board image gives "
+    if pix.sigma > PIXEL_WARN:
+        warnings.append(f"the corners' noise is {pix.sigma:.2f} px, more than a sharp board image gives "
                         f"(< {PIXEL_WARN:g} px): check focus, motion blur, the board's flatness and its size")
-    if outlier_images:
-        warnings.append(f"{len(outlier_images)} image(s) left out as outliers (most of their corners off the fit, "
-                        f"or the arm's pose off its reading): "
-                        f"{', '.join(obs.images[i].name for i in sorted(outlier_images)[:10])}; look at them (a "
-                        f"wrong detection, or a pose that is not the image's)")
+    if pix.outlier_images:
+        warnings.append(f"{len(pix.outlier_images)} image(s) left out as outliers (most of their corners off the "
+                        f"fit, or the arm's pose off its reading): "
+                        f"{', '.join(obs.images[i].name for i in sorted(pix.outlier_images)[:10])}; look at them "
+                        f"(a wrong detection, or a pose that is not the image's)")
     if corner_out:
         notes.append(f"{sum(len(v) for v in corner_out.values())} corner(s) in {len(corner_out)} image(s) left out "
-                     f"as outliers (chi2_2 quantile 1 - {p.outlier_alpha:g}/{n_corners})")
-    st = pose_r.diagnostics.scale_test
-    if st is not None and st["warned"]:
+                     f"as outliers (chi2_2 quantile 1 - {alpha:g}/{pix.n_corners})")
+    st = stage.result.diagnostics.scale_test or {}
+    scaled = bool(st.get("warned"))
+    if scaled:
         warnings.append(f"the board's points fit better scaled by {st['factor']:.5g} ({st['z']:.3g} sigma from 1): "
                         f"its size looks off by {100 * (st['factor'] - 1):+.2g}% (a printer scales boards); "
                         f"measure the squares and give the board's true size (every translation scales with it)")
-    notes += [f"pose-level fit (PnP poses): {w}" for w in pose_r.warnings
-              if not (st is not None and st["warned"] and "translations fit better times" in w)]
+    notes += [f"pose-level fit (PnP poses): {w}" for w in stage.result.warnings
+              if not (scaled and "translations fit better times" in w)]
     return ImageCalibrationResult(
-        problem=problem, unknowns=_unknowns(problem), estimates=estimates, camera=cam, intrinsics=intrinsics,
-        joint_cov=joint, pixel_sigma=sig["px"],
+        problem=problem, unknowns=_unknowns(problem), estimates={u: values.atPose3(keys[u]) for u in _unknowns(problem)},
+        camera=cam, intrinsics=intrinsics, joint_cov=0.5 * (joint + joint.T), pixel_sigma=pix.sigma,
         arm_covariances={arm: pp.arm_covs[arm][pp.used[0]].copy() for arm in _arms(problem)},
-        image_rms=image_rms, rms=float(np.sqrt(np.mean(np.sum(all_used ** 2, axis=1)))),
-        outlier_images=[obs.images[i].name for i in sorted(outlier_images)], outlier_corners=corner_out,
-        images=[obs.images[i].name for i in pp.used], pose_result=pose_r, iterations=iterations,
+        image_rms={obs.images[i].name: float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))) for i, r in used_res.items()},
+        rms=float(np.sqrt(np.mean(np.sum(np.concatenate(list(used_res.values())) ** 2, axis=1)))),
+        outlier_images=[obs.images[i].name for i in sorted(pix.outlier_images)], outlier_corners=corner_out,
+        images=[obs.images[i].name for i in pp.used], pose_result=stage.result, iterations=pix.iterations,
         predicted={obs.images[i].name: obs.images[i].uv + res[i] for i in pp.used},
         warnings=warnings, notes=notes)

@@ -153,19 +153,25 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
                    f"{', left out of the fit' if left else ''}: {where}")
     else:
         out.append("   no outliers flagged")
+    return "\n".join(out + _closing(result, truth))
+
+
+def _closing(result, truth: dict | None) -> list:
+    """The notes, the warnings and the errors against a truth: the end of every report."""
+    out = []
     if result.notes:
         out += ["", "Notes:"] + [f"   - {w}" for w in result.notes]
     if result.warnings:
         out += ["", "Warnings:"] + [f"   - {w}" for w in result.warnings]
     if truth is not None:
         out += ["", format_errors(result, truth)]
-    return "\n".join(out)
+    return out
 
 
 def format_image_report(result, *, source: str = "", truth: dict | None = None) -> str:
     """The text report of a calibration from images (axbycz.images.ImageCalibrationResult):
     the unknowns and the camera with their 1-sigma, the pixel fit, the images left out."""
-    from axbycz.camera import INTRINSICS
+    from axbycz.factors.reprojection import INTRINSICS
 
     out = [f"axbycz {result.problem} calibration from images" + (f" of {source}" if source else ""),
            f"   {len(result.images)} images used, corners' noise {result.pixel_sigma:.3f} px (estimated), "
@@ -194,10 +200,4 @@ def format_image_report(result, *, source: str = "", truth: dict | None = None) 
     if result.outlier_corners:
         out.append(f"   corners left out: {sum(len(v) for v in result.outlier_corners.values())} in "
                    f"{len(result.outlier_corners)} image(s)")
-    if result.notes:
-        out += ["", "Notes:"] + [f"   - {w}" for w in result.notes]
-    if result.warnings:
-        out += ["", "Warnings:"] + [f"   - {w}" for w in result.warnings]
-    if truth is not None:
-        out += ["", format_errors(result, truth)]
-    return "\n".join(out)
+    return "\n".join(out + _closing(result, truth))

@@ -88,7 +88,7 @@ def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", e
     """A calibration from images (axbycz.images.ImageCalibrationResult) as plain data: the poses
     as result_to_dict writes them, the camera (params in INTRINSICS order, 9x9 covariance when
     estimated), the pixel statistics and the pose stage's noise."""
-    from axbycz.camera import INTRINSICS
+    from axbycz.factors.reprojection import INTRINSICS
 
     out: dict[str, Any] = {name: _pose_entry(result.estimates[name], result.covariance(name))
                            for name in result.unknowns}
