@@ -575,3 +575,73 @@ def test_mistakes_are_named_for_images():
         calibrate_from_observations(sc.A[:-1], shifted, camera=DEFAULT_CAMERA)
     with pytest.raises(ImplausibleDataError, match="pass problem='eye_in_hand'"):
         calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, problem="eye_to_hand")
+
+
+@pytest.mark.slow
+def test_rendered_images_pixel_fit_is_honest_and_beats_the_usual_pipeline():
+    """16 sets of 12 rendered images (blur 1 px, sensor noise 8 grey levels: corners good to
+    about 0.06 px), the board detected by the real detector.  The pixel fit's mean NEES of X is in
+    the 99% band, intrinsics given or estimated; with them estimated jointly it beats the usual
+    pipeline (OpenCV's calibrateCamera, PnP, then the default pose call, or OpenCV's hand-eye
+    closed forms); with them given it beats PnP + the default pose call."""
+    from scipy.stats import chi2
+
+    from axbycz import robot_world
+    from axbycz.camera import calibrate_intrinsics
+    from axbycz.sim.baselines import HAND_EYE_METHODS, BaselineFailed, opencv_hand_eye
+
+    sets = 16
+    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
+    nees: dict = {"given": [], "estimated": []}
+    err: dict = {"given": [], "estimated": [], "pnp+poses": [], "calibrateCamera+pnp+poses": [], "opencv": []}
+    for s in range(sets):
+        rng = np.random.default_rng(500 + s)
+        sc = image_scenario(12, rng, arm_sigma=(1e-4, 1e-4))
+        obs = detect([renderer.render(BOARD, B, rng, noise=8.0, blur_px=1.0) for B in sc.B], BOARD)
+        truth = gtsam.Pose3(sc.truth["X"])
+        for label, cam in (("given", DEFAULT_CAMERA), ("estimated", None)):
+            r = calibrate_from_observations(sc.A, obs, camera=cam)
+            e = gtsam.Pose3.Logmap(truth.between(r.X))
+            nees[label].append(e @ np.linalg.solve(r.covariance("X"), e))
+            err[label].append(e)
+        rows = [obs.order.index(n) for n in obs.names]
+        err["pnp+poses"].append(gtsam.Pose3.Logmap(truth.between(
+            robot_world(sc.A[rows], pnp_poses(obs, DEFAULT_CAMERA).B).X)))
+        K, _ = calibrate_intrinsics([obs.points(i) for i in range(len(obs))], [im.uv for im in obs.images], obs.size)
+        B = pnp_poses(obs, K).B
+        err["calibrateCamera+pnp+poses"].append(gtsam.Pose3.Logmap(truth.between(robot_world(sc.A[rows], B).X)))
+        cands = []
+        for m in HAND_EYE_METHODS:
+            try:
+                cands.append(gtsam.Pose3.Logmap(truth.between(gtsam.Pose3(opencv_hand_eye(sc.A[rows], B, m)))))
+            except BaselineFailed:
+                pass
+        err["opencv"].append(min(cands, key=lambda e: np.linalg.norm(e[3:])))     # the best, by the truth
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * sets) / sets
+    for label, v in nees.items():
+        assert lo < np.mean(v) < hi, (label, np.mean(v))
+    rms = {k: (np.sqrt(np.mean(np.sum(np.array(v)[:, :3] ** 2, 1))), np.sqrt(np.mean(np.sum(np.array(v)[:, 3:] ** 2, 1))))
+           for k, v in err.items()}
+    for other in ("calibrateCamera+pnp+poses", "opencv"):
+        assert rms["estimated"][0] < rms[other][0] and rms["estimated"][1] < rms[other][1], rms
+    assert rms["given"][0] < rms["pnp+poses"][0] and rms["given"][1] < rms["pnp+poses"][1], rms
+
+
+@pytest.mark.slow
+def test_charuco_partial_views_calibrate():
+    """A ChArUco board seen close, partly outside most images: the corners found (by id) in every
+    image are used; X within a few sigma of the truth, the intrinsics estimated."""
+    from axbycz.plan import Camera
+
+    board = Board.charuco(7, 5, 0.04, 0.03)
+    rng = np.random.default_rng(40)
+    sc = image_scenario(14, rng, board=board, view=Camera(fov_deg=30, range_m=(0.3, 0.45), max_incidence_deg=50),
+                        arm_sigma=(1e-4, 1e-4))
+    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
+    obs = detect([renderer.render(board, B, rng, noise=4.0) for B in sc.B], board)
+    partial = [im for im in obs.images if len(im.ids) < board.n_points]
+    assert len(obs.images) == 14 and len(partial) >= 7
+    r = calibrate_from_observations(sc.A, obs)
+    assert set(r.images) == set(obs.names)
+    e = gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth["X"]).between(r.X))
+    assert e @ np.linalg.solve(r.covariance("X"), e) < 25
