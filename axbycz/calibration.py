@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SPECS, CalibrationParams,
                            calibrate_axbycz, resolve_params, solve)
+from axbycz.correspondence import CORRESPONDENCE
 from axbycz.groups import calibrate_groups
 from axbycz.result import CalibrationResult
 
@@ -27,7 +28,8 @@ _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
 
 def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
               method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
-              placement=None, robot=None, tool=None, **options) -> CalibrationResult:
+              placement=None, robot=None, tool=None, correspondence: str = "known", groups=None,
+              **options) -> CalibrationResult:
     """Solve ``A_i X B_i = Y C_i Z`` for X (flange1->sensor), Y (base1->base2), Z (flange2->tool).
 
     Parameters
@@ -51,6 +53,12 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
         Several placements of robot 2's base (one Y per label), several robots with robot 1's
         sensor (one Y and one Z per label) or several tools (one Z per label): estimates keyed
         ``"Y[label]"``, ``"Z[label]"`` (axbycz.groups).
+    correspondence : "known" (default) or "unknown"
+        "unknown": which B row belongs with which A and C rows is not known within each group of
+        ``groups`` (a label per record; in each group one arm holds still while the other
+        moves; None: the runs of consecutive records with one arm still, read from the data);
+        the pairing is recovered from the screw invariants of the motions
+        (axbycz.correspondence), then the paired fit runs on it; ``r.correspondence`` holds it.
     {options}
 
     Returns
@@ -67,6 +75,16 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
     ImplausibleDataError
         The data fit only with a noise level no sensor or arm has; names the likely mistake.
     """
+    if correspondence not in CORRESPONDENCE:
+        raise ValueError(f"correspondence must be one of {CORRESPONDENCE}, got {correspondence!r}")
+    if correspondence == "unknown":
+        if placement is not None or robot is not None or tool is not None:
+            raise ValueError("correspondence='unknown' with placement, robot or tool groups is not supported")
+        return _unpaired(A, B, C, groups, dict(cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess, robust=robust,
+                                               method=method, params=params, scale=scale, **options))
+    if groups is not None:
+        raise ValueError("groups= labels the records that share a still arm, for correspondence='unknown'; for "
+                         "several placements, robots or tools use placement=, robot= or tool=")
     if placement is not None or robot is not None or tool is not None:
         return calibrate_groups(A, B, C, placement=placement, robot=robot, tool=tool, cov_A=cov_A, cov_B=cov_B,
                                 cov_C=cov_C, guess=guess, robust=robust, method=method, params=params, scale=scale,
@@ -107,6 +125,43 @@ def calibrate_axby(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
     itself.  method="linear" is the Kronecker closed form (on B^-1)."""
     return solve(SPECS["AXB=Y"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
                       guess, robust, method, params, options, scale)
+
+
+def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
+    """calibrate() with the pairing within groups unknown: recover it, then the paired fit."""
+    import dataclasses
+
+    import numpy as np
+
+    from axbycz.correspondence import recover_pairing
+    from axbycz.validation import as_pose_array, check_same_length
+
+    from axbycz.correspondence import MIN_RUN, still_runs
+
+    A, B, C = as_pose_array(A, "A"), as_pose_array(B, "B"), as_pose_array(C, "C")
+    check_same_length(A=A, B=B, C=C)
+    found = groups is None
+    if found:
+        groups = still_runs(A, C)
+        if groups is None:
+            raise ValueError(f"correspondence='unknown': the records do not form runs of at least {MIN_RUN} with one "
+                             f"arm still (its pose the same while the other moves); give groups= (a label per "
+                             f"record, the records of one label taken with one arm still)")
+    A2, C2, details = recover_pairing(A, B, C, groups)
+    for arm in ("A", "C"):
+        cov = kwargs.get(f"cov_{arm}")
+        if cov is not None and not isinstance(cov, str) and np.ndim(cov) >= 2 and len(cov) == len(B) \
+                and np.shape(cov) != (6, 6):
+            kwargs[f"cov_{arm}"] = np.asarray(cov)[details["rows"][arm]]
+    r = calibrate_axbycz(A2, B, C2, **kwargs)
+    n_groups = len(details["still"])
+    note = (f"correspondence unknown: each of the {n_groups} groups"
+            f"{' (runs of records with one arm still, read from the data)' if found else ''} paired by the screw invariants of its motions "
+            f"(arm held still: {', '.join(f'{g}: {s}' for g, s in list(details['still'].items())[:8])}"
+            f"{' ...' if n_groups > 8 else ''}); {details['reassigned']} of {len(B)} B rows paired with another "
+            f"arm pose than their row's; the fit is the paired maximum likelihood on that pairing "
+            f"(a record the invariants could not place is an outlier there)")
+    return dataclasses.replace(r, correspondence=details, diagnostics=r.diagnostics.with_notes([note]))
 
 
 calibrate.__doc__ = (calibrate.__doc__ or "").replace("{options}", _OPTIONS_DOC)

@@ -184,6 +184,12 @@ def _calibrate_dataset(ds, args):
         covs.setdefault(f"cov_{k}", c)
     groups = {g: ds.labels[getattr(args, f"{g}_column")] for g in ("placement", "robot", "tool")
               if getattr(args, f"{g}_column", None)}
+    if getattr(args, "correspondence", "known") == "unknown":
+        if args.group_column:
+            groups["groups"] = ds.labels[args.group_column]
+        groups["correspondence"] = "unknown"
+    elif getattr(args, "group_column", None):
+        raise UsageError("--group-column applies with --correspondence unknown")
     return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, scale=getattr(args, "scale", None),
                             **groups, **kw)
 
@@ -321,6 +327,8 @@ def cmd_calibrate(args, out=None) -> int:
     group_cols = {g: c for g, c in group_cols.items() if c}
     if len(group_cols) > 1:
         raise UsageError("give at most one of --placement-column, --robot-column, --tool-column")
+    if getattr(args, "group_column", None):
+        group_cols["group"] = args.group_column
     ds = load_dataset(args.data, parse_prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"),
                       fmt_in, tuple(group_cols.values()))
     truth = _truth_for(args)
@@ -742,6 +750,12 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
         c.add_argument("--robot-column", metavar="NAME",
                        help="a column labelling the robot: one Y and one Z per label, X shared")
         c.add_argument("--tool-column", metavar="NAME", help="a column labelling the tool: one Z per label")
+        c.add_argument("--correspondence", choices=["known", "unknown"], default="known",
+                       help="unknown: the rows of B are not paired with those of A and C within each group of "
+                            "--group-column (one arm still per group); the pairing is recovered from the motions")
+        c.add_argument("--group-column", metavar="NAME",
+                       help="with --correspondence unknown: the column labelling the records of one arm-still group "
+                            "(default: runs of consecutive records with one arm still, read from the data)")
     c.add_argument("--rotation", default="quat", metavar="quat|rotvec[:deg]|euler:SEQ[:deg]",
                    help="rotation columns: P_qx..P_qw, P_rx..P_rz (rotation vector, rad: UR), or P_e1..P_e3 "
                         "(Euler angles in scipy's sequence SEQ, e.g. euler:ZYX:deg for KUKA A, B, C)")

@@ -58,7 +58,7 @@ from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
 from axbycz.plausibility import (PlausibilityLimits, absolute_motion_mistake, component_limit, diagnose, scale_mistake,
-                                 unit_mistakes)
+                                 unit_mistakes, unpaired_mistake)
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
@@ -261,7 +261,7 @@ def _init_axby(arrays, guess, params, robust, scale=False, quick=False):
 
 SPECS = {
     "AXB=YCZ": ProblemSpec(AXBYCZ, 3, _init_axbycz, (("A", "flange1", ("X", "Y"), True),
-                                                ("C", "flange2", ("Z", "Y"), True))),
+                                                ("C", "flange2", ("Z", "Y"), True)), (unpaired_mistake(),)),
     "AX=XB": ProblemSpec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),), (absolute_motion_mistake(),)),
     "AX=YB": ProblemSpec(AXYB, 3, _init_axyb, (("A", "flange", ("X", "Y"), True),)),
     "AXB=Y": ProblemSpec(AXBY, 3, _init_axby, (("A", "flange", ("X", "Y"), True),)),

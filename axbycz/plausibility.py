@@ -20,7 +20,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 __all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "unit_mistakes",
-           "shift_mistakes", "absolute_motion_mistake", "FIT_FACTOR"]
+           "shift_mistakes", "absolute_motion_mistake", "unpaired_mistake", "FIT_FACTOR"]
 
 #: A candidate fix must make the loop fit at least this many times better to be named.
 FIT_FACTOR = 10.0
@@ -167,6 +167,23 @@ def shift_mistakes(poses: tuple, sensor: str) -> list:
             Mistake(f"shift {sensor} -1", f"{sensor}'s rows look shifted by one against {others}'s (its row "
                     f"i - 1 belongs with their row i)", f"drop {sensor}'s last row and the first row of {others}",
                     shifted(-1))]
+
+
+def unpaired_mistake() -> Mistake:
+    """AXB=YCZ records taken in runs with one arm still, B's rows out of order within the runs:
+    the loop fits once each run is paired by its motions' screw invariants
+    (axbycz.correspondence; the runs read from the data by ``still_runs``)."""
+    def f(d):
+        from axbycz.correspondence import recover_pairing, still_runs
+        runs = still_runs(d["A"], d["C"])
+        if runs is None:
+            return d
+        A2, C2, _ = recover_pairing(d["A"], d["B"], d["C"], runs)
+        return {**d, "A": A2, "C": C2}
+    return Mistake("correspondence unknown", "the rows of B look out of order against A's and C's within the runs "
+                   "where one arm holds still",
+                   "calibrate(..., correspondence='unknown') pairs them by their motions (CLI --correspondence "
+                   "unknown; the runs are read from the data, or give them: groups=labels, --group-column COL)", f)
 
 
 def absolute_motion_mistake() -> Mistake:

@@ -288,6 +288,9 @@ class CalibrationResult:
     time_shifts: dict | None = None
     #: calibrate(..., placement= / robot= / tool=): the grouping, its labels and their sizes
     groups: dict | None = None
+    #: calibrate(..., correspondence="unknown"): the pairing recovered (axbycz.correspondence:
+    #: "still" arm per group, "reassigned" records, "rows" of A and C paired with each B row)
+    correspondence: dict | None = None
 
     @property
     def scale_sigma(self) -> float | None:

@@ -61,6 +61,11 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
                    "meaning": "the metric B is [R_B, scale * t_B]; last row/column of joint_covariance"}),
         "time_offset_s": result.time_offsets,
         "sync": result.sync,
+        "correspondence": (None if result.correspondence is None else
+                           {"still": {str(k): v for k, v in result.correspondence["still"].items()},
+                            "reassigned": result.correspondence["reassigned"],
+                            "rows_A": result.correspondence["rows"]["A"], "rows_C": result.correspondence["rows"]["C"],
+                            "meaning": "row k of B is paired with rows_A[k] of A and rows_C[k] of C (0-based)"}),
         "iterations": int(result.iterations),
         "converged": bool(result.converged),
         "cost": float(result.cost),

@@ -1,0 +1,155 @@
+"""Correspondence-free AXB=YCZ (axbycz.correspondence): the screw invariants, the runs with one
+arm still, the pairing recovered on Ma et al.'s protocol, the diagnosis that offers it, the CLI
+and bad input."""
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.correspondence import recover_pairing, screw_invariants, still_runs
+from axbycz.errors import ImplausibleDataError
+from axbycz.sim.noise import paper_noise
+from axbycz.sim.protocols import one_arm_still
+from axbycz.sim.synthetic import random_pose, random_problem
+
+
+def _capture(seed: int, level: str = "high"):
+    rng = np.random.default_rng(seed)
+    p = one_arm_still(rng, trials=6, per_trial=50)
+    noise = paper_noise(level)
+    m = {k: noise[k].apply(v, rng) for k, v in p.measurements.items()}
+    return p, m, p.info["trial"], rng
+
+
+def _scrambled(B, trial, fraction, rng):
+    """B with ``fraction`` of each group's rows permuted among themselves (Ma et al.'s protocol)."""
+    out = B.copy()
+    for g in np.unique(trial):
+        idx = np.flatnonzero(trial == g)
+        sub = rng.choice(idx, int(round(fraction * len(idx))), replace=False)
+        out[sub] = B[rng.permutation(sub)]
+    return out
+
+
+def test_screw_invariants_are_conjugation_invariant():
+    rng = np.random.default_rng(0)
+    T = np.array([random_pose(rng) for _ in range(20)])
+    M = random_pose(rng)
+    np.testing.assert_allclose(screw_invariants(np.linalg.inv(M) @ T @ M), screw_invariants(T), atol=1e-10)
+
+
+def test_still_runs_are_read_from_the_data():
+    p, m, trial, _ = _capture(1)
+    assert np.array_equal(still_runs(m["A"], m["C"]), trial)
+    q = random_problem(60, np.random.default_rng(2))
+    assert still_runs(q.measurements["A"], q.measurements["C"]) is None
+
+
+def test_pairing_of_data_in_order_is_kept():
+    p, m, trial, _ = _capture(3)
+    A2, C2, d = recover_pairing(m["A"], m["B"], m["C"], trial)
+    assert d["reassigned"] == 0 and np.array_equal(A2, m["A"]) and np.array_equal(C2, m["C"])
+    assert d["still"] == {0: "A", 1: "C", 2: "A", 3: "C", 4: "A", 5: "C"}
+
+
+def test_scrambled_groups_are_paired_back():
+    p, m, trial, rng = _capture(4)
+    B = _scrambled(m["B"], trial, 1.0, rng)
+    A2, C2, d = recover_pairing(m["A"], B, m["C"], trial)
+    # the truth: B row i holds the record that the permutation moved there
+    exact = {"A": np.linalg.inv(p.truth["X"]) @ np.linalg.inv(A2) @ p.truth["Y"] @ C2 @ p.truth["Z"]}
+    ang = [np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(b).between(gtsam.Pose3(e)))[:3])
+           for b, e in zip(B, exact["A"])]
+    assert np.max(ang) < np.radians(1.0) and d["reassigned"] > 250
+
+
+@pytest.mark.slow
+def test_ma_protocol_scrambled_within_2x_of_the_paired_fit():
+    """Ma et al.'s protocol (6 trials of 50, one arm still in each, Table I high noise): the
+    error with 0% of each group scrambled is the paired fit's, at 50% and 100% within 2x of it
+    (RMS over 8 captures, every unknown's rotation and translation)."""
+    errs: dict = {"paired": [], 0.0: [], 0.5: [], 1.0: []}
+    for s in range(8):
+        p, m, trial, rng = _capture(100 + s)
+
+        def err(r):
+            return np.concatenate([gtsam.Pose3.Logmap(gtsam.Pose3(p.truth[u]).between(r.estimates[u])) for u in "XYZ"])
+        paired = axbycz.calibrate(m["A"], m["B"], m["C"])
+        errs["paired"].append(err(paired))
+        for frac in (0.0, 0.5, 1.0):
+            B = _scrambled(m["B"], trial, frac, rng)
+            r = axbycz.calibrate(m["A"], B, m["C"], correspondence="unknown", groups=trial)
+            errs[frac].append(err(r))
+            if frac == 0.0:
+                for u in "XYZ":
+                    np.testing.assert_allclose(r.estimates[u].matrix(), paired.estimates[u].matrix(), atol=1e-12)
+    rms = {k: np.sqrt(np.mean(np.array(v).reshape(len(v), 6, 3) ** 2, axis=(0, 2))) for k, v in errs.items()}
+    for frac in (0.5, 1.0):
+        assert np.all(rms[frac] <= 2.0 * rms["paired"]), (frac, rms[frac] / rms["paired"])
+
+
+def test_the_diagnosis_offers_the_mode_and_the_fix_works():
+    p, m, trial, rng = _capture(5, "medium")
+    B = _scrambled(m["B"], trial, 1.0, rng)
+    with pytest.raises(ImplausibleDataError, match="correspondence='unknown'") as exc:
+        axbycz.calibrate(m["A"], B, m["C"])
+    assert exc.value.cause == "correspondence unknown"
+    r = axbycz.calibrate(m["A"], B, m["C"], correspondence="unknown")          # runs read from the data
+    assert "read from the data" in r.notes[0] and r.correspondence["reassigned"] > 250
+    assert np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth["X"]).between(r.X))[3:]) < 2e-3
+
+
+def test_per_record_covariances_follow_the_pairing():
+    p, m, trial, rng = _capture(6, "medium")
+    B = _scrambled(m["B"], trial, 1.0, rng)
+    n = len(B)
+    cov_C = np.array([np.eye(6) * (1e-8 * (1 + k % 3)) for k in range(n)])
+    cov = dict(cov_A=np.eye(6) * 1e-8, cov_B=np.eye(6) * 4e-8, cov_C=cov_C)
+    r = axbycz.calibrate(m["A"], B, m["C"], correspondence="unknown", groups=trial, **cov)
+    rows = r.correspondence["rows"]
+    ref = axbycz.calibrate(m["A"][rows["A"]], B, m["C"][rows["C"]], cov_A=cov["cov_A"], cov_B=cov["cov_B"],
+                           cov_C=cov_C[rows["C"]])
+    np.testing.assert_allclose(r.X.matrix(), ref.X.matrix(), atol=1e-12)
+
+
+def test_bad_input_is_named():
+    p, m, trial, _ = _capture(7, "low")
+    A, B, C = m["A"], m["B"], m["C"]
+    with pytest.raises(ValueError, match="correspondence must be one of"):
+        axbycz.calibrate(A, B, C, correspondence="maybe")
+    with pytest.raises(ValueError, match="one label per record"):
+        axbycz.calibrate(A, B, C, correspondence="unknown", groups=trial[:-1])
+    with pytest.raises(ValueError, match="at least 3"):
+        axbycz.calibrate(A, B, C, correspondence="unknown", groups=np.r_[trial[:-2], 9, 9])
+    with pytest.raises(ValueError, match="groups= labels the records"):
+        axbycz.calibrate(A, B, C, groups=trial)
+    q = random_problem(40, np.random.default_rng(8)).measurements
+    with pytest.raises(ValueError, match="do not form runs"):
+        axbycz.calibrate(q["A"], q["B"], q["C"], correspondence="unknown")
+
+
+def test_cli_correspondence_unknown(tmp_path, capsys):
+    from axbycz.cli import main
+    from axbycz.io import xyzq_from_matrix
+    from axbycz.result_io import load_result
+
+    p, m, trial, rng = _capture(9, "medium")
+    B = _scrambled(m["B"], trial, 1.0, rng)
+    path, out = str(tmp_path / "arms.csv"), str(tmp_path / "r.json")
+    cols = [f"{P}_{c}" for P in "ABC" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+    with open(path, "w") as f:
+        f.write(",".join(cols + ["trial"]) + "\n")
+        for i in range(len(B)):
+            vals = xyzq_from_matrix(m["A"][i]) + xyzq_from_matrix(B[i]) + xyzq_from_matrix(m["C"][i])
+            f.write(",".join(repr(float(v)) for v in vals) + f",t{trial[i]}\n")
+    assert main(["calibrate", path, "--quiet", "--out", out]) == 5
+    assert "--correspondence unknown" in capsys.readouterr().err
+    assert main(["calibrate", path, "--correspondence", "unknown", "--group-column", "trial", "--quiet",
+                 "--out", out]) == 0
+    stored = load_result(out)
+    assert stored.data["correspondence"]["reassigned"] > 250
+    assert np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth["X"]).between(stored.X))[3:]) < 2e-3
+    assert main(["calibrate", path, "--group-column", "trial", "--out", out]) == 2
+    assert "--correspondence unknown" in capsys.readouterr().err
