@@ -181,20 +181,24 @@ def _noise(noise, measured) -> dict:
 
 
 def _with_pixels(covs: dict, sensor: Camera, poses: dict, one_arm: bool, mount: str, notes: list) -> dict:
-    """The noise with B's from the pixels when the sensor has intrinsics and a board: per
-    candidate the PnP covariance of its view, mapped to the model's B (AX=YB eye in hand: B is
-    the view's inverse, ``Sigma_B = Ad(V) Sigma_V Ad(V)^T``)."""
-    if not sensor.pixels:
-        return covs
+    """The noise of the model's B: the sensor's view's (the target in the sensor frame, as every
+    command takes B; from the pixels when the sensor has intrinsics and a board: per candidate
+    the PnP covariance of its view), mapped to the model's B where that is the view's inverse
+    (AX=YB with the sensor on the arm: ``Sigma_B = Ad(V) Sigma_V Ad(V)^T``)."""
     B = poses["B"]
     inverse = one_arm and mount == "eye_in_hand"
+    if not sensor.pixels and (not inverse or covs.get("B") is None):
+        return covs
     view = np.linalg.inv(B) if inverse else B
-    S = sensor.pixel_covariances(view)
+    if sensor.pixels:
+        S = sensor.pixel_covariances(view)
+        if covs.get("B") is not None:
+            notes.append("B's noise from the pixels (the camera's board and pixel_sigma), not from noise['B']")
+    else:
+        S = np.broadcast_to(np.asarray(covs["B"], dtype=float), (len(B), 6, 6))
     if inverse:
         Ad = np.array([gtsam.Pose3(V).AdjointMap() for V in view])
         S = Ad @ S @ np.swapaxes(Ad, 1, 2)
-    if covs.get("B") is not None:
-        notes.append("B's noise from the pixels (the camera's board and pixel_sigma), not from noise['B']")
     return {**covs, "B": S}
 
 
@@ -431,7 +435,9 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = No
     nominal : X, Y (, Z) as a dict of 4x4 / gtsam.Pose3, a CalibrationResult, or a result file
     n : captures to plan
     noise : {"A": 6x6, "B": 6x6, "C": 6x6}, a Table I level ("low", "medium", "high") or a
-        CalibrationResult (its estimated noise)
+        CalibrationResult (its estimated noise); B's is the noise of what the sensor measures (the
+        target in the sensor frame, as every command takes B), mapped to the model's B when that
+        is its inverse (AX=YB eye in hand)
     sensor : Camera (visibility constraints)
     criterion : "D" or an unknown's name (see the module docstring)
     existing : measurements already taken (a CalibrationResult or a ready OnlineCalibration):

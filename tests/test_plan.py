@@ -180,3 +180,35 @@ def test_next_best_from_an_online_calibration(cell):
     assert oc.ready
     nb = next_best(cell.arm1, cell.arm2, cell.truth, covs, oc, candidates=500)
     assert np.linalg.slogdet(nb.information)[1] > np.linalg.slogdet(oc.last_result.information)[1]
+
+
+@pytest.mark.slow
+def test_eye_in_hand_predictions_are_honest_with_the_views_noise():
+    """AX=YB with the camera on the arm: noise['B'] is the noise of what the camera measures (the
+    target in the camera frame, as every command takes B), so the plan maps it to the model's B
+    (its inverse).  30 simulations on 12 planned captures, calibrated by robot_world with the
+    noise given: the RMS errors of X and Y within 25% of the predicted sigmas."""
+    import gtsam
+
+    from axbycz.kinematics import Arm
+
+    arm = Arm.by_name("ur5")
+    X = gtsam.Pose3(gtsam.Rot3.Rz(0.3), np.array([0.0, 0.05, 0.06]))
+    Y = gtsam.Pose3(gtsam.Rot3.Rx(np.pi).compose(gtsam.Rot3.Rz(0.4)), np.array([0.5, 0.1, 0.0]))
+    covs = {k: v for k, v in paper_covariances("medium").items() if k in "AB"}
+    plan = plan_poses(arm, None, {"X": X, "Y": Y}, 12, covs, criterion="X", seed=2, candidates=800)
+    views = np.linalg.inv(plan.poses["B"])                       # the target in the camera frame
+    err = {"X": [], "Y": []}
+    for t in range(30):
+        rng = np.random.default_rng(700 + t)
+        A = gaussian_noise(plan.poses["A"], covs["A"], rng)
+        V = gaussian_noise(views, covs["B"], rng)
+        r = axbycz.robot_world(A, V, cov_A=covs["A"], cov_B=covs["B"])
+        for k, T in (("X", X), ("Y", Y)):
+            err[k].append(tangent_error(r.estimates[k], T))
+    for k in ("X", "Y"):
+        e = np.array(err[k])
+        rms_rot = np.degrees(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1))))
+        rms_trans = 1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1)))
+        assert abs(rms_rot / plan.predicted[k]["rot_deg"] - 1) < 0.25, (k, rms_rot, plan.predicted[k])
+        assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < 0.25, (k, rms_trans, plan.predicted[k])
