@@ -90,6 +90,7 @@ def test_ma_protocol_scrambled_within_2x_of_the_paired_fit():
         assert np.all(rms[frac] <= 2.0 * rms["paired"]), (frac, rms[frac] / rms["paired"])
 
 
+@pytest.mark.slow
 def test_the_diagnosis_offers_the_mode_and_the_fix_works():
     p, m, trial, rng = _capture(5, "medium")
     B = _scrambled(m["B"], trial, 1.0, rng)
@@ -130,6 +131,7 @@ def test_bad_input_is_named():
         axbycz.calibrate(q["A"], q["B"], q["C"], correspondence="unknown")
 
 
+@pytest.mark.slow
 def test_cli_correspondence_unknown(tmp_path, capsys):
     from axbycz.cli import main
     from axbycz.io import xyzq_from_matrix
