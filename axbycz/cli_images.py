@@ -32,9 +32,9 @@ def add_image_options(c, full: bool) -> None:
                    "charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT], circles:COLSxROWS:SPACING_M[:asymmetric]")
     g.add_argument("--camera", metavar="FILE", help="intrinsics: a ROS camera_info or OpenCV YAML file (default: "
                    "estimated from the images)")
-    g.add_argument("--intrinsics", choices=["fixed", "estimate"],
-                   help="keep the --camera intrinsics fixed or estimate them jointly (default: fixed when "
-                        "--camera is given)")
+    g.add_argument("--intrinsics", choices=["fixed", "estimate"], default="estimate",
+                   help="estimate the intrinsics jointly (default; from --camera's values or calibrateCamera's) "
+                        "or keep --camera's fixed (their uncertainty then left out of the covariance)")
     g.add_argument("--image-column", metavar="NAME",
                    help="the --poses column naming each row's image (default: rows in the images' order)")
     g.add_argument("--image-size", metavar="WxH", help="with --corners and no --camera: the images' size in px")

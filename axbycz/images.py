@@ -261,7 +261,7 @@ def _resolve_camera(camera, intrinsics, obs: Observations) -> tuple:
     if isinstance(camera, str):
         camera = load_camera(camera)
     if intrinsics is None:
-        intrinsics = "fixed" if camera is not None else "estimate"
+        intrinsics = "estimate"
     if intrinsics not in ("fixed", "estimate"):
         raise ValueError(f"intrinsics must be 'fixed' or 'estimate', got {intrinsics!r}")
     notes = []
@@ -276,6 +276,9 @@ def _resolve_camera(camera, intrinsics, obs: Observations) -> tuple:
                      f"(RMS {rms:.3f} px)")
     elif not isinstance(camera, CameraModel):
         raise TypeError(f"camera must be a CameraModel or a camera file path, got {type(camera).__name__}")
+    if intrinsics == "fixed":
+        notes.append("intrinsics held fixed as given: their uncertainty is not in the covariance (intrinsics="
+                     "'estimate' refines them with the poses)")
     return camera, intrinsics, notes
 
 
@@ -327,9 +330,12 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
         -> camera) or "AXB=YCZ" (camera on arm 1, target on arm 2: X = flange1 -> camera,
         Y = base1 -> base2, Z = flange2 -> target)
     C : (N, 4, 4) base2 -> flange2 per image (AXB=YCZ)
-    camera : CameraModel or a camera file (ROS camera_info or OpenCV YAML); None: estimated from
-        the images (OpenCV's calibrateCamera, then jointly)
-    intrinsics : "fixed" or "estimate" (default: fixed when ``camera`` is given, else estimated)
+    camera : CameraModel or a camera file (ROS camera_info or OpenCV YAML): the intrinsics' start
+        (or their values when fixed); None: OpenCV's calibrateCamera on the same images
+    intrinsics : "estimate" (default: refined jointly, from ``camera`` or calibrateCamera's values)
+        or "fixed" (held at ``camera``'s: their uncertainty is then left out of the covariance,
+        which is far too small when they come from calibrateCamera: NEES in the hundreds on
+        rendered images; fixed is for intrinsics known much better than these images tell)
     image_names : names of the images of A's rows (default: the rows follow the images' order,
         one per image including those where the board was not found)
     params, options : as calibrate() (the pose stage's options; outlier_alpha also the corners')

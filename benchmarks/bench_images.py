@@ -46,7 +46,7 @@ def speed(n: int = 30, seed: int = 0) -> list:
         t0 = time.perf_counter()
         obs = detect(images, BOARD)
         t1 = time.perf_counter()
-        res = calibrate_from_observations(sc.A, obs, camera=camera)
+        res = calibrate_from_observations(sc.A, obs, camera=camera, intrinsics="fixed" if camera else None)
         t2 = time.perf_counter()
         total = t2 - t0
         rows.append([("estimated" if camera is None else "given"), n, len(res.images), f"{t1 - t0:.2f}",
@@ -67,7 +67,8 @@ def accuracy(problem: str, sets: int, n: int) -> list:
         obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
         fits = {}
         for label, cam in (("pixels, intrinsics given", DEFAULT_CAMERA), ("pixels, intrinsics estimated", None)):
-            fits[label] = calibrate_from_observations(sc.A, obs, problem=problem, camera=cam)
+            fits[label] = calibrate_from_observations(sc.A, obs, problem=problem, camera=cam,
+                                                      intrinsics="fixed" if cam else None)
         B = pnp_poses(obs, DEFAULT_CAMERA).B
         fits["PnP + default pose call"] = robot_world(sc.A, B) if problem == "eye_in_hand" else calibrate_axyb(sc.A, B)
         for label, r in fits.items():

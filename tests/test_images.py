@@ -256,9 +256,9 @@ def test_exact_recovery_from_noise_free_corners(problem):
     rng = np.random.default_rng(5)
     sc = image_scenario(12, rng, problem=problem)
     obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
-    for camera in (DEFAULT_CAMERA, None):
-        r = calibrate_from_observations(sc.A, obs, problem=problem, C=sc.C, camera=camera)
-        assert r.intrinsics == ("fixed" if camera else "estimate")
+    for camera, mode in ((DEFAULT_CAMERA, "fixed"), (DEFAULT_CAMERA, None), (None, None)):
+        r = calibrate_from_observations(sc.A, obs, problem=problem, C=sc.C, camera=camera, intrinsics=mode)
+        assert r.intrinsics == (mode or "estimate")
         for u in r.unknowns:
             assert _err(sc.truth[u], r.estimates[u]) < 1e-8, (u, camera)
         np.testing.assert_allclose(r.camera.params, DEFAULT_CAMERA.params, rtol=1e-8, atol=1e-8)
@@ -272,7 +272,7 @@ def test_outlier_corners_and_images_are_left_out():
     obs.images[3].uv[7] += [12.0, -9.0]                      # a bad corner
     A = sc.A.copy()
     A[11] = sc.A[12]                                         # an image whose pose is another's
-    r = calibrate_from_observations(A, obs, camera=DEFAULT_CAMERA)
+    r = calibrate_from_observations(A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed")
     assert r.outlier_corners.get("image_3") == [7]
     assert "image_11" in r.outlier_images and len(r.outlier_images) <= 2
     assert any("image_11" in w for w in r.warnings)
@@ -284,7 +284,7 @@ def test_bad_input_is_named():
     sc = image_scenario(6, rng)
     obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
     with pytest.raises(ValueError, match="6 images and 5 poses"):
-        calibrate_from_observations(sc.A[:5], obs, camera=DEFAULT_CAMERA)
+        calibrate_from_observations(sc.A[:5], obs, camera=DEFAULT_CAMERA, intrinsics="fixed")
     with pytest.raises(ValueError, match="problem must be"):
         calibrate_from_observations(sc.A, obs, problem="hand_eye")
     with pytest.raises(ValueError, match="needs C"):
@@ -296,7 +296,8 @@ def test_bad_input_is_named():
     with pytest.raises(ValueError, match="intrinsics must be"):
         calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="free")
     with pytest.raises(ValueError, match="have no pose"):
-        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, image_names=[f"x{i}" for i in range(6)])
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed",
+                                    image_names=[f"x{i}" for i in range(6)])
     nosize = Observations(BOARD, obs.images, [], None)
     with pytest.raises(ValueError, match="needs their size"):
         calibrate_from_observations(sc.A, nosize)
@@ -308,7 +309,8 @@ def test_images_matched_by_name():
     obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
     perm = rng.permutation(10)
     names = [obs.order[i] for i in perm]
-    r = calibrate_from_observations(sc.A[perm], obs, camera=DEFAULT_CAMERA, image_names=names)
+    r = calibrate_from_observations(sc.A[perm], obs, camera=DEFAULT_CAMERA, intrinsics="fixed",
+                                    image_names=names)
     assert _err(sc.truth["X"], r.X) < 1e-8 and "by image name" in " ".join(r.notes)
 
 
@@ -349,7 +351,8 @@ def test_pixel_fit_is_honest_and_beats_pnp_then_poses(problem):
         sc = image_scenario(n + 5, rng, problem=problem, arm_sigma=(1e-4, 1e-4))
         obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
         train = Observations(BOARD, obs.images[:n], [], obs.size, [], obs.order[:n])
-        r = calibrate_from_observations(sc.A[:n], train, problem=problem, camera=DEFAULT_CAMERA)
+        r = calibrate_from_observations(sc.A[:n], train, problem=problem, camera=DEFAULT_CAMERA,
+                                        intrinsics="fixed")
         B = pnp_poses(train, DEFAULT_CAMERA).B
         rp = robot_world(sc.A[:n], B) if problem == "eye_in_hand" else calibrate_axyb(sc.A[:n], B)
         for u in ("X", "Y"):
@@ -424,7 +427,7 @@ def test_cli_from_corners_writes_result_and_exports(tmp_path, capsys):
     pytest.importorskip("yaml")
     save_camera_info(cam, DEFAULT_CAMERA)
     base = ["robot-world", "--corners", corners, "--poses", poses, "--board", BOARD.spec()]
-    assert main(base + ["--camera", cam, "--image-column", "image", "--out", out]) == 0
+    assert main(base + ["--camera", cam, "--intrinsics", "fixed", "--image-column", "image", "--out", out]) == 0
     report = capsys.readouterr().out
     assert "calibration from images" in report and "camera (fixed, as given)" in report
     stored = load_result(out)
@@ -483,7 +486,7 @@ def test_image_residual_plot(tmp_path):
     sc = image_scenario(8, rng)
     obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
     obs.images[2].uv[5] += 15.0
-    r = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA)
+    r = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed")
     assert set(r.predicted) == set(r.images)
     np.testing.assert_allclose(np.sqrt(np.mean(np.sum((r.predicted["image_0"] - obs.images[0].uv) ** 2, 1))),
                                r.image_rms["image_0"])
@@ -516,7 +519,7 @@ def test_planning_from_pixels_predicts_the_pixel_fit():
         obs = projected_corners(BOARD, DEFAULT_CAMERA, views, rng, sigma_px=0.3)
         assert all(len(im.ids) == BOARD.n_points for im in obs.images)
         r = calibrate_from_observations(gaussian_noise(plan.poses["A"], cov_A, rng), obs, camera=DEFAULT_CAMERA,
-                                        cov_A=cov_A)
+                                        intrinsics="fixed", cov_A=cov_A)
         C = r.covariance("X")
         got.append([np.degrees(np.sqrt(np.trace(C[:3, :3]))), 1e3 * np.sqrt(np.trace(C[3:, 3:]))])
     pred = plan.predicted["X"]
@@ -566,15 +569,15 @@ def test_mistakes_are_named_for_images():
     sc = image_scenario(25, rng, arm_sigma=(1e-4, 1e-4))
     obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
     small = Observations(Board.chessboard(9, 6, 0.025 * 1.01), obs.images, [], obs.size, [], obs.order)
-    r = calibrate_from_observations(sc.A, small, camera=DEFAULT_CAMERA)
+    r = calibrate_from_observations(sc.A, small, camera=DEFAULT_CAMERA, intrinsics="fixed")
     assert any("board's points fit better scaled by 0.99" in w and "size looks off" in w for w in r.warnings)
-    clean = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA)
+    clean = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed")
     assert not clean.warnings and clean.pose_result.diagnostics.scale_test["warned"] is False
     shifted = Observations(BOARD, obs.images[1:], [], obs.size, [], obs.order[1:])
     with pytest.raises(ImplausibleDataError, match="images look shifted by one against the arm's poses"):
-        calibrate_from_observations(sc.A[:-1], shifted, camera=DEFAULT_CAMERA)
+        calibrate_from_observations(sc.A[:-1], shifted, camera=DEFAULT_CAMERA, intrinsics="fixed")
     with pytest.raises(ImplausibleDataError, match="pass problem='eye_in_hand'"):
-        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, problem="eye_to_hand")
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed", problem="eye_to_hand")
 
 
 @pytest.mark.slow
@@ -600,7 +603,7 @@ def test_rendered_images_pixel_fit_is_honest_and_beats_the_usual_pipeline():
         obs = detect([renderer.render(BOARD, B, rng, noise=8.0, blur_px=1.0) for B in sc.B], BOARD)
         truth = gtsam.Pose3(sc.truth["X"])
         for label, cam in (("given", DEFAULT_CAMERA), ("estimated", None)):
-            r = calibrate_from_observations(sc.A, obs, camera=cam)
+            r = calibrate_from_observations(sc.A, obs, camera=cam, intrinsics="fixed" if cam else None)
             e = gtsam.Pose3.Logmap(truth.between(r.X))
             nees[label].append(e @ np.linalg.solve(r.covariance("X"), e))
             err[label].append(e)
@@ -645,3 +648,28 @@ def test_charuco_partial_views_calibrate():
     assert set(r.images) == set(obs.names)
     e = gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth["X"]).between(r.X))
     assert e @ np.linalg.solve(r.covariance("X"), e) < 25
+
+
+@pytest.mark.slow
+def test_intrinsics_from_calibrate_camera_are_refined_by_default():
+    """../shared/NOTES.md fact 3: intrinsics fixed at calibrateCamera's values make the covariance
+    far too small (their uncertainty left out); the default refines them from those values:
+    mean NEES of X in band over 8 rendered sets, while fixed is far above it."""
+    from scipy.stats import chi2
+
+    from axbycz.camera import calibrate_intrinsics
+
+    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
+    nees: dict = {"default": [], "fixed": []}
+    for s in range(8):
+        rng = np.random.default_rng(800 + s)
+        sc = image_scenario(12, rng, arm_sigma=(1e-4, 1e-4))
+        obs = detect([renderer.render(BOARD, B, rng, noise=8.0, blur_px=1.0) for B in sc.B], BOARD)
+        K, _ = calibrate_intrinsics([obs.points(i) for i in range(len(obs))], [im.uv for im in obs.images], obs.size)
+        for label, mode in (("default", None), ("fixed", "fixed")):
+            r = calibrate_from_observations(sc.A, obs, camera=K, intrinsics=mode)
+            e = gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth["X"]).between(r.X))
+            nees[label].append(e @ np.linalg.solve(r.covariance("X"), e))
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * 8) / 8
+    assert lo < np.mean(nees["default"]) < hi, np.mean(nees["default"])
+    assert np.mean(nees["fixed"]) > 5 * hi
