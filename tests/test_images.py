@@ -673,3 +673,32 @@ def test_intrinsics_from_calibrate_camera_are_refined_by_default():
     lo, hi = chi2.ppf([0.005, 0.995], 6 * 8) / 8
     assert lo < np.mean(nees["default"]) < hi, np.mean(nees["default"])
     assert np.mean(nees["fixed"]) > 5 * hi
+
+
+@pytest.mark.slow
+def test_arm_error_dominating_the_pixels_is_weighted_right():
+    """../shared/NOTES.md fact 2: the arm's pose error (1 mrad / 1 mm here) moves every corner of an
+    image together, far beyond the corners' 0.1 px noise.  The arms' poses are variables of the
+    pixel fit with their own estimated noise: the corners' noise comes out at 0.1 px, the NEES of
+    X in band, and held-out images are predicted as well as by PnP + the pose fit."""
+    from scipy.stats import chi2
+
+    from axbycz import robot_world
+
+    sets, nees, px, held = 12, [], [], {"pixels": [], "pnp": []}
+    for s in range(sets):
+        rng = np.random.default_rng(900 + s)
+        sc = image_scenario(25, rng, arm_sigma=(1e-3, 1e-3))
+        obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.1)
+        train = Observations(BOARD, obs.images[:20], [], obs.size, [], obs.order[:20])
+        r = calibrate_from_observations(sc.A[:20], train, camera=DEFAULT_CAMERA, intrinsics="fixed")
+        e = gtsam.Pose3.Logmap(gtsam.Pose3(sc.truth["X"]).between(r.X))
+        nees.append(e @ np.linalg.solve(r.covariance("X"), e))
+        px.append(r.pixel_sigma)
+        rp = robot_world(sc.A[:20], pnp_poses(train, DEFAULT_CAMERA).B)
+        held["pixels"].append(_heldout_rms(r, sc, obs, range(20, 25), "eye_in_hand"))
+        held["pnp"].append(_heldout_rms(rp, sc, obs, range(20, 25), "eye_in_hand"))
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * sets) / sets
+    assert lo < np.mean(nees) < hi, np.mean(nees)
+    assert abs(np.mean(px) - 0.1) < 0.01
+    assert np.mean(held["pixels"]) <= 1.02 * np.mean(held["pnp"]), held
