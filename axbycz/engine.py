@@ -126,6 +126,9 @@ SANDWICH_MATTERS = 1.5
 #: The adequacy p-value and the sandwich inflation beyond which the residuals are no noise the
 #: model knows (a rejection at 1e-12 with sigmas 10x off): the diagnosis looks for a mistake.
 GROSS_ADEQUACY_P, GROSS_INFLATION = 1e-12, 10.0
+#: ... or an estimated noise component at this fraction of its plausible limit or more (arms
+#: and sensors are far better: the real sets' noise sits at a few percent of the limits).
+GROSS_NOISE_FRACTION = 0.25
 
 
 @dataclass
@@ -840,25 +843,35 @@ def _implausible(inp: _Input, findings: list, mistake, factor: float) -> Implaus
         findings=findings)
 
 
-def _check_misspecified(inp: _Input, cov: "_CovarianceOutcome") -> None:
-    """Data the noise model cannot describe at all (the adequacy test beyond GROSS_ADEQUACY_P
-    and the sandwich sigmas GROSS_INFLATION times the model's somewhere) may hold a gross
-    mistake that still fits within the noise limits (small motions, e.g. one arm still while
-    the other moves a few degrees: an inverted pose then misfits by little): the diagnosis
-    runs, and only a fix that fits FIT_FACTOR times better and plausibly refuses the data;
-    without one the result stands with its warnings (genuine data whose noise is merely not
-    isotropic: no fix fits better)."""
+def _noise_fraction(inp: _Input, fit: _Fit) -> float:
+    """The largest estimated noise component as a fraction of its plausible limit (0 if none)."""
+    return max((math.sqrt(max(t, 0.0)) / component_limit(c, inp.params.limits, SENSOR)
+                for c, t in zip(fit.components, fit.theta)), default=0.0)
+
+
+def _check_misspecified(inp: _Input, fit: _Fit, cov: "_CovarianceOutcome") -> None:
+    """Data the noise model cannot describe at all (the adequacy test beyond GROSS_ADEQUACY_P)
+    with the sandwich sigmas GROSS_INFLATION times the model's somewhere, or a noise estimate at
+    GROSS_NOISE_FRACTION of its limit, may hold a gross mistake that still fits within the noise
+    limits (small motions, e.g. one arm still while the other moves a few degrees: an inverted
+    pose then misfits by little; A and B exchanged in AXB=YCZ streams): the diagnosis runs, and
+    only a fix that fits FIT_FACTOR times better and plausibly refuses the data; without one the
+    result stands with its warnings (genuine data whose noise is merely not isotropic: no fix
+    fits better)."""
     p = cov.adequacy["p_value"] if cov.adequacy else None
-    if (not inp.params.check_plausibility or p is None or not p < GROSS_ADEQUACY_P
-            or cov.inflation_worst is None or cov.inflation_worst < GROSS_INFLATION):
+    if not inp.params.check_plausibility or p is None or not p < GROSS_ADEQUACY_P:
+        return
+    inflated = cov.inflation_worst is not None and cov.inflation_worst >= GROSS_INFLATION
+    if not inflated and _noise_fraction(inp, fit) < GROSS_NOISE_FRACTION:
         return
     # a sensor scale has its own score test and policy (_check_scale): not a refusal here
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                                None, extra=inp.spec.mistakes)
     if mistake is None:
         return
-    finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, the sandwich "
-               f"sigma up to {cov.inflation_worst:.3g}x the model's)")
+    finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, "
+               + (f"the sandwich sigma up to {cov.inflation_worst:.3g}x the model's)" if inflated else
+                  f"a noise estimate at {_noise_fraction(inp, fit):.0%} of its plausible limit)"))
     raise _implausible(inp, [finding], mistake, factor)
 
 
@@ -1320,7 +1333,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     names = inp.model.unknowns
     if method == "mle":
         joint, cov = _covariance(inp, fit, lin, Lam, keys)
-        _check_misspecified(inp, cov)
+        _check_misspecified(inp, fit, cov)
         converged = step <= params.step_tol_sigma
     else:
         joint, cov = None, _CovarianceOutcome()

@@ -135,6 +135,13 @@ def _mistakes(poses: tuple) -> list:
         out.append(Mistake(f"invert {p}", f"{p} looks inverted",
                            f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data (Python: pass its inverse; "
                            f"CLI: --invert {p})", _inverted(p)))
+    if "A" in poses and "B" in poses and "C" in poses:
+        # (in AX=YB, AXB=Y the loop fits A and B exchanged as well, with X and Y inverted)
+        out.append(Mistake("swap A B", "A and B look exchanged (the sensor's poses read as arm 1's, e.g. the "
+                           "streams' files given the other way round)",
+                           "A must be arm 1's flange in its base, B the target in the sensor frame; exchange "
+                           "them (CLI: --stream A=... B=..., or the columns)",
+                           lambda d: {**d, "A": d["B"], "B": d["A"]}))
     if "A" in poses and "C" in poses:
         out.append(Mistake("swap A C", "A and C look swapped",
                            "A must come from the arm holding the sensor, C from the arm holding the "

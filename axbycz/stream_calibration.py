@@ -15,10 +15,13 @@ are their GTSAM marginals and the unknowns' covariance is marginal over them.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 
 import numpy as np
 
 from axbycz.engine import calibrate_shifted
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
@@ -58,8 +61,70 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     The result carries ``time_offsets`` (name -> {"value", "sigma"}; sigma None unless
     estimated) and ``sync`` (sensor samples, measurements kept, dropped per stream); with
     estimated offsets the joint covariance ends with their rows (``time_shifts`` order).
+
+    AXB=YCZ streams that are refused, or whose fit the noise model does not describe at all
+    with a noise near its limits, are tried with A and B exchanged (the sensor's file given as
+    arm 1's): when that fits FIT_FACTOR times better, the data are refused with the exchange
+    named (the clocks make it a question of the streams, not of the synchronized poses).
     """
     streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
+    run = functools.partial(_calibrate_streams, time_offset=time_offset, max_gap_periods=max_gap_periods,
+                            max_offset=max_offset)
+    check = _problem_of(streams) == "AXB=YCZ" and kwargs.get("check_plausibility", True)
+    try:
+        r = run(streams, **kwargs)
+    except ImplausibleDataError as exc:
+        if check and exc.cause != "swap A B":
+            _refuse_if_exchanged(streams, run, kwargs, None, "; ".join(exc.findings) or str(exc))
+        raise
+    if check and _suspect(r, kwargs):
+        _refuse_if_exchanged(streams, run, kwargs, r, "the noise model does not describe the residuals at all "
+                             f"(adequacy p = {(r.noise.adequacy or {}).get('p_value', 0.0):.2g}) and the noise sits "
+                             f"near its limits")
+    return r
+
+
+def _noise_fraction(r: CalibrationResult, limits) -> float:
+    """The largest estimated noise component of ``r`` over its plausible limit."""
+    return max((c["sigma"] / limits.loop_limit(tuple(c["poses"]), c["kind"], "B") for c in r.noise.components),
+               default=0.0)
+
+
+def _suspect(r: CalibrationResult, kwargs: dict) -> bool:
+    from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, resolve_params
+
+    p = (r.noise.adequacy or {}).get("p_value")
+    limits = resolve_params(kwargs.get("params"), {}).limits
+    return p is not None and p < GROSS_ADEQUACY_P and _noise_fraction(r, limits) >= GROSS_NOISE_FRACTION
+
+
+def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult | None, finding: str) -> None:
+    from axbycz.engine import resolve_params
+    from axbycz.plausibility import FIT_FACTOR
+
+    other = {**streams, "A": streams["B"], "B": streams["A"]}
+    try:
+        r2 = run(other, **kwargs)
+    except (ImplausibleDataError, DegenerateDataError, ValueError):
+        return
+    limits = resolve_params(kwargs.get("params"), {}).limits
+    f2 = _noise_fraction(r2, limits)
+    f1 = _noise_fraction(r, limits) if r is not None else math.inf
+    if f2 > 0 and f1 / f2 < FIT_FACTOR:
+        return
+    factor = f1 / f2 if f2 > 0 else math.inf
+    raise ImplausibleDataError(
+        f"AXB=YCZ: implausible data ({finding}). A and B look exchanged (the sensor's stream given as arm 1's "
+        f"and arm 1's as the sensor's): the streams fit "
+        + (f"{factor:.3g}x better the other way round (noise sigma over its limit)" if math.isfinite(factor) else
+           "plausibly the other way round") + f"; exchange them (CLI: --stream A=<arm 1's file> --stream B=<the sensor's>). "
+        f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+        cause="swap A B", factor=factor, findings=[finding])
+
+
+def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
+                       max_offset: float = 0.5, **kwargs) -> CalibrationResult:
+    """The calibration of :func:`calibrate_streams` on streams already read."""
     problem = _problem_of(streams)
     notes = [n for s in streams.values() for n in s.notes]
     robots = [k for k in streams if k != "B"]

@@ -289,3 +289,20 @@ def test_joint_covariance_indexed_by_name():
     assert r.time_offsets["A"]["sigma"] == pytest.approx(np.sqrt(J[13, 13]))
     with pytest.raises(KeyError, match="parameters are"):
         r.index("Z")
+
+
+@pytest.mark.slow
+def test_streams_a_and_b_exchanged_are_refused_and_named():
+    """AXB=YCZ streams with the camera's file given as arm 1's and arm 1's as the camera's: the
+    swapped loop fits within the noise limits (near them), but the noise model describes nothing
+    of it; the streams the other way round fit 10x better: refused with the exchange named."""
+    from axbycz.errors import ImplausibleDataError
+    from axbycz.presets import paper_covariances
+
+    c = paper_covariances("medium")
+    sim = simulate_streams(8.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    swapped = {**sim.streams, "A": sim.streams["B"], "B": sim.streams["A"]}
+    with pytest.raises(ImplausibleDataError, match="A and B look exchanged") as exc:
+        calibrate_streams(swapped)
+    assert exc.value.cause == "swap A B"
+    calibrate_streams(sim.streams)                      # the same data the right way round: accepted
