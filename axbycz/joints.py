@@ -81,6 +81,32 @@ def _limit_violations(q: np.ndarray, arm, name: str) -> list:
     return out
 
 
+def _better_arm_model(q1, B, q2, arm1, arm2, A, C):
+    """(which arm, the model that fits, the model given, fit factor) when another of the arms
+    the package knows (same number of joints, other kinematics) makes the loop fit plausibly and
+    FIT_FACTOR times better than the models given, else None."""
+    from axbycz.engine import loop_misfit
+    from axbycz.kinematics import Arm
+    from axbycz.plausibility import FIT_FACTOR
+
+    base = loop_misfit("AXB=YCZ", {"A": A, "B": B, "C": C})
+    best = None
+    for which, arm, q in (("arm 1", arm1, q1), ("arm 2", arm2, q2)):
+        ref = arm.fk(q[:3])
+        for name in Arm.available():
+            try:
+                cand = Arm.by_name(name)
+            except (ValueError, OSError):
+                continue
+            if cand.dof != arm.dof or np.allclose(cand.fk(q[:3]), ref, atol=1e-9):
+                continue                      # another joint count, or the same kinematics
+            poses = {"A": cand.fk(q1) if which == "arm 1" else A, "B": B, "C": C if which == "arm 1" else cand.fk(q2)}
+            m = loop_misfit("AXB=YCZ", poses)
+            if m <= 1.0 and base / max(m, 1e-300) >= FIT_FACTOR and (best is None or m < best[0]):
+                best = (m, which, name, arm.name, base / max(m, 1e-300))
+    return None if best is None else best[1:]
+
+
 def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=None,
                      cov_B="estimate", mode: str = "propagated", limits: str = "refuse",
                      guess=None, robust=ROBUST_DEFAULT, method: str = "mle", **options) -> CalibrationResult:
@@ -126,10 +152,16 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     except ImplausibleDataError as exc:
         if exc.cause is not None:       # a named mistake of B (e.g. inverted) stands as it is
             raise
+        other = _better_arm_model(q1, B, q2, arm1, arm2, A, C)
+        hint = (f"{other[0]} looks like a {other[1]!r}, not a {other[2]!r}: the loop fits {other[3]:.3g}x better "
+                f"with its kinematics (pass that arm; CLI --{'arm1' if other[0] == 'arm 1' else 'arm2'} "
+                f"{other[1]})" if other is not None else
+                f"check the arms ({arm1.name}, {arm2.name}: model, URDF and flange frame) and that the rows of "
+                f"q1, B and q2 belong together")
         raise ImplausibleDataError(
-            f"the arm model does not fit the joint readings ({'; '.join(exc.findings)}): check the arms "
-            f"({arm1.name}, {arm2.name}: model, URDF and flange frame) and that the rows of q1, B and q2 "
-            f"belong together. To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            f"the arm model does not fit the joint readings ({'; '.join(exc.findings)}): {hint}. To calibrate "
+            f"anyway pass check_plausibility=False (--no-plausibility).",
+            cause=None if other is None else f"arm {other[1]}", factor=None if other is None else other[3],
             findings=exc.findings) from None
     result = dataclasses.replace(result, diagnostics=dataclasses.replace(
         result.diagnostics, encoder_mode=mode, warnings=result.diagnostics.warnings + violations))

@@ -177,3 +177,23 @@ def test_joint_space_with_a_flagged_measurement(cell):
     for k in "XYZ":
         xi = tangent_error(r.estimates[k], cell.truth[k])
         assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
+
+
+@pytest.mark.slow
+def test_the_wrong_arm_model_is_named():
+    """Joint readings of a UR10 given as a UR5's: refused, the UR10 named (its kinematics close the
+    loop); the same readings with the right model calibrate."""
+    import axbycz
+    from axbycz.errors import ImplausibleDataError
+    from axbycz.kinematics import Arm
+    from axbycz.sim.noise import encoder_noise
+    from axbycz.sim.scenario import default_scenario
+
+    ur10, panda = Arm.by_name("ur10"), Arm.by_name("panda")
+    rng = np.random.default_rng(5)
+    d = default_scenario(ur10, panda).sample(40, rng)
+    q1, q2 = encoder_noise(d.q1, 1e-4, rng), encoder_noise(d.q2, 1e-4, rng)
+    with pytest.raises(ImplausibleDataError, match="arm 1 looks like a 'ur10', not a 'ur5'") as exc:
+        axbycz.calibrate_joints(q1, d.B, q2, Arm.by_name("ur5"), panda, encoder_sigma=1e-4)
+    assert exc.value.cause == "arm ur10" and "--arm1 ur10" in str(exc.value)
+    axbycz.calibrate_joints(q1, d.B, q2, ur10, panda, encoder_sigma=1e-4)
