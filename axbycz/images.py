@@ -29,6 +29,7 @@ noise: 6x6 per pose in GTSAM's Pose3 tangent at the estimate (right perturbation
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 
 import gtsam
@@ -297,14 +298,18 @@ def _match(A, C, obs: Observations, image_names, problem: str) -> tuple:
         names = [str(n) for n in image_names]
         if len(names) != len(A):
             raise ValueError(f"{len(names)} image names for {len(A)} poses of A")
-        row = {n: r for r, n in enumerate(names)}
-        if len(row) != len(names):
+        if len(set(names)) != len(names):
             raise ValueError("image_names repeat a name")
-        unmatched = [im.name for im in obs.images if im.name not in row]
-        if unmatched:
-            raise ValueError(f"image(s) {unmatched[:5]} have no pose (image_names lists the images the poses "
-                             f"belong to)")
-        return A, C, [row[im.name] for im in obs.images], "matched to the poses by image name"
+        # the names as given, else their file names, else without extension ("shots/img3.png",
+        # "img3.png" and "img3" name one image): the first reading under which every image has a pose
+        for how, key in (("name", str), ("file name", os.path.basename),
+                         ("file name without extension", lambda n: os.path.splitext(os.path.basename(n))[0])):
+            row = {key(n): r for r, n in enumerate(names)}
+            if len(row) == len(names) and all(key(im.name) in row for im in obs.images):
+                return A, C, [row[key(im.name)] for im in obs.images], f"matched to the poses by image {how}"
+        unmatched = [im.name for im in obs.images if im.name not in set(names)]
+        raise ValueError(f"image(s) {unmatched[:5]} have no pose (image_names lists the images the poses belong "
+                         f"to; matched by name, file name or file name without extension)")
     order = obs.order if obs.order else obs.names
     if len(order) != len(A):
         raise ValueError(f"{len(order)} images and {len(A)} poses of A: the poses are matched to the images in "

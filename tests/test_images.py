@@ -4,6 +4,7 @@ their detection in rendered images, camera files, corners files, and the calibra
 slow tests)."""
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import gtsam
@@ -312,6 +313,13 @@ def test_images_matched_by_name():
     r = calibrate_from_observations(sc.A[perm], obs, camera=DEFAULT_CAMERA, intrinsics="fixed",
                                     image_names=names)
     assert _err(sc.truth["X"], r.X) < 1e-8 and "by image name" in " ".join(r.notes)
+    # a poses file naming the images by path, or without the extension
+    obs_png = Observations(BOARD, [dataclasses.replace(im, name=im.name + ".png") for im in obs.images], [],
+                           obs.size, [], [n + ".png" for n in obs.order])
+    for given, how in (([f"shots/{n}.png" for n in names], "by image file name"), (names, "without extension")):
+        r = calibrate_from_observations(sc.A[perm], obs_png, camera=DEFAULT_CAMERA, intrinsics="fixed",
+                                        image_names=given)
+        assert _err(sc.truth["X"], r.X) < 1e-8 and how in " ".join(r.notes)
 
 
 def _heldout_rms(r, sc, obs, idx, problem):
