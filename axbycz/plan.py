@@ -137,6 +137,10 @@ class Plan:
     information: np.ndarray | None = None
     candidates: int = 0
     notes: list = field(default_factory=list)
+    #: the plan's criterion over a lower bound of it for any n of the candidates (the continuous
+    #: relaxation's, by Frank-Wolfe with its duality gap): 1 means no n of them do better
+    #: (D: the ratio of the per-parameter determinant roots; X, Y, Z: of the weighted traces)
+    optimality: float | None = None
 
 
 def _as_matrix(T) -> np.ndarray:
@@ -377,6 +381,56 @@ class _Selector:
         dec = np.einsum("kip,kip,p->k", G, KiG, self.weights)
         return float(np.sum(self.weights * np.diag(Mi))) - dec
 
+    def lower_bound(self, n: int, iterations: int = 100) -> float:
+        """A lower bound of the score over every set of n candidates: the relaxation over weights
+        0 <= w_i <= 1, sum n (convex: -log det, or the weighted trace of the inverse) solved by
+        Frank-Wolfe; the iterate's score minus its duality gap bounds the optimum from below."""
+        N, p = len(self.L), self.L.shape[-1]
+        if n >= N:
+            return self.score(self.info(range(N)))
+        Lf = self.L.reshape(-1, p)                                 # (6N, p): GEMMs, not einsums
+        rows = self.L.shape[1]
+
+        def info(w):
+            return self.prior + Lf.T @ (np.repeat(w, rows)[:, None] * Lf) + self.ridge
+
+        w = np.full(N, n / N)
+        bound = -math.inf
+        for _ in range(iterations):
+            M = info(w)
+            f = self._relaxed_score(M)
+            Mi = np.linalg.inv(M)
+            Q = Mi if self.criterion == "D" else Mi @ np.diag(self.weights) @ Mi
+            grad = -np.sum(((Lf @ Q) * Lf).reshape(N, rows, p), axis=(1, 2))     # d score / d w_i
+            vertex = np.zeros(N)
+            vertex[np.argpartition(grad, n - 1)[:n]] = 1.0
+            gap = float(grad @ (w - vertex))
+            bound = max(bound, f - gap)
+            if gap <= 1e-4 * max(abs(f), 1e-300):
+                break
+            Mv = info(vertex) - self.prior - self.ridge
+            Mw = M - self.prior - self.ridge
+            steps = [(self._relaxed_score(self.prior + self.ridge + (1 - g) * Mw + g * Mv), g)
+                     for g in (0.5, 0.2, 0.1, 0.05, 0.02, 0.01)]
+            best_f, best_g = min(steps)
+            if best_f >= f:
+                break
+            w = (1 - best_g) * w + best_g * vertex
+        return bound
+
+    def _relaxed_score(self, M: np.ndarray) -> float:
+        if self.criterion == "D":
+            sign, logdet = np.linalg.slogdet(M)
+            return -logdet if sign > 0 else math.inf
+        return float(np.sum(self.weights * np.diag(np.linalg.inv(M))))
+
+    def optimality(self, chosen: list) -> float:
+        """The chosen set's criterion over the lower bound (>= 1; per parameter for D)."""
+        score, bound = self.score(self.info(chosen)), self.lower_bound(len(chosen))
+        if self.criterion == "D":
+            return float(math.exp((score - bound) / self.L.shape[-1]))      # det ratio, per parameter
+        return float(score / bound) if bound > 0 else math.inf
+
     def greedy(self, n: int, chosen=()) -> list:
         chosen = list(chosen)
         free = np.setdiff1d(np.arange(len(self.L)), chosen)
@@ -497,9 +551,14 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = No
     chosen = [chosen[i] for i in order]
     by_step = [predicted_sigmas(sel.info(chosen[:k + 1]), unknowns) for k in range(len(chosen))]
     M = sel.info(chosen)
+    opt = sel.optimality(chosen) if sel.full_rank(M) else None
+    if opt is not None:
+        notes.append(f"the plan's criterion is within {100 * (opt - 1):.2g}% of the best any {len(chosen)} of the "
+                     f"{len(q1)} candidates can give (a lower bound by the continuous relaxation)")
     return Plan(q1=q1[chosen], q2=None if q2 is None else q2[chosen], predicted=by_step[-1],
                 predicted_by_step=by_step, criterion=criterion,
-                poses={k: v[chosen] for k, v in poses.items()}, information=M, candidates=len(q1), notes=notes)
+                poses={k: v[chosen] for k, v in poses.items()}, information=M, candidates=len(q1), notes=notes,
+                optimality=opt)
 
 
 def next_best(arm1, arm2, nominal, noise, existing, **kwargs) -> Plan:

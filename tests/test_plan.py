@@ -212,3 +212,23 @@ def test_eye_in_hand_predictions_are_honest_with_the_views_noise():
         rms_trans = 1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1)))
         assert abs(rms_rot / plan.predicted[k]["rot_deg"] - 1) < 0.25, (k, rms_rot, plan.predicted[k])
         assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < 0.25, (k, rms_trans, plan.predicted[k])
+
+
+def test_plan_reports_its_distance_from_the_best_possible(cell):
+    """The relaxation's lower bound is below the score of every set tried (the plan's and random
+    ones), and the plan is within a few percent of it."""
+    import axbycz.plan as pl
+
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", criterion="Y", seed=3, candidates=400)
+    assert plan.optimality is not None and 1.0 <= plan.optimality < 1.1
+    assert any("of the best any 10 of the 400 candidates" in n for n in plan.notes)
+    # the bound itself, on a pool: below any subset's score
+    model, unknowns = pl._problem(cell.arm2)
+    nom = pl._nominal(cell.truth, unknowns)
+    _, _, poses = pl.candidate_pool(cell.arm1, cell.arm2, nom, pl.Camera(), 300, np.random.default_rng(4))
+    L = pl._whitened_jacobians(model, nom, poses, pl._noise("medium", model.measurements))
+    sel = pl._Selector(L, np.zeros((L.shape[-1],) * 2), "D", unknowns, np.zeros(L.shape[-1]))
+    bound = sel.lower_bound(10)
+    rng = np.random.default_rng(5)
+    assert all(bound <= sel.score(sel.info(rng.choice(len(L), 10, replace=False))) for _ in range(20))
+    assert bound <= sel.score(sel.info(sel.exchange(sel.greedy(10))))
