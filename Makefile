@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_efficiency.py
 	$(PY) benchmarks/bench_judgement.py
 	$(PY) benchmarks/bench_images.py
+	$(PY) benchmarks/bench_next_best.py
 
 # the API reference from the docstrings (tests/test_docs.py fails when it lags the code)
 docs: $(STAMP)

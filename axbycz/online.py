@@ -318,6 +318,16 @@ class OnlineCalibration:
             raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {tuple(self.keys)}")
         return np.asarray(self._isam.marginalCovariance(self.keys[name]))
 
+    def information(self) -> np.ndarray:
+        """ISAM2's current joint information of the estimated parameters (the unknowns' 6
+        columns each in ``model.unknowns`` order, then the scale when estimated): the inverse
+        of their joint marginal covariance, over the measurements in ISAM2 (what a planner
+        starts from: axbycz.plan.next_best)."""
+        self._require_ready()
+        assert self._isam is not None
+        keys = gtsam.KeyVector([self.keys[k] for k in self._names])
+        return np.asarray(self._isam.jointMarginalInformation(keys).fullMatrix())
+
     def sigmas_deg_mm(self, name: str) -> tuple:
         """ISAM2's current 1-sigma of unknown ``name``: (rotation x, y, z deg, translation
         x, y, z mm), from :meth:`covariance`."""

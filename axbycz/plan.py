@@ -469,7 +469,13 @@ def _problem(arm2) -> tuple:
 def _prior_information(existing, p: int) -> np.ndarray:
     if existing is None:
         return np.zeros((p, p))
-    r = existing.last_result if hasattr(existing, "last_result") else existing
+    if hasattr(existing, "last_result"):             # an OnlineCalibration: its current information
+        if not existing.ready:
+            raise ValueError("existing must be a CalibrationResult with an information matrix (method='mle') or a "
+                             "ready OnlineCalibration")
+        info = np.asarray(existing.information())[:p, :p]
+        return 0.5 * (info + info.T)
+    r = existing
     if r is None or getattr(r, "information", None) is None:
         raise ValueError("existing must be a CalibrationResult with an information matrix (method='mle') or a "
                          "ready OnlineCalibration")

@@ -232,3 +232,24 @@ def test_plan_reports_its_distance_from_the_best_possible(cell):
     rng = np.random.default_rng(5)
     assert all(bound <= sel.score(sel.info(rng.choice(len(L), 10, replace=False))) for _ in range(20))
     assert bound <= sel.score(sel.info(sel.exchange(sel.greedy(10))))
+
+
+def test_next_best_starts_from_the_online_calibrations_current_information(cell):
+    """next_best(existing=OnlineCalibration) plans from ISAM2's information of the measurements
+    added so far (not a stale result of the first ones): the plan's information is the online
+    one plus the capture's."""
+    from axbycz.online import OnlineCalibration
+
+    covs = paper_covariances("medium")
+    rng = np.random.default_rng(8)
+    d = cell.sample(12, rng)
+    oc = OnlineCalibration(**{f"cov_{k}": covs[k] for k in "ABC"}, chunk=1)
+    for i in range(12):
+        oc.add(*(gaussian_noise(getattr(d, k)[i:i + 1], covs[k], rng) for k in "ABC"))
+    info = oc.information()
+    nb = next_best(cell.arm1, cell.arm2, oc.estimates, covs, oc, candidates=300)
+    assert np.linalg.slogdet(nb.information)[1] > np.linalg.slogdet(info)[1]
+    r = axbycz.calibrate(*(gaussian_noise(getattr(d, k), covs[k], np.random.default_rng(9)) for k in "ABC"),
+                         **{f"cov_{k}": covs[k] for k in "ABC"})
+    # ISAM2's information of 12 measurements is near a batch fit's of 12 (not of the first few)
+    assert abs(np.linalg.slogdet(info)[1] - np.linalg.slogdet(r.information)[1]) < 2.0
