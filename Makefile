@@ -46,6 +46,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_judgement.py
 	$(PY) benchmarks/bench_images.py
 	$(PY) benchmarks/bench_next_best.py
+	$(PY) benchmarks/bench_plan_cells.py
 
 # the API reference from the docstrings (tests/test_docs.py fails when it lags the code)
 docs: $(STAMP)
