@@ -28,6 +28,22 @@ def _far(rng):
     return eye_in_hand(rng, 30, distance_m=(1.5, 3.0), lateral_m=0.3, tilt_deg=20.0).measurements
 
 
+def _near(rng, n=30):
+    """A close target seen at steep angles: rotations of the view larger, lever arms shorter."""
+    return eye_in_hand(rng, n, distance_m=(0.25, 0.5), lateral_m=0.1, tilt_deg=50.0).measurements
+
+
+def _near_camera_pose(rng):
+    m = _near(rng)
+    return {"A": m["A"], "B": np.linalg.inv(m["B"])}
+
+
+def _near_motions(rng):
+    m = _near(rng, 61)
+    i = np.arange(0, 60, 2)
+    return {"A": np.linalg.inv(m["A"][i + 1]) @ m["A"][i], "B": m["B"][i + 1] @ np.linalg.inv(m["B"][i])}
+
+
 def _still(rng):
     from axbycz.sim.protocols import one_arm_still
     return one_arm_still(rng, trials=4, per_trial=10).measurements
@@ -56,6 +72,10 @@ PROBLEMS = {
     "AX=YB eye in hand": (_eye_in_hand_camera_pose, lambda m: axbycz.calibrate_axyb(**m)),
     "AX=XB": (lambda rng: random_axxb_problem(30, rng).measurements, lambda m: axbycz.calibrate_axxb(**m)),
     "AX=XB eye in hand": (_eye_in_hand_motions, lambda m: axbycz.calibrate_axxb(**m)),
+    "robot-world near": (_near, lambda m: robot_world(m["A"], m["B"])),
+    "hand-eye near": (_near, lambda m: hand_eye(m["A"], m["B"])),
+    "AX=YB eye in hand near": (_near_camera_pose, lambda m: axbycz.calibrate_axyb(**m)),
+    "AX=XB eye in hand near": (_near_motions, lambda m: axbycz.calibrate_axxb(**m)),
 }
 #: Mistakes that fit exactly alike with other unknowns (AXB=YCZ: B inverted or A and C swapped,
 #: with X and Z exchanged and Y inverted; AX=XB: A or B inverted, with X inverted, or either
@@ -112,7 +132,8 @@ def _mistakes(poses):
 #: little there and the diagnosis does not find the fix yet); strict, so a fix shows.
 KNOWN_MISSES = {("AXB=YCZ one arm still", True, "invert C")}
 #: The cells added second (a third geometry per problem) run on noisy data only: make test's budget
-SECOND_CELLS = ("AXB=YCZ one arm still", "robot-world far", "hand-eye far", "AX=YB eye in hand", "AX=XB eye in hand")
+SECOND_CELLS = ("AXB=YCZ one arm still", "robot-world far", "hand-eye far", "AX=YB eye in hand", "AX=XB eye in hand",
+                "robot-world near", "hand-eye near", "AX=YB eye in hand near", "AX=XB eye in hand near")
 CASES = [pytest.param(name, noisy, key, marks=[pytest.mark.xfail(strict=True, reason="known miss")]
                       if (name, noisy, key) in KNOWN_MISSES else [])
          for name, (make, _) in PROBLEMS.items() for noisy in ((True,) if name in SECOND_CELLS else (False, True))
