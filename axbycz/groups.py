@@ -62,8 +62,6 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     if labels.shape != (n,):
         raise ValueError(f"{grouping}: expected {n} labels (one per measurement), got shape {labels.shape}")
     groups = list(dict.fromkeys(labels.tolist()))
-    if len(groups) < 2:
-        raise ValueError(f"{grouping}: all measurements have the label {groups[0]!r}; use calibrate()")
     idx = {g: np.flatnonzero(labels == g) for g in groups}
     per = {}
     for g in groups:
@@ -71,6 +69,8 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
             per[g] = calibrate_axbycz(A[idx[g]], B[idx[g]], C[idx[g]], **kwargs)
         except DegenerateDataError as exc:
             raise DegenerateDataError(f"{grouping} {g!r} ({len(idx[g])} measurements): {exc}", exc.directions) from None
+    if len(groups) == 1:
+        return _single_group(per[groups[0]], grouping, groups[0], grouped, n)
     biggest = max(groups, key=lambda g: len(idx[g]))
     names = ["X"] + (["Y"] if "Y" not in grouped else []) + (["Z"] if "Z" not in grouped else [])
     names += [_key_name(u, g, grouped) for g in groups for u in ("Y", "Z") if u in grouped]
@@ -131,6 +131,19 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
         and not out.hit_max_iterations, information=Lam, diagnostics=diagnostics,
         groups={"grouping": grouping, "labels": [str(g) for g in groups],
                 "measurements": {str(g): int(len(idx[g])) for g in groups}})
+
+
+def _single_group(r: CalibrationResult, grouping: str, label, grouped: tuple, n: int) -> CalibrationResult:
+    """One label (e.g. a fleet's file of a single placement): calibrate()'s result as it is, its
+    grouped unknowns keyed by the label as in every grouped result (the covariance's blocks in
+    the same order)."""
+    rename = {u: _key_name(u, label, grouped) for u in r.unknowns}
+    return dataclasses.replace(
+        r, unknowns=tuple(rename[u] for u in r.unknowns),
+        estimates={rename.get(k, k): v for k, v in r.estimates.items()},
+        diagnostics=r.diagnostics.with_notes([f"one {grouping} ({label!r}): calibrate()'s result, "
+                                              f"{', '.join(grouped)} keyed by the label"]),
+        groups={"grouping": grouping, "labels": [str(label)], "measurements": {str(label): int(n)}})
 
 
 def _label(rest: str, groups: list):

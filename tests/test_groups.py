@@ -78,8 +78,6 @@ def test_groups_bad_input(cell):
         axbycz.calibrate(A, B, C, placement=labels, robot=labels)
     with pytest.raises(ValueError, match="18 labels"):
         axbycz.calibrate(A, B, C, placement=labels[:-1])
-    with pytest.raises(ValueError, match="use calibrate"):
-        axbycz.calibrate(A, B, C, placement=["one"] * len(labels))
     short = labels[:16] + ["tiny", "tiny"]
     with pytest.raises(DegenerateDataError, match="placement 'tiny'"):
         axbycz.calibrate(A, B, C, placement=short)
@@ -117,3 +115,21 @@ def test_scale_with_groups_is_refined_jointly():
     assert r.parameters[-1] == "scale" and r.covariance("scale").shape == (1, 1)
     e = tangent_error(r.X, p.truth["X"])
     assert np.all(np.abs(e) < 5 * np.sqrt(np.diag(r.covariance("X")))), e
+
+
+def test_a_single_label_is_the_plain_calibration_keyed_by_it():
+    """A file of one placement (e.g. in a fleet): calibrate()'s result as it is, Y named Y[label]."""
+    import numpy as np
+
+    import axbycz
+    from axbycz.sim.noise import isotropic_covariance
+    from axbycz.sim.synthetic import random_problem
+
+    p = random_problem(30, np.random.default_rng(0))
+    c = isotropic_covariance(1e-3, 1e-3)
+    m = p.noisy({k: c for k in "ABC"}, np.random.default_rng(1))
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], placement=["left"] * 30)
+    r0 = axbycz.calibrate(m["A"], m["B"], m["C"])
+    assert r.unknowns == ("X", "Y[left]", "Z") and r.groups["labels"] == ["left"]
+    np.testing.assert_array_equal(r.covariance("Y[left]"), r0.covariance("Y"))
+    np.testing.assert_array_equal(r.estimates["Y[left]"].matrix(), r0.Y.matrix())
