@@ -277,6 +277,10 @@ def _resolve_camera(camera, intrinsics, obs: Observations) -> tuple:
                      f"(RMS {rms:.3f} px)")
     elif not isinstance(camera, CameraModel):
         raise TypeError(f"camera must be a CameraModel or a camera file path, got {type(camera).__name__}")
+    if camera.size is not None and obs.size is not None and tuple(camera.size) != tuple(obs.size):
+        raise ValueError(f"the camera's intrinsics are for {camera.size[0]}x{camera.size[1]} px images, these are "
+                         f"{obs.size[0]}x{obs.size[1]}: intrinsics scale with the resolution (give the camera "
+                         f"file of this resolution)")
     if intrinsics == "fixed":
         notes.append("intrinsics held fixed as given: their uncertainty is not in the covariance (intrinsics="
                      "'estimate' refines them with the poses)")

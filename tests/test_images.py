@@ -299,6 +299,9 @@ def test_bad_input_is_named():
     with pytest.raises(ValueError, match="have no pose"):
         calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed",
                                     image_names=[f"x{i}" for i in range(6)])
+    other = CameraModel(1240.0, 1230.0, 644.0, 476.0, size=(1280, 960))
+    with pytest.raises(ValueError, match="1280x960 px images, these are 640x480"):
+        calibrate_from_observations(sc.A, obs, camera=other)
     nosize = Observations(BOARD, obs.images, [], None)
     with pytest.raises(ValueError, match="needs their size"):
         calibrate_from_observations(sc.A, nosize)
