@@ -51,7 +51,9 @@ def project(p: np.ndarray, k: np.ndarray, jacobians: bool = False):
     ``jacobians``, also d(uv)/dp (M, 2, 3) and d(uv)/dk (M, 2, 9)."""
     p = np.asarray(p, dtype=float)
     fx, fy, cx, cy, k1, k2, p1, p2, k3 = np.asarray(k, dtype=float)
-    z = p[:, 2]
+    # a point at or behind the camera (an optimizer's trial step): a finite, huge residual the
+    # step is rejected for, never a NaN that would stop the solve
+    z = np.maximum(p[:, 2], 1e-6)
     x, y = p[:, 0] / z, p[:, 1] / z
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
