@@ -35,6 +35,9 @@ def add_image_options(c, full: bool) -> None:
     g.add_argument("--intrinsics", choices=["fixed", "estimate"], default="estimate",
                    help="estimate the intrinsics jointly (default; from --camera's values or calibrateCamera's) "
                         "or keep --camera's fixed (their uncertainty then left out of the covariance)")
+    g.add_argument("--hold-intrinsics", metavar="NAMES",
+                   help="intrinsics held at --camera's (or calibrateCamera's) values while the others are "
+                        "estimated, comma-separated from fx,fy,cx,cy,k1,k2,p1,p2,k3 (e.g. k3)")
     g.add_argument("--image-column", metavar="NAME",
                    help="the --poses column naming each row's image (default: rows in the images' order)")
     g.add_argument("--image-size", metavar="WxH", help="with --corners and no --camera: the images' size in px")
@@ -103,6 +106,10 @@ def cmd_images(args, out=None) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     size = _image_size(args.image_size)
+    hold = tuple(h.strip() for h in (args.hold_intrinsics or "").split(",") if h.strip())
+    from axbycz.camera import INTRINSICS
+    if any(h not in INTRINSICS for h in hold):
+        raise UsageError(f"--hold-intrinsics: expected names from {','.join(INTRINSICS)}, got {args.hold_intrinsics!r}")
     inputs = [args.poses] + [p for p in (args.corners, args.camera) if p]
     fmt = check_outputs(args, inputs)
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
@@ -123,7 +130,7 @@ def cmd_images(args, out=None) -> int:
     with progress(f"calibrating from {len(obs.images)} images", args.quiet):
         result = calibrate_from_observations(ds.poses["A"], obs, problem=problem,
                                              C=ds.poses.get("C"), camera=args.camera,
-                                             intrinsics=args.intrinsics, image_names=names, **options)
+                                             intrinsics=args.intrinsics, image_names=names, hold=hold, **options)
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
     truth = None

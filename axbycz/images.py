@@ -39,7 +39,7 @@ from scipy.stats import chi2
 from axbycz.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
 from axbycz.errors import DegenerateDataError
-from axbycz.factors.reprojection import CHAINS, reprojection_factor
+from axbycz.factors.reprojection import CHAINS, INTRINSICS, reprojection_factor
 from axbycz.optimizer import optimize
 from axbycz.result import CalibrationResult
 from axbycz.validation import as_pose_array
@@ -122,6 +122,20 @@ class _PixelProblem:
     keep: dict                       # image index -> bool mask of its corners used
     intrinsics: str
     arm_covs: dict                   # "A"/"C" -> (N, 6, 6) prior covariance of each reported pose
+    held: dict                       # intrinsics held (name -> value) while the others are estimated
+
+    @property
+    def free(self) -> np.ndarray:
+        """Indices (INTRINSICS order) of the intrinsics in the camera variable."""
+        return np.array([j for j, n in enumerate(INTRINSICS) if n not in self.held])
+
+    def intrinsics_of(self, values: gtsam.Values, keys: dict, k_fixed: np.ndarray) -> np.ndarray:
+        """The (9,) intrinsics at ``values``."""
+        if self.intrinsics != "estimate":
+            return k_fixed
+        k = k_fixed.copy()
+        k[self.free] = np.asarray(values.atVector(keys["camera"]))
+        return k
 
 
 def _keys(problem: str, n: int) -> dict:
@@ -157,7 +171,8 @@ def _graph(pp: _PixelProblem, keys: dict, sig: dict, k_fixed: np.ndarray, loss: 
         var = {u: keys[u] for u in _unknowns(pp.problem)}
         var.update({arm: keys[(arm, i)] for arm in _arms(pp.problem)})
         g.add(reprojection_factor(pp.problem, var, {}, P, uv, noise,
-                                  keys["camera"] if pp.intrinsics == "estimate" else k_fixed))
+                                  keys["camera"] if pp.intrinsics == "estimate" else k_fixed,
+                                  pp.held if pp.intrinsics == "estimate" else None))
         blocks["px"].append(slice(row, row + 2 * len(P)))
         row += 2 * len(P)
     for arm in _arms(pp.problem):
@@ -212,7 +227,7 @@ def _corner_residuals(pp: _PixelProblem, values: gtsam.Values, keys: dict, k_fix
     """Image index -> (M, 2) residuals (px) of all its corners at ``values``."""
     from axbycz.factors.reprojection import reprojection_error
 
-    k = values.atVector(keys["camera"]) if pp.intrinsics == "estimate" else k_fixed
+    k = pp.intrinsics_of(values, keys, k_fixed)
     left, right = CHAINS[pp.problem]
     out = {}
     for i in pp.used:
@@ -258,7 +273,7 @@ def _arm_covariances(problem: str, options: dict, pose_r: CalibrationResult, n: 
     return out
 
 
-def _resolve_camera(camera, intrinsics, obs: Observations) -> tuple:
+def _resolve_camera(camera, intrinsics, obs: Observations, fix_k3: bool = False) -> tuple:
     if isinstance(camera, str):
         camera = load_camera(camera)
     if intrinsics is None:
@@ -272,7 +287,7 @@ def _resolve_camera(camera, intrinsics, obs: Observations) -> tuple:
                              "camera= (a CameraModel or a camera_info / OpenCV YAML file) or observations with size")
         views = [i for i, im in enumerate(obs.images) if len(im.ids) >= MIN_CORNERS]
         camera, rms = calibrate_intrinsics([obs.points(i) for i in views], [obs.images[i].uv for i in views],
-                                           obs.size)
+                                           obs.size, fix_k3=fix_k3)
         notes.append(f"intrinsics initialized by OpenCV's calibrateCamera on the {len(views)} images "
                      f"(RMS {rms:.3f} px)")
     elif not isinstance(camera, CameraModel):
@@ -325,7 +340,7 @@ def _match(A, C, obs: Observations, image_names, problem: str) -> tuple:
 
 def calibrate_from_observations(A, observations: Observations, board: Board | None = None, *,
                                 problem: str = "eye_in_hand", C=None, camera=None,
-                                intrinsics: str | None = None, image_names=None,
+                                intrinsics: str | None = None, hold=(), image_names=None,
                                 params: CalibrationParams | None = None, **options) -> ImageCalibrationResult:
     """X, Y (, Z) and the camera from the arms' poses and the target's detections.
 
@@ -341,6 +356,9 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     C : (N, 4, 4) base2 -> flange2 per image (AXB=YCZ)
     camera : CameraModel or a camera file (ROS camera_info or OpenCV YAML): the intrinsics' start
         (or their values when fixed); None: OpenCV's calibrateCamera on the same images
+    hold : intrinsics held at their values while the others are estimated (INTRINSICS names,
+        e.g. ``("k3",)``: OpenCV's CALIB_FIX_K3; with calibrateCamera's start, k3 then 0); their
+        rows and columns of the camera's covariance are zero
     intrinsics : "estimate" (default: refined jointly, from ``camera`` or calibrateCamera's values)
         or "fixed" (held at ``camera``'s: their uncertainty is then left out of the covariance,
         which is far too small when they come from calibrateCamera: NEES in the hundreds on
@@ -354,15 +372,23 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     if not isinstance(observations, Observations):
         raise TypeError("observations must be axbycz.vision.Observations (from detect() or read_corners())")
     obs = observations
+    given_camera = camera is not None
     if board is not None and board != obs.board:
         raise ValueError(f"board {board.spec()} is not the observations' board {obs.board.spec()}")
     fields = {f.name for f in dataclasses.fields(CalibrationParams)}
     p = resolve_params(params, {k: v for k, v in options.items() if k in fields})
     A, C, rows, how = _match(A, C, obs, image_names, problem)
-    camera, intrinsics, notes = _resolve_camera(camera, intrinsics, obs)
+    hold = tuple(hold)
+    bad = [h for h in hold if h not in INTRINSICS]
+    if bad:
+        raise ValueError(f"hold: {bad} are not intrinsics; they are {INTRINSICS}")
+    camera, intrinsics, notes = _resolve_camera(camera, intrinsics, obs, "k3" in hold)
+    if hold and intrinsics == "estimate":
+        notes.append(f"intrinsics {', '.join(hold)} held at {'their given' if given_camera else 'calibrateCamera'}"
+                     f" values, the others estimated")
     notes = list(obs.notes) + [f"{len(obs.images)} images with the board, {how}"] + notes + _missing_notes(obs)
     stage = _pose_stage(problem, obs, camera, A, C, rows, options, params, notes)
-    pix = _pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha)
+    pix = _pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha, hold)
     return _result(stage, pix, obs, camera, intrinsics, p.outlier_alpha, notes)
 
 
@@ -432,7 +458,7 @@ class _PixelFit:
 
 
 def _pixel_stage(stage: _PoseStage, obs: Observations, camera: CameraModel, intrinsics: str, options: dict,
-                 rows: list, alpha: float) -> _PixelFit:
+                 rows: list, alpha: float, hold: tuple = ()) -> _PixelFit:
     """The pixel-level ML fit from the pose stage's estimate: a robust start when anything looks
     off, then Gaussian fits leaving out the corners and images flagged, until none changes."""
     problem, used = stage.problem, list(stage.good)
@@ -443,12 +469,13 @@ def _pixel_stage(stage: _PoseStage, obs: Observations, camera: CameraModel, intr
     for arm in _arms(problem):
         for i in used:
             values.insert(keys[(arm, i)], gtsam.Pose3(stage.arms[arm][i]))
-    if intrinsics == "estimate":
-        values.insert(keys["camera"], camera.params)
     k_fixed = camera.params
+    held = {n: float(k_fixed[INTRINSICS.index(n)]) for n in hold}
     arm_covs = _arm_covariances(problem, options, stage.result, len(obs.images), rows)
     pp = _PixelProblem(problem, obs, used, stage.arms, {i: np.ones(len(obs.images[i].ids), bool) for i in used},
-                       intrinsics, arm_covs)
+                       intrinsics, arm_covs, held)
+    if intrinsics == "estimate":
+        values.insert(keys["camera"], k_fixed[pp.free])
     sig = {"px": stage.pixel_sigma}
     n_corners = sum(len(obs.images[i].ids) for i in used)
     level = chi2.isf(min(alpha / max(n_corners, 1), 0.5), 2)
@@ -488,7 +515,13 @@ def _result(stage: _PoseStage, pix: _PixelFit, obs: Observations, camera: Camera
     problem, pp, keys, values, res = stage.problem, pix.pp, pix.keys, pix.values, pix.residuals
     marg_keys = [keys[u] for u in _unknowns(problem)] + ([keys["camera"]] if intrinsics == "estimate" else [])
     joint = gtsam.Marginals(pix.graph, values).jointMarginalCovariance(gtsam.KeyVector(marg_keys)).fullMatrix()
-    cam = CameraModel.from_params(values.atVector(keys["camera"]), obs.size, camera.name) \
+    if intrinsics == "estimate":              # the camera's block over all 9, zero for those held
+        u6 = 6 * len(_unknowns(problem))
+        idx = np.r_[np.arange(u6), u6 + pp.free]
+        full = np.zeros((u6 + 9, u6 + 9))
+        full[np.ix_(idx, idx)] = joint
+        joint = full
+    cam = CameraModel.from_params(pp.intrinsics_of(values, keys, camera.params), obs.size, camera.name) \
         if intrinsics == "estimate" else camera
     used_res = {i: res[i][pp.keep[i]] for i in pp.used}
     corner_out = {obs.images[i].name: obs.images[i].ids[~pp.keep[i]].tolist() for i in pp.used

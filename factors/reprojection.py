@@ -152,7 +152,7 @@ def _skew_rows(v: np.ndarray) -> np.ndarray:
 
 
 def reprojection_factor(problem: str, keys: dict, measured: dict, points: np.ndarray, uv: np.ndarray,
-                        noise: gtsam.noiseModel.Base, intrinsics) -> gtsam.CustomFactor:
+                        noise: gtsam.noiseModel.Base, intrinsics, held: dict | None = None) -> gtsam.CustomFactor:
     """GTSAM factor of one image on the caller's keys.
 
     problem : a key of :data:`CHAINS`
@@ -161,7 +161,9 @@ def reprojection_factor(problem: str, keys: dict, measured: dict, points: np.nda
     measured : pose name -> gtsam.Pose3 (or 4x4) for the poses held fixed (the measured A, C)
     points, uv : the image's target points (M, 3) and their detected pixels (M, 2)
     noise : a (2M,)-dimensional noise model (pixels; robust if wanted)
-    intrinsics : a gtsam key (the intrinsics a Vector variable of 9) or the fixed (9,) values
+    intrinsics : a gtsam key (the intrinsics a Vector variable) or the fixed (9,) values
+    held : with a key, intrinsics held at fixed values (INTRINSICS name -> value, e.g.
+        ``{"k3": 0.0}``): the Vector variable then holds the others, in INTRINSICS order
     """
     if problem not in CHAINS:
         raise ValueError(f"problem must be one of {tuple(CHAINS)}, got {problem!r}")
@@ -175,6 +177,13 @@ def reprojection_factor(problem: str, keys: dict, measured: dict, points: np.nda
     var_names = [n for n in order if n in keys]
     k_key = int(intrinsics) if isinstance(intrinsics, (int, np.integer)) else None
     k_fixed = np.asarray(intrinsics, dtype=float) if k_key is None else np.zeros(9)
+    held = dict(held or {})
+    bad = [h for h in held if h not in INTRINSICS]
+    if bad:
+        raise ValueError(f"held intrinsics {bad} are not of {INTRINSICS}")
+    free = np.array([j for j, name in enumerate(INTRINSICS) if name not in held])
+    for name, v in held.items():
+        k_fixed[INTRINSICS.index(name)] = float(v)
     P = np.asarray(points, dtype=float).copy()
     D = np.asarray(uv, dtype=float).copy()
     if P.shape[0] != D.shape[0] or noise.dim() != 2 * len(P):
@@ -185,7 +194,11 @@ def reprojection_factor(problem: str, keys: dict, measured: dict, points: np.nda
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H):
         pose = {n: values.atPose3(keys[n]) for n in var_names}
         pose.update(fixed)
-        k = np.asarray(values.atVector(k_key)) if k_key is not None else k_fixed
+        if k_key is not None:
+            k = k_fixed.copy()
+            k[free] = np.asarray(values.atVector(k_key))
+        else:
+            k = k_fixed
         want = H is not None
         HH: list | None = [] if want else None
         e = reprojection_error([pose[n] for n in left], [pose[n] for n in right], k, P, D, HH)
@@ -195,11 +208,11 @@ def reprojection_factor(problem: str, keys: dict, measured: dict, points: np.nda
             for j, n in enumerate(var_names):
                 H[j] = by_name[n]
             if k_key is not None:
-                H[len(var_names)] = HH[-1]
+                H[len(var_names)] = HH[-1][:, free]
         return e
 
     desc = FactorDescription("reprojection", problem, tuple(factor_keys),
                              {n: m.matrix() for n, m in fixed.items()}, noise,
                              data={"keys": dict(keys), "points": P, "uv": D,
-                                   "intrinsics": k_key if k_key is not None else k_fixed.copy()})
+                                   "intrinsics": k_key if k_key is not None else k_fixed.copy(), "held": held})
     return gtsam.CustomFactor(noise, factor_keys, described(error, desc))

@@ -47,7 +47,7 @@ def build(description: FactorDescription) -> gtsam.CustomFactor:
     if d.kind == "reprojection":
         from axbycz.factors.reprojection import reprojection_factor
         return reprojection_factor(d.model, d.data["keys"], d.measured, d.data["points"], d.data["uv"], d.noise,
-                                   d.data["intrinsics"])
+                                   d.data["intrinsics"], d.data.get("held"))
     if d.kind == "loop":
         return loop_factor(d.model, list(d.keys), {m: np.asarray(v)[0] for m, v in d.measured.items()}, d.noise)
     stack = measurement_stack(d.measured)

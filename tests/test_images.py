@@ -713,3 +713,32 @@ def test_arm_error_dominating_the_pixels_is_weighted_right():
     assert lo < np.mean(nees) < hi, np.mean(nees)
     assert abs(np.mean(px) - 0.1) < 0.01
     assert np.mean(held["pixels"]) <= 1.02 * np.mean(held["pnp"]), held
+
+
+def test_held_intrinsics():
+    """k3 held while the rest is estimated: with the true camera as the start the recovery is
+    exact and k3's covariance rows are zero; the factor's camera Jacobian has the free columns."""
+    rng = np.random.default_rng(16)
+    sc = image_scenario(12, rng)
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    r = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, hold=("k3",))
+    assert _err(sc.truth["X"], r.X) < 1e-8 and r.camera.distortion[4] == DEFAULT_CAMERA.distortion[4]
+    S = r.covariance("camera")
+    assert np.all(S[8] == 0) and np.all(S[:, 8] == 0) and np.all(np.diag(S)[:8] > 0)
+    assert any("held" in n for n in r.notes)
+    with pytest.raises(ValueError, match="not intrinsics"):
+        calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, hold=("k4",))
+    P, uv = obs.points(0), obs.images[0].uv
+    kx, ky, kk = (gtsam.symbol(c, 0) for c in "xyk")
+    f = reprojection_factor("eye_in_hand", {"X": kx, "Y": ky}, {"A": sc.A[0]}, P, uv,
+                            gtsam.noiseModel.Unit.Create(2 * len(P)), kk, held={"k3": -0.01, "p1": 4e-4})
+    v = gtsam.Values()
+    v.insert(kx, gtsam.Pose3(sc.truth["X"]))
+    v.insert(ky, gtsam.Pose3(sc.truth["Y"]))
+    free = [j for j in range(9) if j not in (6, 8)]
+    v.insert(kk, K9[free])
+    Ab, _ = f.linearize(v).jacobian()
+    H: list = []
+    reprojection_error([gtsam.Pose3(sc.A[0]), gtsam.Pose3(sc.truth["X"])], [gtsam.Pose3(sc.truth["Y"])], K9, P, uv, H)
+    np.testing.assert_allclose(Ab[:, -7:], H[-1][:, free], atol=1e-12)
+    assert f.error(v) < 1e-16
