@@ -195,6 +195,7 @@ def test_no_convergence_exit_4_and_prior_output_untouched(tmp_path, dataset, cap
     assert out.read_text() == "PRIOR"
 
 
+@pytest.mark.slow
 def test_help_everywhere():
     for cmd in ("calibrate", "simulate", "demo", "study"):
         proc = subprocess.run([sys.executable, "-m", "axbycz.cli", cmd, "--help"], capture_output=True, text=True)

@@ -214,6 +214,7 @@ def test_gross_mistakes_are_refused_and_named(cell, mistake):
     assert exc.value.factor >= 10 and "better" in str(exc.value)
 
 
+@pytest.mark.slow
 def test_rows_out_of_order_no_rigid_loop(cell):
     m, _, rng = table1(cell, 30, 12)
     m["B"] = m["B"][rng.permutation(30)]
@@ -234,6 +235,7 @@ def test_plausibility_opt_out_and_limits(cell):
         call(m, limits=PlausibilityLimits(sensor_rot_deg=0.01))
 
 
+@pytest.mark.slow
 def test_wrong_arm_model_does_not_fit(cell):
     from axbycz.kinematics import Arm
     rng = np.random.default_rng(14)

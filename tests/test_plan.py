@@ -214,6 +214,7 @@ def test_eye_in_hand_predictions_are_honest_with_the_views_noise():
         assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < 0.25, (k, rms_trans, plan.predicted[k])
 
 
+@pytest.mark.slow
 def test_plan_reports_its_distance_from_the_best_possible(cell):
     """The relaxation's lower bound is below the score of every set tried (the plan's and random
     ones), and the plan is within a few percent of it."""
