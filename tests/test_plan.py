@@ -61,6 +61,17 @@ def test_fifteen_planned_poses_beat_thirty_random_visible_ones(cell):
     assert plan.predicted["Y"]["trans_mm"] <= base["trans_mm"], (plan.predicted["Y"], base)
 
 
+def _assert_predictions_honest(err: dict, plan, tol: float = 0.25) -> None:
+    """The RMS rotation and translation errors (tangent errors per unknown) within ``tol`` of the
+    plan's predicted sigmas."""
+    for k, v in err.items():
+        e = np.array(v)
+        rms_rot = np.degrees(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1))))
+        rms_trans = 1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1)))
+        assert abs(rms_rot / plan.predicted[k]["rot_deg"] - 1) < tol, (k, rms_rot, plan.predicted[k])
+        assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < tol, (k, rms_trans, plan.predicted[k])
+
+
 def test_predicted_sigmas_are_honest(cell):
     """40 simulations on the 15 planned captures with the noise as given: the RMS rotation and
     translation errors of every unknown within 25% of the predicted sigmas."""
@@ -73,12 +84,7 @@ def test_predicted_sigmas_are_honest(cell):
         r = axbycz.calibrate(m["A"], m["B"], m["C"], **{f"cov_{k}": covs[k] for k in "ABC"})
         for k in "XYZ":
             err[k].append(tangent_error(r.estimates[k], cell.truth[k]))
-    for k in "XYZ":
-        e = np.array(err[k])
-        rms_rot = np.degrees(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1))))
-        rms_trans = 1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1)))
-        assert abs(rms_rot / plan.predicted[k]["rot_deg"] - 1) < 0.25, (k, rms_rot, plan.predicted[k])
-        assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < 0.25, (k, rms_trans, plan.predicted[k])
+    _assert_predictions_honest(err, plan)
 
 
 @pytest.mark.slow
@@ -206,12 +212,7 @@ def test_eye_in_hand_predictions_are_honest_with_the_views_noise():
         r = axbycz.robot_world(A, V, cov_A=covs["A"], cov_B=covs["B"])
         for k, T in (("X", X), ("Y", Y)):
             err[k].append(tangent_error(r.estimates[k], T))
-    for k in ("X", "Y"):
-        e = np.array(err[k])
-        rms_rot = np.degrees(np.sqrt(np.mean(np.sum(e[:, :3] ** 2, axis=1))))
-        rms_trans = 1e3 * np.sqrt(np.mean(np.sum(e[:, 3:] ** 2, axis=1)))
-        assert abs(rms_rot / plan.predicted[k]["rot_deg"] - 1) < 0.25, (k, rms_rot, plan.predicted[k])
-        assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < 0.25, (k, rms_trans, plan.predicted[k])
+    _assert_predictions_honest(err, plan)
 
 
 @pytest.mark.slow
