@@ -133,10 +133,8 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
 
     import numpy as np
 
-    from axbycz.correspondence import recover_pairing
+    from axbycz.correspondence import MIN_RUN, recover_pairing, still_runs
     from axbycz.validation import as_pose_array, check_same_length
-
-    from axbycz.correspondence import MIN_RUN, still_runs
 
     A, B, C = as_pose_array(A, "A"), as_pose_array(B, "B"), as_pose_array(C, "C")
     check_same_length(A=A, B=B, C=C)
@@ -155,9 +153,9 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
             kwargs[f"cov_{arm}"] = np.asarray(cov)[details["rows"][arm]]
     r = calibrate_axbycz(A2, B, C2, **kwargs)
     n_groups = len(details["still"])
-    note = (f"correspondence unknown: each of the {n_groups} groups"
-            f"{' (runs of records with one arm still, read from the data)' if found else ''} paired by the screw invariants of its motions "
-            f"(arm held still: {', '.join(f'{g}: {s}' for g, s in list(details['still'].items())[:8])}"
+    read = " (runs of records with one arm still, read from the data)" if found else ""
+    note = (f"correspondence unknown: each of the {n_groups} groups{read} paired by the screw invariants of its "
+            f"motions (arm held still: {', '.join(f'{g}: {s}' for g, s in list(details['still'].items())[:8])}"
             f"{' ...' if n_groups > 8 else ''}); {details['reassigned']} of {len(B)} B rows paired with another "
             f"arm pose than their row's; the fit is the paired maximum likelihood on that pairing "
             f"(a record the invariants could not place is an outlier there)")

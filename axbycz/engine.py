@@ -57,8 +57,8 @@ from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
                                      candidate_components, component_floors, component_sigmas,
                                      pool_step, pool_to_budget, variance_components)
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
-from axbycz.plausibility import (PlausibilityLimits, absolute_motion_mistake, component_limit, diagnose, scale_mistake,
-                                 unit_mistakes, unpaired_mistake)
+from axbycz.plausibility import (PlausibilityLimits, absolute_motion_mistake, component_limit, diagnose, noise_fraction,
+                                 scale_mistake, unit_mistakes, unpaired_mistake)
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
@@ -845,8 +845,8 @@ def _implausible(inp: _Input, findings: list, mistake, factor: float) -> Implaus
 
 def _noise_fraction(inp: _Input, fit: _Fit) -> float:
     """The largest estimated noise component as a fraction of its plausible limit (0 if none)."""
-    return max((math.sqrt(max(t, 0.0)) / component_limit(c, inp.params.limits, SENSOR)
-                for c, t in zip(fit.components, fit.theta)), default=0.0)
+    return noise_fraction(((c.poses, c.kind, math.sqrt(max(t, 0.0))) for c, t in zip(fit.components, fit.theta)),
+                          inp.params.limits, SENSOR)
 
 
 def _check_misspecified(inp: _Input, fit: _Fit, cov: "_CovarianceOutcome") -> None:

@@ -20,7 +20,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 __all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "unit_mistakes",
-           "shift_mistakes", "absolute_motion_mistake", "unpaired_mistake", "FIT_FACTOR"]
+           "shift_mistakes", "absolute_motion_mistake", "unpaired_mistake", "noise_fraction", "FIT_FACTOR"]
 
 #: A candidate fix must make the loop fit at least this many times better to be named.
 FIT_FACTOR = 10.0
@@ -57,6 +57,13 @@ class PlausibilityLimits:
 
     def loop_rotation_sigma(self, poses, sensor: str = "B") -> float:
         return self.loop_limit(poses, "rotation", sensor)
+
+
+def noise_fraction(components, limits: PlausibilityLimits, sensor: str = "B") -> float:
+    """The largest of estimated noise components ((poses, kind, sigma) each, rad or m) as a
+    fraction of its plausible limit (0 if none)."""
+    return max((float(sigma) / limits.loop_limit(tuple(poses), kind, sensor) for poses, kind, sigma in components),
+               default=0.0)
 
 
 def component_limit(component, limits: PlausibilityLimits, sensor: str = "B") -> float:

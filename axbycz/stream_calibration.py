@@ -86,8 +86,9 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
 
 def _noise_fraction(r: CalibrationResult, limits) -> float:
     """The largest estimated noise component of ``r`` over its plausible limit."""
-    return max((c["sigma"] / limits.loop_limit(tuple(c["poses"]), c["kind"], "B") for c in r.noise.components),
-               default=0.0)
+    from axbycz.plausibility import noise_fraction
+
+    return noise_fraction(((c["poses"], c["kind"], c["sigma"]) for c in r.noise.components), limits)
 
 
 def _suspect(r: CalibrationResult, kwargs: dict) -> bool:
@@ -113,12 +114,12 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
     if f2 > 0 and f1 / f2 < FIT_FACTOR:
         return
     factor = f1 / f2 if f2 > 0 else math.inf
+    fits = (f"{factor:.3g}x better the other way round (noise sigma over its limit)" if math.isfinite(factor)
+            else "plausibly the other way round")
     raise ImplausibleDataError(
         f"AXB=YCZ: implausible data ({finding}). A and B look exchanged (the sensor's stream given as arm 1's "
-        f"and arm 1's as the sensor's): the streams fit "
-        + (f"{factor:.3g}x better the other way round (noise sigma over its limit)" if math.isfinite(factor) else
-           "plausibly the other way round") + f"; exchange them (CLI: --stream A=<arm 1's file> --stream B=<the sensor's>). "
-        f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+        f"and arm 1's as the sensor's): the streams fit {fits}; exchange them (CLI: --stream A=<arm 1's file> "
+        f"--stream B=<the sensor's>). To calibrate anyway pass check_plausibility=False (--no-plausibility).",
         cause="swap A B", factor=factor, findings=[finding])
 
 
