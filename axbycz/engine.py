@@ -59,6 +59,7 @@ from axbycz.noise_estimation import (NOISE_MODELS, THETA_FLOOR, ResidualNoise,
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
 from axbycz.plausibility import (PlausibilityLimits, absolute_motion_mistake, component_limit, diagnose, noise_fraction,
                                  scale_mistake, unit_mistakes, unpaired_mistake)
+from axbycz.shared_errors import repeated_readings, shared_error_information
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 from axbycz.result import CalibrationResult, Diagnostics, Initialization, NoiseSummary, Residuals
 from axbycz.stats import chi2_isf, chi2_quantile, chi2_sf, norm_isf
@@ -1166,6 +1167,40 @@ class _CovarianceOutcome:
     sandwich: np.ndarray | None = None
     inflation: float | None = None
     inflation_worst: float | None = None
+    note: str | None = None          # measured poses whose error is shared (an arm held still)
+
+
+def _shared_errors(inp: _Input, fit: _Fit, bread: np.ndarray) -> tuple:
+    """(p, p) covariance the independent noise model leaves out where a measured pose's reading
+    repeats (an arm held still: one error shared by its records; axbycz.shared_errors), and a
+    note saying which poses and how much it raises the sigmas (None when no reading repeats)."""
+    used = np.flatnonzero(fit.used)
+    p = bread.shape[0]
+    middle = np.zeros((p, p))
+    held = []
+    W = None
+    for pose in inp.model.measurements:
+        labels = repeated_readings(inp.arrays[pose])[used]
+        if (labels < 0).all() or np.bincount(labels[labels >= 0]).max() < 2:
+            continue
+        if W is None:
+            W = np.linalg.inv(fit.covs[used]) * _robust_weights(inp, fit)[:, None, None]
+            noise = _Noise(inp).model
+            T = noise.transfers(fit.estimates)
+        D = noise.pose_covariances(pose, fit.components, fit.theta)[used]
+        middle += shared_error_information(fit.jacobians[used], W, T[pose][used], D, labels)
+        reps = labels[labels >= 0]
+        held.append(f"{pose} ({len(np.unique(reps))} reading(s) repeated by {len(reps)} records)")
+    if not held:
+        return np.zeros((p, p)), None
+    shared = bread @ middle @ bread
+    shared = 0.5 * (shared + shared.T)
+    ratio = np.sqrt(np.clip(np.diag(bread + shared), 0, None) / np.maximum(np.diag(bread), 1e-300))
+    k = int(np.argmax(ratio))
+    note = (f"readings repeated exactly (an arm held still): {', '.join(held)}; a repeated reading's error "
+            f"is one error shared by its records, and the covariance counts it so (sigma of "
+            f"{_parameter_label(inp.names, k)} {ratio[k]:.2g}x that of independent errors)")
+    return shared, note
 
 
 def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tuple:
@@ -1180,16 +1215,18 @@ def _covariance(inp: _Input, fit: _Fit, lin, Lam: np.ndarray, keys: dict) -> tup
         # (components the data barely determine) it is not applied
         if np.linalg.eigvalsh(corrected)[0] > 0:
             model_cov = corrected
+    shared, out_note = _shared_errors(inp, fit, bread)
+    model_cov = model_cov + shared
     u, u3, WJ = _standardized(inp, fit, Lam)
     adequacy = _adequacy(u, len(fit.components))
-    out = _CovarianceOutcome(inp.params.covariance, model_cov, adequacy)
+    out = _CovarianceOutcome(inp.params.covariance, model_cov, adequacy, note=out_note)
     rejected = adequacy["p_value"] is not None and adequacy["p_value"] < WARN_P
     if inp.params.covariance != "sandwich" and not rejected:
         return model_cov, out
     # per-measurement scores with the HC3 leverage correction (the small-sample form that
     # stays closest to honest with few measurements per parameter)
     scores = np.einsum("nip,ni->np", WJ, u3)
-    sandwich = bread @ (scores.T @ scores) @ bread
+    sandwich = bread @ (scores.T @ scores) @ bread + shared
     sandwich = 0.5 * (sandwich + sandwich.T)
     L = np.linalg.cholesky(model_cov)
     ratios = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))
@@ -1345,7 +1382,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=warns + scale_warnings, notes=_weak_note(inp, fit, Lam) + notes, covariance=cov.kind,
+        warnings=warns + scale_warnings, notes=_weak_note(inp, fit, Lam) + notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test)
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}

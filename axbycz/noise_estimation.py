@@ -191,6 +191,28 @@ class ResidualNoise:
             out[k] /= len(c.poses)
         return out
 
+    def transfers(self, estimates) -> dict:
+        """name -> (N, 6, 6): how each measured pose's noise enters the residual at ``estimates``
+        (noise_transfers)."""
+        return noise_transfers(self.model, self._xs(estimates), self.stack, scale=estimates.get(SCALE))
+
+    def pose_covariances(self, pose: str, components, theta) -> np.ndarray:
+        """(N, 6, 6) covariance of measured ``pose``'s own noise per measurement, in its right
+        tangent ([rot; trans], rad and m): the given part plus each estimated component that
+        holds it (a pooled component's variance shared equally among its poses, as in
+        component_matrices)."""
+        out = np.zeros((self.n, 6, 6)) if self.given.get(pose) is None else np.array(self.given[pose], dtype=float)
+        for k, c in enumerate(components):
+            if pose not in c.poses:
+                continue
+            if c.shape is not None:
+                U = camera_unit_covariances(self.stack.matrices[pose], c.shape)
+            else:
+                U = np.zeros((6, 6))
+                U[c.columns, c.columns] = np.eye(c.columns.stop - c.columns.start)
+            out += float(theta[k]) * U / len(c.poses)
+        return out
+
     @staticmethod
     def total(P: np.ndarray, V: np.ndarray, theta) -> np.ndarray:
         """P + sum_k theta_k V_k."""

@@ -11,7 +11,7 @@ from scipy.stats import uniform_direction
 from axbycz.presets import PAPER_LEVELS, isotropic_covariance, paper_half_widths
 
 __all__ = ["perturb", "gaussian_noise", "isotropic_covariance", "PAPER_LEVELS", "UniformNoise",
-           "paper_noise", "inject_outliers", "encoder_noise"]
+           "paper_noise", "inject_outliers", "encoder_noise", "shared_gaussian_noise"]
 
 
 def perturb(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -30,6 +30,16 @@ def gaussian_noise(T: np.ndarray, cov, rng: np.random.Generator) -> np.ndarray:
     L = _psd_sqrt(cov)
     xi = np.einsum("nij,nj->ni", L, rng.standard_normal((n, 6)))
     return perturb(T, xi)
+
+
+def shared_gaussian_noise(T: np.ndarray, cov, rng: np.random.Generator) -> np.ndarray:
+    """As gaussian_noise, but one draw per distinct pose: records that repeat a pose (an arm
+    held still) keep one reading with one error, as a held arm's controller reports it.
+
+    cov: one 6x6 covariance (GTSAM's Pose3 tangent, rad and m)."""
+    T = np.asarray(T, dtype=float)
+    _, first, inverse = np.unique(T.reshape(len(T), 16), axis=0, return_index=True, return_inverse=True)
+    return gaussian_noise(T[first], cov, rng)[inverse.reshape(-1)]
 
 
 def _psd_sqrt(c: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ from axbycz.errors import ImplausibleDataError
 from axbycz.handeye import robot_world
 from axbycz.metrics import nees, tangent_error
 from axbycz.report import format_report
-from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+from axbycz.sim.noise import gaussian_noise, isotropic_covariance, shared_gaussian_noise
 from axbycz.sim.protocols import one_arm_still
 from axbycz.sim.synthetic import random_pose
 from axbycz.stats import chi2_quantile
@@ -40,6 +40,35 @@ def test_one_arm_still_protocol_is_calibrated_not_refused(rot_deg):
     lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
     for k in "XYZ":
         assert lo <= np.mean(e[k]) <= hi, (k, np.mean(e[k]))
+
+
+@pytest.mark.slow
+def test_held_arm_error_shared_by_its_records_is_in_the_covariance():
+    """One arm still per trial reporting one reading, so one error for the trial's 50 records
+    (what a held arm's controller gives; unmodelled kinematic errors behave so): the
+    independent noise model alone is optimistic (mean NEES of Y far above 6); the default
+    call counts each repeated reading's error once, the mean NEES of X, Y and Z is within the
+    family-wise 99% interval of chi2_{6T}/T, and a note says which poses repeat."""
+    T = 12
+    e = {k: [] for k in "XYZ"}
+    raised = []
+    for seed in range(T):
+        rng = np.random.default_rng(7_100 + seed)
+        p = one_arm_still(rng)
+        A = shared_gaussian_noise(p.measurements["A"], COV_ARM, rng)
+        C = shared_gaussian_noise(p.measurements["C"], COV_ARM, rng)
+        B = gaussian_noise(p.measurements["B"], COV_SENSOR, rng)
+        r = axbycz.calibrate(A, B, C)
+        assert not r.warnings, r.warnings
+        note = [n for n in r.notes if n.startswith("readings repeated exactly")]
+        assert note and "A (3 reading(s) repeated by 150 records)" in note[0], r.notes
+        for k in "XYZ":
+            e[k].append(nees(r.estimates[k], p.truth[k], r.covariance(k)))
+        raised.append(float(note[0].split("x that of independent")[0].rsplit(" ", 1)[1]))
+    lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
+    for k in "XYZ":
+        assert lo <= np.mean(e[k]) <= hi, (k, np.mean(e[k]))
+    assert min(raised) > 2, raised          # the shared errors matter: some sigma at least doubled
 
 
 def test_weakly_excited_direction_is_a_note_with_its_sigma():
