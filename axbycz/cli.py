@@ -223,9 +223,19 @@ def _has_pose_columns(path: str, pose: str) -> bool:
 
 
 def _time_offset_arg(text):
-    """--time-offset: 'estimate', one value for every robot stream, or A=v,C=w (seconds)."""
+    """--time-offset: 'estimate', one value for every robot stream, A=v,C=w (seconds), or
+    'estimate:A=v,C=w' (estimated, starting there): (offset, start or None)."""
     if text in (None, "estimate"):
-        return text
+        return text, None
+    if text.startswith("estimate:"):
+        start = _time_offset_arg(text[len("estimate:"):])[0]
+        if not isinstance(start, dict):
+            raise UsageError(f"--time-offset: expected estimate:A=SECONDS,C=SECONDS, got {text!r}")
+        return "estimate", start
+    return _fixed_offsets(text), None
+
+
+def _fixed_offsets(text):
     try:
         if "=" not in text:
             return float(text)
@@ -237,7 +247,8 @@ def _time_offset_arg(text):
             out[name] = float(v)
         return out
     except ValueError:
-        raise UsageError(f"--time-offset: expected 'estimate', SECONDS or A=SECONDS,C=SECONDS, got {text!r}") from None
+        raise UsageError(f"--time-offset: expected 'estimate', SECONDS, A=SECONDS,C=SECONDS or "
+                         f"estimate:A=SECONDS,C=SECONDS, got {text!r}") from None
 
 
 def _calibrate_streams(args, out):
@@ -256,7 +267,7 @@ def _calibrate_streams(args, out):
         specs[name] = spec
     if "B" not in specs:
         raise UsageError("--stream: the sensor stream B (the clock) is needed")
-    offset = "estimate" if args.time_offset is None else _time_offset_arg(args.time_offset)
+    offset, start = ("estimate", None) if args.time_offset is None else _time_offset_arg(args.time_offset)
     if isinstance(offset, float):
         offset = {k: offset for k in specs if k != "B"}
     noise = parse_noise(args.noise, tuple(specs))
@@ -277,7 +288,8 @@ def _calibrate_streams(args, out):
         streams[name] = dataclasses.replace(s, poses=np.linalg.inv(s.poses),
                                             notes=s.notes + [f"{name} inverted as asked (--invert {name})"])
     with progress(f"calibrating the streams {', '.join(streams)}", args.quiet):
-        result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods, **kw)
+        result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods,
+                                   offset_start=start, **kw)
     source = ", ".join(f"{k}={v}" for k, v in specs.items())
     print_report(args, result, report_to, source=source, truth=truth)
     if not result.converged:
@@ -698,9 +710,10 @@ def _add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: 
         c.add_argument("--stream", action="append", metavar="NAME=SPEC",
                        help="timestamped stream of pose NAME (A, B, C; B the sensor clock): a TUM file, a "
                             "stamped CSV, or BAG:TOPIC[#CHILD_FRAME]; repeatable (A, B, C: AXB=YCZ; A, B: AX=YB)")
-        c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S",
+        c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S|estimate:A=S,C=S",
                        help="with --stream: seconds added to a robot stream's stamps to put them on the sensor "
-                            "clock, or 'estimate' (default: estimate)")
+                            "clock, or 'estimate' (default), or 'estimate:A=S,C=S' to estimate them starting "
+                            "there (clocks known roughly)")
         c.add_argument("--max-gap-periods", type=_ranged(float, 0, lo_open=True), default=3.0, metavar="K",
                        help="with --stream: never interpolate across a gap longer than K periods (default 3)")
     c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")

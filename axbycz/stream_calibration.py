@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from axbycz.engine import calibrate_shifted
+from axbycz.engine import calibrate_shifted, loop_misfit
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
@@ -43,7 +43,7 @@ def _problem_of(names) -> str:
 
 
 def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
-                      max_offset: float = 0.5, **kwargs) -> CalibrationResult:
+                      max_offset: float = 0.5, offset_start: dict | None = None, **kwargs) -> CalibrationResult:
     """Calibrate from timestamped streams: name ("A", "B", "C"; B the sensor and the clock)
     -> Stream or a file spec for :func:`axbycz.streams.read_stream`.
 
@@ -55,7 +55,11 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     time_offset : "estimate", None (0 for every stream) or a dict name -> seconds (the value
         added to that stream's stamps to put them on the sensor clock).
     max_gap_periods : interpolation never bridges a longer gap (in the stream's median periods).
-    max_offset : the cross-correlation searches offsets within +- this (s).
+    max_offset : the cross-correlation searches offsets within +- this (s); each round of the
+        estimation moves an offset by at most a quarter of it.
+    offset_start : with time_offset="estimate", name -> seconds to start the estimation from
+        (clocks known roughly, e.g. 1.5 s apart); default 0 (AXB=YCZ) or the cross-correlation
+        (robot-world).
     kwargs : as calibrate() (noise, robust, scale, params, ...).
 
     The result carries ``time_offsets`` (name -> {"value", "sigma"}; sigma None unless
@@ -68,19 +72,27 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     named (the clocks make it a question of the streams, not of the synchronized poses).
     """
     streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
+    if offset_start is not None:
+        robots = set(streams) - {"B"}
+        if time_offset != "estimate" or not isinstance(offset_start, dict) or set(offset_start) - robots or \
+                not all(isinstance(v, (int, float)) and math.isfinite(v) for v in offset_start.values()):
+            raise ValueError(f"offset_start: expected, with time_offset='estimate', a dict of seconds for the robot "
+                             f"stream(s) {sorted(robots)}, got {offset_start!r}")
     run = functools.partial(_calibrate_streams, time_offset=time_offset, max_gap_periods=max_gap_periods,
-                            max_offset=max_offset)
+                            max_offset=max_offset, offset_start=offset_start)
     check = _problem_of(streams) == "AXB=YCZ" and kwargs.get("check_plausibility", True)
+    given = time_offset if isinstance(time_offset, dict) else {}
     try:
         r = run(streams, **kwargs)
     except ImplausibleDataError as exc:
         if check and exc.cause != "swap A B":
-            _refuse_if_exchanged(streams, run, kwargs, None, "; ".join(exc.findings) or str(exc))
+            _refuse_if_exchanged(streams, run, kwargs, None, "; ".join(exc.findings) or str(exc), given,
+                                 max_gap_periods)
         raise
     if check and _suspect(r, kwargs):
         _refuse_if_exchanged(streams, run, kwargs, r, "the noise model does not describe the residuals at all "
                              f"(adequacy p = {(r.noise.adequacy or {}).get('p_value', 0.0):.2g}) and the noise sits "
-                             f"near its limits")
+                             f"near its limits", given, max_gap_periods)
     return r
 
 
@@ -99,11 +111,31 @@ def _suspect(r: CalibrationResult, kwargs: dict) -> bool:
     return p is not None and p < GROSS_ADEQUACY_P and _noise_fraction(r, limits) >= GROSS_NOISE_FRACTION
 
 
-def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult | None, finding: str) -> None:
+#: The exchanged streams get a full calibration only when, synchronized as given, their quick
+#: misfit (axbycz.engine.loop_misfit) is this many times smaller than the streams' own: the
+#: quick misfit is rough (clock offsets not yet found), the full run decides (FIT_FACTOR).
+EXCHANGE_SCREEN = 2.0
+
+
+def _quick_misfit(streams: dict, offsets: dict, max_gap_periods: float, params) -> float:
+    """loop_misfit of AXB=YCZ on the streams synchronized at ``offsets`` (inf if they cannot be)."""
+    try:
+        sync = synchronize(streams, "B", {k: offsets.get(k, 0.0) for k in streams if k != "B"}, max_gap_periods)
+    except ValueError:
+        return math.inf
+    return loop_misfit("AXB=YCZ", sync.arrays, params)
+
+
+def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult | None, finding: str,
+                         offsets: dict, max_gap_periods: float) -> None:
     from axbycz.engine import resolve_params
     from axbycz.plausibility import FIT_FACTOR
 
     other = {**streams, "A": streams["B"], "B": streams["A"]}
+    params = kwargs.get("params")
+    mine, theirs = (_quick_misfit(s, offsets, max_gap_periods, params) for s in (streams, other))
+    if not theirs * EXCHANGE_SCREEN <= mine:
+        return                  # the exchange fits no better, even roughly: no full run (seconds)
     try:
         r2 = run(other, **kwargs)
     except (ImplausibleDataError, DegenerateDataError, ValueError):
@@ -124,7 +156,7 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
 
 
 def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
-                       max_offset: float = 0.5, **kwargs) -> CalibrationResult:
+                       max_offset: float = 0.5, offset_start: dict | None = None, **kwargs) -> CalibrationResult:
     """The calibration of :func:`calibrate_streams` on streams already read."""
     problem = _problem_of(streams)
     notes = [n for s in streams.values() for n in s.notes]
@@ -140,8 +172,10 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
         # robot-world: B's angular speed is A's (B = X^-1 A^-1 Y), so their cross-correlation finds the
         # offset; AXB=YCZ: B turns with both arms, its speed is no arm's, so the joint
         # refinement starts from zero (it converges from offsets far beyond the sensor period)
-        offsets = ({k: correlation_offset(streams["B"], streams[k], max_offset) for k in robots}
-                   if problem == "AXB=Y" else {k: 0.0 for k in robots})
+        start = offset_start or {}
+        offsets = {k: (float(start[k]) if k in start else
+                       correlation_offset(streams["B"], streams[k], max_offset) if problem == "AXB=Y" else 0.0)
+                   for k in robots}
     else:
         raise ValueError(f"time_offset must be 'estimate', None or a dict of seconds, got {time_offset!r}")
     estimate = time_offset == "estimate"
@@ -174,8 +208,19 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
         if max(abs(v) for v in step.values()) < OFFSET_TOL:
             break
     sync = synchronize(streams, "B", offsets, max_gap_periods)
-    r = calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
-                           **{k: v for k, v in kwargs.items() if k != "guess"})
+    try:
+        r = calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
+                               **{k: v for k, v in kwargs.items() if k != "guess"})
+    except ImplausibleDataError as exc:
+        if exc.cause is None and problem == "AXB=YCZ":
+            # no mistake named: the offsets may lie beyond what the rounds reach from zero
+            reached = ", ".join(f"{k} {1e3 * offsets[k]:+.0f} ms" for k in robots)
+            where = "from the start given" if offset_start else "from zero"
+            exc.args = (f"{exc.args[0]} The clock offsets were searched {where} (reached {reached}; they move at "
+                        f"most {MAX_ROUNDS * max_offset / 4:g} s in {MAX_ROUNDS} rounds): if the clocks differ by "
+                        f"more, start the search near them (offset_start={{'A': seconds, 'C': seconds}}; CLI: "
+                        f"--time-offset estimate:A=SECONDS,C=SECONDS).",) + exc.args[1:]
+        raise
     shifts = r.time_shifts or {}
     offsets = {k: offsets[k] + shifts[k]["value"] for k in robots}
     return dataclasses.replace(

@@ -159,6 +159,42 @@ CASES = {
     "batch jobs 0": (None, ["batch", "{w}/data.csv", "--out-dir", "{w}/r2", "--jobs", "0"], 2, ["--jobs: must be"]),
     "study trials 0": (None, ["study", "--trials", "0"], 2, ["--trials: must be"]),
     "simulate outliers 2": (None, ["simulate", "--out", "{w}/s.csv", "--outliers", "2"], 2, ["--outliers: must be"]),
+    "batch jobs -2": (None, ["batch", "{w}/data.csv", "--out-dir", "{w}/r2", "--jobs", "-2"], 2, ["--jobs: must be"]),
+    "max gap periods 0": (None, ["calibrate", "--stream", "A={w}/a.tum", "--stream", "B={w}/b.tum",
+                                 "--max-gap-periods", "0"], 2, ["--max-gap-periods: must be > 0"]),
+    "time offset start without names": (None, ["calibrate", "--stream", "A={w}/a.tum", "--stream", "B={w}/b.tum",
+                                               "--time-offset", "estimate:1.5"], 2, ["estimate:A=SECONDS"]),
+    "all-zero noise": (None, ["calibrate", "{w}/data.csv", "--noise", "A=0,0;B=0,0;C=0,0", "--out", "{w}/out.json"],
+                       2, ["singular", "positive definite"]),
+    "simulate csv into yaml": (None, ["simulate", "--n", "10", "--out", "{w}/sim.yaml"], 2, ["not .yaml"]),
+    "frame name with a quote": (None, ["calibrate", "{w}/data.csv", "--frames", 'sensor=a">b', "--out",
+                                       "{w}/out.json"], 2, ["not a ROS frame name"]),
+    # rows pasted twice: kept once, named (exit 0; no file but the new result written)
+    "rows pasted twice": (lambda w: _edit_lines(w / "data.csv", lambda ls: ls + ls[5:8]),
+                          ["calibrate", "{w}/data.csv", "--quiet", "--out", "{w}/dup.json"], 0,
+                          ["3 row(s) repeat an earlier row exactly", "kept once"]),
+    # --- result files that are not what they say
+    "export reflected X": (
+        lambda w: _result(w / "res.json", lambda d: d["X"]["matrix"].__setitem__(0, [-v for v in d["X"]["matrix"][0]])),
+        ["export", "{w}/res.json", "--to", "urdf", "--out", "{w}/out.json"], 2, ["determinant -1"]),
+    "export NaN X": (
+        lambda w: _result(w / "res.json", lambda d: d["X"]["matrix"][0].__setitem__(0, float("nan"))),
+        ["export", "{w}/res.json", "--to", "urdf", "--out", "{w}/out.json"], 2, ["non-finite", "row 0"]),
+    "export bad bottom row": (
+        lambda w: _result(w / "res.json", lambda d: d["X"]["matrix"].__setitem__(3, [0, 0, 1, 1])),
+        ["export", "{w}/res.json", "--to", "urdf", "--out", "{w}/out.json"], 2, ["bottom row"]),
+    "export 3x3 X": (
+        lambda w: _result(w / "res.json", lambda d: d["X"].update(matrix=[r[:3] for r in d["X"]["matrix"][:3]])),
+        ["export", "{w}/res.json", "--to", "urdf", "--out", "{w}/out.json"], 2, ["expected shape (4, 4)"]),
+    "export X under another key": (
+        lambda w: _result(w / "res.json", lambda d: d.update(W=d.pop("X"))),
+        ["export", "{w}/res.json", "--to", "urdf", "--out", "{w}/out.json"], 2, ["no unknown X"]),
+    "export truncated YAML": (
+        lambda w: (w / "res.yaml").write_text("X:\n  matrix: [[1,0\n"),
+        ["export", "{w}/res.yaml", "--to", "urdf", "--out", "{w}/out.json"], 2, ["line 3", "not valid YAML"]),
+    "export empty result": (
+        lambda w: (w / "empty.json").write_text(""),
+        ["export", "{w}/empty.json", "--to", "urdf", "--out", "{w}/out.json"], 2, ["line 1", "not valid JSON"]),
 }
 
 

@@ -306,3 +306,32 @@ def test_streams_a_and_b_exchanged_are_refused_and_named():
         calibrate_streams(swapped)
     assert exc.value.cause == "swap A B"
     calibrate_streams(sim.streams)                      # the same data the right way round: accepted
+
+
+@pytest.mark.slow
+def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
+    """AXB=YCZ streams with arm 1's clock 1.5 s off (beyond what the rounds reach from zero): refused
+    with the offsets reached and --time-offset named, and the exchanged streams not calibrated in
+    full (they fit no better even roughly); started near the offset, the same streams calibrate."""
+    import dataclasses
+    import time
+
+    from axbycz.errors import ImplausibleDataError
+    from axbycz.presets import paper_covariances
+
+    c = paper_covariances("medium")
+    sim = simulate_streams(8.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    A = sim.streams["A"]
+    off = {**sim.streams, "A": dataclasses.replace(A, stamps=A.stamps + 1.5)}
+    t0 = time.perf_counter()
+    with pytest.raises(ImplausibleDataError, match="searched from zero") as exc:
+        calibrate_streams(off)
+    assert "--time-offset estimate:A=SECONDS,C=SECONDS" in str(exc.value) and "look exchanged" not in str(exc.value)
+    r = calibrate_streams(off, offset_start={"A": -1.5})           # the clocks known roughly
+    assert not r.warnings, r.warnings
+    truth = {"A": 0.023 - 1.5, "C": -0.017}
+    for k in "AC":
+        assert abs(r.time_offsets[k]["value"] - truth[k]) < 4 * r.time_offsets[k]["sigma"] + 1e-4
+    with pytest.raises(ValueError, match="offset_start"):
+        calibrate_streams(off, time_offset=None, offset_start={"A": -1.5})
+    assert time.perf_counter() - t0 < 120            # a sanity bound (the exchange was a 47 s extra run)
