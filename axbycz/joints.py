@@ -30,6 +30,7 @@ from axbycz.graph import default_keys, initial_values
 from axbycz.marginals import joint_marginal_covariance
 from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors
+from axbycz.kinematics.arm import Arm
 from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances
 from axbycz.noise_estimation import ResidualNoise
 from axbycz.validation import as_covariances, as_pose_array, check_same_length, pose3_list
@@ -107,6 +108,15 @@ def _better_arm_model(q1, B, q2, arm1, arm2, A, C):
     return None if best is None else best[1:]
 
 
+def _as_arm(arm, name: str) -> Arm:
+    """An Arm, or one made from a name or URDF path (Arm.by_name); TypeError naming ``name`` else."""
+    if isinstance(arm, str):
+        return Arm.by_name(arm)
+    if not isinstance(arm, Arm):
+        raise TypeError(f"{name}: expected an axbycz.kinematics.Arm or an arm name, got {type(arm).__name__}")
+    return arm
+
+
 def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=None,
                      cov_B="estimate", mode: str = "propagated", limits: str = "refuse",
                      guess=None, robust=ROBUST_DEFAULT, method: str = "mle", **options) -> CalibrationResult:
@@ -117,7 +127,7 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     q1, q2 : (N, dof1), (N, dof2) arrays
         Joint readings of arm 1 (holding the sensor) and arm 2 (holding the tool), radians.
     B : N sensor->tool poses (4x4 or gtsam.Pose3)
-    arm1, arm2 : axbycz.kinematics.Arm
+    arm1, arm2 : axbycz.kinematics.Arm, or a name for Arm.by_name ("ur5", a URDF path)
         A_i = arm1.fk(q1_i) (base1->flange1), C_i = arm2.fk(q2_i) (base2->flange2).
     encoder_sigma : float or (dof1,) array
         Encoder noise sigma (rad) of arm 1, and of arm 2 unless ``encoder_sigma2`` is given.
@@ -129,6 +139,7 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     """
     if mode not in ENCODER_MODES:
         raise ValueError(f"mode must be one of {ENCODER_MODES}, got {mode!r}")
+    arm1, arm2 = _as_arm(arm1, "arm1"), _as_arm(arm2, "arm2")
     if limits not in LIMIT_POLICIES:
         raise ValueError(f"limits must be one of {LIMIT_POLICIES}, got {limits!r}")
     q1 = _as_joints(q1, arm1, "q1")

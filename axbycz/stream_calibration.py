@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 
 import numpy as np
 
@@ -71,7 +72,13 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     arm 1's): when that fits FIT_FACTOR times better, the data are refused with the exchange
     named (the clocks make it a question of the streams, not of the synchronized poses).
     """
-    streams = {k: (v if isinstance(v, Stream) else read_stream(v)) for k, v in streams.items()}
+    if not isinstance(streams, dict):
+        raise TypeError(f"streams must be a dict name -> Stream or file spec, got {type(streams).__name__}")
+    for k, v in streams.items():
+        if not isinstance(v, (Stream, str, os.PathLike)):
+            raise TypeError(f"streams[{k!r}]: expected a Stream or a file spec (a path, or BAG:TOPIC), got "
+                            f"{type(v).__name__}")
+    streams = {k: (v if isinstance(v, Stream) else read_stream(os.fspath(v))) for k, v in streams.items()}
     if offset_start is not None:
         robots = set(streams) - {"B"}
         if time_offset != "estimate" or not isinstance(offset_start, dict) or set(offset_start) - robots or \

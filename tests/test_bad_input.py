@@ -163,3 +163,21 @@ def test_plan_with_fewer_candidates_than_captures_is_a_clear_error(capsys):
     from axbycz.cli import main
     assert main(["plan", "--n", "15", "--candidates", "5"]) == 2
     assert "candidates must be at least n (15)" in capsys.readouterr().err
+
+
+def test_api_misuse_gets_errors_naming_the_argument_not_internal_ones(data):
+    """Values of the wrong kind name the argument (no AttributeError from inside)."""
+    import axbycz
+
+    with pytest.raises(TypeError, match=r"streams\['A'\]: expected a Stream or a file spec"):
+        axbycz.calibrate_streams({"A": 5, "B": 6})
+    with pytest.raises(TypeError, match="streams must be a dict"):
+        axbycz.calibrate_streams([1])
+    q = np.zeros((10, 6))
+    B = np.stack([np.eye(4)] * 10)
+    with pytest.raises(TypeError, match="arm1: expected an axbycz.kinematics.Arm or an arm name"):
+        axbycz.calibrate_joints(q, B, q, 3, "ur5", encoder_sigma=1e-3)
+    with pytest.raises(ValueError, match="unknown arm 'nope'"):
+        axbycz.calibrate_joints(q, B, q, "nope", "ur5", encoder_sigma=1e-3)
+    with pytest.raises(ValueError, match=r"q1: expected shape \(N, 6\) for ur5"):
+        axbycz.calibrate_joints(np.zeros((10, 5)), B, q, "ur5", "ur5", encoder_sigma=1e-3)
