@@ -248,7 +248,8 @@ def test_bare_cli_on_an_inverted_pose_exits_5_names_it_and_invert_fixes_it(tmp_p
     out.write_text("PRIOR")
     assert run("calibrate", path, "--out", out) == 5
     err = capsys.readouterr().err
-    assert "B looks inverted" in err and "--invert B" in err and err.count(str(path)) == 1
+    error = "\n".join(ln for ln in err.splitlines() if ln.startswith("error"))   # not the progress line of a slow run
+    assert "B looks inverted" in error and "--invert B" in error and error.count(str(path)) == 1
     assert out.read_text() == "PRIOR"
     assert run("calibrate", path, "--invert", "B", "--out", out) == 0
     assert "B inverted as asked" in capsys.readouterr().out          # a note of the report
