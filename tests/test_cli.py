@@ -241,6 +241,7 @@ def table1_data():
     return {k: nz[k].apply(getattr(d, k), rng) for k in "ABC"}
 
 
+@pytest.mark.slow
 def test_bare_cli_on_an_inverted_pose_exits_5_names_it_and_invert_fixes_it(tmp_path, table1_data, capsys):
     m = dict(table1_data, B=np.linalg.inv(table1_data["B"]))
     path = _write(tmp_path, "inv.csv", m)
@@ -281,6 +282,7 @@ def test_cli_options_reach_the_result(tmp_path, table1_data, capsys):
     assert exc.value.code == 2
 
 
+@pytest.mark.slow
 def test_a_wrong_invert_is_named_as_such(tmp_path, table1_data, capsys):
     """--invert B on correct data: exit 5, the message says B was right and to drop the
     option (not 'pass --invert B'), no output written."""

@@ -223,6 +223,7 @@ def test_rows_out_of_order_no_rigid_loop(cell):
     assert exc.value.cause is None and exc.value.findings
 
 
+@pytest.mark.slow
 def test_plausibility_opt_out_and_limits(cell):
     m, _, _ = table1(cell, 30, 13)
     bad = MISTAKES["invert B"](m)
@@ -288,6 +289,7 @@ def test_gross_outliers_handled_by_default(cell, frac):
     assert hits / bad_total >= 0.95 and hits / flagged >= 0.9, (hits, flagged, bad_total)
 
 
+@pytest.mark.slow
 def test_robust_none_is_a_pure_gaussian_fit(cell):
     """robust=None keeps every measurement: random-pose outliers are then either refused as
     implausible or reported (every one flagged, a warning, the adequacy test rejecting the

@@ -94,6 +94,7 @@ def test_robust_noise_model():
         residual_noise_model(np.eye(6), "tukey-ish")
 
 
+@pytest.mark.slow
 def test_propagated_covariance_matches_monte_carlo(rng):
     """First-order Sigma_e = Ad((XB)^-1) S_A Ad^T + S_B + Ad(Z^-1) S_C Ad^T, by sampling."""
     X, Y, Z, A, C = poses_at("random", rng, 5)

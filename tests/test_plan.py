@@ -35,6 +35,7 @@ def test_camera_visibility():
     assert cam.visible(B).tolist() == [True, False, False, False, True]
 
 
+@pytest.mark.slow
 def test_plan_respects_constraints_and_is_deterministic(cell):
     plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 8, "medium", seed=3, candidates=800)
     for arm, q in ((cell.arm1, plan.q1), (cell.arm2, plan.q2)):
@@ -72,6 +73,7 @@ def _assert_predictions_honest(err: dict, plan, tol: float = 0.25) -> None:
         assert abs(rms_trans / plan.predicted[k]["trans_mm"] - 1) < tol, (k, rms_trans, plan.predicted[k])
 
 
+@pytest.mark.slow
 def test_predicted_sigmas_are_honest(cell):
     """40 simulations on the 15 planned captures with the noise as given: the RMS rotation and
     translation errors of every unknown within 25% of the predicted sigmas."""

@@ -113,6 +113,7 @@ def test_scale_bad_input():
         axbycz.calibrate(m["A"], B, m["C"], scale="estimate")
 
 
+@pytest.mark.slow
 def test_cli_scale_estimate_round_trip(tmp_path, capsys):
     p, m, _ = _scaled_data("AXB=YCZ", 30, 6, 0.5)
     data, out = tmp_path / "mono.csv", tmp_path / "r.json"

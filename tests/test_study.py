@@ -119,6 +119,7 @@ def test_study_is_reproducible_and_independent_of_jobs(tiny):
         np.testing.assert_allclose(a[k], b[k], equal_nan=True)
 
 
+@pytest.mark.slow
 def test_summary_and_plot(tiny, tmp_path):
     _, rows = tiny
     s = summarize(rows)
