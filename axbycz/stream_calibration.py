@@ -69,8 +69,9 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
 
     AXB=YCZ streams that are refused, or whose fit the noise model does not describe at all
     with a noise near its limits, are tried with A and B exchanged (the sensor's file given as
-    arm 1's): when that fits FIT_FACTOR times better, the data are refused with the exchange
-    named (the clocks make it a question of the streams, not of the synchronized poses).
+    arm 1's), then A and C (the arms' files exchanged): when one fits FIT_FACTOR times better,
+    the data are refused with the exchange named (the clocks make it a question of the streams,
+    not of the synchronized poses).
     """
     if not isinstance(streams, dict):
         raise TypeError(f"streams must be a dict name -> Stream or file spec, got {type(streams).__name__}")
@@ -92,7 +93,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     try:
         r = run(streams, **kwargs)
     except ImplausibleDataError as exc:
-        if check and exc.cause != "swap A B":
+        if check and exc.cause not in ("swap A B", "swap A C"):
             _refuse_if_exchanged(streams, run, kwargs, None, "; ".join(exc.findings) or str(exc), given,
                                  max_gap_periods)
         raise
@@ -133,33 +134,46 @@ def _quick_misfit(streams: dict, offsets: dict, max_gap_periods: float, params) 
     return loop_misfit("AXB=YCZ", sync.arrays, params)
 
 
+#: The exchanges tried on refused AXB=YCZ streams: (first, second, what the mistake is, the CLI fix).
+_EXCHANGES = (
+    ("A", "B", "the sensor's stream given as arm 1's and arm 1's as the sensor's",
+     "--stream A=<arm 1's file> --stream B=<the sensor's>"),
+    ("A", "C", "arm 2's stream given as arm 1's and arm 1's as arm 2's",
+     "--stream A=<arm 1's file> --stream C=<arm 2's>"),
+)
+
+
 def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult | None, finding: str,
                          offsets: dict, max_gap_periods: float) -> None:
+    """Refuse naming an exchange of two streams (_EXCHANGES) when the streams exchanged back fit
+    FIT_FACTOR times better (a full run, after the quick screen)."""
     from axbycz.engine import resolve_params
     from axbycz.plausibility import FIT_FACTOR
 
-    other = {**streams, "A": streams["B"], "B": streams["A"]}
     params = kwargs.get("params")
-    mine, theirs = (_quick_misfit(s, offsets, max_gap_periods, params) for s in (streams, other))
-    if not theirs * EXCHANGE_SCREEN <= mine:
-        return                  # the exchange fits no better, even roughly: no full run (seconds)
-    try:
-        r2 = run(other, **kwargs)
-    except (ImplausibleDataError, DegenerateDataError, ValueError):
-        return
-    limits = resolve_params(kwargs.get("params"), {}).limits
-    f2 = _noise_fraction(r2, limits)
-    f1 = _noise_fraction(r, limits) if r is not None else math.inf
-    if f2 > 0 and f1 / f2 < FIT_FACTOR:
-        return
-    factor = f1 / f2 if f2 > 0 else math.inf
-    fits = (f"{factor:.3g}x better the other way round (noise sigma over its limit)" if math.isfinite(factor)
-            else "plausibly the other way round")
-    raise ImplausibleDataError(
-        f"AXB=YCZ: implausible data ({finding}). A and B look exchanged (the sensor's stream given as arm 1's "
-        f"and arm 1's as the sensor's): the streams fit {fits}; exchange them (CLI: --stream A=<arm 1's file> "
-        f"--stream B=<the sensor's>). To calibrate anyway pass check_plausibility=False (--no-plausibility).",
-        cause="swap A B", factor=factor, findings=[finding])
+    mine = _quick_misfit(streams, offsets, max_gap_periods, params)
+    limits = resolve_params(params, {}).limits
+    for a, b, what, cli in _EXCHANGES:
+        other = {**streams, a: streams[b], b: streams[a]}
+        theirs = _quick_misfit(other, {a: offsets.get(b, 0.0), b: offsets.get(a, 0.0)} if b != "B" else offsets,
+                               max_gap_periods, params)
+        if not theirs * EXCHANGE_SCREEN <= mine:
+            continue            # the exchange fits no better, even roughly: no full run (seconds)
+        try:
+            r2 = run(other, **kwargs)
+        except (ImplausibleDataError, DegenerateDataError, ValueError):
+            continue
+        f2 = _noise_fraction(r2, limits)
+        f1 = _noise_fraction(r, limits) if r is not None else math.inf
+        if f2 > 0 and f1 / f2 < FIT_FACTOR:
+            continue
+        factor = f1 / f2 if f2 > 0 else math.inf
+        fits = (f"{factor:.3g}x better the other way round (noise sigma over its limit)" if math.isfinite(factor)
+                else "plausibly the other way round")
+        raise ImplausibleDataError(
+            f"AXB=YCZ: implausible data ({finding}). {a} and {b} look exchanged ({what}): the streams fit {fits}; "
+            f"exchange them (CLI: {cli}). To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            cause=f"swap {a} {b}", factor=factor, findings=[finding])
 
 
 def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,

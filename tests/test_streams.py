@@ -295,7 +295,8 @@ def test_joint_covariance_indexed_by_name():
 def test_streams_a_and_b_exchanged_are_refused_and_named():
     """AXB=YCZ streams with the camera's file given as arm 1's and arm 1's as the camera's: the
     swapped loop fits within the noise limits (near them), but the noise model describes nothing
-    of it; the streams the other way round fit 10x better: refused with the exchange named."""
+    of it; the streams the other way round fit 10x better: refused with the exchange named.  The
+    arms' files exchanged (A and C): named too."""
     from axbycz.errors import ImplausibleDataError
     from axbycz.presets import paper_covariances
 
@@ -306,6 +307,10 @@ def test_streams_a_and_b_exchanged_are_refused_and_named():
         calibrate_streams(swapped)
     assert exc.value.cause == "swap A B"
     calibrate_streams(sim.streams)                      # the same data the right way round: accepted
+    arms = {**sim.streams, "A": sim.streams["C"], "C": sim.streams["A"]}     # the arms' files exchanged
+    with pytest.raises(ImplausibleDataError, match="A and C look exchanged") as exc:
+        calibrate_streams(arms)
+    assert exc.value.cause == "swap A C" and "--stream C=<arm 2's>" in str(exc.value)
 
 
 @pytest.mark.slow
