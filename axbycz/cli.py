@@ -228,7 +228,7 @@ def _time_offset_arg(text):
     if text in (None, "estimate"):
         return text, None
     if text.startswith("estimate:"):
-        start = _time_offset_arg(text[len("estimate:"):])[0]
+        start = _fixed_offsets(text[len("estimate:"):])
         if not isinstance(start, dict):
             raise UsageError(f"--time-offset: expected estimate:A=SECONDS,C=SECONDS, got {text!r}")
         return "estimate", start

@@ -1181,7 +1181,10 @@ def _shared_errors(inp: _Input, fit: _Fit, bread: np.ndarray) -> tuple:
     W = None
     for pose in inp.model.measurements:
         labels = repeated_readings(inp.arrays[pose])[used]
-        if (labels < 0).all() or np.bincount(labels[labels >= 0]).max() < 2:
+        counts = np.bincount(labels[labels >= 0])
+        labels = np.where((labels >= 0) & (counts[np.maximum(labels, 0)] >= 2), labels, -1) if counts.size else labels
+        reps = labels[labels >= 0]              # records of the fit whose reading another of them repeats
+        if not reps.size:
             continue
         if W is None:
             W = np.linalg.inv(fit.covs[used]) * _robust_weights(inp, fit)[:, None, None]
@@ -1189,7 +1192,6 @@ def _shared_errors(inp: _Input, fit: _Fit, bread: np.ndarray) -> tuple:
             T = noise.transfers(fit.estimates)
         D = noise.pose_covariances(pose, fit.components, fit.theta)[used]
         middle += shared_error_information(fit.jacobians[used], W, T[pose][used], D, labels)
-        reps = labels[labels >= 0]
         held.append(f"{pose} ({len(np.unique(reps))} reading(s) repeated by {len(reps)} records)")
     if not held:
         return np.zeros((p, p)), None
