@@ -325,7 +325,7 @@ def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     from axbycz.presets import paper_covariances
 
     c = paper_covariances("medium")
-    sim = simulate_streams(8.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    sim = simulate_streams(6.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
     A = sim.streams["A"]
     off = {**sim.streams, "A": dataclasses.replace(A, stamps=A.stamps + 1.5)}
     t0 = time.perf_counter()
