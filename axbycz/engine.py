@@ -44,9 +44,9 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXBY, AXYB
-from axbycz.factors.batch import parameter_names, whitening
+from axbycz.factors.batch import whitening
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
-from axbycz.factors.loop import SCALE, LoopModel, noise_transfers, shift_name
+from axbycz.factors.loop import SCALE, LoopModel, noise_transfers, parameter_names, shift_name
 from axbycz.factors.noise import ROBUST_LOSSES, m_estimator
 from axbycz.graph import build_graph, default_keys, initial_values, read_estimates
 from axbycz.marginals import information, joint_marginal_covariance

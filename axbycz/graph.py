@@ -10,9 +10,9 @@ from typing import Mapping
 import gtsam
 import numpy as np
 
-from axbycz.factors.batch import parameter_names, whitened_batch_factor
+from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.measurements import MeasurementStack
-from axbycz.factors.loop import SCALE, SHIFT, LoopModel, loop_factor, shift_name
+from axbycz.factors.loop import SCALE, SHIFT, LoopModel, loop_factor, parameter_names, shift_name
 from axbycz.factors.noise import m_estimator, residual_noise_model
 
 __all__ = ["default_keys", "read_estimates", "build_graph", "initial_values"]
@@ -56,7 +56,8 @@ def build_graph(model: LoopModel, keys: Mapping, stack: MeasurementStack,
         graph.add(whitened_batch_factor(model, key_list, stack, residual_covs, est))
         return graph
     for i, cov in enumerate(residual_covs):
-        graph.add(loop_factor(model, key_list, stack.measurement(i), residual_noise_model(cov, robust, threshold)))
+        graph.add(loop_factor(model, key_list, stack.measurement(i), residual_noise_model(cov, robust, threshold),
+                              {m: stack.velocities[m][i] for m in model.shifted if m in stack.velocities}))
     return graph
 
 

@@ -24,8 +24,8 @@ import numpy as np
 from axbycz.engine import calibrate_axbycz, resolve_params, scaled_model
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.axbycz import AXBYCZ
-from axbycz.factors.batch import parameter_names, whitened_batch_factor
-from axbycz.factors.loop import SCALE
+from axbycz.factors.batch import whitened_batch_factor
+from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.measurements import measurement_stack
 from axbycz.marginals import information, joint_marginal_covariance
 from axbycz.observability import check_observability

@@ -5,12 +5,13 @@ from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
 from axbycz.factors.batch import (batch_loop_factor, batch_loop_factors, loop_errors, propagated_noise_models,
                                   whitened_batch_factor)
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
-from axbycz.factors.loop import (Loop, LoopModel, loop_error, loop_factor, loop_residuals, noise_transfers,
-                                 residual_covariance, residual_covariances)
+from axbycz.factors.loop import (Loop, LoopModel, loop_error, loop_factor, loop_residuals, measurement_chain,
+                                 noise_transfers, parameter_names, residual_covariance, residual_covariances)
 from axbycz.factors.noise import residual_noise_model, robust_threshold
 
 __all__ = [
-    "AXBYCZ", "AXXB", "AXYB", "Loop", "LoopModel", "loop_residuals", "noise_transfers",
+    "AXBYCZ", "AXXB", "AXYB", "Loop", "LoopModel", "loop_residuals", "noise_transfers", "parameter_names",
+    "measurement_chain",
     "axbycz_error", "axbycz_covariance", "axbycz_factor",
     "axxb_error", "axxb_covariance", "axxb_factor",
     "axyb_error", "axyb_covariance", "axyb_factor",

@@ -30,7 +30,7 @@ import gtsam
 import numpy as np
 
 from axbycz.factors.description import FactorDescription, described
-from axbycz.factors.loop import SCALE, LoopModel, loop_residuals, shift_name
+from axbycz.factors.loop import LoopModel, loop_residuals, parameter_names
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
 # MeasurementStack, measurement_stack and pose3_list live in axbycz.factors.measurements (a leaf
@@ -38,12 +38,6 @@ from axbycz.factors.measurements import MeasurementStack, measurement_stack, pos
 __all__ = ["MeasurementStack", "measurement_stack", "loop_errors", "whitening", "batch_loop_factor",
            "batch_loop_factors", "propagated_noise_models", "whitened_batch_factor", "pose3_list",
            "MAX_DENSE_MEASUREMENTS"]
-
-
-def parameter_names(model: LoopModel) -> tuple:
-    """The factor's variables in key order: the unknown poses, then SCALE for a scaled loop,
-    then the time shifts of its shifted poses."""
-    return model.unknowns + ((SCALE,) if model.scaled else ()) + tuple(shift_name(m) for m in model.shifted)
 
 
 def loop_errors(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
@@ -80,6 +74,17 @@ def _key_list(model: LoopModel, keys) -> list:
     if len(out) != len(names):
         raise ValueError(f"{model.name}: expected {len(names)} keys ({', '.join(names)}), got {len(out)}")
     return out
+
+
+def _check_stack(model: LoopModel, stack: MeasurementStack) -> None:
+    """ValueError naming what the stack lacks: a measured pose, or a shifted pose's velocities."""
+    missing = [m for m in model.measurements if m not in stack.matrices]
+    if missing:
+        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    no_v = [m for m in model.shifted if m not in stack.velocities]
+    if no_v:
+        raise ValueError(f"{model.name}: shifted poses {no_v} need their body velocities "
+                         f"(stack.with_velocities({{name: (N, 6) rotation then translation, per second}}))")
 
 
 def whitening(covariances: np.ndarray) -> np.ndarray:
@@ -164,9 +169,7 @@ def batch_loop_factor(model: LoopModel, keys, stack: MeasurementStack, noise,
                         "(N, 6, 6) array of residual covariances use whitened_batch_factor")
     key_list = _key_list(model, keys)
     names = parameter_names(model)
-    missing = [m for m in model.measurements if m not in stack.matrices]
-    if missing:
-        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    _check_stack(model, stack)
     models = _model_list(noise, stack.n, model.name)
     noise_model = _stacked_noise_model(models, model.name)
 
@@ -244,9 +247,7 @@ def whitened_batch_factor(model: LoopModel, keys: Sequence[int], stack: Measurem
     the cost, the Gauss-Newton steps and the marginals equal those of N robust factors.
     """
     keys = _key_list(model, keys)
-    missing = [m for m in model.measurements if m not in stack.matrices]
-    if missing:
-        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    _check_stack(model, stack)
     covariances = np.asarray(covariances, dtype=float)
     if covariances.shape != (stack.n, 6, 6):
         raise ValueError(f"{model.name}: expected ({stack.n}, 6, 6) covariances, got {covariances.shape}")

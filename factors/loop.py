@@ -39,6 +39,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
+from axbycz.factors.chain import MeasurementChain
 from axbycz.factors.description import FactorDescription, described
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
@@ -52,7 +53,7 @@ def shift_name(pose: str) -> str:
     """The name of the time-shift variable of measured pose ``pose``."""
     return SHIFT + pose
 
-__all__ = ["SCALE", "SHIFT", "shift_name", "Loop", "LoopModel", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
+__all__ = ["SCALE", "SHIFT", "shift_name", "Loop", "LoopModel", "parameter_names", "measurement_chain", "loop_error", "loop_residuals", "noise_transfers", "residual_covariance",
            "residual_covariances", "loop_factor"]
 
 _SYMBOL = r"[A-Za-z_][A-Za-z0-9_]*"
@@ -221,14 +222,6 @@ def _scaled_translation(M: np.ndarray, s: float, block: bool = False) -> np.ndar
     return M
 
 
-def _shifted_poses(M: np.ndarray, v: np.ndarray, d: float) -> tuple:
-    """(matrices, inverses, Ad, Ad of inverses) of ``M_i Exp(-d v_i)``, from GTSAM."""
-    ps = [gtsam.Pose3(m).compose(gtsam.Pose3.Expmap(-d * vi)) for m, vi in zip(M, v)]
-    inv = [p.inverse() for p in ps]
-    return (np.array([p.matrix() for p in ps]), np.array([q.matrix() for q in inv]),
-            np.array([p.AdjointMap() for p in ps]), np.array([q.AdjointMap() for q in inv]))
-
-
 def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
                  scale: float | None = None, shifts: Mapping | None = None) -> tuple:
     """Per symbol: matrix, inverse matrix, Ad(T), Ad(T^-1); variables (4,4)/(6,6), measured
@@ -251,7 +244,7 @@ def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
     for m in model.shifted:
         d = float((shifts or {}).get(m, 0.0))
         if d != 0.0:
-            mats[m], invs[m], ads[m], ads_inv[m] = _shifted_poses(stack.matrices[m], stack.velocities[m], d)
+            mats[m], invs[m], ads[m], ads_inv[m] = stack.shifted(m, d)
     return mats, invs, ads, ads_inv
 
 
@@ -383,14 +376,19 @@ def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list 
     numpy.ndarray, shape (6,)
         Residual, rotation (rad) first, then translation (m), in the loop's end frame.
     """
-    if stack is None:
-        stack = _stack_of({m: measured[m] for m in model.measurements})
-    if H is None:
-        return loop_residuals(model, unknowns, stack)[0][0]
-    e, J = loop_residuals(model, unknowns, stack, wrt=model.unknowns)
-    H.clear()
-    H.extend(np.array(J[name][0]) for name in model.unknowns)
-    return e[0]
+    if stack is not None:                         # the vectorized evaluator on the caller's stack
+        if H is None:
+            return loop_residuals(model, unknowns, stack)[0][0]
+        e, J = loop_residuals(model, unknowns, stack, wrt=model.unknowns)
+        H.clear()
+        H.extend(np.array(J[name][0]) for name in model.unknowns)
+        return e[0]
+    chain = measurement_chain(model, measured)
+    e, J = chain.residual(list(unknowns), jacobians=H is not None)
+    if H is not None:
+        H.clear()
+        H.extend(J[:len(model.unknowns)])
+    return e
 
 
 def _forward_adjoints(stack_or_adjoints) -> tuple:
@@ -479,8 +477,29 @@ def residual_covariance(model: LoopModel, unknowns: Sequence, measured: Mapping,
     return residual_covariances(model, unknowns, stack, covs)[0]
 
 
+def parameter_names(model: LoopModel) -> tuple:
+    """A factor's variables in key order: the unknown poses, then SCALE for a scaled loop,
+    then the time shifts (``dt_<pose>``) of its shifted poses."""
+    return model.unknowns + ((SCALE,) if model.scaled else ()) + tuple(shift_name(m) for m in model.shifted)
+
+
+def measurement_chain(model: LoopModel, measured: Mapping, velocities: Mapping | None = None) -> MeasurementChain:
+    """The one-measurement evaluator of ``model`` (axbycz.factors.chain) on the measured poses
+    (name -> gtsam.Pose3 or 4x4) and, for shifted poses, their body velocities (name -> (6,))."""
+    missing = [m for m in model.measurements if m not in measured]
+    if missing:
+        raise ValueError(f"{model.name}: missing measured poses {missing}")
+    velocities = velocities or {}
+    no_v = [m for m in model.shifted if m not in velocities]
+    if no_v:
+        raise ValueError(f"{model.name}: shifted poses {no_v} need their body velocities (velocities={{name: (6,) "
+                         f"rotation then translation, per second}})")
+    return MeasurementChain(model.structure, {m: _as_pose3(measured[m]) for m in model.measurements},
+                            len(model.unknowns), model.scaled, {m: velocities[m] for m in model.shifted})
+
+
 def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
-                adjoints: Mapping | None = None) -> gtsam.CustomFactor:
+                velocities: Mapping | None = None) -> gtsam.CustomFactor:
     """A GTSAM factor of one measurement of a loop on the caller's keys.
 
     Parameters
@@ -489,15 +508,20 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
         ``Loop("A X B^-1 = Y C Z")``: each symbol is a graph variable (in ``keys``) or a
         measured pose (in ``measured``).  A LoopModel fixes which symbols are variables.
     keys : mapping symbol -> gtsam key of a Pose3 value, or (LoopModel) a sequence of keys
-        in ``model.unknowns`` order; a loop with a scaled pose also needs the key of its
-        scale (mapping key :data:`SCALE`, or last in the sequence), a gtsam Vector of dim 1
+        in :func:`parameter_names` order; a loop with a scaled pose also needs the key of its
+        scale (mapping key :data:`SCALE`, or after the poses in the sequence), a gtsam Vector
+        of dim 1; a LoopModel with ``shifted`` poses the keys of their time shifts (``dt_A``,
+        gtsam Vectors of dim 1, seconds) last
     measured : mapping symbol -> gtsam.Pose3 or 4x4 array (``T_a_b``, metres)
     noise : gtsam noise model of the 6-dim residual (rotation first): Gaussian, diagonal,
         isotropic or robust; e.g. ``gtsam.noiseModel.Gaussian.Covariance(residual_covariance(...))``
-    adjoints : unused (kept for callers of 0.1)
+    velocities : mapping shifted pose -> (6,) body velocity (rotation rad/s, then translation
+        m/s, GTSAM tangent order): a shifted pose is read at its stamp plus the shift ``d``,
+        ``M Exp(-d v)``; required for every shifted pose, refused otherwise
 
     The factor's error is ``Log(R^-1 L)`` (:func:`loop_error`), its Jacobians analytic for
-    every variable, inverses included.
+    every variable, inverses included, by the chain rule from GTSAM's compose / inverse /
+    between / Logmap Jacobians (axbycz.factors.chain; held to :func:`loop_residuals` in the tests).
     """
     if isinstance(loop, Loop):
         if not isinstance(keys, Mapping):
@@ -522,8 +546,11 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
             keys[SCALE] = scale_key
     else:
         model = loop
-    names = model.unknowns + ((SCALE,) if model.scaled else ())
+    names = parameter_names(model)
     if isinstance(keys, Mapping):
+        absent = [name for name in names if name not in keys]
+        if absent:
+            raise ValueError(f"{model.name}: keys has no key for {absent} (the factor's variables: {', '.join(names)})")
         key_list = [int(keys[name]) for name in names]
     else:
         key_list = [int(k) for k in keys]
@@ -531,25 +558,26 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
         raise ValueError(f"{model.name}: expected {len(names)} keys ({', '.join(names)}), got {len(key_list)}")
     if noise.dim() != 6:
         raise ValueError(f"{model.name}: the noise model must be 6-dimensional, got {noise.dim()}")
-    missing = [m for m in model.measurements if m not in measured]
-    if missing:
-        raise ValueError(f"{model.name}: missing measured poses {missing}")
-    stack = _stack_of({m: measured[m] for m in model.measurements})
-
+    chain = measurement_chain(model, measured, velocities)
     n_pose = len(model.unknowns)
+    scale_at = n_pose if model.scaled else None
+    shift_at = [(m, n_pose + (1 if model.scaled else 0) + j) for j, m in enumerate(model.shifted)]
+    pose_keys = key_list[:n_pose]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        xs = [values.atPose3(k) for k in key_list[:n_pose]]
-        s = float(values.atVector(key_list[-1])[0]) if model.scaled else None
+        xs = [values.atPose3(k) for k in pose_keys]
+        s = None if scale_at is None else float(values.atVector(key_list[scale_at])[0])
+        sh = {m: float(values.atVector(key_list[j])[0]) for m, j in shift_at} if shift_at else None
         if jacobians is None:
-            return loop_residuals(model, xs, stack, scale=s)[0][0]
-        e, J = loop_residuals(model, xs, stack, wrt=names, scale=s)
-        for j, name in enumerate(names):
-            jacobians[j] = J[name][0]
-        return e[0]
+            return chain.residual(xs, s, sh)[0]
+        e, J = chain.residual(xs, s, sh, jacobians=True)
+        for j, Jj in enumerate(J):
+            jacobians[j] = Jj
+        return e
 
-    desc = FactorDescription("loop", model, tuple(key_list), {m: np.asarray(stack.matrices[m]).reshape(1, 4, 4) for m in model.measurements},
-                             noise)
+    desc = FactorDescription("loop", model, tuple(key_list),
+                             {m: _as_pose3(measured[m]).matrix().reshape(1, 4, 4) for m in model.measurements}, noise,
+                             {m: np.asarray((velocities or {})[m], dtype=float).reshape(1, 6) for m in model.shifted})
     return gtsam.CustomFactor(noise, key_list, described(error, desc))
 
 

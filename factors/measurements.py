@@ -38,6 +38,7 @@ class MeasurementStack:
     adjoints : (N, 6, 6) Ad(T_i)
     velocities : (N, 6) body velocity of a pose read from a stream at an adjustable time
         (GTSAM tangent order, per second; only the poses of a loop's ``shifted`` names)
+    memo : the last shifted poses computed per name (:meth:`shifted`)
     """
 
     n: int
@@ -46,6 +47,7 @@ class MeasurementStack:
     inv_adjoints: dict
     adjoints: dict
     velocities: dict = field(default_factory=dict)
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     def measurement(self, i: int) -> dict:
         """Measurement i as a dict name -> gtsam.Pose3 (the per-measurement factor's input)."""
@@ -57,6 +59,25 @@ class MeasurementStack:
         pick = lambda d: {m: a[idx] for m, a in d.items()}
         return MeasurementStack(len(idx), pick(self.matrices), pick(self.inverses),
                                 pick(self.inv_adjoints), pick(self.adjoints), pick(self.velocities))
+
+    def shifted(self, name: str, d: float) -> tuple:
+        """(matrices, inverses, Ad, Ad of inverses) of ``M_i Exp(-d v_i)``: pose ``name`` read
+        ``d`` seconds later through its velocities ``v_i`` (each (N, ...), from GTSAM's Expmap,
+        the stack's own inverses and adjoints).  The last ``d`` asked per pose is kept: an
+        optimizer evaluates a cost and then linearizes at the same values."""
+        hit = self.memo.get(name)
+        if hit is not None and hit[0] == d:
+            return hit[1]
+        E = [gtsam.Pose3.Expmap(-d * v) for v in self.velocities[name]]
+        Ei = [gtsam.Pose3.Expmap(d * v) for v in self.velocities[name]]          # E_i^-1
+        out = (self.matrices[name] @ np.array([e.matrix() for e in E]),
+               np.array([e.matrix() for e in Ei]) @ self.inverses[name],
+               self.adjoints[name] @ np.array([e.AdjointMap() for e in E]),
+               np.array([e.AdjointMap() for e in Ei]) @ self.inv_adjoints[name])
+        for a in out:
+            a.setflags(write=False)                             # shared by the calls that hit
+        self.memo[name] = (d, out)
+        return out
 
     def with_velocities(self, velocities: Mapping) -> "MeasurementStack":
         """The same measurements with body velocities (name -> (N, 6)) of shifted poses."""

@@ -49,7 +49,8 @@ def build(description: FactorDescription) -> gtsam.CustomFactor:
         return reprojection_factor(d.model, d.data["keys"], d.measured, d.data["points"], d.data["uv"], d.noise,
                                    d.data["intrinsics"], d.data.get("held"))
     if d.kind == "loop":
-        return loop_factor(d.model, list(d.keys), {m: np.asarray(v)[0] for m, v in d.measured.items()}, d.noise)
+        return loop_factor(d.model, list(d.keys), {m: np.asarray(v)[0] for m, v in d.measured.items()}, d.noise,
+                           {m: np.asarray(v)[0] for m, v in d.velocities.items()})
     stack = measurement_stack(d.measured)
     if d.velocities:
         stack = stack.with_velocities(d.velocities)

@@ -207,3 +207,96 @@ def test_time_shift_jacobian_matches_numerical():
         up = loop_residuals(model, xs, stack, shifts={**sh, m: sh[m] + h})[0]
         dn = loop_residuals(model, xs, stack, shifts={**sh, m: sh[m] - h})[0]
         np.testing.assert_allclose(J[f"dt_{m}"][..., 0], (up - dn) / (2 * h), atol=1e-6)
+
+
+def _reference_model(spec):
+    """The loop's model with X, Y, Z (or every repeated symbol) variable, a measured pose scaled
+    and up to two others shifted, where the loop has them."""
+    import dataclasses
+    loop, variables, _ = _setup(spec, "random", 0)
+    model = loop.model(tuple(variables))
+    measured = list(model.measurements)
+    scaled = measured[-1] if measured else None
+    return dataclasses.replace(model, scaled=scaled, shifted=tuple(m for m in measured if m != scaled)[:2])
+
+
+@pytest.mark.parametrize("point", POINTS)
+@pytest.mark.parametrize("spec", SPECS)
+def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point):
+    """The per-frame factor's evaluator (GTSAM compose / inverse / between / Logmap Jacobians,
+    axbycz.factors.chain) against the vectorized reference loop_residuals: residual and every
+    Jacobian (poses, scale, time shifts) to 1e-9, inverses included; the H-is-None path gives
+    the same residual."""
+    from axbycz.factors.loop import measurement_chain, parameter_names
+    rng = np.random.default_rng(11)
+    model = _reference_model(spec)
+    xs = [pose(rng, point) for _ in model.unknowns]
+    meas = {m: pose(rng, point) for m in model.measurements}
+    vel = {m: rng.normal(size=6) for m in model.shifted}
+    scale = 0.8 if model.scaled else None
+    shifts = {m: 0.01 * (j + 1) for j, m in enumerate(model.shifted)}
+    stack = measurement_stack({m: T.matrix()[None] for m, T in meas.items()})
+    if vel:
+        stack = stack.with_velocities({m: v[None] for m, v in vel.items()})
+    names = parameter_names(model)
+    e_ref, J_ref = loop_residuals(model, xs, stack, wrt=names, scale=scale, shifts=shifts)
+    chain = measurement_chain(model, meas, vel)
+    e, J = chain.residual(xs, scale, shifts, jacobians=True)
+    np.testing.assert_allclose(e, e_ref[0], atol=1e-9)
+    assert len(J) == len(names)
+    for name, Jj in zip(names, J):
+        np.testing.assert_allclose(Jj, J_ref[name][0], atol=1e-9, err_msg=name)
+    e0, none = chain.residual(xs, scale, shifts)
+    assert none is None
+    np.testing.assert_allclose(e0, e, atol=1e-14)
+
+
+def test_loop_factor_honours_time_shifts():
+    """loop_factor of a LoopModel with shifted poses: keys for the shifts (dt_A, dt_C), their
+    Jacobians against numerical derivatives, the velocities required by name, and the factor
+    serialized and rebuilt identically."""
+    import dataclasses
+    import pickle
+
+    from axbycz.factors import build, describe
+    rng = np.random.default_rng(3)
+    model = dataclasses.replace(Loop("A X B = Y C Z").model(("X", "Y", "Z")), shifted=("A", "C"))
+    xs = [pose(rng, "random") for _ in range(3)]
+    meas = {m: pose(rng, "random") for m in "ABC"}
+    vel = {m: rng.normal(size=6) for m in "AC"}
+    keys = [gtsam.symbol("x", j) for j in range(3)] + [gtsam.symbol("d", 0), gtsam.symbol("d", 1)]
+    unit = gtsam.noiseModel.Unit.Create(6)
+    with pytest.raises(ValueError, match="expected 5 keys"):
+        loop_factor(model, keys[:3], meas, unit, vel)
+    with pytest.raises(ValueError, match=r"shifted poses \['C'\] need their body velocities"):
+        loop_factor(model, keys, meas, unit, {"A": vel["A"]})
+    f = loop_factor(model, keys, meas, unit, vel)
+    vals = gtsam.Values()
+    for k, x in zip(keys, xs):
+        vals.insert(k, x)
+    vals.insert(keys[3], np.array([0.02]))
+    vals.insert(keys[4], np.array([-0.01]))
+    shifted = {"A": meas["A"].compose(gtsam.Pose3.Expmap(-0.02 * vel["A"])),
+               "C": meas["C"].compose(gtsam.Pose3.Expmap(0.01 * vel["C"]))}
+    plain = loop_factor(Loop("A X B = Y C Z"), {"X": keys[0], "Y": keys[1], "Z": keys[2]},
+                        {**meas, **shifted}, unit)
+    np.testing.assert_allclose(f.unwhitenedError(vals), plain.unwhitenedError(vals), atol=1e-12)
+    J = f.linearize(vals).jacobian()[0]
+    for j, k in ((18, keys[3]), (19, keys[4])):
+        def err(x, k=k):
+            v = gtsam.Values(vals)
+            v.update(k, np.array([x[0]]))
+            return f.unwhitenedError(v)
+        d0 = vals.atVector(k)[0]
+        num = (err([d0 + 1e-6]) - err([d0 - 1e-6])) / 2e-6
+        np.testing.assert_allclose(J[:, j], num, atol=1e-6)
+    g = pickle.loads(pickle.dumps(build(describe(f))))
+    np.testing.assert_allclose(g.linearize(vals).jacobian()[0], J, atol=1e-14)
+    from axbycz.factors import batch_loop_factor, whitened_batch_factor
+    stack = measurement_stack({m: T.matrix()[None] for m, T in meas.items()})     # no velocities
+    for make in (lambda: batch_loop_factor(model, keys, stack, unit),
+                 lambda: whitened_batch_factor(model, keys, stack, np.eye(6)[None])):
+        with pytest.raises(ValueError, match=r"shifted poses \['A', 'C'\] need their body velocities"):
+            make()
+    fb = batch_loop_factor(model, keys, stack.with_velocities({m: v[None] for m, v in vel.items()}), unit)
+    np.testing.assert_allclose(fb.linearize(vals).jacobian()[0], J, atol=1e-9)
