@@ -20,7 +20,7 @@ import numpy as np
 
 __all__ = ["MeasurementChain"]
 
-_FIXED, _VARIABLE, _SCALED, _SHIFTED = range(4)
+_FIXED, _VARIABLE, _SCALED, _SHIFTED, _SCALED_VARIABLE = range(5)
 
 
 def _jac() -> np.ndarray:
@@ -38,8 +38,8 @@ class MeasurementChain:
         measured pose
     measured : name -> gtsam.Pose3 of the measured poses (``T_a_b``, metres)
     n_poses : number of unknown poses (the first parameters, in ``model.unknowns`` order)
-    scaled : the measured pose whose translation is times the scale parameter, or None;
-        the scale is parameter ``n_poses``
+    scaled : the pose (measured or unknown) whose translation is times the scale parameter,
+        or None; the scale is parameter ``n_poses``
     shifted : name -> (6,) body velocity (GTSAM tangent order, per second) of each measured
         pose read at an adjustable time: the pose is ``M Exp(-d v)`` for the shift ``d``,
         its parameters following the scale's in the order given
@@ -59,7 +59,9 @@ class MeasurementChain:
         for chain in structure:
             items: list = []
             for index, name, inv in chain:
-                if index >= 0:
+                if index >= 0 and name == scaled:
+                    items.append((_SCALED_VARIABLE, (index, n_poses), inv))
+                elif index >= 0:
                     items.append((_VARIABLE, index, inv))
                 elif name == scaled:
                     M = measured[name]
@@ -85,7 +87,9 @@ class MeasurementChain:
     @staticmethod
     def _parameters(kind, data) -> tuple:
         """The parameters an item depends on."""
-        return (data,) if kind == _VARIABLE else (data[3],)
+        if kind == _VARIABLE:
+            return (data,)
+        return data if kind == _SCALED_VARIABLE else (data[3],)
 
     # ------------------------------------------------------------------ one item
     @staticmethod
@@ -95,6 +99,14 @@ class MeasurementChain:
             return data, {}
         if kind == _VARIABLE:
             T, J = xs[data], {data: None}                       # None: the identity
+        elif kind == _SCALED_VARIABLE:
+            j, p = data
+            x = xs[j]
+            R, t = x.rotation(), np.asarray(x.translation(), dtype=float)
+            T = gtsam.Pose3(R, scale * t)
+            # x Exp([w; rho]) scaled is T Exp([w; s rho]) to first order; d/ds as a measured one's
+            J = {j: np.diag([1.0, 1.0, 1.0, scale, scale, scale]),
+                 p: np.concatenate([np.zeros(3), R.unrotate(t)])[:, None]}
         elif kind == _SCALED:
             R, t, tangent, p = data
             T, J = gtsam.Pose3(R, scale * t), {p: tangent}      # d/ds of [R, s t]: [0; R^T t]

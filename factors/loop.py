@@ -43,7 +43,7 @@ from axbycz.factors.chain import MeasurementChain
 from axbycz.factors.description import FactorDescription, described
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
-#: Name of the scale variable of a loop with a ``scaled`` measured pose.
+#: Name of the scale variable of a loop with a ``scaled`` pose (measured or variable).
 SCALE = "scale"
 #: Prefix of the time-shift variable of a ``shifted`` measured pose: "dt_A" for A.
 SHIFT = "dt_"
@@ -168,9 +168,10 @@ class LoopModel:
         The two chains, each a sequence of names from ``unknowns`` or ``measurements``, a
         name optionally followed by ``^-1`` for its inverse.
     scaled : str or None
-        A measured pose whose translation is known up to a factor: the metric pose is
-        ``[R, s t]`` with the scalar ``s`` a graph variable (named :data:`SCALE`, a gtsam
-        Vector of dimension 1), e.g. a monocular camera's trajectory.
+        A pose, measured or variable, whose translation is known up to a factor: the metric
+        pose in the loop is ``[R, s t]`` with the scalar ``s`` a graph variable (named
+        :data:`SCALE`, a gtsam Vector of dimension 1), e.g. a monocular camera's trajectory,
+        measured or (camera poses of a visual-odometry graph) variables of the user's graph.
     shifted : tuple of str
         Measured poses read from a stream at an adjustable time: with ``d`` the time-shift
         variable (named ``shift_name(pose)``, seconds, a gtsam Vector of dimension 1) the pose
@@ -199,8 +200,8 @@ class LoopModel:
         for m in self.measurements:
             if [n for n, _ in items].count(m) != 1:
                 raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
-        if self.scaled is not None and self.scaled not in self.measurements:
-            raise ValueError(f"{self.name}: scaled={self.scaled!r} must be a measured pose")
+        if self.scaled is not None and self.scaled not in names:
+            raise ValueError(f"{self.name}: scaled={self.scaled!r} is neither unknown nor measured")
         bad = [s for s in self.shifted if s not in self.measurements or s == self.scaled]
         if bad:
             raise ValueError(f"{self.name}: shifted {bad} must be measured poses (and not the scaled one)")
@@ -341,10 +342,15 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
         else:
             j = jl if jr is None else jl - jr
         J[name] = j if j.shape == (n, 6, 6) else np.broadcast_to(j, (n, 6, 6))
+    scaled_variable = model.scaled is not None and model.scaled in model.unknowns
     if want_scale and model.scaled is not None:
-        M = stack.matrices[model.scaled]
+        M = (unknowns[model.unknowns.index(model.scaled)].matrix()[None] if scaled_variable
+             else stack.matrices[model.scaled])
         v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])        # R^T t (unscaled t)
         J[SCALE] = J[model.scaled][:, :, 3:] @ v[..., None]
+    if scaled_variable and model.scaled in J:
+        # P Exp(xi) scaled is P_s Exp([w; s rho]) to first order: dP_s/dP = diag(I, s I)
+        J[model.scaled] = J[model.scaled] * np.r_[1.0, 1.0, 1.0, scale, scale, scale]
     for m in want_shift:                     # d/dd of M Exp(-d v): the tangent -v, exactly
         J[shift_name(m)] = -(J[m] @ stack.velocities[m][..., None])
     return e, J

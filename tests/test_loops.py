@@ -209,27 +209,28 @@ def test_time_shift_jacobian_matches_numerical():
         np.testing.assert_allclose(J[f"dt_{m}"][..., 0], (up - dn) / (2 * h), atol=1e-6)
 
 
-def _reference_model(spec):
-    """The loop's model with X, Y, Z (or every repeated symbol) variable, a measured pose scaled
-    and up to two others shifted, where the loop has them."""
+def _reference_model(spec, scaled_kind="measured"):
+    """The loop's model with X, Y, Z (or every repeated symbol) variable, a measured pose (or
+    the last variable) scaled and up to two measured ones shifted, where the loop has them."""
     import dataclasses
     loop, variables, _ = _setup(spec, "random", 0)
     model = loop.model(tuple(variables))
     measured = list(model.measurements)
-    scaled = measured[-1] if measured else None
+    scaled = model.unknowns[-1] if scaled_kind == "variable" else (measured[-1] if measured else None)
     return dataclasses.replace(model, scaled=scaled, shifted=tuple(m for m in measured if m != scaled)[:2])
 
 
+@pytest.mark.parametrize("scaled_kind", ["measured", "variable"])
 @pytest.mark.parametrize("point", POINTS)
 @pytest.mark.parametrize("spec", SPECS)
-def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point):
+def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point, scaled_kind):
     """The per-frame factor's evaluator (GTSAM compose / inverse / between / Logmap Jacobians,
     axbycz.factors.chain) against the vectorized reference loop_residuals: residual and every
-    Jacobian (poses, scale, time shifts) to 1e-9, inverses included; the H-is-None path gives
-    the same residual."""
+    Jacobian (poses, scale of a measured or a variable pose, time shifts) to 1e-9, inverses
+    included; the H-is-None path gives the same residual."""
     from axbycz.factors.loop import measurement_chain, parameter_names
     rng = np.random.default_rng(11)
-    model = _reference_model(spec)
+    model = _reference_model(spec, scaled_kind)
     xs = [pose(rng, point) for _ in model.unknowns]
     meas = {m: pose(rng, point) for m in model.measurements}
     vel = {m: rng.normal(size=6) for m in model.shifted}
@@ -299,4 +300,36 @@ def test_loop_factor_honours_time_shifts():
         with pytest.raises(ValueError, match=r"shifted poses \['A', 'C'\] need their body velocities"):
             make()
     fb = batch_loop_factor(model, keys, stack.with_velocities({m: v[None] for m, v in vel.items()}), unit)
+    np.testing.assert_allclose(fb.linearize(vals).jacobian()[0], J, atol=1e-9)
+
+
+@pytest.mark.parametrize("spec", ["A X = Y P", "A X = Y P^-1", "X^-1 A X = B"])
+def test_a_scale_on_a_variable_pose_matches_numerical(spec):
+    """Loop(spec, scaled=<a variable>) (a monocular camera's poses as variables of a VO graph):
+    loop_factor's Jacobians of the poses and the scale against numerical derivatives, and the
+    vectorized evaluator (the batch factor) agrees with it."""
+    from axbycz.factors import batch_loop_factor
+    rng = np.random.default_rng(8)
+    var = "P" if "P" in spec else "X"
+    loop = Loop(spec, scaled=var)
+    variables = [s for s in loop.symbols if s in "XYP"]
+    values = {s: pose(rng, "random") for s in loop.symbols}
+    keys = {s: gtsam.symbol("v", j) for j, s in enumerate(variables)}
+    keys["scale"] = gtsam.symbol("s", 0)
+    measured = {s: values[s] for s in loop.symbols if s not in variables}
+    unit = gtsam.noiseModel.Unit.Create(6)
+    f = loop_factor(loop, keys, measured, unit)
+    vals = gtsam.Values()
+    for s in variables:
+        vals.insert(keys[s], values[s])
+    vals.insert(keys["scale"], np.array([1.7]))
+    J = _assert_pose_jacobians(f, vals, keys, variables, values)
+    h = 1e-6
+    up, dn = gtsam.Values(vals), gtsam.Values(vals)
+    up.update(keys["scale"], np.array([1.7 + h]))
+    dn.update(keys["scale"], np.array([1.7 - h]))
+    np.testing.assert_allclose(J[:, -1], (f.unwhitenedError(up) - f.unwhitenedError(dn)) / (2 * h), atol=1e-6)
+    model = loop.model(tuple(variables))
+    stack = measurement_stack({m: T.matrix()[None] for m, T in measured.items()})
+    fb = batch_loop_factor(model, [keys[s] for s in variables] + [keys["scale"]], stack, unit)
     np.testing.assert_allclose(fb.linearize(vals).jacobian()[0], J, atol=1e-9)
