@@ -95,6 +95,7 @@ class MeasurementChain:
     @staticmethod
     def _item(kind, data, inv, xs, scale, shifts, jacobians: bool):
         """(pose, {parameter: Jacobian of the pose}) of one chain item."""
+        J: dict
         if kind == _FIXED:
             return data, {}
         if kind == _VARIABLE:
