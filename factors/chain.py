@@ -20,7 +20,7 @@ import numpy as np
 
 __all__ = ["MeasurementChain"]
 
-_FIXED, _VARIABLE, _SCALED, _SHIFTED, _SCALED_VARIABLE = range(5)
+_FIXED, _VARIABLE, _SCALED, _SHIFTED, _SCALED_VARIABLE, _SHIFTED_VARIABLE = range(6)
 
 
 def _jac() -> np.ndarray:
@@ -40,9 +40,9 @@ class MeasurementChain:
     n_poses : number of unknown poses (the first parameters, in ``model.unknowns`` order)
     scaled : the pose (measured or unknown) whose translation is times the scale parameter,
         or None; the scale is parameter ``n_poses``
-    shifted : name -> (6,) body velocity (GTSAM tangent order, per second) of each measured
-        pose read at an adjustable time: the pose is ``M Exp(-d v)`` for the shift ``d``,
-        its parameters following the scale's in the order given
+    shifted : name -> (6,) body velocity (GTSAM tangent order, per second) of each pose
+        (measured or unknown) read at an adjustable time: the pose is ``M Exp(-d v)`` for the
+        shift ``d``, its parameters following the scale's in the order given
 
     Jacobians are with respect to right perturbations ``T <- T Exp(xi)`` of the unknown
     poses (6x6) and with respect to the scalars (6x1), in parameter order.
@@ -61,6 +61,9 @@ class MeasurementChain:
             for index, name, inv in chain:
                 if index >= 0 and name == scaled:
                     items.append((_SCALED_VARIABLE, (index, n_poses), inv))
+                elif index >= 0 and name in shifted:
+                    v = np.asarray(shifted[name], dtype=float).reshape(6)
+                    items.append((_SHIFTED_VARIABLE, (index, v, -v[:, None], shift_index[name], name), inv))
                 elif index >= 0:
                     items.append((_VARIABLE, index, inv))
                 elif name == scaled:
@@ -89,7 +92,9 @@ class MeasurementChain:
         """The parameters an item depends on."""
         if kind == _VARIABLE:
             return (data,)
-        return data if kind == _SCALED_VARIABLE else (data[3],)
+        if kind == _SCALED_VARIABLE:
+            return data
+        return (data[0], data[3]) if kind == _SHIFTED_VARIABLE else (data[3],)
 
     # ------------------------------------------------------------------ one item
     @staticmethod
@@ -108,6 +113,16 @@ class MeasurementChain:
             # x Exp([w; rho]) scaled is T Exp([w; s rho]) to first order; d/ds as a measured one's
             J = {j: np.diag([1.0, 1.0, 1.0, scale, scale, scale]),
                  p: np.concatenate([np.zeros(3), R.unrotate(t)])[:, None]}
+        elif kind == _SHIFTED_VARIABLE:
+            j, v, tangent, p, name = data
+            d = float(shifts.get(name, 0.0))
+            x = xs[j]
+            if d == 0.0:
+                T, J = x, {j: None, p: tangent}
+            else:                                               # (x Exp(xi)) E = x E Exp(Ad(E^-1) xi)
+                H = _jac() if jacobians else None
+                T = x.compose(gtsam.Pose3.Expmap(-d * v), H, None)
+                J = {j: H, p: tangent}
         elif kind == _SCALED:
             R, t, tangent, p = data
             T, J = gtsam.Pose3(R, scale * t), {p: tangent}      # d/ds of [R, s t]: [0; R^T t]

@@ -173,10 +173,11 @@ class LoopModel:
         :data:`SCALE`, a gtsam Vector of dimension 1), e.g. a monocular camera's trajectory,
         measured or (camera poses of a visual-odometry graph) variables of the user's graph.
     shifted : tuple of str
-        Measured poses read from a stream at an adjustable time: with ``d`` the time-shift
-        variable (named ``shift_name(pose)``, seconds, a gtsam Vector of dimension 1) the pose
-        is ``M Exp(-d v)``, v its body velocity there (``MeasurementStack.velocities``): the
-        stream's sample read ``d`` later on its own clock, to first order in ``d``.
+        Poses (measured or variable) read from a stream at an adjustable time: with ``d`` the
+        time-shift variable (named ``shift_name(pose)``, seconds, a gtsam Vector of dimension 1)
+        the pose is ``M Exp(-d v)``, v its body velocity there, given per measurement
+        (``MeasurementStack.velocities``, also for a variable pose): the stream's sample read
+        ``d`` later on its own clock, to first order in ``d``.
     """
 
     name: str
@@ -202,9 +203,9 @@ class LoopModel:
                 raise ValueError(f"{self.name}: measured pose {m!r} must appear exactly once")
         if self.scaled is not None and self.scaled not in names:
             raise ValueError(f"{self.name}: scaled={self.scaled!r} is neither unknown nor measured")
-        bad = [s for s in self.shifted if s not in self.measurements or s == self.scaled]
+        bad = [s for s in self.shifted if s not in names or s == self.scaled]
         if bad:
-            raise ValueError(f"{self.name}: shifted {bad} must be measured poses (and not the scaled one)")
+            raise ValueError(f"{self.name}: shifted {bad} must be poses of the loop (and not the scaled one)")
         index = {name: j for j, name in enumerate(self.unknowns)}
         structure = tuple(tuple((index.get(n, -1), n, inv) for n, inv in map(_parse_item, chain))
                           for chain in (self.left, self.right))
@@ -242,10 +243,12 @@ def _symbol_data(model: LoopModel, unknowns: Sequence, stack: MeasurementStack,
         m = model.scaled
         mats[m], invs[m] = _scaled_translation(mats[m], scale), _scaled_translation(invs[m], scale)
         ads[m], ads_inv[m] = _scaled_translation(ads[m], scale, True), _scaled_translation(ads_inv[m], scale, True)
-    for m in model.shifted:
+    for m in model.shifted:                  # T E_i, E_i = Exp(-d v_i): measured or variable T
         d = float((shifts or {}).get(m, 0.0))
         if d != 0.0:
-            mats[m], invs[m], ads[m], ads_inv[m] = stack.shifted(m, d)
+            E, Ei, adE, adEi = stack.shift_factors(m, d)
+            mats[m], invs[m] = mats[m] @ E, Ei @ invs[m]
+            ads[m], ads_inv[m] = ads[m] @ adE, adEi @ ads_inv[m]
     return mats, invs, ads, ads_inv
 
 
@@ -353,6 +356,10 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
         J[model.scaled] = J[model.scaled] * np.r_[1.0, 1.0, 1.0, scale, scale, scale]
     for m in want_shift:                     # d/dd of M Exp(-d v): the tangent -v, exactly
         J[shift_name(m)] = -(J[m] @ stack.velocities[m][..., None])
+    for m in model.shifted:                  # a variable T: (T Exp(xi)) E = T E Exp(Ad(E^-1) xi)
+        d = float((shifts or {}).get(m, 0.0))
+        if m in model.unknowns and m in J and d != 0.0:
+            J[m] = J[m] @ stack.shift_factors(m, d)[3]
     return e, J
 
 

@@ -38,7 +38,7 @@ class MeasurementStack:
     adjoints : (N, 6, 6) Ad(T_i)
     velocities : (N, 6) body velocity of a pose read from a stream at an adjustable time
         (GTSAM tangent order, per second; only the poses of a loop's ``shifted`` names)
-    memo : the last shifted poses computed per name (:meth:`shifted`)
+    memo : the last shift factors computed per name (:meth:`shift_factors`)
     """
 
     n: int
@@ -60,20 +60,18 @@ class MeasurementStack:
         return MeasurementStack(len(idx), pick(self.matrices), pick(self.inverses),
                                 pick(self.inv_adjoints), pick(self.adjoints), pick(self.velocities))
 
-    def shifted(self, name: str, d: float) -> tuple:
-        """(matrices, inverses, Ad, Ad of inverses) of ``M_i Exp(-d v_i)``: pose ``name`` read
-        ``d`` seconds later through its velocities ``v_i`` (each (N, ...), from GTSAM's Expmap,
-        the stack's own inverses and adjoints).  The last ``d`` asked per pose is kept: an
-        optimizer evaluates a cost and then linearizes at the same values."""
+    def shift_factors(self, name: str, d: float) -> tuple:
+        """(matrices, inverses, Ad, Ad of inverses), each (N, ...), of ``E_i = Exp(-d v_i)``:
+        a pose read ``d`` seconds later through its body velocities ``v_i`` is ``T_i E_i``
+        (GTSAM's Expmap and AdjointMap).  The last ``d`` asked per name is kept: an optimizer
+        evaluates a cost and then linearizes at the same values."""
         hit = self.memo.get(name)
         if hit is not None and hit[0] == d:
             return hit[1]
         E = [gtsam.Pose3.Expmap(-d * v) for v in self.velocities[name]]
         Ei = [gtsam.Pose3.Expmap(d * v) for v in self.velocities[name]]          # E_i^-1
-        out = (self.matrices[name] @ np.array([e.matrix() for e in E]),
-               np.array([e.matrix() for e in Ei]) @ self.inverses[name],
-               self.adjoints[name] @ np.array([e.AdjointMap() for e in E]),
-               np.array([e.AdjointMap() for e in Ei]) @ self.inv_adjoints[name])
+        out = (np.array([e.matrix() for e in E]), np.array([e.matrix() for e in Ei]),
+               np.array([e.AdjointMap() for e in E]), np.array([e.AdjointMap() for e in Ei]))
         for a in out:
             a.setflags(write=False)                             # shared by the calls that hit
         self.memo[name] = (d, out)

@@ -216,8 +216,13 @@ def _reference_model(spec, scaled_kind="measured"):
     loop, variables, _ = _setup(spec, "random", 0)
     model = loop.model(tuple(variables))
     measured = list(model.measurements)
-    scaled = model.unknowns[-1] if scaled_kind == "variable" else (measured[-1] if measured else None)
-    return dataclasses.replace(model, scaled=scaled, shifted=tuple(m for m in measured if m != scaled)[:2])
+    if scaled_kind == "variable":            # the last variable scaled, the first one shifted
+        scaled = model.unknowns[-1]
+        shifted = tuple(m for m in measured[:1]) + tuple(u for u in model.unknowns[:1] if u != scaled)
+    else:
+        scaled = measured[-1] if measured else None
+        shifted = tuple(m for m in measured if m != scaled)[:2]
+    return dataclasses.replace(model, scaled=scaled, shifted=shifted)
 
 
 @pytest.mark.parametrize("scaled_kind", ["measured", "variable"])
@@ -226,7 +231,7 @@ def _reference_model(spec, scaled_kind="measured"):
 def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point, scaled_kind):
     """The per-frame factor's evaluator (GTSAM compose / inverse / between / Logmap Jacobians,
     axbycz.factors.chain) against the vectorized reference loop_residuals: residual and every
-    Jacobian (poses, scale of a measured or a variable pose, time shifts) to 1e-9, inverses
+    Jacobian (poses, scale and time shifts of measured or variable poses) to 1e-9, inverses
     included; the H-is-None path gives the same residual."""
     from axbycz.factors.loop import measurement_chain, parameter_names
     rng = np.random.default_rng(11)
@@ -332,4 +337,38 @@ def test_a_scale_on_a_variable_pose_matches_numerical(spec):
     model = loop.model(tuple(variables))
     stack = measurement_stack({m: T.matrix()[None] for m, T in measured.items()})
     fb = batch_loop_factor(model, [keys[s] for s in variables] + [keys["scale"]], stack, unit)
+    np.testing.assert_allclose(fb.linearize(vals).jacobian()[0], J, atol=1e-9)
+
+
+@pytest.mark.parametrize("spec", ["A X = Y P", "A X = Y P^-1"])
+def test_a_time_shift_on_a_variable_pose_matches_numerical(spec):
+    """A variable pose read at an adjustable time (P Exp(-d v), v given: a VO camera pose whose
+    clock is off): loop_factor's error is the loop at the shifted pose, its Jacobians of the
+    poses and the shift match numerical derivatives, and the batch factor agrees."""
+    import dataclasses
+
+    from axbycz.factors import batch_loop_factor
+    rng = np.random.default_rng(9)
+    model = dataclasses.replace(Loop(spec).model(("X", "Y", "P")), shifted=("P",))
+    values = {s: pose(rng, "random") for s in "AXYP"}
+    v = rng.normal(size=6)
+    keys = {"X": gtsam.symbol("v", 0), "Y": gtsam.symbol("v", 1), "P": gtsam.symbol("v", 2), "dt_P": gtsam.symbol("d", 0)}
+    unit = gtsam.noiseModel.Unit.Create(6)
+    f = loop_factor(model, keys, {"A": values["A"]}, unit, {"P": v})
+    vals = gtsam.Values()
+    for s in "XYP":
+        vals.insert(keys[s], values[s])
+    vals.insert(keys["dt_P"], np.array([0.03]))
+    plain = loop_factor(Loop(spec), {"X": keys["X"], "Y": keys["Y"], "P": keys["P"]}, {"A": values["A"]}, unit)
+    at_shift = gtsam.Values(vals)
+    at_shift.update(keys["P"], values["P"].compose(gtsam.Pose3.Expmap(-0.03 * v)))
+    np.testing.assert_allclose(f.unwhitenedError(vals), plain.unwhitenedError(at_shift), atol=1e-12)
+    J = _assert_pose_jacobians(f, vals, keys, ["X", "Y", "P"], values)
+    h = 1e-6
+    up, dn = gtsam.Values(vals), gtsam.Values(vals)
+    up.update(keys["dt_P"], np.array([0.03 + h]))
+    dn.update(keys["dt_P"], np.array([0.03 - h]))
+    np.testing.assert_allclose(J[:, -1], (f.unwhitenedError(up) - f.unwhitenedError(dn)) / (2 * h), atol=1e-6)
+    stack = measurement_stack({"A": values["A"].matrix()[None]}).with_velocities({"P": v[None]})
+    fb = batch_loop_factor(model, [keys[k] for k in ("X", "Y", "P", "dt_P")], stack, unit)
     np.testing.assert_allclose(fb.linearize(vals).jacobian()[0], J, atol=1e-9)
