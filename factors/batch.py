@@ -200,10 +200,14 @@ def batch_loop_factors(model: LoopModel, keys, stack: MeasurementStack, noise, c
 
 
 def propagated_noise_models(model: LoopModel, unknowns, stack: MeasurementStack, covariances: Mapping,
-                            robust: str | None = None, threshold: float | None = None) -> list:
+                            robust: str | None = None, threshold: float | None = None,
+                            scale: float | None = None) -> list:
     """Per measurement, the Gaussian noise model of its loop residual from the measured poses'
     covariances, propagated to first order at reference values ``unknowns`` of the variables
-    (gtsam.Pose3 in ``model.unknowns`` order, or a mapping name -> Pose3).
+    (gtsam.Pose3 in ``model.unknowns`` order, or a mapping name -> Pose3).  A variable with a
+    value per measurement (the camera pose of each frame of a visual-odometry graph, one
+    per-frame :func:`axbycz.factors.loop_factor` each) takes a sequence of N Pose3; ``scale``
+    is the scale's value for a scaled loop.
 
     ``covariances``: measured name -> 6x6 or (N, 6, 6) (GTSAM Pose3 tangent at the measured
     pose, right perturbation, rotation first), None for a noise-free pose.  ``robust``:
@@ -221,7 +225,7 @@ def propagated_noise_models(model: LoopModel, unknowns, stack: MeasurementStack,
         unknowns = [unknowns[name] for name in model.unknowns]
     covs = {k: (None if v is None else np.broadcast_to(np.asarray(v, dtype=float), (stack.n, 6, 6)))
             for k, v in covariances.items()}
-    S = residual_covariances(model, unknowns, stack, covs)
+    S = residual_covariances(model, unknowns, stack, covs, scale)
     return [residual_noise_model(S_i, robust, threshold) for S_i in S]
 
 

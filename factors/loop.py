@@ -433,8 +433,9 @@ def noise_transfers(model: LoopModel, unknowns: Sequence, measured, scale: float
 
     Parameters
     ----------
-    unknowns : sequence of gtsam.Pose3
-        Reference values of the unknowns (``model.unknowns`` order).
+    unknowns : sequence, in ``model.unknowns`` order, of gtsam.Pose3 (one value for all N
+        measurements) or of N gtsam.Pose3 (a variable with a value per measurement, e.g. the
+        camera poses of a visual-odometry graph, one per frame): reference values
     measured : MeasurementStack, or mapping name -> (N, 6, 6) ``Ad(M_i^-1)``
     scale : value of the scale variable (a model with a ``scaled`` pose: the transfers are
         those of the metric pose ``[R, s t]``)
@@ -442,13 +443,13 @@ def noise_transfers(model: LoopModel, unknowns: Sequence, measured, scale: float
     fwd, inv = _forward_adjoints(measured)
     n = len(next(iter(inv.values())))
     ads, ads_inv = dict(fwd) if not isinstance(fwd, _LazyInverse) else fwd, dict(inv)
+    for name, T in zip(model.unknowns, unknowns):
+        ads[name], ads_inv[name] = _variable_adjoints(T, n, name)
     if model.scaled is not None:
         if scale is None:
             raise ValueError(f"{model.name}: {model.scaled} is scaled: give the value of {SCALE}")
         m = model.scaled
         ads[m], ads_inv[m] = _scaled_translation(ads[m], scale, True), _scaled_translation(ads_inv[m], scale, True)
-    for name, T in zip(model.unknowns, unknowns):
-        ads[name], ads_inv[name] = T.AdjointMap(), T.inverse().AdjointMap()
     wrt = set(model.measurements)
     left, right = model.structure
     sum_l, _ = _chain_terms(left, ads, ads_inv, wrt)
@@ -458,6 +459,17 @@ def noise_transfers(model: LoopModel, unknowns: Sequence, measured, scale: float
         t = sum_l[name] if name in sum_l else -sum_r[name]
         out[name] = np.broadcast_to(t, (n, 6, 6))
     return out
+
+
+def _variable_adjoints(T, n: int, name: str) -> tuple:
+    """(Ad(T), Ad(T^-1)) of a variable's reference value: (6, 6) for one gtsam.Pose3, (n, 6, 6)
+    for a sequence of n of them (GTSAM's AdjointMap)."""
+    if isinstance(T, gtsam.Pose3):
+        return T.AdjointMap(), T.inverse().AdjointMap()
+    poses = list(T)
+    if len(poses) != n or not all(isinstance(p, gtsam.Pose3) for p in poses):
+        raise ValueError(f"the reference value of {name!r} must be a gtsam.Pose3 or {n} of them (one per measurement)")
+    return np.array([p.AdjointMap() for p in poses]), np.array([p.inverse().AdjointMap() for p in poses])
 
 
 def residual_covariances(model: LoopModel, unknowns: Sequence, measured,

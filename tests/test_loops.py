@@ -372,3 +372,28 @@ def test_a_time_shift_on_a_variable_pose_matches_numerical(spec):
     stack = measurement_stack({"A": values["A"].matrix()[None]}).with_velocities({"P": v[None]})
     fb = batch_loop_factor(model, [keys[k] for k in ("X", "Y", "P", "dt_P")], stack, unit)
     np.testing.assert_allclose(fb.linearize(vals).jacobian()[0], J, atol=1e-9)
+
+
+def test_noise_propagation_per_frame_with_a_variable_per_frame():
+    """Per-frame factors with a variable per frame ("A X = Y B P", P_i a camera pose of frame i,
+    scaled, after the measured B in its chain so that B's noise reaches the residual through
+    P_i): propagated_noise_models with a value of P per measurement equals the
+    single-measurement propagation frame by frame at the metric pose [R_P, s t_P]."""
+    from axbycz.factors import propagated_noise_models, residual_covariance
+    rng = np.random.default_rng(12)
+    n = 5
+    model = Loop("A X = Y B P", scaled="P").model(("X", "Y", "P"))
+    X, Y = pose(rng, "random"), pose(rng, "random")
+    P = [pose(rng, "random") for _ in range(n)]
+    meas = {m: [pose(rng, "random") for _ in range(n)] for m in "AB"}
+    covs = {m: np.diag(rng.uniform(1e-6, 1e-4, size=6)) for m in "AB"}
+    stack = measurement_stack({m: np.stack([a.matrix() for a in v]) for m, v in meas.items()})
+    models = propagated_noise_models(model, {"X": X, "Y": Y, "P": P}, stack, covs, scale=0.6)
+    plain = Loop("A X = Y B P").model(("X", "Y", "P"))
+    for i in range(n):
+        metric = gtsam.Pose3(P[i].rotation(), 0.6 * P[i].translation())    # the pose the loop sees
+        S = residual_covariance(plain, (X, Y, metric), {m: meas[m][i] for m in "AB"}, covs)
+        np.testing.assert_allclose(models[i].covariance(), S, rtol=1e-10, atol=1e-18)
+    assert not np.allclose(models[0].covariance(), models[1].covariance(), rtol=1e-3)   # P_i matters
+    with pytest.raises(ValueError, match="must be a gtsam.Pose3 or 5 of them"):
+        propagated_noise_models(model, {"X": X, "Y": Y, "P": P[:3]}, stack, covs, scale=0.6)
