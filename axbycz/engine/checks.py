@@ -1,0 +1,227 @@
+"""The information stage and the checks after the fit: convergence (the remaining step in
+posterior sigmas), motion excitation, degeneracy (directions the data do not determine),
+B's scale and unestimated clock offsets (score tests), a unique solution.
+
+Part of the engine (axbycz.engine: the stages and their order are in its docstring).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.factors.loop import noise_transfers
+from axbycz.graph import read_estimates
+from axbycz.marginals import information
+from axbycz.optimizer import optimize
+from axbycz.residuals import residuals_and_jacobians
+from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
+from axbycz.plausibility import scale_mistake
+from axbycz.result import Initialization
+from axbycz.engine.params import (EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
+                                  SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR)
+from axbycz.engine.inputs import Input
+from axbycz.engine.fit import Fit, calibration_graph
+from axbycz.engine.covariance import robust_weights
+
+
+def _relative_noise_sq(inp: Input, fit: Fit) -> float:
+    """sigma_eff^2: the residual rotation variance (rad^2) plus the translation variance over
+    the data's squared length scale (mean squared translation of the measured poses)."""
+    used = fit.used & ~fit.flags
+    S = fit.covs[used]
+    rot = float(np.mean(np.trace(S[:, :3, :3], axis1=1, axis2=2))) / 3
+    trans = float(np.mean(np.trace(S[:, 3:, 3:], axis1=1, axis2=2))) / 3
+    L2 = float(np.mean([np.mean(np.sum(T[:, :3, 3] ** 2, axis=1)) for T in inp.arrays.values()]))
+    return rot + (trans / L2 if L2 > 0 else 0.0)
+
+
+def _information(inp: Input, fit: Fit, keys: dict) -> tuple:
+    """(linearized graph, Lambda, remaining Gauss-Newton step in posterior sigmas)."""
+    graph = calibration_graph(inp, keys, fit.covs, fit.used, fit.loss)
+    # the graph's error: from the residuals at hand for a Gaussian loss (fit.vectors are at
+    # fit.values), else GTSAM's robust cost
+    fit.cost = (0.5 * float(np.sum(fit.whitened()[fit.used]))
+                if fit.loss is None else float(graph.error(fit.values)))
+    lin = graph.linearize(fit.values)
+    Lam, eta = information(lin, keys, inp.names)
+    try:
+        step = float(np.sqrt(max(eta @ np.linalg.solve(Lam, eta), 0.0)))
+    except np.linalg.LinAlgError:
+        step = float("inf")
+    return lin, Lam, step
+
+
+def finish(inp: Input, fit: Fit, keys: dict) -> tuple:
+    """Information at the final estimate; one more optimization under the final noise model if
+    the remaining step is not negligible (the estimate must be its optimum): a Gauss-Newton
+    step within a sigma of it (quadratic convergence), else Levenberg-Marquardt."""
+    if fit.passes == 0 and inp.method == "mle":     # no optimization ran: Jacobians still needed
+        fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
+    lin, Lam, step = _information(inp, fit, keys)
+    budget = inp.params.max_iterations - fit.iterations
+    if inp.method == "mle" and step > inp.params.step_tol_sigma and budget > 0:
+        if step <= 1.0:     # within a sigma of the optimum: one Gauss-Newton step converges
+            fit.values = fit.values.retract(lin.optimize())
+            fit.iterations += 1
+        else:
+            out = optimize(calibration_graph(inp, keys, fit.covs, fit.used, fit.loss), fit.values,
+                           max_iterations=budget)
+            fit.values, fit.iterations = out.values, fit.iterations + out.iterations
+        fit.estimates = read_estimates(fit.values, keys, inp.model)
+        fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
+        lin, Lam, step = _information(inp, fit, keys)
+    return lin, Lam, step
+
+
+def check_excitation(inp: Input) -> None:
+    """Refuse, before any fit, arms whose rotations span fewer than two axes exactly (below
+    EXACT_EXCITATION_RAD: rotations about one axis to the digits given, no rotation, one pose
+    repeated): the unknowns on that arm's side are undetermined whatever the noise, and the
+    optimizer would only meet a singular system.  Degeneracy under noise is judged after the
+    fit, on the information matrix (check_observability)."""
+    check_arms(inp, EXACT_EXCITATION_RAD, "numerical precision")
+
+
+def check_arms(inp: Input, limit_rad: float, limit_name: str) -> None:
+    """check_motion_excitation on the spec's arm poses (their rotations must span two axes by
+    more than ``limit_rad``)."""
+    check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
+                             for pose, frame, unknowns, relative in inp.spec.arms],
+                            inp.model.name, limit_rad, limit_name)
+
+
+def weak_note(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
+    """A note naming the directions determined, but weakly (scaled information between the
+    refusal floor and ``weak_ratio`` times the relative noise squared), with their sigmas."""
+    p = inp.params
+    if p.weak_ratio <= p.degeneracy_ratio:
+        return []
+    dirs = weak_directions(Lam, inp.names, p.weak_ratio * _relative_noise_sq(inp, fit))
+    if not dirs:
+        return []
+    return [f"weakly excited: {describe_weak(dirs)}; motions with larger rotations about other axes "
+            f"would sharpen them (the sigmas reported account for it)"]
+
+
+def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, relative: bool = True) -> float:
+    """Refuse directions not determined by the data: exactly (singular information) or,
+    with ``relative``, not beyond what the noise alone gives."""
+    p = inp.params
+    if not relative:
+        return check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=np.inf,
+                                   max_sigma_trans=np.inf)
+    return check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=p.max_sigma_rot,
+                               max_sigma_trans=p.max_sigma_trans,
+                               noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit))
+
+
+def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
+    """The Gauss-Newton step of k extra parameters from 0 jointly with the unknowns, to first
+    order, under the fit's noise model (weights of the final graph): columns (N, 6, k) are the
+    residuals' derivatives by them.  Returns (steps (k,), posterior sigmas (k,), how many times
+    smaller the translation residuals' RMS is after the step); sigmas inf where the data
+    cannot tell."""
+    k = columns.shape[-1]
+    used = np.flatnonzero(fit.used & ~fit.flags) if fit.loss is None else np.flatnonzero(fit.used)
+    J = np.concatenate([fit.jacobians[used], columns[used]], axis=2)
+    none = (np.zeros(k), np.full(k, np.inf), 1.0)
+    if 6 * len(used) - J.shape[-1] < MIN_NOISE_DOF:     # too few residuals to tell
+        return none
+    e = fit.vectors[used]
+    w = np.ones(len(used)) if fit.loss is None else \
+        robust_weights(inp, fit)[np.searchsorted(np.flatnonzero(fit.used), used)]
+    WJ = (np.linalg.inv(fit.covs[used]) * w[:, None, None]) @ J
+    H = np.einsum("nip,niq->pq", J, WJ)
+    b = -np.einsum("nip,ni->p", WJ, e)
+    try:
+        step = np.linalg.solve(H, b)
+        var = np.diag(np.linalg.inv(H))[-k:]
+    except np.linalg.LinAlgError:
+        return none
+    after = e + (J @ step)
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x[:, 3:] ** 2, axis=1))))
+    return step[-k:], np.sqrt(np.maximum(var, 1e-300)), rms(e) / max(rms(after), 1e-300)
+
+
+def _transfers(inp: Input, fit: Fit) -> dict:
+    """The measured poses' noise transfers at the estimate (the residual's Jacobian by a right
+    perturbation of each, axbycz.factors.loop.noise_transfers)."""
+    return noise_transfers(inp.model, [fit.estimates[k] for k in inp.model.unknowns], inp.stack)
+
+
+def _scale_step(inp: Input, fit: Fit) -> tuple:
+    """(ds, sigma of s, fit ratio): the joint step of a scale of B's translations from s = 1
+    (``de/ds = T_B [0; R_B^T t_B]`` with T_B B's noise transfer), its posterior sigma and how
+    many times smaller the translation residuals' RMS is after it."""
+    T = _transfers(inp, fit)[SENSOR]
+    M = inp.arrays[SENSOR]
+    v = np.einsum("nji,nj->ni", M[:, :3, :3], M[:, :3, 3])
+    step, sigma, ratio = _joint_step(inp, fit, T[:, :, 3:] @ v[..., None])
+    return float(step[0]), float(sigma[0]), ratio
+
+
+def check_time_offsets(inp: Input, fit: Fit) -> list:
+    """Streams synchronized at given offsets (velocities probed, not estimated): the score test
+    of a further time shift of each robot stream (``de/dd = -T_M v_M``, the joint step from 0
+    and its sigma; chi2_1 under the model).  Warned when z > SCALE_WARN_Z (level
+    SCALE_WARN_ALPHA): the residuals follow the arm's velocity, a clock offset not estimated."""
+    if not inp.probed or inp.method != "mle":
+        return []
+    T = _transfers(inp, fit)
+    cols = np.concatenate([-(T[m] @ inp.stack.velocities[m][..., None]) for m in inp.probed], axis=2)
+    step, sigma, _ = _joint_step(inp, fit, cols)
+    out = []
+    for m, d, sg in zip(inp.probed, step, sigma):
+        z = abs(d) / sg
+        if z > SCALE_WARN_Z:
+            out.append(f"the residuals follow {m}'s velocity: its clock looks offset by a further "
+                       f"{1e3 * d:+.3g} ms ({z:.3g} sigma, score test at level {SCALE_WARN_ALPHA:g}); estimate "
+                       f"the offsets with time_offset='estimate' (CLI: --time-offset estimate)")
+    return out
+
+
+def check_scale(inp: Input, fit: Fit) -> tuple:
+    """The score test of B's scale s = 1 (unless the scale is estimated): the one-step joint
+    estimate ds of a scale of B's translations and its posterior sigma under the fit's noise
+    model (chi2_1 under the model: z = |ds| / sigma).
+
+    * Refused: a sensor known only up to scale or in other units: |ds| >= SCALE_GROSS_REL (no
+      metric sensor is off that much) and either z > SCALE_Z or the translation residuals
+      SCALE_FIT times smaller (the noise estimate absorbs a scale error, so z alone saturates).
+      Without it the result would be meaningless; a smaller scale is a calibration error of
+      the sensor, which the warning below names.
+    * Warned (returned): z > SCALE_WARN_Z (two-sided level SCALE_WARN_ALPHA: on data the model
+      describes, one run in a thousand) and |ds| >= SCALE_WARN_REL, a sensor whose scale is
+      off (a camera's intrinsics, a depth bias): estimating it changes the answer.  Below
+      SCALE_WARN_REL no camera's scale is known better, and unmodelled arm errors alone make
+      significant scales of 0.01-0.03% on long captures (axbycz.sim.realistic): nothing to act on.
+
+    Returns (warnings, the test: {"factor", "z", "warned"} or None when not run)."""
+    if inp.scale or not inp.params.check_plausibility or inp.method != "mle":
+        return [], None
+    ds, sigma, ratio = _scale_step(inp, fit)
+    z = abs(ds) / sigma
+    warned = bool(z > SCALE_WARN_Z and abs(ds) >= SCALE_WARN_REL)
+    test = {"factor": float(1 + ds), "z": float(z), "warned": warned}
+    if abs(ds) >= SCALE_GROSS_REL and (z > SCALE_Z or ratio >= SCALE_FIT):
+        mistake = scale_mistake(SENSOR, 1 + ds)
+        finding = (f"the loop fits far better with {SENSOR}'s translations times {1 + ds:.4g}: translation "
+                   f"residuals {ratio:.3g}x smaller, {z:.3g} sigma from 1")
+        raise ImplausibleDataError(
+            f"{inp.model.name}: implausible data ({finding}). {mistake.fix[0].upper() + mistake.fix[1:]}. "
+            f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            cause=mistake.key, factor=ratio, findings=[finding])
+    if warned:
+        return [f"{SENSOR}'s translations fit better times {1 + ds:.5g} ({z:.3g} sigma from 1, score test at "
+                f"level {SCALE_WARN_ALPHA:g}): the sensor's scale looks off (a camera's intrinsics, a depth "
+                f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"], test
+    return [], test
+
+
+def check_unique(inp: Input, init: Initialization) -> None:
+    other = init.details.other_minima
+    if other and not inp.guess:
+        raise DegenerateDataError(
+            f"{inp.model.name}: {inp.n} measurements have {other + 1} or more solutions that fit "
+            f"equally well (the rotation equations are square at 3 measurements); add measurements "
+            f"or give a guess of X and Z", [])

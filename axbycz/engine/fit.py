@@ -1,0 +1,237 @@
+"""The reweight-and-optimize stage: the noise loop (REML variance components at the estimate),
+the robust stage (Cauchy loss while measurements are flagged, then left out) and GTSAM's
+optimization under the final noise model (Fit: what the later stages read).
+
+Part of the engine (axbycz.engine: the stages and their order are in its docstring).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from axbycz.factors.loop import SCALE, shift_name
+from axbycz.graph import build_graph, initial_values, read_estimates
+from axbycz.optimizer import optimize
+from axbycz.residuals import residual_vectors, residuals_and_jacobians
+from axbycz.noise_estimation import (THETA_FLOOR, ResidualNoise, candidate_components, component_floors,
+                                     pool_step, pool_to_budget, variance_components)
+from axbycz.result import Initialization
+from axbycz.stats import chi2_quantile
+from axbycz.engine.params import COV_SETTLED, REML_TOL, REML_TOL_START, ROBUST_DEFAULT, SENSOR, SINGULAR_RATIO
+from axbycz.engine.inputs import Input
+
+
+@dataclass
+class Fit:
+    """State of the alternation between optimization and noise estimation."""
+
+    estimates: dict
+    values: gtsam.Values
+    theta: np.ndarray                # variance components (empty if none estimated)
+    components: list
+    theta_cov: np.ndarray
+    flags: np.ndarray                # (N,) bool: flagged as outliers
+    used: np.ndarray                 # (N,) bool: in the final graph
+    loss: str | None                 # robust loss of the final graph
+    covs: np.ndarray                 # (N, 6, 6) residual covariances at the estimate
+    vectors: np.ndarray              # (N, 6) residuals
+    jacobians: np.ndarray            # (N, 6, 6U)
+    iterations: int = 0
+    passes: int = 0
+    noise_iterations: int = 0
+    cost: float = float("nan")      # the final graph's error (half the robust chi-square)
+    V: np.ndarray | None = None      # (K, N, 6, 6) unit components at the estimate
+    _w2: tuple = (None, None, None)  # memo of whitened(): (vectors, covs, values)
+
+    def whitened(self) -> np.ndarray:
+        """(N,) squared whitened residuals of the current vectors under the current covs."""
+        v, S, w2 = self._w2
+        if v is not self.vectors or S is not self.covs:
+            w2 = _whitened_sq(self.vectors, self.covs)
+            self._w2 = (self.vectors, self.covs, w2)
+        return w2
+
+
+class NoiseState:
+    """Residual noise model of one calibration: given part and estimated components."""
+
+    def __init__(self, inp: Input):
+        self.inp = inp
+        self.model = ResidualNoise(inp.model, inp.stack, inp.given,
+                                   candidate_components(inp.estimated, inp.params.noise_model, SENSOR))
+
+    def matrices(self, estimates, components):
+        return self.model.propagated(estimates), self.model.component_matrices(estimates, components)
+
+    def estimate(self, estimates, v, J, components, theta, inliers, tol: float = REML_TOL,
+                 matrices=None) -> tuple:
+        """REML components at ``estimates`` on ``inliers``, pooling what is not separable
+        (``tol``: of the scoring iteration, relative to the largest sigma of a block).
+
+        ``matrices``: ``self.matrices(estimates, components)`` if already at hand.  Returns
+        (components, theta, cov(theta), iterations, (P, V) of the returned components)."""
+        if not components:
+            return components, theta, np.zeros((0, 0)), 0, matrices or self.matrices(estimates, components)
+        dof = 6 * int(np.sum(inliers)) - J.shape[-1]
+        pooled_comps, theta = pool_to_budget(components, theta, dof, SENSOR)
+        if len(pooled_comps) != len(components):
+            matrices = None
+        components = pooled_comps
+        iterations = 0
+        while True:
+            P, V = matrices or self.matrices(estimates, components)
+            theta, cov, it = variance_components(J, v, P, V, theta, inliers=inliers, tol=tol,
+                                                 floors=component_floors(components, SENSOR))
+            iterations += it
+            pooled = pool_step(components, theta, cov)
+            if pooled is None:
+                return components, theta, cov, iterations, (P, V)
+            components, theta = pooled
+            matrices = None
+
+    def start(self, estimates, v, inliers) -> np.ndarray:
+        """Starting variances: the median-based residual variance of each block, shared equally
+        between the components of that block."""
+        comps = self.model.components
+        theta = np.empty(len(comps))
+        for kind, sl in (("rotation", slice(0, 3)), ("translation", slice(3, 6))):
+            idx = [k for k, c in enumerate(comps) if c.kind == kind]
+            if not idx:
+                continue
+            w = v[inliers][:, sl]
+            s2 = float(np.median(np.sum(w ** 2, axis=1))) / chi2_quantile(0.5, 3)
+            theta[idx] = max(s2, THETA_FLOOR) / len(idx)
+        return theta
+
+
+def _whitened_sq(v: np.ndarray, S: np.ndarray) -> np.ndarray:
+    return np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
+
+
+_MED6 = chi2_quantile(0.5, 6)
+
+
+def _flag(w2: np.ndarray, level: float) -> np.ndarray:
+    """Outlier flags of squared whitened residuals: above ``level`` times the residuals' own
+    scale when that exceeds the model's (median over chi2_6's median; a given noise that is too
+    optimistic must not turn good measurements into outliers)."""
+    return w2 > level * residual_scale(w2)
+
+
+def residual_scale(w2: np.ndarray) -> float:
+    return max(1.0, float(np.median(w2)) / _MED6)
+
+
+def _stages(inp: Input, flags: np.ndarray) -> list:
+    """(loss, drop flagged) per stage of the fit; ``flags``: outliers seen at the start
+    (left out by the consensus, or flagged at the initial estimate)."""
+    if inp.robust is None:
+        return [(None, False)]
+    if inp.robust != ROBUST_DEFAULT:
+        return [(inp.robust, False)]
+    return [("cauchy", False), (None, True)] if flags.any() else [(None, True)]
+
+
+def calibration_graph(inp: Input, keys: dict, covs: np.ndarray, used: np.ndarray, loss: str | None):
+    """The batch loop factor of the ``used`` measurements with ``loss``."""
+    idx = np.flatnonzero(used)
+    stack = inp.stack if len(idx) == inp.n else inp.stack.subset(idx)
+    return build_graph(inp.model, keys, stack, covs[idx], loss, inp.params.robust_threshold)
+
+
+def reweight_and_optimize(inp: Input, init: Initialization, keys: dict) -> Fit:
+    """Alternate optimization and noise estimation through the stages of the robust policy."""
+    p = inp.params
+    noise = NoiseState(inp)
+    est = dict(init.estimates)
+    if inp.scale:
+        est[SCALE] = init.scale
+    for m in inp.shifted:
+        est[shift_name(m)] = 0.0
+    values = initial_values(keys, est)
+    all_in = np.ones(inp.n, dtype=bool)
+    start_in = init.inliers if init.inliers is not None else all_in
+    comps = list(noise.model.components)
+    if comps:                   # REML needs the Jacobians; the flags only the residuals
+        v, J = residuals_and_jacobians(inp.model, est, inp.stack)
+    else:
+        v = residual_vectors(inp.model, est, inp.stack)
+        J = np.zeros(v.shape + (len(inp.model.unknowns) * 6 + len(inp.names) - len(inp.model.unknowns),))
+    theta = noise.start(est, v, start_in) if comps else np.zeros(0)
+    # REML at the initial estimate: its residuals are near the optimum's (the linear start is
+    # within a few sigma), so the first optimization already runs under nearly final weights
+    # (a rough estimate: the pass after the first optimization refines it)
+    comps, theta, theta_cov, noise_it, (P, V) = noise.estimate(
+        est, v, J, comps, theta, start_in, tol=REML_TOL_START if inp.method == "mle" else REML_TOL)
+    S = ResidualNoise.total(P, V, theta)
+    if not comps:
+        _check_regular(S)
+    level = p.outlier_level(inp.n)
+    flags = ~start_in | _flag(_whitened_sq(v, S), level)
+    fit = Fit(est, values, theta, comps, theta_cov, flags, all_in, None, S, v, J,
+               noise_iterations=noise_it, V=V)
+    if inp.method == "linear":
+        return fit
+    stages = _stages(inp, flags)
+    for loss, drop in stages:
+        _run_stage(inp, noise, keys, fit, loss, drop, level)
+    if len(stages) == 1 and inp.robust == ROBUST_DEFAULT and fit.flags.any():
+        # the Gaussian fit flags outliers the initial screen did not see: fit robustly first
+        for loss, drop in (("cauchy", False), (None, True)):
+            _run_stage(inp, noise, keys, fit, loss, drop, level)
+    return fit
+
+
+def _run_stage(inp: Input, noise: NoiseState, keys: dict, fit: Fit, loss, drop: bool, level: float) -> None:
+    """Optimize with ``loss`` on the measurements not flagged (``drop``) or all, re-estimating
+    the noise and the flags after each optimization until neither moves."""
+    p = inp.params
+    names = inp.model.unknowns
+    for _ in range(p.noise_passes):
+        used = ~fit.flags if drop else np.ones(inp.n, dtype=bool)
+        budget = p.max_iterations - fit.iterations
+        if used.sum() * 6 <= 6 * len(names) or budget <= 0:
+            break
+        graph = calibration_graph(inp, keys, fit.covs, used, loss)
+        out = optimize(graph, fit.values, max_iterations=budget)
+        fit.values, fit.iterations, fit.passes = out.values, fit.iterations + out.iterations, fit.passes + 1
+        fit.estimates = read_estimates(fit.values, keys, inp.model)
+        fit.used, fit.loss = used, loss
+        fit.vectors, fit.jacobians = residuals_and_jacobians(inp.model, fit.estimates, inp.stack)
+        old_theta, old_flags, old_covs = fit.theta, fit.flags, fit.covs
+        P, V = noise.matrices(fit.estimates, fit.components)
+        flags = _flag(_whitened_sq(fit.vectors, ResidualNoise.total(P, V, fit.theta)), level)
+        comps, theta, cov, it, (P, V) = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
+                                                       fit.components, fit.theta, ~flags, matrices=(P, V))
+        fit.noise_iterations += it
+        same_structure = len(comps) == len(fit.components)
+        fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
+        fit.covs = ResidualNoise.total(P, V, theta)
+        fit.flags = _flag(fit.whitened(), level)
+        if not same_structure:
+            continue
+        if not _noise_moved(old_theta, theta, old_covs, ResidualNoise.total(P, V, old_theta),
+                            p.noise_tol) and np.array_equal(fit.flags, old_flags):
+            break
+
+
+def _noise_moved(old_theta, theta, old_covs, covs_at_old_theta, tol: float) -> bool:
+    """The noise model moved: a sigma by more than ``tol`` of its size, or, at the same sigmas,
+    the propagated residual covariances (they follow the estimate) by more than COV_SETTLED."""
+    if len(theta):
+        s_old, s_new = np.sqrt(old_theta), np.sqrt(theta)
+        if np.max(np.abs(s_new - s_old) / np.maximum(np.maximum(s_new, s_old), 1e-300)) > tol:
+            return True
+    change = np.abs(covs_at_old_theta - old_covs).max(axis=(1, 2)) / np.abs(covs_at_old_theta).max(axis=(1, 2))
+    return bool(np.max(change) > COV_SETTLED)
+
+
+def _check_regular(covs: np.ndarray) -> None:
+    w = np.linalg.eigvalsh(covs)
+    singular = w[:, 0] <= SINGULAR_RATIO * np.maximum(w[:, -1], 1e-300)
+    if singular.any():
+        i = int(np.flatnonzero(singular)[0])
+        raise ValueError(f"measurement {i}: the given covariances leave its residual covariance "
+                         f"singular; give a positive definite noise for at least one pose")

@@ -1,0 +1,118 @@
+"""The validate stage: the user's poses, covariance specs, guess and options checked and bound
+into one Input (what every later stage reads), and the initialize stage on it.
+
+Part of the engine (axbycz.engine: the stages and their order are in its docstring).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from axbycz.errors import DegenerateDataError
+from axbycz.factors.measurements import MeasurementStack, measurement_stack
+from axbycz.factors.loop import LoopModel, parameter_names
+from axbycz.factors.noise import ROBUST_LOSSES
+from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
+from axbycz.result import Initialization
+from axbycz.engine.params import METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SENSOR, CalibrationParams
+from axbycz.engine.problems import ProblemSpec, loop_variant
+
+
+@dataclass
+class Input:
+    """Validated input of one calibration."""
+
+    spec: ProblemSpec
+    arrays: dict
+    n: int
+    given: dict                 # pose -> (N, 6, 6) or None
+    estimated: tuple            # poses whose noise is estimated
+    guess: dict
+    robust: str | None
+    method: str
+    params: CalibrationParams
+    stack: MeasurementStack
+    scale: bool = False         # B's translations up to a scale, estimated
+    shifted: tuple = ()         # poses read from streams at an adjustable time (calibrate_streams)
+    probed: tuple = ()          # poses from streams at fixed offsets: velocities for the score test only
+
+    @property
+    def model(self) -> LoopModel:
+        return loop_variant(self.spec.model, self.scale, self.shifted)
+
+    @property
+    def names(self) -> tuple:
+        """The estimated parameters in graph order: the unknown poses, then SCALE."""
+        return parameter_names(self.model)
+
+
+def _guess(guess, model: LoopModel) -> dict:
+    if guess is None:
+        return {}
+    if not isinstance(guess, dict):
+        raise ValueError(f"guess must be a dict with keys among {model.unknowns}")
+    bad = set(guess) - set(model.unknowns)
+    if bad:
+        raise ValueError(f"guess has keys {sorted(bad)}; {model.name} unknowns are {model.unknowns}")
+    return {k: as_pose3(v, f"guess[{k!r}]") for k, v in guess.items()}
+
+
+def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
+    """(given: name -> (N,6,6) or None, poses whose noise is estimated)."""
+    for m in model.measurements:
+        if isinstance(covs[m], str) and covs[m] != "estimate":
+            raise ValueError(f"cov_{m}: expected a covariance, sigmas, None or 'estimate', got {covs[m]!r}")
+    estimated = tuple(m for m in model.measurements if isinstance(covs[m], str))
+    given = {m: (None if m in estimated else as_covariances(covs[m], n, f"cov_{m}"))
+             for m in model.measurements}
+    if not estimated and all(c is None for c in given.values()):
+        estimated = tuple(model.measurements)          # nothing known: estimate every pose
+    return given, estimated
+
+
+def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, method,
+              params: CalibrationParams, scale=None, shifts: dict | None = None,
+              probe: dict | None = None) -> Input:
+    model = spec.model
+    if scale not in (None, "estimate"):
+        raise ValueError(f"scale must be None or 'estimate', got {scale!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if robust is not None and robust != ROBUST_DEFAULT and robust not in ROBUST_LOSSES:
+        raise ValueError(f"robust must be None, {ROBUST_DEFAULT!r} or one of {ROBUST_LOSSES}, got {robust!r}")
+    arrays = {name: as_pose_array(poses[name], name) for name in model.measurements}
+    n = check_same_length(**arrays)
+    if n < spec.min_measurements:
+        raise DegenerateDataError(
+            f"{model.name}: {n} measurement(s) cannot determine {', '.join(model.unknowns)}; "
+            f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
+    given, estimated = _noise_spec(model, covs, n)
+    shifts = shifts or {}
+    p = 6 * len(model.unknowns) + (1 if scale else 0) + len(shifts)
+    dof = 6 * n - p
+    if estimated and dof < MIN_NOISE_DOF:
+        need = math.ceil((MIN_NOISE_DOF + p) / 6)
+        raise DegenerateDataError(
+            f"{model.name}: {n} measurements leave {dof} residual degrees of freedom, too few to "
+            f"estimate the noise of {', '.join(estimated)} (at least {MIN_NOISE_DOF} needed); give the "
+            f"noise (cov_* or --noise) or use at least {need} measurements")
+    if scale and np.max(np.linalg.norm(arrays[SENSOR][:, :3, 3], axis=1)) == 0:
+        raise DegenerateDataError(f"{model.name}: every {SENSOR} translation is zero, so its scale is "
+                                  f"undetermined; drop scale='estimate'", [])
+    stack = measurement_stack(arrays)
+    probe = probe or {}
+    for name, v in {**shifts, **probe}.items():
+        v = np.asarray(v, dtype=float)
+        if name not in model.measurements or name == SENSOR or v.shape != (n, 6) or not np.all(np.isfinite(v)):
+            raise ValueError(f"time shift of {name!r}: expected finite ({n}, 6) velocities of a robot pose")
+    if shifts or probe:
+        stack = stack.with_velocities({**probe, **shifts})
+    return Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
+                  stack, bool(scale), tuple(shifts), tuple(probe))
+
+
+# ----------------------------------------------------------------------------- initialize
+def initialize_problem(inp: Input) -> Initialization:
+    return inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None, inp.scale)

@@ -1,0 +1,183 @@
+"""The pipeline (:func:`solve`): every stage in order, then the result with its noise summary,
+warnings and notes; the entry points on one set of unknowns (calibrate_axbycz, calibrate_shifted).
+
+Part of the engine (axbycz.engine: the stages and their order are in its docstring).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from axbycz.factors.loop import SCALE, shift_name
+from axbycz.graph import default_keys
+from axbycz.noise_estimation import component_sigmas
+from axbycz.plausibility import unit_mistakes
+from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
+from axbycz.stats import chi2_sf
+from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
+                                  resolve_params)
+from axbycz.engine.problems import SPECS, ProblemSpec
+from axbycz.engine.inputs import Input, initialize_problem, validated_input
+from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
+from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label
+from axbycz.engine.checks import (check_degeneracy, check_excitation, check_scale, check_time_offsets,
+                                  check_unique, finish, weak_note)
+from axbycz.engine.judgement import (check_misspecified, check_plausible, noise_findings, outlier_findings,
+                                     screen_plausibility)
+
+
+def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
+    used = fit.used & ~fit.flags
+    w2 = fit.whitened()
+    chi2 = float(np.sum(w2[used]))
+    dof = 6 * int(used.sum()) - fit.jacobians.shape[-1]
+    has_given = any(c is not None for c in inp.given.values())
+    source = "given" if not inp.estimated else ("given+estimated" if has_given else "estimated")
+    sig, se = component_sigmas(fit.theta, fit.theta_cov)
+    comps = [{"name": c.name, "kind": c.kind, "poses": list(c.poses), "axis": c.axis, "shape": c.shape,
+              "pooled": c.pooled,
+              "sigma": float(sig[k]), "sigma_se": float(se[k])} for k, c in enumerate(fit.components)]
+    sensor = [c for c in comps if SENSOR in c["poses"] and c["axis"] is None]
+    rot = next((c["sigma"] for c in sensor if c["kind"] == "rotation"), None)
+    trans = next((c["sigma"] for c in sensor if c["kind"] == "translation"), None)
+    return NoiseSummary(
+        source=source, estimated_pose=",".join(inp.estimated) or None,
+        sigma_rot_rad=rot, sigma_trans_m=trans, chi2=chi2, dof=dof,
+        p_value=chi2_sf(chi2, dof) if dof > 0 else float("nan"), passes=max(fit.passes, 1),
+        components=comps, model=inp.params.noise_model if inp.estimated else "given",
+        adequacy=adequacy,
+        outlier_threshold=math.sqrt(inp.params.outlier_level(inp.n) * residual_scale(w2)),
+        outlier_rule=inp.params.outlier_rule(inp.n) + (
+            f", times the residuals' own scale {residual_scale(w2):.3g}" if residual_scale(w2) > 1 else ""))
+
+
+def _sigma_ratios(model: np.ndarray, sandwich: np.ndarray) -> np.ndarray:
+    """Sandwich over model marginal sigma of every parameter."""
+    return np.sqrt(np.clip(np.diag(sandwich), 0.0, None) / np.maximum(np.diag(model), 1e-300))
+
+
+def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
+              cov: CovarianceOutcome) -> tuple:
+    """(warnings, notes): a warning says what to do and is given only when it changes the
+    answer; a note is information on what the run decided."""
+    w: list = []
+    notes: list = []
+    n = inp.n
+    if noise.source == "given" and noise.dof > 0 and noise.p_value < WARN_P:
+        w.append(f"residuals are inconsistent with the given noise (chi2/dof = "
+                 f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
+                 f"likely too optimistic or the data hold outliers; give the noise as 'estimate' "
+                 f"or check the data")
+    ad = cov.adequacy or {}
+    if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P \
+            and cov.sandwich is not None and cov.model is not None:
+        # advised only where the model is overconfident: a sandwich that is smaller is no
+        # more trustworthy than the model it would replace (both 0.5-1.8x of a jackknife)
+        ratios = _sigma_ratios(cov.model, cov.sandwich)
+        k = int(np.argmax(ratios))
+        worst = float(ratios[k])
+        where = parameter_label(inp.names, k)
+        if inp.params.covariance == "model" and worst >= SANDWICH_MATTERS:
+            w.append(f"the noise model does not describe the residuals (adequacy p = {ad['p_value']:.2g}) and "
+                     f"the sandwich covariance puts the sigma of {where} {worst:.2g}x higher: use "
+                     f"covariance='sandwich' (CLI: --covariance sandwich)")
+        elif inp.params.covariance == "model":
+            notes.append(f"the adequacy test rejects the noise model's structure (p = {ad['p_value']:.2g}), but "
+                         f"the sandwich covariance raises no sigma by {SANDWICH_MATTERS:g}x or more (at most "
+                         f"{worst:.2g}x, {where}): the model covariance stands")
+    if inp.method == "mle" and not converged:
+        w.append("the optimization did not converge: raise max_iterations or give a guess")
+    units = unit_mistakes(inp.arrays, inp.model.measurements, SENSOR)
+    if units:
+        # a scaled world closes the loop as well: only the arms' reach tells the units
+        w.append(f"{units[0].symptom}: {units[0].fix}")
+    k = int(fit.flags.sum())
+    if k:
+        left = " and left out of the fit" if not fit.used[fit.flags].any() else ""
+        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left} ({noise.outlier_rule})")
+    pooled = [c["name"] for c in noise.components if c["pooled"] and c["kind"] == "rotation"]
+    if pooled:
+        notes.append(f"the data cannot separate the noise of {', '.join(pooled)}: each pooled (its sigma is "
+                     f"the root-sum-square of its poses')")
+    return w, notes
+
+
+
+
+def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, params,
+          options, scale=None, shifts=None, probe=None) -> CalibrationResult:
+    """The pipeline on one problem of the family: ``spec`` (SPECS[name]), the measured poses
+    and their covariance specs (name -> as cov_* of calibrate), the guess, loss, method and
+    options (CalibrationParams fields) as calibrate() takes them; ``shifts`` (name -> (N, 6)
+    body velocities): those poses get a time-shift variable; ``probe``: velocities for the
+    score test of an unestimated clock offset."""
+    params = resolve_params(params, options)
+    inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe)
+    check_excitation(inp)
+    init = initialize_problem(inp)
+    screen_plausibility(inp, init)
+    keys = default_keys(inp.model)
+    fit = reweight_and_optimize(inp, init, keys)
+    lin, Lam, step = finish(inp, fit, keys)
+    check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
+    check_plausible(inp, fit, noise_findings)
+    condition = check_degeneracy(inp, fit, Lam)
+    scale_warnings, scale_test = check_scale(inp, fit)
+    scale_warnings = scale_warnings + check_time_offsets(inp, fit)
+    check_unique(inp, init)
+    check_plausible(inp, fit, outlier_findings)
+    names = inp.model.unknowns
+    if method == "mle":
+        joint, cov = estimate_covariance(inp, fit, lin, Lam, keys)
+        check_misspecified(inp, fit, cov)
+        converged = step <= params.step_tol_sigma
+    else:
+        joint, cov = None, CovarianceOutcome()
+        converged = init.details.converged
+    residuals = Residuals.from_vectors(fit.vectors, fit.covs, fit.whitened())
+    outliers = np.flatnonzero(fit.flags)
+    summary = _noise_summary(inp, fit, cov.adequacy)
+    warns, notes = _warnings(inp, summary, converged, fit, cov)
+    diagnostics = Diagnostics(
+        condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
+        used=fit.used.copy(), noise_iterations=fit.noise_iterations,
+        warnings=warns + scale_warnings, notes=weak_note(inp, fit, Lam) + notes + ([cov.note] if cov.note else []), covariance=cov.kind,
+        model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
+        covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test)
+    poses_est = {k: v for k, v in fit.estimates.items() if k in names}
+    shift_est = None
+    if inp.shifted:
+        off = 6 * len(names) + (1 if inp.scale else 0)
+        shift_est = {m: {"value": fit.estimates[shift_name(m)],
+                         "sigma": None if joint is None else float(np.sqrt(max(joint[off + j, off + j], 0.0)))}
+                     for j, m in enumerate(inp.shifted)}
+    return CalibrationResult(problem=inp.model.name, unknowns=names, estimates=poses_est,
+                             scale=fit.estimates.get(SCALE), time_shifts=shift_est,
+                             method=method, joint_cov=joint, residuals=residuals, outliers=outliers,
+                             iterations=fit.iterations + (init.iterations if method == "linear" else 0),
+                             cost=fit.cost, converged=converged, initialization=init, noise=summary,
+                             information=Lam, diagnostics=diagnostics)
+
+
+
+def calibrate_axbycz(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
+                     method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
+                     **options) -> CalibrationResult:
+    """AXB=YCZ on one set of unknowns: :func:`axbycz.calibrate` without groups (its arguments)."""
+    return solve(SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C}, {"A": cov_A, "B": cov_B, "C": cov_C},
+                 guess, robust, method, params, options, scale)
+
+
+def calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, estimate: bool = True, guess=None,
+                       robust=ROBUST_DEFAULT, method: str = "mle", params: CalibrationParams | None = None,
+                       scale: str | None = None, **options) -> CalibrationResult:
+    """calibrate() (or calibrate_axby()) with the poses in ``velocities`` (name -> (N, 6) body
+    velocities) read from streams: with ``estimate`` each gets a time-shift variable in the
+    graph (axbycz.factors.loop.LoopModel.shifted), in ``r.time_shifts`` with its sigma and last
+    in the joint covariance; else the velocities only serve the score test of a clock offset
+    left unestimated (for axbycz.stream_calibration)."""
+    spec = SPECS[problem]
+    covs = {m: options.pop(f"cov_{m}", None) for m in spec.model.measurements}
+    return solve(spec, {m: arrays[m] for m in spec.model.measurements}, covs, guess, robust, method, params,
+                      options, scale, velocities if estimate else None, None if estimate else velocities)
