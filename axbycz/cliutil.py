@@ -1,6 +1,6 @@
 """What every command of the ``axbycz`` CLI shares: exit codes, the usage error, output guards,
 the result document, the report and the progress line (the commands: axbycz.cli and
-axbycz.cli_images)."""
+axbycz.cli.images)."""
 from __future__ import annotations
 
 import os

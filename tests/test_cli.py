@@ -311,12 +311,11 @@ def test_progress_on_stderr_and_ctrl_c_exits_130(monkeypatch, capsys, tmp_path, 
     """A long call says what runs on stderr (not with --quiet); Ctrl-C is exit 130 with no
     traceback and no output."""
     import time as _time
-    import axbycz.cli as cli
     import axbycz.cliutil as cliutil
     monkeypatch.setattr(cliutil, "PROGRESS_AFTER", 0.05)
-    with cli.progress("working", quiet=False):
+    with cliutil.progress("working", quiet=False):
         _time.sleep(0.2)
-    with cli.progress("silent", quiet=True):
+    with cliutil.progress("silent", quiet=True):
         _time.sleep(0.2)
     err = capsys.readouterr().err
     assert "axbycz: working: 0 s" in err and "silent" not in err

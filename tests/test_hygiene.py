@@ -6,7 +6,8 @@ import stat
 import numpy as np
 import pytest
 
-from axbycz.cli import _joined, build_parser, main
+from axbycz.cli import build_parser, main
+from axbycz.cli.args import joined
 
 
 @pytest.fixture
@@ -98,7 +99,7 @@ def test_lists_either_way_and_help_shows_defaults():
     p = build_parser()
     a = p.parse_args(["study", "--ns", "10", "20", "--levels", "low,high"])
     b = p.parse_args(["study", "--ns", "10,20"])
-    assert _joined(a.ns) == _joined(b.ns) == "10,20" and _joined(a.levels) == "low,high"
+    assert joined(a.ns) == joined(b.ns) == "10,20" and joined(a.levels) == "low,high"
     text = p._subparsers._group_actions[0].choices["calibrate"].format_help()
     assert "(default: 0.01)" in text and "degrees" in text
 

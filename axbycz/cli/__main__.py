@@ -1,0 +1,6 @@
+"""``python -m axbycz.cli``: the ``axbycz`` command."""
+import sys
+
+from axbycz.cli.main import main
+
+sys.exit(main())

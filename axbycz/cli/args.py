@@ -1,0 +1,103 @@
+"""Argument types and help formatting shared by the subcommands' parsers (ranges named in the
+errors, list options, poses and noise given on the command line).
+"""
+from __future__ import annotations
+
+import argparse
+import re
+
+import numpy as np
+
+from axbycz.cliutil import UsageError
+
+def ranged(kind, lo=None, hi=None, *, lo_open=False, hi_open=False):
+    """An argparse type: ``kind`` (int or float) within [lo, hi] (open ends where asked), its
+    error naming the range."""
+    lo_s = "" if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
+    hi_s = "" if hi is None else f"{'<' if hi_open else '<='} {hi:g}"
+    what = " and ".join(x for x in (lo_s, hi_s) if x)
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        ok = (lo is None or (v > lo if lo_open else v >= lo)) and (hi is None or (v < hi if hi_open else v <= hi))
+        if not ok or (kind is float and not np.isfinite(v)):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return v
+    parse.__name__ = kind.__name__            # argparse names the type in its messages
+    return parse
+
+
+COUNT = ranged(int, 1)                      # measurements, captures, trials, workers, iterations
+
+
+SEED = ranged(int, 0)
+
+
+SIGMA = ranged(float, 0, lo_open=True)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Examples kept as written; every option's default shown."""
+
+
+def joined(value) -> str:
+    """A list option given as '--ns 10 20' or '--ns 10,20' (or both) -> '10,20'."""
+    if isinstance(value, (list, tuple)):
+        return ",".join(v.strip(",") for v in value if v.strip(","))
+    return value
+
+
+def int_list(text: str, what: str) -> tuple:
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise UsageError(f"{what}: expected comma-separated integers, got {text!r}") from None
+
+
+def pose_arg(text: str, what: str) -> np.ndarray:
+    from axbycz.io import matrix_from_xyzq
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{what}: expected x,y,z,qx,qy,qz,qw (m, quaternion), got {text!r}") from None
+    if len(v) != 7:
+        raise UsageError(f"{what}: expected 7 numbers x,y,z,qx,qy,qz,qw, got {len(v)}")
+    q = np.array(v[3:])
+    if abs(np.linalg.norm(q) - 1) > 1e-3:
+        raise UsageError(f"{what}: the quaternion must have unit norm")
+    v[3:] = q / np.linalg.norm(q)
+    return matrix_from_xyzq(v)
+
+
+def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
+    """--noise values -> {pose: covariance | 'estimate' | None} (empty: estimate the default)."""
+    from axbycz.presets import PAPER_LEVELS, isotropic_covariance, paper_covariances
+    if not items:
+        return {}
+    out: dict = {}
+    for item in items:
+        for part in re.split(r"[;\s]+", item.strip()):
+            if not part:
+                continue
+            if part in PAPER_LEVELS:
+                out.update({k: v for k, v in paper_covariances(part).items() if k in poses})
+                continue
+            name, eq, val = part.partition("=")
+            if not eq or name not in poses:
+                raise UsageError(f"--noise: expected low|medium|high or POSE=ROT_DEG,TRANS_MM with POSE in "
+                                 f"{'/'.join(poses)}, got {part!r}")
+            if val == "estimate":
+                out[name] = "estimate"
+                continue
+            try:
+                rot_deg, trans_mm = (float(x) for x in val.split(","))
+            except ValueError:
+                raise UsageError(f"--noise {part}: expected ROT_DEG,TRANS_MM (two numbers)") from None
+            if rot_deg < 0 or trans_mm < 0:
+                raise UsageError(f"--noise {part}: sigmas must be non-negative")
+            out[name] = isotropic_covariance(np.radians(rot_deg), trans_mm * 1e-3)
+    return out

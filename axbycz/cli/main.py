@@ -1,0 +1,186 @@
+"""The ``axbycz`` parser (every subcommand's options from its module), ``run`` (known errors
+mapped to exit codes) and ``main``; ``demo`` and ``batch`` (commands that run ``calibrate``).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from axbycz.cliutil import (EXIT_DEGENERATE, EXIT_IMPLAUSIBLE, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, UsageError,
+                            guard_outputs)
+from axbycz.cli.args import COUNT, HelpFormatter
+from axbycz.cli.calibrate import CALIBRATE_EXAMPLES, HANDEYE_EXAMPLES, add_calibrate_parser, cmd_calibrate
+from axbycz.cli.simulate import add_simulate_parser
+from axbycz.cli.plan import add_plan_parser
+from axbycz.cli.export import add_export_parser
+from axbycz.cli.study import add_study_parser
+
+BATCH_EXAMPLES = """examples:
+  axbycz batch cells/*.csv --out-dir results --jobs 2
+  axbycz batch cells/*.csv --out-dir results --executor dask --scheduler tcp://10.0.0.5:8786 \\
+      --calibrate-options '--noise medium'
+
+Calibrates each file as 'axbycz calibrate FILE --quiet --out DIR/<stem>.json [--calibrate-options]'
+and writes DIR/summary.csv (file, status, exit_code, message, residual_rms_whitened, the largest
+1-sigma of each unknown in deg and mm).  A bad file never stops the rest; the command exits 0 when
+every file calibrated, 1 otherwise.
+"""
+
+
+def add_batch_parser(sub) -> None:
+    """The ``batch`` subcommand's options."""
+    b = sub.add_parser("batch", help="calibrate many data sets (a fleet), a result each and a summary",
+                       epilog=BATCH_EXAMPLES, formatter_class=HelpFormatter)
+    b.add_argument("files", nargs="+", help="data files (as calibrate reads them)")
+    b.add_argument("--out-dir", required=True, help="folder for <stem>.json and summary.csv")
+    b.add_argument("--jobs", type=COUNT, default=None, help="parallel calibrations (default: all cores)")
+    b.add_argument("--executor", choices=["processes", "dask"], default="processes",
+                   help="this machine's processes, or dask.distributed (extra 'dask')")
+    b.add_argument("--scheduler", metavar="ADDR", help="with --executor dask: a scheduler address "
+                                                       "(default: a local cluster)")
+    b.add_argument("--calibrate-options", default="", metavar="'OPTIONS'",
+                   help="options for every calibrate, quoted as one argument, e.g. '--noise medium'")
+    b.set_defaults(func=cmd_batch)
+
+
+
+def cmd_batch(args, out=None) -> int:
+    out = out or sys.stdout
+    from axbycz.batch import run_batch, summary_csv
+    from axbycz.io import write_atomic
+    if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
+        raise UsageError(f"--out-dir {args.out_dir}: a file, not a folder")
+    stems = [os.path.splitext(os.path.basename(f))[0] for f in args.files]
+    dup = sorted({s for s in stems if stems.count(s) > 1})
+    if dup:
+        raise UsageError(f"files with the same name would share a result: {', '.join(dup)}")
+    outputs = {"summary": (os.path.join(args.out_dir, "summary.csv"), "table")}
+    outputs.update({f"result of {f}": (os.path.join(args.out_dir, s + ".json"), "result")
+                    for f, s in zip(args.files, stems)})
+    os.makedirs(args.out_dir, exist_ok=True)
+    if not os.access(args.out_dir, os.W_OK):
+        raise UsageError(f"{args.out_dir}: not a writable folder")
+    guard_outputs(outputs, args.files)
+    import shlex
+    options = shlex.split(args.calibrate_options)
+    rows, complete = run_batch(args.files, args.out_dir, batch_calibrate_file, options, jobs=args.jobs,
+                               executor=args.executor, scheduler=args.scheduler)
+    path = os.path.join(args.out_dir, "summary.csv")
+    write_atomic(path, summary_csv(rows))
+    if not complete:
+        done = sum(r["status"] != "interrupted" for r in rows)
+        print(f"interrupted: {done} of {len(rows)} files finished; {path} lists them (the others "
+              f"'interrupted')", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    bad = [r for r in rows if r["status"] != "ok"]
+    print(f"{len(rows) - len(bad)} of {len(rows)} calibrated; summary in {path}", file=out)
+    for r in bad:
+        print(f"   {r['file']}: exit {r['exit_code']}: {r['message']}", file=out)
+    return EXIT_OK if not bad else 1
+
+
+def demo_files() -> tuple:
+    """The bundled default dataset and its truth file."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
+    return os.path.join(here, "default.csv"), os.path.join(here, "default.truth.json")
+
+
+def add_demo_parser(sub) -> None:
+    """The ``demo`` subcommand's options."""
+    d = sub.add_parser("demo", help="calibrate the bundled default dataset and compare with its truth",
+                       epilog="example:\n  axbycz demo --out demo_result.json",
+                       formatter_class=HelpFormatter)
+    d.add_argument("--out", help="also write the result file")
+    d.add_argument("--plot", metavar="PNG")
+    d.set_defaults(func=cmd_demo)
+
+
+
+def cmd_demo(args, out=None) -> int:
+    out = out or sys.stdout
+    data, truth = demo_files()
+    print(f"axbycz demo: two PUMA 560 arms, 50 measurements with the paper's medium noise\n"
+          f"(bundled {os.path.relpath(data)}), noise not given: estimated for A, B and C from the residuals.\n",
+          file=out)
+    argv = ["calibrate", data, "--truth", truth]
+    if args.out:
+        argv += ["--out", args.out]
+    if args.plot:
+        argv += ["--plot", args.plot]
+    return cmd_calibrate(build_parser().parse_args(argv), out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="axbycz", description="Simultaneous hand-eye (X), robot-robot (Y) and "
+                                "tool-flange (Z) calibration: A X B = Y C Z.",
+                                epilog="Run 'axbycz COMMAND --help' for each command's options and examples.")
+    from axbycz import __version__
+    p.add_argument("--version", action="version", version=f"axbycz {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    add_calibrate_parser(sub, "calibrate", "calibrate from a file of measurements", CALIBRATE_EXAMPLES, "AXB=YCZ")
+    add_calibrate_parser(sub, "hand-eye", "hand-eye X (AX=XB) from absolute poses A (base->flange), B (target "
+                         "in the sensor frame)", HANDEYE_EXAMPLES, "hand-eye")
+    add_calibrate_parser(sub, "robot-world", "robot-world X and Y (A X B = Y) from poses A (base->flange), B "
+                         "(target in the sensor frame)", HANDEYE_EXAMPLES, "robot-world")
+
+    add_simulate_parser(sub)
+    add_demo_parser(sub)
+    add_plan_parser(sub)
+    add_export_parser(sub)
+    add_batch_parser(sub)
+    add_study_parser(sub)
+
+    return p
+
+
+def run(argv=None) -> tuple:
+    """(exit code, error message or "") of the command ``argv``: the known errors mapped to
+    their exit codes (main prints the message)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from axbycz.errors import DegenerateDataError, ImplausibleDataError
+    try:
+        return args.func(args), ""
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED, ""
+    except DegenerateDataError as exc:
+        return EXIT_DEGENERATE, str(exc)
+    except ImplausibleDataError as exc:
+        return EXIT_IMPLAUSIBLE, str(exc)
+    except (ValueError, OSError) as exc:
+        # files that cannot be read or written, a scheduler that cannot be reached: the
+        # message says which
+        return EXIT_INPUT, str(exc)
+
+
+def main(argv=None) -> int:
+    code, message = run(argv)
+    if code == EXIT_INTERRUPTED and not message:
+        print("interrupted: no output written", file=sys.stderr)
+    elif message:
+        print(f"error: {message}", file=sys.stderr)
+    return code
+
+
+def batch_calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
+    """The batch's worker: ``axbycz calibrate PATH --quiet --out OUT_DIR/<stem>.json OPTIONS``
+    in this process (its report and warnings kept off the batch's output), as a summary row."""
+    import contextlib
+    import io
+
+    from axbycz.batch import result_path, summary_row
+    out = result_path(path, out_dir)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code, message = run(["calibrate", path, "--quiet", "--out", out, *options])
+        except SystemExit as exc:                     # argparse usage errors: its own last line
+            lines = err.getvalue().strip().splitlines()
+            code, message = int(exc.code or 2), (lines[-1] if lines else "bad --calibrate-options")
+        except Exception as exc:                      # never let one file stop the batch
+            code, message = 1, f"{type(exc).__name__}: {exc}"
+    if code == EXIT_INTERRUPTED:                      # Ctrl-C stops the batch, not just this file
+        raise KeyboardInterrupt
+    return summary_row(path, out if code == EXIT_OK else None, code, message)
