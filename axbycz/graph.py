@@ -12,7 +12,8 @@ import numpy as np
 
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.measurements import MeasurementStack
-from axbycz.factors.loop import SCALE, SHIFT, LoopModel, loop_factor, parameter_names, shift_name
+from axbycz.factors.loop import SCALE, SHIFT, LoopModel, parameter_names, shift_name
+from axbycz.factors.per_frame import loop_factor
 from axbycz.factors.noise import m_estimator, residual_noise_model
 
 __all__ = ["default_keys", "read_estimates", "build_graph", "initial_values"]

@@ -34,7 +34,8 @@ import numpy as np
 from scipy.optimize import nnls
 
 from axbycz.factors.measurements import MeasurementStack
-from axbycz.factors.loop import SCALE, LoopModel, noise_transfers, residual_covariances
+from axbycz.factors.loop import SCALE, LoopModel
+from axbycz.factors.evaluation import noise_transfers, residual_covariances
 
 __all__ = ["NoiseComponent", "ResidualNoise", "component_sigmas", "THETA_FLOOR",
            "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",

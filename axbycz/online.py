@@ -43,7 +43,8 @@ from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.engine import SPECS, resolve_params, scaled_model
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.batch import whitened_batch_factor
-from axbycz.factors.loop import SCALE, parameter_names, residual_covariances
+from axbycz.factors.loop import SCALE, parameter_names
+from axbycz.factors.evaluation import residual_covariances
 from axbycz.factors.measurements import measurement_stack
 from axbycz.graph import default_keys, initial_values, read_estimates
 from axbycz.result import CalibrationResult

@@ -5,8 +5,9 @@ from axbycz.factors.axyb import AXYB, axyb_covariance, axyb_error, axyb_factor
 from axbycz.factors.batch import (batch_loop_factor, batch_loop_factors, loop_errors, propagated_noise_models,
                                   whitened_batch_factor)
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
-from axbycz.factors.loop import (Loop, LoopModel, loop_error, loop_factor, loop_residuals, measurement_chain,
-                                 noise_transfers, parameter_names, residual_covariance, residual_covariances)
+from axbycz.factors.loop import Loop, LoopModel, parameter_names
+from axbycz.factors.evaluation import loop_residuals, noise_transfers, residual_covariance, residual_covariances
+from axbycz.factors.per_frame import loop_error, loop_factor, measurement_chain
 from axbycz.factors.noise import residual_noise_model, robust_threshold
 
 __all__ = [

@@ -11,7 +11,11 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import Loop, loop_error, loop_factor, residual_covariance
+from axbycz.factors.loop import Loop
+
+from axbycz.factors.evaluation import residual_covariance
+
+from axbycz.factors.per_frame import loop_error, loop_factor
 
 #: The loop ``A X = X B`` with X the variable.
 AXXB = Loop("A X = X B").model(("X",), name="AX=XB")

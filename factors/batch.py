@@ -30,7 +30,8 @@ import gtsam
 import numpy as np
 
 from axbycz.factors.description import FactorDescription, described
-from axbycz.factors.loop import LoopModel, loop_residuals, parameter_names
+from axbycz.factors.loop import LoopModel, parameter_names
+from axbycz.factors.evaluation import loop_residuals
 from axbycz.factors.measurements import MeasurementStack, measurement_stack, pose3_list
 
 # MeasurementStack, measurement_stack and pose3_list live in axbycz.factors.measurements (a leaf
@@ -219,7 +220,7 @@ def propagated_noise_models(model: LoopModel, unknowns, stack: MeasurementStack,
     in a NonlinearFactorGraph, or in ISAM2 add the new factor and pass the old one's index in
     ``removeFactorIndices`` of ``update``.  calibrate() does this until the models settle.
     """
-    from axbycz.factors.loop import residual_covariances
+    from axbycz.factors.evaluation import residual_covariances
     from axbycz.factors.noise import residual_noise_model
     if isinstance(unknowns, Mapping):
         unknowns = [unknowns[name] for name in model.unknowns]

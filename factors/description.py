@@ -38,7 +38,7 @@ class FactorDescription:
     """
 
     kind: str
-    model: Any                   # LoopModel (not imported: axbycz.factors.loop imports this module)
+    model: Any                   # LoopModel (not imported: axbycz.factors.per_frame imports this module)
     keys: tuple
     measured: dict
     noise: Any

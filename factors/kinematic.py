@@ -13,7 +13,9 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.loop import LoopModel, loop_error
+from axbycz.factors.loop import LoopModel
+
+from axbycz.factors.per_frame import loop_error
 from axbycz.factors.measurements import measurement_stack
 
 __all__ = ["with_kinematic_poses", "kinematic_loop_factor"]

@@ -11,7 +11,7 @@ from typing import Mapping
 import gtsam
 import numpy as np
 
-__all__ = ["pose3_list", "MeasurementStack", "measurement_stack"]
+__all__ = ["pose3_list", "as_pose3", "MeasurementStack", "measurement_stack"]
 
 
 def pose3_list(matrices) -> list:
@@ -24,6 +24,13 @@ def pose3_list(matrices) -> list:
     rows = matrices[:, :3, :3].reshape(-1, 9).tolist()
     t = np.ascontiguousarray(matrices[:, :3, 3])
     return [gtsam.Pose3(gtsam.Rot3(*r), ti) for r, ti in zip(rows, t)]
+
+
+def as_pose3(T) -> gtsam.Pose3:
+    """A gtsam.Pose3 as it is, or a 4x4 rigid transform (metres) as a gtsam.Pose3."""
+    if isinstance(T, gtsam.Pose3):
+        return T
+    return gtsam.Pose3(np.asarray(T, dtype=float))
 
 
 @dataclass(frozen=True)

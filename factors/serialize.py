@@ -39,7 +39,7 @@ GRAPH_FORMAT = ("axbycz-graph", 1)
 def build(description: FactorDescription) -> gtsam.CustomFactor:
     """The factor of ``description`` (identical to the one it was taken from)."""
     from axbycz.factors.batch import batch_loop_factor, whitened_batch_factor
-    from axbycz.factors.loop import loop_factor
+    from axbycz.factors.per_frame import loop_factor
     from axbycz.factors.measurements import measurement_stack
     d = description
     if d.kind not in KINDS:

@@ -247,7 +247,7 @@ def test_batch_factor_refusals_chunks_and_robust(rng):
 
 def test_propagated_noise_models(rng):
     from axbycz.factors.batch import propagated_noise_models
-    from axbycz.factors.loop import residual_covariances
+    from axbycz.factors.evaluation import residual_covariances
     n = 4
     stack, meas, xs, keys, values = _graph_pieces(rng, n)
     cB = random_covariances(rng, 1)[0]

@@ -132,18 +132,19 @@ def test_loop_model_validation():
     assert AXBYCZ.unknowns == ("X", "Y", "Z")
 
 
-def test_precomputed_adjoints_give_the_same_jacobians(rng):
-    from axbycz.factors import loop_error
+def test_per_frame_and_stack_paths_of_loop_error_agree(rng):
+    """loop_error on measured poses (the per-frame evaluator) and on the caller's stack (the
+    vectorized one) give the same residual and Jacobians."""
+    from axbycz.factors import loop_error, measurement_stack
     X, Y, Z, A, B, C = poses_at("random_large", rng, 6)
     meas = {"A": A, "B": B, "C": C}
-    ads = {k: v.inverse().AdjointMap() for k, v in meas.items()}
     H1, H2 = [], []
     e1 = loop_error(AXBYCZ, (X, Y, Z), meas, H1)
-    e2 = loop_error(AXBYCZ, (X, Y, Z), meas, H2, ads)
-    np.testing.assert_array_equal(e1, e2)
+    e2 = loop_error(AXBYCZ, (X, Y, Z), meas, H2, stack=measurement_stack({k: [v] for k, v in meas.items()}))
+    np.testing.assert_allclose(e1, e2, atol=1e-12)
     assert len(H1) == len(H2) == 3
     for a, b in zip(H1, H2):
-        np.testing.assert_allclose(a, b, atol=1e-14)
+        np.testing.assert_allclose(a, b, atol=1e-10)
 
 
 def test_reml_variance_components_are_unbiased_on_a_linear_model():

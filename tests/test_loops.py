@@ -5,7 +5,7 @@ import pytest
 from gtsam.utils.numerical_derivative import numericalDerivative11
 
 from axbycz.factors import AXBYCZ, AXXB, AXYB, Loop, loop_factor
-from axbycz.factors.loop import loop_residuals, noise_transfers, residual_covariances
+from axbycz.factors.evaluation import loop_residuals, noise_transfers, residual_covariances
 from axbycz.factors.measurements import measurement_stack
 from axbycz.sim.noise import gaussian_noise
 
@@ -233,7 +233,8 @@ def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point, scal
     axbycz.factors.chain) against the vectorized reference loop_residuals: residual and every
     Jacobian (poses, scale and time shifts of measured or variable poses) to 1e-9, inverses
     included; the H-is-None path gives the same residual."""
-    from axbycz.factors.loop import measurement_chain, parameter_names
+    from axbycz.factors.loop import parameter_names
+    from axbycz.factors.per_frame import measurement_chain
     rng = np.random.default_rng(11)
     model = _reference_model(spec, scaled_kind)
     xs = [pose(rng, point) for _ in model.unknowns]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.factors.loop import noise_transfers
+from axbycz.factors.evaluation import noise_transfers
 from axbycz.graph import read_estimates
 from axbycz.marginals import information
 from axbycz.optimizer import optimize
