@@ -22,11 +22,17 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/axbycz demo
 
+# the suite in TEST_WORKERS processes (pytest-xdist), each with single-threaded BLAS: the tests'
+# matrices are small, and two processes whose BLAS threads spin on the same two cores run
+# slower than one (measured: 230 s this way, 441-454 s serially, on the 2-core machine)
+TEST_WORKERS ?= 2
+PARALLEL := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS)
+
 test: $(STAMP)
-	$(PY) -m pytest -q -m "slow or not slow"
+	$(PARALLEL) -m "slow or not slow"
 
 quick: $(STAMP)
-	$(PY) -m pytest -q
+	$(PARALLEL)
 
 # mypy on the installed package, from outside the source tree (./axbycz would shadow it)
 typecheck: $(STAMP)
