@@ -19,9 +19,10 @@ Design
   the newest chunk's residual covariances: the estimate's efficiency loss from weights off by
   a fraction e is of order e^2, so 1% costs nothing measurable, while re-weighting whenever
   the estimate moves a tenth of a shrinking sigma re-weighted at every chunk), and at each *epoch*: when the data have doubled since the
-  last one, the noise (if estimated) and the weights are re-estimated by a full calibrate()
-  on all data from the current estimate, and ISAM2 is rebuilt on them.  The cost is O(N) per
-  epoch, O(1) amortized per measurement.
+  last one, the noise (if estimated) is re-estimated by calibrate() on EPOCH_SAMPLE
+  measurements evenly spread over all, from ISAM2's estimate, and ISAM2 is rebuilt on every
+  measurement with weights at that estimate.  The rebuild is O(N) per epoch (O(1) amortized
+  per measurement), the noise re-estimation bounded.
 * :meth:`OnlineCalibration.result` gives the full CalibrationResult: calibrate() on all the
   data from the current estimate (so it is within convergence tolerance of the batch
   result on the same data); :attr:`estimates`, :meth:`covariance` and :meth:`sigmas_deg_mm`
@@ -54,10 +55,15 @@ __all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
 
 #: While not ready, readiness is tried again once the buffer has grown by this factor.
 READY_GROWTH = 1.25
-#: A new epoch (noise and weights re-estimated on all data) when the data have grown by this factor.
+#: A new epoch (noise re-estimated, ISAM2 rebuilt on all data) when the data have grown by this factor.
 EPOCH_GROWTH = 2.0
 #: Chunk factors kept as such; older ones are summarized into one linear factor (below).
 COMPACT_AFTER = 4
+#: An epoch re-estimates the noise on at most this many measurements, evenly spread over all
+#: (its cost bounded whatever N): REML from 192 x 6 residuals has a relative standard error of
+#: about 4% per variance: the estimate stays within 0.03 sigma of the batch one (1000 measurements;
+#: 0.16 sigma with 128), and result() still calibrates on every measurement.
+EPOCH_SAMPLE = 192
 
 _FIT: dict[str, Callable[..., CalibrationResult]] = {
     "AXB=YCZ": calibrate, "AX=XB": calibrate_axxb, "AX=YB": calibrate_axyb}
@@ -101,6 +107,7 @@ class OnlineCalibration:
         self.keys = default_keys(self.model)
         self._names = parameter_names(self.model)
         self._poses: dict = {m: [] for m in self.model.measurements}
+        self._stacks: dict = {}            # (first, last) -> MeasurementStack of a full chunk
         self.n = 0
         self._isam: gtsam.ISAM2 | None = None
         self._in_isam = 0                  # measurements in ISAM2's factors
@@ -147,8 +154,11 @@ class OnlineCalibration:
     def _arrays(self) -> dict:
         return {m: np.concatenate(v) for m, v in self._poses.items()}
 
-    def _calibrate(self, guess=None) -> CalibrationResult:
+    def _calibrate(self, guess=None, sample: int | None = None) -> CalibrationResult:
         a = self._arrays()
+        if sample is not None and self.n > sample:
+            pick = np.linspace(0, self.n - 1, sample).round().astype(int)
+            a = {m: v[pick] for m, v in a.items()}
         kw = dict(self._fit_kw)
         if guess:
             kw["guess"] = {k: v for k, v in guess.items() if k != SCALE}
@@ -181,20 +191,35 @@ class OnlineCalibration:
                 out[pose] = out[pose] + c
         return out
 
+    def _chunk_stack(self, a: dict, first: int, last: int):
+        """The measurement stack of one chunk, kept once the chunk is full (it never changes
+        then): an epoch's rebuild re-weights every chunk, and GTSAM's per-pose conversions of a
+        stack cost more than the rest of the rebuild.  Memory: the stacks' poses, inverses and
+        adjoints, about 0.8 KB per measured pose (2.5 KB per AXB=YCZ measurement)."""
+        key = (first, last)
+        stack = self._stacks.get(key)
+        if stack is None:
+            stack = measurement_stack({m: v[first:last] for m, v in a.items()})
+            if last - first == self.chunk:
+                self._stacks[key] = stack
+        return stack
+
     def _chunk_factor(self, a: dict, first: int, last: int, est: dict):
-        stack = measurement_stack({m: v[first:last] for m, v in a.items()})
+        stack = self._chunk_stack(a, first, last)
         xs = [est[k] for k in self.model.unknowns]
         covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
         S = residual_covariances(self.model, xs, stack, covs, scale=est.get(SCALE))
         S = S + 1e-18 * np.eye(6)              # noise-free data: keep the whitening finite
         return whitened_batch_factor(self.model, [self.keys[k] for k in self._names], stack, S)
 
-    def _rebuild(self, r: CalibrationResult) -> None:
-        """A new epoch's ISAM2 from result ``r``: its noise, weights at its estimate."""
+    def _rebuild(self, r: CalibrationResult, est: dict | None = None) -> None:
+        """A new epoch's ISAM2 from result ``r``: its noise, weights at ``est`` (default: its
+        estimate)."""
         self.last_result = r
-        est = dict(r.estimates)
-        if self.model.scaled:
-            est[SCALE] = r.scale
+        if est is None:
+            est = dict(r.estimates)
+            if self.model.scaled:
+                est[SCALE] = r.scale
         self._pose_covs = self._noise_covs(r)
         params = gtsam.ISAM2Params()
         self._isam = gtsam.ISAM2(params)
@@ -213,7 +238,10 @@ class OnlineCalibration:
         self._weighted_at = est
 
     def _epoch(self) -> None:
-        self._rebuild(self._calibrate(self.estimates))
+        """The noise re-estimated on an evenly spread sample (from the current estimate), the
+        weights at ISAM2's estimate of all data."""
+        est = self._current()
+        self._rebuild(self._calibrate(est, sample=EPOCH_SAMPLE), est)
 
     def _flush(self) -> None:
         """Pending measurements into ISAM2 as chunk factors; re-weight if the estimate moved."""
