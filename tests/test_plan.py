@@ -221,6 +221,7 @@ def test_eye_in_hand_predictions_are_honest_with_the_views_noise():
 def test_plan_reports_its_distance_from_the_best_possible(cell):
     """The relaxation's lower bound is below the score of every set tried (the plan's and random
     ones), and the plan is within a few percent of it."""
+    from axbycz.plan_design import Selector, pose_noise, whitened_jacobians
     import axbycz.plan as pl
 
     plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", criterion="Y", seed=3, candidates=400)
@@ -230,8 +231,8 @@ def test_plan_reports_its_distance_from_the_best_possible(cell):
     model, unknowns = pl._problem(cell.arm2)
     nom = pl._nominal(cell.truth, unknowns)
     _, _, poses = pl.candidate_pool(cell.arm1, cell.arm2, nom, pl.Camera(), 300, np.random.default_rng(4))
-    L = pl._whitened_jacobians(model, nom, poses, pl._noise("medium", model.measurements))
-    sel = pl._Selector(L, np.zeros((L.shape[-1],) * 2), "D", unknowns, np.zeros(L.shape[-1]))
+    L = whitened_jacobians(model, nom, poses, pose_noise("medium", model.measurements))
+    sel = Selector(L, np.zeros((L.shape[-1],) * 2), "D", unknowns, np.zeros(L.shape[-1]))
     bound = sel.lower_bound(10)
     rng = np.random.default_rng(5)
     assert all(bound <= sel.score(sel.info(rng.choice(len(L), 10, replace=False))) for _ in range(20))
