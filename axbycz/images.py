@@ -25,49 +25,39 @@
 The covariance is the joint marginal of the unknowns and the intrinsics under the estimated
 noise: 6x6 per pose in GTSAM's Pose3 tangent at the estimate (right perturbation ``T Exp(xi)``,
 ``xi = [rot; trans]``), 9x9 for the intrinsics in INTRINSICS order (px for fx, fy, cx, cy).
+
+The pixel stage is in axbycz.pixel_fit; this module the entry point, the pose stage and the result.
 """
 from __future__ import annotations
 
 import dataclasses
 import os
-from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
 
 from axbycz.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
 from axbycz.errors import DegenerateDataError
-from axbycz.factors.reprojection import CHAINS, INTRINSICS, reprojection_factor
-from axbycz.optimizer import optimize
+from axbycz.factors.reprojection import CHAINS, INTRINSICS
 from axbycz.result import CalibrationResult
 from axbycz.validation import as_pose_array
 from axbycz.image_result import ImageCalibrationResult
 from axbycz.pnp import MIN_CORNERS, PnPPoses, pnp_poses
 from axbycz.vision import Board, Observations
+from axbycz.pixel_fit import PIXEL_FLOOR, PixelFit, PoseStage, arms_of, pixel_stage, unknowns_of
 
 __all__ = ["PROBLEMS", "ImageCalibrationResult", "calibrate_from_observations", "pnp_poses", "PnPPoses"]
 
 #: The mounts calibrated from images (axbycz.factors.reprojection.CHAINS).
 PROBLEMS = tuple(CHAINS)
 
-#: Floors of the estimated arm noise (rad, m): far below any arm's repeatability; a component
-#: that the data put at zero stays here so its prior remains a proper one.
-ARM_FLOOR = (1e-7, 1e-7)
-#: Floor of the pixel noise (px).
-PIXEL_FLOOR = 1e-4
-#: Variance-component passes at most, and their tolerance on every sigma (relative).
-VCE_PASSES = 30
-VCE_TOL = 1e-3
-#: Rounds of flagging outlier corners at most.
-OUTLIER_ROUNDS = 4
+
 #: Pixel noise above which the detections are suspect (px): corners of a sharp board image
 #: are good to a few tenths of a pixel.
 PIXEL_WARN = 2.0
 
 
-# ----------------------------------------------------------------------------- stage 1: poses
 def _pose_fit(problem: str, A, B, C, options: dict) -> CalibrationResult:
     """The pose stage on the engine; its refusals say what they mean for images (the sensor's
     rows are the images, its scale the board's size, an inverted pose the other mount)."""
@@ -110,167 +100,6 @@ def _image_hint(problem: str, cause: str | None, A, B) -> str | None:
             return (f"the images fit {what}, not problem={problem!r}: pass problem={other!r} "
                     f"(CLI --mount {other})")
     return None
-
-
-# ----------------------------------------------------------------------------- stage 2: pixels
-@dataclass
-class _PixelProblem:
-    problem: str
-    obs: Observations
-    used: list                       # image indices in the fit
-    arms: dict                       # "A"/"C" -> (N, 4, 4) reported
-    keep: dict                       # image index -> bool mask of its corners used
-    intrinsics: str
-    arm_covs: dict                   # "A"/"C" -> (N, 6, 6) prior covariance of each reported pose
-    held: dict                       # intrinsics held (name -> value) while the others are estimated
-
-    @property
-    def free(self) -> np.ndarray:
-        """Indices (INTRINSICS order) of the intrinsics in the camera variable."""
-        return np.array([j for j, n in enumerate(INTRINSICS) if n not in self.held])
-
-    def intrinsics_of(self, values: gtsam.Values, keys: dict, k_fixed: np.ndarray) -> np.ndarray:
-        """The (9,) intrinsics at ``values``."""
-        if self.intrinsics != "estimate":
-            return k_fixed
-        k = k_fixed.copy()
-        k[self.free] = np.asarray(values.atVector(keys["camera"]))
-        return k
-
-
-def _keys(problem: str, n: int) -> dict:
-    unknowns = _unknowns(problem)
-    keys = {u: gtsam.symbol(u.lower(), 0) for u in unknowns}
-    keys["camera"] = gtsam.symbol("k", 0)
-    for arm in _arms(problem):
-        for i in range(n):
-            keys[(arm, i)] = gtsam.symbol(arm.lower(), i)
-    return keys
-
-
-def _unknowns(problem: str) -> tuple:
-    return ("X", "Y", "Z") if problem == "AXB=YCZ" else ("X", "Y")
-
-
-def _arms(problem: str) -> tuple:
-    return ("A", "C") if problem == "AXB=YCZ" else ("A",)
-
-
-def _graph(pp: _PixelProblem, keys: dict, sig: dict, k_fixed: np.ndarray, loss: str | None) -> tuple:
-    """(graph, row blocks: component -> list of row slices in the linearized graph's order)."""
-    g = gtsam.NonlinearFactorGraph()
-    blocks: dict = {"px": []}
-    row = 0
-    for i in pp.used:
-        im = pp.obs.images[i]
-        m = pp.keep[i]
-        P, uv = pp.obs.points(i)[m], im.uv[m]
-        base = gtsam.noiseModel.Isotropic.Sigma(2 * len(P), sig["px"])
-        noise = base if loss is None else gtsam.noiseModel.Robust.Create(
-            gtsam.noiseModel.mEstimator.Huber.Create(1.345), base)
-        var = {u: keys[u] for u in _unknowns(pp.problem)}
-        var.update({arm: keys[(arm, i)] for arm in _arms(pp.problem)})
-        g.add(reprojection_factor(pp.problem, var, {}, P, uv, noise,
-                                  keys["camera"] if pp.intrinsics == "estimate" else k_fixed,
-                                  pp.held if pp.intrinsics == "estimate" else None))
-        blocks["px"].append(slice(row, row + 2 * len(P)))
-        row += 2 * len(P)
-    for arm in _arms(pp.problem):
-        for i in pp.used:
-            prior: gtsam.noiseModel.Base = gtsam.noiseModel.Gaussian.Covariance(pp.arm_covs[arm][i])
-            if loss is not None:
-                prior = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.345), prior)
-            g.add(gtsam.PriorFactorPose3(keys[(arm, i)], gtsam.Pose3(pp.arms[arm][i]), prior))
-    return g, blocks
-
-
-def _redundancy(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, blocks: dict) -> dict:
-    """Component -> (whitened chi-square, redundancy) at ``values`` (Gaussian graph)."""
-    from scipy.linalg import cho_factor, solve_triangular
-
-    A, b = graph.linearize(values).jacobian()
-    L, _ = cho_factor(A.T @ A, lower=True)
-    W = solve_triangular(L, A.T, lower=True)           # h_i = a_i^T (A^T A)^-1 a_i = |L^-1 a_i|^2
-    h = np.einsum("ij,ij->j", W, W)
-    out = {}
-    for c, sls in blocks.items():
-        idx = np.concatenate([np.arange(s.start, s.stop) for s in sls]) if sls else np.zeros(0, int)
-        out[c] = (float(np.sum(b[idx] ** 2)), float(np.sum(1.0 - h[idx])))
-    return out
-
-
-def _fit(pp: _PixelProblem, keys: dict, values: gtsam.Values, sig: dict, k_fixed, loss) -> tuple:
-    """Alternate optimization and variance components; (values, sig, graph, iterations)."""
-    its = 0
-    graph = None
-    for _ in range(VCE_PASSES):
-        graph, blocks = _graph(pp, keys, sig, k_fixed, loss)
-        out = optimize(graph, values, max_iterations=100)
-        values, its = out.values, its + out.iterations
-        if loss is not None:
-            return values, sig, graph, its
-        red = _redundancy(graph, values, blocks)
-        new = {}
-        for c, (omega, r) in red.items():
-            s2 = sig[c] ** 2 * omega / r if r > 1e-6 else sig[c] ** 2
-            new[c] = max(float(np.sqrt(s2)), PIXEL_FLOOR)
-        moved = abs(new["px"] - sig["px"]) / max(new["px"], sig["px"])
-        sig = new
-        if moved < VCE_TOL:
-            break
-    graph, _ = _graph(pp, keys, sig, k_fixed, None)
-    out = optimize(graph, values, max_iterations=100)
-    return out.values, sig, graph, its + out.iterations
-
-
-def _corner_residuals(pp: _PixelProblem, values: gtsam.Values, keys: dict, k_fixed) -> dict:
-    """Image index -> (M, 2) residuals (px) of all its corners at ``values``."""
-    from axbycz.factors.reprojection import reprojection_error
-
-    k = pp.intrinsics_of(values, keys, k_fixed)
-    left, right = CHAINS[pp.problem]
-    out = {}
-    for i in pp.used:
-        pose = {u: values.atPose3(keys[u]) for u in _unknowns(pp.problem)}
-        pose.update({arm: values.atPose3(keys[(arm, i)]) for arm in _arms(pp.problem)})
-        im = pp.obs.images[i]
-        e = reprojection_error([pose[n] for n in left], [pose[n] for n in right], k, pp.obs.points(i), im.uv)
-        out[i] = e.reshape(-1, 2)
-    return out
-
-
-def _arm_residuals(pp: _PixelProblem, values: gtsam.Values, keys: dict) -> dict:
-    """Image index -> the largest squared whitened residual (6 dof) of its arms' priors."""
-    out = {}
-    for i in pp.used:
-        w = 0.0
-        for arm in _arms(pp.problem):
-            e = gtsam.Pose3.Logmap(gtsam.Pose3(pp.arms[arm][i]).between(values.atPose3(keys[(arm, i)])))
-            w = max(w, float(e @ np.linalg.solve(pp.arm_covs[arm][i], e)))
-        out[i] = w
-    return out
-
-
-def _arm_covariances(problem: str, options: dict, pose_r: CalibrationResult, n: int, rows: list) -> dict:
-    """"A"/"C" -> (n, 6, 6) covariance of each image's reported pose: as given (cov_A / cov_C:
-    one 6x6 or one per pose row), else the pose stage's estimate; ARM_FLOOR added to the
-    diagonal (a component the data put at zero stays a proper prior)."""
-    from axbycz.validation import as_covariances
-
-    est = pose_r.noise.pose_covariances(_arms(problem))
-    floor = np.diag([ARM_FLOOR[0] ** 2] * 3 + [ARM_FLOOR[1] ** 2] * 3)
-    out = {}
-    for arm in _arms(problem):
-        given = options.get(f"cov_{arm}")
-        if given is None or isinstance(given, str):
-            S = est.get(arm)
-            covs = np.broadcast_to(S if S is not None else np.zeros((6, 6)), (n, 6, 6))
-        else:
-            G = np.asarray(given, dtype=float)
-            S_all = as_covariances(G, len(G), f"cov_{arm}") if G.shape != (6, 6) else None
-            covs = np.broadcast_to(G, (n, 6, 6)) if S_all is None else S_all[np.asarray(rows)]
-        out[arm] = np.array(covs) + floor
-    return out
 
 
 def _resolve_camera(camera, intrinsics, obs: Observations, fix_k3: bool = False) -> tuple:
@@ -388,7 +217,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
                      f" values, the others estimated")
     notes = list(obs.notes) + [f"{len(obs.images)} images with the board, {how}"] + notes + _missing_notes(obs)
     stage = _pose_stage(problem, obs, camera, A, C, rows, options, params, notes)
-    pix = _pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha, hold)
+    pix = pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha, hold)
     return _result(stage, pix, obs, camera, intrinsics, p.outlier_alpha, notes)
 
 
@@ -399,19 +228,8 @@ def _missing_notes(obs: Observations) -> list:
             ", ".join(f"{n} ({why})" for n, why in obs.missing[:10]) + (" ..." if len(obs.missing) > 10 else "")]
 
 
-@dataclass
-class _PoseStage:
-    problem: str
-    pnp: PnPPoses
-    good: list                       # images with a PnP pose
-    arms: dict                       # "A"/"C" -> (images, 4, 4) reported, in image order
-    pixel_sigma: float               # from the PnP residuals
-    result: CalibrationResult
-    outliers: set                    # images the pose stage flagged
-
-
 def _pose_stage(problem: str, obs: Observations, camera: CameraModel, A, C, rows: list, options: dict, params,
-                notes: list) -> _PoseStage:
+                notes: list) -> PoseStage:
     """PnP per image, then the pose problem on the engine with B's covariance from the corners."""
     pnp = pnp_poses(obs, camera)
     good = [i for i in range(len(obs.images)) if pnp.ok[i]]
@@ -425,7 +243,7 @@ def _pose_stage(problem: str, obs: Observations, camera: CameraModel, A, C, rows
     sel = np.array(good)
     px = max(pnp.pixel_sigma(sel), PIXEL_FLOOR)
     pose_options = dict(options, params=params)
-    for arm in _arms(problem):
+    for arm in arms_of(problem):
         cov = pose_options.setdefault(f"cov_{arm}", "estimate")
         if cov is not None and not isinstance(cov, str) and np.ndim(cov) == 3:
             if len(cov) != len(A):
@@ -433,7 +251,7 @@ def _pose_stage(problem: str, obs: Observations, camera: CameraModel, A, C, rows
             pose_options[f"cov_{arm}"] = np.asarray(cov, dtype=float)[np.asarray(rows)][sel]
     pose_options["cov_B"] = px ** 2 * pnp.unit_cov[sel]
     r = _pose_fit(problem, arms["A"][sel], pnp.B[sel], arms["C"][sel] if "C" in arms else None, pose_options)
-    estimated = any(isinstance(pose_options[f"cov_{a}"], str) for a in _arms(problem))
+    estimated = any(isinstance(pose_options[f"cov_{a}"], str) for a in arms_of(problem))
     notes.append(f"pose stage: B from PnP with its covariance from the corners ({px:.3f} px from the PnP "
                  f"residuals), the arms' noise {'estimated' if estimated else 'as given'}")
     out = set(sel[r.outliers].tolist())
@@ -441,82 +259,16 @@ def _pose_stage(problem: str, obs: Observations, camera: CameraModel, A, C, rows
         notes.append(f"{len(out)} image(s) whose pose disagrees with the others at the pose level "
                      f"(PnP poses): {', '.join(obs.images[i].name for i in sorted(out))}; judged again on "
                      f"their pixels")
-    return _PoseStage(problem, pnp, good, arms, px, r, out)
+    return PoseStage(problem, pnp, good, arms, px, r, out)
 
 
-@dataclass
-class _PixelFit:
-    pp: _PixelProblem
-    keys: dict
-    values: gtsam.Values
-    graph: gtsam.NonlinearFactorGraph
-    sigma: float                     # the corners' noise, px
-    residuals: dict                  # image index -> (M, 2) px at the estimate
-    outlier_images: list
-    n_corners: int
-    iterations: int
-
-
-def _pixel_stage(stage: _PoseStage, obs: Observations, camera: CameraModel, intrinsics: str, options: dict,
-                 rows: list, alpha: float, hold: tuple = ()) -> _PixelFit:
-    """The pixel-level ML fit from the pose stage's estimate: a robust start when anything looks
-    off, then Gaussian fits leaving out the corners and images flagged, until none changes."""
-    problem, used = stage.problem, list(stage.good)
-    keys = _keys(problem, len(obs.images))
-    values = gtsam.Values()
-    for u in _unknowns(problem):
-        values.insert(keys[u], stage.result.estimates[u])
-    for arm in _arms(problem):
-        for i in used:
-            values.insert(keys[(arm, i)], gtsam.Pose3(stage.arms[arm][i]))
-    k_fixed = camera.params
-    held = {n: float(k_fixed[INTRINSICS.index(n)]) for n in hold}
-    arm_covs = _arm_covariances(problem, options, stage.result, len(obs.images), rows)
-    pp = _PixelProblem(problem, obs, used, stage.arms, {i: np.ones(len(obs.images[i].ids), bool) for i in used},
-                       intrinsics, arm_covs, held)
-    if intrinsics == "estimate":
-        values.insert(keys["camera"], k_fixed[pp.free])
-    sig = {"px": stage.pixel_sigma}
-    n_corners = sum(len(obs.images[i].ids) for i in used)
-    level = chi2.isf(min(alpha / max(n_corners, 1), 0.5), 2)
-    arm_level = chi2.isf(min(alpha / max(len(used), 1), 0.5), 6)
-    res = _corner_residuals(pp, values, keys, k_fixed)
-    w2 = np.concatenate([np.sum(res[i] ** 2, axis=1) for i in used]) / sig["px"] ** 2
-    iterations = 0
-    if stage.outliers or np.any(w2 > level * max(1.0, np.median(w2) / chi2.median(2))):
-        values, sig, graph, iterations = _fit(pp, keys, values, sig, k_fixed, "huber")
-    outlier_images: list = []
-    for _ in range(OUTLIER_ROUNDS):
-        values, sig, graph, its = _fit(pp, keys, values, sig, k_fixed, None)
-        iterations += its
-        res = _corner_residuals(pp, values, keys, k_fixed)
-        arm_w2 = _arm_residuals(pp, values, keys)
-        changed = False
-        for i in list(pp.used):
-            flag = np.sum(res[i] ** 2, axis=1) / sig["px"] ** 2 > level
-            if (~flag).sum() < MIN_CORNERS or flag.sum() > 0.5 * len(flag) or arm_w2[i] > arm_level:
-                pp.used.remove(i)
-                for arm in _arms(problem):
-                    values.erase(keys[(arm, i)])
-                outlier_images.append(i)
-                changed = True
-            elif not np.array_equal(~flag, pp.keep[i]):
-                pp.keep[i] = ~flag
-                changed = True
-        if not changed:
-            break
-    if len(pp.used) < 3:
-        raise DegenerateDataError(f"{len(pp.used)} images left for the pixel fit: at least 3 are needed")
-    return _PixelFit(pp, keys, values, graph, sig["px"], res, outlier_images, n_corners, iterations)
-
-
-def _result(stage: _PoseStage, pix: _PixelFit, obs: Observations, camera: CameraModel, intrinsics: str,
+def _result(stage: PoseStage, pix: PixelFit, obs: Observations, camera: CameraModel, intrinsics: str,
             alpha: float, notes: list) -> ImageCalibrationResult:
     problem, pp, keys, values, res = stage.problem, pix.pp, pix.keys, pix.values, pix.residuals
-    marg_keys = [keys[u] for u in _unknowns(problem)] + ([keys["camera"]] if intrinsics == "estimate" else [])
+    marg_keys = [keys[u] for u in unknowns_of(problem)] + ([keys["camera"]] if intrinsics == "estimate" else [])
     joint = gtsam.Marginals(pix.graph, values).jointMarginalCovariance(gtsam.KeyVector(marg_keys)).fullMatrix()
     if intrinsics == "estimate":              # the camera's block over all 9, zero for those held
-        u6 = 6 * len(_unknowns(problem))
+        u6 = 6 * len(unknowns_of(problem))
         idx = np.r_[np.arange(u6), u6 + pp.free]
         full = np.zeros((u6 + 9, u6 + 9))
         full[np.ix_(idx, idx)] = joint
@@ -547,9 +299,9 @@ def _result(stage: _PoseStage, pix: _PixelFit, obs: Observations, camera: Camera
     notes += [f"pose-level fit (PnP poses): {w}" for w in stage.result.warnings
               if not (scaled and "translations fit better times" in w)]
     return ImageCalibrationResult(
-        problem=problem, unknowns=_unknowns(problem), estimates={u: values.atPose3(keys[u]) for u in _unknowns(problem)},
+        problem=problem, unknowns=unknowns_of(problem), estimates={u: values.atPose3(keys[u]) for u in unknowns_of(problem)},
         camera=cam, intrinsics=intrinsics, joint_cov=0.5 * (joint + joint.T), pixel_sigma=pix.sigma,
-        arm_covariances={arm: pp.arm_covs[arm][pp.used[0]].copy() for arm in _arms(problem)},
+        arm_covariances={arm: pp.arm_covs[arm][pp.used[0]].copy() for arm in arms_of(problem)},
         image_rms={obs.images[i].name: float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))) for i, r in used_res.items()},
         rms=float(np.sqrt(np.mean(np.sum(np.concatenate(list(used_res.values())) ** 2, axis=1)))),
         outlier_images=[obs.images[i].name for i in sorted(pix.outlier_images)], outlier_corners=corner_out,
