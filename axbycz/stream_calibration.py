@@ -67,11 +67,12 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
     estimated) and ``sync`` (sensor samples, measurements kept, dropped per stream); with
     estimated offsets the joint covariance ends with their rows (``time_shifts`` order).
 
-    AXB=YCZ streams that are refused, or whose fit the noise model does not describe at all
-    with a noise near its limits, are tried with A and B exchanged (the sensor's file given as
-    arm 1's), then A and C (the arms' files exchanged): when one fits FIT_FACTOR times better,
-    the data are refused with the exchange named (the clocks make it a question of the streams,
-    not of the synchronized poses).
+    AXB=YCZ streams that are refused as implausible (or as degenerate while their loop misfits
+    at GROSS_NOISE_FRACTION of the plausible limits or more), or whose fit the noise model does
+    not describe at all with a noise near its limits, are tried with A and B exchanged (the
+    sensor's file given as arm 1's), then A and C (the arms' files exchanged): when one fits
+    FIT_FACTOR times better, the data are refused with the exchange named (the clocks make it a
+    question of the streams, not of the synchronized poses).
     """
     if not isinstance(streams, dict):
         raise TypeError(f"streams must be a dict name -> Stream or file spec, got {type(streams).__name__}")
@@ -97,6 +98,16 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
             _refuse_if_exchanged(streams, run, kwargs, None, "; ".join(exc.findings) or str(exc), given,
                                  max_gap_periods)
         raise
+    except DegenerateDataError:
+        # exchanged streams whose loop does not close can also look degenerate (their noise
+        # level leaves no direction determined beyond it): named when, as given, they misfit
+        # near the plausible limits (where the engine's misspecification diagnosis also looks)
+        # and the exchanged ones fit
+        if check:
+            _refuse_if_exchanged(streams, run, kwargs, None, "refused as degenerate: the loop's misfit as given leaves "
+                                 "no direction determined beyond it", given, max_gap_periods,
+                                 min_misfit=_gross_fraction())
+        raise
     if check and _suspect(r, kwargs):
         _refuse_if_exchanged(streams, run, kwargs, r, "the noise model does not describe the residuals at all "
                              f"(adequacy p = {(r.noise.adequacy or {}).get('p_value', 0.0):.2g}) and the noise sits "
@@ -109,6 +120,14 @@ def _noise_fraction(r: CalibrationResult, limits) -> float:
     from axbycz.plausibility import noise_fraction
 
     return noise_fraction(((c["poses"], c["kind"], c["sigma"]) for c in r.noise.components), limits)
+
+
+def _gross_fraction() -> float:
+    """The engine's GROSS_NOISE_FRACTION: noise at this fraction of its plausible limit or more
+    is no arm's or sensor's (the real sets' sits at a few percent)."""
+    from axbycz.engine import GROSS_NOISE_FRACTION
+
+    return GROSS_NOISE_FRACTION
 
 
 def _suspect(r: CalibrationResult, kwargs: dict) -> bool:
@@ -144,14 +163,17 @@ _EXCHANGES = (
 
 
 def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult | None, finding: str,
-                         offsets: dict, max_gap_periods: float) -> None:
+                         offsets: dict, max_gap_periods: float, min_misfit: float = 0.0) -> None:
     """Refuse naming an exchange of two streams (_EXCHANGES) when the streams exchanged back fit
-    FIT_FACTOR times better (a full run, after the quick screen)."""
+    FIT_FACTOR times better (a full run, after the quick screen); not at all when the streams as
+    given misfit by less than ``min_misfit`` (their quick misfit over the plausible limits)."""
     from axbycz.engine import resolve_params
     from axbycz.plausibility import FIT_FACTOR
 
     params = kwargs.get("params")
     mine = _quick_misfit(streams, offsets, max_gap_periods, params)
+    if not mine >= min_misfit:
+        return
     limits = resolve_params(params, {}).limits
     for a, b, what, cli in _EXCHANGES:
         other = {**streams, a: streams[b], b: streams[a]}

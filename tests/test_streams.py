@@ -314,6 +314,27 @@ def test_streams_a_and_b_exchanged_are_refused_and_named():
 
 
 @pytest.mark.slow
+def test_short_streams_with_the_arms_exchanged_are_named_not_degenerate():
+    """4 s of AXB=YCZ streams with the arms' files exchanged misfit near the plausible limits and
+    were refused as degenerate; they are named as the A-C exchange (the fix given), while correct
+    streams too short to determine the unknowns stay a DegenerateDataError (no exchange tried:
+    their misfit is far from the limits)."""
+    from axbycz.errors import DegenerateDataError, ImplausibleDataError
+    from axbycz.presets import paper_covariances
+
+    c = paper_covariances("medium")
+    sim = simulate_streams(4.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    arms = {**sim.streams, "A": sim.streams["C"], "C": sim.streams["A"]}
+    with pytest.raises(ImplausibleDataError, match="A and C look exchanged") as exc:
+        calibrate_streams(arms)
+    assert exc.value.cause == "swap A C" and "--stream C=<arm 2's>" in str(exc.value)
+    calibrate_streams(sim.streams)                                  # the same streams as recorded
+    short = simulate_streams(1.6, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    with pytest.raises(DegenerateDataError):
+        calibrate_streams(short.streams)
+
+
+@pytest.mark.slow
 def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     """AXB=YCZ streams with arm 1's clock 1.5 s off (beyond what the rounds reach from zero): refused
     with the offsets reached and --time-offset named, and the exchanged streams not calibrated in
