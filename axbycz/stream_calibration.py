@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from axbycz.engine import calibrate_shifted, loop_misfit
+from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, calibrate_shifted, loop_misfit, resolve_params
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
@@ -106,7 +106,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
         if check:
             _refuse_if_exchanged(streams, run, kwargs, None, "refused as degenerate: the loop's misfit as given leaves "
                                  "no direction determined beyond it", given, max_gap_periods,
-                                 min_misfit=_gross_fraction())
+                                 min_misfit=GROSS_NOISE_FRACTION)
         raise
     if check and _suspect(r, kwargs):
         _refuse_if_exchanged(streams, run, kwargs, r, "the noise model does not describe the residuals at all "
@@ -122,17 +122,7 @@ def _noise_fraction(r: CalibrationResult, limits) -> float:
     return noise_fraction(((c["poses"], c["kind"], c["sigma"]) for c in r.noise.components), limits)
 
 
-def _gross_fraction() -> float:
-    """The engine's GROSS_NOISE_FRACTION: noise at this fraction of its plausible limit or more
-    is no arm's or sensor's (the real sets' sits at a few percent)."""
-    from axbycz.engine import GROSS_NOISE_FRACTION
-
-    return GROSS_NOISE_FRACTION
-
-
 def _suspect(r: CalibrationResult, kwargs: dict) -> bool:
-    from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, resolve_params
-
     p = (r.noise.adequacy or {}).get("p_value")
     limits = resolve_params(kwargs.get("params"), {}).limits
     return p is not None and p < GROSS_ADEQUACY_P and _noise_fraction(r, limits) >= GROSS_NOISE_FRACTION
@@ -167,7 +157,6 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
     """Refuse naming an exchange of two streams (_EXCHANGES) when the streams exchanged back fit
     FIT_FACTOR times better (a full run, after the quick screen); not at all when the streams as
     given misfit by less than ``min_misfit`` (their quick misfit over the plausible limits)."""
-    from axbycz.engine import resolve_params
     from axbycz.plausibility import FIT_FACTOR
 
     params = kwargs.get("params")
