@@ -40,7 +40,9 @@ import numpy as np
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axyb import AXYB
 from axbycz.plan_views import Camera, MOUNTS, as_matrix, candidate_pool
-from axbycz.plan_design import CRITERIA, Selector, pose_noise, predicted_sigmas, prior_information, whitened_jacobians, with_pixel_noise
+from axbycz.plan_design import (CRITERIA, Selector, pose_noise, predicted_sigmas, prior_information, whitened_jacobians,
+                                with_pixel_noise)
+from axbycz.validation import as_covariances
 
 __all__ = ["Camera", "Plan", "plan_poses", "next_best", "poses_needed", "candidate_pool", "predicted_sigmas", "random_visible_sigmas", "CRITERIA"]
 
@@ -85,7 +87,26 @@ def _problem(arm2) -> tuple:
     return (AXBYCZ, ("X", "Y", "Z")) if arm2 is not None else (AXYB, ("X", "Y"))
 
 
-def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = None, criterion: str = "D",
+def _noise_argument(noise, covs: dict):
+    """``noise`` as given, or the cov_* arguments as a dict of 6x6 covariances (one of the two)."""
+    given = {m: c for m, c in covs.items() if c is not None}
+    if noise is not None and given:
+        raise ValueError(f"give the noise as noise= or as {', '.join('cov_' + m for m in given)}, not both")
+    if noise is not None:
+        return noise
+    if not given:
+        raise ValueError("plan_poses needs the poses' noise: noise= (a Table I level, covariances by pose or a "
+                         "result) or cov_A, cov_B, cov_C (as calibrate() takes them)")
+    out = {}
+    for m, c in given.items():
+        cov = as_covariances(c, 1, f"cov_{m}")
+        assert cov is not None                  # c is not None
+        out[m] = cov[0]
+    return out
+
+
+def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=None, cov_C=None,
+               sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
                exchange: bool = True, mount: str = "eye_in_hand", collision: bool = False) -> Plan:
     """Plan ``n`` captures for AXB=YCZ (``arm2`` given) or AX=YB (``arm2`` None: the sensor on
@@ -100,6 +121,9 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = No
         CalibrationResult (its estimated noise); B's is the noise of what the sensor measures (the
         target in the sensor frame, as every command takes B), mapped to the model's B when that
         is its inverse (AX=YB eye in hand)
+    cov_A, cov_B, cov_C : or the poses' noise as calibrate() takes it (a 6x6 covariance in the
+        Pose3 tangent, rotation first, rad and m, or six 1-sigmas; a pose not given is
+        noise-free), instead of ``noise``
     sensor : Camera (visibility constraints)
     criterion : "D" or an unknown's name (see the module docstring)
     existing : measurements already taken (a CalibrationResult or a ready OnlineCalibration):
@@ -113,6 +137,9 @@ def plan_poses(arm1, arm2, nominal, n: int, noise, *, sensor: Camera | None = No
         through Pinocchio and coal; arms without it, such as the DH PUMA 560, are not checked and
         the plan's ``notes`` say so)
     """
+    if arm2 is None and cov_C is not None:
+        raise ValueError("cov_C: without arm2 the plan is for AX=YB, which has no C")
+    noise = _noise_argument(noise, {"A": cov_A, "B": cov_B, "C": cov_C})
     if mount not in MOUNTS:
         raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
     model, unknowns = _problem(arm2)

@@ -258,3 +258,22 @@ def test_next_best_starts_from_the_online_calibrations_current_information(cell)
                          **{f"cov_{k}": covs[k] for k in "ABC"})
     # ISAM2's information of 12 measurements is near a batch fit's of 12 (not of the first few)
     assert abs(np.linalg.slogdet(info)[1] - np.linalg.slogdet(r.information)[1]) < 2.0
+
+
+@pytest.mark.slow
+def test_plan_takes_the_noise_as_calibrate_does(cell):
+    """plan_poses(..., cov_A=, cov_B=, cov_C=) (calibrate()'s vocabulary: 6x6 or six sigmas)
+    plans exactly as noise={...} does; both, or neither, is a ValueError naming the arguments."""
+    from axbycz.presets import paper_covariances
+    c = paper_covariances("medium")
+    a = plan_poses(cell.arm1, cell.arm2, cell.truth, 5, c, seed=2, candidates=300)
+    b = plan_poses(cell.arm1, cell.arm2, cell.truth, 5, cov_A=c["A"], cov_B=np.sqrt(np.diag(c["B"])),
+                   cov_C=c["C"], seed=2, candidates=300)
+    np.testing.assert_array_equal(a.q1, b.q1)
+    assert a.predicted == b.predicted
+    with pytest.raises(ValueError, match="noise= or as cov_A, not both"):
+        plan_poses(cell.arm1, cell.arm2, cell.truth, 5, c, cov_A=c["A"], candidates=300)
+    with pytest.raises(ValueError, match="needs the poses' noise"):
+        plan_poses(cell.arm1, cell.arm2, cell.truth, 5, candidates=300)
+    with pytest.raises(ValueError, match="cov_C: without arm2"):
+        plan_poses(cell.arm1, None, cell.truth, 5, cov_A=c["A"], cov_B=c["B"], cov_C=c["C"], candidates=300)
