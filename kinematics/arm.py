@@ -11,6 +11,7 @@ import importlib.metadata
 import os
 from functools import lru_cache
 
+import gtsam
 import numpy as np
 import pinocchio as pin
 
@@ -204,6 +205,27 @@ class Arm:
         pin.updateFramePlacements(self.model, self.data)
         J = pin.getFrameJacobian(self.model, self.data, self.frame_id, pin.ReferenceFrame.LOCAL)
         return self.data.oMf[self.frame_id].homogeneous.copy(), np.vstack([J[3:], J[:3]])
+
+    def placement_jacobian(self, q) -> np.ndarray:
+        """(6, 6 dof) how the flange pose moves with errors of the joint placements (the fixed
+        transforms between consecutive joints, where a real arm departs from its model).
+
+        Column block j is joint j's placement perturbed on its right, ``M_j Exp(xi_j)`` with
+        ``xi_j = [rot; trans]`` (GTSAM's Pose3 tangent): ``fk(q) ~ fk(q) Exp(K xi)`` to first
+        order, ``K_j = Ad(R_j^-1)`` with R_j the pose of the flange in the perturbed placement's
+        frame.  (n, 6, 6 dof) for an (n, dof) array.
+        """
+        q = self._as_q(q)
+        if q.ndim == 2:
+            return np.stack([self.placement_jacobian(qi) for qi in q])
+        pin.framesForwardKinematics(self.model, self.data, q)
+        flange = self.data.oMf[self.frame_id]
+        K = np.empty((6, 6 * self.dof))
+        for j in range(1, self.model.njoints):
+            P = self.data.oMi[self.model.parents[j]] * self.model.jointPlacements[j]
+            R = P.inverse() * flange                 # flange in the perturbed placement's frame
+            K[:, 6 * (j - 1):6 * j] = gtsam.Pose3(R.homogeneous).inverse().AdjointMap()
+        return K
 
     def random_configurations(self, n: int, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
         """(n, dof) configurations uniform within the limits (shrunk by ``margin`` each side);

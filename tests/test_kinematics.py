@@ -57,6 +57,35 @@ def test_body_jacobian_convention(name, rng):
     assert arm.jacobian(q).shape == (3, 6, arm.dof)
 
 
+@pytest.mark.parametrize("name", ["puma560", "ur5", "panda"])
+def test_placement_jacobian_against_numerical_derivatives(name, rng):
+    """fk with joint j's placement M_j Exp(xi) ~ fk(q) Exp(K xi), xi = [rot; trans] (GTSAM's
+    tangent), at q = 0 and at random configurations; central differences of the perturbed model."""
+    import pinocchio as pin
+
+    arm = Arm.by_name(name)
+    for q in (np.zeros(arm.dof), *arm.random_configurations(2, rng, margin=0.1)):
+        K = arm.placement_jacobian(q)
+        assert K.shape == (6, 6 * arm.dof)
+        F = gtsam.Pose3(arm.fk(q))
+        num = np.empty_like(K)
+        h = 1e-6
+        for j in range(1, arm.model.njoints):
+            for a in range(6):
+                out = []
+                for sign in (1, -1):
+                    xi = np.zeros(6)
+                    xi[a] = sign * h
+                    model = pin.Model(arm.model)
+                    model.jointPlacements[j] = model.jointPlacements[j] * pin.SE3(gtsam.Pose3.Expmap(xi).matrix())
+                    data = model.createData()
+                    pin.framesForwardKinematics(model, data, q)
+                    out.append(gtsam.Pose3.Logmap(F.between(gtsam.Pose3(data.oMf[arm.frame_id].homogeneous))))
+                num[:, 6 * (j - 1) + a] = (out[0] - out[1]) / (2 * h)
+        np.testing.assert_allclose(K, num, atol=1e-8)
+    assert arm.placement_jacobian(arm.random_configurations(3, rng)).shape == (3, 6, 6 * arm.dof)
+
+
 def test_available_names_and_reduction():
     names = Arm.available()
     assert {"ur5", "panda", "puma560"} <= set(names)
