@@ -21,12 +21,23 @@ model covariance plus the correlation it ignores (a model-based sandwich):
 with Phi the model covariance, J_i the residual's Jacobian by the parameters, W_i its inverse
 covariance (times the robust weight), T_i how the pose's noise enters residual i and D_g the
 pose's noise covariance (given or estimated) for the records of reading g.
+
+**Errors through shared parameters** (an arm's kinematic errors: joint placements off their
+model, one error of the arm for every record).  When the error of pose i is ``K_i delta``
+with ``delta ~ N(0, Sigma)`` shared by all records (K_i: how the pose moves with delta, e.g.
+Arm.placement_jacobian), the records' errors correlate as ``K_i Sigma K_j^T``.  The per-record
+part ``K_i Sigma K_i^T`` is in the pose's noise covariance (the fit weighs by it); the
+covariance adds the cross terms the independent model leaves out:
+
+    Cov = Phi + Phi [G Sigma G^T - sum_i b_i K_i Sigma K_i^T b_i^T] Phi,   G = sum_i b_i K_i.
+
+Exact under the model to first order in delta; the estimate keeps the independent fit.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["repeated_readings", "shared_error_information", "REPEAT_DECIMALS"]
+__all__ = ["repeated_readings", "shared_error_information", "correlated_error_information", "REPEAT_DECIMALS"]
 
 #: Readings equal to this many decimals (rad and m per matrix entry) are the same reading:
 #: far below any arm's resolution (a 20-bit encoder resolves 6e-6 rad), above the 1e-16 of a
@@ -75,4 +86,23 @@ def shared_error_information(J: np.ndarray, W: np.ndarray, T: np.ndarray, D: np.
         Dg = D[idx].mean(axis=0)
         a = b[idx].sum(axis=0)
         out += a @ Dg @ a.T - np.einsum("nij,jk,nlk->il", b[idx], Dg, b[idx])
+    return 0.5 * (out + out.T)
+
+
+def correlated_error_information(J: np.ndarray, W: np.ndarray, T: np.ndarray, K: np.ndarray,
+                                 Sigma: np.ndarray) -> np.ndarray:
+    """(p, p) the middle term ``G Sigma G^T - sum_i b_i K_i Sigma K_i^T b_i^T`` of errors through
+    shared parameters (module docstring) for one measured pose.
+
+    Parameters
+    ----------
+    J, W, T : as in :func:`shared_error_information`
+    K : (N, 6, q) how each record's pose (right tangent, [rot; trans]) moves with the shared
+        parameters
+    Sigma : (q, q) their covariance
+    """
+    b = np.swapaxes(J, 1, 2) @ W @ T                             # (N, p, 6)
+    bK = b @ K                                                   # (N, p, q)
+    G = bK.sum(axis=0)
+    out = G @ Sigma @ G.T - np.einsum("nij,jk,nlk->il", bK, Sigma, bK)
     return 0.5 * (out + out.T)

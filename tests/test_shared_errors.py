@@ -45,3 +45,31 @@ def test_shared_term_equals_the_estimators_covariance_under_correlated_errors():
     np.testing.assert_allclose(got, brute, rtol=1e-10, atol=1e-12)
     # no repeated reading: nothing added
     np.testing.assert_array_equal(shared_error_information(J, W, T, D, np.full(n, -1)), np.zeros((p, p)))
+
+
+def test_correlated_term_equals_the_estimators_covariance_under_errors_through_shared_parameters():
+    """Errors K_i delta with delta ~ N(0, P) shared by every record: Phi + Phi M Phi is the
+    brute-force Cov = Phi J^T W Sigma W J Phi, Sigma_ij = T_i K_i P K_j^T T_j^T (+ the rest on i = j)."""
+    from axbycz.shared_errors import correlated_error_information
+
+    rng = np.random.default_rng(2)
+    n, p, q = 11, 5, 7
+    J = rng.standard_normal((n, 6, p))
+    T = rng.standard_normal((n, 6, 6))
+    K = rng.standard_normal((n, 6, q))
+    L = rng.standard_normal((q, q))
+    P = 0.05 * L @ L.T
+    S = np.stack([T[i] @ K[i] @ P @ K[i].T @ T[i].T + np.eye(6) for i in range(n)])
+    W = np.linalg.inv(S)
+    Phi = np.linalg.inv(np.einsum("nip,nij,njq->pq", J, W, J))
+    Sigma = np.zeros((6 * n, 6 * n))
+    for i in range(n):
+        for j in range(n):
+            Sigma[6 * i:6 * i + 6, 6 * j:6 * j + 6] = S[i] if i == j else T[i] @ K[i] @ P @ K[j].T @ T[j].T
+    WJ = (W @ J).reshape(6 * n, p)
+    brute = Phi @ WJ.T @ Sigma @ WJ @ Phi
+    got = Phi + Phi @ correlated_error_information(J, W, T, K, P) @ Phi
+    np.testing.assert_allclose(got, brute, rtol=1e-10, atol=1e-12)
+    # a single record shares with nobody: nothing added
+    np.testing.assert_allclose(correlated_error_information(J[:1], W[:1], T[:1], K[:1], P), np.zeros((p, p)),
+                               atol=1e-12)

@@ -15,7 +15,7 @@ from axbycz.factors.batch import whitening
 from axbycz.factors.loop import SCALE
 from axbycz.factors.noise import m_estimator
 from axbycz.marginals import joint_marginal_covariance
-from axbycz.shared_errors import repeated_readings, shared_error_information
+from axbycz.shared_errors import correlated_error_information, repeated_readings, shared_error_information
 from axbycz.stats import chi2_sf
 from axbycz.engine.params import ADEQUACY_MIN_N, LEVERAGE_FLOOR, WARN_P
 from axbycz.engine.inputs import Input
@@ -88,36 +88,52 @@ class CovarianceOutcome:
 
 
 def _shared_errors(inp: Input, fit: Fit, bread: np.ndarray) -> tuple:
-    """(p, p) covariance the independent noise model leaves out where a measured pose's reading
-    repeats (an arm held still: one error shared by its records; axbycz.shared_errors), and a
-    note saying which poses and how much it raises the sigmas (None when no reading repeats)."""
+    """(p, p) covariance the independent noise model leaves out where measurements share an
+    error (axbycz.shared_errors): a measured pose's reading repeats (an arm held still), or the
+    poses' errors go through parameters shared by all records (``inp.correlated``: an arm's
+    kinematic errors); and a note saying which and how much it raises the sigmas (None when
+    nothing is shared)."""
     used = np.flatnonzero(fit.used)
     p = bread.shape[0]
     middle = np.zeros((p, p))
-    held = []
-    W = None
+    held, through = [], []
+    W = T = noise = None
     for pose in inp.model.measurements:
         labels = repeated_readings(inp.arrays[pose])[used]
         counts = np.bincount(labels[labels >= 0])
         labels = np.where((labels >= 0) & (counts[np.maximum(labels, 0)] >= 2), labels, -1) if counts.size else labels
         reps = labels[labels >= 0]              # records of the fit whose reading another of them repeats
-        if not reps.size:
+        if not reps.size and pose not in inp.correlated:
             continue
         if W is None:
             W = np.linalg.inv(fit.covs[used]) * robust_weights(inp, fit)[:, None, None]
             noise = NoiseState(inp).model
             T = noise.transfers(fit.estimates)
-        D = noise.pose_covariances(pose, fit.components, fit.theta)[used]
-        middle += shared_error_information(fit.jacobians[used], W, T[pose][used], D, labels)
-        held.append(f"{pose} ({len(np.unique(reps))} reading(s) repeated by {len(reps)} records)")
-    if not held:
+        assert T is not None and noise is not None
+        if pose in inp.correlated:
+            K, Sigma, KSK = inp.correlated[pose]
+            middle += correlated_error_information(fit.jacobians[used], W, T[pose][used], K[used], Sigma)
+            through.append(pose)
+        if reps.size:
+            D = noise.pose_covariances(pose, fit.components, fit.theta)[used]
+            if pose in inp.correlated:          # that part is counted through the parameters
+                D = D - inp.correlated[pose][2][used]
+            middle += shared_error_information(fit.jacobians[used], W, T[pose][used], D, labels)
+            held.append(f"{pose} ({len(np.unique(reps))} reading(s) repeated by {len(reps)} records)")
+    if not held and not through:
         return np.zeros((p, p)), None
     shared = bread @ middle @ bread
     shared = 0.5 * (shared + shared.T)
     ratio = np.sqrt(np.clip(np.diag(bread + shared), 0, None) / np.maximum(np.diag(bread), 1e-300))
     k = int(np.argmax(ratio))
-    note = (f"readings repeated exactly (an arm held still): {', '.join(held)}; a repeated reading's error "
-            f"is one error shared by its records, and the covariance counts it so (sigma of "
+    what = []
+    if held:
+        what.append(f"readings repeated exactly (an arm held still): {', '.join(held)}; a repeated reading's "
+                    f"error is one error shared by its records")
+    if through:
+        what.append(f"the errors of {', '.join(through)} go through parameters shared by all records (the "
+                    f"arms' kinematic errors)")
+    note = (f"{'; '.join(what)}; the covariance counts them so (sigma of "
             f"{parameter_label(inp.names, k)} {ratio[k]:.2g}x that of independent errors)")
     return shared, note
 

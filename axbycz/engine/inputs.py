@@ -6,7 +6,7 @@ Part of the engine (axbycz.engine: the stages and their order are in its docstri
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,6 +37,9 @@ class Input:
     scale: bool = False         # B's translations up to a scale, estimated
     shifted: tuple = ()         # poses read from streams at an adjustable time (calibrate_streams)
     probed: tuple = ()          # poses from streams at fixed offsets: velocities for the score test only
+    #: pose -> (K (N, 6, q), Sigma (q, q), K Sigma K^T (N, 6, 6)): errors shared by all records
+    #: through parameters (an arm's kinematic errors; axbycz.shared_errors)
+    correlated: dict = field(default_factory=dict)
 
     @property
     def model(self) -> LoopModel:
@@ -72,9 +75,41 @@ def _noise_spec(model: LoopModel, covs: dict, n: int) -> tuple:
     return given, estimated
 
 
+def _correlated(model: LoopModel, covs: dict, correlated, n: int) -> tuple:
+    """(covs with each correlated pose's per-record part added, pose -> (K, Sigma, K Sigma K^T)),
+    checked: errors shared through parameters need the pose's own noise given (or none)."""
+    if not correlated:
+        return covs, {}
+    if not isinstance(correlated, dict):
+        raise TypeError("correlated_errors must be a dict: pose -> (K (N, 6, q), Sigma (q, q))")
+    covs, out = dict(covs), {}
+    for pose, spec in correlated.items():
+        where = f"correlated_errors[{pose!r}]"
+        if pose not in model.measurements:
+            raise ValueError(f"{where}: {model.name} measures {model.measurements}")
+        try:
+            K, Sigma = (np.asarray(a, dtype=float) for a in spec)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: expected (K, Sigma), numeric arrays") from None
+        if K.ndim != 3 or K.shape[:2] != (n, 6) or Sigma.shape != (K.shape[2], K.shape[2]):
+            raise ValueError(f"{where}: expected K of shape ({n}, 6, q) and Sigma (q, q), got "
+                             f"{K.shape} and {Sigma.shape}")
+        if not (np.all(np.isfinite(K)) and np.all(np.isfinite(Sigma))) or not np.allclose(Sigma, Sigma.T) \
+                or np.linalg.eigvalsh(0.5 * (Sigma + Sigma.T))[0] < -1e-12 * max(1.0, float(np.abs(Sigma).max())):
+            raise ValueError(f"{where}: K and Sigma must be finite and Sigma symmetric positive semi-definite")
+        if isinstance(covs[pose], str):
+            raise ValueError(f"{where}: errors shared through parameters need cov_{pose} given (or None), "
+                             f"not {covs[pose]!r}")
+        KSK = K @ Sigma @ np.swapaxes(K, 1, 2)
+        own = np.zeros((n, 6, 6)) if covs[pose] is None else as_covariances(covs[pose], n, f"cov_{pose}")
+        covs[pose] = own + KSK
+        out[pose] = (K, Sigma, KSK)
+    return covs, out
+
+
 def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, method,
               params: CalibrationParams, scale=None, shifts: dict | None = None,
-              probe: dict | None = None) -> Input:
+              probe: dict | None = None, correlated: dict | None = None) -> Input:
     model = spec.model
     if scale not in (None, "estimate"):
         raise ValueError(f"scale must be None or 'estimate', got {scale!r}")
@@ -88,6 +123,7 @@ def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, m
         raise DegenerateDataError(
             f"{model.name}: {n} measurement(s) cannot determine {', '.join(model.unknowns)}; "
             f"at least {spec.min_measurements} with rotations about non-parallel axes are needed")
+    covs, correlated = _correlated(model, covs, correlated, n)
     given, estimated = _noise_spec(model, covs, n)
     shifts = shifts or {}
     p = 6 * len(model.unknowns) + (1 if scale else 0) + len(shifts)
@@ -110,7 +146,7 @@ def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, m
     if shifts or probe:
         stack = stack.with_velocities({**probe, **shifts})
     return Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
-                  stack, bool(scale), tuple(shifts), tuple(probe))
+                  stack, bool(scale), tuple(shifts), tuple(probe), correlated)
 
 
 # ----------------------------------------------------------------------------- initialize

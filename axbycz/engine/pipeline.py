@@ -106,14 +106,15 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
 
 
 def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, params,
-          options, scale=None, shifts=None, probe=None) -> CalibrationResult:
+          options, scale=None, shifts=None, probe=None, correlated=None) -> CalibrationResult:
     """The pipeline on one problem of the family: ``spec`` (SPECS[name]), the measured poses
     and their covariance specs (name -> as cov_* of calibrate), the guess, loss, method and
     options (CalibrationParams fields) as calibrate() takes them; ``shifts`` (name -> (N, 6)
     body velocities): those poses get a time-shift variable; ``probe``: velocities for the
-    score test of an unestimated clock offset."""
+    score test of an unestimated clock offset; ``correlated`` (name -> (K, Sigma)): errors of
+    those poses shared by all records through parameters (axbycz.shared_errors)."""
     params = resolve_params(params, options)
-    inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe)
+    inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe, correlated)
     check_excitation(inp)
     init = initialize_problem(inp)
     screen_plausibility(inp, init)
@@ -163,10 +164,16 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
 
 def calibrate_axbycz(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
                      method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
-                     **options) -> CalibrationResult:
-    """AXB=YCZ on one set of unknowns: :func:`axbycz.calibrate` without groups (its arguments)."""
+                     correlated_errors: dict | None = None, **options) -> CalibrationResult:
+    """AXB=YCZ on one set of unknowns: :func:`axbycz.calibrate` without groups (its arguments).
+
+    ``correlated_errors``: pose name -> (K (N, 6, q), Sigma (q, q)), the pose's error in record i
+    is ``K_i delta`` with ``delta ~ N(0, Sigma)`` shared by all records (an arm's kinematic
+    errors: :func:`axbycz.calibrate_joints` ``kinematic_sigma``); the fit weighs by the
+    per-record part and the covariance adds the correlation (axbycz.shared_errors).
+    """
     return solve(SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C}, {"A": cov_A, "B": cov_B, "C": cov_C},
-                 guess, robust, method, params, options, scale)
+                 guess, robust, method, params, options, scale, correlated=correlated_errors)
 
 
 def calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, estimate: bool = True, guess=None,
