@@ -117,7 +117,23 @@ def _as_arm(arm, name: str) -> Arm:
     return arm
 
 
+def _placement_covariance(sigma, dof: int, name: str) -> np.ndarray | None:
+    """(6 dof, 6 dof) covariance of the joint placements' errors from (trans_m, rot_rad), each
+    the 1-sigma per axis of every joint's placement (None: the model is exact)."""
+    if sigma is None:
+        return None
+    try:
+        s = np.asarray(sigma, dtype=float)
+    except (TypeError, ValueError):
+        s = np.array([np.nan])
+    if s.shape != (2,) or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ValueError(f"{name}: expected (metres, radians), the 1-sigma per axis of each joint "
+                         f"placement's error, got {sigma!r}")
+    return np.kron(np.eye(dof), np.diag([s[1] ** 2] * 3 + [s[0] ** 2] * 3))
+
+
 def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=None,
+                     kinematic_sigma=None, kinematic_sigma2=None,
                      cov_B="estimate", mode: str = "propagated", limits: str = "refuse",
                      guess=None, robust=ROBUST_DEFAULT, method: str = "mle", **options) -> CalibrationResult:
     """Solve A X B = Y C Z from joint readings of both arms and sensor poses B.
@@ -131,6 +147,14 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
         A_i = arm1.fk(q1_i) (base1->flange1), C_i = arm2.fk(q2_i) (base2->flange2).
     encoder_sigma : float or (dof1,) array
         Encoder noise sigma (rad) of arm 1, and of arm 2 unless ``encoder_sigma2`` is given.
+    kinematic_sigma : (metres, radians) or None
+        How far arm 1's joint placements (the fixed transforms between its joints) may be off its
+        model: 1-sigma per axis of each placement's translation and rotation (an arm's absolute
+        accuracy; e.g. (1e-4, 1e-4)), and arm 2's unless ``kinematic_sigma2`` is given.  These
+        errors are one draw of the arm shared by every record: the flange poses' noise gets
+        their per-record part (Arm.placement_jacobian) and the covariance their correlation
+        (axbycz.shared_errors), so the sigmas stay honest where the model is not exact.  None:
+        the arms' models are exact (the covariance is then optimistic by the kinematic errors).
     cov_B : covariance spec of B (as in calibrate) or "estimate" (default: the sensor noise
         level is estimated on top of the known encoder noise).
     mode : "propagated" or "joint_space" (see the module docstring).
@@ -157,9 +181,17 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
                           "encoder_sigma" if encoder_sigma2 is None else "encoder_sigma2")
     A, _, cov_A = flange_poses_and_covariances(arm1, q1, S1)
     C, _, cov_C = flange_poses_and_covariances(arm2, q2, S2)
+    P1 = _placement_covariance(kinematic_sigma, arm1.dof, "kinematic_sigma")
+    P2 = _placement_covariance(kinematic_sigma if kinematic_sigma2 is None else kinematic_sigma2, arm2.dof,
+                               "kinematic_sigma" if kinematic_sigma2 is None else "kinematic_sigma2")
+    correlated = {name: (arm.placement_jacobian(q), P) for name, arm, q, P in (("A", arm1, q1, P1), ("C", arm2, q2, P2))
+                  if P is not None and np.any(P > 0)}
+    if correlated and mode == "joint_space":
+        raise ValueError("kinematic_sigma is counted by mode='propagated' only; with mode='joint_space' "
+                         "pass kinematic_sigma=None")
     try:
         result = calibrate_axbycz(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
-                           robust=robust, method=method, **options)
+                           robust=robust, method=method, correlated_errors=correlated or None, **options)
     except ImplausibleDataError as exc:
         if exc.cause is not None:       # a named mistake of B (e.g. inverted) stands as it is
             raise

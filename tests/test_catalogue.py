@@ -112,7 +112,7 @@ CASES = {
     "bad frame name": (None, ["calibrate", "{w}/data.csv", "--frames", "sensor=cam;rm", "--out", "{w}/out.json"], 2,
                        ["not a ROS frame name"]),
     "encoder sigma on poses": (None, ["calibrate", "{w}/data.csv", "--encoder-sigma", "0.1", "--out", "{w}/out.json"],
-                               2, ["apply to joint readings"]),
+                               2, ["applies to joint readings"]),
     "negative encoder sigma": (None, ["calibrate", "{w}/data.csv", "--encoder-sigma", "-1"], 2, ["must be > 0"]),
     "stream file missing": (None, ["calibrate", "--stream", "A={w}/a.tum", "--stream", "B={w}/b.tum",
                                    "--out", "{w}/out.json"], 2, ["no such file"]),

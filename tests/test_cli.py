@@ -66,6 +66,13 @@ def test_joint_readings_round_trip(tmp_path):
     assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.005,
                "--limits", "warn", "--out", res) == 0
     assert load_result(str(res)).data["converged"]
+    # the arms' stated accuracy (mm, deg) widens the covariance, and the file records it
+    res2 = tmp_path / "r2.json"
+    assert run("calibrate", data, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", 0.005,
+               "--kinematic-sigma", "0.5,0.02", "--limits", "warn", "--out", res2) == 0
+    a, b = load_result(str(res)), load_result(str(res2))
+    assert b.data["joints"]["kinematic_sigma_mm_deg"] == [0.5, 0.02]
+    assert np.trace(b.data["Y"]["covariance"]) > np.trace(a.data["Y"]["covariance"])
     # wrong arm for the column count
     assert run("calibrate", data, "--arm1", "panda", "--arm2", "panda", "--encoder-sigma", 0.005) == 2
 
@@ -350,6 +357,8 @@ def test_a_two_arm_file_given_to_hand_eye_is_named(tmp_path, table1_data, capsys
     (["simulate", "--out", "s.csv", "--seed", "-1"], "--seed: must be >= 0"),
     (["simulate", "--out", "s.csv", "--encoder-sigma", "-1"], "--encoder-sigma: must be > 0"),
     (["calibrate", "x.csv", "--encoder-sigma", "nan"], "--encoder-sigma: must be > 0"),
+    (["calibrate", "x.csv", "--kinematic-sigma", "0.1"], "--kinematic-sigma: expected MM,DEG"),
+    (["calibrate", "x.csv", "--kinematic-sigma", "0.1,-1"], "--kinematic-sigma: expected MM,DEG"),
     (["calibrate", "x.csv", "--outlier-alpha", "1"], "--outlier-alpha: must be > 0 and < 1"),
     (["calibrate", "x.csv", "--max-iterations", "-1"], "--max-iterations: must be >= 0"),
     (["calibrate", "x.csv", "--stream", "B=b.csv", "--max-gap-periods", "0"], "--max-gap-periods: must be > 0"),
@@ -366,6 +375,8 @@ def test_options_that_would_be_ignored_are_refused(tmp_path, dataset, capsys):
     assert "add --joints" in capsys.readouterr().err and not (tmp_path / "s.csv").exists()
     assert main(["calibrate", str(dataset), "--encoder-sigma", "0.1", "--arm1", "ur5"]) == 2
     assert "--encoder-sigma, --arm1 apply to joint readings" in capsys.readouterr().err
+    assert main(["calibrate", str(dataset), "--kinematic-sigma", "0.1,0.01"]) == 2
+    assert "--kinematic-sigma applies to joint readings" in capsys.readouterr().err
     assert main(["plan", "--n", "5", "--mount", "eye_to_hand"]) == 2
     assert "--mount is for a fixed target" in capsys.readouterr().err
     assert main(["plan", "--n", "5", "--range", "1.6,0.2"]) == 2

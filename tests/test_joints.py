@@ -4,9 +4,10 @@ import pytest
 from scipy.stats import ttest_rel
 
 import axbycz
-from axbycz.metrics import pose_errors, tangent_error
+from axbycz.metrics import nees, pose_errors, tangent_error
 from axbycz.sim.noise import encoder_noise, gaussian_noise, isotropic_covariance
 from axbycz.sim.scenario import default_scenario
+from axbycz.stats import chi2_quantile
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +109,13 @@ def test_bad_joint_input(cell):
         call(mode="exact")
     with pytest.raises(ValueError, match="encoder_sigma: expected a scalar or 6"):
         axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=[1e-4, 1e-4])
+    for bad in (1e-4, (1e-4, -1e-4), (1e-4, np.nan), "0.1mm"):
+        with pytest.raises(ValueError, match=r"kinematic_sigma: expected \(metres, radians\)"):
+            call(kinematic_sigma=bad)
+    with pytest.raises(ValueError, match=r"kinematic_sigma2: expected \(metres, radians\)"):
+        call(kinematic_sigma=(1e-4, 1e-4), kinematic_sigma2=(1, 2, 3))
+    with pytest.raises(ValueError, match="mode='propagated' only"):
+        call(kinematic_sigma=(1e-4, 1e-4), mode="joint_space")
 
 
 def test_kinematic_factor_jacobians_match_numerical():
@@ -197,3 +205,36 @@ def test_the_wrong_arm_model_is_named():
         axbycz.calibrate_joints(q1, d.B, q2, Arm.by_name("ur5"), panda, encoder_sigma=1e-4)
     assert exc.value.cause == "arm ur10" and "--arm1 ur10" in str(exc.value)
     axbycz.calibrate_joints(q1, d.B, q2, ur10, panda, encoder_sigma=1e-4)
+
+
+@pytest.mark.slow
+def test_stated_kinematic_errors_make_the_covariance_honest():
+    """Joint placements of both arms off their models by 0.1 mm / 0.1 mrad per axis (one draw per
+    set, not in the models), B from PnP, 17-bit encoders, 60 random visible captures and the
+    one-arm-still protocol: with the models taken as exact the covariance is optimistic (mean
+    NEES of Y far above 6); stating the arms' accuracy (kinematic_sigma) puts the mean NEES of X,
+    Y and Z within the family-wise 99% interval of chi2_{6T}/T, and a note says so."""
+    from axbycz.sim.realistic import quantized, realistic_cell
+    from axbycz.sim.scenario import default_scenario
+
+    sc = default_scenario()
+    enc = 2 * np.pi / 2 ** 17 / np.sqrt(12)
+    for protocol, T in (("random", 10), ("one_arm_still", 8)):
+        e = {None: {k: [] for k in "XYZ"}, "stated": {k: [] for k in "XYZ"}}
+        warned = 0
+        for seed in range(T):
+            d = realistic_cell(60, np.random.default_rng(300 + seed), protocol=protocol)
+            q1, q2 = quantized(d.q1, 17), quantized(d.q2, 17)
+            for which, ks in ((None, None), ("stated", (1e-4, 1e-4))):
+                r = axbycz.calibrate_joints(q1, d.measured["B"], q2, sc.arm1, sc.arm2, encoder_sigma=enc,
+                                            kinematic_sigma=ks)
+                if ks is not None:
+                    warned += bool(r.warnings)
+                    assert any("kinematic errors" in n for n in r.notes), r.notes
+                for k in "XYZ":
+                    e[which][k].append(nees(r.estimates[k], d.truth[k], r.covariance(k)))
+        lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
+        for k in "XYZ":
+            assert lo <= np.mean(e["stated"][k]) <= hi, (protocol, k, np.mean(e["stated"][k]))
+        assert np.mean(e[None]["Y"]) > hi, (protocol, np.mean(e[None]["Y"]))
+        assert warned <= 1, (protocol, warned)     # the sandwich advice, in 1-2% of realistic sets

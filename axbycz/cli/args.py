@@ -40,6 +40,17 @@ SEED = ranged(int, 0)
 SIGMA = ranged(float, 0, lo_open=True)
 
 
+def mm_deg(text: str) -> tuple:
+    """An argparse type: 'MM,DEG', two numbers >= 0 (a translation and a rotation 1-sigma)."""
+    try:
+        v = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 2 or not all(np.isfinite(x) and x >= 0 for x in v):
+        raise argparse.ArgumentTypeError(f"expected MM,DEG (two numbers >= 0), got {text!r}")
+    return v
+
+
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
     """Examples kept as written; every option's default shown."""
 

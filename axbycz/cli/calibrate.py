@@ -13,7 +13,7 @@ import numpy as np
 
 from axbycz.cliutil import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes,
                             print_report, progress)
-from axbycz.cli.args import SIGMA, HelpFormatter, parse_noise, pose_arg, ranged
+from axbycz.cli.args import SIGMA, HelpFormatter, mm_deg, parse_noise, pose_arg, ranged
 
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
@@ -105,10 +105,11 @@ def _calibrate_dataset(ds, args):
         raise UsageError("--scale applies to pose files (A, B, C), not to joint readings")
     if ds.kind != "joints":
         given = [f for f, v in (("--encoder-sigma", getattr(args, "encoder_sigma", None)),
+                                ("--kinematic-sigma", getattr(args, "kinematic_sigma", None)),
                                 ("--arm1", getattr(args, "arm1", None)), ("--arm2", getattr(args, "arm2", None)))
                  if v is not None]
         if given:
-            raise UsageError(f"{ds.path}: {', '.join(given)} apply to joint readings (columns q1_*, q2_*); this "
+            raise UsageError(f"{ds.path}: {', '.join(given)} {'apply' if len(given) > 1 else 'applies'} to joint readings (columns q1_*, q2_*); this "
                              f"file holds poses")
     if ds.kind == "joints":
         from axbycz.kinematics import Arm
@@ -125,6 +126,8 @@ def _calibrate_dataset(ds, args):
                                  f"{arm.dof} joints")
         return axbycz.calibrate_joints(ds.joints["q1"], ds.poses["B"], ds.joints["q2"], arm1, arm2,
                                        encoder_sigma=np.radians(args.encoder_sigma),
+                                       kinematic_sigma=None if args.kinematic_sigma is None else
+                                       (args.kinematic_sigma[0] * 1e-3, np.radians(args.kinematic_sigma[1])),
                                        cov_B=noise.get("B", "estimate"), mode=args.encoder_mode,
                                        limits=args.limits, **kw)
     covs = {f"cov_{k}": v for k, v in noise.items()}
@@ -336,7 +339,9 @@ def cmd_calibrate(args, out=None) -> int:
         arms = {k: Arm.by_name(getattr(args, k)) for k in ("arm1", "arm2")}
         extra["joints"] = {"arm1": {"name": args.arm1, "frame": arms["arm1"].frame},
                            "arm2": {"name": args.arm2, "frame": arms["arm2"].frame},
-                           "encoder_sigma_deg": args.encoder_sigma, "encoder_mode": args.encoder_mode}
+                           "encoder_sigma_deg": args.encoder_sigma, "encoder_mode": args.encoder_mode,
+                           "kinematic_sigma_mm_deg": None if args.kinematic_sigma is None else
+                           list(args.kinematic_sigma)}
     data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
                           extra=extra, lines=lines)
     emit_result(args, data, fmt, report_to)
@@ -383,6 +388,10 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
     if full:
         c.add_argument("--encoder-sigma", type=SIGMA, metavar="DEG",
                        help="joint-encoder 1-sigma in degrees (the API's encoder_sigma is in radians)")
+        c.add_argument("--kinematic-sigma", type=mm_deg, metavar="MM,DEG",
+                       help="how far the arms' joint placements may be off their models (1-sigma per axis, "
+                            "mm and degrees; the API's kinematic_sigma is in metres and radians): counted "
+                            "in the covariance as one error of each arm shared by all records")
         c.add_argument("--encoder-mode", choices=["propagated", "joint_space"], default="propagated",
                        help="encoder noise propagated to the flange poses, or joint angles as graph variables")
         c.add_argument("--limits", choices=["refuse", "warn", "ignore"], default="refuse",
