@@ -161,33 +161,41 @@ def kronecker_rotations(RA, RB, RC) -> tuple:
     """Closed-form R_X, R_Y, R_Z from the lifted linear system (needs N >= 10).
 
     ``vec(R_A R_X R_B) = vec(R_Y R_C R_Z)`` is linear in ``x = vec(R_X)`` and
-    ``w = vec(R_Z^T (x) R_Y)``: ``(R_B^T (x) R_A) x - (vec(R_C)^T (x) I_9) w = 0``
-    (column-major vec).  The null vector of the 9N x 90 system (smallest eigenvector of its
-    normal matrix) is split into x and w; w is factored by the rank-1 rearrangement of
-    Van Loan and Pitsianis; each factor is scaled to det +1 and projected onto SO(3).
-    R_Y is then the chordal mean of eq. (2).  Returns (RX, RY, RZ, smallest singular value
-    ratio), the last a quality measure (0 on noise-free data).
+    ``w = vec(R_Z^T (x) R_Y)``: ``K_x x + K_w w = 0`` with ``K_x = R_B^T (x) R_A`` and
+    ``K_w = -(vec(R_C)^T (x) I_9)`` per measurement (column-major vec).  ``K_w^T K_w = S (x) I_9``
+    (``S = sum vec(R_C) vec(R_C)^T``, 9x9), so w is eliminated in closed form: x is the smallest
+    eigenvector of the 9x9 Schur complement ``K_x^T K_x - sum_ab G_a^T (S^+)_ab G_b`` with
+    ``G_a = sum_n vec(R_C)_a K_x``, and ``w = (S^+ (x) I) K_w^T K_x x`` (up to sign: the
+    least-squares w for that x).  w is factored by the rank-1 rearrangement of Van Loan and
+    Pitsianis; each factor is scaled to det +1 and projected onto SO(3).  R_Y is then the
+    chordal mean of eq. (2).  Returns (RX, RY, RZ, smallest singular value ratio of the reduced
+    system), the last a quality measure (0 on noise-free data).
     """
     n = len(RA)
     if n < 10:
         raise ValueError(f"the Kronecker closed form needs at least 10 measurements, got {n}")
-    K = np.empty((n, 9, 90))
-    K[:, :, :9] = np.einsum("nlk,nij->nkilj", RB, RA).reshape(n, 9, 9)  # kron(R_B^T, R_A)
+    Kx = np.einsum("nlk,nij->nkilj", RB, RA).reshape(n, 9, 9)            # kron(R_B^T, R_A)
     vecC = np.swapaxes(RC, 1, 2).reshape(n, 9)                            # column-major vec
-    K[:, :, 9:] = -np.einsum("na,ij->niaj", vecC, np.eye(9)).reshape(n, 9, 81)
-    K = K.reshape(9 * n, 90)  # type: ignore[assignment]
-    w, V = np.linalg.eigh(K.T @ K)
+    S = vecC.T @ vecC
+    G = np.tensordot(vecC, Kx, axes=(0, 0))                              # (9, 9, 9): G_a
+    d, U = np.linalg.eigh(S)
+    keep = d > d[-1] * 1e-12
+    Sp = (U[:, keep] / d[keep]) @ U[:, keep].T                           # S^+
+    H = np.tensordot(Sp, G, axes=(1, 0))                                 # H_a = sum_b (S^+)_ab G_b
+    M = np.tensordot(Kx, Kx, axes=([0, 1], [0, 1])) - np.tensordot(G, H, axes=([0, 1], [0, 1]))
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
     v = V[:, 0]
     quality = float(np.sqrt(max(w[0], 0.0) / max(w[1], 1e-300)))
-    Xm = v[:9].reshape(3, 3, order="F")
+    Xm = v.reshape(3, 3, order="F")
     s = np.cbrt(np.linalg.det(Xm))
     if s == 0:
         raise np.linalg.LinAlgError("degenerate Kronecker null vector")
     RX = project_to_so3(Xm / s)
-    W = v[9:].reshape(9, 9, order="F") / s                              # = kron(R_Z^T, R_Y)
+    # w = (S^+ (x) I) sum_n (vecC_n (x) I) K_x,n x: block a is sum_b (S^+)_ab G_b x
+    W = (H @ v).T / s                                                   # column a: block a = kron(R_Z^T, R_Y)
     rearranged = W.reshape(3, 3, 3, 3).transpose(0, 2, 1, 3).reshape(9, 9)  # rows (i,j) = vec(block)
-    U, sig, Vt = np.linalg.svd(rearranged)
-    P = U[:, 0].reshape(3, 3)                                            # ~ R_Z^T up to scale
+    U2, sig, Vt = np.linalg.svd(rearranged)
+    P = U2[:, 0].reshape(3, 3)                                           # ~ R_Z^T up to scale
     P = P / np.cbrt(np.linalg.det(P))
     RZ = project_to_so3(P.T)
     RY = chordal_mean(RA @ RX @ RB @ RZ.T @ np.swapaxes(RC, 1, 2))
