@@ -128,9 +128,9 @@ def _mistakes(poses):
     return keys + (["swap A C"] if "C" in poses else [])
 
 
-#: Known misses (the one-arm-still protocol's small motions: an inverted arm pose misfits by
-#: little there and the diagnosis does not find the fix yet); strict, so a fix shows.
-KNOWN_MISSES = {("AXB=YCZ one arm still", True, "invert C")}
+#: Known misses (none now: the one-arm-still cell's inverted C, which misfits by little, is found
+#: since a quarter of the records flagged runs the diagnosis); strict, so a fix shows.
+KNOWN_MISSES: set = set()
 #: The cells added second (a third geometry per problem) run on noisy data only: make test's budget
 SECOND_CELLS = ("AXB=YCZ one arm still", "robot-world far", "hand-eye far", "AX=YB eye in hand", "AX=XB eye in hand",
                 "robot-world near", "hand-eye near", "AX=YB eye in hand near", "AX=XB eye in hand near")

@@ -21,7 +21,8 @@ from axbycz.plausibility import component_limit, diagnose, noise_fraction
 from axbycz.result import Initialization
 from axbycz.stats import chi2_quantile
 from axbycz.engine.params import (DIAGNOSIS_N, DIAGNOSIS_SEEDS, DIAGNOSIS_SUBSETS, EARLY_FACTOR, GROSS_ADEQUACY_P,
-                                  GROSS_INFLATION, GROSS_NOISE_FRACTION, SENSOR, CalibrationParams, resolve_params)
+                                  GROSS_INFLATION, GROSS_NOISE_FRACTION, GROSS_OUTLIER_FRACTION, SENSOR,
+                                  CalibrationParams, resolve_params)
 from axbycz.engine.problems import SPECS, ProblemSpec, loop_variant
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, NoiseState
@@ -187,26 +188,33 @@ def _noise_fraction(inp: Input, fit: Fit) -> float:
 def check_misspecified(inp: Input, fit: Fit, cov: "CovarianceOutcome") -> None:
     """Data the noise model cannot describe at all (the adequacy test beyond GROSS_ADEQUACY_P)
     with the sandwich sigmas GROSS_INFLATION times the model's somewhere, or a noise estimate at
-    GROSS_NOISE_FRACTION of its limit, may hold a gross mistake that still fits within the noise
-    limits (small motions, e.g. one arm still while the other moves a few degrees: an inverted
-    pose then misfits by little; A and B exchanged in AXB=YCZ streams): the diagnosis runs, and
-    only a fix that fits FIT_FACTOR times better and plausibly refuses the data; without one the
-    result stands with its warnings (genuine data whose noise is merely not isotropic: no fix
-    fits better)."""
-    p = cov.adequacy["p_value"] if cov.adequacy else None
-    if not inp.params.check_plausibility or p is None or not p < GROSS_ADEQUACY_P:
+    GROSS_NOISE_FRACTION of its limit, or GROSS_OUTLIER_FRACTION of the measurements flagged,
+    may hold a gross mistake that still fits within the noise limits (small motions, e.g. one
+    arm still while the other moves a few degrees: an inverted pose then misfits by little; A
+    and B exchanged in AXB=YCZ streams; a misread pose that half the records fit around): the
+    diagnosis runs, and only a fix that fits FIT_FACTOR times better and plausibly refuses the
+    data; without one the result stands with its warnings (genuine data whose noise is merely
+    not isotropic: no fix fits better)."""
+    if not inp.params.check_plausibility:
         return
+    p = cov.adequacy["p_value"] if cov.adequacy else None
+    flagged = float(np.mean(fit.flags)) if len(fit.flags) else 0.0
     inflated = cov.inflation_worst is not None and cov.inflation_worst >= GROSS_INFLATION
-    if not inflated and _noise_fraction(inp, fit) < GROSS_NOISE_FRACTION:
+    rejected = p is not None and p < GROSS_ADEQUACY_P
+    if flagged >= GROSS_OUTLIER_FRACTION:
+        finding = (f"{int(np.sum(fit.flags))} of {len(fit.flags)} measurements ({flagged:.0%}) do not fit the "
+                   f"others (flagged as outliers; data without a mistake flag a few percent)")
+    elif rejected and (inflated or _noise_fraction(inp, fit) >= GROSS_NOISE_FRACTION):
+        finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, "
+                   + (f"the sandwich sigma up to {cov.inflation_worst:.3g}x the model's)" if inflated else
+                      f"a noise estimate at {_noise_fraction(inp, fit):.0%} of its plausible limit)"))
+    else:
         return
     # a sensor scale has its own score test and policy (check_scale): not a refusal here
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                                None, extra=inp.spec.mistakes)
     if mistake is None:
         return
-    finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, "
-               + (f"the sandwich sigma up to {cov.inflation_worst:.3g}x the model's)" if inflated else
-                  f"a noise estimate at {_noise_fraction(inp, fit):.0%} of its plausible limit)"))
     raise _implausible(inp, [finding], mistake, factor)
 
 

@@ -80,6 +80,10 @@ GROSS_ADEQUACY_P, GROSS_INFLATION = 1e-12, 10.0
 #: ... or an estimated noise component at this fraction of its plausible limit or more (arms
 #: and sensors are far better: the real sets' noise sits at a few percent of the limits).
 GROSS_NOISE_FRACTION = 0.25
+#: ... or this fraction of the measurements flagged as outliers (half the plausible limit,
+#: ``limits.max_outlier_fraction``; data without a mistake flag 2-8% on realistic PnP sets,
+#: benchmarks/results_judgement.md): the diagnosis costs time only, it refuses on a fix alone.
+GROSS_OUTLIER_FRACTION = 0.25
 
 
 @dataclass
