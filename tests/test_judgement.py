@@ -118,6 +118,22 @@ def test_report_shows_unresolved_components_and_cuts_long_lists():
     assert len(r.outliers) >= 25 and "more (all in the result file)" in text
     assert "Notes:" in text and any("flagged as outliers" in n for n in r.notes)
     assert not any("outliers" in w for w in r.warnings)
+    # the noise model describes these residuals: the flags' note has no caveat
+    assert r.noise.adequacy["p_value"] >= 1e-3
+    assert not any("some may be good records" in n for n in r.notes), r.notes
+
+
+def test_flags_under_a_rejected_noise_model_say_they_may_be_good_records():
+    """PnP noise under the isotropic model (realistic cell, nothing wrong): a few good records are
+    flagged; the adequacy test rejects the model, and the note says the flags may be noise the
+    model does not describe rather than outliers."""
+    from axbycz.sim.realistic import realistic_cell
+
+    d = realistic_cell(60, np.random.default_rng(0))
+    r = axbycz.calibrate(*(d.measured[k] for k in "ABC"))
+    assert len(r.outliers) and r.noise.adequacy["p_value"] < 1e-3
+    note = next(n for n in r.notes if "flagged as outliers" in n)
+    assert "some may be good records with more noise than the model's" in note, note
 
 
 def _realistic_cells():

@@ -95,7 +95,13 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
     k = int(fit.flags.sum())
     if k:
         left = " and left out of the fit" if not fit.used[fit.flags].any() else ""
-        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left} ({noise.outlier_rule})")
+        # the flags' false-alarm rate holds where the noise model does; where the adequacy test
+        # rejects it (PnP noise under the isotropic model: 2-8% of good records flagged) say so
+        model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
+        caveat = ("; the noise model does not describe the residuals (adequacy p = "
+                  f"{ad['p_value']:.2g}), so some may be good records with more noise than the model's"
+                  if model_rejected else "")
+        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left} ({noise.outlier_rule}){caveat}")
     pooled = [c["name"] for c in noise.components if c["pooled"] and c["kind"] == "rotation"]
     if pooled:
         notes.append(f"the data cannot separate the noise of {', '.join(pooled)}: each pooled (its sigma is "
