@@ -155,3 +155,59 @@ def test_cli_correspondence_unknown(tmp_path, capsys):
     assert np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth["X"]).between(stored.X))[3:]) < 2e-3
     assert main(["calibrate", path, "--group-column", "trial", "--out", out]) == 2
     assert "--correspondence unknown" in capsys.readouterr().err
+
+
+def test_moment_estimator_is_exact_and_the_assignment_beats_it_on_ma_protocol():
+    """The comparison the mode was chosen by: Ma et al.'s family of moment estimators (means
+    and covariances on SE(3) per group, axbycz.sim.moments) recovers X, Y, Z exactly from
+    noise-free groups without any pairing; on their protocol fully scrambled (Table I high) the
+    recovered pairing with the paired fit is far more accurate (measured: rotation RMS 0.02-0.04
+    deg against 0.6-1.2 deg, Y translation 0.6 mm against 23 mm)."""
+    from axbycz.sim.moments import moment_axbycz
+
+    p = one_arm_still(np.random.default_rng(0))
+    m = p.measurements
+    est = moment_axbycz(m["A"], m["B"], m["C"], p.info["trial"])
+    for u in "XYZ":
+        np.testing.assert_allclose(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth[u]).between(est[u])), 0, atol=1e-9)
+    err = {"moments": [], "assignment": []}
+    for s in range(4):
+        p, m, trial, rng = _capture(100 + s)
+        B = _scrambled(m["B"], trial, 1.0, rng)
+        found = {"moments": moment_axbycz(m["A"], B, m["C"], trial),
+                 "assignment": axbycz.calibrate(m["A"], B, m["C"], correspondence="unknown", groups=trial).estimates}
+        for k, e in found.items():
+            xi = [gtsam.Pose3.Logmap(gtsam.Pose3(p.truth[u]).between(e[u])) for u in "XYZ"]
+            err[k].append([[np.linalg.norm(x[:3]), np.linalg.norm(x[3:])] for x in xi])
+    rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in err.items()}     # (unknown, rot / trans)
+    assert np.all(rms["assignment"] < rms["moments"]), rms
+    assert np.all(rms["assignment"][:, 0] < 0.1 * rms["moments"][:, 0]), rms      # rotations: 10x and more
+    with pytest.raises(ValueError, match="groups with arm 1 still and groups with arm 2 still"):
+        moment_axbycz(m["A"][:50], m["B"][:50], m["C"][:50], trial[:50])
+
+
+@pytest.mark.slow
+def test_records_the_invariants_cannot_place_leave_an_honest_fit():
+    """Noise 20x Table I high (B 4 deg / 20 mm half-widths): the invariants no longer place
+    every record; those left unplaced are outliers of the paired fit, and the covariance of what
+    remains is as honest as the fit on the true pairing (mean NEES of X, Y, Z within 1.3x of it,
+    over 6 captures fully scrambled), so no separate covariance of the pairing is needed there."""
+    from axbycz.metrics import nees
+    from axbycz.presets import paper_half_widths
+    from axbycz.sim.noise import UniformNoise
+
+    hw = paper_half_widths("high")
+    flagged, ne, ne_paired = [], [], []
+    for s in range(6):
+        rng = np.random.default_rng(200 + s)
+        p = one_arm_still(rng)
+        m = {k: UniformNoise(20 * hw[k][0], 20 * hw[k][1]).apply(v, rng) for k, v in p.measurements.items()}
+        trial = p.info["trial"]
+        r = axbycz.calibrate(m["A"], _scrambled(m["B"], trial, 1.0, rng), m["C"], correspondence="unknown",
+                             groups=trial)
+        paired = axbycz.calibrate(m["A"], m["B"], m["C"])
+        flagged.append(len(r.outliers))
+        ne.append(np.mean([nees(r.estimates[k], p.truth[k], r.covariance(k)) for k in "XYZ"]))
+        ne_paired.append(np.mean([nees(paired.estimates[k], p.truth[k], paired.covariance(k)) for k in "XYZ"]))
+    assert min(flagged) > 5, flagged                   # the pairing is not recovered in full
+    assert np.mean(ne) <= 1.3 * np.mean(ne_paired), (np.mean(ne), np.mean(ne_paired))
