@@ -152,7 +152,14 @@ class OnlineCalibration:
         return self._isam is not None
 
     def _arrays(self) -> dict:
-        return {m: np.concatenate(v) for m, v in self._poses.items()}
+        """name -> (n, 4, 4) every measurement so far; the pieces added are joined once and kept
+        joined (a flush then joins only the new ones, not all N again)."""
+        for m, v in self._poses.items():
+            if len(v) != 1:
+                joined = np.concatenate(v) if v else np.empty((0, 4, 4))
+                joined.setflags(write=False)               # shared with every caller
+                self._poses[m] = [joined]
+        return {m: v[0] for m, v in self._poses.items()}
 
     def _calibrate(self, guess=None, sample: int | None = None) -> CalibrationResult:
         a = self._arrays()
@@ -293,7 +300,7 @@ class OnlineCalibration:
         """Largest relative change (Frobenius) of the residual covariances of the measurements
         ``span`` of ``a`` between the weights' estimate and ``est``."""
         first, last = span
-        stack = measurement_stack({m: a[m][first:last] for m in self.model.measurements})
+        stack = self._chunk_stack(a, first, last)           # the chunk's own, built by its factor
         covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
         S = {}
         for label, e in (("new", est), ("old", self._weighted_at)):
