@@ -26,12 +26,15 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
 from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
 
-__all__ = ["calibrate_streams", "OFFSET_TOL", "MAX_ROUNDS"]
+__all__ = ["calibrate_streams", "OFFSET_TOL", "MAX_ROUNDS", "ROUND_ITERATIONS"]
 
 #: The offset refinement stops when every offset moves by less than this (s).
 OFFSET_TOL = 1e-5
 #: At most this many rounds of re-synchronization and calibration.
 MAX_ROUNDS = 8
+#: Levenberg-Marquardt iterations of a round (the final fit has the caller's max_iterations):
+#: rounds near the offsets converge in 2-21, and a clock 0.8 s off is found as before (measured).
+ROUND_ITERATIONS = 30
 
 
 def _problem_of(names) -> str:
@@ -222,8 +225,12 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
     # axbycz.factors.loop.LoopModel.shifted); each round re-synchronizes at the offsets found,
     # so the first-order shift stays small.  While they are being found the loop may misfit
     # beyond any plausible noise, which also raises the noise-relative degeneracy floor: both
-    # checks apply to the final fit only
-    relaxed = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0}
+    # checks apply to the final fit only.  A round only moves the offsets (by at most
+    # max_offset / 4), so its optimization stops at ROUND_ITERATIONS: near the offsets a round
+    # converges in fewer, far from them more iterations move them no further than the clip
+    given = kwargs.get("max_iterations", ROUND_ITERATIONS)
+    relaxed = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0,
+               "max_iterations": min(given, ROUND_ITERATIONS) if isinstance(given, int) else given}
     guess = kwargs.pop("guess", None)
     for k in range(MAX_ROUNDS):
         sync = synchronize(streams, "B", offsets, max_gap_periods)

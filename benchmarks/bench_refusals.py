@@ -39,18 +39,34 @@ def cases(n: int) -> dict:
             "arm 1 still": (still, m["B"], m["C"])}
 
 
+def streams_cases() -> dict:
+    """Streams (calibrate_streams, offsets estimated): 6 s of AXB=YCZ (180 sensor samples) with
+    arm 1's clock 1.5 s off, beyond what the offset rounds reach from zero."""
+    import dataclasses
+
+    from axbycz.presets import paper_covariances
+    from axbycz.sim.streams import simulate_streams
+
+    c = paper_covariances("medium")
+    sim = simulate_streams(6.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    A = sim.streams["A"]
+    return {"streams: arm 1's clock 1.5 s off": {**sim.streams, "A": dataclasses.replace(A, stamps=A.stamps + 1.5)}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=300)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results_refusals.md"))
     args = ap.parse_args(argv)
     rows = []
-    for name, (A, B, C) in cases(args.n).items():
+    calls = {name: (lambda m=m: axbycz.calibrate(*m)) for name, m in cases(args.n).items()}
+    calls.update({name: (lambda s=s: axbycz.calibrate_streams(s)) for name, s in streams_cases().items()})
+    for name, call in calls.items():
         times, what = [], ""
         for _ in range(3):
             t = time.perf_counter()
             try:
-                axbycz.calibrate(A, B, C)
+                call()
                 what = "accepted (!)"
             except (ImplausibleDataError, DegenerateDataError) as exc:
                 what = type(exc).__name__
@@ -59,7 +75,8 @@ def main(argv=None) -> int:
     text = "\n".join(["# Time to a refusal", "",
                       f"`python benchmarks/bench_refusals.py --n {args.n}`: the default `calibrate(A, B, C)` on "
                       f"two-PUMA data (N = {args.n}, arm and sensor noise 0.05 deg / 0.2 mm) with one usual mistake; "
-                      "median of 3 runs (this VM's speed drifts by up to 2x).", "",
+                      "median of 3 runs (this VM's speed drifts by up to 2x); and `calibrate_streams(streams)` "
+                      "with a clock beyond the offset search's reach.", "",
                       "| mistake | outcome | seconds |", "|---|---|---|"] + rows) + "\n"
     return publish(args.out, text)
 
