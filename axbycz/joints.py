@@ -20,7 +20,7 @@ import dataclasses
 import gtsam
 import numpy as np
 
-from axbycz.engine import ROBUST_DEFAULT, calibrate_axbycz
+from axbycz.engine import ROBUST_DEFAULT, calibrate_axbycz, resolve_params
 from axbycz.errors import ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.measurements import measurement_stack
@@ -229,7 +229,9 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         s_rot, s_trans = r0.noise.sigma_rot_rad, r0.noise.sigma_trans_m
         assert s_rot is not None and s_trans is not None
         cov_B = np.broadcast_to(np.diag([s_rot ** 2] * 3 + [s_trans ** 2] * 3), (n, 6, 6))
-    threshold = options.get("robust_threshold")
+    # every option as the propagated fit read it: params= with the keyword options applied
+    opts = resolve_params(options.get("params"), {k: v for k, v in options.items() if k != "params"})
+    threshold = opts.robust_threshold
     graph = gtsam.NonlinearFactorGraph()
     prior1 = gtsam.noiseModel.Gaussian.Covariance(S1)
     prior2 = gtsam.noiseModel.Gaussian.Covariance(S2)
@@ -251,7 +253,7 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     for i in range(n):
         values.insert(ka[i], q1[i])
         values.insert(kc[i], q2[i])
-    out = optimize(graph, values, max_iterations=options.get("max_iterations", 100))
+    out = optimize(graph, values, max_iterations=opts.max_iterations)
     values = out.values
     marginals = gtsam.Marginals(graph, values)
     names = model.unknowns

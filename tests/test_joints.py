@@ -187,6 +187,25 @@ def test_joint_space_with_a_flagged_measurement(cell):
         assert np.all(np.abs(xi) < 5 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
 
 
+def test_joint_space_reads_its_options_from_params_too(cell):
+    """mode='joint_space' takes max_iterations from params= as from a keyword (it read the
+    keywords only): the joint-space optimization is held to the same iteration budget."""
+    from axbycz.engine import CalibrationParams
+
+    rng = np.random.default_rng(9)
+    d = cell.sample(20, rng)
+    q1, q2 = encoder_noise(d.q1, 1e-3, rng), encoder_noise(d.q2, 1e-3, rng)
+    B = gaussian_noise(d.B, isotropic_covariance(1e-3, 5e-4), rng)
+    call = lambda **kw: axbycz.calibrate_joints(q1, B, q2, cell.arm1, cell.arm2, encoder_sigma=1e-3,
+                                                mode="joint_space", **kw)
+    free = call()
+    by_kw, by_params = call(max_iterations=2), call(params=CalibrationParams(max_iterations=2))
+    assert by_params.iterations == by_kw.iterations
+    for k in "XYZ":
+        np.testing.assert_allclose(by_params.estimates[k].matrix(), by_kw.estimates[k].matrix(), atol=1e-12)
+    assert free.iterations >= by_kw.iterations
+
+
 @pytest.mark.slow
 def test_the_wrong_arm_model_is_named():
     """Joint readings of a UR10 given as a UR5's: refused, the UR10 named (its kinematics close the
