@@ -5,7 +5,7 @@ import functools
 
 from scipy import stats
 
-__all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile", "chi2_isf", "norm_isf"]
+__all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile", "chi2_isf", "norm_isf", "p_text"]
 
 
 def chi2_cdf(x: float, dof: float) -> float:
@@ -43,3 +43,8 @@ def norm_isf(q: float) -> float:
     if not 0.0 < q < 1.0:
         raise ValueError(f"q must lie in (0, 1), got {q}")
     return float(stats.norm.isf(q))
+
+
+def p_text(p: float) -> str:
+    """A p-value for a message: two digits, or '< 1e-300' where it underflows to 0 (never 'p = 0')."""
+    return "< 1e-300" if p == 0 else f"= {p:.2g}"

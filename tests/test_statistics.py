@@ -157,3 +157,9 @@ def test_mean_nees_of_the_special_cases_with_given_noise(problem):
     lo, hi = nees_interval(TRIALS, family=len(stats))
     for k, v in stats.items():
         assert lo <= np.mean(v) <= hi, (problem, k, np.mean(v), lo, hi)
+
+
+def test_p_values_in_messages_never_read_zero():
+    from axbycz.stats import p_text
+
+    assert p_text(0.0) == "< 1e-300" and p_text(4.8e-9) == "= 4.8e-09" and p_text(0.5) == "= 0.5"

@@ -19,7 +19,7 @@ from axbycz.factors.loop import SCALE
 from axbycz.residuals import residual_vectors, residuals_and_jacobians
 from axbycz.plausibility import component_limit, diagnose, noise_fraction
 from axbycz.result import Initialization
-from axbycz.stats import chi2_quantile
+from axbycz.stats import chi2_quantile, p_text
 from axbycz.engine.params import (DIAGNOSIS_N, DIAGNOSIS_SEEDS, DIAGNOSIS_SUBSETS, EARLY_FACTOR, GROSS_ADEQUACY_P,
                                   GROSS_INFLATION, GROSS_NOISE_FRACTION, GROSS_OUTLIER_FRACTION, SENSOR,
                                   CalibrationParams, resolve_params)
@@ -205,7 +205,7 @@ def check_misspecified(inp: Input, fit: Fit, cov: "CovarianceOutcome") -> None:
         finding = (f"{int(np.sum(fit.flags))} of {len(fit.flags)} measurements ({flagged:.0%}) do not fit the "
                    f"others (flagged as outliers; data without a mistake flag a few percent)")
     elif rejected and (inflated or _noise_fraction(inp, fit) >= GROSS_NOISE_FRACTION):
-        finding = (f"the noise model does not describe the residuals at all (adequacy p = {p:.2g}, "
+        finding = (f"the noise model does not describe the residuals at all (adequacy p {p_text(float(p or 0.0))}, "
                    + (f"the sandwich sigma up to {cov.inflation_worst:.3g}x the model's)" if inflated else
                       f"a noise estimate at {_noise_fraction(inp, fit):.0%} of its plausible limit)"))
     else:

@@ -14,7 +14,7 @@ from axbycz.graph import default_keys
 from axbycz.noise_estimation import component_sigmas
 from axbycz.plausibility import unit_mistakes
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
-from axbycz.stats import chi2_sf
+from axbycz.stats import chi2_sf, p_text
 from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
                                   resolve_params)
 from axbycz.engine.problems import SPECS, ProblemSpec
@@ -79,11 +79,11 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
         worst = float(ratios[k])
         where = parameter_label(inp.names, k)
         if inp.params.covariance == "model" and worst >= SANDWICH_MATTERS:
-            w.append(f"the noise model does not describe the residuals (adequacy p = {ad['p_value']:.2g}) and "
+            w.append(f"the noise model does not describe the residuals (adequacy p {p_text(ad['p_value'])}) and "
                      f"the sandwich covariance puts the sigma of {where} {worst:.2g}x higher: use "
                      f"covariance='sandwich' (CLI: --covariance sandwich)")
         elif inp.params.covariance == "model":
-            notes.append(f"the adequacy test rejects the noise model's structure (p = {ad['p_value']:.2g}), but "
+            notes.append(f"the adequacy test rejects the noise model's structure (p {p_text(ad['p_value'])}), but "
                          f"the sandwich covariance raises no sigma by {SANDWICH_MATTERS:g}x or more (at most "
                          f"{worst:.2g}x, {where}): the model covariance stands")
     if inp.method == "mle" and not converged:
@@ -98,8 +98,8 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
         # the flags' false-alarm rate holds where the noise model does; where the adequacy test
         # rejects it (PnP noise under the isotropic model: 2-8% of good records flagged) say so
         model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
-        caveat = ("; the noise model does not describe the residuals (adequacy p = "
-                  f"{ad['p_value']:.2g}), so some may be good records with more noise than the model's"
+        caveat = ("; the noise model does not describe the residuals (adequacy p "
+                  f"{p_text(ad['p_value'])}), so some may be good records with more noise than the model's"
                   if model_rejected else "")
         notes.append(f"{k} of {n} measurement(s) flagged as outliers{left} ({noise.outlier_rule}){caveat}")
     pooled = [c["name"] for c in noise.components if c["pooled"] and c["kind"] == "rotation"]
