@@ -7,7 +7,9 @@ Two encoder-noise models (``mode``):
 * ``"joint_space"``: each reading's joint angles are graph variables with a Gaussian prior
   at the reading, and the loop factor evaluates the forward kinematics (and its Jacobian)
   inside the graph, so large encoder noise is not linearized away.  It starts from the
-  propagated solution and also returns the joint posteriors.
+  propagated solution and also returns the joint posteriors; with ``kinematic_sigma`` the
+  arms' joint placement errors are graph variables too (one vector per arm, shared by every
+  measurement, with that prior), so the marginals count the arms' kinematic errors.
 
 Readings outside the joint limits are refused by default (``limits="refuse"``); with
 ``limits="warn"`` they are kept and listed in the result's warnings; ``"ignore"`` skips the
@@ -153,8 +155,10 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
         accuracy; e.g. (1e-4, 1e-4)), and arm 2's unless ``kinematic_sigma2`` is given.  These
         errors are one draw of the arm shared by every record: the flange poses' noise gets
         their per-record part (Arm.placement_jacobian) and the covariance their correlation
-        (axbycz.shared_errors), so the sigmas stay honest where the model is not exact.  None:
-        the arms' models are exact (the covariance is then optimistic by the kinematic errors).
+        (axbycz.shared_errors), so the sigmas stay honest where the model is not exact; with
+        ``mode="joint_space"`` each arm's placement errors are one vector variable of the graph
+        with that prior (both sigmas > 0), their posterior in ``r.joint_angles``.  None: the
+        arms' models are exact (the covariance is then optimistic by the kinematic errors).
     cov_B : covariance spec of B (as in calibrate) or "estimate" (default: the sensor noise
         level is estimated on top of the known encoder noise).
     mode : "propagated" or "joint_space" (see the module docstring).
@@ -186,9 +190,13 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
                                "kinematic_sigma" if kinematic_sigma2 is None else "kinematic_sigma2")
     correlated = {name: (arm.placement_jacobian(q), P) for name, arm, q, P in (("A", arm1, q1, P1), ("C", arm2, q2, P2))
                   if P is not None and np.any(P > 0)}
-    if correlated and mode == "joint_space":
-        raise ValueError("kinematic_sigma is counted by mode='propagated' only; with mode='joint_space' "
-                         "pass kinematic_sigma=None")
+    if mode == "joint_space":
+        zero = [n for n, P in (("kinematic_sigma", P1), ("kinematic_sigma2" if kinematic_sigma2 is not None
+                                                           else "kinematic_sigma", P2))
+                if P is not None and np.any(P > 0) and np.any(np.diag(P) <= 0)]
+        if zero:
+            raise ValueError(f"{zero[0]}: mode='joint_space' makes the placement errors graph variables with "
+                             f"that prior, so both sigmas must be > 0 (or pass None)")
     try:
         result = calibrate_axbycz(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
                            robust=robust, method=method, correlated_errors=correlated or None, **options)
@@ -213,13 +221,20 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     if np.any(np.diag(S1) <= 0) or np.any(np.diag(S2) <= 0):
         raise ValueError("mode='joint_space' needs a positive encoder sigma for every joint")
     cov_B_given = None if isinstance(cov_B, str) else as_covariances(cov_B, n, "cov_B")
+    placements = {name: P for name, P in (("A", P1), ("C", P2)) if P is not None and np.any(P > 0)}
+    # the readings' residuals are reported with the kinematic errors' per-record part, as fitted
+    cov_A, cov_C = (c + correlated[name][0] @ correlated[name][1] @ np.swapaxes(correlated[name][0], 1, 2)
+                    if name in correlated else c for name, c in (("A", cov_A), ("C", cov_C)))
     return _joint_space(result, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B_given, cov_C,
-                        robust, options)
+                        robust, options, placements)
 
 
 def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B, cov_C,
-                 robust, options) -> CalibrationResult:
-    """Joint angles as graph variables, started from the propagated-mode result ``r0``."""
+                 robust, options, placements: dict | None = None) -> CalibrationResult:
+    """Joint angles as graph variables, started from the propagated-mode result ``r0``;
+    ``placements`` (measured arm pose -> (6 dof, 6 dof) covariance): that arm's joint placement
+    errors one vector variable with that prior, shared by every measurement (the marginals of
+    the unknowns then count them)."""
     model = AXBYCZ
     n = len(B)
     keys = default_keys(model)
@@ -236,6 +251,10 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     prior1 = gtsam.noiseModel.Gaussian.Covariance(S1)
     prior2 = gtsam.noiseModel.Gaussian.Covariance(S2)
     pose_keys = [keys[name] for name in model.unknowns]
+    placements = placements or {}
+    pkeys = {name: gtsam.symbol("k", 1 if name == "A" else 2) for name in placements}
+    for name, P in placements.items():
+        graph.add(gtsam.PriorFactorVector(pkeys[name], np.zeros(len(P)), gtsam.noiseModel.Gaussian.Covariance(P)))
     Bs = pose3_list(B)
     # robust="auto": as in the propagated fit, Gaussian factors without its flagged outliers
     used = r0.diagnostics.used if robust == ROBUST_DEFAULT and r0.diagnostics.used is not None \
@@ -248,8 +267,10 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         graph.add(gtsam.PriorFactorVector(kc[i], q2[i], prior2))
         if used[i]:
             graph.add(kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2}, {"A": ka[i], "C": kc[i]},
-                                            {"B": Bs[i]}, residual_noise_model(cov_B[i], loss, threshold)))
+                                            {"B": Bs[i]}, residual_noise_model(cov_B[i], loss, threshold), pkeys))
     values = initial_values(keys, r0.estimates)
+    for name, P in placements.items():
+        values.insert(pkeys[name], np.zeros(len(P)))
     for i in range(n):
         values.insert(ka[i], q1[i])
         values.insert(kc[i], q2[i])
@@ -264,6 +285,9 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         "cov_q1": np.stack([marginals.marginalCovariance(k) for k in ka]),
         "cov_q2": np.stack([marginals.marginalCovariance(k) for k in kc]),
     }
+    for name, k in pkeys.items():
+        joint_angles[f"placement_{name}"] = values.atVector(k)
+        joint_angles[f"cov_placement_{name}"] = marginals.marginalCovariance(k)
     # residuals of the readings themselves (A, C from the encoders) under the propagated model
     stack = measurement_stack({"A": A, "B": B, "C": C})
     noise = ResidualNoise(model, stack, {"A": cov_A, "B": np.array(cov_B), "C": cov_C})

@@ -261,7 +261,9 @@ class CalibrationResult:
     factor of B's translations (``calibrate(..., scale="estimate")``), else None.
     ``joint_angles`` (joint-space encoder mode only) holds the
     posterior joint angles ``q1``, ``q2`` (N, dof) and their covariances ``cov_q1``,
-    ``cov_q2`` (N, dof, dof), radians.
+    ``cov_q2`` (N, dof, dof), radians; with ``kinematic_sigma`` also the arms' posterior joint
+    placement errors ``placement_A`` / ``placement_C`` (6 dof: [rot; trans] per joint, rad and
+    m) and their covariances ``cov_placement_A`` / ``cov_placement_C``.
     """
 
     problem: str

@@ -101,6 +101,7 @@ class Arm:
         self.revolute = np.array([model.joints[i].shortname().startswith("JointModelR")     # RX.., Revolute..
                                   for i in range(1, model.njoints)], dtype=bool)
         self.urdf: str | None = None        # the URDF it came from (collision geometry), if any
+        self._scratch: tuple | None = None  # (model, data) with perturbed placements (fk_jacobians)
 
     def __repr__(self) -> str:
         return f"Arm({self.name!r}, frame={self.frame!r}, dof={self.dof})"
@@ -219,13 +220,40 @@ class Arm:
         if q.ndim == 2:
             return np.stack([self.placement_jacobian(qi) for qi in q])
         pin.framesForwardKinematics(self.model, self.data, q)
-        flange = self.data.oMf[self.frame_id]
-        K = np.empty((6, 6 * self.dof))
+        return _placement_jacobian(self.model, self.data, self.frame_id, self.dof)
+
+    def fk_jacobians(self, q, delta=None) -> tuple:
+        """(pose (4, 4), body Jacobian (6, dof), placement Jacobian (6, 6 dof)) of one
+        configuration of the arm whose joint placements are ``M_j Exp(delta_j)`` (``delta``:
+        (6 dof,), blocks [rot; trans] per joint, GTSAM's tangent; None or zeros: the model).
+        The placement Jacobian is taken on the right of the perturbed placements (as
+        :meth:`placement_jacobian`); an additive step of ``delta_j`` moves them by
+        ``Exp(ExpmapDerivative(delta_j) d)``."""
+        q = self._as_q(q)
+        model, data = self.model, self.data
+        if delta is not None:
+            delta = np.asarray(delta, dtype=float)
+            if delta.shape != (6 * self.dof,):
+                raise ValueError(f"{self.name}: expected {6 * self.dof} placement errors, got shape {delta.shape}")
+            if np.any(delta):
+                model, data = self._perturbed(delta)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, self.frame_id, pin.ReferenceFrame.LOCAL)
+        K = _placement_jacobian(model, data, self.frame_id, self.dof)
+        return data.oMf[self.frame_id].homogeneous.copy(), np.vstack([J[3:], J[:3]]), K
+
+    def _perturbed(self, delta: np.ndarray) -> tuple:
+        """(model, data) with the joint placements ``M_j Exp(delta_j)``: one scratch copy of the
+        model per arm, its placements overwritten from the nominal ones at every call."""
+        if self._scratch is None:
+            scratch = pin.Model(self.model)
+            self._scratch = (scratch, scratch.createData())
+        model, data = self._scratch
         for j in range(1, self.model.njoints):
-            P = self.data.oMi[self.model.parents[j]] * self.model.jointPlacements[j]
-            R = P.inverse() * flange                 # flange in the perturbed placement's frame
-            K[:, 6 * (j - 1):6 * j] = gtsam.Pose3(R.homogeneous).inverse().AdjointMap()
-        return K
+            E = gtsam.Pose3.Expmap(delta[6 * (j - 1):6 * j]).matrix()
+            model.jointPlacements[j] = self.model.jointPlacements[j] * pin.SE3(E[:3, :3], E[:3, 3])
+        return model, data
 
     def random_configurations(self, n: int, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
         """(n, dof) configurations uniform within the limits (shrunk by ``margin`` each side);
@@ -238,6 +266,17 @@ class Arm:
         """Boolean mask (n,) or scalar: configuration within the joint limits."""
         q = self._as_q(q)
         return np.all((q >= self.limits[:, 0] - tol) & (q <= self.limits[:, 1] + tol), axis=-1)
+
+
+def _placement_jacobian(model: pin.Model, data, frame_id: int, dof: int) -> np.ndarray:
+    """Arm.placement_jacobian at the kinematics ``data`` holds (forward kinematics done)."""
+    flange = data.oMf[frame_id]
+    K = np.empty((6, 6 * dof))
+    for j in range(1, model.njoints):
+        P = data.oMi[model.parents[j]] * model.jointPlacements[j]
+        R = P.inverse() * flange                 # flange in the perturbed placement's frame
+        K[:, 6 * (j - 1):6 * j] = gtsam.Pose3(R.homogeneous).inverse().AdjointMap()
+    return K
 
 
 def _reduce_to_chain(model: pin.Model, frame_id: int) -> pin.Model:

@@ -83,6 +83,7 @@ def perturbed_arm(arm: Arm, rng: np.random.Generator, trans_m: float = 1e-4, rot
     out = Arm.__new__(Arm)
     out.__dict__.update(arm.__dict__)
     out.model, out.data = model, model.createData()
+    out._scratch = None
     out.name = f"{arm.name} (perturbed)"
     return out
 

@@ -114,8 +114,8 @@ def test_bad_joint_input(cell):
             call(kinematic_sigma=bad)
     with pytest.raises(ValueError, match=r"kinematic_sigma2: expected \(metres, radians\)"):
         call(kinematic_sigma=(1e-4, 1e-4), kinematic_sigma2=(1, 2, 3))
-    with pytest.raises(ValueError, match="mode='propagated' only"):
-        call(kinematic_sigma=(1e-4, 1e-4), mode="joint_space")
+    with pytest.raises(ValueError, match="kinematic_sigma: mode='joint_space' .* both sigmas must be > 0"):
+        call(kinematic_sigma=(1e-4, 0.0), mode="joint_space")
 
 
 def test_kinematic_factor_jacobians_match_numerical():
@@ -168,6 +168,65 @@ def test_kinematic_factor_jacobians_match_numerical():
     from axbycz.factors import axbycz_error
     direct = axbycz_error(X, Y, Z, gtsam.Pose3(a1.fk(q1)), B, gtsam.Pose3(a2.fk(q2)))
     np.testing.assert_allclose(f.unwhitenedError(v), direct, atol=1e-14)
+
+
+def test_kinematic_factor_with_placement_errors_matches_numerical():
+    """The joint-space factor with the arms' joint placement errors as vector variables: every
+    Jacobian (poses, joints, placements) against central differences, at zero placement errors
+    and at random ones; the H-is-None path is the loop of the perturbed arms' flange poses."""
+    import gtsam
+    import pinocchio as pin
+    from gtsam.utils.numerical_derivative import numericalDerivative11
+
+    from axbycz.factors import AXBYCZ, axbycz_error, kinematic_loop_factor
+    from axbycz.kinematics import Arm
+    rng = np.random.default_rng(11)
+    a1, a2 = Arm.puma560(), Arm.from_robot_data("ur5")
+    q1, q2 = a1.random_configurations(1, rng)[0], a2.random_configurations(1, rng)[0]
+    X, Y, Z, B = (gtsam.Pose3.Expmap(rng.normal(size=6)) for _ in range(4))
+    keys = [gtsam.symbol("x", 0), gtsam.symbol("y", 0), gtsam.symbol("z", 0)]
+    ka, kc, k1, k2 = (gtsam.symbol(c, 0) for c in "ackm")
+    f = kinematic_loop_factor(AXBYCZ, keys, {"A": a1, "C": a2}, {"A": ka, "C": kc}, {"B": B},
+                              gtsam.noiseModel.Unit.Create(6), {"A": k1, "C": k2})
+    assert list(f.keys()) == keys + [ka, kc, k1, k2]
+    for scale in (0.0, 0.02):
+        d1, d2 = rng.normal(scale=scale, size=36), rng.normal(scale=scale, size=36)
+        v = gtsam.Values()
+        for k, p in zip(keys, (X, Y, Z)):
+            v.insert(k, p)
+        for k, x in ((ka, q1), (kc, q2), (k1, d1), (k2, d2)):
+            v.insert(k, x)
+        lin = gtsam.GaussianFactorGraph()
+        lin.push_back(f.linearize(v))
+        J, _ = lin.jacobian(gtsam.Ordering(keys + [ka, kc, k1, k2]))
+        col = 18
+        for k, x in ((ka, q1), (kc, q2), (k1, d1), (k2, d2)):
+            num = np.empty((6, len(x)))
+            for j in range(len(x)):
+                dx = np.zeros(len(x))
+                dx[j] = 1e-6
+                vp, vm = gtsam.Values(v), gtsam.Values(v)
+                vp.update(k, x + dx)
+                vm.update(k, x - dx)
+                num[:, j] = (f.unwhitenedError(vp) - f.unwhitenedError(vm)) / 2e-6
+            np.testing.assert_allclose(J[:, col:col + len(x)], num, atol=1e-7)
+            col += len(x)
+        for i, (k, p) in enumerate(zip(keys, (X, Y, Z))):
+            def at(pose, k=k):
+                vv = gtsam.Values(v)
+                vv.update(k, pose)
+                return f.unwhitenedError(vv)
+            np.testing.assert_allclose(J[:, 6 * i:6 * i + 6], numericalDerivative11(at, p, 1e-6), atol=1e-7)
+
+        def perturbed_fk(arm, q, d):           # the arm with placements M_j Exp(d_j), built here
+            model = pin.Model(arm.model)
+            for j in range(1, model.njoints):
+                model.jointPlacements[j] = model.jointPlacements[j] * pin.SE3(gtsam.Pose3.Expmap(d[6 * j - 6:6 * j]).matrix())
+            data = model.createData()
+            pin.framesForwardKinematics(model, data, q)
+            return gtsam.Pose3(data.oMf[arm.frame_id].homogeneous)
+        direct = axbycz_error(X, Y, Z, perturbed_fk(a1, q1, d1), B, perturbed_fk(a2, q2, d2))
+        np.testing.assert_allclose(f.unwhitenedError(v), direct, atol=1e-12)
 
 
 def test_joint_space_with_a_flagged_measurement(cell):
@@ -257,3 +316,36 @@ def test_stated_kinematic_errors_make_the_covariance_honest():
             assert lo <= np.mean(e["stated"][k]) <= hi, (protocol, k, np.mean(e["stated"][k]))
         assert np.mean(e[None]["Y"]) > hi, (protocol, np.mean(e[None]["Y"]))
         assert warned <= 1, (protocol, warned)     # the sandwich advice, in 1-2% of realistic sets
+
+
+@pytest.mark.slow
+def test_joint_space_with_placement_errors_as_variables_is_honest():
+    """mode='joint_space' with kinematic_sigma: each arm's joint placement errors one vector
+    variable with that prior, shared by all measurements; on the realistic cell (placements
+    off by 0.1 mm / 0.1 mrad, B from PnP, 17-bit encoders) the mean NEES of X, Y and Z is within
+    the family-wise 99% interval of chi2_{6T}/T, where without them Y's is far above it; the
+    posterior placement errors come back with their covariances."""
+    from axbycz.sim.realistic import quantized, realistic_cell
+    from axbycz.sim.scenario import default_scenario
+
+    sc = default_scenario()
+    enc = 2 * np.pi / 2 ** 17 / np.sqrt(12)
+    T = 10
+    e = {"stated": {k: [] for k in "XYZ"}, None: {k: [] for k in "XYZ"}}
+    for seed in range(T):
+        d = realistic_cell(60, np.random.default_rng(300 + seed))
+        q1, q2 = quantized(d.q1, 17), quantized(d.q2, 17)
+        for which, ks in (("stated", (1e-4, 1e-4)), (None, None)):
+            r = axbycz.calibrate_joints(q1, d.measured["B"], q2, sc.arm1, sc.arm2, encoder_sigma=enc,
+                                        kinematic_sigma=ks, mode="joint_space")
+            for k in "XYZ":
+                e[which][k].append(nees(r.estimates[k], d.truth[k], r.covariance(k)))
+            if ks is not None:
+                assert r.joint_angles["placement_A"].shape == (36,)
+                assert r.joint_angles["cov_placement_C"].shape == (36, 36)
+            else:
+                assert "placement_A" not in r.joint_angles
+    lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
+    for k in "XYZ":
+        assert lo <= np.mean(e["stated"][k]) <= hi, (k, np.mean(e["stated"][k]))
+    assert np.mean(e[None]["Y"]) > hi, np.mean(e[None]["Y"])
