@@ -118,6 +118,21 @@ def test_bad_joint_input(cell):
         call(kinematic_sigma=(1e-4, 0.0), mode="joint_space")
 
 
+def _vector_derivative(factor, values, key, x, h: float = 1e-6) -> np.ndarray:
+    """(6, len(x)) central differences of the factor's unwhitened error by the vector variable ``key``."""
+    import gtsam
+
+    num = np.empty((6, len(x)))
+    for j in range(len(x)):
+        dx = np.zeros(len(x))
+        dx[j] = h
+        vp, vm = gtsam.Values(values), gtsam.Values(values)
+        vp.update(key, x + dx)
+        vm.update(key, x - dx)
+        num[:, j] = (factor.unwhitenedError(vp) - factor.unwhitenedError(vm)) / (2 * h)
+    return num
+
+
 def test_kinematic_factor_jacobians_match_numerical():
     """The joint-space factor: poses by GTSAM's numerical derivative, joints by central differences."""
     import gtsam
@@ -154,15 +169,7 @@ def test_kinematic_factor_jacobians_match_numerical():
         np.testing.assert_allclose(J[:, col:col + 6], numericalDerivative11(at, p, 1e-6), atol=1e-7)
         col += 6
     for k, q in ((ka, q1), (kc, q2)):
-        num = np.empty((6, len(q)))
-        for j in range(len(q)):
-            dq = np.zeros(len(q))
-            dq[j] = 1e-6
-            vp, vm = gtsam.Values(v), gtsam.Values(v)
-            vp.update(k, q + dq)
-            vm.update(k, q - dq)
-            num[:, j] = (err(vp) - err(vm)) / 2e-6
-        np.testing.assert_allclose(J[:, col:col + len(q)], num, atol=1e-7)
+        np.testing.assert_allclose(J[:, col:col + len(q)], _vector_derivative(f, v, k, q), atol=1e-7)
         col += len(q)
     # the H-is-None path is the AXB=YCZ residual of the forward-kinematics poses
     from axbycz.factors import axbycz_error
@@ -201,15 +208,7 @@ def test_kinematic_factor_with_placement_errors_matches_numerical():
         J, _ = lin.jacobian(gtsam.Ordering(keys + [ka, kc, k1, k2]))
         col = 18
         for k, x in ((ka, q1), (kc, q2), (k1, d1), (k2, d2)):
-            num = np.empty((6, len(x)))
-            for j in range(len(x)):
-                dx = np.zeros(len(x))
-                dx[j] = 1e-6
-                vp, vm = gtsam.Values(v), gtsam.Values(v)
-                vp.update(k, x + dx)
-                vm.update(k, x - dx)
-                num[:, j] = (f.unwhitenedError(vp) - f.unwhitenedError(vm)) / 2e-6
-            np.testing.assert_allclose(J[:, col:col + len(x)], num, atol=1e-7)
+            np.testing.assert_allclose(J[:, col:col + len(x)], _vector_derivative(f, v, k, x), atol=1e-7)
             col += len(x)
         for i, (k, p) in enumerate(zip(keys, (X, Y, Z))):
             def at(pose, k=k):
