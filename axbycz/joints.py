@@ -190,12 +190,10 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
                                "kinematic_sigma" if kinematic_sigma2 is None else "kinematic_sigma2")
     correlated = {name: (arm.placement_jacobian(q), P) for name, arm, q, P in (("A", arm1, q1, P1), ("C", arm2, q2, P2))
                   if P is not None and np.any(P > 0)}
-    if mode == "joint_space":
-        zero = [n for n, P in (("kinematic_sigma", P1), ("kinematic_sigma2" if kinematic_sigma2 is not None
-                                                           else "kinematic_sigma", P2))
-                if P is not None and np.any(P > 0) and np.any(np.diag(P) <= 0)]
-        if zero:
-            raise ValueError(f"{zero[0]}: mode='joint_space' makes the placement errors graph variables with "
+    for name, (_, P) in correlated.items():
+        if mode == "joint_space" and np.any(np.diag(P) <= 0):
+            arg = "kinematic_sigma2" if name == "C" and kinematic_sigma2 is not None else "kinematic_sigma"
+            raise ValueError(f"{arg}: mode='joint_space' makes the placement errors graph variables with "
                              f"that prior, so both sigmas must be > 0 (or pass None)")
     try:
         result = calibrate_axbycz(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
@@ -221,10 +219,10 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     if np.any(np.diag(S1) <= 0) or np.any(np.diag(S2) <= 0):
         raise ValueError("mode='joint_space' needs a positive encoder sigma for every joint")
     cov_B_given = None if isinstance(cov_B, str) else as_covariances(cov_B, n, "cov_B")
-    placements = {name: P for name, P in (("A", P1), ("C", P2)) if P is not None and np.any(P > 0)}
+    placements = {name: P for name, (_, P) in correlated.items()}
     # the readings' residuals are reported with the kinematic errors' per-record part, as fitted
-    cov_A, cov_C = (c + correlated[name][0] @ correlated[name][1] @ np.swapaxes(correlated[name][0], 1, 2)
-                    if name in correlated else c for name, c in (("A", cov_A), ("C", cov_C)))
+    per_record = {name: K @ P @ np.swapaxes(K, 1, 2) for name, (K, P) in correlated.items()}
+    cov_A, cov_C = cov_A + per_record.get("A", 0.0), cov_C + per_record.get("C", 0.0)
     return _joint_space(result, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B_given, cov_C,
                         robust, options, placements)
 

@@ -70,8 +70,9 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
                  f"likely too optimistic or the data hold outliers; give the noise as 'estimate' "
                  f"or check the data")
     ad = cov.adequacy or {}
-    if ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P \
-            and cov.sandwich is not None and cov.model is not None:
+    # the adequacy test rejects the noise model (its p-value is NaN with too few measurements)
+    model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
+    if model_rejected and cov.sandwich is not None and cov.model is not None:
         # advised only where the model is overconfident: a sandwich that is smaller is no
         # more trustworthy than the model it would replace (both 0.5-1.8x of a jackknife)
         ratios = _sigma_ratios(cov.model, cov.sandwich)
@@ -97,7 +98,6 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
         left = " and left out of the fit" if not fit.used[fit.flags].any() else ""
         # the flags' false-alarm rate holds where the noise model does; where the adequacy test
         # rejects it (PnP noise under the isotropic model: 2-8% of good records flagged) say so
-        model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
         caveat = ("; the noise model does not describe the residuals (adequacy p "
                   f"{p_text(ad['p_value'])}), so some may be good records with more noise than the model's"
                   if model_rejected else "")
