@@ -165,8 +165,8 @@ def kronecker_rotations(RA, RB, RC) -> tuple:
     ``K_w = -(vec(R_C)^T (x) I_9)`` per measurement (column-major vec).  ``K_w^T K_w = S (x) I_9``
     (``S = sum vec(R_C) vec(R_C)^T``, 9x9), so w is eliminated in closed form: x is the smallest
     eigenvector of the 9x9 Schur complement ``K_x^T K_x - sum_ab G_a^T (S^+)_ab G_b`` with
-    ``G_a = sum_n vec(R_C)_a K_x``, and ``w = (S^+ (x) I) K_w^T K_x x`` (up to sign: the
-    least-squares w for that x).  w is factored by the rank-1 rearrangement of Van Loan and
+    ``G_a = sum_n vec(R_C)_a K_x``, and ``w = -(S^+ (x) I) K_w^T K_x x`` (block a:
+    ``sum_b (S^+)_ab G_b x``), the least-squares w for that x.  w is factored by the rank-1 rearrangement of Van Loan and
     Pitsianis; each factor is scaled to det +1 and projected onto SO(3).  R_Y is then the
     chordal mean of eq. (2).  Returns (RX, RY, RZ, smallest singular value ratio of the reduced
     system), the last a quality measure (0 on noise-free data).
