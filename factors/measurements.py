@@ -76,9 +76,10 @@ class MeasurementStack:
         if hit is not None and hit[0] == d:
             return hit[1]
         E = [gtsam.Pose3.Expmap(-d * v) for v in self.velocities[name]]
-        Ei = [gtsam.Pose3.Expmap(d * v) for v in self.velocities[name]]          # E_i^-1
-        out = (np.array([e.matrix() for e in E]), np.array([e.matrix() for e in Ei]),
-               np.array([e.AdjointMap() for e in E]), np.array([e.AdjointMap() for e in Ei]))
+        mats, ads = np.array([e.matrix() for e in E]), np.array([e.AdjointMap() for e in E])
+        # E_i^-1 = Exp(d v_i) and Ad(E_i^-1) = Ad(E_i)^-1: inverted in one batch (an optimizer
+        # asks a new d at every trial step, so GTSAM's per-pose calls are the cost)
+        out = (mats, np.linalg.inv(mats), ads, np.linalg.inv(ads))
         for a in out:
             a.setflags(write=False)                             # shared by the calls that hit
         self.memo[name] = (d, out)
