@@ -36,11 +36,12 @@ from scipy.optimize import nnls
 from axbycz.factors.measurements import MeasurementStack
 from axbycz.factors.loop import SCALE, LoopModel
 from axbycz.factors.evaluation import noise_transfers, residual_covariances
+from axbycz.stats import chi2_sf, norm_isf
 
 __all__ = ["NoiseComponent", "ResidualNoise", "component_sigmas", "THETA_FLOOR",
            "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",
            "candidate_components", "variance_components", "pool_step", "pool_to_budget",
-           "component_floors"]
+           "component_floors", "component_score"]
 
 #: Smallest variance component (a sigma of 1e-12 rad or m: noise-free data).
 THETA_FLOOR = 1e-24
@@ -315,6 +316,42 @@ def _reml(J, v, P, V, theta, system: bool = True):
         b -= (_pair_traces(X, XP)[:, 0] - _pair_traces(X, YP)[:, 0] - _pair_traces(Y, XP)[:, 0]
               + _pair_traces(GL, GPL[None])[:, 0])
     return ll, 0.5 * (F + F.T), b
+
+
+def component_score(J, v, P, V, theta, k: int) -> tuple:
+    """The REML score test of variance component ``k`` at 0 (``theta[k] == 0``), the others at
+    ``theta``: (z, p), p the one-sided p-value (large z, small p: the residuals hold that
+    component).  J (N, 6, p), v (N, 6), P (N, 6, 6), V (K, N, 6, 6).
+
+    The statistic is the quadratic form ``Q = v^T R V_k R v`` (R the REML projection at the
+    noise ``S = P + sum theta V``), with the nuisance components' score projected out
+    (``s = Q - E Q - F_kr F_rr^-1 s_r``, F the scoring system of :func:`_reml`).  Under the
+    model Q has mean ``tr(R V_k R S)`` and the projected score variance ``2 (F_kk - F_kr F_rr^-1
+    F_rk)``; a quadratic form in Gaussian residuals, it is referred to the scaled chi-square of
+    that mean and variance (Satterthwaite: right-skewed, as Q is, where the normal
+    approximation of the score test is not at N of a few dozen).  z = the normal quantile of p.
+    (nan, nan) where the system is singular."""
+    theta = np.asarray(theta, dtype=float)
+    K = len(theta)
+    # P as one more (fixed, theta 0) component: F[k, K] = tr(R V_k R P), the part of E Q it adds
+    _, F, b = _reml(J, v, P, np.concatenate([V, P[None]]), np.r_[theta, 0.0])
+    if F is None:
+        return float("nan"), float("nan")
+    PV = F[:K, K]                              # tr(R V_j R P): P's part of E Q_j and of Q_j
+    F, b = F[:K, :K], b[:K]
+    score = b - F @ theta                      # Q_j - E Q_j (b is Q_j less P's part)
+    mean = float((F @ theta)[k] + PV[k])
+    rest = [j for j in range(K) if j != k]
+    eff, s = float(F[k, k]), float(score[k])
+    if rest:
+        Frr, Fkr = F[np.ix_(rest, rest)], F[k, rest]
+        eff -= float(Fkr @ np.linalg.lstsq(Frr, Fkr, rcond=None)[0])
+        s -= float(Fkr @ np.linalg.lstsq(Frr, score[rest], rcond=None)[0])
+    if not (eff > 0 and mean > 0):
+        return float("nan"), float("nan")
+    a, dof = eff / mean, mean ** 2 / eff
+    p = chi2_sf(max(mean + s, 0.0) / a, dof)
+    return (norm_isf(p) if 0.0 < p < 1.0 else (np.inf if p == 0.0 else -np.inf)), p
 
 
 def _nonnegative_solve(F: np.ndarray, b: np.ndarray) -> np.ndarray:

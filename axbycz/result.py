@@ -113,6 +113,11 @@ class Diagnostics:
         The score test of the sensor's scale (s = 1; axbycz.engine, the scale check): ``factor`` (the
         one-step estimate of B's translation scale), ``z`` (its distance from 1 in sigmas) and
         ``warned`` (whether the result warns); None when not run (scale estimated, linear method).
+    camera_test : dict or None
+        The score test of a camera's depth noise in B's residuals (axbycz.engine, the camera-noise
+        check): ``z``, ``p`` (one-sided) and ``noted`` (whether the notes name
+        ``noise_model='camera'``); None when not run (B's noise given, the camera model, a
+        problem whose B is no target seen by the sensor, the linear method).
     """
 
     condition: float = float("nan")
@@ -130,6 +135,7 @@ class Diagnostics:
     covariance_inflation_worst: float | None = None
     encoder_mode: str | None = None
     scale_test: dict | None = None
+    camera_test: dict | None = None
 
     def with_notes(self, notes) -> "Diagnostics":
         """A copy with ``notes`` added (before the run's own)."""

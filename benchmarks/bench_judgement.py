@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     rows = []
     for name, (make, slow, call) in cells().items():
         sets = max(args.sets // slow, 5)
-        refused, warned, flagged, ne = collections.Counter(), collections.Counter(), [], []
+        refused, warned, flagged, ne, camera = collections.Counter(), collections.Counter(), [], [], 0
         t0 = time.perf_counter()
         for s in range(sets):
             d = make(np.random.default_rng(90_000 + s))
@@ -85,22 +85,24 @@ def main(argv=None) -> int:
             for w in {_kind(w) for w in r.warnings}:
                 warned[w] += 1
             flagged.append(len(r.outliers) / len(r.residuals.whitened))
+            camera += bool((r.diagnostics.camera_test or {}).get("noted"))
             ne.append(np.mean([nees(r.estimates[k], d.truth[k], r.covariance(k)) for k in r.unknowns]))
         rows.append(f"| {name} | {sets} | {sum(refused.values())} {dict(refused) or ''} | "
                     f"{', '.join(f'{k} {v}' for k, v in warned.items()) or 'none'} | "
-                    f"{100 * np.mean(flagged):.1f}% | {np.mean(ne):.1f} | {time.perf_counter() - t0:.0f} |")
+                    f"{100 * np.mean(flagged):.1f}% | {camera} | {np.mean(ne):.1f} | {time.perf_counter() - t0:.0f} |")
     text = "\n".join([
         "# Judgement on realistic data: false alarms of the default call", "",
         f"`python benchmarks/bench_judgement.py --sets {args.sets}`: nothing is wrong in these data (no "
         "mistake, no outlier, metric sensor, synchronized); B from the PnP Cramer-Rao covariance of a 9x6 "
         "chessboard (0.3 px), arm joint placements off by 0.1 mm / 0.1 mrad per joint (not in the model), "
         "17-bit encoders. Every refusal and every warning here is a false alarm; 'outliers flagged' is "
-        "the share of measurements left out; NEES is the mean over the unknowns (6 expected: above it the "
+        "the share of measurements left out; 'camera noise noted' the sets whose notes name noise_model='camera' "
+        "(the score test of a camera's depth noise: B's noise here is PnP's, so a note is right); NEES is the mean over the unknowns (6 expected: above it the "
         "covariance is optimistic, from the unmodelled arm errors). The rows 'joints + kinematic_sigma' "
         "calibrate from the joint readings with the arms' accuracy stated (calibrate_joints, "
         "kinematic_sigma=(1e-4, 1e-4): the simulator's level), so the arm errors are in the covariance.", "",
-        "| cell | sets | refused | sets warned (kind) | outliers flagged | mean NEES | s |",
-        "|---|---|---|---|---|---|---|"] + rows) + "\n"
+        "| cell | sets | refused | sets warned (kind) | outliers flagged | camera noise noted | mean NEES | s |",
+        "|---|---|---|---|---|---|---|---|"] + rows) + "\n"
     return publish(args.out, text)
 
 

@@ -171,3 +171,41 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
     est = np.array(est)
     se = est.std(axis=0) / np.sqrt(len(est))
     assert np.all(np.abs(est.mean(axis=0) - theta) < 4 * se), (est.mean(axis=0), theta, se)
+
+
+def test_component_score_has_its_null_distribution_and_power_on_a_linear_model():
+    """The REML score test of a variance component at 0 (noise_estimation.component_score) on a
+    linear model with rotation and translation components estimated: where the tested component
+    (translation along a direction per record, growing as r^4, a camera's depth noise) is
+    absent, its p-values are uniform enough that p < 0.05 comes in 5% of 400 draws (binomial
+    99.9% band 2-9%) and p < 0.01 in at most 3%; where the depth variance is 5x the lateral at
+    the median record (PnP's is 10-100x), p < 0.001 in at least 90%."""
+    from axbycz.noise_estimation import component_score, variance_components
+    rng = np.random.default_rng(11)
+    n, p = 40, 12
+    J = rng.normal(size=(n, 6, p))
+    V = np.zeros((3, n, 6, 6))
+    V[0, :, :3, :3] = np.eye(3)
+    V[1, :, 3:, 3:] = np.eye(3)
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    r = rng.uniform(0.5, 1.5, n)
+    V[2, :, 3:, 3:] = (r ** 4)[:, None, None] * u[:, :, None] * u[:, None, :]
+    P = np.zeros((n, 6, 6))
+    Jf = J.reshape(-1, p)
+
+    def pvalues(theta_depth, draws):
+        theta = np.array([4e-6, 1e-6, theta_depth])
+        L = np.linalg.cholesky(np.einsum("k,knij->nij", theta, V) + 1e-18 * np.eye(6))
+        out = []
+        for _ in range(draws):
+            y = (L @ rng.normal(size=(n, 6, 1)))[..., 0]
+            v = y - (J @ np.linalg.lstsq(Jf, y.reshape(-1), rcond=None)[0])
+            th, _, _ = variance_components(J, v, P, V[:2], theta[:2])
+            out.append(component_score(J, v, P, V, np.r_[th, 0.0], 2)[1])
+        return np.array(out)
+
+    null = pvalues(0.0, 400)
+    assert 0.02 <= np.mean(null < 0.05) <= 0.09, np.mean(null < 0.05)
+    assert np.mean(null < 0.01) <= 0.03, np.mean(null < 0.01)
+    assert np.mean(pvalues(4e-6, 50) < 1e-3) >= 0.9

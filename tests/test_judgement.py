@@ -194,3 +194,31 @@ def test_camera_noise_model_is_nearer_the_bound_on_pnp_data():
     ratio = np.sqrt(np.mean(sq["camera"], axis=0) / np.mean(sq["isotropic"], axis=0))
     assert np.all(ratio <= 0.85), ratio
     assert flags["camera"] <= flags["isotropic"], flags
+
+
+def test_pnp_noise_is_noted_with_the_camera_model_and_isotropic_noise_is_not():
+    """B from PnP (depth noise growing with the distance): the score test of a camera's depth
+    component notes it and names noise_model='camera', for AXB=YCZ and robot-world alike; with
+    that model the test does not run; isotropic sensor noise on the same cell is not noted
+    (level 0.001: measured 0.3% of 2400 sets where the model holds, 0.7% of 300 realistic sets
+    with the arms' kinematic errors)."""
+    from axbycz.sim.realistic import realistic_cell, realistic_eye_in_hand
+
+    noted = lambda r: [n for n in r.notes if "noise_model='camera'" in n and "score test" in n]
+    d = realistic_cell(60, np.random.default_rng(0))
+    r = axbycz.calibrate(*(d.measured[k] for k in "ABC"))
+    assert noted(r), r.notes
+    test = r.diagnostics.camera_test
+    assert test["noted"] and test["p"] < 1e-3 and test["z"] > 3.09, test
+    r = axbycz.calibrate(*(d.measured[k] for k in "ABC"), noise_model="camera")
+    assert not noted(r) and r.diagnostics.camera_test is None, r.notes
+    d = realistic_eye_in_hand(30, np.random.default_rng(1))
+    assert noted(robot_world(d.measured["A"], d.measured["B"]))
+    for seed in range(3):
+        rng = np.random.default_rng(40 + seed)
+        d = realistic_cell(60, rng)
+        A, C = d.measured["A"], d.measured["C"]
+        X, Y, Z = (d.truth[k] for k in "XYZ")
+        B = gaussian_noise(np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z, COV_SENSOR, rng)
+        r = axbycz.calibrate(A, B, C)
+        assert not noted(r) and not r.diagnostics.camera_test["noted"], r.notes

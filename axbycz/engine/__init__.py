@@ -6,8 +6,8 @@ Stages, each a function, the data flowing one way (see :func:`solve`), one modul
 
     validated_input (inputs) -> check_excitation (checks) -> initialize_problem (inputs)
       -> screen_plausibility (judgement) -> reweight_and_optimize (fit)
-      -> finish (checks: information, convergence) -> degeneracy, plausibility, scale and
-         clock-offset tests (checks, judgement) -> estimate_covariance (covariance)
+      -> finish (checks: information, convergence) -> degeneracy, plausibility, scale,
+         clock-offset and camera-noise tests (checks, judgement) -> estimate_covariance (covariance)
       -> check_misspecified (judgement) -> the result (pipeline)
 
 The modules import one way: params (options, constants), problems (SPECS), inputs, fit,

@@ -12,12 +12,14 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.evaluation import noise_transfers
 from axbycz.graph import read_estimates
 from axbycz.marginals import information
+from axbycz.noise_estimation import NoiseComponent, ResidualNoise, component_score
 from axbycz.optimizer import optimize
 from axbycz.residuals import residuals_and_jacobians
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
 from axbycz.plausibility import scale_mistake
 from axbycz.result import Initialization
-from axbycz.engine.params import (EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
+from axbycz.stats import p_text
+from axbycz.engine.params import (CAMERA_NOTE_ALPHA, EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
                                   SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR)
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, calibration_graph
@@ -216,6 +218,33 @@ def check_scale(inp: Input, fit: Fit) -> tuple:
                 f"level {SCALE_WARN_ALPHA:g}): the sensor's scale looks off (a camera's intrinsics, a depth "
                 f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"], test
     return [], test
+
+
+def camera_noise_note(inp: Input, fit: Fit) -> tuple:
+    """The score test of a camera's depth noise in B's residuals (noise of B estimated under the
+    isotropic or per-axis model, B a target seen by the sensor): the REML score of one more
+    component, B's translation along the line of sight growing as the squared distance
+    (noise_estimation.CAMERA_SHAPES "depth"), at 0 (noise_estimation.component_score: its
+    quadratic form referred to a scaled chi-square; noted when p < CAMERA_NOTE_ALPHA, so on
+    data the model describes one run in a thousand).  PnP gives such noise; ``noise_model="camera"`` models it.
+
+    Returns (notes, the test: {"z", "p", "noted"} or None when not run)."""
+    if (inp.method != "mle" or SENSOR not in inp.estimated or inp.params.noise_model == "camera"
+            or not inp.spec.sensor_sees_target or fit.V is None or not len(fit.components)):
+        return [], None
+    used = fit.used & ~fit.flags
+    depth = NoiseComponent("translation", (SENSOR,), shape="depth")
+    noise = ResidualNoise(inp.model, inp.stack, inp.given, [depth])
+    P = noise.propagated(fit.estimates)[used]
+    V = np.concatenate([fit.V[:, used], noise.component_matrices(fit.estimates)[:, used]])
+    z, p = component_score(fit.jacobians[used], fit.vectors[used], P, V, np.r_[fit.theta, 0.0], len(fit.theta))
+    test = {"z": z, "p": p, "noted": bool(p < CAMERA_NOTE_ALPHA)}
+    if not test["noted"]:
+        return [], test
+    return [f"{SENSOR}'s translation noise grows along the line of sight with the target's distance (score test "
+            f"of a depth component ~d^2: p {p_text(p)}, level {CAMERA_NOTE_ALPHA:g}), as a camera's "
+            f"(PnP) does: if {SENSOR} comes from a camera, noise_model='camera' (CLI: --noise-model camera) "
+            f"weighs each view by its distance, and flags fewer good views as outliers"], test
 
 
 def check_unique(inp: Input, init: Initialization) -> None:

@@ -51,6 +51,9 @@ SCALE_GROSS_REL = 0.2
 #: Two-sided level of the score test of B's scale s = 1 that warns (z beyond its quantile).
 SCALE_WARN_ALPHA = 1e-3
 SCALE_WARN_Z = float(norm_isf(SCALE_WARN_ALPHA / 2))
+#: One-sided level of the score test of a camera's depth noise in B's residuals that notes it
+#: (checks.camera_noise_note).
+CAMERA_NOTE_ALPHA = 1e-3
 #: ... and only when the scale is at least this far from 1 (see check_scale).
 SCALE_WARN_REL = 1e-3
 #: Data whose misfit at the initial estimate exceeds this many times the plausibility limits are refused

@@ -21,7 +21,7 @@ from axbycz.engine.problems import SPECS, ProblemSpec
 from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
 from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label
-from axbycz.engine.checks import (check_degeneracy, check_excitation, check_scale, check_time_offsets,
+from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale, check_time_offsets,
                                   check_unique, finish, weak_note)
 from axbycz.engine.judgement import (check_misspecified, check_plausible, noise_findings, outlier_findings,
                                      screen_plausibility)
@@ -132,6 +132,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     condition = check_degeneracy(inp, fit, Lam)
     scale_warnings, scale_test = check_scale(inp, fit)
     scale_warnings = scale_warnings + check_time_offsets(inp, fit)
+    camera_notes, camera_test = camera_noise_note(inp, fit)
     check_unique(inp, init)
     check_plausible(inp, fit, outlier_findings)
     names = inp.model.unknowns
@@ -149,9 +150,10 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=warns + scale_warnings, notes=weak_note(inp, fit, Lam) + notes + ([cov.note] if cov.note else []), covariance=cov.kind,
+        warnings=warns + scale_warnings, notes=weak_note(inp, fit, Lam) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
-        covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test)
+        covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
+        camera_test=camera_test)
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}
     shift_est = None
     if inp.shifted:

@@ -33,6 +33,9 @@ class ProblemSpec:
     initialize: Callable[..., Initialization]
     arms: tuple = ()
     mistakes: tuple = ()          # the problem's own candidate mistakes for the diagnosis
+    #: the sensor pose B is a target seen in the sensor's frame (its distance is |t_B|), so a
+    #: camera's noise shape applies to it (not to AX=XB's relative motions or AX=YB's B)
+    sensor_sees_target: bool = False
 
 
 def _robust_init(params, poses) -> dict:
@@ -69,10 +72,11 @@ def _init_axby(arrays, guess, params, robust, scale=False, quick=False):
 
 SPECS = {
     "AXB=YCZ": ProblemSpec(AXBYCZ, 3, _init_axbycz, (("A", "flange1", ("X", "Y"), True),
-                                                ("C", "flange2", ("Z", "Y"), True)), (unpaired_mistake(),)),
+                                                ("C", "flange2", ("Z", "Y"), True)), (unpaired_mistake(),),
+                            sensor_sees_target=True),
     "AX=XB": ProblemSpec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),), (absolute_motion_mistake(),)),
     "AX=YB": ProblemSpec(AXYB, 3, _init_axyb, (("A", "flange", ("X", "Y"), True),)),
-    "AXB=Y": ProblemSpec(AXBY, 3, _init_axby, (("A", "flange", ("X", "Y"), True),)),
+    "AXB=Y": ProblemSpec(AXBY, 3, _init_axby, (("A", "flange", ("X", "Y"), True),), sensor_sees_target=True),
 }
 
 
