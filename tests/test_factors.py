@@ -151,7 +151,7 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
     """REML on residuals of a linear model y = J b + e, e ~ N(0, sum theta_k V_k): the mean
     estimate over 300 draws lies within 4 standard errors of the truth (the fit's degrees of
     freedom removed: plain mean squares would be 30% low here, 18 of 60 dof)."""
-    from axbycz.noise_estimation import variance_components
+    from axbycz.reml import variance_components
     rng = np.random.default_rng(3)
     n, p = 10, 18
     J = rng.normal(size=(n, 6, p))
@@ -174,13 +174,13 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
 
 
 def test_component_score_has_its_null_distribution_and_power_on_a_linear_model():
-    """The REML score test of a variance component at 0 (noise_estimation.component_score) on a
+    """The REML score test of a variance component at 0 (axbycz.reml.component_score) on a
     linear model with rotation and translation components estimated: where the tested component
     (translation along a direction per record, growing as r^4, a camera's depth noise) is
     absent, its p-values are uniform enough that p < 0.05 comes in 5% of 400 draws (binomial
     99.9% band 2-9%) and p < 0.01 in at most 3%; where the depth variance is 5x the lateral at
     the median record (PnP's is 10-100x), p < 0.001 in at least 90%."""
-    from axbycz.noise_estimation import component_score, variance_components
+    from axbycz.reml import component_score, variance_components
     rng = np.random.default_rng(11)
     n, p = 40, 12
     J = rng.normal(size=(n, 6, p))

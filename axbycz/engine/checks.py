@@ -12,7 +12,8 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.evaluation import noise_transfers
 from axbycz.graph import read_estimates
 from axbycz.marginals import information
-from axbycz.noise_estimation import NoiseComponent, ResidualNoise, component_score
+from axbycz.noise_estimation import NoiseComponent, ResidualNoise
+from axbycz.reml import component_score
 from axbycz.optimizer import optimize
 from axbycz.residuals import residuals_and_jacobians
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
@@ -224,7 +225,7 @@ def camera_noise_note(inp: Input, fit: Fit) -> tuple:
     """The score test of a camera's depth noise in B's residuals (noise of B estimated under the
     isotropic or per-axis model, B a target seen by the sensor): the REML score of one more
     component, B's translation along the line of sight growing as the squared distance
-    (noise_estimation.CAMERA_SHAPES "depth"), at 0 (noise_estimation.component_score: its
+    (noise_estimation.CAMERA_SHAPES "depth"), at 0 (axbycz.reml.component_score: its
     quadratic form referred to a scaled chi-square; noted when p < CAMERA_NOTE_ALPHA, so on
     data the model describes one run in a thousand).  PnP gives such noise; ``noise_model="camera"`` models it.
 

@@ -15,8 +15,8 @@ from axbycz.factors.loop import SCALE, shift_name
 from axbycz.graph import build_graph, initial_values, read_estimates
 from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors, residuals_and_jacobians
-from axbycz.noise_estimation import (THETA_FLOOR, ResidualNoise, candidate_components, component_floors,
-                                     pool_step, pool_to_budget, variance_components)
+from axbycz.noise_estimation import ResidualNoise, candidate_components, component_floors, pool_step, pool_to_budget
+from axbycz.reml import THETA_FLOOR, variance_components
 from axbycz.result import Initialization
 from axbycz.stats import chi2_quantile
 from axbycz.engine.params import COV_SETTLED, REML_TOL, REML_TOL_START, ROBUST_DEFAULT, SENSOR, SINGULAR_RATIO
