@@ -34,7 +34,8 @@ from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors
 from axbycz.kinematics.arm import Arm
 from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances
-from axbycz.noise_estimation import ResidualNoise
+from axbycz.noise_estimation import NoiseComponent, ResidualNoise
+from axbycz.stats import p_text
 from axbycz.validation import as_covariances, as_pose_array, check_same_length, pose3_list
 from axbycz.result import CalibrationResult, Residuals
 
@@ -159,6 +160,10 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
         ``mode="joint_space"`` each arm's placement errors are one vector variable of the graph
         with that prior (both sigmas > 0), their posterior in ``r.joint_angles``.  None: the
         arms' models are exact (the covariance is then optimistic by the kinematic errors).
+        With it, B's noise estimated and no ``noise_model`` given, B's noise is estimated in a
+        camera's shape (``noise_model="camera"``) when the score test of a camera's depth
+        noise fires (B from PnP): with the arms' accuracy stated that model's covariance is as
+        honest as the isotropic one's and its estimates more accurate (a note says so).
     cov_B : covariance spec of B (as in calibrate) or "estimate" (default: the sensor noise
         level is estimated on top of the known encoder noise).
     mode : "propagated" or "joint_space" (see the module docstring).
@@ -198,6 +203,17 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     try:
         result = calibrate_axbycz(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess,
                            robust=robust, method=method, correlated_errors=correlated or None, **options)
+        if correlated and _camera_shaped(result) and "noise_model" not in options and options.get("params") is None:
+            # the arms' accuracy stated: the camera model is then as honest as the isotropic one
+            # and more accurate (README "What each check decides"), so it is used
+            first = result.diagnostics.camera_test or {}
+            result = calibrate_axbycz(A, B, C, cov_A=cov_A, cov_B=cov_B, cov_C=cov_C, guess=guess, robust=robust,
+                                      method=method, correlated_errors=correlated, noise_model="camera", **options)
+            result = dataclasses.replace(result, diagnostics=result.diagnostics.with_notes([
+                f"B's translation noise grows along the line of sight with the target's distance (score test of a "
+                f"depth component: p {p_text(first['p'])}), so B's noise was estimated in a camera's shape "
+                f"(noise_model='camera'; with the arms' accuracy stated its covariance stays honest); pass "
+                f"noise_model='isotropic' to keep the isotropic model"]))
     except ImplausibleDataError as exc:
         if exc.cause is not None:       # a named mistake of B (e.g. inverted) stands as it is
             raise
@@ -227,6 +243,20 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
                         robust, options, placements)
 
 
+def _camera_shaped(r: CalibrationResult) -> bool:
+    """The run's score test of a camera's depth noise in B's residuals noted it."""
+    return bool((r.diagnostics.camera_test or {}).get("noted"))
+
+
+def _sensor_covariances(r0: CalibrationResult, A, B, C) -> np.ndarray:
+    """(N, 6, 6) B's noise per record as the propagated run estimated it (each component of
+    r0's noise that holds B, in its shape: isotropic, per axis or a camera's), B's right tangent."""
+    comps = [NoiseComponent(c["kind"], tuple(c["poses"]), c["axis"], c["shape"]) for c in r0.noise.components]
+    theta = np.array([c["sigma"] ** 2 for c in r0.noise.components])
+    noise = ResidualNoise(AXBYCZ, measurement_stack({"A": A, "B": B, "C": C}), {"A": None, "B": None, "C": None})
+    return noise.pose_covariances("B", comps, theta)
+
+
 def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B, cov_C,
                  robust, options, placements: dict | None = None) -> CalibrationResult:
     """Joint angles as graph variables, started from the propagated-mode result ``r0``;
@@ -238,10 +268,8 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     keys = default_keys(model)
     ka = [gtsam.symbol("a", i) for i in range(n)]
     kc = [gtsam.symbol("c", i) for i in range(n)]
-    if cov_B is None:       # estimated in the propagated run
-        s_rot, s_trans = r0.noise.sigma_rot_rad, r0.noise.sigma_trans_m
-        assert s_rot is not None and s_trans is not None
-        cov_B = np.broadcast_to(np.diag([s_rot ** 2] * 3 + [s_trans ** 2] * 3), (n, 6, 6))
+    if cov_B is None:       # estimated in the propagated run, in its shape
+        cov_B = _sensor_covariances(r0, A, B, C)
     # every option as the propagated fit read it: params= with the keyword options applied
     opts = resolve_params(options.get("params"), {k: v for k, v in options.items() if k != "params"})
     threshold = opts.robust_threshold

@@ -381,3 +381,23 @@ def test_options_that_would_be_ignored_are_refused(tmp_path, dataset, capsys):
     assert "--mount is for a fixed target" in capsys.readouterr().err
     assert main(["plan", "--n", "5", "--range", "1.6,0.2"]) == 2
     assert "0 < MIN < MAX" in capsys.readouterr().err
+
+
+def test_kinematic_sigma_on_pnp_data_uses_the_camera_model_unless_a_model_is_given(tmp_path):
+    """calibrate from joint readings with --kinematic-sigma on B from PnP: without --noise-model
+    the library chooses (the camera model, noted); --noise-model isotropic keeps the isotropic
+    model: the CLI passes the option only when given."""
+    from axbycz.io import write_joint_csv
+    from axbycz.sim.realistic import quantized, realistic_cell
+
+    d = realistic_cell(60, np.random.default_rng(91_000))
+    data = tmp_path / "joints.csv"
+    write_joint_csv(str(data), quantized(d.q1, 17), d.measured["B"], quantized(d.q2, 17))
+    notes = {}
+    for which, extra in (("auto", []), ("isotropic", ["--noise-model", "isotropic"])):
+        res = tmp_path / f"{which}.json"
+        assert run("calibrate", data, "--arm1", "puma560", "--arm2", "puma560", "--encoder-sigma", 0.0008,
+                   "--kinematic-sigma", "0.1,0.0057", "--out", res, *extra) == 0
+        notes[which] = load_result(str(res)).data["notes"]
+    assert any("noise_model='camera'" in n and "estimated in a camera's shape" in n for n in notes["auto"])
+    assert not any("estimated in a camera's shape" in n for n in notes["isotropic"])

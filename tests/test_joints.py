@@ -348,3 +348,41 @@ def test_joint_space_with_placement_errors_as_variables_is_honest():
     for k in "XYZ":
         assert lo <= np.mean(e["stated"][k]) <= hi, (k, np.mean(e["stated"][k]))
     assert np.mean(e[None]["Y"]) > hi, np.mean(e[None]["Y"])
+
+
+@pytest.mark.slow
+def test_stated_kinematic_errors_and_pnp_noise_use_the_camera_model():
+    """Joint readings with the arms' accuracy stated (kinematic_sigma) and B from PnP: the score
+    test of a camera's depth noise fires, so B's noise is estimated in a camera's shape, a note
+    says so and how to keep the isotropic model; over 12 sets X is at least 10% more accurate
+    in rotation and translation than with noise_model='isotropic' (measured 0.78x / 0.70x on
+    30 sets) and the covariance stays honest (mean NEES of X, Y, Z within the family-wise 99%
+    interval of chi2_{6T}/T)."""
+    from axbycz.sim.realistic import quantized, realistic_cell
+    from axbycz.sim.scenario import default_scenario
+
+    sc = default_scenario()
+    enc = 2 * np.pi / 2 ** 17 / np.sqrt(12)
+    T = 12
+    sq = {"auto": [], "isotropic": []}
+    e = {k: [] for k in "XYZ"}
+    for seed in range(T):
+        d = realistic_cell(60, np.random.default_rng(91_000 + seed))
+        q1, q2 = quantized(d.q1, 17), quantized(d.q2, 17)
+        for which, kw in (("auto", {}), ("isotropic", {"noise_model": "isotropic"})):
+            r = axbycz.calibrate_joints(q1, d.measured["B"], q2, sc.arm1, sc.arm2, encoder_sigma=enc,
+                                        kinematic_sigma=(1e-4, 1e-4), **kw)
+            x = tangent_error(r.estimates["X"], d.truth["X"])
+            sq[which].append((np.sum(x[:3] ** 2), np.sum(x[3:] ** 2)))
+            if which == "auto":
+                assert r.noise.model == "camera", r.noise.model
+                assert any("noise_model='camera'" in n and "noise_model='isotropic'" in n for n in r.notes), r.notes
+                for k in "XYZ":
+                    e[k].append(nees(r.estimates[k], d.truth[k], r.covariance(k)))
+            else:
+                assert r.noise.model == "isotropic"
+    ratio = np.sqrt(np.mean(sq["auto"], axis=0) / np.mean(sq["isotropic"], axis=0))
+    assert np.all(ratio <= 0.9), ratio
+    lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
+    for k in "XYZ":
+        assert lo <= np.mean(e[k]) <= hi, (k, np.mean(e[k]))

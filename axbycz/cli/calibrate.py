@@ -66,8 +66,10 @@ def _line_hint(msg: str, ds) -> str:
 def _fit_options(args) -> dict:
     """calibrate() keywords from the common options (robust, method, covariance, ...)."""
     kw = dict(robust=None if args.robust == "none" else args.robust, method=args.method,
-              covariance=args.covariance, noise_model=args.noise_model, outlier_alpha=args.outlier_alpha,
+              covariance=args.covariance, outlier_alpha=args.outlier_alpha,
               check_plausibility=not args.no_plausibility)
+    if args.noise_model is not None:           # else the library's default (calibrate_joints may choose)
+        kw["noise_model"] = args.noise_model
     if getattr(args, "max_iterations", None) is not None:
         if args.max_iterations < 0:
             raise UsageError("--max-iterations must be >= 0")
@@ -406,10 +408,11 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
                    help="family-wise false-flag rate on clean data (default 0.01)")
     c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
                    help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
-    c.add_argument("--noise-model", choices=["isotropic", "per_axis", "camera"], default="isotropic",
+    c.add_argument("--noise-model", choices=["isotropic", "per_axis", "camera"], default=None,
                    help="estimated noise: isotropic per pose, per axis for the sensor B, or camera: B's noise "
                         "shaped as PnP's (rotation and lateral translation growing with the distance, depth "
-                        "with its square) (default isotropic)")
+                        "with its square) (default isotropic; from joint readings with --kinematic-sigma, "
+                        "camera where B's residuals show a camera's depth noise)")
     c.add_argument("--invert", action="append", choices=list(poses), metavar="POSE",
                    help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
     c.add_argument("--no-plausibility", action="store_true",

@@ -123,8 +123,9 @@ def cmd_images(args, out=None) -> int:
         obs.size = size
     names = list(ds.labels[args.image_column]) if args.image_column else None
     options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
-                   noise_model=args.noise_model, outlier_alpha=args.outlier_alpha,
-                   check_plausibility=not args.no_plausibility)
+                   outlier_alpha=args.outlier_alpha, check_plausibility=not args.no_plausibility)
+    if args.noise_model is not None:
+        options["noise_model"] = args.noise_model
     if args.max_iterations is not None:
         options["max_iterations"] = args.max_iterations
     with progress(f"calibrating from {len(obs.images)} images", args.quiet):
