@@ -5,8 +5,9 @@
 * ``tool=labels``: one Z per label, X and Y shared.
 
 Each group is first calibrated on its own (:func:`axbycz.calibrate`: initialization, noise
-estimation, outlier flags, refusals), then one joint graph refines every unknown at once: a
-batch loop factor per group on the keys of its unknowns (``X``, ``Y[label]``, ``Z[label]``),
+estimation, outlier flags, refusals), then the engine's joint stage (axbycz.engine.solve_joint)
+refines every unknown at once: a block per group, its batch loop factor on the keys of its
+unknowns (``X``, ``Y[label]``, ``Z[label]``),
 weighted by that group's residual covariances, started from the group estimates (a shared
 unknown from the largest group); with ``scale="estimate"`` the sensor's scale is one more
 shared variable (last in the joint covariance).  Estimates are keyed ``"Y[label]"`` / ``"Z[label]"``; the
@@ -18,18 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 
-import gtsam
 import numpy as np
 
-from axbycz.engine import calibrate_axbycz, resolve_params, scaled_model
+from axbycz.engine import Block, JointProblem, Variable, calibrate_axbycz, resolve_params, scaled_model, solve_joint
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.measurements import measurement_stack
-from axbycz.marginals import information, joint_marginal_covariance
-from axbycz.observability import check_observability
-from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors
 from axbycz.result import CalibrationResult, Residuals
 from axbycz.validation import as_pose_array, check_same_length
@@ -77,19 +74,17 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     # a sensor scale is one more shared variable (the sensor is robot 1's in every grouping)
     model = scaled_model(AXBYCZ) if kwargs.get("scale") is not None else AXBYCZ
     params_all = names + ([SCALE] if model.scaled else [])
-    keys = {name: gtsam.symbol("g", j) for j, name in enumerate(names)}
-    values = gtsam.Values()
+    variables = []
     for name in names:
         base, _, rest = name.partition("[")
         source = per[biggest] if not rest else per[_label(rest, groups)]
-        values.insert(keys[name], source.estimates[base])
+        variables.append(Variable(name, source.estimates[base]))
     if model.scaled:
-        keys[SCALE] = gtsam.symbol("s", 0)
         s0 = per[biggest].scale
-        values.insert(keys[SCALE], np.array([1.0 if s0 is None else float(s0)]))
-    graph = gtsam.NonlinearFactorGraph()
+        variables.append(Variable(SCALE, np.array([1.0 if s0 is None else float(s0)])))
     used_all = np.zeros(n, dtype=bool)
     covs_all = np.zeros((n, 6, 6))
+    blocks = []
     for g in groups:
         r = per[g]
         use = r.diagnostics.used if r.diagnostics.used is not None else np.ones(len(idx[g]), dtype=bool)
@@ -98,16 +93,13 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
         sel = idx[g][use]
         used_all[sel] = True
         covs_all[idx[g]] = r.residuals.covariances
-        stack = measurement_stack({"A": A[sel], "B": B[sel], "C": C[sel]})
-        kl = [keys[p if p == SCALE else _key_name(p, g, grouped)] for p in parameter_names(model)]
-        graph.add(whitened_batch_factor(model, kl, stack, r.residuals.covariances[use]))
-    out = optimize(graph, values, max_iterations=params.max_iterations)
-    lin = graph.linearize(out.values)
-    Lam, _ = information(lin, keys, params_all)
-    condition = check_observability(Lam, params_all, "AXB=YCZ")
-    joint = joint_marginal_covariance(gtsam.Marginals(lin, out.values), keys, params_all)
-    est = {name: out.values.atPose3(keys[name]) for name in names}
-    scale = float(out.values.atVector(keys[SCALE])[0]) if model.scaled else None
+        on = [p if p == SCALE else _key_name(p, g, grouped) for p in parameter_names(model)]
+        blocks.append(Block(f"{grouping} {g!r}", _group_factors(model, on, measurement_stack(
+            {"A": A[sel], "B": B[sel], "C": C[sel]}), r.residuals.covariances[use])))
+    sol = solve_joint(JointProblem("AXB=YCZ", variables, blocks, params, tuple(params_all)))
+    joint, Lam, condition = sol.joint_cov, sol.information, sol.condition
+    est = {name: sol.estimates[name] for name in names}
+    scale = float(sol.estimates[SCALE][0]) if model.scaled else None
     vectors = np.zeros((n, 6))
     for g in groups:
         e: dict = {u: est[_key_name(u, g, grouped)] for u in AXBYCZ.unknowns}
@@ -119,7 +111,7 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     warnings = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].warnings]
     notes = [f"{grouping} {g!r}: {w}" for g in groups for w in per[g].notes]
     notes.append(f"noise estimated (or given) per {grouping}; the report shows {biggest!r}'s")
-    if out.hit_max_iterations:
+    if not sol.converged:
         warnings.append("the joint refinement did not converge")
     ref = per[biggest]
     diagnostics = dataclasses.replace(ref.diagnostics, used=used_all, warnings=warnings, notes=notes, condition=condition,
@@ -127,10 +119,16 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     return dataclasses.replace(
         ref, unknowns=tuple(names), estimates=est, joint_cov=joint, scale=scale,
         residuals=Residuals.from_vectors(vectors, covs_all), outliers=outliers,
-        iterations=out.iterations, cost=out.error, converged=all(per[g].converged for g in groups)
-        and not out.hit_max_iterations, information=Lam, diagnostics=diagnostics,
+        iterations=sol.iterations, cost=sol.cost, converged=all(per[g].converged for g in groups)
+        and sol.converged, information=Lam, diagnostics=diagnostics,
         groups={"grouping": grouping, "labels": [str(g) for g in groups],
                 "measurements": {str(g): int(len(idx[g])) for g in groups}})
+
+
+def _group_factors(model, on: list, stack, covs: np.ndarray):
+    """A group's block: its batch loop factor on the keys of the variables ``on`` (the model's
+    parameters as that group names them), weighted by its residual covariances."""
+    return lambda keys: [whitened_batch_factor(model, [keys[name] for name in on], stack, covs)]
 
 
 def _single_group(r: CalibrationResult, grouping: str, label, grouped: tuple, n: int) -> CalibrationResult:

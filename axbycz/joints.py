@@ -19,18 +19,15 @@ from __future__ import annotations
 
 import dataclasses
 
-import gtsam
 import numpy as np
 
-from axbycz.engine import ROBUST_DEFAULT, calibrate_axbycz, resolve_params
+from axbycz.engine import (ROBUST_DEFAULT, Block, JointProblem, Variable, calibrate_axbycz, resolve_params,
+                           solve_joint)
 from axbycz.errors import ImplausibleDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.kinematic import kinematic_loop_factor
 from axbycz.factors.noise import residual_noise_model
-from axbycz.graph import default_keys, initial_values
-from axbycz.marginals import joint_marginal_covariance
-from axbycz.optimizer import optimize
 from axbycz.residuals import residual_vectors
 from axbycz.kinematics.arm import Arm
 from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances
@@ -262,68 +259,67 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     """Joint angles as graph variables, started from the propagated-mode result ``r0``;
     ``placements`` (measured arm pose -> (6 dof, 6 dof) covariance): that arm's joint placement
     errors one vector variable with that prior, shared by every measurement (the marginals of
-    the unknowns then count them)."""
+    the unknowns then count them).  One block of the engine's joint stage
+    (axbycz.engine.solve_joint): the readings' kinematic loop factors, the joint angles and the
+    placement errors variables with their priors."""
     model = AXBYCZ
     n = len(B)
-    keys = default_keys(model)
-    ka = [gtsam.symbol("a", i) for i in range(n)]
-    kc = [gtsam.symbol("c", i) for i in range(n)]
     if cov_B is None:       # estimated in the propagated run, in its shape
         cov_B = _sensor_covariances(r0, A, B, C)
     # every option as the propagated fit read it: params= with the keyword options applied
     opts = resolve_params(options.get("params"), {k: v for k, v in options.items() if k != "params"})
-    threshold = opts.robust_threshold
-    graph = gtsam.NonlinearFactorGraph()
-    prior1 = gtsam.noiseModel.Gaussian.Covariance(S1)
-    prior2 = gtsam.noiseModel.Gaussian.Covariance(S2)
-    pose_keys = [keys[name] for name in model.unknowns]
     placements = placements or {}
-    pkeys = {name: gtsam.symbol("k", 1 if name == "A" else 2) for name in placements}
-    for name, P in placements.items():
-        graph.add(gtsam.PriorFactorVector(pkeys[name], np.zeros(len(P)), gtsam.noiseModel.Gaussian.Covariance(P)))
-    Bs = pose3_list(B)
+    pnames = {name: f"placement_{name}" for name in placements}
     # robust="auto": as in the propagated fit, Gaussian factors without its flagged outliers
     used = r0.diagnostics.used if robust == ROBUST_DEFAULT and r0.diagnostics.used is not None \
         else np.ones(n, dtype=bool)
     loss = None if robust == ROBUST_DEFAULT else robust
-    for i in range(n):
-        # every reading keeps its prior (a flagged one is then its reading, with the encoder
-        # covariance); only the measurements used enter the loop
-        graph.add(gtsam.PriorFactorVector(ka[i], q1[i], prior1))
-        graph.add(gtsam.PriorFactorVector(kc[i], q2[i], prior2))
-        if used[i]:
-            graph.add(kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2}, {"A": ka[i], "C": kc[i]},
-                                            {"B": Bs[i]}, residual_noise_model(cov_B[i], loss, threshold), pkeys))
-    values = initial_values(keys, r0.estimates)
-    for name, P in placements.items():
-        values.insert(pkeys[name], np.zeros(len(P)))
-    for i in range(n):
-        values.insert(ka[i], q1[i])
-        values.insert(kc[i], q2[i])
-    out = optimize(graph, values, max_iterations=opts.max_iterations)
-    values = out.values
-    marginals = gtsam.Marginals(graph, values)
-    names = model.unknowns
-    est = {name: values.atPose3(keys[name]) for name in names}
+    # every reading keeps its prior (a flagged one is then its reading, with the encoder
+    # covariance); only the measurements used enter the loop
+    variables = [Variable(name, r0.estimates[name]) for name in model.unknowns]
+    variables += [Variable(pnames[name], np.zeros(len(P)), P) for name, P in placements.items()]
+    variables += [Variable(f"q1[{i}]", q1[i], S1) for i in range(n)]
+    variables += [Variable(f"q2[{i}]", q2[i], S2) for i in range(n)]
+    readings = Block("joint readings", _reading_factors(model, arm1, arm2, pose3_list(B), cov_B, used, loss,
+                                                        opts.robust_threshold, pnames))
+    q_names = tuple(f"q{a}[{i}]" for a in (1, 2) for i in range(n))
+    sol = solve_joint(JointProblem(model.name, variables, [readings], opts, tuple(model.unknowns),
+                                   q_names + tuple(pnames.values()), check_degeneracy=False))
+    est = {name: sol.estimates[name] for name in model.unknowns}
     joint_angles = {
-        "q1": np.stack([values.atVector(k) for k in ka]),
-        "q2": np.stack([values.atVector(k) for k in kc]),
-        "cov_q1": np.stack([marginals.marginalCovariance(k) for k in ka]),
-        "cov_q2": np.stack([marginals.marginalCovariance(k) for k in kc]),
+        "q1": np.stack([sol.estimates[f"q1[{i}]"] for i in range(n)]),
+        "q2": np.stack([sol.estimates[f"q2[{i}]"] for i in range(n)]),
+        "cov_q1": np.stack([sol.marginal[f"q1[{i}]"] for i in range(n)]),
+        "cov_q2": np.stack([sol.marginal[f"q2[{i}]"] for i in range(n)]),
     }
-    for name, k in pkeys.items():
-        joint_angles[f"placement_{name}"] = values.atVector(k)
-        joint_angles[f"cov_placement_{name}"] = marginals.marginalCovariance(k)
+    for name, pname in pnames.items():
+        joint_angles[pname] = sol.estimates[pname]
+        joint_angles[f"cov_{pname}"] = sol.marginal[pname]
     # residuals of the readings themselves (A, C from the encoders) under the propagated model
     stack = measurement_stack({"A": A, "B": B, "C": C})
     noise = ResidualNoise(model, stack, {"A": cov_A, "B": np.array(cov_B), "C": cov_C})
     residuals = Residuals.from_vectors(residual_vectors(model, est, stack), noise.propagated(est))
     diagnostics = r0.diagnostics
-    if out.hit_max_iterations:
+    if not sol.converged:
         diagnostics = dataclasses.replace(
             diagnostics, warnings=diagnostics.warnings + ["the joint-space optimization did not converge"])
     return dataclasses.replace(
-        r0, estimates=est, joint_cov=joint_marginal_covariance(marginals, keys, names),
-        residuals=residuals, iterations=r0.iterations + out.iterations, cost=out.error,
-        converged=r0.converged and not out.hit_max_iterations, diagnostics=diagnostics,
+        r0, estimates=est, joint_cov=sol.joint_cov,
+        residuals=residuals, iterations=r0.iterations + sol.iterations, cost=sol.cost,
+        converged=r0.converged and sol.converged, diagnostics=diagnostics,
         joint_angles=joint_angles, information=None)
+
+
+def _reading_factors(model, arm1: Arm, arm2: Arm, Bs: list, cov_B: np.ndarray, used: np.ndarray, loss,
+                     threshold: float | None, pnames: dict):
+    """The joint readings' block: a kinematic loop factor per used reading on the unknowns, its
+    joint-angle variables (``q1[i]``, ``q2[i]``) and the arms' placement errors (``pnames``:
+    measured arm pose -> variable name), weighted by B's noise."""
+    def factors(keys: dict) -> list:
+        pose_keys = [keys[name] for name in model.unknowns]
+        pkeys = {name: keys[v] for name, v in pnames.items()}
+        return [kinematic_loop_factor(model, pose_keys, {"A": arm1, "C": arm2},
+                                      {"A": keys[f"q1[{i}]"], "C": keys[f"q2[{i}]"]}, {"B": Bs[i]},
+                                      residual_noise_model(cov_B[i], loss, threshold), pkeys)
+                for i in range(len(Bs)) if used[i]]
+    return factors

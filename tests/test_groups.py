@@ -133,3 +133,38 @@ def test_a_single_label_is_the_plain_calibration_keyed_by_it():
     assert r.unknowns == ("X", "Y[left]", "Z") and r.groups["labels"] == ["left"]
     np.testing.assert_array_equal(r.covariance("Y[left]"), r0.covariance("Y"))
     np.testing.assert_array_equal(r.estimates["Y[left]"].matrix(), r0.Y.matrix())
+
+
+def test_joint_stage_is_exact_on_gaussian_blocks_and_refuses_what_nothing_determines():
+    """The engine's joint stage (solve_joint) on a linear-Gaussian problem: a vector variable
+    with a prior N(m1, P1) and a block measuring it as N(m2, P2) has the information-weighted
+    mean and the covariance (P1^-1 + P2^-1)^-1 exactly; a Pose3 variable no block touches is
+    refused naming it; repeated names are refused, and so is a degeneracy check of a vector
+    variable (it reads Pose3 unknowns and scalar parameters)."""
+    import gtsam
+
+    from axbycz.engine import Block, CalibrationParams, JointProblem, Variable, solve_joint
+    from axbycz.errors import DegenerateDataError
+
+    rng = np.random.default_rng(0)
+    m1, m2 = rng.normal(size=3), rng.normal(size=3)
+    L1, L2 = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    P1, P2 = L1 @ L1.T + np.eye(3), L2 @ L2.T + np.eye(3)
+    block = Block("measured", lambda keys: [gtsam.PriorFactorVector(keys["v"], m2,
+                                                                    gtsam.noiseModel.Gaussian.Covariance(P2))])
+    sol = solve_joint(JointProblem("test", [Variable("v", m1, P1)], [block], CalibrationParams(), ("v",), ("v",),
+                                   check_degeneracy=False))
+    cov = np.linalg.inv(np.linalg.inv(P1) + np.linalg.inv(P2))
+    np.testing.assert_allclose(sol.estimates["v"], cov @ (np.linalg.solve(P1, m1) + np.linalg.solve(P2, m2)),
+                               atol=1e-9)
+    np.testing.assert_allclose(sol.joint_cov, cov, atol=1e-9)
+    np.testing.assert_allclose(sol.marginal["v"], cov, atol=1e-9)
+    pose = Block("Y measured", lambda keys: [gtsam.PriorFactorPose3(keys["Y"], gtsam.Pose3(),
+                                                                    gtsam.noiseModel.Isotropic.Sigma(6, 1e-3))])
+    free = [Variable("Y", gtsam.Pose3()), Variable("X", gtsam.Pose3())]
+    with pytest.raises(DegenerateDataError, match="X"):
+        solve_joint(JointProblem("test", free, [pose], CalibrationParams(), ("Y", "X")))
+    with pytest.raises(ValueError, match="repeat"):
+        solve_joint(JointProblem("test", [Variable("v", m1, P1)] * 2, [block], CalibrationParams(), ("v",)))
+    with pytest.raises(ValueError, match="check_degeneracy=False"):
+        solve_joint(JointProblem("test", [Variable("v", m1, P1)], [block], CalibrationParams(), ("v",)))

@@ -10,8 +10,13 @@ Stages, each a function, the data flowing one way (see :func:`solve`), one modul
          clock-offset and camera-noise tests (checks, judgement) -> estimate_covariance (covariance)
       -> check_misspecified (judgement) -> the result (pipeline)
 
+Several measurement blocks on shared variables (placements, robots or tools; joint readings as
+variables) run each block through :func:`solve`, then the joint stage (joint):
+a :class:`JointProblem` (named variables, measurement blocks, priors, the options) and its one
+solve, :func:`solve_joint`.
+
 The modules import one way: params (options, constants), problems (SPECS), inputs, fit,
-covariance, checks, judgement, pipeline.  A new problem is a ProblemSpec in problems; a new
+covariance, checks, judgement, pipeline; joint (on params only).  A new problem is a ProblemSpec in problems; a new
 stage a function in its module, called from :func:`solve`.
 
 * **Noise.**  Given covariances of the measured poses are propagated to each measurement's
@@ -42,6 +47,7 @@ from axbycz.engine.params import (COVARIANCES, GROSS_ADEQUACY_P, GROSS_NOISE_FRA
 from axbycz.engine.problems import SPECS, ProblemSpec, scaled_model
 from axbycz.engine.judgement import loop_misfit
 from axbycz.engine.pipeline import calibrate_axbycz, calibrate_shifted, solve
+from axbycz.engine.joint import Block, JointProblem, JointSolution, Variable, solve_joint
 
-__all__ = ["solve", "calibrate_axbycz", "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
+__all__ = ["solve", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz", "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
            "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF", "GROSS_ADEQUACY_P", "GROSS_NOISE_FRACTION"]
