@@ -1,4 +1,4 @@
-"""Measurement files: reading (CSV, JSON) and writing them, the truth file of a simulation.
+"""Measurement files: reading (CSV, JSON) and writing them (a simulation's truth file: axbycz.truth).
 
 Pose CSV: a header row, one measurement per row, each pose as named columns
 ``P_x,P_y,P_z,P_qx,P_qy,P_qz,P_qw`` (metres, unit quaternion, P in A, B, C); column order is
@@ -28,7 +28,7 @@ from axbycz.errors import DataFormatError
 
 __all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pose_csv", "write_pose_csv",
            "write_joint_csv", "write_pose_json", "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix",
-           "QUAT_WARN", "QUAT_REFUSE", "truth_path", "write_truth", "read_truth"]
+           "QUAT_WARN", "QUAT_REFUSE"]
 
 
 #: Quaternions whose norm is off by more than QUAT_WARN are normalized with a warning;
@@ -421,37 +421,3 @@ def write_joint_csv(path: str, q1, B, q2) -> None:
     header = [f"q1_{j}" for j in range(q1.shape[1])] + [f"q2_{j}" for j in range(q2.shape[1])] + pose_columns("B")
     rows = [list(a) + list(c) + xyzq_from_matrix(b) for a, b, c in zip(q1, B, q2)]
     write_atomic(path, _csv_text(header, rows))
-
-
-# ------------------------------------------------------------------------------- truth files
-def truth_path(data_path: str) -> str:
-    """The truth file that goes with a simulated data file: ``<stem>.truth.json``."""
-    stem, _ = os.path.splitext(data_path)
-    return stem + ".truth.json"
-
-
-def write_truth(path: str, X, Y, Z, **meta) -> None:
-    """Write the true X, Y, Z (4x4, ``T_flange1_sensor``, ``T_base1_base2``, ``T_flange2_tool``,
-    metres) and how the data were made (``meta``: JSON-serializable) to ``path``."""
-    doc = {"X": np.asarray(X, dtype=float).tolist(), "Y": np.asarray(Y, dtype=float).tolist(),
-           "Z": np.asarray(Z, dtype=float).tolist(), **meta}
-    write_atomic(path, json.dumps(doc, indent=2) + "\n")
-
-
-def read_truth(path: str) -> dict:
-    """The true X, Y, Z of a truth file as 4x4 arrays (DataFormatError naming what is wrong)."""
-    try:
-        with open(path) as f:
-            doc = json.load(f)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise DataFormatError(f"{path}: cannot read the truth file: {exc}") from None
-    out = {}
-    for k in ("X", "Y", "Z"):
-        try:
-            T = np.array(doc[k], dtype=float)
-        except (KeyError, TypeError, ValueError):
-            raise DataFormatError(f"{path}: the truth file needs {k} as a 4x4 matrix") from None
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise DataFormatError(f"{path}: {k} must be a finite 4x4 matrix, got shape {T.shape}")
-        out[k] = T
-    return out

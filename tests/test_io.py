@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.io import (QUAT_REFUSE, QUAT_WARN, DataFormatError, load_dataset, pose_columns, read_truth,
-                       write_pose_csv, write_truth, xyzq_from_matrix)
+from axbycz.io import QUAT_REFUSE, QUAT_WARN, DataFormatError, load_dataset, pose_columns, write_pose_csv, xyzq_from_matrix
+from axbycz.truth import read_truth, write_truth
 from axbycz.sim.synthetic import random_problem
 
 

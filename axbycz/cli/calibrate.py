@@ -356,7 +356,7 @@ def cmd_calibrate(args, out=None) -> int:
 
 
 def truth_for(args):
-    from axbycz.io import read_truth
+    from axbycz.truth import read_truth
     path = getattr(args, "truth", None)
     return read_truth(path) if path else None
 

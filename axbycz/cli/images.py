@@ -136,7 +136,7 @@ def cmd_images(args, out=None) -> int:
         print(f"warning: {w}", file=sys.stderr)
     truth = None
     if getattr(args, "truth", None):
-        from axbycz.io import read_truth
+        from axbycz.truth import read_truth
         truth = read_truth(args.truth)
     source = args.images or args.corners
     if args.quiet:

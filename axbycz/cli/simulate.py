@@ -20,7 +20,8 @@ Writes the dataset (CSV or JSON, by the extension of --out) and the truth next t
 
 def cmd_simulate(args, out=None) -> int:
     out = out or sys.stdout
-    from axbycz.io import truth_path, write_joint_csv, write_pose_csv, write_pose_json, write_truth
+    from axbycz.io import write_joint_csv, write_pose_csv, write_pose_json
+    from axbycz.truth import truth_path, write_truth
     from axbycz.sim.dataset import simulate
     if args.encoder_sigma is not None and not args.joints:
         raise UsageError("--encoder-sigma is the encoder noise of joint readings: add --joints")
