@@ -112,3 +112,24 @@ def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
                 raise UsageError(f"--noise {part}: sigmas must be non-negative")
             out[name] = isotropic_covariance(np.radians(rot_deg), trans_mm * 1e-3)
     return out
+
+
+def fit_options(args) -> dict:
+    """calibrate() keywords from the common options (robust, method, covariance, ...)."""
+    kw = dict(robust=None if args.robust == "none" else args.robust, method=args.method,
+              covariance=args.covariance, outlier_alpha=args.outlier_alpha,
+              check_plausibility=not args.no_plausibility)
+    if args.noise_model is not None:           # else the library's default (calibrate_joints may choose)
+        kw["noise_model"] = args.noise_model
+    if getattr(args, "max_iterations", None) is not None:
+        if args.max_iterations < 0:
+            raise UsageError("--max-iterations must be >= 0")
+        kw["max_iterations"] = args.max_iterations
+    return kw
+
+
+def truth_for(args):
+    """The true X, Y, Z of ``--truth FILE`` (None without it)."""
+    from axbycz.truth import read_truth
+    path = getattr(args, "truth", None)
+    return read_truth(path) if path else None

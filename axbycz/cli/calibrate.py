@@ -13,7 +13,8 @@ import numpy as np
 
 from axbycz.cliutil import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes,
                             print_report, progress)
-from axbycz.cli.args import SIGMA, HelpFormatter, mm_deg, parse_noise, pose_arg, ranged
+from axbycz.cli.args import SIGMA, HelpFormatter, fit_options, mm_deg, parse_noise, pose_arg, ranged, truth_for
+from axbycz.cli.streams import calibrate_streams_command
 
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
@@ -63,27 +64,13 @@ def _line_hint(msg: str, ds) -> str:
     return re.sub(r"\b(A|B|C|q1|q2)\[(\d+)\]", sub, msg)
 
 
-def _fit_options(args) -> dict:
-    """calibrate() keywords from the common options (robust, method, covariance, ...)."""
-    kw = dict(robust=None if args.robust == "none" else args.robust, method=args.method,
-              covariance=args.covariance, outlier_alpha=args.outlier_alpha,
-              check_plausibility=not args.no_plausibility)
-    if args.noise_model is not None:           # else the library's default (calibrate_joints may choose)
-        kw["noise_model"] = args.noise_model
-    if getattr(args, "max_iterations", None) is not None:
-        if args.max_iterations < 0:
-            raise UsageError("--max-iterations must be >= 0")
-        kw["max_iterations"] = args.max_iterations
-    return kw
-
-
 def _special_case(ds, args, problem: str):
     """hand-eye (AX=XB from absolute poses) or robot-world (A X B = Y) on a pose file."""
     from axbycz.handeye import hand_eye, robot_world
     guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
              for k in "XY" if getattr(args, f"guess_{k}", None)}
     noise = parse_noise(args.noise, ("A", "B"))
-    kw = _fit_options(args)
+    kw = fit_options(args)
     kw["guess"] = guess or None
     covs = {f"cov_{k}": v for k, v in noise.items()}
     for k, c in ds.covariances.items():
@@ -101,7 +88,7 @@ def _calibrate_dataset(ds, args):
     guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
              for k in "XYZ" if getattr(args, f"guess_{k}", None)}
     noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
-    kw = _fit_options(args)
+    kw = fit_options(args)
     kw["guess"] = guess or None
     if ds.kind == "joints" and getattr(args, "scale", None):
         raise UsageError("--scale applies to pose files (A, B, C), not to joint readings")
@@ -175,85 +162,6 @@ def _has_pose_columns(path: str, pose: str) -> bool:
     return any(c.strip().startswith(f"{pose}_") for c in header.split(","))
 
 
-def _time_offset_arg(text):
-    """--time-offset: 'estimate', one value for every robot stream, A=v,C=w (seconds), or
-    'estimate:A=v,C=w' (estimated, starting there): (offset, start or None)."""
-    if text in (None, "estimate"):
-        return text, None
-    if text.startswith("estimate:"):
-        start = _fixed_offsets(text[len("estimate:"):])
-        if not isinstance(start, dict):
-            raise UsageError(f"--time-offset: expected estimate:A=SECONDS,C=SECONDS, got {text!r}")
-        return "estimate", start
-    return _fixed_offsets(text), None
-
-
-def _fixed_offsets(text):
-    try:
-        if "=" not in text:
-            return float(text)
-        out = {}
-        for part in text.split(","):
-            name, _, v = part.partition("=")
-            if name not in ("A", "C"):
-                raise ValueError
-            out[name] = float(v)
-        return out
-    except ValueError:
-        raise UsageError(f"--time-offset: expected 'estimate', SECONDS, A=SECONDS,C=SECONDS or "
-                         f"estimate:A=SECONDS,C=SECONDS, got {text!r}") from None
-
-
-def _calibrate_streams(args, out):
-    """--stream NAME=SPEC ...: timestamped streams, B the sensor clock."""
-    import axbycz
-    from axbycz.result_io import result_to_dict
-    from axbycz.stream_calibration import calibrate_streams
-    t0 = time.perf_counter()
-    specs = {}
-    for item in args.stream:
-        name, eq, spec = item.partition("=")
-        if not eq or name not in ("A", "B", "C") or not spec:
-            raise UsageError(f"--stream: expected NAME=FILE or NAME=BAG:TOPIC with NAME in A/B/C, got {item!r}")
-        if name in specs:
-            raise UsageError(f"--stream: {name} given twice")
-        specs[name] = spec
-    if "B" not in specs:
-        raise UsageError("--stream: the sensor stream B (the clock) is needed")
-    offset, start = ("estimate", None) if args.time_offset is None else _time_offset_arg(args.time_offset)
-    if isinstance(offset, float):
-        offset = {k: offset for k in specs if k != "B"}
-    noise = parse_noise(args.noise, tuple(specs))
-    kw = _fit_options(args)
-    kw.update({f"cov_{k}": v for k, v in noise.items()})
-    if getattr(args, "scale", None):
-        kw["scale"] = args.scale
-    inputs = [v.split(":")[0] for v in specs.values()]
-    fmt = check_outputs(args, inputs)
-    report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
-    truth = truth_for(args)
-    from axbycz.streams import read_stream
-    streams = {k: read_stream(v) for k, v in specs.items()}
-    for name in dict.fromkeys(getattr(args, "invert", None) or []):
-        if name not in streams:
-            raise UsageError(f"--invert: {name} is not one of the streams ({', '.join(streams)})")
-        s = streams[name]
-        streams[name] = dataclasses.replace(s, poses=np.linalg.inv(s.poses),
-                                            notes=s.notes + [f"{name} inverted as asked (--invert {name})"])
-    with progress(f"calibrating the streams {', '.join(streams)}", args.quiet):
-        result = calibrate_streams(streams, time_offset=offset, max_gap_periods=args.max_gap_periods,
-                                   offset_start=start, **kw)
-    source = ", ".join(f"{k}={v}" for k, v in specs.items())
-    print_report(args, result, report_to, source=source, truth=truth)
-    if not result.converged:
-        print("error: the optimization did not converge; no output written", file=sys.stderr)
-        return EXIT_NO_CONVERGENCE
-    data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
-                          extra={"input": source, "elapsed_s": time.perf_counter() - t0})
-    emit_result(args, data, fmt, report_to)
-    return EXIT_OK
-
-
 def cmd_calibrate(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
@@ -268,7 +176,7 @@ def cmd_calibrate(args, out=None) -> int:
     if getattr(args, "stream", None):
         if args.data:
             raise UsageError("give either a data file or --stream ..., not both")
-        return _calibrate_streams(args, out)
+        return calibrate_streams_command(args, out)
     if not args.data:
         raise UsageError("calibrate needs a data file (or --stream NAME=FILE for timestamped streams)")
     if getattr(args, "time_offset", None) is not None:
@@ -353,12 +261,6 @@ def cmd_calibrate(args, out=None) -> int:
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)
     return EXIT_OK
-
-
-def truth_for(args):
-    from axbycz.truth import read_truth
-    path = getattr(args, "truth", None)
-    return read_truth(path) if path else None
 
 
 def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: str) -> None:
