@@ -217,7 +217,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
                      f" values, the others estimated")
     notes = list(obs.notes) + [f"{len(obs.images)} images with the board, {how}"] + notes + _missing_notes(obs)
     stage = _pose_stage(problem, obs, camera, A, C, rows, options, params, notes)
-    pix = pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha, hold)
+    pix = pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha, hold, p.max_iterations)
     return _result(stage, pix, obs, camera, intrinsics, p.outlier_alpha, notes)
 
 
@@ -287,6 +287,9 @@ def _result(stage: PoseStage, pix: PixelFit, obs: Observations, camera: CameraMo
                         f"fit, or the arm's pose off its reading): "
                         f"{', '.join(obs.images[i].name for i in sorted(pix.outlier_images)[:10])}; look at them "
                         f"(a wrong detection, or a pose that is not the image's)")
+    if not pix.converged:
+        warnings.append("the pixel-level optimization did not converge (an optimization stopped at "
+                        "max_iterations): raise max_iterations (CLI: --max-iterations)")
     if corner_out:
         notes.append(f"{sum(len(v) for v in corner_out.values())} corner(s) in {len(corner_out)} image(s) left out "
                      f"as outliers (chi2_2 quantile 1 - {alpha:g}/{pix.n_corners})")

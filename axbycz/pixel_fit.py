@@ -140,16 +140,18 @@ def _redundancy(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, blocks:
     return out
 
 
-def _fit(pp: _PixelProblem, keys: dict, values: gtsam.Values, sig: dict, k_fixed, loss) -> tuple:
-    """Alternate optimization and variance components; (values, sig, graph, iterations)."""
+def _fit(pp: _PixelProblem, keys: dict, values: gtsam.Values, sig: dict, k_fixed, loss,
+         max_iterations: int) -> tuple:
+    """Alternate optimization and variance components (each optimization at most
+    ``max_iterations``); (values, sig, graph, iterations, the last one hit the limit)."""
     its = 0
     graph = None
     for _ in range(VCE_PASSES):
         graph, blocks = _graph(pp, keys, sig, k_fixed, loss)
-        out = optimize(graph, values, max_iterations=100)
+        out = optimize(graph, values, max_iterations=max_iterations)
         values, its = out.values, its + out.iterations
         if loss is not None:
-            return values, sig, graph, its
+            return values, sig, graph, its, out.hit_max_iterations
         red = _redundancy(graph, values, blocks)
         new = {}
         for c, (omega, r) in red.items():
@@ -160,8 +162,8 @@ def _fit(pp: _PixelProblem, keys: dict, values: gtsam.Values, sig: dict, k_fixed
         if moved < VCE_TOL:
             break
     graph, _ = _graph(pp, keys, sig, k_fixed, None)
-    out = optimize(graph, values, max_iterations=100)
-    return out.values, sig, graph, its + out.iterations
+    out = optimize(graph, values, max_iterations=max_iterations)
+    return out.values, sig, graph, its + out.iterations, out.hit_max_iterations
 
 
 def _corner_residuals(pp: _PixelProblem, values: gtsam.Values, keys: dict, k_fixed) -> dict:
@@ -225,12 +227,14 @@ class PixelFit:
     outlier_images: list
     n_corners: int
     iterations: int
+    converged: bool = True           # the final optimization stopped before max_iterations
 
 
 def pixel_stage(stage: PoseStage, obs: Observations, camera: CameraModel, intrinsics: str, options: dict,
-                 rows: list, alpha: float, hold: tuple = ()) -> PixelFit:
+                 rows: list, alpha: float, hold: tuple = (), max_iterations: int = 100) -> PixelFit:
     """The pixel-level ML fit from the pose stage's estimate: a robust start when anything looks
-    off, then Gaussian fits leaving out the corners and images flagged, until none changes."""
+    off, then Gaussian fits leaving out the corners and images flagged, until none changes
+    (each optimization at most ``max_iterations``, the options' ``max_iterations``)."""
     problem, used = stage.problem, list(stage.good)
     keys = _keys(problem, len(obs.images))
     values = gtsam.Values()
@@ -254,10 +258,10 @@ def pixel_stage(stage: PoseStage, obs: Observations, camera: CameraModel, intrin
     w2 = np.concatenate([np.sum(res[i] ** 2, axis=1) for i in used]) / sig["px"] ** 2
     iterations = 0
     if stage.outliers or np.any(w2 > level * max(1.0, np.median(w2) / chi2.median(2))):
-        values, sig, graph, iterations = _fit(pp, keys, values, sig, k_fixed, "huber")
+        values, sig, graph, iterations, _ = _fit(pp, keys, values, sig, k_fixed, "huber", max_iterations)
     outlier_images: list = []
     for _ in range(OUTLIER_ROUNDS):
-        values, sig, graph, its = _fit(pp, keys, values, sig, k_fixed, None)
+        values, sig, graph, its, hit = _fit(pp, keys, values, sig, k_fixed, None, max_iterations)
         iterations += its
         res = _corner_residuals(pp, values, keys, k_fixed)
         arm_w2 = _arm_residuals(pp, values, keys)
@@ -277,4 +281,4 @@ def pixel_stage(stage: PoseStage, obs: Observations, camera: CameraModel, intrin
             break
     if len(pp.used) < 3:
         raise DegenerateDataError(f"{len(pp.used)} images left for the pixel fit: at least 3 are needed")
-    return PixelFit(pp, keys, values, graph, sig["px"], res, outlier_images, n_corners, iterations)
+    return PixelFit(pp, keys, values, graph, sig["px"], res, outlier_images, n_corners, iterations, not hit)

@@ -266,6 +266,20 @@ def test_exact_recovery_from_noise_free_corners(problem):
         assert r.rms < 1e-6 and not r.outlier_images and not r.warnings
 
 
+def test_pixel_stage_reads_max_iterations_and_says_when_it_stops_there():
+    """The pixel stage's optimizations take max_iterations from the options (as the pose stage
+    does): at 1 it stops there and a warning names the option; by default it converges without
+    one (the old stage ran 100 iterations whatever the options said, without a word)."""
+    rng = np.random.default_rng(5)
+    sc = image_scenario(12, rng, problem="eye_in_hand")
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B, rng, sigma_px=0.3)
+    r = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA)
+    assert not any("max_iterations" in w for w in r.warnings), r.warnings
+    r = calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, max_iterations=1)
+    assert any("pixel-level optimization did not converge" in w and "max_iterations" in w for w in r.warnings), \
+        r.warnings
+
+
 def test_outlier_corners_and_images_are_left_out():
     rng = np.random.default_rng(6)
     sc = image_scenario(20, rng, problem="eye_in_hand", arm_sigma=(1e-4, 1e-4))
