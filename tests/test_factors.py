@@ -147,6 +147,16 @@ def test_per_frame_and_stack_paths_of_loop_error_agree(rng):
         np.testing.assert_allclose(a, b, atol=1e-10)
 
 
+def _linear_model(rng, n: int, p: int, k: int) -> tuple:
+    """Random (n, 6, p) Jacobians and k unit components, the first two isotropic rotation and
+    translation blocks (the others zero, for the caller to fill)."""
+    J = rng.normal(size=(n, 6, p))
+    V = np.zeros((k, n, 6, 6))
+    V[0, :, :3, :3] = np.eye(3)
+    V[1, :, 3:, 3:] = np.eye(3)
+    return J, V
+
+
 def test_reml_variance_components_are_unbiased_on_a_linear_model():
     """REML on residuals of a linear model y = J b + e, e ~ N(0, sum theta_k V_k): the mean
     estimate over 300 draws lies within 4 standard errors of the truth (the fit's degrees of
@@ -154,10 +164,7 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
     from axbycz.reml import variance_components
     rng = np.random.default_rng(3)
     n, p = 10, 18
-    J = rng.normal(size=(n, 6, p))
-    V = np.zeros((2, n, 6, 6))
-    V[0, :, :3, :3] = np.eye(3)
-    V[1, :, 3:, 3:] = np.eye(3)
+    J, V = _linear_model(rng, n, p, 2)
     theta = np.array([4e-6, 1e-6])
     S = np.einsum("k,knij->nij", theta, V)
     L = np.linalg.cholesky(S)
@@ -183,10 +190,7 @@ def test_component_score_has_its_null_distribution_and_power_on_a_linear_model()
     from axbycz.reml import component_score, variance_components
     rng = np.random.default_rng(11)
     n, p = 40, 12
-    J = rng.normal(size=(n, 6, p))
-    V = np.zeros((3, n, 6, 6))
-    V[0, :, :3, :3] = np.eye(3)
-    V[1, :, 3:, 3:] = np.eye(3)
+    J, V = _linear_model(rng, n, p, 3)
     u = rng.normal(size=(n, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     r = rng.uniform(0.5, 1.5, n)
