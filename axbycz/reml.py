@@ -103,12 +103,18 @@ def component_score(J, v, P, V, theta, k: int) -> tuple:
     (nan, nan) where the system is singular."""
     theta = np.asarray(theta, dtype=float)
     K = len(theta)
-    # P as one more (fixed, theta 0) component: F[k, K] = tr(R V_k R P), the part of E Q it adds
-    _, F, b = _reml(J, v, P, np.concatenate([V, P[None]]), np.r_[theta, 0.0])
-    if F is None:
-        return float("nan"), float("nan")
-    PV = F[:K, K]                              # tr(R V_j R P): P's part of E Q_j and of Q_j
-    F, b = F[:K, :K], b[:K]
+    if np.any(P):
+        # P as one more (fixed, theta 0) component: F[k, K] = tr(R V_k R P), the part of E Q it adds
+        _, F, b = _reml(J, v, P, np.concatenate([V, P[None]]), np.r_[theta, 0.0])
+        if F is None:
+            return float("nan"), float("nan")
+        PV = F[:K, K]                          # tr(R V_j R P): P's part of E Q_j and of Q_j
+        F, b = F[:K, :K], b[:K]
+    else:
+        _, F, b = _reml(J, v, P, V, theta)
+        if F is None:
+            return float("nan"), float("nan")
+        PV = np.zeros(K)
     score = b - F @ theta                      # Q_j - E Q_j (b is Q_j less P's part)
     mean = float((F @ theta)[k] + PV[k])
     rest = [j for j in range(K) if j != k]
