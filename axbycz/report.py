@@ -11,6 +11,7 @@ import numpy as np
 
 from axbycz.metrics import nees, pose_errors
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
+from axbycz.stats import p_text
 
 __all__ = ["format_pose", "format_report", "format_errors"]
 
@@ -68,7 +69,7 @@ def _noise_lines(result: CalibrationResult) -> list:
     nz = result.noise
     out = []
     if nz.source == "given":
-        out.append(f"   noise: given; chi2 = {nz.chi2:.1f} on {nz.dof} dof (p = {nz.p_value:.3g})")
+        out.append(f"   noise: given; chi2 = {nz.chi2:.1f} on {nz.dof} dof (p {p_text(nz.p_value)})")
     else:
         out.append(f"   noise: {nz.source} ({nz.estimated_pose}; {nz.model}, REML from the residuals), 1-sigma:")
         for c in nz.components:
@@ -86,7 +87,7 @@ def _noise_lines(result: CalibrationResult) -> list:
     ad = nz.adequacy or {}
     if ad.get("p_value") is not None and np.isfinite(ad.get("p_value", np.nan)):
         out.append(f"   noise model adequacy: {ad['test']}: {ad['statistic']:.1f} on {ad['dof']} dof "
-                   f"(p = {ad['p_value']:.3g})")
+                   f"(p {p_text(ad['p_value'])})")
     kind = result.diagnostics.covariance
     if kind:
         infl = result.diagnostics.covariance_inflation
@@ -124,7 +125,8 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
         out.append("time offsets (s added to each robot stream's stamps to put them on the sensor clock)")
         for k, v in result.time_offsets.items():
             sig = v.get("sigma")
-            out.append(f"   {k}: {1e3 * v['value']:+.3f} ms" + (f" +- {1e3 * sig:.3f} ms (1-sigma)" if sig else " (given)"))
+            value = (f"{v['value']:+.6f} s" if abs(v["value"]) >= 1 else f"{1e3 * v['value']:+.3f} ms")
+            out.append(f"   {k}: {value}" + (f" +- {1e3 * sig:.3f} ms (1-sigma)" if sig else " (given)"))
         if result.sync:
             dropped = ", ".join(f"{k} {n}" for k, n in result.sync["dropped"].items())
             out.append(f"   {result.sync['measurements']} of {result.sync['reference_samples']} sensor samples "

@@ -24,7 +24,8 @@ import numpy as np
 from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, calibrate_shifted, loop_misfit, resolve_params
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
-from axbycz.streams import MAX_GAP_PERIODS, Stream, correlation_offset, read_stream, synchronize
+from axbycz.streams import (MAX_GAP_PERIODS, Stream, correlation_offset, overlap_seconds, read_stream, synchronize,
+                            wide_correlation_offset)
 
 __all__ = ["calibrate_streams", "OFFSET_TOL", "MAX_ROUNDS", "ROUND_ITERATIONS"]
 
@@ -190,6 +191,20 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
             cause=f"swap {a} {b}", factor=factor, findings=[finding])
 
 
+def _initial_offset(sensor: Stream, robot: Stream, name: str, max_offset: float) -> tuple:
+    """(offset of ``robot``'s clock, a note or None): the angular speeds' cross-correlation
+    within +-``max_offset``; where the recordings overlap too little for that window, the clocks
+    cannot be that close, so over every shift leaving half the shorter recording overlapping
+    (streams.wide_correlation_offset: devices keeping their own time), with a note."""
+    overlap = overlap_seconds(sensor, robot)
+    if overlap > 2 * max_offset + 2 * max(sensor.period, robot.period):
+        return correlation_offset(sensor, robot, max_offset), None
+    offset, r = wide_correlation_offset(sensor, robot)
+    return offset, (f"the clocks of B and {name} differ by {offset:+.3f} s (their stamps overlap by {overlap:.3g} s, "
+                    f"too little for the +-{max_offset:g} s search): aligned by the cross-correlation of their angular "
+                    f"speeds over every shift (peak r = {r:.3f}), then estimated")
+
+
 def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
                        max_offset: float = 0.5, offset_start: dict | None = None, **kwargs) -> CalibrationResult:
     """The calibration of :func:`calibrate_streams` on streams already read."""
@@ -208,9 +223,15 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
         # offset; AXB=YCZ: B turns with both arms, its speed is no arm's, so the joint
         # refinement starts from zero (it converges from offsets far beyond the sensor period)
         start = offset_start or {}
-        offsets = {k: (float(start[k]) if k in start else
-                       correlation_offset(streams["B"], streams[k], max_offset) if problem == "AXB=Y" else 0.0)
-                   for k in robots}
+        offsets = {}
+        for k in robots:
+            if k in start:
+                offsets[k] = float(start[k])
+            elif problem != "AXB=Y":
+                offsets[k] = 0.0
+            else:
+                offsets[k], note = _initial_offset(streams["B"], streams[k], k, max_offset)
+                notes += [note] if note else []
     else:
         raise ValueError(f"time_offset must be 'estimate', None or a dict of seconds, got {time_offset!r}")
     estimate = time_offset == "estimate"

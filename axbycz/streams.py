@@ -21,6 +21,8 @@ no ROS installation).  Errors name the file and the line (or the message index).
 """
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import os
 import re
@@ -33,7 +35,8 @@ from axbycz.csvfile import csv_rows
 from axbycz.io import DataFormatError, PoseFormat
 
 __all__ = ["Stream", "read_tum", "read_stamped_csv", "read_bag", "read_stream", "Synchronized",
-           "synchronize", "interpolate", "correlation_offset", "MAX_GAP_PERIODS"]
+           "synchronize", "interpolate", "correlation_offset", "wide_correlation_offset", "overlap_seconds",
+           "MAX_GAP_PERIODS"]
 
 #: Interpolation never bridges a gap longer than this many periods (median) of the stream.
 MAX_GAP_PERIODS = 3.0
@@ -332,6 +335,50 @@ def _angular_speed(s: Stream) -> tuple:
     R = s.poses[:, :3, :3]
     w = np.array([np.linalg.norm(gtsam.Rot3.Logmap(gtsam.Rot3(R[i].T @ R[i + 1]))) for i in range(len(R) - 1)])
     return 0.5 * (s.stamps[1:] + s.stamps[:-1]), w / np.diff(s.stamps)
+
+
+def overlap_seconds(reference: Stream, other: Stream) -> float:
+    """How long the two streams' stamps overlap (s; negative: the gap between them)."""
+    return float(min(reference.stamps[-1], other.stamps[-1]) - max(reference.stamps[0], other.stamps[0]))
+
+
+def wide_correlation_offset(reference: Stream, other: Stream, min_overlap: float = 0.5) -> tuple:
+    """(offset s added to ``other``'s stamps, peak correlation): the shift that best aligns the
+    two streams' angular speeds among every shift leaving at least ``min_overlap`` of the
+    shorter recording overlapping, for clocks that differ by more than the recordings overlap
+    (devices that each keep their own time).  The normalized (Pearson) cross-correlation over
+    the overlap at every shift of a common uniform grid (FFT for the cross sums, cumulative sums
+    for the overlap's means and spreads); :func:`correlation_offset` refines the peak.  Rigidly
+    joined bodies turn at the same speed, so the right shift correlates near 1."""
+    from scipy.signal import correlate
+
+    tr, wr = _angular_speed(reference)
+    to, wo = _angular_speed(other)
+    dt = min(reference.period, other.period)
+    ga, gb = np.arange(tr[0], tr[-1], dt), np.arange(to[0], to[-1], dt)
+    a, b = np.interp(ga, tr, wr), np.interp(gb, to, wo)
+    na, nb = len(a), len(b)
+    shift = np.arange(-(nb - 1), na)                     # b[j] against a[j + shift]
+    i0, i1 = np.maximum(0, shift), np.minimum(na, nb + shift)
+    n = (i1 - i0).astype(float)
+    cum = lambda x: np.r_[0.0, np.cumsum(x)]
+    ca, caa, cb, cbb = cum(a), cum(a * a), cum(b), cum(b * b)
+    sa, saa = ca[i1] - ca[i0], caa[i1] - caa[i0]
+    sb, sbb = cb[i1 - shift] - cb[i0 - shift], cbb[i1 - shift] - cbb[i0 - shift]
+    sab = correlate(a, b, mode="full", method="fft")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (n * sab - sa * sb) / np.sqrt(np.maximum((n * saa - sa ** 2) * (n * sbb - sb ** 2), 0.0))
+    r[(n < min_overlap * min(na, nb)) | ~np.isfinite(r)] = -np.inf
+    k = int(np.argmax(r))
+    if not np.isfinite(r[k]):
+        raise ValueError(f"the streams are too short to align their clocks: {reference.source or 'the sensor'} "
+                         f"has {na} and {other.source or 'the robot stream'} {nb} samples of angular speed")
+    coarse = float(ga[0] - gb[0] + shift[k] * dt)
+    moved = dataclasses.replace(other, stamps=other.stamps + coarse)
+    window = min(0.5, 2 * dt)
+    if overlap_seconds(reference, moved) <= 2 * window:
+        return coarse, float(r[k])                 # too short to refine: the grid's step it is
+    return coarse + correlation_offset(reference, moved, window), float(r[k])
 
 
 def correlation_offset(reference: Stream, other: Stream, max_offset: float = 0.5) -> float:

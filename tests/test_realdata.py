@@ -54,3 +54,31 @@ def test_prime_sense_without_the_inversion_names_b(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 5 and "B looks inverted" in err and "--invert B" in err, err
     assert not out.exists()
+
+
+TANGO = REAL / "tango_triplet_easy"
+
+
+@pytest.mark.slow
+def test_tango_devices_with_their_own_clocks_calibrate_from_the_bare_cli(tmp_path, capsys):
+    """Three Tango devices on one rig, each recording its own trajectory on its own clock (the
+    stamps of any two do not overlap: the clocks differ by minutes): each pair calibrates from
+    the bare call (B inverted: a device's pose in its world is the world in the device frame
+    inverted), the clocks aligned by their angular speeds with a note; the three offsets close
+    (A->B plus B->C equals A->C to 5 ms, with no truth needed), and the two worlds, both
+    gravity-aligned, differ by a rotation about the vertical only."""
+    files = {p.name.split("_")[0]: p for p in sorted(TANGO.glob("*.csv"))}
+    offsets = {}
+    for a, b in (("CALIGULA", "MARS"), ("MARS", "NERO"), ("CALIGULA", "NERO")):
+        out = tmp_path / f"{a}-{b}.json"
+        rc = main(["calibrate", "--stream", f"A={files[a]}", "--stream", f"B={files[b]}", "--invert", "B",
+                   "--quiet", "--out", str(out)])
+        assert rc == 0, capsys.readouterr().err
+        r = json.loads(out.read_text())
+        offsets[a, b] = r["time_offset_s"]["A"]["value"]
+        assert any("angular speeds over every shift" in n for n in r["notes"]), r["notes"]
+        q = np.asarray(r["Y"]["quaternion_xyzw"])
+        axis = q[:3] / np.linalg.norm(q[:3])
+        assert abs(abs(axis[2]) - 1) < 0.01, axis
+    closure = offsets["CALIGULA", "MARS"] + offsets["MARS", "NERO"] - offsets["CALIGULA", "NERO"]
+    assert abs(closure) < 5e-3, offsets

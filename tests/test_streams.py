@@ -129,6 +129,28 @@ def test_correlation_offset_for_a_hand_eye_pair():
     assert abs(correlation_offset(sim.streams["B"], sim.streams["A"]) + 0.035) < 0.005
 
 
+def test_clocks_apart_by_more_than_the_recordings_overlap_are_aligned():
+    """A hand-eye pair whose robot clock is 100 s off (devices keeping their own time: the
+    stamps do not overlap at all): the bare call aligns the angular speeds over every shift,
+    then estimates the offset to 1 ms and within 4 sigma, X and Y within 4 sigma of the truth,
+    with a note saying how the clocks were aligned; the wide search itself finds the shift to
+    a few ms."""
+    from axbycz.streams import overlap_seconds, wide_correlation_offset
+
+    sim = simulate_streams(15.0, seed=4, problem="AX=YB", offsets={"A": 100.0}, cov_robot=COV_ROBOT,
+                           cov_sensor=COV_SENSOR)
+    assert overlap_seconds(sim.streams["B"], sim.streams["A"]) < 0
+    offset, r = wide_correlation_offset(sim.streams["B"], sim.streams["A"])
+    assert abs(offset - 100.0) < 5e-3 and r > 0.9, (offset, r)
+    res = calibrate_streams(sim.streams)
+    got = res.time_offsets["A"]
+    assert abs(got["value"] - 100.0) < 1e-3 and abs(got["value"] - 100.0) < 4 * got["sigma"], got
+    for k, T in sim.truth.items():
+        xi = tangent_error(res.estimates[k], T)
+        assert np.all(np.abs(xi) < 4 * np.sqrt(np.diag(res.covariance(k)))), (k, xi)
+    assert any("cross-correlation of their angular speeds over every shift" in n for n in res.notes), res.notes
+
+
 def _write_bag(path, stream, topic, ros1=False, kind="PoseStamped", child=None):
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -255,14 +277,22 @@ def test_clock_offset_score_test_false_alarms():
             assert not [w for w in r.warnings if "velocity" in w], (problem, seed, r.warnings)
 
 
-def test_streams_that_do_not_overlap_say_their_time_ranges():
-    """Recordings that do not overlap (as the real Tango triplet's files): the error gives both
-    time ranges and the option to pass a larger offset."""
+def test_streams_that_do_not_overlap_are_aligned():
+    """Recordings that do not overlap (as the real Tango triplet's files): their clocks cannot be
+    within the +-0.5 s search, so the angular speeds are aligned over every shift (the robot
+    stream 100 s late: offset -100 s found; a ValueError was the only outcome before); streams
+    too short to calibrate are still refused, as too few measurements."""
+    from axbycz.errors import DegenerateDataError
+
     sim = simulate_streams(6.0, seed=2, problem="AX=YB")
     a = sim.streams["A"]
     late = Stream(a.stamps + 100.0, a.poses, "late A")
-    with pytest.raises(ValueError, match=r"overlap too little.*sensor covers .*late A 99.* s .*--time-offset NAME=SECONDS"):
-        calibrate_streams({"A": late, "B": sim.streams["B"]})
+    r = calibrate_streams({"A": late, "B": sim.streams["B"]})
+    assert abs(r.time_offsets["A"]["value"] + 100.0 - sim.offsets["A"]) < 1e-3, r.time_offsets
+    b = sim.streams["B"]
+    with pytest.raises(DegenerateDataError, match=r"cannot determine X, Y"):
+        calibrate_streams({"A": Stream(late.stamps[:12], late.poses[:12], "late A"),
+                           "B": Stream(b.stamps[:3], b.poses[:3], "sensor")})
 
 
 def test_offsets_recovered_under_stamp_jitter():
