@@ -88,6 +88,11 @@ def _noise_lines(result: CalibrationResult) -> list:
     if ad.get("p_value") is not None and np.isfinite(ad.get("p_value", np.nan)):
         out.append(f"   noise model adequacy: {ad['test']}: {ad['statistic']:.1f} on {ad['dof']} dof "
                    f"(p {p_text(ad['p_value'])})")
+    st = result.diagnostics.serial_test or {}
+    if st.get("p_value") is not None and np.isfinite(st.get("p_value", np.nan)):
+        band = f"; HAC bandwidth {st['bandwidth']:.3g} samples" if st.get("bandwidth") is not None else ""
+        out.append(f"   residuals in time order: {st['test']}: {st['statistic']:.1f} on {st['dof']} dof "
+                   f"(p {p_text(st['p_value'])}; lag-1 autocorrelation up to {max(st['rho'], key=abs):.2g}{band})")
     kind = result.diagnostics.covariance
     if kind:
         infl = result.diagnostics.covariance_inflation

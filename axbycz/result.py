@@ -102,7 +102,7 @@ class Diagnostics:
         Information: what the run decided on its own (outliers left out, components pooled,
         duplicate stamps dropped, weakly determined directions and their sigmas).
     covariance : str or None
-        Which covariance the result reports: "model" or "sandwich" (None: no covariance).
+        Which covariance the result reports: "model", "sandwich" or "hac" (None: no covariance).
     model_covariance, sandwich_covariance : (6U, 6U) arrays or None
         Both covariances (the sandwich only when asked or when the adequacy test rejects).
     covariance_inflation, covariance_inflation_worst : float or None
@@ -118,6 +118,13 @@ class Diagnostics:
         check): ``z``, ``p`` (one-sided) and ``noted`` (whether the notes name
         ``noise_model='camera'``); None when not run (B's noise given, the camera model, a
         problem whose B is no target seen by the sensor, the linear method).
+    serial_test : dict or None
+        Records in time order (streams, or ``covariance="hac"``): the lag-1 autocorrelation test
+        of the standardized residuals (``statistic``, ``dof``, ``p_value``, ``rho`` per component,
+        and ``bandwidth``, the HAC's Bartlett bandwidth in records, when it was computed).
+    hac_covariance : (6U, 6U) array or None
+        The HAC (Newey-West) covariance, computed when asked or when the test above rejects
+        independence (GTSAM's Pose3 tangent at the estimate, as every covariance).
     """
 
     condition: float = float("nan")
@@ -136,6 +143,8 @@ class Diagnostics:
     encoder_mode: str | None = None
     scale_test: dict | None = None
     camera_test: dict | None = None
+    serial_test: dict | None = None
+    hac_covariance: np.ndarray | None = None
 
     def with_notes(self, notes) -> "Diagnostics":
         """A copy with ``notes`` added (before the run's own)."""

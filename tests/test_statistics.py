@@ -163,3 +163,46 @@ def test_p_values_in_messages_never_read_zero():
     from axbycz.stats import p_text
 
     assert p_text(0.0) == "< 1e-300" and p_text(4.8e-9) == "= 4.8e-09" and p_text(0.5) == "= 0.5"
+
+
+def test_serial_correlation_test_holds_its_level_and_sees_drift():
+    """The lag-1 Box-Pierce test of standardized residuals in time order: on independent N(0, I6)
+    residuals (N = 300) it rejects at 5% in 2-9% of 400 draws (binomial 99.9% band); on
+    residuals that follow an AR(1) with coefficient 0.5 it rejects at 0.1% every time."""
+    from axbycz.engine.covariance import serial_correlation
+    rng = np.random.default_rng(8)
+    p = np.array([serial_correlation(rng.normal(size=(300, 6)))["p_value"] for _ in range(400)])
+    assert 0.02 <= np.mean(p < 0.05) <= 0.09, np.mean(p < 0.05)
+    for _ in range(20):
+        e = rng.normal(size=(300, 6))
+        u = np.empty_like(e)
+        u[0] = e[0]
+        for i in range(1, 300):
+            u[i] = 0.5 * u[i - 1] + np.sqrt(1 - 0.25) * e[i]
+        assert serial_correlation(u)["p_value"] < 1e-3
+
+
+def test_hac_meat_is_the_long_run_covariance():
+    """Newey-West with Andrews' bandwidth: for AR(1) scores (coefficient 0.8, N = 4000) the
+    long-run variance of the sum, sigma^2 N / (1 - rho)^2 for unit innovations, is recovered to
+    25% on average over 30 draws (Bartlett's bias at that bandwidth is ~10%) where the plain
+    sum of squares is 9x too small; for independent scores the bandwidth stays small and the
+    meat is the sum of squares to 15%."""
+    from axbycz.engine.covariance import hac_meat
+    rng = np.random.default_rng(9)
+    n, rho = 4000, 0.8
+    ratios, plain = [], []
+    for _ in range(30):
+        e = rng.normal(size=(n, 2))
+        s = np.empty_like(e)
+        s[0] = e[0] / np.sqrt(1 - rho ** 2)
+        for i in range(1, n):
+            s[i] = rho * s[i - 1] + e[i]
+        meat, L = hac_meat(s)
+        truth = n / (1 - rho) ** 2
+        ratios.append(np.diag(meat) / truth)
+        plain.append(np.sum(s ** 2, axis=0) / truth)
+    assert abs(np.mean(ratios) - 1) < 0.25, np.mean(ratios)
+    assert np.mean(plain) < 0.15
+    meat, L = hac_meat(rng.normal(size=(n, 2)))
+    assert L < 10 and np.all(np.abs(np.diag(meat) / n - 1) < 0.15), (L, np.diag(meat) / n)

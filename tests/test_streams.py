@@ -391,3 +391,53 @@ def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     with pytest.raises(ValueError, match="offset_start"):
         calibrate_streams(off, time_offset=None, offset_start={"A": -1.5})
     assert time.perf_counter() - t0 < 120            # a sanity bound (the exchange was a 47 s extra run)
+
+
+def _drifting_sensor(sim, rho: float, cov, rng):
+    """The simulated streams with the sensor's noise an AR(1) in time (coefficient ``rho``, each
+    sample's marginal covariance ``cov``, right perturbation): a drifting or smoothly tracking
+    sensor."""
+    import dataclasses
+
+    import gtsam
+
+    B = sim.streams["B"]
+    L = np.linalg.cholesky(cov)
+    xi = np.empty((len(B.poses), 6))
+    xi[0] = L @ rng.normal(size=6)
+    for i in range(1, len(xi)):
+        xi[i] = rho * xi[i - 1] + np.sqrt(1 - rho ** 2) * (L @ rng.normal(size=6))
+    poses = np.stack([T @ gtsam.Pose3.Expmap(x).matrix() for T, x in zip(B.poses, xi)])
+    return {**sim.streams, "B": dataclasses.replace(B, poses=poses)}
+
+
+@pytest.mark.slow
+def test_errors_correlated_in_time_get_the_hac_covariance():
+    """Hand-eye streams whose sensor noise is an AR(1) in time (coefficient 0.9: the variance of
+    a mean 19x that of independent samples): the default reports the HAC (Newey-West)
+    covariance with a note, its marginal sigmas within 1.5x of the RMS errors over 12 sets
+    (measured 1.28x median on 20; Bartlett's bias at ~20 effective samples) where the model's
+    are 2.5x or more too small (3.65x measured); covariance='model' keeps the model's and warns,
+    naming covariance='hac'; with independent noise the default stays the model's."""
+    cov = isotropic_covariance(np.radians(0.1), 1e-3)
+    err, sig = {"auto": [], "model": []}, {"auto": [], "model": []}
+    for seed in range(12):
+        rng = np.random.default_rng(500 + seed)
+        sim = simulate_streams(15.0, seed=500 + seed, cov_robot=COV_ROBOT, problem="AX=YB", offsets={"A": 0.02})
+        streams = _drifting_sensor(sim, 0.9, cov, rng)
+        for c in err:
+            r = calibrate_streams(streams, covariance=c)
+            err[c].append(np.concatenate([tangent_error(r.estimates[k], sim.truth[k]) for k in sim.truth]))
+            sig[c].append(np.concatenate([np.diag(r.covariance(k)) for k in sim.truth]))
+            if c == "auto":
+                assert r.diagnostics.covariance == "hac", r.diagnostics.covariance
+                assert any("the covariance reported is the HAC" in n for n in r.notes), r.notes
+            else:
+                assert r.diagnostics.covariance == "model"
+                assert any("covariance='hac'" in w for w in r.warnings), r.warnings
+        if seed < 4:
+            independent = calibrate_streams(_drifting_sensor(sim, 0.0, cov, rng))
+            assert independent.diagnostics.covariance == "model"
+    ratio = {c: np.median(np.sqrt(np.mean(np.array(err[c]) ** 2, axis=0) / np.mean(np.array(sig[c]), axis=0)))
+             for c in err}
+    assert ratio["auto"] <= 1.5 and ratio["model"] >= 2.5, ratio

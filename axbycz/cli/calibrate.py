@@ -308,8 +308,11 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
                    help="outlier handling (default auto: consensus + Cauchy, then flagged measurements left out)")
     c.add_argument("--outlier-alpha", type=ranged(float, 0, 1, lo_open=True, hi_open=True), default=0.01, metavar="A",
                    help="family-wise false-flag rate on clean data (default 0.01)")
-    c.add_argument("--covariance", choices=["model", "sandwich"], default="model",
-                   help="reported covariance: the noise model's, or the Huber-White sandwich (default model)")
+    c.add_argument("--covariance", choices=["auto", "model", "sandwich", "hac"], default="auto",
+                   help="reported covariance: the noise model's, the Huber-White sandwich, or the HAC (Newey-West) "
+                        "sandwich for records in time order whose errors are correlated; auto: the model's, or "
+                        "for streams whose residuals are correlated in time the HAC where it raises a sigma 1.5x "
+                        "(default auto)")
     c.add_argument("--noise-model", choices=["isotropic", "per_axis", "camera"], default=None,
                    help="estimated noise: isotropic per pose, per axis for the sensor B, or camera: B's noise "
                         "shaped as PnP's (rotation and lateral translation growing with the distance, depth "

@@ -17,7 +17,7 @@ from axbycz.factors.noise import m_estimator
 from axbycz.marginals import joint_marginal_covariance
 from axbycz.shared_errors import correlated_error_information, repeated_readings, shared_error_information
 from axbycz.stats import chi2_sf
-from axbycz.engine.params import ADEQUACY_MIN_N, LEVERAGE_FLOOR, WARN_P
+from axbycz.engine.params import ADEQUACY_MIN_N, LEVERAGE_FLOOR, SANDWICH_MATTERS, WARN_P
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, NoiseState
 
@@ -85,6 +85,10 @@ class CovarianceOutcome:
     inflation: float | None = None
     inflation_worst: float | None = None
     note: str | None = None          # measured poses whose error is shared (an arm held still)
+    #: records in time order (streams, or covariance="hac"): the lag-1 autocorrelation test of
+    #: the standardized residuals, and the HAC (Newey-West) covariance with its bandwidth
+    serial: dict | None = None
+    hac: np.ndarray | None = None
 
 
 def _shared_errors(inp: Input, fit: Fit, bread: np.ndarray) -> tuple:
@@ -155,12 +159,23 @@ def estimate_covariance(inp: Input, fit: Fit, lin, Lam: np.ndarray, keys: dict) 
     u, u3, WJ = _standardized(inp, fit, Lam)
     adequacy = _adequacy(u, len(fit.components))
     out = CovarianceOutcome(inp.params.covariance, model_cov, adequacy, note=out_note)
-    rejected = adequacy["p_value"] is not None and adequacy["p_value"] < WARN_P
-    if inp.params.covariance != "sandwich" and not rejected:
-        return model_cov, out
     # per-measurement scores with the HC3 leverage correction (the small-sample form that
     # stays closest to honest with few measurements per parameter)
     scores = np.einsum("nip,ni->np", WJ, u3)
+    kind = inp.params.covariance
+    if inp.ordered or kind == "hac":
+        out.serial = serial_correlation(u)
+        if kind == "hac" or (out.serial["p_value"] == out.serial["p_value"] and out.serial["p_value"] < WARN_P):
+            meat, out.serial["bandwidth"] = hac_meat(scores)
+            out.hac = 0.5 * (bread @ meat @ bread + (bread @ meat @ bread).T) + shared
+            # "auto": the HAC where it changes the answer (a sigma SANDWICH_MATTERS x the model's)
+            if kind == "hac" or (kind == "auto" and np.max(sigma_ratios(model_cov, out.hac)) >= SANDWICH_MATTERS):
+                out.kind = "hac"
+                return out.hac, out
+    out.kind = "model" if kind == "auto" else kind
+    rejected = adequacy["p_value"] is not None and adequacy["p_value"] < WARN_P
+    if kind != "sandwich" and not rejected:
+        return model_cov, out
     sandwich = bread @ (scores.T @ scores) @ bread + shared
     sandwich = 0.5 * (sandwich + sandwich.T)
     L = np.linalg.cholesky(model_cov)
@@ -168,7 +183,53 @@ def estimate_covariance(inp: Input, fit: Fit, lin, Lam: np.ndarray, keys: dict) 
     # the mean over directions is the stable summary; the worst direction's ratio is biased
     # upward with few measurements (the largest eigenvalue of a noisy estimate)
     out.sandwich, out.inflation, out.inflation_worst = sandwich, float(np.mean(ratios)), float(ratios[-1])
-    return (sandwich if inp.params.covariance == "sandwich" else model_cov), out
+    return (sandwich if kind == "sandwich" else model_cov), out
+
+
+def sigma_ratios(model: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Another covariance's marginal sigma over the model's, per parameter."""
+    return np.sqrt(np.clip(np.diag(other), 0.0, None) / np.maximum(np.diag(model), 1e-300))
+
+
+def serial_correlation(u: np.ndarray) -> dict:
+    """Are the residuals of records in time order independent?  The lag-1 autocorrelation
+    rho_k of each standardized residual component (u: (N, 6), ~ N(0, I6) under the model) and
+    the Box-Pierce statistic ``N sum_k rho_k^2`` (chi2_6 where the samples are independent);
+    drift or smooth tracking errors (a visual-inertial trajectory, an interpolated stream) make
+    neighbouring residuals alike."""
+    n = len(u)
+    if n < ADEQUACY_MIN_N:
+        return {"test": "lag-1 autocorrelation (Box-Pierce)", "statistic": float("nan"), "dof": 6,
+                "p_value": float("nan"), "rho": [float("nan")] * 6}
+    rho = np.sum(u[1:] * u[:-1], axis=0) / np.maximum(np.sum(u * u, axis=0), 1e-300)
+    stat = float(n * np.sum(rho ** 2))
+    return {"test": "lag-1 autocorrelation (Box-Pierce)", "statistic": stat, "dof": 6, "p_value": chi2_sf(stat, 6),
+            "rho": [float(r) for r in rho]}
+
+
+def hac_meat(scores: np.ndarray) -> tuple:
+    """(meat, bandwidth): the Newey-West (Bartlett kernel) long-run covariance of the records'
+    scores (N, p) in time order, ``sum_|l|<=L (1 - |l| / (L + 1)) sum_i s_i s_{i+l}^T``, with
+    Andrews' (1991) AR(1) plug-in bandwidth ``L = 1.1447 (alpha N)^(1/3)``, ``alpha = sum_a
+    4 rho_a^2 s_a^4 / ((1 - rho_a)^6 (1 + rho_a)^2) / sum_a s_a^4 / (1 - rho_a)^4`` (each score
+    component an AR(1) with coefficient rho_a and innovation variance s_a^2; rho_a at most
+    0.97, Andrews' truncation), at most N - 1.  The lags' cross sums by FFT."""
+    n, p = scores.shape
+    x0, x1 = scores[:-1], scores[1:]
+    rho = np.clip(np.sum(x0 * x1, axis=0) / np.maximum(np.sum(x0 * x0, axis=0), 1e-300), -0.97, 0.97)
+    s2 = np.mean((x1 - rho * x0) ** 2, axis=0)
+    num = np.sum(4 * rho ** 2 * s2 ** 2 / ((1 - rho) ** 6 * (1 + rho) ** 2))
+    den = np.sum(s2 ** 2 / (1 - rho) ** 4)
+    alpha = num / den if den > 0 else 0.0
+    L = float(min(1.1447 * (alpha * n) ** (1 / 3), n - 1))
+    m = int(np.floor(L))
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    F = np.fft.rfft(scores, size, axis=0)
+    # G_l[a, b] = sum_i s_{i+l, a} s_{i, b}, lags 0..m
+    G = np.fft.irfft(F[:, :, None] * np.conj(F[:, None, :]), size, axis=0)[:m + 1]
+    w = 1.0 - np.arange(m + 1) / (L + 1.0)
+    meat = w[0] * G[0] + np.einsum("l,lab->ab", w[1:], G[1:] + np.swapaxes(G[1:], 1, 2))
+    return 0.5 * (meat + meat.T), L
 
 
 def _adequacy(u: np.ndarray, n_components: int) -> dict:

@@ -46,6 +46,11 @@ class Input:
         return loop_variant(self.spec.model, self.scale, self.shifted)
 
     @property
+    def ordered(self) -> bool:
+        """The records are samples in time order (streams: poses with velocities)."""
+        return bool(self.shifted or self.probed)
+
+    @property
     def names(self) -> tuple:
         """The estimated parameters in graph order: the unknown poses, then SCALE."""
         return parameter_names(self.model)

@@ -19,7 +19,7 @@ from axbycz.stats import chi2_isf, chi2_quantile, norm_isf
 
 METHODS = ("mle", "linear")
 ROBUST_DEFAULT = "auto"
-COVARIANCES = ("model", "sandwich")
+COVARIANCES = ("auto", "model", "sandwich", "hac")
 #: Residual degrees of freedom needed to estimate noise levels (a variance from 6 dof has a
 #: relative standard error of 58%; fewer is guessing).
 MIN_NOISE_DOF = 6
@@ -113,10 +113,15 @@ class CalibrationParams:
         the target seen by a camera (PnP), noise in the camera frame shaped as PnP's: rotation
         and lateral translation growing as the distance, depth as its square (not for AX=XB,
         whose B are motions).
-    covariance : "model" or "sandwich"
-        Reported covariance: the inverse information under the noise model, or the
+    covariance : "auto", "model", "sandwich" or "hac"
+        Reported covariance ("auto", the default: the model's, except for records in time order
+        whose residuals are correlated (the lag-1 test at WARN_P) where the HAC covariance
+        raises some sigma by SANDWICH_MATTERS or more: the HAC, with a note): the inverse
+        information under the noise model, or the
         Huber-White sandwich (per-measurement scores, leverage-corrected), honest when the
-        noise model is wrong.
+        noise model is wrong, or the HAC (Newey-West) sandwich, honest also when the errors of
+        records in time order are correlated (drifting trajectories; the records' order taken
+        as time: streams are).
     robust_threshold : float or None
         Threshold of the Cauchy/Huber loss on the whitened residual norm (default
         sqrt of the 95% chi2_6 quantile, 3.55).
@@ -149,7 +154,7 @@ class CalibrationParams:
     noise_tol: float = 0.1
     step_tol_sigma: float = 1e-2
     noise_model: str = "isotropic"
-    covariance: str = "model"
+    covariance: str = "auto"
     robust_threshold: float | None = None
     outlier_alpha: float = 0.01
     outlier_quantile: float | None = None

@@ -20,7 +20,7 @@ from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN
 from axbycz.engine.problems import SPECS, ProblemSpec
 from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
-from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label
+from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label, sigma_ratios
 from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale, check_time_offsets,
                                   check_unique, finish, weak_note)
 from axbycz.engine.judgement import (check_misspecified, check_plausible, noise_findings, outlier_findings,
@@ -52,11 +52,6 @@ def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
             f", times the residuals' own scale {residual_scale(w2):.3g}" if residual_scale(w2) > 1 else ""))
 
 
-def _sigma_ratios(model: np.ndarray, sandwich: np.ndarray) -> np.ndarray:
-    """Sandwich over model marginal sigma of every parameter."""
-    return np.sqrt(np.clip(np.diag(sandwich), 0.0, None) / np.maximum(np.diag(model), 1e-300))
-
-
 def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
               cov: CovarianceOutcome) -> tuple:
     """(warnings, notes): a warning says what to do and is given only when it changes the
@@ -72,18 +67,44 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
     ad = cov.adequacy or {}
     # the adequacy test rejects the noise model (its p-value is NaN with too few measurements)
     model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
-    if model_rejected and cov.sandwich is not None and cov.model is not None:
+    hac_advised = False
+    chosen = inp.params.covariance
+    if cov.hac is not None and cov.model is not None and cov.serial is not None and chosen in ("auto", "model"):
+        # records in time order whose residuals are correlated: the HAC covariance counts what
+        # the model and the sandwich (samples independent) leave out; advised as the sandwich is
+        ratios = sigma_ratios(cov.model, cov.hac)
+        k = int(np.argmax(ratios))
+        rho = max(cov.serial["rho"], key=abs)
+        what = (f"the residuals are correlated in time (lag-1 autocorrelation up to {rho:.2g}, "
+                f"{cov.serial['test']} p {p_text(cov.serial['p_value'])}: a drifting trajectory or smooth tracking "
+                f"errors)")
+        if ratios[k] >= SANDWICH_MATTERS and chosen == "auto":
+            hac_advised = True
+            notes.append(f"{what}: the covariance reported is the HAC (Newey-West, Bartlett bandwidth "
+                         f"{cov.serial['bandwidth']:.3g} samples), which counts that; it puts the sigma of "
+                         f"{parameter_label(inp.names, k)} {ratios[k]:.2g}x the model's, which takes the samples as "
+                         f"independent (covariance='model' reports that one)")
+        elif ratios[k] >= SANDWICH_MATTERS:
+            hac_advised = True
+            w.append(f"{what}, so the covariance, which takes the samples as independent, is optimistic: the HAC "
+                     f"(Newey-West) covariance puts the sigma of {parameter_label(inp.names, k)} {ratios[k]:.2g}x "
+                     f"higher; use covariance='hac' (CLI: --covariance hac)")
+        else:
+            notes.append(f"{what}, but the HAC (Newey-West) covariance raises no sigma by {SANDWICH_MATTERS:g}x or "
+                         f"more (at most {ratios[k]:.2g}x, {parameter_label(inp.names, k)}): the model covariance "
+                         f"stands")
+    if model_rejected and cov.sandwich is not None and cov.model is not None and not hac_advised:
         # advised only where the model is overconfident: a sandwich that is smaller is no
         # more trustworthy than the model it would replace (both 0.5-1.8x of a jackknife)
-        ratios = _sigma_ratios(cov.model, cov.sandwich)
+        ratios = sigma_ratios(cov.model, cov.sandwich)
         k = int(np.argmax(ratios))
         worst = float(ratios[k])
         where = parameter_label(inp.names, k)
-        if inp.params.covariance == "model" and worst >= SANDWICH_MATTERS:
+        if chosen in ("auto", "model") and worst >= SANDWICH_MATTERS:
             w.append(f"the noise model does not describe the residuals (adequacy p {p_text(ad['p_value'])}) and "
                      f"the sandwich covariance puts the sigma of {where} {worst:.2g}x higher: use "
                      f"covariance='sandwich' (CLI: --covariance sandwich)")
-        elif inp.params.covariance == "model":
+        elif chosen in ("auto", "model"):
             notes.append(f"the adequacy test rejects the noise model's structure (p {p_text(ad['p_value'])}), but "
                          f"the sandwich covariance raises no sigma by {SANDWICH_MATTERS:g}x or more (at most "
                          f"{worst:.2g}x, {where}): the model covariance stands")
@@ -153,7 +174,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
         warnings=warns + scale_warnings, notes=weak_note(inp, fit, Lam) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
-        camera_test=camera_test)
+        camera_test=camera_test, serial_test=cov.serial, hac_covariance=cov.hac)
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}
     shift_est = None
     if inp.shifted:
