@@ -441,3 +441,27 @@ def test_errors_correlated_in_time_get_the_hac_covariance():
     ratio = {c: np.median(np.sqrt(np.mean(np.array(err[c]) ** 2, axis=0) / np.mean(np.array(sig[c]), axis=0)))
              for c in err}
     assert ratio["auto"] <= 1.5 and ratio["model"] >= 2.5, ratio
+
+
+@pytest.mark.slow
+def test_score_tests_on_correlated_errors_keep_their_level_and_power():
+    """Sensor noise an AR(1) in time (coefficient 0.9) and no scale error: the scale's score
+    test takes its sigma from the HAC of the residuals left after the scale is fitted, so no
+    set of 12 is warned (3 of 20 were, at z up to 6.4, when the samples counted as
+    independent); with B's translations 1% long, 10 or more of the 12 are (11 measured; 12 of
+    12 with independent noise); a clock offset, whose own smooth residuals the step explains,
+    is still warned of (test_a_clock_offset_not_estimated_is_warned_of)."""
+    import dataclasses
+
+    cov = isotropic_covariance(np.radians(0.1), 1e-3)
+    warned = {1.0: 0, 1.01: 0}
+    for seed in range(12):
+        rng = np.random.default_rng(700 + seed)
+        sim = simulate_streams(15.0, seed=700 + seed, cov_robot=COV_ROBOT, problem="AX=YB", offsets={"A": 0.02})
+        streams = _drifting_sensor(sim, 0.9, cov, rng)
+        for scale in warned:
+            P = streams["B"].poses.copy()
+            P[:, :3, 3] *= scale
+            r = calibrate_streams({**streams, "B": dataclasses.replace(streams["B"], poses=P)})
+            warned[scale] += any("scale='estimate'" in w for w in r.warnings)
+    assert warned[1.0] == 0 and warned[1.01] >= 10, warned

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.factors.batch import whitening
 from axbycz.factors.evaluation import noise_transfers
 from axbycz.graph import read_estimates
 from axbycz.marginals import information
@@ -21,10 +22,10 @@ from axbycz.plausibility import scale_mistake
 from axbycz.result import Initialization
 from axbycz.stats import p_text
 from axbycz.engine.params import (CAMERA_NOTE_ALPHA, EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
-                                  SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR)
+                                  SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR, WARN_P)
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, calibration_graph
-from axbycz.engine.covariance import robust_weights
+from axbycz.engine.covariance import hac_meat, robust_weights, serial_correlation
 
 
 def _relative_noise_sq(inp: Input, fit: Fit) -> float:
@@ -121,7 +122,8 @@ def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, relative: bool = Tru
 def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
     """The Gauss-Newton step of k extra parameters from 0 jointly with the unknowns, to first
     order, under the fit's noise model (weights of the final graph): columns (N, 6, k) are the
-    residuals' derivatives by them.  Returns (steps (k,), posterior sigmas (k,), how many times
+    residuals' derivatives by them; for records in time order whose residuals are correlated,
+    the step's sigma is the HAC one (engine.covariance.hac_meat).  Returns (steps (k,), posterior sigmas (k,), how many times
     smaller the translation residuals' RMS is after the step); sigmas inf where the data
     cannot tell."""
     k = columns.shape[-1]
@@ -138,10 +140,21 @@ def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
     b = -np.einsum("nip,ni->p", WJ, e)
     try:
         step = np.linalg.solve(H, b)
-        var = np.diag(np.linalg.inv(H))[-k:]
+        Hi = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return none
+    var = np.diag(Hi)[-k:]
     after = e + (J @ step)
+    if inp.ordered:
+        # records in time order whose residuals stay correlated once the extra parameters are
+        # fitted (the covariance stage's test on the residuals after the step: a scale or a
+        # clock offset that is there explains its own smooth residuals, correlated noise does
+        # not): the step's variance from the HAC long-run covariance of those residuals'
+        # scores, never below the model's
+        u = (whitening(fit.covs[used]) @ after[..., None])[..., 0]
+        if serial_correlation(u)["p_value"] < WARN_P:
+            meat, _ = hac_meat(np.einsum("nip,ni->np", WJ, after))
+            var = np.maximum(var, np.diag(Hi @ meat @ Hi)[-k:])
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x[:, 3:] ** 2, axis=1))))
     return step[-k:], np.sqrt(np.maximum(var, 1e-300)), rms(e) / max(rms(after), 1e-300)
 
