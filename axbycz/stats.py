@@ -5,7 +5,7 @@ import functools
 
 from scipy import stats
 
-__all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile", "chi2_isf", "norm_isf", "p_text"]
+__all__ = ["chi2_cdf", "chi2_sf", "chi2_quantile", "chi2_isf", "norm_sf", "norm_isf", "p_text"]
 
 
 def chi2_cdf(x: float, dof: float) -> float:
@@ -36,6 +36,11 @@ def chi2_isf(q: float, dof: float) -> float:
     if not 0.0 < q < 1.0:
         raise ValueError(f"q must lie in (0, 1), got {q}")
     return float(stats.chi2.isf(q, dof))
+
+
+def norm_sf(z: float) -> float:
+    """P(N(0, 1) > z), accurate in the far tail."""
+    return float(stats.norm.sf(z))
 
 
 def norm_isf(q: float) -> float:

@@ -450,11 +450,14 @@ def test_score_tests_on_correlated_errors_keep_their_level_and_power():
     set of 12 is warned (3 of 20 were, at z up to 6.4, when the samples counted as
     independent); with B's translations 1% long, 10 or more of the 12 are (11 measured; 12 of
     12 with independent noise); a clock offset, whose own smooth residuals the step explains,
-    is still warned of (test_a_clock_offset_not_estimated_is_warned_of)."""
+    is still warned of (test_a_clock_offset_not_estimated_is_warned_of); the camera-noise test's
+    variance is the HAC one of its per-record terms, so no set notes a camera's noise (3 of 20
+    did)."""
     import dataclasses
 
     cov = isotropic_covariance(np.radians(0.1), 1e-3)
     warned = {1.0: 0, 1.01: 0}
+    camera = 0
     for seed in range(12):
         rng = np.random.default_rng(700 + seed)
         sim = simulate_streams(15.0, seed=700 + seed, cov_robot=COV_ROBOT, problem="AX=YB", offsets={"A": 0.02})
@@ -464,4 +467,6 @@ def test_score_tests_on_correlated_errors_keep_their_level_and_power():
             P[:, :3, 3] *= scale
             r = calibrate_streams({**streams, "B": dataclasses.replace(streams["B"], poses=P)})
             warned[scale] += any("scale='estimate'" in w for w in r.warnings)
+            camera += bool((r.diagnostics.camera_test or {}).get("noted"))
     assert warned[1.0] == 0 and warned[1.01] >= 10, warned
+    assert camera == 0, camera

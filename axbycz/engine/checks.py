@@ -20,7 +20,7 @@ from axbycz.residuals import residuals_and_jacobians
 from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
 from axbycz.plausibility import scale_mistake
 from axbycz.result import Initialization
-from axbycz.stats import p_text
+from axbycz.stats import norm_sf, p_text
 from axbycz.engine.params import (CAMERA_NOTE_ALPHA, EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
                                   SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR, WARN_P)
 from axbycz.engine.inputs import Input
@@ -252,7 +252,23 @@ def camera_noise_note(inp: Input, fit: Fit) -> tuple:
     P = noise.propagated(fit.estimates)[used]
     V = np.concatenate([fit.V[:, used], noise.component_matrices(fit.estimates)[:, used]])
     z, p = component_score(fit.jacobians[used], fit.vectors[used], P, V, np.r_[fit.theta, 0.0], len(fit.theta))
-    test = {"z": z, "p": p, "noted": bool(p < CAMERA_NOTE_ALPHA)}
+    test = {"z": z, "p": p}
+    if inp.ordered and np.isfinite(z):
+        # records in time order with correlated residuals: the quadratic form's variance is the
+        # long-run (HAC) variance of its per-record terms d_i = u_i^T G_i u_i - tr G_i (u the
+        # whitened residuals, G the component whitened), not that of independent records
+        Wc = whitening(fit.covs[used])
+        u = (Wc @ fit.vectors[used][..., None])[..., 0]
+        if serial_correlation(u)["p_value"] < WARN_P:
+            G = Wc @ V[-1] @ np.swapaxes(Wc, 1, 2)
+            d = np.einsum("ni,nij,nj->n", u, G, u) - np.trace(G, axis1=1, axis2=2)
+            d = d - d.mean()
+            inflation = float(hac_meat(d[:, None])[0][0, 0] / max(float(np.sum(d ** 2)), 1e-300))
+            if inflation > 1:
+                z = z / np.sqrt(inflation)
+                test.update(z=float(z), p=float(norm_sf(z)), serial_inflation=inflation)
+    test["noted"] = bool(test["p"] < CAMERA_NOTE_ALPHA)
+    p = test["p"]
     if not test["noted"]:
         return [], test
     return [f"{SENSOR}'s translation noise grows along the line of sight with the target's distance (score test "
