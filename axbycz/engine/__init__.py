@@ -49,5 +49,7 @@ from axbycz.engine.judgement import loop_misfit
 from axbycz.engine.pipeline import calibrate_axbycz, calibrate_shifted, solve
 from axbycz.engine.joint import Block, JointProblem, JointSolution, Variable, solve_joint
 
-__all__ = ["solve", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz", "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
-           "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF", "GROSS_ADEQUACY_P", "GROSS_NOISE_FRACTION"]
+__all__ = ["solve", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz",
+           "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
+           "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF", "GROSS_ADEQUACY_P",
+           "GROSS_NOISE_FRACTION"]

@@ -119,13 +119,20 @@ def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, relative: bool = Tru
                                noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit))
 
 
+def _correlated_in_time(covs: np.ndarray, vectors: np.ndarray) -> bool:
+    """Residuals (N, 6) of records in time order, whitened by their covariances (N, 6, 6), fail
+    the lag-1 independence test (engine.covariance.serial_correlation) at WARN_P."""
+    u = (whitening(covs) @ vectors[..., None])[..., 0]
+    return bool(serial_correlation(u)["p_value"] < WARN_P)
+
+
 def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
     """The Gauss-Newton step of k extra parameters from 0 jointly with the unknowns, to first
     order, under the fit's noise model (weights of the final graph): columns (N, 6, k) are the
     residuals' derivatives by them; for records in time order whose residuals are correlated,
-    the step's sigma is the HAC one (engine.covariance.hac_meat).  Returns (steps (k,), posterior sigmas (k,), how many times
-    smaller the translation residuals' RMS is after the step); sigmas inf where the data
-    cannot tell."""
+    the step's sigma is the HAC one (engine.covariance.hac_meat).  Returns (steps (k,),
+    posterior sigmas (k,), how many times smaller the translation residuals' RMS is after the
+    step); sigmas inf where the data cannot tell."""
     k = columns.shape[-1]
     used = np.flatnonzero(fit.used & ~fit.flags) if fit.loss is None else np.flatnonzero(fit.used)
     J = np.concatenate([fit.jacobians[used], columns[used]], axis=2)
@@ -151,8 +158,7 @@ def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
         # clock offset that is there explains its own smooth residuals, correlated noise does
         # not): the step's variance from the HAC long-run covariance of those residuals'
         # scores, never below the model's
-        u = (whitening(fit.covs[used]) @ after[..., None])[..., 0]
-        if serial_correlation(u)["p_value"] < WARN_P:
+        if _correlated_in_time(fit.covs[used], after):
             meat, _ = hac_meat(np.einsum("nip,ni->np", WJ, after))
             var = np.maximum(var, np.diag(Hi @ meat @ Hi)[-k:])
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x[:, 3:] ** 2, axis=1))))
@@ -239,8 +245,10 @@ def camera_noise_note(inp: Input, fit: Fit) -> tuple:
     isotropic or per-axis model, B a target seen by the sensor): the REML score of one more
     component, B's translation along the line of sight growing as the squared distance
     (noise_estimation.CAMERA_SHAPES "depth"), at 0 (axbycz.reml.component_score: its
-    quadratic form referred to a scaled chi-square; noted when p < CAMERA_NOTE_ALPHA, so on
-    data the model describes one run in a thousand).  PnP gives such noise; ``noise_model="camera"`` models it.
+    quadratic form referred to a scaled chi-square; for records in time order whose residuals
+    are correlated, its variance the HAC one of its per-record terms); noted when
+    p < CAMERA_NOTE_ALPHA (0.001: measured 0.3% of exact-model sets, 0.7% of realistic ones
+    with the arms' kinematic errors).  PnP gives such noise; ``noise_model="camera"`` models it.
 
     Returns (notes, the test: {"z", "p", "noted"} or None when not run)."""
     if (inp.method != "mle" or SENSOR not in inp.estimated or inp.params.noise_model == "camera"
@@ -259,7 +267,7 @@ def camera_noise_note(inp: Input, fit: Fit) -> tuple:
         # whitened residuals, G the component whitened), not that of independent records
         Wc = whitening(fit.covs[used])
         u = (Wc @ fit.vectors[used][..., None])[..., 0]
-        if serial_correlation(u)["p_value"] < WARN_P:
+        if _correlated_in_time(fit.covs[used], fit.vectors[used]):
             G = Wc @ V[-1] @ np.swapaxes(Wc, 1, 2)
             d = np.einsum("ni,nij,nj->n", u, G, u) - np.trace(G, axis1=1, axis2=2)
             d = d - d.mean()

@@ -167,7 +167,8 @@ def estimate_covariance(inp: Input, fit: Fit, lin, Lam: np.ndarray, keys: dict) 
         out.serial = serial_correlation(u)
         if kind == "hac" or (out.serial["p_value"] == out.serial["p_value"] and out.serial["p_value"] < WARN_P):
             meat, out.serial["bandwidth"] = hac_meat(scores)
-            out.hac = 0.5 * (bread @ meat @ bread + (bread @ meat @ bread).T) + shared
+            hac = bread @ meat @ bread
+            out.hac = 0.5 * (hac + hac.T) + shared
             # "auto": the HAC where it changes the answer (a sigma SANDWICH_MATTERS x the model's)
             if kind == "hac" or (kind == "auto" and np.max(sigma_ratios(model_cov, out.hac)) >= SANDWICH_MATTERS):
                 out.kind = "hac"

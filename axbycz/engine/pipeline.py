@@ -21,8 +21,8 @@ from axbycz.engine.problems import SPECS, ProblemSpec
 from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
 from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label, sigma_ratios
-from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale, check_time_offsets,
-                                  check_unique, finish, weak_note)
+from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale,
+                                  check_time_offsets, check_unique, finish, weak_note)
 from axbycz.engine.judgement import (check_misspecified, check_plausible, noise_findings, outlier_findings,
                                      screen_plausibility)
 
@@ -171,7 +171,8 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=warns + scale_warnings, notes=weak_note(inp, fit, Lam) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
+        warnings=warns + scale_warnings,
+        notes=weak_note(inp, fit, Lam) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
         camera_test=camera_test, serial_test=cov.serial, hac_covariance=cov.hac)
