@@ -101,6 +101,11 @@ def solve_joint(problem: JointProblem) -> JointSolution:
     names = [v.name for v in problem.variables]
     if len(set(names)) != len(names):
         raise ValueError(f"{problem.problem}: variable names repeat: {names}")
+    like = {v.name: v.value for v in problem.variables}
+    odd = [n for n in problem.report if not isinstance(like[n], gtsam.Pose3) and n != SCALE and not n.startswith(SHIFT)]
+    if problem.check_degeneracy and odd:
+        raise ValueError(f"{problem.problem}: the degeneracy check reads Pose3 unknowns and the scalar "
+                         f"parameters ({SCALE}, time shifts), not {odd}; pass check_degeneracy=False")
     keys = {v.name: gtsam.symbol("j", k) for k, v in enumerate(problem.variables)}
     values = gtsam.Values()
     graph = gtsam.NonlinearFactorGraph()
@@ -124,16 +129,9 @@ def solve_joint(problem: JointProblem) -> JointSolution:
     lin = graph.linearize(out.values)
     Lam, condition = None, float("nan")
     if problem.check_degeneracy:
-        like = {v.name: v.value for v in problem.variables}
-        odd = [n for n in problem.report if not isinstance(like[n], gtsam.Pose3) and n != SCALE
-               and not n.startswith(SHIFT)]
-        if odd:
-            raise ValueError(f"{problem.problem}: the degeneracy check reads Pose3 unknowns and the scalar "
-                             f"parameters ({SCALE}, time shifts), not {odd}; pass check_degeneracy=False")
         Lam, _ = information(lin, keys, problem.report)
         condition = check_observability(Lam, list(problem.report), problem.problem)
     marginals = gtsam.Marginals(lin, out.values)
-    like = {v.name: v.value for v in problem.variables}
     return JointSolution(
         estimates={n: _read(out.values, keys[n], like[n]) for n in names},
         joint_cov=joint_marginal_covariance(marginals, keys, problem.report), information=Lam,
