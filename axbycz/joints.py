@@ -245,13 +245,13 @@ def _camera_shaped(r: CalibrationResult) -> bool:
     return bool((r.diagnostics.camera_test or {}).get("noted"))
 
 
-def _sensor_covariances(r0: CalibrationResult, A, B, C) -> np.ndarray:
+def _sensor_covariances(r0: CalibrationResult, stack) -> np.ndarray:
     """(N, 6, 6) B's noise per record as the propagated run estimated it (each component of
-    r0's noise that holds B, in its shape: isotropic, per axis or a camera's), B's right tangent."""
+    r0's noise that holds B, in its shape: isotropic, per axis or a camera's), B's right tangent;
+    ``stack``: the measurements' MeasurementStack."""
     comps = [NoiseComponent(c["kind"], tuple(c["poses"]), c["axis"], c["shape"]) for c in r0.noise.components]
     theta = np.array([c["sigma"] ** 2 for c in r0.noise.components])
-    noise = ResidualNoise(AXBYCZ, measurement_stack({"A": A, "B": B, "C": C}), {"A": None, "B": None, "C": None})
-    return noise.pose_covariances("B", comps, theta)
+    return ResidualNoise(AXBYCZ, stack, {"A": None, "B": None, "C": None}).pose_covariances("B", comps, theta)
 
 
 def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov_A, cov_B, cov_C,
@@ -264,8 +264,9 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
     placement errors variables with their priors."""
     model = AXBYCZ
     n = len(B)
+    stack = measurement_stack({"A": A, "B": B, "C": C})
     if cov_B is None:       # estimated in the propagated run, in its shape
-        cov_B = _sensor_covariances(r0, A, B, C)
+        cov_B = _sensor_covariances(r0, stack)
     # every option as the propagated fit read it: params= with the keyword options applied
     opts = resolve_params(options.get("params"), {k: v for k, v in options.items() if k != "params"})
     placements = placements or {}
@@ -296,7 +297,6 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         joint_angles[pname] = sol.estimates[pname]
         joint_angles[f"cov_{pname}"] = sol.marginal[pname]
     # residuals of the readings themselves (A, C from the encoders) under the propagated model
-    stack = measurement_stack({"A": A, "B": B, "C": C})
     noise = ResidualNoise(model, stack, {"A": cov_A, "B": np.array(cov_B), "C": cov_C})
     residuals = Residuals.from_vectors(residual_vectors(model, est, stack), noise.propagated(est))
     diagnostics = r0.diagnostics
