@@ -10,6 +10,7 @@ from __future__ import annotations
 from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SPECS, CalibrationParams,
                            calibrate_axbycz, resolve_params, solve)
 from axbycz.correspondence import CORRESPONDENCE
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.groups import calibrate_groups
 from axbycz.result import CalibrationResult
 
@@ -151,7 +152,10 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
         if cov is not None and not isinstance(cov, str) and np.ndim(cov) >= 2 and len(cov) == len(B) \
                 and np.shape(cov) != (6, 6):
             kwargs[f"cov_{arm}"] = np.asarray(cov)[details["rows"][arm]]
-    r = calibrate_axbycz(A2, B, C2, **kwargs)
+    try:
+        r = calibrate_axbycz(A2, B, C2, **kwargs)
+    except (ImplausibleDataError, DegenerateDataError) as err:
+        raise _unpaired_refusal(err, details, len(B)) from err
     n_groups = len(details["still"])
     read = " (runs of records with one arm still, read from the data)" if found else ""
     note = (f"correspondence unknown: each of the {n_groups} groups{read} paired by the screw invariants of its "
@@ -160,6 +164,29 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
             f"arm pose than their row's; the fit is the paired maximum likelihood on that pairing "
             f"(a record the invariants could not place is an outlier there)")
     return dataclasses.replace(r, correspondence=details, diagnostics=r.diagnostics.with_notes([note]))
+
+
+def _unpaired_refusal(err: ValueError, details: dict, n: int) -> ValueError:
+    """The paired fit's refusal on a recovered pairing, said as the mode's: the same error type
+    (its findings or directions kept), the message naming the pairing as the likely cause."""
+    what = str(err).split(". No rigid loop fits")[0].rstrip(".")
+    if not details["reassigned"]:
+        hint = ("no record was re-paired (the rows were in order), so the data themselves are at fault, "
+                "not their order")
+    else:
+        # measured (tests/test_correspondence.py): where the invariants cannot tell the records
+        # apart, Ma et al.'s moments give errors of degrees to tens of degrees, and a bootstrap
+        # over records cannot say so (it resamples B and the moving arm apart): nothing
+        # correspondence-free is determined there
+        hint = (f"{details['reassigned']} of {n} records were re-paired by the screw invariants of the moving arm's "
+                f"motions, and the fit on that pairing is refused: within a group the motions differ by "
+                f"too little against the noise to tell the records apart, and no correspondence-free estimate is "
+                f"determined then. Capture larger motions (rotations of tens of degrees about varied axes) within "
+                f"each group, or record time stamps so the rows pair by time.")
+    msg = f"correspondence='unknown': {what}. {hint}"
+    if isinstance(err, ImplausibleDataError):
+        return ImplausibleDataError(msg, cause=err.cause, factor=err.factor, findings=err.findings)
+    return DegenerateDataError(msg, getattr(err, "directions", None))
 
 
 calibrate.__doc__ = (calibrate.__doc__ or "").replace("{options}", _OPTIONS_DOC)

@@ -211,3 +211,35 @@ def test_records_the_invariants_cannot_place_leave_an_honest_fit():
         ne_paired.append(np.mean([nees(paired.estimates[k], p.truth[k], paired.covariance(k)) for k in "XYZ"]))
     assert min(flagged) > 5, flagged                   # the pairing is not recovered in full
     assert np.mean(ne) <= 1.3 * np.mean(ne_paired), (np.mean(ne), np.mean(ne_paired))
+
+
+@pytest.mark.slow
+def test_a_pairing_that_cannot_be_recovered_is_refused_as_the_modes():
+    """Noise 30x Table I high, each group fully scrambled: the invariants cannot tell the records
+    apart, the fit on the pairing they give is implausible, and the refusal says so as the mode's
+    (the pairing, larger motions or stamps), keeping the findings.  Nothing correspondence-free
+    is determined there: Ma et al.'s moments are degrees off (measured 8-67 deg over 6 captures),
+    and a bootstrap over records cannot tell (resampling B and the moving arm apart changes
+    their spreads: measured sigmas of 90-140 deg against errors of 0.3-3 deg at Table I high,
+    so it is not offered).  The same records in order calibrate."""
+    from axbycz.presets import paper_half_widths
+    from axbycz.sim.moments import moment_axbycz
+    from axbycz.sim.noise import UniformNoise
+
+    hw = paper_half_widths("high")
+    rng = np.random.default_rng(200)
+    p = one_arm_still(rng)
+    m = {k: UniformNoise(30 * hw[k][0], 30 * hw[k][1]).apply(v, rng) for k, v in p.measurements.items()}
+    trial = p.info["trial"]
+    B = _scrambled(m["B"], trial, 1.0, rng)
+    with pytest.raises(ImplausibleDataError, match="correspondence='unknown'") as info:
+        axbycz.calibrate(m["A"], B, m["C"], correspondence="unknown", groups=trial)
+    msg = str(info.value)
+    assert "re-paired" in msg and "larger motions" in msg and "time stamps" in msg
+    assert "No rigid loop fits" not in msg and info.value.findings
+    est = moment_axbycz(m["A"], B, m["C"], trial)
+    assert min(np.degrees(np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth[u]).between(est[u]))[:3]))
+               for u in "XYZ") > 5.0
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], correspondence="unknown", groups=trial)
+    assert max(np.degrees(np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth[u]).between(r.estimates[u]))[:3]))
+               for u in "XYZ") < 3.0
