@@ -9,14 +9,21 @@ draws a pool of candidates that satisfy the constraints (joint limits with a mar
 sensor on arm 1's flange sees the target: distance within range, off-axis angle within half
 the field of view, the target's +z normal facing the sensor within ``max_incidence``), picks
 greedily the candidate that most improves the criterion, then exchanges (Fedorov) selected
-and unselected ones while that improves it, and orders the final set greedily (capture
-order: each prefix is as good as the greedy can make it).
+and unselected ones while that improves it, then moves each selected capture in joint space
+while that improves it, under the same constraints (axbycz.plan_refine; ``refine=False`` keeps
+the pool's), and orders the final set greedily (capture order: each prefix is as good as the
+greedy can make it).
 
 Criteria: "D", the log-determinant of the information (every unknown at once, scale-free), or
-an unknown's name ("X", "Y", "Z"): the trace of that unknown's rotation block plus the trace of
-its translation block, each in units of what the D-optimal plan of the same size gives (so
-neither block dominates whatever the units), once the information is full rank (D-optimal
-before).
+an unknown's name ("X", "Y", "Z"): the worse of that unknown's rotation and translation
+variances (traces of its blocks of the inverse information), each in units of what n captures
+drawn at random from the pool give (the pool's mean information n times, after any existing
+measurements): minimax, scale-free, so the plan improves on random captures in both blocks as
+far as it can in the one that improves least.  Where one block cannot improve much (the
+information each capture gives on it hardly depends on the configuration: the two-PUMA Z
+rotation, the UR5 eye-to-hand X rotation) the plan spends the captures on that block; the D
+criterion balances all unknowns instead.  Until the information is full rank the score is
+D's.
 
 ``predicted`` sigmas are the Cramer-Rao bounds in the study's form: per unknown, the root of
 the trace of its rotation (deg) and translation (mm) blocks of the inverse information.
@@ -39,7 +46,8 @@ import numpy as np
 
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axyb import AXYB
-from axbycz.plan_views import Camera, MOUNTS, as_matrix, candidate_pool
+from axbycz.plan_refine import refine_in_joint_space
+from axbycz.plan_views import Camera, MOUNTS, as_matrix, candidate_pool, feasibility
 from axbycz.plan_design import (CRITERIA, Selector, pose_noise, predicted_sigmas, prior_information, whitened_jacobians,
                                 with_pixel_noise)
 from axbycz.validation import as_covariances
@@ -108,7 +116,8 @@ def _noise_argument(noise, covs: dict):
 def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=None, cov_C=None,
                sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
-               exchange: bool = True, mount: str = "eye_in_hand", collision: bool = False) -> Plan:
+               exchange: bool = True, mount: str = "eye_in_hand", collision: bool = False,
+               refine: bool = True) -> Plan:
     """Plan ``n`` captures for AXB=YCZ (``arm2`` given) or AX=YB (``arm2`` None: the sensor on
     ``arm1``, a fixed target).
 
@@ -136,6 +145,8 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
     collision : reject candidates in self-collision or arm-arm collision (URDF collision geometry
         through Pinocchio and coal; arms without it, such as the DH PUMA 560, are not checked and
         the plan's ``notes`` say so)
+    refine : after the selection, move each capture in joint space while that improves the
+        criterion, under the same constraints (axbycz.plan_refine): the plan may leave the pool
     """
     if arm2 is None and cov_C is not None:
         raise ValueError("cov_C: without arm2 the plan is for AX=YB, which has no C")
@@ -156,43 +167,57 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
     notes: list = []
     q1, q2, poses = candidate_pool(arm1, arm2, nom, sensor, candidates, rng, margin, mount=mount,
                                    collision=collision, notes=notes)
-    covs = with_pixel_noise(covs, sensor, poses, arm2 is None, mount, notes)
-    L = whitened_jacobians(model, nom, poses, covs)
+
+    def jacobians(ps: dict, notes: list) -> np.ndarray:
+        return whitened_jacobians(model, nom, ps, with_pixel_noise(covs, sensor, ps, arm2 is None, mount, notes))
+    L = jacobians(poses, notes)
     p = L.shape[-1]
     prior = prior_information(existing, p)
-    sel = Selector(L, prior, "D", unknowns, np.zeros(p))
-    chosen = sel.greedy(n)
-    if exchange:
-        chosen = sel.exchange(chosen)
+    weights = np.zeros(p)
     if criterion != "D":
-        # the unknown's rotation and translation variances, each in units of what the
-        # D-optimal plan of the same size gives (scale-free: neither block dominates)
-        M = sel.info(chosen)
-        weights = np.zeros(p)
+        # the unknown's rotation and translation variances, each in units of what n random
+        # captures from the pool give (the pool's mean information, n times, after the prior):
+        # scale-free, and a plan that halves both is as good as one that halves either twice
         j = unknowns.index(criterion)
-        if sel.full_rank(M):
+        M = prior + n * np.einsum("nip,niq->pq", L, L) / len(L)
+        w = np.linalg.eigvalsh(0.5 * (M + M.T))
+        if w[0] > 1e-9 * max(w[-1], 1e-300):
             cov = np.linalg.inv(M)
             weights[6 * j:6 * j + 3] = 1.0 / max(np.trace(cov[6 * j:6 * j + 3, 6 * j:6 * j + 3]), 1e-300)
             weights[6 * j + 3:6 * j + 6] = 1.0 / max(np.trace(cov[6 * j + 3:6 * j + 6, 6 * j + 3:6 * j + 6]), 1e-300)
         else:
             weights[6 * j:6 * j + 6] = 1.0
-        sel = Selector(L, prior, criterion, unknowns, weights)
-        chosen = sel.greedy(n)
-        if exchange:
-            chosen = sel.exchange(chosen)
+    sel = Selector(L, prior, criterion, unknowns, weights)
+    chosen = sel.greedy(n)
+    if exchange:
+        chosen = sel.exchange(chosen)
+    Q1 = q1[chosen]
+    Q2 = q2[chosen] if q2 is not None else np.zeros((len(chosen), 0))
+    Lc = L[chosen]
+    if refine:
+        check = feasibility(arm1, arm2, nom, sensor, margin, mount, collision)
+        Q1, Q2, Lc, moved = refine_in_joint_space(sel, Lc, Q1, Q2, check, lambda ps: jacobians(ps, []), rng)
+        if moved:
+            notes.append(f"{moved} move(s) in joint space took the captures off the candidate pool where that "
+                         f"improved the criterion (axbycz.plan_refine)")
     # capture order: greedy among the chosen
-    order_sel = Selector(L[chosen], sel.prior, criterion, unknowns, sel.weights)
+    order_sel = Selector(Lc, sel.prior, criterion, unknowns, sel.weights)
     order = order_sel.greedy(len(chosen))
-    chosen = [chosen[i] for i in order]
-    by_step = [predicted_sigmas(sel.info(chosen[:k + 1]), unknowns) for k in range(len(chosen))]
-    M = sel.info(chosen)
-    opt = sel.optimality(chosen) if sel.full_rank(M) else None
-    if opt is not None:
-        notes.append(f"the plan's criterion is within {100 * (opt - 1):.2g}% of the best any {len(chosen)} of the "
+    Q1, Q2, Lc = Q1[order], Q2[order], Lc[order]
+    by_step = [predicted_sigmas(order_sel.info(order[:k + 1]), unknowns) for k in range(len(order))]
+    M = order_sel.info(order)
+    opt = sel.optimality_of(M, len(order)) if sel.full_rank(M) else None
+    if opt is not None and opt >= 1:
+        notes.append(f"the plan's criterion is within {100 * (opt - 1):.2g}% of the best any {len(order)} of the "
                      f"{len(q1)} candidates can give (a lower bound by the continuous relaxation)")
-    return Plan(q1=q1[chosen], q2=None if q2 is None else q2[chosen], predicted=by_step[-1],
+    elif opt is not None:
+        notes.append(f"the plan's criterion is {100 * (1 - opt):.2g}% better than the best any {len(order)} of the "
+                     f"{len(q1)} candidates can give (their relaxation's lower bound): the joint-space moves went "
+                     f"beyond the pool")
+    poses_final, _ = feasibility(arm1, arm2, nom, sensor, margin, mount)(Q1, Q2)
+    return Plan(q1=Q1, q2=None if q2 is None else Q2, predicted=by_step[-1],
                 predicted_by_step=by_step, criterion=criterion,
-                poses={k: v[chosen] for k, v in poses.items()}, information=M, candidates=len(q1), notes=notes,
+                poses=poses_final, information=M, candidates=len(q1), notes=notes,
                 optimality=opt)
 
 

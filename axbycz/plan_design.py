@@ -96,18 +96,38 @@ def predicted_sigmas(information: np.ndarray, unknowns) -> dict:
     return out
 
 
+#: Shares of the first block in the weighted sums whose relaxation bounds bound the minimax
+#: criterion of two blocks from below (the largest of them is kept).
+_SHARES = (0.2, 0.35, 0.5, 0.65, 0.8)
+
+
 class Selector:
-    """Greedy and exchange selection over whitened candidate Jacobians L (N, 6, p)."""
+    """Greedy and exchange selection over whitened candidate Jacobians L (N, 6, p).
+
+    ``criterion`` "D": the negative log-determinant of the information.  Otherwise the
+    *weights* (p,) mark the blocks of three parameters that count (nonzero weights): the score
+    is the largest of the blocks' weighted traces of the inverse information (minimax: with
+    the weights in units of a reference design, the worse of rotation and translation), the
+    weighted trace itself where one block counts."""
 
     def __init__(self, L: np.ndarray, prior: np.ndarray, criterion: str, unknowns, weights: np.ndarray):
         self.L = L
         self.prior = prior
         self.criterion = criterion
         self.unknowns = unknowns
-        self.weights = weights            # (p,) for the A-type criteria: 1/noise^2 on the unknown's block
+        self.weights = weights
         p = L.shape[-1]
+        w = np.asarray(weights, dtype=float)
+        self.blocks = [np.arange(b, b + 3) for b in range(0, p - 2, 3) if np.any(w[b:b + 3] != 0)]
         scale = float(np.mean(np.einsum("nij,nij->n", L, L))) / p if len(L) else 1.0
         self.ridge = _RIDGE * max(scale, 1e-300) * np.eye(p)
+        self._outer: np.ndarray | None = None
+
+    def _worst_block(self, diag: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """The largest weighted block trace of the inverse's diagonal(s) ``diag`` (..., p)."""
+        w = self.weights if weights is None else weights
+        sums = [np.sum(diag[..., b] * w[b], axis=-1) for b in self.blocks]
+        return np.max(sums, axis=0) if sums else np.zeros(diag.shape[:-1])
 
     def info(self, idx) -> np.ndarray:
         idx = list(idx)
@@ -126,7 +146,7 @@ class Selector:
         if self.criterion == "D" or not self.full_rank(M):
             sign, logdet = np.linalg.slogdet(M + self.ridge)
             return -logdet if sign > 0 else math.inf
-        return float(np.sum(self.weights * np.diag(np.linalg.inv(M))))
+        return float(self._worst_block(np.diag(np.linalg.inv(M))))
 
     def gains(self, M, pool) -> np.ndarray:
         """Score after adding each candidate of ``pool`` (vectorized, Woodbury)."""
@@ -138,32 +158,51 @@ class Selector:
             sign, logdet = np.linalg.slogdet(K)
             base = self.score(M)
             return np.where(sign > 0, base - logdet, math.inf)
-        # diag of M^-1 - G^T K^-1 G, weighted
+        # diag of M^-1 - G^T K^-1 G, then the worst block
         KiG = np.linalg.solve(K, G)
-        dec = np.einsum("kip,kip,p->k", G, KiG, self.weights)
-        return float(np.sum(self.weights * np.diag(Mi))) - dec
+        return self._worst_block(np.diag(Mi)[None] - np.einsum("kip,kip->kp", G, KiG))
 
     def lower_bound(self, n: int, iterations: int = 100) -> float:
         """A lower bound of the score over every set of n candidates: the relaxation over weights
-        0 <= w_i <= 1, sum n (convex: -log det, or the weighted trace of the inverse) solved by
-        Frank-Wolfe; the iterate's score minus its duality gap bounds the optimum from below."""
-        N, p = len(self.L), self.L.shape[-1]
+        0 <= w_i <= 1, sum n (convex: -log det, or a weighted trace of the inverse) solved by
+        Frank-Wolfe; the iterate's score minus its duality gap bounds the optimum from below.
+        The minimax of two blocks is at least any convex combination of them, so its bound is
+        the largest of the combinations' (shares :data:`_SHARES`)."""
+        N = len(self.L)
         if n >= N:
             return self.score(self.info(range(N)))
-        Lf = self.L.reshape(-1, p)                                 # (6N, p): GEMMs, not einsums
-        rows = self.L.shape[1]
+        if self.criterion == "D" or len(self.blocks) < 2:
+            return self._fw_bound(n, self.weights, iterations)
+        out = -math.inf
+        for share in _SHARES:
+            w = np.zeros_like(self.weights)
+            w[self.blocks[0]] = share * self.weights[self.blocks[0]]
+            for b in self.blocks[1:]:
+                w[b] = (1 - share) / (len(self.blocks) - 1) * self.weights[b]
+            out = max(out, self._fw_bound(n, w, iterations))
+        return out
+
+    def _fw_bound(self, n: int, weights: np.ndarray, iterations: int) -> float:
+        """The Frank-Wolfe bound of -log det (criterion D) or of the trace weighted by
+        ``weights`` (a smooth convex score)."""
+        N, p = len(self.L), self.L.shape[-1]
+        if self._outer is None:
+            # each candidate's information L_i^T L_i, flattened (N, p^2): the relaxed information
+            # and the gradient are then one matrix-vector product each, for every share
+            self._outer = np.einsum("nip,niq->npq", self.L, self.L).reshape(N, -1)
+        outer = self._outer
 
         def info(w):
-            return self.prior + Lf.T @ (np.repeat(w, rows)[:, None] * Lf) + self.ridge
+            return self.prior + (w @ outer).reshape(p, p) + self.ridge
 
         w = np.full(N, n / N)
         bound = -math.inf
         for _ in range(iterations):
             M = info(w)
-            f = self._relaxed_score(M)
+            f = self._relaxed_score(M, weights)
             Mi = np.linalg.inv(M)
-            Q = Mi if self.criterion == "D" else Mi @ np.diag(self.weights) @ Mi
-            grad = -np.sum(((Lf @ Q) * Lf).reshape(N, rows, p), axis=(1, 2))     # d score / d w_i
+            Q = Mi if self.criterion == "D" else Mi @ np.diag(weights) @ Mi
+            grad = -(outer @ Q.reshape(-1))                       # d score / d w_i = -tr(Q L_i^T L_i)
             vertex = np.zeros(N)
             vertex[np.argpartition(grad, n - 1)[:n]] = 1.0
             gap = float(grad @ (w - vertex))
@@ -172,7 +211,7 @@ class Selector:
                 break
             Mv = info(vertex) - self.prior - self.ridge
             Mw = M - self.prior - self.ridge
-            steps = [(self._relaxed_score(self.prior + self.ridge + (1 - g) * Mw + g * Mv), g)
+            steps = [(self._relaxed_score(self.prior + self.ridge + (1 - g) * Mw + g * Mv, weights), g)
                      for g in (0.5, 0.2, 0.1, 0.05, 0.02, 0.01)]
             best_f, best_g = min(steps)
             if best_f >= f:
@@ -180,15 +219,21 @@ class Selector:
             w = (1 - best_g) * w + best_g * vertex
         return bound
 
-    def _relaxed_score(self, M: np.ndarray) -> float:
+    def _relaxed_score(self, M: np.ndarray, weights: np.ndarray) -> float:
         if self.criterion == "D":
             sign, logdet = np.linalg.slogdet(M)
             return -logdet if sign > 0 else math.inf
-        return float(np.sum(self.weights * np.diag(np.linalg.inv(M))))
+        return float(np.sum(weights * np.diag(np.linalg.inv(M))))
 
     def optimality(self, chosen: list) -> float:
         """The chosen set's criterion over the lower bound (>= 1; per parameter for D)."""
-        score, bound = self.score(self.info(chosen)), self.lower_bound(len(chosen))
+        return self.optimality_of(self.info(chosen), len(chosen))
+
+    def optimality_of(self, M: np.ndarray, n: int) -> float:
+        """The criterion of information M (n captures, wherever they are) over the lower bound
+        for any n of the candidates: below 1 where the captures beat every n of the pool
+        (moved off it in joint space, axbycz.plan_refine)."""
+        score, bound = self.score(M), self.lower_bound(n)
         if self.criterion == "D":
             return float(math.exp((score - bound) / self.L.shape[-1]))      # det ratio, per parameter
         return float(score / bound) if bound > 0 else math.inf

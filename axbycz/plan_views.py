@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-__all__ = ["Camera", "candidate_pool", "MOUNTS"]
+__all__ = ["Camera", "candidate_pool", "feasibility", "MOUNTS"]
 
 MOUNTS = ("eye_in_hand", "eye_to_hand")
 
@@ -116,6 +116,41 @@ def _collision_filter(arm1, arm2, nominal: dict, notes: list):
     return keep
 
 
+def feasibility(arm1, arm2, nominal: dict, sensor: Camera, margin: float = 0.05, mount: str = "eye_in_hand",
+                collision: bool = False, notes: list | None = None):
+    """The planner's one rule of what may be captured: ``check(q1, q2) -> (poses, ok)`` for
+    configurations q1 (k, dof1), q2 (k, dof2; (k, 0) for AX=YB), with ``poses`` the measured
+    poses at the nominal unknowns ({"A", "B"(, "C")}: (k, 4, 4)) and ``ok`` (k,) True where
+    both arms are within their limits (``margin`` rad inside), the sensor sees the target and,
+    with ``collision``, neither arm collides (URDF geometry).  The candidate pool and the
+    joint-space refinement (axbycz.plan_refine) both use it."""
+    notes = notes if notes is not None else []
+    free = _collision_filter(arm1, arm2, nominal, notes) if collision else None
+    X, Y = nominal["X"].matrix(), nominal["Y"].matrix()
+    Z = nominal["Z"].matrix() if "Z" in nominal else None
+
+    def within(arm, q):
+        lo = np.maximum(arm.limits[:, 0], -np.pi) + margin
+        hi = np.minimum(arm.limits[:, 1], np.pi) - margin
+        return np.all((q >= lo) & (q <= hi), axis=1)
+
+    def check(q1, q2) -> tuple:
+        A = arm1.fk(q1)
+        if arm2 is None:
+            B = np.linalg.inv(Y) @ A @ X
+            poses, view = {"A": A, "B": B}, _sensor_view(B, mount)
+        else:
+            C = arm2.fk(q2)
+            B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
+            poses, view = {"A": A, "B": B, "C": C}, B
+        ok = within(arm1, q1) & (within(arm2, q2) if arm2 is not None else True)
+        ok &= sensor.visible(view)
+        if free is not None and ok.any():
+            ok[ok] = free(q1[ok], q2[ok])
+        return poses, ok
+    return check
+
+
 def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np.random.Generator,
                    margin: float = 0.05, max_draws: int = 2_000_000, mount: str = "eye_in_hand",
                    collision: bool = False, notes: list | None = None) -> tuple:
@@ -123,25 +158,7 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
     inside): uniform draws until a few hundred are visible, then random walks from visible
     ones (steps of 0.3 rad), kept when they stay visible and within the limits; with
     ``collision``, also free of self- and arm-arm collisions (URDF geometry)."""
-    notes = notes if notes is not None else []
-    free = _collision_filter(arm1, arm2, nominal, notes) if collision else None
-    X, Y = nominal["X"].matrix(), nominal["Y"].matrix()
-    Z = nominal["Z"].matrix() if "Z" in nominal else None
-
-    def poses_of(q1, q2):
-        A = arm1.fk(q1)
-        if arm2 is None:
-            B = np.linalg.inv(Y) @ A @ X
-            return {"A": A, "B": B}, _sensor_view(B, mount)
-        C = arm2.fk(q2)
-        B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z
-        return {"A": A, "B": B, "C": C}, B
-
-    def within(arm, q):
-        lo = np.maximum(arm.limits[:, 0], -np.pi) + margin
-        hi = np.minimum(arm.limits[:, 1], np.pi) - margin
-        return np.all((q >= lo) & (q <= hi), axis=1)
-
+    check = feasibility(arm1, arm2, nominal, sensor, margin, mount, collision, notes)
     dof2 = arm2.dof if arm2 is not None else 0          # AX=YB: an empty second configuration
 
     def draw2(k):
@@ -154,10 +171,7 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
     while sum(len(q) for q in keep_q1) < seeds_needed and drawn < max_draws:
         k = 20000
         q1, q2 = arm1.random_configurations(k, rng, margin), draw2(k)
-        _, view = poses_of(q1, q2)
-        vis = sensor.visible(view)
-        if free is not None:
-            vis[vis] = free(q1[vis], q2[vis])
+        _, vis = check(q1, q2)
         keep_q1.append(q1[vis])
         keep_q2.append(q2[vis])
         drawn += k
@@ -170,16 +184,11 @@ def candidate_pool(arm1, arm2, nominal: dict, sensor: Camera, size: int, rng: np
         pick = rng.integers(0, len(Q1), k)
         q1 = Q1[pick] + rng.normal(scale=0.3, size=(k, Q1.shape[1]))
         q2 = Q2[pick] + rng.normal(scale=0.3, size=(k, dof2))
-        ok = within(arm1, q1) & (within(arm2, q2) if arm2 is not None else True)
-        q1, q2 = q1[ok], q2[ok]
-        _, view = poses_of(q1, q2)
-        vis = sensor.visible(view)
-        if free is not None:
-            vis[vis] = free(q1[vis], q2[vis])
+        _, vis = check(q1, q2)
         Q1, Q2 = np.concatenate([Q1, q1[vis]]), np.concatenate([Q2, q2[vis]])
         drawn += k
     Q1, Q2 = Q1[:size], Q2[:size]
-    poses, _ = poses_of(Q1, Q2)
+    poses, _ = check(Q1, Q2)
     return Q1, (Q2 if arm2 is not None else None), poses
 
 

@@ -219,14 +219,31 @@ def test_eye_in_hand_predictions_are_honest_with_the_views_noise():
 
 @pytest.mark.slow
 def test_plan_reports_its_distance_from_the_best_possible(cell):
-    """The relaxation's lower bound is below the score of every set tried (the plan's and random
-    ones), and the plan is within a few percent of it."""
+    """The relaxation's lower bound is below the score of every set of candidates tried (the
+    plan's and random ones), and the D-optimal plan chosen from the pool is within a few percent
+    of it; moved in joint space (the default) the plan goes below it, its configurations within
+    the limits and seen, and the notes say which."""
     from axbycz.plan_design import Selector, pose_noise, whitened_jacobians
     import axbycz.plan as pl
 
-    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", criterion="Y", seed=3, candidates=400)
-    assert plan.optimality is not None and 1.0 <= plan.optimality < 1.1
-    assert any("of the best any 10 of the 400 candidates" in n for n in plan.notes)
+    pooled = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", seed=3, candidates=400, refine=False)
+    assert pooled.optimality is not None and 1.0 <= pooled.optimality < 1.1
+    assert any("of the best any 10 of the 400 candidates" in n for n in pooled.notes)
+    plan = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", seed=3, candidates=400)
+    assert plan.optimality is not None and plan.optimality < 1.0
+    assert any("beyond the pool" in n for n in plan.notes) and any("move(s) in joint space" in n for n in plan.notes)
+    for arm, q in ((cell.arm1, plan.q1), (cell.arm2, plan.q2)):
+        lo = np.maximum(arm.limits[:, 0], -np.pi) + 0.05
+        hi = np.minimum(arm.limits[:, 1], np.pi) - 0.05
+        assert np.all((q >= lo) & (q <= hi))
+    A, C = cell.arm1.fk(plan.q1), cell.arm2.fk(plan.q2)
+    np.testing.assert_allclose(A, plan.poses["A"], atol=1e-12)
+    assert Camera().visible(cell.loop_b(A, C)).all()
+    assert np.linalg.slogdet(plan.information)[1] > np.linalg.slogdet(pooled.information)[1]
+    # an unknown's criterion (the worse of its blocks, minimax) is reported against its bound too
+    y = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", criterion="Y", seed=3, candidates=400,
+                   refine=False)
+    assert y.optimality is not None and 1.0 <= y.optimality < 1.25
     # the bound itself, on a pool: below any subset's score
     model, unknowns = pl._problem(cell.arm2)
     nom = pl._nominal(cell.truth, unknowns)
@@ -277,3 +294,25 @@ def test_plan_takes_the_noise_as_calibrate_does(cell):
         plan_poses(cell.arm1, cell.arm2, cell.truth, 5, candidates=300)
     with pytest.raises(ValueError, match="cov_C: without arm2"):
         plan_poses(cell.arm1, None, cell.truth, 5, cov_A=c["A"], cov_B=c["B"], cov_C=c["C"], candidates=300)
+
+
+def test_minimax_criterion_gains_are_its_scores_and_its_bound_holds():
+    """An unknown's criterion is the worse of its rotation and translation blocks (weighted
+    traces of the inverse information): the vectorized gains equal the score after adding each
+    candidate, and the relaxation bound (the best convex combination of the blocks) is below
+    the score of every subset tried."""
+    from axbycz.plan_design import Selector
+
+    rng = np.random.default_rng(0)
+    L = rng.normal(size=(60, 6, 12))
+    w = np.r_[np.full(3, 2.0), np.full(3, 0.5), np.zeros(6)]
+    sel = Selector(L, np.zeros((12, 12)), "X", ("X", "Y"), w)
+    assert [list(b) for b in sel.blocks] == [[0, 1, 2], [3, 4, 5]]
+    M = sel.info(range(5))
+    direct = [sel.score(M + L[i].T @ L[i] + sel.ridge) for i in range(5, 60)]
+    np.testing.assert_allclose(sel.gains(M, np.arange(5, 60)), direct, rtol=1e-9)
+    Mi = np.linalg.inv(M)
+    assert sel.score(M) == pytest.approx(max(np.sum(w[:3] * np.diag(Mi)[:3]), np.sum(w[3:6] * np.diag(Mi)[3:6])))
+    bound = sel.lower_bound(8)
+    assert all(bound <= sel.score(sel.info(rng.choice(60, 8, replace=False))) for _ in range(30))
+    assert bound <= sel.score(sel.info(sel.exchange(sel.greedy(8))))
