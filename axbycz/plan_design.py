@@ -167,10 +167,13 @@ class Selector:
         0 <= w_i <= 1, sum n (convex: -log det, or a weighted trace of the inverse) solved by
         Frank-Wolfe; the iterate's score minus its duality gap bounds the optimum from below.
         The minimax of two blocks is at least any convex combination of them, so its bound is
-        the largest of the combinations' (shares :data:`_SHARES`)."""
+        the largest of the combinations' (shares :data:`_SHARES`).  For n = 1 the best single
+        candidate's score, exact."""
         N = len(self.L)
         if n >= N:
             return self.score(self.info(range(N)))
+        if n == 1:                  # one capture: the best single candidate, exactly
+            return float(np.min(self.gains(self.prior, np.arange(N))))
         if self.criterion == "D" or len(self.blocks) < 2:
             return self._fw_bound(n, self.weights, iterations)
         out = -math.inf

@@ -188,6 +188,11 @@ def test_next_best_from_an_online_calibration(cell):
     assert oc.ready
     nb = next_best(cell.arm1, cell.arm2, cell.truth, covs, oc, candidates=500)
     assert np.linalg.slogdet(nb.information)[1] > np.linalg.slogdet(oc.last_result.information)[1]
+    # one capture: its bound is the best single candidate's score, exactly, and the capture moved
+    # in joint space is at least as good
+    assert nb.optimality is not None and nb.optimality <= 1.0 + 1e-9
+    pooled = next_best(cell.arm1, cell.arm2, cell.truth, covs, oc, candidates=500, refine=False)
+    assert pooled.optimality == pytest.approx(1.0, abs=1e-9)
 
 
 @pytest.mark.slow
