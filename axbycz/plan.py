@@ -177,7 +177,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
     if criterion != "D":
         # the unknown's rotation and translation variances, each in units of what n random
         # captures from the pool give (the pool's mean information, n times, after the prior):
-        # scale-free, and a plan that halves both is as good as one that halves either twice
+        # scale-free; the score is the worse of the two (Selector: minimax over the blocks)
         j = unknowns.index(criterion)
         M = prior + n * np.einsum("nip,niq->pq", L, L) / len(L)
         w = np.linalg.eigvalsh(0.5 * (M + M.T))
