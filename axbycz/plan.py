@@ -52,7 +52,8 @@ from axbycz.plan_design import (CRITERIA, Selector, pose_noise, predicted_sigmas
                                 with_pixel_noise)
 from axbycz.validation import as_covariances
 
-__all__ = ["Camera", "Plan", "plan_poses", "next_best", "poses_needed", "candidate_pool", "predicted_sigmas", "random_visible_sigmas", "CRITERIA"]
+__all__ = ["Camera", "Plan", "plan_poses", "next_best", "poses_needed", "candidate_pool", "predicted_sigmas",
+           "random_visible_sigmas", "planning_problem", "nominal_poses", "CRITERIA"]
 
 @dataclass
 class Plan:
@@ -76,7 +77,7 @@ class Plan:
     optimality: float | None = None
 
 
-def _nominal(nominal, unknowns) -> dict:
+def nominal_poses(nominal, unknowns) -> dict:
     """X, Y(, Z) as gtsam.Pose3 from a dict, a CalibrationResult or a StoredResult / file."""
     if isinstance(nominal, str):
         from axbycz.result_io import load_result
@@ -91,7 +92,8 @@ def _nominal(nominal, unknowns) -> dict:
     return {k: gtsam.Pose3(as_matrix(nominal[k])) for k in unknowns}
 
 
-def _problem(arm2) -> tuple:
+def planning_problem(arm2) -> tuple:
+    """(loop model, unknowns) planned for: AXB=YCZ with a second arm, AX=YB without."""
     return (AXBYCZ, ("X", "Y", "Z")) if arm2 is not None else (AXYB, ("X", "Y"))
 
 
@@ -153,7 +155,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
     noise = _noise_argument(noise, {"A": cov_A, "B": cov_B, "C": cov_C})
     if mount not in MOUNTS:
         raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
-    model, unknowns = _problem(arm2)
+    model, unknowns = planning_problem(arm2)
     if criterion not in CRITERIA or (criterion == "Z" and arm2 is None):
         raise ValueError(f"criterion must be one of {[c for c in CRITERIA if c in ('D',) + unknowns]}, got {criterion!r}")
     if n < 1:
@@ -161,7 +163,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
     if candidates < n:
         raise ValueError(f"candidates must be at least n ({n}) to choose n captures from, got {candidates}")
     sensor = sensor or Camera()
-    nom = _nominal(nominal, unknowns)
+    nom = nominal_poses(nominal, unknowns)
     covs = pose_noise(noise, model.measurements)
     rng = np.random.default_rng(seed)
     notes: list = []
@@ -246,8 +248,8 @@ def random_visible_sigmas(arm1, arm2, nominal, noise, camera, ns, seed: int = 0,
     """Median predicted 1-sigma of each unknown after n random visible captures, per n in ns
     ({n: {unknown: {"rot_deg", "trans_mm"}}}) over ``draws`` random sets drawn as plan_poses
     draws its candidates (``mount``, ``collision``): the baseline a plan is measured against."""
-    model, unknowns = _problem(arm2)
-    nom = _nominal(nominal, unknowns)
+    model, unknowns = planning_problem(arm2)
+    nom = nominal_poses(nominal, unknowns)
     rng = np.random.default_rng(seed + 1)
     _, _, poses = candidate_pool(arm1, arm2, nom, camera, 3000, rng, mount=mount, collision=collision)
     covs = with_pixel_noise(pose_noise(noise, model.measurements), camera, poses, arm2 is None, mount, [])

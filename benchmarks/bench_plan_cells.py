@@ -52,8 +52,8 @@ def cells() -> dict:
 
 def rotation_bound(arm1, arm2, nominal, covs, mount, unknown: str) -> float:
     """The smallest root-trace rotation sigma (deg) of ``unknown`` any N of the pool can give."""
-    model, unknowns = pl._problem(arm2)
-    nom = pl._nominal(nominal, unknowns)
+    model, unknowns = pl.planning_problem(arm2)
+    nom = pl.nominal_poses(nominal, unknowns)
     _, _, poses = pl.candidate_pool(arm1, arm2, nom, pl.Camera(), CANDIDATES, np.random.default_rng(0), mount=mount)
     L = whitened_jacobians(model, nom, poses, with_pixel_noise(pose_noise(covs, model.measurements), pl.Camera(),
                                                                poses, arm2 is None, mount, []))
@@ -72,8 +72,8 @@ def rotation_bound_anywhere(arm1, arm2, nominal, covs, mount, unknown: str, seed
     times the largest per-capture trace t(q) = tr(L_rot^T L_rot); with the block's eigenvalues
     summing to that, tr(inverse) >= 9 / (N max t).  max t: over the pool, then a local ascent
     in joint space (axbycz.plan_views.feasibility's constraints) from its 20 best candidates."""
-    model, unknowns = pl._problem(arm2)
-    nom = pl._nominal(nominal, unknowns)
+    model, unknowns = pl.planning_problem(arm2)
+    nom = pl.nominal_poses(nominal, unknowns)
     cam = pl.Camera()
     q1, q2, poses = pl.candidate_pool(arm1, arm2, nom, cam, CANDIDATES, np.random.default_rng(0), mount=mount)
     q2 = q2 if q2 is not None else np.zeros((len(q1), 0))

@@ -250,8 +250,8 @@ def test_plan_reports_its_distance_from_the_best_possible(cell):
                    refine=False)
     assert y.optimality is not None and 1.0 <= y.optimality < 1.25
     # the bound itself, on a pool: below any subset's score
-    model, unknowns = pl._problem(cell.arm2)
-    nom = pl._nominal(cell.truth, unknowns)
+    model, unknowns = pl.planning_problem(cell.arm2)
+    nom = pl.nominal_poses(cell.truth, unknowns)
     _, _, poses = pl.candidate_pool(cell.arm1, cell.arm2, nom, pl.Camera(), 300, np.random.default_rng(4))
     L = whitened_jacobians(model, nom, poses, pose_noise("medium", model.measurements))
     sel = Selector(L, np.zeros((L.shape[-1],) * 2), "D", unknowns, np.zeros(L.shape[-1]))
