@@ -190,9 +190,16 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
         else:
             weights[6 * j:6 * j + 6] = 1.0
     sel = Selector(L, prior, criterion, unknowns, weights)
-    chosen = sel.greedy(n)
+    start = sel
+    if criterion != "D" and n > 1:
+        # the minimax is not smooth, which greedy and exchange handle poorly: they choose by the
+        # sum its relaxation bound weighs the blocks with (its Lagrangian weights), whose best
+        # design is the minimax's; the moves below then score the minimax itself
+        sel.lower_bound(n)
+        start = Selector(L, prior, criterion, unknowns, sel.dual_weights, combine="sum")
+    chosen = start.greedy(n)
     if exchange:
-        chosen = sel.exchange(chosen)
+        chosen = start.exchange(chosen)
     Q1 = q1[chosen]
     Q2 = q2[chosen] if q2 is not None else np.zeros((len(chosen), 0))
     Lc = L[chosen]

@@ -108,14 +108,22 @@ class Selector:
     *weights* (p,) mark the blocks of three parameters that count (nonzero weights): the score
     is the largest of the blocks' weighted traces of the inverse information (minimax: with
     the weights in units of a reference design, the worse of rotation and translation), the
-    weighted trace itself where one block counts."""
+    weighted trace itself where one block counts; with ``combine="sum"`` the sum of the blocks'
+    weighted traces (smooth: what greedy and exchange handle best).  :meth:`lower_bound` leaves
+    in ``dual_weights`` the combination of the blocks whose bound is the largest (the minimax
+    criterion's Lagrangian weights: its sum is the smooth criterion whose best design is the
+    minimax one)."""
 
-    def __init__(self, L: np.ndarray, prior: np.ndarray, criterion: str, unknowns, weights: np.ndarray):
+    def __init__(self, L: np.ndarray, prior: np.ndarray, criterion: str, unknowns, weights: np.ndarray,
+                 combine: str = "max"):
         self.L = L
         self.prior = prior
         self.criterion = criterion
         self.unknowns = unknowns
         self.weights = weights
+        self.combine = combine
+        self.dual_weights = weights
+        self._bounds: dict = {}
         p = L.shape[-1]
         w = np.asarray(weights, dtype=float)
         self.blocks = [np.arange(b, b + 3) for b in range(0, p - 2, 3) if np.any(w[b:b + 3] != 0)]
@@ -127,7 +135,9 @@ class Selector:
         """The largest weighted block trace of the inverse's diagonal(s) ``diag`` (..., p)."""
         w = self.weights if weights is None else weights
         sums = [np.sum(diag[..., b] * w[b], axis=-1) for b in self.blocks]
-        return np.max(sums, axis=0) if sums else np.zeros(diag.shape[:-1])
+        if not sums:
+            return np.zeros(diag.shape[:-1])
+        return np.sum(sums, axis=0) if self.combine == "sum" else np.max(sums, axis=0)
 
     def info(self, idx) -> np.ndarray:
         idx = list(idx)
@@ -169,12 +179,17 @@ class Selector:
         The minimax of two blocks is at least any convex combination of them, so its bound is
         the largest of the combinations' (shares :data:`_SHARES`).  For n = 1 the best single
         candidate's score, exact."""
+        if n not in self._bounds:
+            self._bounds[n] = self._lower_bound(n, iterations)
+        return self._bounds[n]
+
+    def _lower_bound(self, n: int, iterations: int) -> float:
         N = len(self.L)
         if n >= N:
             return self.score(self.info(range(N)))
         if n == 1:                  # one capture: the best single candidate, exactly
             return float(np.min(self.gains(self.prior, np.arange(N))))
-        if self.criterion == "D" or len(self.blocks) < 2:
+        if self.criterion == "D" or len(self.blocks) < 2 or self.combine == "sum":
             return self._fw_bound(n, self.weights, iterations)
         out = -math.inf
         for share in _SHARES:
@@ -182,7 +197,9 @@ class Selector:
             w[self.blocks[0]] = share * self.weights[self.blocks[0]]
             for b in self.blocks[1:]:
                 w[b] = (1 - share) / (len(self.blocks) - 1) * self.weights[b]
-            out = max(out, self._fw_bound(n, w, iterations))
+            bound = self._fw_bound(n, w, iterations)
+            if bound > out:
+                out, self.dual_weights = bound, w
         return out
 
     def _fw_bound(self, n: int, weights: np.ndarray, iterations: int) -> float:

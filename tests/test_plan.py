@@ -321,3 +321,12 @@ def test_minimax_criterion_gains_are_its_scores_and_its_bound_holds():
     bound = sel.lower_bound(8)
     assert all(bound <= sel.score(sel.info(rng.choice(60, 8, replace=False))) for _ in range(30))
     assert bound <= sel.score(sel.info(sel.exchange(sel.greedy(8))))
+    # the bound's Lagrangian weights: a convex combination of the blocks, whose smooth sum has
+    # the same bound (the designs plan_poses starts from)
+    dual = sel.dual_weights
+    share = dual[0] / w[0]
+    assert 0 < share < 1 and np.allclose(dual[3:6], (1 - share) * w[3:6]) and not np.any(dual[6:])
+    summed = Selector(L, np.zeros((12, 12)), "X", ("X", "Y"), dual, combine="sum")
+    Mi = np.linalg.inv(summed.info(range(8)))
+    assert summed.score(summed.info(range(8))) == pytest.approx(float(np.sum(dual * np.diag(Mi))))
+    assert summed.lower_bound(8) == pytest.approx(bound)
