@@ -131,8 +131,9 @@ class Selector:
         self.ridge = _RIDGE * max(scale, 1e-300) * np.eye(p)
         self._outer: np.ndarray | None = None
 
-    def _worst_block(self, diag: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-        """The largest weighted block trace of the inverse's diagonal(s) ``diag`` (..., p)."""
+    def _block_score(self, diag: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """The blocks' weighted traces of the inverse's diagonal(s) ``diag`` (..., p), combined: the
+        largest (minimax) or, with ``combine="sum"``, their sum."""
         w = self.weights if weights is None else weights
         sums = [np.sum(diag[..., b] * w[b], axis=-1) for b in self.blocks]
         if not sums:
@@ -156,7 +157,7 @@ class Selector:
         if self.criterion == "D" or not self.full_rank(M):
             sign, logdet = np.linalg.slogdet(M + self.ridge)
             return -logdet if sign > 0 else math.inf
-        return float(self._worst_block(np.diag(np.linalg.inv(M))))
+        return float(self._block_score(np.diag(np.linalg.inv(M))))
 
     def gains(self, M, pool) -> np.ndarray:
         """Score after adding each candidate of ``pool`` (vectorized, Woodbury)."""
@@ -168,9 +169,9 @@ class Selector:
             sign, logdet = np.linalg.slogdet(K)
             base = self.score(M)
             return np.where(sign > 0, base - logdet, math.inf)
-        # diag of M^-1 - G^T K^-1 G, then the worst block
+        # diag of M^-1 - G^T K^-1 G, then the blocks combined
         KiG = np.linalg.solve(K, G)
-        return self._worst_block(np.diag(Mi)[None] - np.einsum("kip,kip->kp", G, KiG))
+        return self._block_score(np.diag(Mi)[None] - np.einsum("kip,kip->kp", G, KiG))
 
     def lower_bound(self, n: int, iterations: int = 100) -> float:
         """A lower bound of the score over every set of n candidates: the relaxation over weights
