@@ -131,11 +131,10 @@ class Selector:
         self.ridge = _RIDGE * max(scale, 1e-300) * np.eye(p)
         self._outer: np.ndarray | None = None
 
-    def _block_score(self, diag: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    def _block_score(self, diag: np.ndarray) -> np.ndarray:
         """The blocks' weighted traces of the inverse's diagonal(s) ``diag`` (..., p), combined: the
         largest (minimax) or, with ``combine="sum"``, their sum."""
-        w = self.weights if weights is None else weights
-        sums = [np.sum(diag[..., b] * w[b], axis=-1) for b in self.blocks]
+        sums = [np.sum(diag[..., b] * self.weights[b], axis=-1) for b in self.blocks]
         if not sums:
             return np.zeros(diag.shape[:-1])
         return np.sum(sums, axis=0) if self.combine == "sum" else np.max(sums, axis=0)
