@@ -48,8 +48,8 @@ from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axyb import AXYB
 from axbycz.plan_refine import refine_in_joint_space
 from axbycz.plan_views import Camera, MOUNTS, as_matrix, candidate_pool, feasibility
-from axbycz.plan_design import (CRITERIA, Selector, pose_noise, predicted_sigmas, prior_information, whitened_jacobians,
-                                with_pixel_noise)
+from axbycz.plan_design import (CRITERIA, Selector, capture_floor, pose_noise, predicted_sigmas, prior_information,
+                                whitened_jacobians, with_pixel_noise)
 from axbycz.validation import as_covariances
 
 __all__ = ["Camera", "Plan", "plan_poses", "next_best", "poses_needed", "candidate_pool", "predicted_sigmas",
@@ -223,6 +223,15 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
         notes.append(f"the plan's criterion is {100 * (1 - opt):.2g}% better than the best any {len(order)} of the "
                      f"{len(q1)} candidates can give (their relaxation's lower bound): the joint-space moves went "
                      f"beyond the pool")
+    if criterion != "D":
+        # how far planning can go on the unknown at all: the floor of n captures as informative
+        # as the best seen (the candidates and the moved captures)
+        floor = capture_floor(np.concatenate([L, Lc]), sel.prior, len(order), unknowns.index(criterion))
+        got = by_step[-1][criterion]
+        notes.append(f"{criterion}: the plan's {got['rot_deg']:.3g} deg / {got['trans_mm']:.3g} mm; no "
+                     f"{len(order)} captures, none more informative than the best candidate, go below "
+                     f"{floor['rot_deg']:.3g} deg / {floor['trans_mm']:.3g} mm (the trace bound; where the plan "
+                     f"is near it, only more captures help)")
     poses_final, _ = feasibility(arm1, arm2, nom, sensor, margin, mount)(Q1, Q2)
     return Plan(q1=Q1, q2=None if q2 is None else Q2, predicted=by_step[-1],
                 predicted_by_step=by_step, criterion=criterion,

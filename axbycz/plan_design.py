@@ -18,7 +18,7 @@ from axbycz.presets import PAPER_LEVELS, paper_covariances
 from axbycz.residuals import residuals_and_jacobians
 from axbycz.plan_views import Camera
 
-__all__ = ["predicted_sigmas", "Selector", "CRITERIA"]
+__all__ = ["predicted_sigmas", "capture_floor", "Selector", "CRITERIA"]
 
 CRITERIA = ("D", "X", "Y", "Z")
 
@@ -99,6 +99,23 @@ def predicted_sigmas(information: np.ndarray, unknowns) -> dict:
 #: Shares of the first block in the weighted sums whose relaxation bounds bound the minimax
 #: criterion of two blocks from below (the largest of them is kept).
 _SHARES = (0.2, 0.35, 0.5, 0.65, 0.8)
+
+
+def capture_floor(L: np.ndarray, prior: np.ndarray, n: int, j: int) -> dict:
+    """{"rot_deg", "trans_mm"}: root-trace sigmas of unknown ``j``'s blocks below which no n
+    captures go if none gives more information on a block than the best of L (N, 6, p) does
+    (prior: the information already held).  A block's marginal covariance is at least the
+    inverse of its information block, and the trace of a 3x3 inverse at least 9 over the trace:
+    ``sigma^2 >= 9 / (tr(prior block) + n max_i tr(L_i,b^T L_i,b))``.  Where every capture gives
+    a block nearly the same information, a plan sits near this floor and only more captures
+    lower it."""
+    out = {}
+    for key, b, unit in (("rot_deg", slice(6 * j, 6 * j + 3), 180.0 / math.pi),
+                         ("trans_mm", slice(6 * j + 3, 6 * j + 6), 1e3)):
+        t = float(np.max(np.einsum("nip,nip->n", L[:, :, b], L[:, :, b]))) if len(L) else 0.0
+        total = float(np.trace(prior[b, b])) + n * t
+        out[key] = unit * math.sqrt(9.0 / total) if total > 0 else math.inf
+    return out
 
 
 class Selector:

@@ -330,3 +330,30 @@ def test_minimax_criterion_gains_are_its_scores_and_its_bound_holds():
     Mi = np.linalg.inv(summed.info(range(8)))
     assert summed.score(summed.info(range(8))) == pytest.approx(float(np.sum(dual * np.diag(Mi))))
     assert summed.lower_bound(8) == pytest.approx(bound)
+
+
+def test_the_plan_states_the_floor_no_captures_go_below():
+    """The trace bound (plan_design.capture_floor) is below the predicted sigmas of every subset
+    of the captures it is taken over; with a fixed sensor and the target on a UR5 (eye to hand)
+    each capture gives X's rotation the same information, so the plan for X sits on the floor
+    and its note says so."""
+    import gtsam
+
+    from axbycz.kinematics import Arm
+    from axbycz.plan_design import capture_floor, predicted_sigmas
+
+    rng = np.random.default_rng(1)
+    L = rng.normal(size=(40, 6, 12))
+    floor = capture_floor(L, np.zeros((12, 12)), 6, 0)
+    for _ in range(20):
+        idx = rng.choice(40, 6, replace=False)
+        got = predicted_sigmas(np.einsum("nip,niq->pq", L[idx], L[idx]), ("X", "Y"))["X"]
+        assert got["rot_deg"] >= floor["rot_deg"] and got["trans_mm"] >= floor["trans_mm"]
+    arm = Arm.by_name("ur5")
+    nom = {"X": gtsam.Pose3(gtsam.Rot3.Rz(0.2), np.array([0.02, -0.01, 0.03])),
+           "Y": gtsam.Pose3(gtsam.Rot3.Rx(np.pi), np.array([0.45, 0.0, 0.75]))}
+    covs = {k: v for k, v in paper_covariances("medium").items() if k in "AB"}
+    plan = plan_poses(arm, None, nom, 8, covs, criterion="X", seed=0, candidates=500, mount="eye_to_hand")
+    note = next(n for n in plan.notes if "trace bound" in n)
+    below = float(note.split("go below ")[1].split(" deg")[0])
+    assert below <= plan.predicted["X"]["rot_deg"] + 5e-4 and plan.predicted["X"]["rot_deg"] < 1.02 * below
