@@ -155,6 +155,8 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
     try:
         r = calibrate_axbycz(A2, B, C2, **kwargs)
     except (ImplausibleDataError, DegenerateDataError) as err:
+        if isinstance(err, ImplausibleDataError) and err.cause is not None:
+            raise                       # a named mistake (B inverted, ...) explains the data, not the pairing
         raise _unpaired_refusal(err, details, len(B)) from err
     n_groups = len(details["still"])
     read = " (runs of records with one arm still, read from the data)" if found else ""
@@ -167,9 +169,13 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
 
 
 def _unpaired_refusal(err: ValueError, details: dict, n: int) -> ValueError:
-    """The paired fit's refusal on a recovered pairing, said as the mode's: the same error type
-    (its findings or directions kept), the message naming the pairing as the likely cause."""
-    what = str(err).split(". No rigid loop fits")[0].rstrip(".")
+    """The paired fit's refusal on a recovered pairing where no mistake in the data explains it,
+    said as the mode's: the same error type (its findings or directions kept), the message
+    naming the pairing as the likely cause."""
+    if isinstance(err, ImplausibleDataError):
+        what = f"AXB=YCZ: implausible data ({'; '.join(err.findings)})"
+    else:
+        what = str(err).rstrip(".")
     if not details["reassigned"]:
         hint = ("no record was re-paired (the rows were in order), so the data themselves are at fault, "
                 "not their order")

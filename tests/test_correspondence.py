@@ -243,3 +243,15 @@ def test_a_pairing_that_cannot_be_recovered_is_refused_as_the_modes():
     r = axbycz.calibrate(m["A"], m["B"], m["C"], correspondence="unknown", groups=trial)
     assert max(np.degrees(np.linalg.norm(gtsam.Pose3.Logmap(gtsam.Pose3(p.truth[u]).between(r.estimates[u]))[:3]))
                for u in "XYZ") < 3.0
+
+
+@pytest.mark.slow
+def test_a_named_mistake_is_kept_in_the_correspondence_free_mode():
+    """B inverted as well as scrambled: the refusal names the inversion (a mistake that explains
+    the data), not the pairing."""
+    p, m, trial, rng = _capture(5)
+    B = np.linalg.inv(_scrambled(m["B"], trial, 1.0, rng))
+    with pytest.raises(ImplausibleDataError) as info:
+        axbycz.calibrate(m["A"], B, m["C"], correspondence="unknown", groups=trial)
+    assert info.value.cause == "invert B" and "B looks inverted" in str(info.value)
+    assert "re-paired" not in str(info.value)
