@@ -21,8 +21,13 @@ _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
         "auto": consensus initialization when gross outliers are seen, a Cauchy fit while
         any measurement is flagged, then the Gaussian fit of the measurements not flagged;
         "cauchy"/"huber": that m-estimator on every measurement; None: a pure Gaussian fit.
-    method : "mle" or "linear"
-        Maximum-likelihood factor graph (Levenberg-Marquardt) or the linear method.
+    method : "mle", "linear" or "fixed"
+        Maximum-likelihood factor graph (Levenberg-Marquardt), the linear method, or "fixed":
+        the estimates held at ``guess`` (every unknown given), for how a calibration fits new
+        data: the noise estimated at it (REML), outliers flagged (and left out of the noise
+        unless ``robust`` is None) and the residuals; no covariance (as "linear").  A held
+        estimate that is off shows as more noise than the ML fit's (compare with method="mle");
+        where no plausible noise fits, an ImplausibleDataError names the held estimates.
     params : CalibrationParams, optional
         All other options; keyword options (e.g. ``covariance="sandwich"``) override its fields."""
 

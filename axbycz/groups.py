@@ -49,6 +49,9 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     if len(given) != 1:
         raise ValueError("give exactly one of placement=, robot=, tool= (a label per measurement)")
     (grouping, labels), = given.items()
+    if kwargs.get("method") == "fixed":
+        raise ValueError(f"method='fixed' holds one set of unknowns at the guess; with {grouping}= groups it is not "
+                         f"supported: evaluate each group's records on their own")
     grouped = GROUPINGS[grouping]
     options = {k: v for k, v in kwargs.items() if k not in ("cov_A", "cov_B", "cov_C", "guess", "robust", "method",
                                                            "params", "scale")}

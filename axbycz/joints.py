@@ -227,7 +227,7 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
             findings=exc.findings) from None
     result = dataclasses.replace(result, diagnostics=dataclasses.replace(
         result.diagnostics, encoder_mode=mode, warnings=result.diagnostics.warnings + violations))
-    if mode == "propagated" or method == "linear":
+    if mode == "propagated" or method != "mle":
         return result
     if np.any(np.diag(S1) <= 0) or np.any(np.diag(S2) <= 0):
         raise ValueError("mode='joint_space' needs a positive encoder sigma for every joint")

@@ -20,7 +20,8 @@ Design
   a fraction e is of order e^2, so 1% costs nothing measurable, while re-weighting whenever
   the estimate moves a tenth of a shrinking sigma re-weighted at every chunk), and at each *epoch*: when the data have doubled since the
   last one, the noise (if estimated) is re-estimated by calibrate() on EPOCH_SAMPLE
-  measurements evenly spread over all, from ISAM2's estimate, and ISAM2 is rebuilt on every
+  measurements evenly spread over all, at ISAM2's estimate (held: method="fixed"; from it,
+  for a scaled loop), and ISAM2 is rebuilt on every
   measurement with weights at that estimate.  The rebuild is O(N) per epoch (O(1) amortized
   per measurement), the noise re-estimation bounded.
 * :meth:`OnlineCalibration.result` gives the full CalibrationResult: calibrate() on all the
@@ -161,7 +162,7 @@ class OnlineCalibration:
                 self._poses[m] = [joined]
         return {m: v[0] for m, v in self._poses.items()}
 
-    def _calibrate(self, guess=None, sample: int | None = None) -> CalibrationResult:
+    def _calibrate(self, guess=None, sample: int | None = None, method: str | None = None) -> CalibrationResult:
         a = self._arrays()
         if sample is not None and self.n > sample:
             pick = np.linspace(0, self.n - 1, sample).round().astype(int)
@@ -169,6 +170,8 @@ class OnlineCalibration:
         kw = dict(self._fit_kw)
         if guess:
             kw["guess"] = {k: v for k, v in guess.items() if k != SCALE}
+        if method is not None:
+            kw["method"] = method
         return _FIT[self.problem](*(a[m] for m in self.model.measurements), **kw)
 
     def _try_start(self) -> None:
@@ -248,7 +251,10 @@ class OnlineCalibration:
         """The noise re-estimated on an evenly spread sample (from the current estimate), the
         weights at ISAM2's estimate of all data."""
         est = self._current()
-        self._rebuild(self._calibrate(est, sample=EPOCH_SAMPLE), est)
+        # the noise at ISAM2's estimate of all data (held, method="fixed"): the sample's own fit
+        # would not be used, and costs as much again
+        method = "mle" if self.model.scaled else "fixed"
+        self._rebuild(self._calibrate(est, sample=EPOCH_SAMPLE, method=method), est)
 
     def _flush(self) -> None:
         """Pending measurements into ISAM2 as chunk factors; re-weight if the estimate moved."""

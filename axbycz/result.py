@@ -54,7 +54,8 @@ class Initialization:
     Attributes
     ----------
     method : str
-        ``"guess"``, ``"kronecker"``, ``"multistart"``, ``"consensus"`` or ``"closed_form"``.
+        ``"guess"``, ``"kronecker"``, ``"multistart"``, ``"consensus"``, ``"closed_form"`` or
+        ``"fixed"`` (method="fixed": the guess itself, its misfit from the loop's residuals).
     estimates : dict of str -> gtsam.Pose3
     rotation_rms_deg : float
         RMS rotation misfit of the loop at the estimate, degrees (from the algebraic cost).

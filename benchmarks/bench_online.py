@@ -1,6 +1,6 @@
 """Per-add latency of OnlineCalibration (ISAM2, chunked batch factors) up to N measurements.
 
-Usage: python benchmarks/bench_online.py [--n 1000] [--out FILE]
+Usage: python benchmarks/bench_online.py [--n 1000,2000] [--out FILE]
 Writes a markdown table to FILE and prints it.
 Target (issue 11): per-add latency at 1000 measurements median <= 2 ms and p95 <= 10 ms; the
 final result within 0.05 sigma of calibrate() on the same data.
@@ -54,15 +54,16 @@ def run(n: int, given: bool, seed: int = 0) -> list:
 
 def main(argv=None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--n", default="1000,2000", help="comma-separated N (each run adds N one at a time)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results_online.md"))
     args = ap.parse_args(argv)
-    rows = [run(args.n, True), run(args.n, False)]
+    rows = [run(n, given) for n in (int(v) for v in str(args.n).split(",")) for given in (True, False)]
     text = ("# OnlineCalibration latency\n\n"
             f"Machine: {machine()}. Measurements added one at a time; latency of the adds among the last "
             "20% (up to N), chunks of 50 measurements per ISAM2 factor, re-weighted when the residual "
-            "covariances would change by 1%; 'max all' over every add: an epoch (noise and weights "
-            "re-estimated by calibrate() on all data when they have doubled: at 2x the ready size, 4x, ...). "
+            "covariances would change by 1%; 'max all' over every add: an epoch when the data have doubled "
+            "since the last (the noise re-estimated on 192 measurements spread over all at ISAM2's estimate, "
+            "held: calibrate(method='fixed'); ISAM2 rebuilt on all data, O(N)). "
             "`.estimates` read after every add (median / max). Distance: ISAM2's estimate (after flush()) "
             "from calibrate() on the same data, in posterior sigmas (worst unknown).\n\n"
             + table(["noise", "N", "median (ms)", "p95 (ms)", "p99 (ms)", "max (ms)", "max all (ms)",

@@ -15,6 +15,7 @@ from axbycz.cliutil import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outp
                             print_report, progress)
 from axbycz.cli.args import SIGMA, HelpFormatter, fit_options, mm_deg, parse_noise, pose_arg, ranged, truth_for
 from axbycz.cli.streams import calibrate_streams_command
+from axbycz.engine import METHODS
 
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
@@ -324,8 +325,9 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
                    help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
     c.add_argument("--scale", choices=["estimate"],
                    help="B's translations known up to a scale (e.g. monocular visual odometry): estimate it")
-    c.add_argument("--method", choices=["mle", "linear"], default="mle",
-                   help="maximum likelihood on the factor graph, or the paper's linear method")
+    c.add_argument("--method", choices=list(METHODS), default="mle",
+                   help="maximum likelihood on the factor graph, the paper's linear method, or 'fixed': the "
+                        "estimates held at the guess (every --guess-* given), to see how a calibration fits new data")
     c.add_argument("--max-iterations", type=ranged(int, 0), metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",

@@ -174,6 +174,9 @@ def reweight_and_optimize(inp: Input, init: Initialization, keys: dict) -> Fit:
                noise_iterations=noise_it, V=V)
     if inp.method == "linear":
         return fit
+    if inp.method == "fixed":
+        _settle_at_estimate(inp, noise, fit, level)
+        return fit
     stages = _stages(inp, flags)
     for loss, drop in stages:
         _run_stage(inp, noise, keys, fit, loss, drop, level)
@@ -182,6 +185,24 @@ def reweight_and_optimize(inp: Input, init: Initialization, keys: dict) -> Fit:
         for loss, drop in (("cauchy", False), (None, True)):
             _run_stage(inp, noise, keys, fit, loss, drop, level)
     return fit
+
+
+def _settle_at_estimate(inp: Input, noise: NoiseState, fit: Fit, level: float) -> None:
+    """method="fixed": the measurements flagged at the held estimate left out (unless ``robust``
+    is None) and the noise re-estimated on the others, until the flags no longer change."""
+    if inp.robust is None:
+        return
+    for _ in range(inp.params.noise_passes):
+        if not fit.flags.any() or np.array_equal(fit.used, ~fit.flags):
+            break
+        fit.used = ~fit.flags
+        if fit.components:
+            comps, theta, cov, it, (P, V) = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
+                                                           fit.components, fit.theta, fit.used)
+            fit.noise_iterations += it
+            fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
+            fit.covs = ResidualNoise.total(P, V, theta)
+        fit.flags = _flag(fit.whitened(), level)
 
 
 def _run_stage(inp: Input, noise: NoiseState, keys: dict, fit: Fit, loss, drop: bool, level: float) -> None:

@@ -15,6 +15,7 @@ from axbycz.factors.measurements import MeasurementStack, measurement_stack
 from axbycz.factors.loop import LoopModel, parameter_names
 from axbycz.factors.noise import ROBUST_LOSSES
 from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
+from axbycz.residuals import residual_vectors
 from axbycz.result import Initialization
 from axbycz.engine.params import METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SENSOR, CalibrationParams
 from axbycz.engine.problems import ProblemSpec, loop_variant
@@ -112,6 +113,18 @@ def _correlated(model: LoopModel, covs: dict, correlated, n: int) -> tuple:
     return covs, out
 
 
+def _check_fixed(model: LoopModel, guess, scale, shifts) -> None:
+    """method="fixed" holds every unknown at the guess: each must be given, and nothing else
+    may be estimated (a scale or a time shift has no value to hold)."""
+    missing = [k for k in model.unknowns if not isinstance(guess, dict) or k not in guess]
+    if missing:
+        raise ValueError(f"method='fixed' holds every unknown at the guess: give guess with "
+                         f"{', '.join(model.unknowns)} ({', '.join(missing)} missing)")
+    if scale or shifts:
+        raise ValueError("method='fixed' holds the poses at the guess, but a scale or time shift would have to be "
+                         "estimated: drop scale/the streams' offsets, or use method='mle'")
+
+
 def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, method,
               params: CalibrationParams, scale=None, shifts: dict | None = None,
               probe: dict | None = None, correlated: dict | None = None) -> Input:
@@ -120,6 +133,8 @@ def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, m
         raise ValueError(f"scale must be None or 'estimate', got {scale!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method == "fixed":
+        _check_fixed(model, guess, scale, shifts)
     if robust is not None and robust != ROBUST_DEFAULT and robust not in ROBUST_LOSSES:
         raise ValueError(f"robust must be None, {ROBUST_DEFAULT!r} or one of {ROBUST_LOSSES}, got {robust!r}")
     arrays = {name: as_pose_array(poses[name], name) for name in model.measurements}
@@ -156,4 +171,10 @@ def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, m
 
 # ----------------------------------------------------------------------------- initialize
 def initialize_problem(inp: Input) -> Initialization:
+    """The initial estimate: the problem's initializer, or (method="fixed") the guess itself, with
+    the RMS of its loop's rotation residuals."""
+    if inp.method == "fixed":
+        v = residual_vectors(inp.model, inp.guess, inp.stack)
+        rms = float(np.degrees(np.sqrt(np.mean(np.sum(v[:, :3] ** 2, axis=1)))))
+        return Initialization("fixed", dict(inp.guess), rms)
     return inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None, inp.scale)

@@ -152,7 +152,15 @@ def check_plausible(inp: Input, fit: Fit, findings_of) -> None:
 
 def _refuse_implausible(inp: Input, findings: list, base_misfit=None) -> None:
     """Raise ImplausibleDataError for ``findings``, naming the likely mistake (or
-    DegenerateDataError when the arms barely rotate: then no fit can succeed)."""
+    DegenerateDataError when the arms barely rotate: then no fit can succeed).  With the
+    estimates held (method="fixed") it is they that do not fit: no mistake in the data is
+    looked for."""
+    if inp.method == "fixed":
+        raise ImplausibleDataError(
+            f"{inp.model.name}: the data do not fit the held estimates with plausible noise ({'; '.join(findings)}). "
+            f"The calibration does not hold for these data, or they hold a mistake: calibrate them "
+            f"(method='mle') to tell which. To evaluate anyway pass check_plausibility=False (--no-plausibility).",
+            findings=findings)
     # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
     # fails too: that is degeneracy, not a mistake in the data
     check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")

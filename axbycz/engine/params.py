@@ -17,7 +17,9 @@ from axbycz.plausibility import PlausibilityLimits
 from axbycz.stats import chi2_isf, chi2_quantile, norm_isf
 
 
-METHODS = ("mle", "linear")
+#: How the estimates are obtained: maximum likelihood, the linear method, or held at the guess
+#: ("fixed": every unknown given; the noise, outliers and residuals are those of the data at it).
+METHODS = ("mle", "linear", "fixed")
 ROBUST_DEFAULT = "auto"
 COVARIANCES = ("auto", "model", "sandwich", "hac")
 #: Residual degrees of freedom needed to estimate noise levels (a variance from 6 dof has a
