@@ -248,8 +248,8 @@ class OnlineCalibration:
         self._weighted_at = est
 
     def _epoch(self) -> None:
-        """The noise re-estimated on an evenly spread sample (from the current estimate), the
-        weights at ISAM2's estimate of all data."""
+        """The noise re-estimated on an evenly spread sample at ISAM2's estimate of all data, the
+        weights at that estimate."""
         est = self._current()
         # the noise at ISAM2's estimate of all data (held, method="fixed"): the sample's own fit
         # would not be used, and costs as much again
