@@ -18,12 +18,19 @@ Design
   ``removeFactorIndices``) when they would change by more than ``reweight_tol`` (relative, on
   the newest chunk's residual covariances: the estimate's efficiency loss from weights off by
   a fraction e is of order e^2, so 1% costs nothing measurable, while re-weighting whenever
-  the estimate moves a tenth of a shrinking sigma re-weighted at every chunk), and at each *epoch*: when the data have doubled since the
-  last one, the noise (if estimated) is re-estimated by calibrate() on EPOCH_SAMPLE
-  measurements evenly spread over all, at ISAM2's estimate (held: method="fixed"; from it,
-  for a scaled loop), and ISAM2 is rebuilt on every
-  measurement with weights at that estimate.  The rebuild is O(N) per epoch (O(1) amortized
-  per measurement), the noise re-estimation bounded.
+  the estimate moves a tenth of a shrinking sigma re-weighted at every chunk), and at each
+  *epoch*: when the data have doubled since the last one, the noise (if estimated) is
+  re-estimated at ISAM2's estimate and ISAM2 is rebuilt on every measurement with weights at
+  it.  The rebuild is O(N) per epoch (O(1) amortized per measurement).
+* **Noise from every measurement, a chunk at a time.**  After each rebuild and each flush the
+  chunks are queued; an add with nothing else to do takes one chunk's Fisher-scoring system of
+  the variance components (axbycz.reml.scoring_sums: its residuals at the estimate of the
+  moment, weights at the epoch's noise, outliers by the chunk's own scale left out) and adds it
+  to running sums.  An epoch's noise is then one scoring step from them
+  (axbycz.reml.scoring_solution): the ML noise of all data at ISAM2's estimate, at the cost of a
+  K x K solve.  Until the sums hold EPOCH_SAMPLE measurements, and for a camera-shaped or
+  scaled noise model, calibrate() re-estimates it on an evenly spread sample with the estimate
+  held (method="fixed"; from it, for a scaled loop).
 * :meth:`OnlineCalibration.result` gives the full CalibrationResult: calibrate() on all the
   data from the current estimate (so it is within convergence tolerance of the batch
   result on the same data); :attr:`estimates`, :meth:`covariance` and :meth:`sigmas_deg_mm`
@@ -35,6 +42,7 @@ Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Callable
 
@@ -42,14 +50,17 @@ import gtsam
 import numpy as np
 
 from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
-from axbycz.engine import SPECS, resolve_params, scaled_model
+from axbycz.engine import SPECS, resolve_params, residual_scale, scaled_model
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.evaluation import residual_covariances
+from axbycz.noise_estimation import NoiseComponent, ResidualNoise
+from axbycz.reml import scoring_solution, scoring_sums
+from axbycz.residuals import residual_vectors
 from axbycz.factors.measurements import measurement_stack
 from axbycz.graph import default_keys, initial_values, read_estimates
-from axbycz.result import CalibrationResult
+from axbycz.result import CalibrationResult, NoiseSummary
 from axbycz.validation import as_pose_array
 
 __all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
@@ -60,10 +71,11 @@ READY_GROWTH = 1.25
 EPOCH_GROWTH = 2.0
 #: Chunk factors kept as such; older ones are summarized into one linear factor (below).
 COMPACT_AFTER = 4
-#: An epoch re-estimates the noise on at most this many measurements, evenly spread over all
-#: (its cost bounded whatever N): REML from 192 x 6 residuals has a relative standard error of
-#: about 4% per variance: the estimate stays within 0.03 sigma of the batch one (1000 measurements;
-#: 0.16 sigma with 128), and result() still calibrates on every measurement.
+#: Before the running noise statistics hold this many measurements (and for a camera-shaped or
+#: scaled noise model, which they do not update), an epoch re-estimates the noise by calibrate()
+#: on at most this many measurements evenly spread over all (its cost bounded whatever N).  On
+#: 192 alone the distance to the batch result was 0.03-0.17 sigma at N = 1000-2000 (six runs): the
+#: variances' 4-8% standard errors, where the statistics of every measurement give 0.03.
 EPOCH_SAMPLE = 192
 
 _FIT: dict[str, Callable[..., CalibrationResult]] = {
@@ -94,7 +106,7 @@ class OnlineCalibration:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
         if not (isinstance(reweight_tol, (int, float)) and np.isfinite(reweight_tol) and reweight_tol > 0):
             raise ValueError(f"reweight_tol must be a number > 0, got {reweight_tol!r}")
-        resolve_params(params, options)              # an unknown or out-of-range option: now, not at the first fit
+        self._params = resolve_params(params, options)   # an unknown or out-of-range option: now, not at the first fit
         spec = SPECS[problem]
         self.problem = problem
         self.model = scaled_model(spec.model) if scale else spec.model
@@ -117,6 +129,9 @@ class OnlineCalibration:
         self._pose_covs: dict = {}         # measured pose -> 6x6 used for the weights
         self._weighted_at: dict = {}       # the estimate the weights were computed at
         self._epoch_n = 0
+        self._noise: NoiseSummary | None = None     # the noise the weights are at
+        self._stats: list = []             # [F, b, measurements] of the running noise statistics
+        self._queue: list = []             # chunk spans whose statistics are still to be taken
         self._next_try = self._min
         self._not_ready: DegenerateDataError | None = None
         self.last_result: CalibrationResult | None = None
@@ -146,6 +161,8 @@ class OnlineCalibration:
             self._epoch()
         elif self.n - self._in_isam >= self.chunk:
             self._flush()
+        elif self._queue:                  # an add with nothing else to do takes one chunk's statistics
+            self._accumulate(*self._queue.pop())
 
     @property
     def ready(self) -> bool:
@@ -185,7 +202,7 @@ class OnlineCalibration:
         self._rebuild(r)
 
     # ------------------------------------------------------------------ ISAM2
-    def _noise_covs(self, r: CalibrationResult) -> dict:
+    def _noise_covs(self, noise) -> dict:
         """Per measured pose, the 6x6 covariance the weights use: the given one, or from the
         estimated components (a pooled component's variance split equally between its poses)."""
         out = {}
@@ -196,7 +213,7 @@ class OnlineCalibration:
             else:
                 c = np.asarray(c, dtype=float)
                 out[m] = np.diag(c ** 2) if c.shape == (6,) else c
-        for pose, c in r.noise.pose_covariances(self.model.measurements).items():
+        for pose, c in noise.pose_covariances(self.model.measurements).items():
             if c is not None:
                 out[pose] = out[pose] + c
         return out
@@ -222,15 +239,17 @@ class OnlineCalibration:
         S = S + 1e-18 * np.eye(6)              # noise-free data: keep the whitening finite
         return whitened_batch_factor(self.model, [self.keys[k] for k in self._names], stack, S)
 
-    def _rebuild(self, r: CalibrationResult, est: dict | None = None) -> None:
-        """A new epoch's ISAM2 from result ``r``: its noise, weights at ``est`` (default: its
-        estimate)."""
+    def _rebuild(self, r: CalibrationResult, est: dict | None = None, noise=None) -> None:
+        """A new epoch's ISAM2 from result ``r``: the noise ``noise`` (default: r's), weights at
+        ``est`` (default: r's estimate); the running noise statistics start again at that noise,
+        every chunk queued for them."""
         self.last_result = r
         if est is None:
             est = dict(r.estimates)
             if self.model.scaled:
                 est[SCALE] = r.scale
-        self._pose_covs = self._noise_covs(r)
+        self._noise = noise or r.noise
+        self._pose_covs = self._noise_covs(self._noise)
         params = gtsam.ISAM2Params()
         self._isam = gtsam.ISAM2(params)
         self._factors = []
@@ -246,15 +265,61 @@ class OnlineCalibration:
         self._in_isam = self.n
         self._epoch_n = self.n
         self._weighted_at = est
+        self._stats = []
+        self._queue = [(f, l) for _, f, l in reversed(self._factors)] if self._running_statistics() else []
 
     def _epoch(self) -> None:
-        """The noise re-estimated on an evenly spread sample at ISAM2's estimate of all data, the
-        weights at that estimate."""
+        """The noise re-estimated at ISAM2's estimate of all data, the weights at that estimate:
+        one Fisher-scoring step of the running statistics once they hold EPOCH_SAMPLE
+        measurements, else calibrate() on an evenly spread sample with the estimate held."""
         est = self._current()
+        if self._stats and self._stats[2] >= EPOCH_SAMPLE:
+            assert self._noise is not None and self.last_result is not None
+            theta = scoring_solution(self._stats[0], self._stats[1])
+            comps = [{**c, "sigma": float(np.sqrt(t)), "sigma_se": float("nan")}
+                     for c, t in zip(self._noise.components, theta)]
+            self._rebuild(self.last_result, est, dataclasses.replace(self._noise, components=comps))
+            return
         # the noise at ISAM2's estimate of all data (held, method="fixed"): the sample's own fit
         # would not be used, and costs as much again
         method = "mle" if self.model.scaled else "fixed"
         self._rebuild(self._calibrate(est, sample=EPOCH_SAMPLE, method=method), est)
+
+    def _running_statistics(self) -> bool:
+        """The epochs' noise can come from running statistics: estimated isotropic or per-axis
+        components (not a camera's, whose shape follows each pose), an unscaled loop."""
+        noise = self._noise
+        return (noise is not None and noise.source != "given" and bool(noise.components)
+                and not self.model.scaled and all(c.get("shape") is None for c in noise.components))
+
+    def _accumulate(self, first: int, last: int) -> None:
+        """Add the scoring system of the measurements ``first:last`` (at the current estimate and
+        the weights' noise; those the chunk's own residual scale flags left out) to the running
+        noise statistics."""
+        assert self._noise is not None
+        est = self._current()
+        stack = self._chunk_stack(self._arrays(), first, last)
+        given = {m: self._given_covariance(m, last - first) for m in self.model.measurements}
+        comps = [NoiseComponent(c["kind"], tuple(c["poses"]), c["axis"]) for c in self._noise.components]
+        rn = ResidualNoise(self.model, stack, given, comps)
+        P, V = rn.propagated(est), rn.component_matrices(est)
+        theta = np.array([c["sigma"] ** 2 for c in self._noise.components])
+        v = residual_vectors(self.model, est, stack)
+        S = ResidualNoise.total(P, V, theta)
+        w2 = np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
+        keep = w2 <= self._params.outlier_level(self.n) * residual_scale(w2)
+        F, b = scoring_sums(v[keep], P[keep], V[:, keep], theta)
+        if self._stats:
+            F, b = F + self._stats[0], b + self._stats[1]
+        self._stats = [F, b, int(keep.sum()) + (self._stats[2] if self._stats else 0)]
+
+    def _given_covariance(self, pose: str, n: int):
+        """(n, 6, 6) given noise of measured ``pose`` (None: noise-free or estimated)."""
+        c = self._covs[pose]
+        if c is None or isinstance(c, str):
+            return None
+        c = np.asarray(c, dtype=float)
+        return np.broadcast_to(np.diag(c ** 2) if c.shape == (6,) else c, (n, 6, 6))
 
     def _flush(self) -> None:
         """Pending measurements into ISAM2 as chunk factors; re-weight if the estimate moved."""
@@ -271,6 +336,8 @@ class OnlineCalibration:
         res = self._isam.update(graph, gtsam.Values())
         self._factors += [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), spans)]
         self._in_isam = self.n
+        if self._running_statistics():
+            self._queue[:0] = spans[::-1]          # taken after those queued before (pop() from the end)
         if self._weights_change(self._current(), a, spans[-1]) > self.reweight_tol:
             self._reweight()
         if len(self._factors) > COMPACT_AFTER:
@@ -350,6 +417,15 @@ class OnlineCalibration:
         DegenerateDataError while not ready."""
         self._require_ready()
         return self._current()
+
+    @property
+    def noise(self) -> NoiseSummary:
+        """The noise model the weights use now (NoiseSummary): the given one, or the last epoch's
+        estimate (the components' ``sigma_se`` is nan where it came from the running statistics);
+        DegenerateDataError while not ready."""
+        self._require_ready()
+        assert self._noise is not None
+        return self._noise
 
     def covariance(self, name: str) -> np.ndarray:
         """ISAM2's current marginal covariance of unknown ``name`` (6x6, GTSAM Pose3 tangent at

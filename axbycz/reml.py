@@ -13,7 +13,8 @@ from scipy.optimize import nnls
 
 from axbycz.stats import chi2_sf, norm_isf
 
-__all__ = ["THETA_FLOOR", "CAP_FACTOR", "total_covariance", "variance_components", "component_score"]
+__all__ = ["THETA_FLOOR", "CAP_FACTOR", "total_covariance", "variance_components", "component_score",
+           "scoring_sums", "scoring_solution"]
 
 #: Smallest variance component (a sigma of 1e-12 rad or m: noise-free data).
 THETA_FLOOR = 1e-24
@@ -128,6 +129,30 @@ def component_score(J, v, P, V, theta, k: int) -> tuple:
     a, dof = eff / mean, mean ** 2 / eff
     p = chi2_sf(max(mean + s, 0.0) / a, dof)
     return (norm_isf(p) if 0.0 < p < 1.0 else (np.inf if p == 0.0 else -np.inf)), p
+
+
+def scoring_sums(v: np.ndarray, P: np.ndarray, V: np.ndarray, theta) -> tuple:
+    """The Fisher-scoring system ``F theta = b`` of the maximum-likelihood variance components
+    at fixed residuals, as sums over measurements (so that sets of measurements add):
+    ``F_kl = sum_n tr(W V_k W V_l)``, ``b_k = sum_n (v^T W V_k W v - tr(W V_k W P))`` with
+    ``W = (P + sum theta V)^-1``.  v (N, 6), P (N, 6, 6), V (K, N, 6, 6).  It is the REML system
+    of :func:`variance_components` without the projection on the fit (its terms are of order
+    p / N: for residuals at an estimate held from many more measurements).  (F (K, K), b (K,))."""
+    W = np.linalg.inv(total_covariance(P, V, theta))
+    W = 0.5 * (W + np.swapaxes(W, -1, -2))
+    X = W[None] @ V                                       # W V_k
+    Wv = (W @ v[..., None])[..., 0]
+    b = np.sum((V @ Wv[None, ..., None])[..., 0] * Wv[None], axis=(1, 2))
+    if np.any(P):
+        b -= _pair_traces(X, (W @ P)[None])[:, 0]
+    F = _pair_traces(X, X)
+    return 0.5 * (F + F.T), b
+
+
+def scoring_solution(F: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The non-negative solution (each at least THETA_FLOOR) of a scoring system ``F theta = b``
+    (:func:`scoring_sums`): one Fisher-scoring step from the ``theta`` the sums were taken at."""
+    return np.maximum(_nonnegative_solve(F, b), THETA_FLOOR)
 
 
 def _nonnegative_solve(F: np.ndarray, b: np.ndarray) -> np.ndarray:

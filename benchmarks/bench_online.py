@@ -57,17 +57,27 @@ def main(argv=None) -> str:
     ap.add_argument("--n", default="1000,2000", help="comma-separated N (each run adds N one at a time)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results_online.md"))
     args = ap.parse_args(argv)
-    rows = [run(n, given) for n in (int(v) for v in str(args.n).split(",")) for given in (True, False)]
+    rows = []
+    for n in (int(v) for v in str(args.n).split(",")):
+        for given in (True, False):
+            row = run(n, given)
+            worst = float(row[-1])
+            if not given:         # the distance depends on the draw of the noise: its largest over seeds 0-3
+                worst = max([worst] + [float(run(n, given, seed=s)[-1]) for s in range(1, 4)])
+            rows.append(row + [f"{worst:.3g}"])
     text = ("# OnlineCalibration latency\n\n"
             f"Machine: {machine()}. Measurements added one at a time; latency of the adds among the last "
             "20% (up to N), chunks of 50 measurements per ISAM2 factor, re-weighted when the residual "
             "covariances would change by 1%; 'max all' over every add: an epoch when the data have doubled "
-            "since the last (the noise re-estimated on 192 measurements spread over all at ISAM2's estimate, "
-            "held: calibrate(method='fixed'); ISAM2 rebuilt on all data, O(N)). "
+            "since the last (the noise re-estimated at ISAM2's estimate: one Fisher-scoring step of statistics "
+            "taken a chunk per add, or calibrate(method='fixed') on 192 measurements while they hold fewer; "
+            "ISAM2 rebuilt on all data, O(N)). "
             "`.estimates` read after every add (median / max). Distance: ISAM2's estimate (after flush()) "
-            "from calibrate() on the same data, in posterior sigmas (worst unknown).\n\n"
+            "from calibrate() on the same data, in posterior sigmas (worst unknown); with the noise estimated "
+            "also the worst over seeds 0-3 (the noise estimate's draw).\n\n"
             + table(["noise", "N", "median (ms)", "p95 (ms)", "p99 (ms)", "max (ms)", "max all (ms)",
-                     ".estimates (ms)", "mean over all adds (ms)", "distance (sigma)"], rows) + "\n")
+                     ".estimates (ms)", "mean over all adds (ms)", "distance (sigma)",
+                     "distance, worst of seeds 0-3"], rows) + "\n")
     write_atomic(args.out, text)
     print(text)
     return text

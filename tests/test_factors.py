@@ -180,6 +180,46 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
     assert np.all(np.abs(est.mean(axis=0) - theta) < 4 * se), (est.mean(axis=0), theta, se)
 
 
+def test_scoring_sums_are_the_ml_system_and_add_over_sets():
+    """axbycz.reml.scoring_sums against the per-measurement definition (F_kl = sum tr(W V_k W
+    V_l), b_k = sum v^T W V_k W v - tr(W V_k W P)), additive over disjoint sets, and iterated
+    scoring_solution reaches the ML variances of residuals drawn from them (2000 measurements:
+    within 5%)."""
+    from axbycz.reml import scoring_solution, scoring_sums
+    rng = np.random.default_rng(5)
+    n, K = 40, 3
+    A = rng.normal(size=(K, n, 6, 3))
+    V = A @ np.swapaxes(A, -1, -2)
+    P = 0.1 * np.eye(6)[None].repeat(n, 0)
+    v = rng.normal(size=(n, 6))
+    th = np.array([0.5, 1.0, 2.0])
+    F0, b0 = np.zeros((K, K)), np.zeros(K)
+    for i in range(n):
+        W = np.linalg.inv(P[i] + np.einsum("k,kij->ij", th, V[:, i]))
+        for k in range(K):
+            b0[k] += v[i] @ W @ V[k, i] @ W @ v[i] - np.trace(W @ V[k, i] @ W @ P[i])
+            for l in range(K):
+                F0[k, l] += np.trace(W @ V[k, i] @ W @ V[l, i])
+    F, b = scoring_sums(v, P, V, th)
+    np.testing.assert_allclose(F, F0, rtol=1e-12)
+    np.testing.assert_allclose(b, b0, rtol=1e-12)
+    F1, b1 = scoring_sums(v[:15], P[:15], V[:, :15], th)
+    F2, b2 = scoring_sums(v[15:], P[15:], V[:, 15:], th)
+    np.testing.assert_allclose(F1 + F2, F, rtol=1e-12)
+    np.testing.assert_allclose(b1 + b2, b, rtol=1e-12)
+    m = 2000
+    A = rng.normal(size=(K, m, 6, 3))
+    V = A @ np.swapaxes(A, -1, -2)
+    P = np.zeros((m, 6, 6))
+    truth = np.array([0.3, 1.0, 3.0])
+    L = np.linalg.cholesky(np.einsum("k,knij->nij", truth, V) + 1e-12 * np.eye(6))
+    v = (L @ rng.normal(size=(m, 6, 1)))[..., 0]
+    est = np.ones(K)
+    for _ in range(6):
+        est = scoring_solution(*scoring_sums(v, P, V, est))
+    np.testing.assert_allclose(est, truth, rtol=0.05)
+
+
 def test_component_score_has_its_null_distribution_and_power_on_a_linear_model():
     """The REML score test of a variance component at 0 (axbycz.reml.component_score) on a
     linear model with rotation and translation components estimated: where the tested component

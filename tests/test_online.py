@@ -73,6 +73,41 @@ def test_online_follows_the_batch_result(given):
     assert r.noise.source == batch.noise.source
 
 
+def test_epoch_noise_from_the_running_statistics_of_every_measurement():
+    """Past EPOCH_SAMPLE measurements an epoch's noise is one Fisher-scoring step of statistics
+    taken chunk by chunk (never more than one chunk per add): at N = 512 it matches the REML
+    noise of all 512 held at ISAM2's estimate within 2%, where the 192-measurement sample's
+    varies by 4-8%."""
+    p, m = _data(700, 4)
+    oc = OnlineCalibration()
+    for i in range(512):
+        oc.add(m["A"][i], m["B"][i], m["C"][i])
+    est = oc.estimates
+    held = axbycz.calibrate(m["A"][:512], m["B"][:512], m["C"][:512], guess=est, method="fixed")
+    ref = {c["name"]: c["sigma"] for c in held.noise.components}
+    got = {c["name"]: c["sigma"] for c in oc.noise.components}
+    assert got.keys() == ref.keys()
+    for name in ref:
+        assert got[name] == pytest.approx(ref[name], rel=0.02), name
+    assert all(np.isnan(c["sigma_se"]) for c in oc.noise.components)     # the statistics' epoch at 512
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_estimated_noise_online_stays_near_the_batch_result(seed):
+    """1000 measurements, the noise estimated: ISAM2's estimate within 0.1 sigma of calibrate()
+    on the same data for every seed (the 192-measurement epochs gave up to 0.17)."""
+    p, m = _data(1000, seed)
+    oc = OnlineCalibration()
+    for i in range(1000):
+        oc.add(m["A"][i], m["B"][i], m["C"][i])
+    oc.flush()
+    batch = axbycz.calibrate(m["A"], m["B"], m["C"])
+    est = oc.estimates
+    worst = max(_sigma_distance(est[k], batch.estimates[k], batch.covariance(k)) for k in "XYZ")
+    assert worst < 0.1
+
+
 @pytest.mark.parametrize("problem, make", [("AX=XB", random_axxb_problem), ("AX=YB", random_axyb_problem)])
 def test_special_cases_online_in_chunks(problem, make):
     p, m = _data(120, 4, make)

@@ -48,8 +48,9 @@ from axbycz.engine.problems import SPECS, ProblemSpec, scaled_model
 from axbycz.engine.judgement import loop_misfit
 from axbycz.engine.pipeline import calibrate_axbycz, calibrate_shifted, solve
 from axbycz.engine.joint import Block, JointProblem, JointSolution, Variable, solve_joint
+from axbycz.engine.fit import residual_scale
 
 __all__ = ["solve", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz",
            "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
            "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF", "GROSS_ADEQUACY_P",
-           "GROSS_NOISE_FRACTION"]
+           "GROSS_NOISE_FRACTION", "residual_scale"]

@@ -121,6 +121,8 @@ def _flag(w2: np.ndarray, level: float) -> np.ndarray:
 
 
 def residual_scale(w2: np.ndarray) -> float:
+    """The residuals' own scale where it exceeds the model's: median squared whitened norm over
+    chi2_6's median, at least 1 (what the outlier level is multiplied by)."""
     return max(1.0, float(np.median(w2)) / _MED6)
 
 
