@@ -86,6 +86,14 @@ class MeasurementChain:
                 for items in self._chains]
         self._where = tuple((p in held[0]) + 2 * (p in held[1]) for p in range(self.n_params))
         self._one_side = (1 in self._where, 2 in self._where)
+        # the common case (AXB=YCZ, AX=XB, AX=YB): measured products and pose variables only, no
+        # inverse, scale or shift, each variable once per chain: :meth:`_plain_residual`
+        self._plain = None
+        if not scaled and not shifted and all(kind == _FIXED or (kind == _VARIABLE and not inv)
+                                              for items in self._chains for kind, _, inv in items):
+            ops = [tuple((kind == _VARIABLE, data) for kind, data, _ in items) for items in self._chains]
+            if all(len([d for var, d in c if var]) == len({d for var, d in c if var}) for c in ops):
+                self._plain = ops
 
     @staticmethod
     def _parameters(kind, data) -> tuple:
@@ -172,6 +180,51 @@ class MeasurementChain:
                             J[p] = j
         return (gtsam.Pose3() if P is None else P), J
 
+    @staticmethod
+    def _plain_product(ops, xs, jacobians: bool):
+        """:meth:`_product` of a plain chain (measured products and pose variables, each once)."""
+        P = None
+        J: dict = {}
+        for var, d in ops:
+            T = xs[d] if var else d
+            if P is None:
+                P = T
+            elif jacobians and J:
+                H1 = _jac()
+                P = P.compose(T, H1, None)                      # H2 = I
+                for p, j in J.items():
+                    J[p] = H1 if j is None else H1 @ j
+            else:
+                P = P.compose(T)
+            if var:
+                J[d] = None
+        return (gtsam.Pose3() if P is None else P), J
+
+    def _plain_residual(self, xs: Sequence, jacobians: bool):
+        left, right = self._plain
+        L, JL = self._plain_product(left, xs, jacobians)
+        R, JR = self._plain_product(right, xs, jacobians)
+        if not jacobians:
+            return gtsam.Pose3.Logmap(R.between(L)), None
+        Hr, Hl, Hlog = _jac(), _jac(), _jac()
+        e = gtsam.Pose3.Logmap(R.between(L, Hr, Hl), Hlog)
+        left_side = Hlog @ Hl if self._one_side[0] else None     # shared by the one-sided ones
+        right_side = Hlog @ Hr if self._one_side[1] else None
+        out = []
+        for p, where in enumerate(self._where):
+            if where == 3:
+                jl, jr = JL[p], JR[p]
+                out.append(Hlog @ ((Hl if jl is None else Hl @ jl) + (Hr if jr is None else Hr @ jr)))
+            elif where == 1:
+                jl = JL[p]
+                out.append(left_side if jl is None else left_side @ jl)
+            elif where == 2:
+                jr = JR[p]
+                out.append(right_side if jr is None else right_side @ jr)
+            else:
+                out.append(np.zeros((6, 6)))
+        return e, out
+
     # ------------------------------------------------------------------ the residual
     def residual(self, xs: Sequence, scale: float | None = None, shifts: Mapping | None = None,
                  jacobians: bool = False):
@@ -179,6 +232,8 @@ class MeasurementChain:
         ``jacobians``, the list of its Jacobians in parameter order (6x6 per pose, 6x1 per
         scalar; None without).  ``xs``: the unknown poses (gtsam.Pose3); ``scale``: the scale's
         value (a scaled loop); ``shifts``: shifted pose name -> shift in seconds (0 if absent)."""
+        if self._plain is not None:
+            return self._plain_residual(xs, jacobians)
         if self._scaled and scale is None:
             raise ValueError(f"the loop's {self._scaled} is scaled: give the value of the scale")
         sh = shifts or {}

@@ -99,6 +99,16 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
     shift_at = [(m, n_pose + (1 if model.scaled else 0) + j) for j, m in enumerate(model.shifted)]
     pose_keys = key_list[:n_pose]
 
+    def plain_error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
+        """The error of a loop with neither scale nor shifts (the per-call cost of most factors)."""
+        xs = [values.atPose3(k) for k in pose_keys]
+        if jacobians is None:
+            return chain.residual(xs)[0]
+        e, J = chain.residual(xs, jacobians=True)
+        for j, Jj in enumerate(J):
+            jacobians[j] = Jj
+        return e
+
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
         xs = [values.atPose3(k) for k in pose_keys]
         s = None if scale_at is None else float(values.atVector(key_list[scale_at])[0])
@@ -113,7 +123,8 @@ def loop_factor(loop, keys, measured: Mapping, noise: gtsam.noiseModel.Base,
     desc = FactorDescription("loop", model, tuple(key_list),
                              {m: as_pose3(measured[m]).matrix().reshape(1, 4, 4) for m in model.measurements}, noise,
                              {m: np.asarray((velocities or {})[m], dtype=float).reshape(1, 6) for m in model.shifted})
-    return gtsam.CustomFactor(noise, key_list, described(error, desc))
+    plain = scale_at is None and not shift_at
+    return gtsam.CustomFactor(noise, key_list, described(plain_error if plain else error, desc))
 
 
 def loop_error(model: LoopModel, unknowns: Sequence, measured: Mapping, H: list | None = None,

@@ -216,6 +216,8 @@ def _reference_model(spec, scaled_kind="measured"):
     loop, variables, _ = _setup(spec, "random", 0)
     model = loop.model(tuple(variables))
     measured = list(model.measurements)
+    if scaled_kind == "none":                # no scale, no shift: the plain path where no variable is inverted
+        return model
     if scaled_kind == "variable":            # the last variable scaled, the first one shifted
         scaled = model.unknowns[-1]
         shifted = tuple(m for m in measured[:1]) + tuple(u for u in model.unknowns[:1] if u != scaled)
@@ -225,14 +227,15 @@ def _reference_model(spec, scaled_kind="measured"):
     return dataclasses.replace(model, scaled=scaled, shifted=shifted)
 
 
-@pytest.mark.parametrize("scaled_kind", ["measured", "variable"])
+@pytest.mark.parametrize("scaled_kind", ["none", "measured", "variable"])
 @pytest.mark.parametrize("point", POINTS)
 @pytest.mark.parametrize("spec", SPECS)
 def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point, scaled_kind):
     """The per-frame factor's evaluator (GTSAM compose / inverse / between / Logmap Jacobians,
     axbycz.factors.chain) against the vectorized reference loop_residuals: residual and every
     Jacobian (poses, scale and time shifts of measured or variable poses) to 1e-9, inverses
-    included; the H-is-None path gives the same residual."""
+    included, and the plain path (no scale or shift, no variable inverted: AXB=YCZ, AX=XB, A X =
+    Y P); the H-is-None path gives the same residual."""
     from axbycz.factors.loop import parameter_names
     from axbycz.factors.per_frame import measurement_chain
     rng = np.random.default_rng(11)
