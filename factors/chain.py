@@ -88,7 +88,7 @@ class MeasurementChain:
         self._one_side = (1 in self._where, 2 in self._where)
         # the common case (AXB=YCZ, AX=XB, AX=YB): measured products and pose variables only, no
         # inverse, scale or shift, each variable once per chain: :meth:`_plain_residual`
-        self._plain = None
+        self._plain: list | None = None
         if not scaled and not shifted and all(kind == _FIXED or (kind == _VARIABLE and not inv)
                                               for items in self._chains for kind, _, inv in items):
             ops = [tuple((kind == _VARIABLE, data) for kind, data, _ in items) for items in self._chains]
@@ -201,6 +201,7 @@ class MeasurementChain:
         return (gtsam.Pose3() if P is None else P), J
 
     def _plain_residual(self, xs: Sequence, jacobians: bool):
+        assert self._plain is not None
         left, right = self._plain
         L, JL = self._plain_product(left, xs, jacobians)
         R, JR = self._plain_product(right, xs, jacobians)
