@@ -201,6 +201,7 @@ class MeasurementChain:
         return (gtsam.Pose3() if P is None else P), J
 
     def _plain_residual(self, xs: Sequence, jacobians: bool):
+        """:meth:`residual` of a plain loop: the same GTSAM calls, without the items' kinds."""
         assert self._plain is not None
         left, right = self._plain
         L, JL = self._plain_product(left, xs, jacobians)
