@@ -207,12 +207,8 @@ class OnlineCalibration:
         estimated components (a pooled component's variance split equally between its poses)."""
         out = {}
         for m in self.model.measurements:
-            c = self._covs[m]
-            if c is None or isinstance(c, str):
-                out[m] = np.zeros((6, 6))
-            else:
-                c = np.asarray(c, dtype=float)
-                out[m] = np.diag(c ** 2) if c.shape == (6,) else c
+            c = self._given_covariance(m)
+            out[m] = np.zeros((6, 6)) if c is None else c
         for pose, c in noise.pose_covariances(self.model.measurements).items():
             if c is not None:
                 out[pose] = out[pose] + c
@@ -294,12 +290,13 @@ class OnlineCalibration:
 
     def _accumulate(self, first: int, last: int) -> None:
         """Add the scoring system of the measurements ``first:last`` (at the current estimate and
-        the weights' noise; those the chunk's own residual scale flags left out) to the running
-        noise statistics."""
+        the weights' noise; those the chunk's own residual scale flags left out, unless robust is
+        None) to the running noise statistics."""
         assert self._noise is not None
         est = self._current()
         stack = self._chunk_stack(self._arrays(), first, last)
-        given = {m: self._given_covariance(m, last - first) for m in self.model.measurements}
+        given = {m: None if c is None else np.broadcast_to(c, (last - first, 6, 6))
+                 for m, c in ((m, self._given_covariance(m)) for m in self.model.measurements)}
         comps = [NoiseComponent(c["kind"], tuple(c["poses"]), c["axis"]) for c in self._noise.components]
         rn = ResidualNoise(self.model, stack, given, comps)
         P, V = rn.propagated(est), rn.component_matrices(est)
@@ -307,19 +304,20 @@ class OnlineCalibration:
         v = residual_vectors(self.model, est, stack)
         S = ResidualNoise.total(P, V, theta)
         w2 = np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
-        keep = w2 <= self._params.outlier_level(self.n) * residual_scale(w2)
+        keep = (np.ones(len(v), dtype=bool) if self._fit_kw["robust"] is None
+                else w2 <= self._params.outlier_level(self.n) * residual_scale(w2))
         F, b = scoring_sums(v[keep], P[keep], V[:, keep], theta)
         if self._stats:
             F, b = F + self._stats[0], b + self._stats[1]
         self._stats = [F, b, int(keep.sum()) + (self._stats[2] if self._stats else 0)]
 
-    def _given_covariance(self, pose: str, n: int):
-        """(n, 6, 6) given noise of measured ``pose`` (None: noise-free or estimated)."""
+    def _given_covariance(self, pose: str) -> np.ndarray | None:
+        """The 6x6 given noise of measured ``pose`` (None: noise-free or estimated)."""
         c = self._covs[pose]
         if c is None or isinstance(c, str):
             return None
         c = np.asarray(c, dtype=float)
-        return np.broadcast_to(np.diag(c ** 2) if c.shape == (6,) else c, (n, 6, 6))
+        return np.diag(c ** 2) if c.shape == (6,) else c
 
     def _flush(self) -> None:
         """Pending measurements into ISAM2 as chunk factors; re-weight if the estimate moved."""
