@@ -21,7 +21,10 @@ Design
   the estimate moves a tenth of a shrinking sigma re-weighted at every chunk), and at each
   *epoch*: when the data have doubled since the last one, the noise (if estimated) is
   re-estimated at ISAM2's estimate and ISAM2 is rebuilt on every measurement with weights at
-  it.  The rebuild is O(N) per epoch (O(1) amortized per measurement).
+  it.  The rebuild is spread over the adds that follow, one chunk each (its factor linearized
+  at the epoch's estimate, as a compaction would), the old ISAM2 serving until the last chunk
+  swaps the new one in: its measurements as one linear factor, those since as chunk factors
+  (:meth:`flush` finishes it at once).
 * **Noise from every measurement, a chunk at a time.**  After each rebuild and each flush the
   chunks are queued; an add with nothing else to do takes one chunk's Fisher-scoring system of
   the variance components (axbycz.reml.scoring_sums: its residuals at the estimate of the
@@ -82,6 +85,22 @@ _FIT: dict[str, Callable[..., CalibrationResult]] = {
     "AXB=YCZ": calibrate, "AX=XB": calibrate_axxb, "AX=YB": calibrate_axyb}
 
 
+@dataclasses.dataclass
+class _Rebuild:
+    """An epoch's rebuild of ISAM2 in progress: the result and noise it is for, the weights'
+    pose covariances, the estimate (and its Values) it linearizes at, the measurements it covers
+    (those in ISAM2 at the epoch), the chunk spans still to do and the linear factors done."""
+
+    result: CalibrationResult
+    noise: NoiseSummary
+    pose_covs: dict
+    est: dict
+    values: gtsam.Values
+    n_in: int
+    spans: list
+    linear: gtsam.GaussianFactorGraph
+
+
 class OnlineCalibration:
     """Incremental calibration of ``problem`` ("AXB=YCZ", "AX=YB" or "AX=XB") on gtsam.ISAM2.
 
@@ -132,6 +151,7 @@ class OnlineCalibration:
         self._noise: NoiseSummary | None = None     # the noise the weights are at
         self._stats: list = []             # [F, b, measurements] of the running noise statistics
         self._queue: list = []             # chunk spans whose statistics are still to be taken
+        self._pending: _Rebuild | None = None      # an epoch's rebuild of ISAM2, a chunk per add
         self._next_try = self._min
         self._not_ready: DegenerateDataError | None = None
         self.last_result: CalibrationResult | None = None
@@ -157,10 +177,15 @@ class OnlineCalibration:
             if self.n >= self._next_try:
                 self._try_start()
             return
+        busy = self.n - self._in_isam >= self.chunk
+        if busy:                           # first, so that an epoch covers every measurement added
+            self._flush()
         if self.n >= EPOCH_GROWTH * self._epoch_n and self._noise_estimated():
             self._epoch()
-        elif self.n - self._in_isam >= self.chunk:
-            self._flush()
+        elif busy:
+            pass
+        elif self._pending is not None:    # an add with nothing else to do takes one chunk of the rebuild
+            self._rebuild_step()
         elif self._queue:                  # an add with nothing else to do takes one chunk's statistics
             self._accumulate(*self._queue.pop())
 
@@ -227,10 +252,10 @@ class OnlineCalibration:
                 self._stacks[key] = stack
         return stack
 
-    def _chunk_factor(self, a: dict, first: int, last: int, est: dict):
+    def _chunk_factor(self, a: dict, first: int, last: int, est: dict, pose_covs: dict | None = None):
         stack = self._chunk_stack(a, first, last)
         xs = [est[k] for k in self.model.unknowns]
-        covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
+        covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in (pose_covs or self._pose_covs).items()}
         S = residual_covariances(self.model, xs, stack, covs, scale=est.get(SCALE))
         S = S + 1e-18 * np.eye(6)              # noise-free data: keep the whitening finite
         return whitened_batch_factor(self.model, [self.keys[k] for k in self._names], stack, S)
@@ -268,18 +293,67 @@ class OnlineCalibration:
         """The noise re-estimated at ISAM2's estimate of all data, the weights at that estimate:
         one Fisher-scoring step of the running statistics once they hold EPOCH_SAMPLE
         measurements, else calibrate() on an evenly spread sample with the estimate held."""
+        # adds of many measurements at once can reach an epoch before the adds in between have
+        # finished the last rebuild and taken the statistics: both at once, then
+        while self._pending is not None:
+            self._rebuild_step()
+        while self._queue:
+            self._accumulate(*self._queue.pop())
         est = self._current()
         if self._stats and self._stats[2] >= EPOCH_SAMPLE:
             assert self._noise is not None and self.last_result is not None
             theta = scoring_solution(self._stats[0], self._stats[1])
             comps = [{**c, "sigma": float(np.sqrt(t)), "sigma_se": float("nan")}
                      for c, t in zip(self._noise.components, theta)]
-            self._rebuild(self.last_result, est, dataclasses.replace(self._noise, components=comps))
-            return
-        # the noise at ISAM2's estimate of all data (held, method="fixed"): the sample's own fit
-        # would not be used, and costs as much again
-        method = "mle" if self.model.scaled else "fixed"
-        self._rebuild(self._calibrate(est, sample=EPOCH_SAMPLE, method=method), est)
+            r, noise = self.last_result, dataclasses.replace(self._noise, components=comps)
+        else:
+            # the noise at ISAM2's estimate of all data (held, method="fixed"): the sample's own
+            # fit would not be used, and costs as much again
+            r = self._calibrate(est, sample=EPOCH_SAMPLE, method="mle" if self.model.scaled else "fixed")
+            noise = r.noise
+        self._pending = _Rebuild(r, noise, self._noise_covs(noise), est, initial_values(self.keys, est),
+                                 self._in_isam, self._grid(0, self._in_isam)[::-1], gtsam.GaussianFactorGraph())
+        self._epoch_n = self.n
+
+    def _grid(self, first: int, last: int) -> list:
+        """The chunk spans (first, last) that cover measurements ``first:last``."""
+        return [(f, min(f + self.chunk, last)) for f in range(first, last, self.chunk)]
+
+    def _rebuild_step(self) -> None:
+        """One chunk of the pending rebuild: its factor at the epoch's estimate and noise,
+        linearized there; the last one swaps the new ISAM2 in."""
+        p = self._pending
+        assert p is not None
+        if p.spans:
+            first, last = p.spans.pop()
+            f = self._chunk_factor(self._arrays(), first, last, p.est, p.pose_covs)
+            p.linear.push_back(f.linearize(p.values))
+        if not p.spans:
+            self._finish_rebuild()
+
+    def _finish_rebuild(self) -> None:
+        """The new ISAM2: the measurements of the epoch as one linear factor (their Hessian at the
+        epoch's estimate and noise, as :meth:`_compact` makes), those that came since as chunk
+        factors at the current estimate, with the new noise's weights."""
+        p = self._pending
+        assert p is not None
+        est = self._current()
+        self._pose_covs = p.pose_covs
+        a = self._arrays()
+        graph = gtsam.NonlinearFactorGraph()
+        graph.push_back(gtsam.LinearContainerFactor(gtsam.HessianFactor(p.linear), p.values))
+        spans = self._grid(p.n_in, self._in_isam)
+        for first, last in spans:
+            graph.add(self._chunk_factor(a, first, last, est))
+        isam = gtsam.ISAM2(gtsam.ISAM2Params())
+        idx = list(isam.update(graph, initial_values(self.keys, est)).getNewFactorsIndices())
+        self._isam = isam
+        self._summaries = [(idx[0], 0, p.n_in)]
+        self._factors = [(i, f, l) for i, (f, l) in zip(idx[1:], spans)]
+        self.last_result, self._noise, self._weighted_at = p.result, p.noise, est
+        self._pending = None
+        self._stats = []
+        self._queue = self._grid(0, self._in_isam)[::-1] if self._running_statistics() else []
 
     def _running_statistics(self) -> bool:
         """The epochs' noise can come from running statistics: estimated isotropic or per-axis
@@ -350,21 +424,27 @@ class OnlineCalibration:
         every factor on X, Y, Z at each update (they are all the variables, so it takes its
         batch path): summarized, the old measurements cost a small dense factor instead of
         their loop residuals.  Their weights are settled by then (re-weighting changes them by
-        less than ``reweight_tol``); the next epoch rebuilds from every measurement."""
+        less than ``reweight_tol``); the next epoch rebuilds from every measurement.  The earlier
+        summaries go into the new one (re-linearized, which moves a quadratic by nothing but its
+        linearization point): one summary, whatever N."""
         assert self._isam is not None
         values = self._isam.calculateEstimate()
         factors = self._isam.getFactorsUnsafe()
         linear = gtsam.GaussianFactorGraph()
-        for idx, _, _ in entries:
+        for idx, _, _ in self._summaries + entries:
             linear.push_back(factors.at(idx).linearize(values))
         summary = gtsam.NonlinearFactorGraph()
         summary.push_back(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
-        res = self._isam.update(summary, gtsam.Values(), [idx for idx, _, _ in entries])
-        self._summaries.append((res.getNewFactorsIndices()[0], entries[0][1], entries[-1][2]))
+        res = self._isam.update(summary, gtsam.Values(), [idx for idx, _, _ in self._summaries + entries])
+        first = min([f for _, f, _ in self._summaries] + [entries[0][1]])
+        self._summaries = [(res.getNewFactorsIndices()[0], first, entries[-1][2])]
         self._factors = [e for e in self._factors if e not in entries]
 
     def flush(self) -> None:
-        """Put the measurements still waiting for a full chunk into ISAM2 now."""
+        """Put the measurements still waiting for a full chunk into ISAM2 now, and finish an
+        epoch's rebuild in progress (ISAM2 then weighs every measurement by the newest noise)."""
+        while self._pending is not None:
+            self._rebuild_step()
         self._flush()
 
     def _weights_change(self, est: dict, a: dict, span: tuple) -> float:

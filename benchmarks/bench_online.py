@@ -1,6 +1,6 @@
 """Per-add latency of OnlineCalibration (ISAM2, chunked batch factors) up to N measurements.
 
-Usage: python benchmarks/bench_online.py [--n 1000,2000] [--out FILE]
+Usage: python benchmarks/bench_online.py [--n 1000,2000,8000] [--out FILE]
 Writes a markdown table to FILE and prints it.
 Target (issue 11): per-add latency at 1000 measurements median <= 2 ms and p95 <= 10 ms; the
 final result within 0.05 sigma of calibrate() on the same data.
@@ -54,7 +54,7 @@ def run(n: int, given: bool, seed: int = 0) -> list:
 
 def main(argv=None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", default="1000,2000", help="comma-separated N (each run adds N one at a time)")
+    ap.add_argument("--n", default="1000,2000,8000", help="comma-separated N (each run adds N one at a time)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results_online.md"))
     args = ap.parse_args(argv)
     rows = []
@@ -71,7 +71,7 @@ def main(argv=None) -> str:
             "covariances would change by 1%; 'max all' over every add: an epoch when the data have doubled "
             "since the last (the noise re-estimated at ISAM2's estimate: one Fisher-scoring step of statistics "
             "taken a chunk per add, or calibrate(method='fixed') on 192 measurements while they hold fewer; "
-            "ISAM2 rebuilt on all data, O(N)). "
+            "ISAM2 rebuilt on all data a chunk per add, swapped in when done). "
             "`.estimates` read after every add (median / max). Distance: ISAM2's estimate (after flush()) "
             "from calibrate() on the same data, in posterior sigmas (worst unknown); with the noise estimated "
             "also the worst over seeds 0-3 (the noise estimate's draw).\n\n"

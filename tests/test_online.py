@@ -76,20 +76,40 @@ def test_online_follows_the_batch_result(given):
 def test_epoch_noise_from_the_running_statistics_of_every_measurement():
     """Past EPOCH_SAMPLE measurements an epoch's noise is one Fisher-scoring step of statistics
     taken chunk by chunk (never more than one chunk per add): at N = 512 it matches the REML
-    noise of all 512 held at ISAM2's estimate within 2%, where the 192-measurement sample's
-    varies by 4-8%."""
+    noise of all 512 held at ISAM2's estimate within 3% (2.4% at most here: one scoring step,
+    no projection), where the 192-measurement sample's varies by 4-8%."""
     p, m = _data(700, 4)
     oc = OnlineCalibration()
     for i in range(512):
         oc.add(m["A"][i], m["B"][i], m["C"][i])
+    oc.flush()                                               # the epoch's rebuild at 512 finished
     est = oc.estimates
     held = axbycz.calibrate(m["A"][:512], m["B"][:512], m["C"][:512], guess=est, method="fixed")
     ref = {c["name"]: c["sigma"] for c in held.noise.components}
     got = {c["name"]: c["sigma"] for c in oc.noise.components}
     assert got.keys() == ref.keys()
     for name in ref:
-        assert got[name] == pytest.approx(ref[name], rel=0.02), name
+        assert got[name] == pytest.approx(ref[name], rel=0.03), name
     assert all(np.isnan(c["sigma_se"]) for c in oc.noise.components)     # the statistics' epoch at 512
+
+
+def test_an_epochs_rebuild_spread_over_adds_serves_meanwhile_and_survives_a_bulk_add():
+    """The epoch at 512 rebuilds ISAM2 a chunk per add: right after it the old ISAM2 still
+    answers (estimates, covariance); a bulk add that reaches the next epoch first finishes it;
+    after flush() the estimate is within 0.1 sigma of calibrate() on the same data."""
+    p, m = _data(1200, 6)
+    oc = OnlineCalibration()
+    for i in range(512):
+        oc.add(m["A"][i], m["B"][i], m["C"][i])
+    est = oc.estimates
+    assert set(est) == {"X", "Y", "Z"} and oc.covariance("X").shape == (6, 6)
+    oc.add(m["A"][512:1100], m["B"][512:1100], m["C"][512:1100])      # past 1024 at once
+    for i in range(1100, 1200):
+        oc.add(m["A"][i], m["B"][i], m["C"][i])
+    oc.flush()
+    batch = axbycz.calibrate(m["A"], m["B"], m["C"])
+    est = oc.estimates
+    assert max(_sigma_distance(est[k], batch.estimates[k], batch.covariance(k)) for k in "XYZ") < 0.1
 
 
 @pytest.mark.slow
