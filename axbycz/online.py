@@ -152,6 +152,7 @@ class OnlineCalibration:
         self._stats: list = []             # [F, b, measurements] of the running noise statistics
         self._queue: list = []             # chunk spans whose statistics are still to be taken
         self._pending: _Rebuild | None = None      # an epoch's rebuild of ISAM2, a chunk per add
+        self._maintenance = False          # the last flush's re-weighting check and compaction are due
         self._next_try = self._min
         self._not_ready: DegenerateDataError | None = None
         self.last_result: CalibrationResult | None = None
@@ -179,11 +180,13 @@ class OnlineCalibration:
             return
         busy = self.n - self._in_isam >= self.chunk
         if busy:                           # first, so that an epoch covers every measurement added
-            self._flush()
+            self._flush(maintain=False)
         if self.n >= EPOCH_GROWTH * self._epoch_n and self._noise_estimated():
             self._epoch()
         elif busy:
             pass
+        elif self._maintenance:            # an add with nothing else to do: the last flush's upkeep
+            self._maintain()
         elif self._pending is not None:    # an add with nothing else to do takes one chunk of the rebuild
             self._rebuild_step()
         elif self._queue:                  # an add with nothing else to do takes one chunk's statistics
@@ -393,8 +396,9 @@ class OnlineCalibration:
         c = np.asarray(c, dtype=float)
         return np.diag(c ** 2) if c.shape == (6,) else c
 
-    def _flush(self) -> None:
-        """Pending measurements into ISAM2 as chunk factors; re-weight if the estimate moved."""
+    def _flush(self, maintain: bool = True) -> None:
+        """Pending measurements into ISAM2 as chunk factors, then (``maintain``; else at the next
+        add with nothing else to do) :meth:`_maintain`."""
         if self._isam is None or self._in_isam >= self.n:
             return
         est = self._current()
@@ -410,7 +414,18 @@ class OnlineCalibration:
         self._in_isam = self.n
         if self._running_statistics():
             self._queue[:0] = spans[::-1]          # taken after those queued before (pop() from the end)
-        if self._weights_change(self._current(), a, spans[-1]) > self.reweight_tol:
+        self._maintenance = True
+        if maintain:
+            self._maintain()
+
+    def _maintain(self) -> None:
+        """After a flush: re-weight if the estimate moved the newest chunk's weights by more than
+        ``reweight_tol``, and summarize the older chunk factors."""
+        self._maintenance = False
+        if self._isam is None or not self._factors:
+            return
+        _, first, last = self._factors[-1]
+        if self._weights_change(self._current(), self._arrays(), (first, last)) > self.reweight_tol:
             self._reweight()
         if len(self._factors) > COMPACT_AFTER:
             self._compact(self._factors[:-1])
