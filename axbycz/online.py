@@ -183,13 +183,17 @@ class OnlineCalibration:
             self._flush(maintain=False)
         if self.n >= EPOCH_GROWTH * self._epoch_n and self._noise_estimated():
             self._epoch()
-        elif busy:
-            pass
-        elif self._maintenance:            # an add with nothing else to do: the last flush's upkeep
+        elif not busy:
+            self._idle_step()
+
+    def _idle_step(self) -> None:
+        """What an add with nothing else to do takes on, the first due of: the last flush's
+        upkeep, one chunk of an epoch's rebuild, one chunk's noise statistics."""
+        if self._maintenance:
             self._maintain()
-        elif self._pending is not None:    # an add with nothing else to do takes one chunk of the rebuild
+        elif self._pending is not None:
             self._rebuild_step()
-        elif self._queue:                  # an add with nothing else to do takes one chunk's statistics
+        elif self._queue:
             self._accumulate(*self._queue.pop())
 
     @property
