@@ -181,3 +181,24 @@ def test_api_misuse_gets_errors_naming_the_argument_not_internal_ones(data):
         axbycz.calibrate_joints(q, B, q, "nope", "ur5", encoder_sigma=1e-3)
     with pytest.raises(ValueError, match=r"q1: expected shape \(N, 6\) for ur5"):
         axbycz.calibrate_joints(np.zeros((10, 5)), B, q, "ur5", "ur5", encoder_sigma=1e-3)
+
+
+def test_three_records_of_one_axis_up_to_noise_are_refused_not_crashed():
+    """Three records whose arm 1 rotates about one axis but for its noise (1 mrad), the noise
+    given: past the exact excitation check, GTSAM finds the Gauss-Newton system indeterminate;
+    the call refuses with a DegenerateDataError naming the direction, not GTSAM's RuntimeError
+    (an online calibration's first readiness try met it)."""
+    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+    cov = isotropic_covariance(1e-3, 1e-3)
+    rng = np.random.default_rng(1)
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    A, B, C = [], [], []
+    for _ in range(3):
+        a = gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), rng.uniform(-0.5, 0.5, 3)).matrix()
+        c = random_pose(rng)
+        b = gaussian_noise((np.linalg.inv(X) @ np.linalg.inv(a) @ Y @ c @ Z)[None], cov, rng)[0]
+        A.append(gaussian_noise(a[None], cov, rng)[0])
+        B.append(b)
+        C.append(c)
+    with pytest.raises(axbycz.DegenerateDataError, match="not determined by the data"):
+        axbycz.calibrate(np.array(A), np.array(B), np.array(C), cov_A=cov, cov_B=cov, cov_C=cov)

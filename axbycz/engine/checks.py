@@ -65,7 +65,13 @@ def finish(inp: Input, fit: Fit, keys: dict) -> tuple:
     budget = inp.params.max_iterations - fit.iterations
     if inp.method == "mle" and step > inp.params.step_tol_sigma and budget > 0:
         if step <= 1.0:     # within a sigma of the optimum: one Gauss-Newton step converges
-            fit.values = fit.values.retract(lin.optimize())
+            try:
+                delta = lin.optimize()
+            except RuntimeError:
+                # GTSAM finds the system indeterminate (its Cholesky, stricter than the step's
+                # solve): no step; the degeneracy check that follows names the direction
+                return lin, Lam, step
+            fit.values = fit.values.retract(delta)
             fit.iterations += 1
         else:
             out = optimize(calibration_graph(inp, keys, fit.covs, fit.used, fit.loss), fit.values,
