@@ -206,26 +206,7 @@ class MeasurementChain:
         left, right = self._plain
         L, JL = self._plain_product(left, xs, jacobians)
         R, JR = self._plain_product(right, xs, jacobians)
-        if not jacobians:
-            return gtsam.Pose3.Logmap(R.between(L)), None
-        Hr, Hl, Hlog = _jac(), _jac(), _jac()
-        e = gtsam.Pose3.Logmap(R.between(L, Hr, Hl), Hlog)
-        left_side = Hlog @ Hl if self._one_side[0] else None     # shared by the one-sided ones
-        right_side = Hlog @ Hr if self._one_side[1] else None
-        out = []
-        for p, where in enumerate(self._where):
-            if where == 3:
-                jl, jr = JL[p], JR[p]
-                out.append(Hlog @ ((Hl if jl is None else Hl @ jl) + (Hr if jr is None else Hr @ jr)))
-            elif where == 1:
-                jl = JL[p]
-                out.append(left_side if jl is None else left_side @ jl)
-            elif where == 2:
-                jr = JR[p]
-                out.append(right_side if jr is None else right_side @ jr)
-            else:
-                out.append(np.zeros((6, 6)))
-        return e, out
+        return self._joined(L, JL, R, JR, jacobians)
 
     # ------------------------------------------------------------------ the residual
     def residual(self, xs: Sequence, scale: float | None = None, shifts: Mapping | None = None,
@@ -242,6 +223,11 @@ class MeasurementChain:
         (left, right) = self._chains
         L, JL = self._product(left, xs, scale, sh, jacobians)
         R, JR = self._product(right, xs, scale, sh, jacobians)
+        return self._joined(L, JL, R, JR, jacobians)
+
+    def _joined(self, L, JL: dict, R, JR: dict, jacobians: bool):
+        """``Log(R^-1 L)`` and (``jacobians``) its Jacobians in parameter order, by the chain rule
+        from the chains' products and their Jacobians."""
         if not jacobians:
             return gtsam.Pose3.Logmap(R.between(L)), None
         Hr, Hl, Hlog = _jac(), _jac(), _jac()
