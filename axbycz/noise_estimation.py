@@ -301,7 +301,10 @@ def pool_step(components: list, theta: np.ndarray, theta_cov: np.ndarray):
                 if components[k].axis != components[l].axis or not ({k, l} & bad) \
                         or components[k].shape is not None or components[l].shape is not None:
                     continue
-                r = theta_cov[k, l] / max(se[k] * se[l], 1e-300)
+                with np.errstate(invalid="ignore"):
+                    r = theta_cov[k, l] / max(se[k] * se[l], 1e-300)
+                if not np.isfinite(r):            # no information on either (inf / inf): wholly confounded
+                    r = -1.0
                 if best is None or r < best[0]:
                     best = (r, k, l)
     if best is None:

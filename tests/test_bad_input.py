@@ -202,3 +202,27 @@ def test_three_records_of_one_axis_up_to_noise_are_refused_not_crashed():
         C.append(c)
     with pytest.raises(axbycz.DegenerateDataError, match="not determined by the data"):
         axbycz.calibrate(np.array(A), np.array(B), np.array(C), cov_A=cov, cov_B=cov, cov_C=cov)
+
+
+def test_data_no_optimization_can_determine_are_refused_before_any(monkeypatch):
+    """Arm 1 about one axis up to its 1 mrad noise, 150 records, the noise estimated: the
+    information at the initial estimate is far below the degeneracy floor, so the refusal
+    (naming the direction) comes before any optimization, not after every noise pass."""
+    import axbycz.engine.fit as engine_fit
+    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+    cov = isotropic_covariance(1e-3, 1e-3)
+    rng = np.random.default_rng(1)
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    A, B, C = [], [], []
+    for _ in range(150):
+        a = gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), rng.uniform(-0.5, 0.5, 3)).matrix()
+        c = random_pose(rng)
+        B.append(gaussian_noise((np.linalg.inv(X) @ np.linalg.inv(a) @ Y @ c @ Z)[None], cov, rng)[0])
+        A.append(gaussian_noise(a[None], cov, rng)[0])
+        C.append(c)
+    runs = []
+    real = engine_fit.optimize
+    monkeypatch.setattr(engine_fit, "optimize", lambda *a, **k: runs.append(1) or real(*a, **k))
+    with pytest.raises(axbycz.DegenerateDataError, match="not determined by the data"):
+        axbycz.calibrate(np.array(A), np.array(B), np.array(C))
+    assert runs == []

@@ -21,7 +21,7 @@ from axbycz.observability import check_motion_excitation, check_observability, d
 from axbycz.plausibility import scale_mistake
 from axbycz.result import Initialization
 from axbycz.stats import norm_sf, p_text
-from axbycz.engine.params import (CAMERA_NOTE_ALPHA, EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
+from axbycz.engine.params import (CAMERA_NOTE_ALPHA, EARLY_DEGENERACY_MARGIN, EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
                                   SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR, WARN_P)
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, calibration_graph
@@ -111,6 +111,18 @@ def weak_note(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
         return []
     return [f"weakly excited: {describe_weak(dirs)}; motions with larger rotations about other axes "
             f"would sharpen them (the sigmas reported account for it)"]
+
+
+def screen_degeneracy(inp: Input, fit: Fit, keys: dict) -> None:
+    """Refuse, before any optimization, directions the information at the initial estimate
+    leaves EARLY_DEGENERACY_MARGIN times below the refusal floor of :func:`check_degeneracy`:
+    data that no optimization can make determined (one arm about one axis up to its noise)
+    would otherwise spend every noise pass before the same refusal.  The margin keeps data
+    near the floor for the check at the optimum."""
+    p = inp.params
+    _, Lam, _ = _information(inp, fit, keys)
+    check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=np.inf, max_sigma_trans=np.inf,
+                        noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit) / EARLY_DEGENERACY_MARGIN)
 
 
 def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, relative: bool = True) -> float:

@@ -143,8 +143,10 @@ def calibration_graph(inp: Input, keys: dict, covs: np.ndarray, used: np.ndarray
     return build_graph(inp.model, keys, stack, covs[idx], loss, inp.params.robust_threshold)
 
 
-def reweight_and_optimize(inp: Input, init: Initialization, keys: dict) -> Fit:
-    """Alternate optimization and noise estimation through the stages of the robust policy."""
+def reweight_and_optimize(inp: Input, init: Initialization, keys: dict, screen=None) -> Fit:
+    """Alternate optimization and noise estimation through the stages of the robust policy;
+    ``screen(fit)``, if given, sees the fit at the initial estimate (its noise estimated there)
+    before any optimization and may refuse it."""
     p = inp.params
     noise = NoiseState(inp)
     est = dict(init.estimates)
@@ -179,6 +181,8 @@ def reweight_and_optimize(inp: Input, init: Initialization, keys: dict) -> Fit:
     if inp.method == "fixed":
         _settle_at_estimate(inp, noise, fit, level)
         return fit
+    if screen is not None:
+        screen(fit)
     stages = _stages(inp, flags)
     for loss, drop in stages:
         _run_stage(inp, noise, keys, fit, loss, drop, level)

@@ -111,6 +111,19 @@ def noise_findings(inp: Input, fit: Fit) -> list:
     return out
 
 
+def plainly_plausible(inp: Input, fit: Fit) -> bool:
+    """No judgement would look for a mistake in the data at ``fit``: no noise beyond its
+    plausible limit (with given noise, as audited), fewer than GROSS_OUTLIER_FRACTION flagged,
+    every noise below GROSS_NOISE_FRACTION of its limit (what lets a refusal for degeneracy
+    come before the fit: a mistake is named, not taken for poor excitation)."""
+    if not inp.params.check_plausibility:
+        return True
+    audited = _audit(inp, fit) or fit
+    flagged = float(np.mean(fit.flags)) if len(fit.flags) else 0.0
+    return (not noise_findings(inp, audited) and flagged < GROSS_OUTLIER_FRACTION
+            and _noise_fraction(inp, audited) < GROSS_NOISE_FRACTION)
+
+
 def outlier_findings(inp: Input, fit: Fit) -> list:
     frac = float(np.mean(fit.flags))
     if frac > inp.params.limits.max_outlier_fraction:

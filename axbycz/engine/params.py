@@ -76,6 +76,10 @@ SCALE_FIT = 2.0
 #: Arm rotations spanning a second axis by less than this (rad RMS; 0.2 arcsec, finer than any
 #: arm reports) rotate about one axis exactly: refused before any fit.
 EXACT_EXCITATION_RAD = 1e-6
+#: Before any optimization, directions whose information at the initial estimate is this many
+#: times below the degeneracy floor are refused (engine.checks.screen_degeneracy): so far below
+#: that the optimum cannot lift them over it; the others wait for the check at the optimum.
+EARLY_DEGENERACY_MARGIN = 3.0
 #: The sandwich covariance is advised only when it raises some parameter's sigma by this factor: on real sets the model covariance is within 0.3-1.8x of a jackknife and the
 #: sandwich within 0.5-1.4x, so smaller differences change nothing a user would do.
 SANDWICH_MATTERS = 1.5

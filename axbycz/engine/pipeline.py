@@ -22,9 +22,9 @@ from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
 from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label, sigma_ratios
 from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale,
-                                  check_time_offsets, check_unique, finish, weak_note)
+                                  check_time_offsets, check_unique, finish, screen_degeneracy, weak_note)
 from axbycz.engine.judgement import (check_misspecified, check_plausible, noise_findings, outlier_findings,
-                                     screen_plausibility)
+                                     plainly_plausible, screen_plausibility)
 
 
 def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
@@ -146,7 +146,10 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     init = initialize_problem(inp)
     screen_plausibility(inp, init)
     keys = default_keys(inp.model)
-    fit = reweight_and_optimize(inp, init, keys)
+    # data that no optimization can make determined are refused before it, where nothing in them
+    # looks like a mistake (a mistake is named after the fit, not taken for poor excitation)
+    fit = reweight_and_optimize(inp, init, keys, screen=lambda f: screen_degeneracy(inp, f, keys)
+                                if plainly_plausible(inp, f) else None)
     lin, Lam, step = finish(inp, fit, keys)
     check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
     check_plausible(inp, fit, noise_findings)
