@@ -183,25 +183,31 @@ def test_api_misuse_gets_errors_naming_the_argument_not_internal_ones(data):
         axbycz.calibrate_joints(np.zeros((10, 5)), B, q, "ur5", "ur5", encoder_sigma=1e-3)
 
 
-def test_three_records_of_one_axis_up_to_noise_are_refused_not_crashed():
-    """Three records whose arm 1 rotates about one axis but for its noise (1 mrad), the noise
-    given: past the exact excitation check, GTSAM finds the Gauss-Newton system indeterminate;
-    the call refuses with a DegenerateDataError naming the direction, not GTSAM's RuntimeError
-    (an online calibration's first readiness try met it)."""
+def _one_axis_arm(n):
+    """n records whose arm 1 rotates about one axis but for its 1 mrad noise (B and A noisy, C
+    exact), and that noise's covariance."""
     from axbycz.sim.noise import gaussian_noise, isotropic_covariance
     cov = isotropic_covariance(1e-3, 1e-3)
     rng = np.random.default_rng(1)
     X, Y, Z = (random_pose(rng) for _ in range(3))
     A, B, C = [], [], []
-    for _ in range(3):
+    for _ in range(n):
         a = gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), rng.uniform(-0.5, 0.5, 3)).matrix()
         c = random_pose(rng)
-        b = gaussian_noise((np.linalg.inv(X) @ np.linalg.inv(a) @ Y @ c @ Z)[None], cov, rng)[0]
+        B.append(gaussian_noise((np.linalg.inv(X) @ np.linalg.inv(a) @ Y @ c @ Z)[None], cov, rng)[0])
         A.append(gaussian_noise(a[None], cov, rng)[0])
-        B.append(b)
         C.append(c)
+    return np.array(A), np.array(B), np.array(C), cov
+
+
+def test_three_records_of_one_axis_up_to_noise_are_refused_not_crashed():
+    """Three records whose arm 1 rotates about one axis but for its noise (1 mrad), the noise
+    given: past the exact excitation check, GTSAM finds the Gauss-Newton system indeterminate;
+    the call refuses with a DegenerateDataError naming the direction, not GTSAM's RuntimeError
+    (an online calibration's first readiness try met it)."""
+    A, B, C, cov = _one_axis_arm(3)
     with pytest.raises(axbycz.DegenerateDataError, match="not determined by the data"):
-        axbycz.calibrate(np.array(A), np.array(B), np.array(C), cov_A=cov, cov_B=cov, cov_C=cov)
+        axbycz.calibrate(A, B, C, cov_A=cov, cov_B=cov, cov_C=cov)
 
 
 def test_data_no_optimization_can_determine_are_refused_before_any(monkeypatch):
@@ -209,20 +215,10 @@ def test_data_no_optimization_can_determine_are_refused_before_any(monkeypatch):
     information at the initial estimate is far below the degeneracy floor, so the refusal
     (naming the direction) comes before any optimization, not after every noise pass."""
     import axbycz.engine.fit as engine_fit
-    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
-    cov = isotropic_covariance(1e-3, 1e-3)
-    rng = np.random.default_rng(1)
-    X, Y, Z = (random_pose(rng) for _ in range(3))
-    A, B, C = [], [], []
-    for _ in range(150):
-        a = gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), rng.uniform(-0.5, 0.5, 3)).matrix()
-        c = random_pose(rng)
-        B.append(gaussian_noise((np.linalg.inv(X) @ np.linalg.inv(a) @ Y @ c @ Z)[None], cov, rng)[0])
-        A.append(gaussian_noise(a[None], cov, rng)[0])
-        C.append(c)
+    A, B, C, _ = _one_axis_arm(150)
     runs = []
     real = engine_fit.optimize
     monkeypatch.setattr(engine_fit, "optimize", lambda *a, **k: runs.append(1) or real(*a, **k))
     with pytest.raises(axbycz.DegenerateDataError, match="not determined by the data"):
-        axbycz.calibrate(np.array(A), np.array(B), np.array(C))
+        axbycz.calibrate(A, B, C)
     assert runs == []
