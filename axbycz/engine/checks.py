@@ -113,6 +113,18 @@ def weak_note(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
             f"would sharpen them (the sigmas reported account for it)"]
 
 
+def _initial_information(inp: Input, fit: Fit, keys: dict) -> np.ndarray:
+    """The graph's Lambda at the fit, ``sum J_i^T S_i^-1 J_i`` over the measurements used, from
+    the Jacobians the noise estimation took there (no second linearization on every call);
+    from the graph where there are none (noise given) or the loss is robust."""
+    J = fit.jacobians
+    if fit.loss is not None or not J.any():
+        return _information(inp, fit, keys)[1]
+    used = fit.used
+    Lam = np.einsum("nia,nib->ab", J[used], np.linalg.solve(fit.covs[used], J[used]))
+    return 0.5 * (Lam + Lam.T)
+
+
 def screen_degeneracy(inp: Input, fit: Fit, keys: dict) -> None:
     """Refuse, before any optimization, directions the information at the initial estimate
     leaves EARLY_DEGENERACY_MARGIN times below the refusal floor of :func:`check_degeneracy`:
@@ -120,7 +132,7 @@ def screen_degeneracy(inp: Input, fit: Fit, keys: dict) -> None:
     would otherwise spend every noise pass before the same refusal.  The margin keeps data
     near the floor for the check at the optimum."""
     p = inp.params
-    _, Lam, _ = _information(inp, fit, keys)
+    Lam = _initial_information(inp, fit, keys)
     check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=np.inf, max_sigma_trans=np.inf,
                         noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit) / EARLY_DEGENERACY_MARGIN)
 
