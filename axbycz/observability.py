@@ -1,27 +1,43 @@
 """Which directions of the unknowns the data determine, from the information matrix.
 
 The information matrix Lambda (blocks per unknown, each [rotation; translation] in the
-Pose3 tangent, right perturbation) is scaled to unit diagonal; eigenvalues of the scaled
-matrix far below its largest mark directions the data cannot determine.  Under noise a
-degenerate set is not exactly singular: the noise itself perturbs the Jacobian by about the
-relative noise level ``sigma_eff`` (rotation sigma in rad, translation sigma over the data's
-length scale), so a scaled eigenvalue below ``noise_floor = ratio * sigma_eff^2`` is
-information the noise alone could have made (measured on the PUMA cell at medium noise:
-degenerate sets 0.05-0.13 sigma_eff^2, generic sets of 5 to 20 measurements >= 8.6e3
-sigma_eff^2; the default ratio 10 sits between with two orders of margin each side).  Where it is
-regular, the posterior covariance Lambda^-1 flags rotation (translation) directions whose
-standard deviation exceeds ``max_sigma_rot`` rad (``max_sigma_trans`` m): determined on
-paper, meaningless in practice.  Axes are unit vectors in the unknown's own frame (frame b
-of T_a_b, where the right perturbation acts).
+Pose3 tangent, right perturbation) is scaled to unit diagonal.  A direction is undetermined
+when the data cannot fix it, by one of three stated tests (the third and the profile check
+of axbycz.engine.checks apply where the first two pass):
+
+1. **Singular**: a scaled eigenvalue below ``rel_tol`` (1e-9) of the largest, the precision of
+   the arithmetic and of the data's digits: no information at all.
+2. **Posterior sigma beyond the limits**: the largest rotation (translation) standard deviation
+   of an unknown above ``max_sigma_rot`` rad (``max_sigma_trans`` m): determined on paper,
+   meaningless in practice.
+3. **No more information than the noise makes** (:func:`determinacy`).  Measured poses carry
+   noise, so the Jacobians at the measurements differ from those at the true poses: a
+   direction the true poses leave undetermined (``J_i v = 0``) still gets the information
+   ``v^T Lambda v = sum_i |dJ_i(n_i) v|^2`` from the noise ``n_i`` alone.  Its expectation is
+   ``v^T N0 v`` with ``N0 = sum_i sum_c D_ic^T S_i^-1 D_ic``, ``D_ic`` the change of J_i under
+   a one-sigma move of noise coordinate c (a whitened coordinate of the measured poses' noise),
+   ``S_i`` the residual covariance.  The ratio ``q = v^T Lambda v / v^T N0 v`` is 1 on average
+   for such a direction and (the true information added) far above 1 for a determined one;
+   the directions of smallest q are the generalized eigenvectors of (Lambda, N0).  Under
+   "undetermined", ``v^T Lambda v`` is a quadratic form in Gaussian noise (mean ``sum tr G_i``,
+   variance ``2 sum tr G_i^2``, ``G_i`` its per-record matrix), referred to a scaled chi-square
+   with Satterthwaite's ``nu = (sum tr G_i)^2 / sum tr G_i^2`` degrees of freedom: the direction
+   is determined when q exceeds ``chi2_isf(alpha, nu) / nu``, so a direction the data do not
+   determine passes with probability ``alpha`` (``determinacy_alpha``, 1e-3).  Since
+   ``nu >= 1`` no direction with ``q > chi2_isf(alpha, 1)`` can fail: those are not examined.
+
+Axes are unit vectors in the unknown's own frame (frame b of T_a_b, where the right
+perturbation acts).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from axbycz.errors import DegenerateDataError
+from axbycz.stats import chi2_isf
 
-__all__ = ["undetermined_directions", "check_observability", "describe_directions",
-           "motion_excitation", "check_motion_excitation", "weak_directions"]
+__all__ = ["undetermined_directions", "check_observability", "describe_directions", "describe_weak",
+           "noise_information", "determinacy", "refuse", "block_layout", "motion_excitation", "check_motion_excitation"]
 
 _KINDS = (("rotation", slice(0, 3)), ("translation", slice(3, 6)))
 #: A scalar unknown (the scale of a sensor known up to scale) is one column of Lambda.
@@ -29,7 +45,7 @@ SCALAR_NAMES = ("scale",)
 SCALAR_KIND = "scale"
 
 
-def _blocks(names) -> list:
+def block_layout(names) -> list:
     """(name, first column, kinds) of each unknown: a Pose3 takes 6 columns, a scalar (the
     scale, a time shift "dt_*") 1."""
     out: list = []
@@ -45,42 +61,52 @@ def _blocks(names) -> list:
 _MAX_DESCRIBED = 4      # directions spelled out in a message; all are in DegenerateDataError.directions
 
 
+def _parts(u: np.ndarray, scale: np.ndarray, blocks: list, group: int) -> list:
+    """The parts of one direction (``u`` unit in the scaled coordinates, ``u / scale`` in the
+    tangent): per unknown and kind with more than 5% of it, its axis and share, largest first."""
+    v = u / scale
+    parts = []
+    for name, start, kinds in blocks:
+        for kind, sl in kinds:
+            idx = np.arange(start, start + 6)[sl] if kind != SCALAR_KIND else np.array([start])
+            share = float(np.sum(u[idx] ** 2))
+            if share > 0.05:
+                axis = v[idx] / max(float(np.linalg.norm(v[idx])), 1e-300) if kind != SCALAR_KIND \
+                    else np.ones(1)
+                parts.append({"group": group, "unknown": name, "kind": kind, "axis": axis,
+                              "share": share, "sigma": float("inf")})
+    return sorted(parts, key=lambda p: -p["share"])
+
+
+def _scaled(Lam: np.ndarray) -> tuple:
+    """(symmetric Lambda, scale (its diagonal's square roots, 1 where 0), Lambda scaled to a unit
+    diagonal)."""
+    Lam = 0.5 * (Lam + Lam.T)
+    d = np.sqrt(np.clip(np.diag(Lam), 0.0, None))
+    scale = np.where(d > 0, d, 1.0)
+    return Lam, scale, Lam / np.outer(scale, scale)
+
+
 def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
-                            max_sigma_rot: float = 0.5, max_sigma_trans: float = 1.0,
-                            noise_floor: float = 0.0) -> tuple:
-    """Undetermined directions and the scaled condition number of ``Lam``.
+                            max_sigma_rot: float = 0.25, max_sigma_trans: float = 0.25) -> tuple:
+    """Directions the information ``Lam`` leaves undetermined by tests 1 and 2 of the module
+    docstring, and the scaled condition number of ``Lam``.
 
     Returns (directions, condition) where directions is a list of dicts with keys
     ``group`` (index of the null direction; parts of one group move together), ``unknown``,
     ``kind``, ``axis`` (unit 3-vector), ``share`` (fraction of the direction in this part)
-    and ``sigma`` (rad or m; inf for a direction not determined beyond the noise).
-    noise_floor: scaled eigenvalues below it are undetermined at the noise level.
+    and ``sigma`` (rad or m; inf for a direction with no information).
     """
-    Lam = 0.5 * (Lam + Lam.T)
-    d = np.sqrt(np.clip(np.diag(Lam), 0.0, None))
-    dirs: list = []
-    scale = np.where(d > 0, d, 1.0)
-    Cn = Lam / np.outer(scale, scale)
+    Lam, scale, Cn = _scaled(Lam)
     w, U = np.linalg.eigh(Cn)
     wmax = max(w[-1], 1e-300)
     condition = float(wmax / max(w[0], 1e-300))
-    zero = d <= 1e-300 * max(d.max(), 1e-300)
-    singular = [k for k in range(len(w)) if w[k] < max(rel_tol * wmax, noise_floor)]
-    blocks = _blocks(names)
+    zero = np.diag(Lam) <= 0
+    singular = [k for k in range(len(w)) if w[k] < rel_tol * wmax]
+    blocks = block_layout(names)
+    dirs: list = []
     for g, k in enumerate(singular):
-        v = U[:, k] / scale
-        u = U[:, k]
-        parts = []
-        for name, start, kinds in blocks:
-            for kind, sl in kinds:
-                idx = np.arange(start, start + 6)[sl] if kind != SCALAR_KIND else np.array([start])
-                share = float(np.sum(u[idx] ** 2))
-                if share > 0.05:
-                    axis = v[idx] / max(float(np.linalg.norm(v[idx])), 1e-300) if kind != SCALAR_KIND \
-                        else np.ones(1)
-                    parts.append({"group": g, "unknown": name, "kind": kind, "axis": axis,
-                                  "share": share, "sigma": float("inf")})
-        dirs.extend(sorted(parts, key=lambda p: -p["share"]))
+        dirs.extend(_parts(U[:, k], scale, blocks, g))
     if np.any(zero) and not singular:
         for c in np.flatnonzero(zero):
             name, start, kinds = next(b for b in blocks if b[1] <= c < b[1] + (1 if b[2][0][0] == SCALAR_KIND else 6))
@@ -107,32 +133,62 @@ def undetermined_directions(Lam: np.ndarray, names, *, rel_tol: float = 1e-9,
             cw, cv = np.linalg.eigh(cov[np.ix_(idx, idx)])
             if np.sqrt(max(cw[-1], 0.0)) > limit:
                 dirs.append({"group": g, "unknown": name, "kind": kind, "axis": cv[:, -1],
-                             "share": 1.0, "sigma": float(np.sqrt(cw[-1]))})
+                             "share": 1.0, "sigma": float(np.sqrt(cw[-1])), "limit": limit})
                 g += 1
     return dirs, condition
 
 
-def weak_directions(Lam: np.ndarray, names, noise_floor: float) -> list:
-    """Directions whose scaled information is below ``noise_floor`` though the matrix is
-    regular: determined, but weakly (a note, not a refusal).  As undetermined_directions,
-    each part with ``sigma`` its posterior standard deviation along its own axis (rad or m;
-    for the scalar parts, in their unit)."""
-    dirs, _ = undetermined_directions(Lam, names, max_sigma_rot=np.inf, max_sigma_trans=np.inf,
-                                      noise_floor=noise_floor)
-    if not dirs:
+def noise_information(D: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``N0 = sum_i sum_c D_ic^T W_i D_ic``: the information the measurement noise alone gives
+    (module docstring, test 3).  D: (N, C, 6, P) changes of the residual Jacobians under one-sigma
+    moves of the C noise coordinates; W: (N, 6, 6) inverse residual covariances."""
+    WD = W[:, None] @ D
+    N0 = np.einsum("ncip,nciq->pq", D, WD)
+    return 0.5 * (N0 + N0.T)
+
+
+def determinacy(Lam: np.ndarray, D: np.ndarray, W: np.ndarray, names, alpha: float, at_least: int = 1) -> list:
+    """Test 3 of the module docstring: the directions whose information could be the noise's.
+
+    Lam: (P, P) information (regular: tests 1 and 2 passed); D, W as :func:`noise_information`;
+    alpha in (0, 1]: the level (1 examines nothing).  Returns, smallest q first, one dict per
+    generalized eigen-direction with ``q <= chi2_isf(alpha, 1)`` (the only ones that can fail),
+    and at least the ``at_least`` of smallest q:
+    ``q``, ``q_crit`` (the direction is undetermined when ``q <= q_crit``), ``nu``, ``vector``
+    (P,) (the direction scaled to one posterior sigma: ``vector^T Lam vector = 1``) and ``parts``
+    (as :func:`undetermined_directions`, each part's ``sigma`` its posterior standard deviation
+    along its own axis, rad or m).
+    """
+    if alpha >= 1:
         return []
-    cov = np.linalg.inv(0.5 * (Lam + Lam.T))
-    starts = {name: (start, kinds) for name, start, kinds in _blocks(names)}
-    for p in dirs:
-        start, kinds = starts[p["unknown"]]
-        if p["kind"] == SCALAR_KIND:
-            p["sigma"] = float(np.sqrt(max(cov[start, start], 0.0)))
-            continue
-        sl = dict(kinds)[p["kind"]]
-        idx = np.arange(start, start + 6)[sl]
-        a = p["axis"]
-        p["sigma"] = float(np.sqrt(max(a @ cov[np.ix_(idx, idx)] @ a, 0.0)))
-    return dirs
+    Lam, scale, Cn = _scaled(Lam)
+    N0 = noise_information(D, W) / np.outer(scale, scale)
+    Li = np.linalg.inv(np.linalg.cholesky(Cn))
+    m, U = np.linalg.eigh(Li @ N0 @ Li.T)
+    q_any = chi2_isf(alpha, 1)
+    cov = np.linalg.inv(Lam)
+    blocks = block_layout(names)
+    starts = {name: (start, kinds) for name, start, kinds in blocks}
+    out = []
+    for j in range(len(m) - 1, -1, -1):
+        if len(out) >= at_least and (m[j] <= 0 or 1.0 / m[j] > q_any):
+            break
+        u = Li.T @ U[:, j]                         # scaled coordinates, u^T Cn u = 1
+        v = u / scale                              # tangent, v^T Lam v = 1
+        Dv = D @ v                                 # (N, C, 6)
+        G = np.einsum("nci,nij,ndj->ncd", Dv, W, Dv)
+        mu = float(np.trace(G, axis1=1, axis2=2).sum())
+        nu = max(mu ** 2 / max(float(np.einsum("ncd,ndc->", G, G)), 1e-300), 1.0)
+        parts = _parts(u / np.linalg.norm(u), scale, blocks, len(out))
+        for p in parts:
+            start, kinds = starts[p["unknown"]]
+            idx = (np.array([start]) if p["kind"] == SCALAR_KIND else
+                   np.arange(start, start + 6)[dict(kinds)[p["kind"]]])
+            a = p["axis"]
+            p["sigma"] = float(np.sqrt(max(a @ cov[np.ix_(idx, idx)] @ a, 0.0)))
+        out.append({"q": float(1.0 / m[j]) if m[j] > 0 else float("inf"), "q_crit": chi2_isf(alpha, nu) / nu, "nu": nu, "vector": v,
+                    "parts": parts})
+    return out
 
 
 def describe_weak(directions) -> str:
@@ -142,21 +198,28 @@ def describe_weak(directions) -> str:
         groups.setdefault(p["group"], []).append(p)
     out = []
     for parts in list(groups.values())[:_MAX_DESCRIBED]:
-        txt = []
-        for p in parts:
-            if p["kind"] == SCALAR_KIND:
-                txt.append(f"{p['unknown']} (sigma {p['sigma']:.3g})")
-                continue
-            val, unit = ((np.degrees(p["sigma"]), "deg") if p["kind"] == "rotation" else (1e3 * p["sigma"], "mm"))
-            txt.append(f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
-                       f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}] (sigma {val:.3g} {unit})")
-        out.append(" coupled with ".join(txt))
+        out.append(" coupled with ".join(
+            f"{p['unknown']} (sigma {p['sigma']:.3g})" if p["kind"] == SCALAR_KIND else
+            f"{_part_text(p)} (sigma {_value(p['sigma'], p['kind'])})" for p in parts))
     more = len(groups) - _MAX_DESCRIBED
     return "; ".join(out) + (f"; and {more} more" if more > 0 else "")
 
 
+def _part_text(p) -> str:
+    if p["kind"] == SCALAR_KIND:
+        return f"the time offset of {p['unknown'][3:]}" if p["unknown"].startswith("dt_") else "the scale of B"
+    return (f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
+            f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]")
+
+
+def _value(sigma: float, kind: str) -> str:
+    return f"{np.degrees(sigma):.3g} deg" if kind == "rotation" else f"{1e3 * sigma:.3g} mm"
+
+
 def describe_directions(directions) -> str:
-    """One line per undetermined direction, e.g. ``X rotation about [0, 0, 1]``."""
+    """One clause per undetermined direction, e.g. ``X rotation about [0, 0, 1]: not
+    determined by the data (no information at all)``; a direction of :func:`determinacy`
+    (parts with ``q``) says how much information it holds against the noise's."""
     lines = []
     groups: dict = {}
     for p in directions:
@@ -164,36 +227,47 @@ def describe_directions(directions) -> str:
     shown = list(groups.values())
     more = len(shown) - _MAX_DESCRIBED
     for parts in shown[:_MAX_DESCRIBED]:
-        desc = " coupled with ".join(
-            (f"the time offset of {p['unknown'][3:]}" if p["unknown"].startswith("dt_") else "the scale of B")
-            if p["kind"] == SCALAR_KIND else
-            f"{p['unknown']} {p['kind']} {'about' if p['kind'] == 'rotation' else 'along'} "
-            f"[{', '.join(f'{a:+.3f}' for a in p['axis'])}]" for p in parts)
-        sig = parts[0]["sigma"]
-        if np.isinf(sig):
-            lines.append(f"{desc}: not determined by the data (no information beyond what the "
-                         f"noise alone gives)")
+        desc = " coupled with ".join(_part_text(p) for p in parts)
+        first = parts[0]
+        if "q" in first:
+            lines.append(f"{desc}: not determined by the data (it holds {first['q']:.3g}x the information "
+                         f"the noise alone would give; determined needs more than {first['q_crit']:.3g}x, "
+                         f"test at level {first['alpha']:g})")
+        elif "profile" in first:
+            lines.append(f"{desc}: not determined as its sigma says (moving {first['profile_k']:g} sigma along "
+                         f"it changes the cost by {first['profile']:.3g} where the covariance predicts "
+                         f"{first['profile_k'] ** 2 / 2:g}: the likelihood there is not the quadratic the "
+                         f"covariance assumes, tolerance a factor {first['profile_factor']:g})")
+        elif np.isinf(first["sigma"]):
+            lines.append(f"{desc}: not determined by the data (no information at all)")
         else:
-            unit = "deg" if parts[0]["kind"] == "rotation" else "mm"
-            val = np.degrees(sig) if unit == "deg" else 1e3 * sig
-            lines.append(f"{desc}: posterior sigma {val:.3g} {unit}, too weakly determined")
+            lines.append(f"{desc}: posterior sigma {_value(first['sigma'], first['kind'])}, beyond the "
+                         f"limit of {_value(first['limit'], first['kind'])} (max_sigma_"
+                         f"{'rot' if first['kind'] == 'rotation' else 'trans'}): determined on paper only")
     if more > 0:
         lines.append(f"and {more} more direction(s) (see the error's .directions)")
     return "; ".join(lines)
 
 
+def refuse(problem: str, directions: list) -> None:
+    """Raise the DegenerateDataError naming each undetermined direction (``directions``: parts
+    as :func:`undetermined_directions` or :func:`determinacy` give them)."""
+    raise DegenerateDataError(
+        f"{problem}: degenerate data (motions do not excite every direction): "
+        + describe_directions(directions)
+        + " (axes in each unknown's own frame). Add measurements with rotations about "
+        "non-parallel axes.", directions)
+
+
 def check_observability(Lam: np.ndarray, names, problem: str, **limits) -> float:
-    """Raise DegenerateDataError naming each undetermined unknown and direction.
+    """Raise DegenerateDataError naming each direction undetermined by tests 1 and 2 of the
+    module docstring.
 
     Returns the scaled condition number of the information matrix otherwise.
     """
     dirs, condition = undetermined_directions(Lam, names, **limits)
     if dirs:
-        raise DegenerateDataError(
-            f"{problem}: degenerate data (motions do not excite every direction): "
-            + describe_directions(dirs)
-            + " (axes in each unknown's own frame). Add measurements with rotations about "
-            "non-parallel axes.", dirs)
+        refuse(problem, dirs)
     return condition
 
 

@@ -245,12 +245,14 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
     # the offsets are graph variables (time shifts of the robot poses through their velocities,
     # axbycz.factors.loop.LoopModel.shifted); each round re-synchronizes at the offsets found,
     # so the first-order shift stays small.  While they are being found the loop may misfit
-    # beyond any plausible noise, which also raises the noise-relative degeneracy floor: both
-    # checks apply to the final fit only.  A round only moves the offsets (by at most
-    # max_offset / 4), so its optimization stops at ROUND_ITERATIONS: near the offsets a round
-    # converges in fewer, far from them more iterations move them no further than the clip
+    # beyond any plausible noise, which also widens every sigma and the noise's share of the
+    # information: the plausibility and determinacy checks apply to the final fit only.  A round
+    # only moves the offsets (by at most max_offset / 4), so its optimization stops at
+    # ROUND_ITERATIONS: near the offsets a round converges in fewer, far from them more
+    # iterations move them no further than the clip
     given = kwargs.get("max_iterations", ROUND_ITERATIONS)
-    relaxed = {**kwargs, "check_plausibility": False, "degeneracy_ratio": 0.0,
+    relaxed = {**kwargs, "check_plausibility": False, "determinacy_alpha": 1.0, "profile_factor": float("inf"),
+               "max_sigma_rot": float("inf"), "max_sigma_trans": float("inf"),
                "max_iterations": min(given, ROUND_ITERATIONS) if isinstance(given, int) else given}
     guess = kwargs.pop("guess", None)
     for k in range(MAX_ROUNDS):

@@ -11,7 +11,7 @@ from typing import Mapping
 import gtsam
 import numpy as np
 
-__all__ = ["pose3_list", "as_pose3", "MeasurementStack", "measurement_stack"]
+__all__ = ["pose3_list", "as_pose3", "MeasurementStack", "measurement_stack", "batch_adjoints", "right_perturbed"]
 
 
 def pose3_list(matrices) -> list:
@@ -31,6 +31,33 @@ def as_pose3(T) -> gtsam.Pose3:
     if isinstance(T, gtsam.Pose3):
         return T
     return gtsam.Pose3(np.asarray(T, dtype=float))
+
+
+def batch_adjoints(T: np.ndarray) -> np.ndarray:
+    """(N, 6, 6) adjoints of poses T (N, 4, 4) in GTSAM's Pose3 tangent (rotation first):
+    ``[[R, 0], [t^ R, R]]``, as ``gtsam.Pose3.AdjointMap`` (batched numpy, no per-pose call)."""
+    T = np.asarray(T, dtype=float)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    hat = np.zeros((len(T), 3, 3))
+    hat[:, 0, 1], hat[:, 0, 2], hat[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+    hat = hat - np.swapaxes(hat, 1, 2)
+    out = np.zeros((len(T), 6, 6))
+    out[:, :3, :3] = R
+    out[:, 3:, 3:] = R
+    out[:, 3:, :3] = hat @ R
+    return out
+
+
+def right_perturbed(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Poses T (N, 4, 4) moved by xi (N, 6) = [w; v] (rad, m) in their own frame, to first
+    order the right perturbation ``T Exp(xi)`` of GTSAM's tangent: ``T [Exp(w), v]`` (scipy's
+    batched rotation-vector exponential; equal to GTSAM's Expmap to second order in xi)."""
+    from scipy.spatial.transform import Rotation
+
+    E = np.tile(np.eye(4), (len(T), 1, 1))
+    E[:, :3, :3] = Rotation.from_rotvec(xi[:, :3]).as_matrix()
+    E[:, :3, 3] = xi[:, 3:]
+    return np.asarray(T, dtype=float) @ E
 
 
 @dataclass(frozen=True)
@@ -84,6 +111,15 @@ class MeasurementStack:
             a.setflags(write=False)                             # shared by the calls that hit
         self.memo[name] = (d, out)
         return out
+
+    def replaced(self, name: str, matrices: np.ndarray) -> "MeasurementStack":
+        """The same measurements with pose ``name`` replaced by ``matrices`` (N, 4, 4): its
+        inverses and adjoints in batched numpy (for many evaluations at moved poses)."""
+        inv = np.linalg.inv(matrices)
+        put = lambda d, a: {**d, name: a}
+        return MeasurementStack(self.n, put(self.matrices, matrices), put(self.inverses, inv),
+                                put(self.inv_adjoints, batch_adjoints(inv)),
+                                put(self.adjoints, batch_adjoints(matrices)), self.velocities)
 
     def with_velocities(self, velocities: Mapping) -> "MeasurementStack":
         """The same measurements with body velocities (name -> (N, 6)) of shifted poses."""

@@ -228,7 +228,7 @@ def test_plausibility_opt_out_and_limits(cell):
     m, _, _ = table1(cell, 30, 13)
     bad = MISTAKES["invert B"](m)
     # (at 40 deg of noise every direction is undetermined at the noise level: that test off too)
-    r = call(bad, check_plausibility=False, degeneracy_ratio=0.0)
+    r = call(bad, check_plausibility=False, determinacy_alpha=1.0)
     assert r.noise.sigma("B", "rotation") > np.radians(5)
     # limits are configurable: a 0.01 deg sensor limit makes the clean data implausible
     from axbycz.plausibility import PlausibilityLimits
@@ -304,7 +304,7 @@ def test_robust_none_is_a_pure_gaussian_fit(cell):
         assert set(bad.tolist()) <= set(r0.outliers.tolist())
         assert any(f"{len(r0.outliers)} of 60 measurement(s) flagged as outliers" in w for w in r0.notes)
         assert r0.noise.adequacy["p_value"] < 1e-3
-    r = call({**m, "B": B}, robust=None, check_plausibility=False, degeneracy_ratio=0.0)
+    r = call({**m, "B": B}, robust=None, check_plausibility=False, determinacy_alpha=1.0)
     assert r.diagnostics.used.all()                     # every measurement in the fit
     assert set(bad.tolist()) <= set(r.outliers.tolist())   # still flagged in the report
     assert pose_errors(r.Y, cell.Y)[1] > 20 * pose_errors(call(m).Y, cell.Y)[1]

@@ -73,14 +73,21 @@ def test_held_arm_error_shared_by_its_records_is_in_the_covariance():
 
 def test_weakly_excited_direction_is_a_note_with_its_sigma():
     """Motions of at most 2 deg: determined, but weakly relative to the noise; the result is
-    given, the note names the direction and its sigma, and there is no warning about it."""
+    given, the note names the direction, its sigma and its information against the noise's;
+    a warning only for a sigma beyond what a user accepts (warn_sigma_*), none once the limit
+    is above it."""
     rng = np.random.default_rng(11)
     p = one_arm_still(rng, rot_deg=2.0, trans_m=0.02)
     m = _noisy(p, rng)
     r = axbycz.calibrate(m["A"], m["B"], m["C"])
     weak = [n for n in r.notes if n.startswith("weakly excited")]
     assert weak and "sigma" in weak[0] and ("deg" in weak[0] or "mm" in weak[0]), r.notes
-    assert not any("excit" in w for w in r.warnings)
+    assert "the information the noise alone would give" in weak[0]
+    worst = max(np.linalg.eigvalsh(r.covariance(k)[3:, 3:])[-1] ** 0.5 for k in "XYZ")
+    warned = [w for w in r.warnings if w.startswith("weakly determined")]
+    assert (worst > 5e-3) == bool(warned), (worst, r.warnings)
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], warn_sigma_trans=2 * worst, warn_sigma_rot=1.0)
+    assert not [w for w in r.warnings if w.startswith("weakly determined")], r.warnings
 
 
 def test_inverted_target_in_robot_world_is_named_not_the_arm():

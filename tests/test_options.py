@@ -86,7 +86,7 @@ def test_no_deprecated_layers_remain():
 @pytest.mark.parametrize("option, value", [
     ("max_iterations", -1), ("noise_passes", 0), ("noise_tol", -0.1), ("step_tol_sigma", 0.0),
     ("robust_threshold", -1.0), ("outlier_alpha", 1.5), ("outlier_quantile", 0.0), ("max_sigma_rot", 0),
-    ("max_sigma_trans", float("nan")), ("degeneracy_ratio", -1.0), ("weak_ratio", float("inf")),
+    ("max_sigma_trans", float("nan")), ("determinacy_alpha", 0.0), ("profile_factor", 0.5), ("warn_sigma_rot", -1.0),
     ("seeds", 0), ("seed", 1.5), ("consensus_subsets", 0), ("check_plausibility", "no"),
 ])
 def test_options_out_of_range_name_the_option_and_its_range(option, value):

@@ -1,11 +1,13 @@
 """The information stage and the checks after the fit: convergence (the remaining step in
-posterior sigmas), motion excitation, degeneracy (directions the data do not determine),
-B's scale and unestimated clock offsets (score tests), a unique solution.
+posterior sigmas), motion excitation, determinacy (directions the data do not determine: the
+tests of axbycz.observability and the profile check), B's scale and unestimated clock offsets
+(score tests), a unique solution.
 
 Part of the engine (axbycz.engine: the stages and their order are in its docstring).
 """
 from __future__ import annotations
 
+import gtsam
 import numpy as np
 
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
@@ -17,12 +19,15 @@ from axbycz.noise_estimation import NoiseComponent, ResidualNoise
 from axbycz.reml import component_score
 from axbycz.optimizer import optimize
 from axbycz.residuals import residuals_and_jacobians
-from axbycz.observability import check_motion_excitation, check_observability, describe_weak, weak_directions
+from axbycz.observability import (SCALAR_KIND, block_layout, check_motion_excitation, check_observability,
+                                  describe_weak, determinacy, refuse)
+from axbycz.factors.measurements import right_perturbed
 from axbycz.plausibility import scale_mistake
 from axbycz.result import Initialization
 from axbycz.stats import norm_sf, p_text
-from axbycz.engine.params import (CAMERA_NOTE_ALPHA, EARLY_DEGENERACY_MARGIN, EXACT_EXCITATION_RAD, MIN_NOISE_DOF, SCALE_FIT, SCALE_GROSS_REL,
-                                  SCALE_WARN_ALPHA, SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR, WARN_P)
+from axbycz.engine.params import (CAMERA_NOTE_ALPHA, DETERMINACY_GATE, DETERMINACY_NOISE_Z, EXACT_EXCITATION_RAD, MIN_NOISE_DOF,
+                                  PROFILE_DIRECTIONS, PROFILE_K, SCALE_FIT, SCALE_GROSS_REL, SCALE_WARN_ALPHA,
+                                  SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR, WARN_P)
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, calibration_graph
 from axbycz.engine.covariance import hac_meat, robust_weights, serial_correlation
@@ -100,17 +105,88 @@ def check_arms(inp: Input, limit_rad: float, limit_name: str) -> None:
                             inp.model.name, limit_rad, limit_name)
 
 
-def weak_note(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
-    """A note naming the directions determined, but weakly (scaled information between the
-    refusal floor and ``weak_ratio`` times the relative noise squared), with their sigmas."""
-    p = inp.params
-    if p.weak_ratio <= p.degeneracy_ratio:
+def _in_fit(fit: Fit) -> np.ndarray:
+    """Indices of the measurements the fit's information counts (the flagged ones left out,
+    unless a robust loss keeps them down-weighted)."""
+    return np.flatnonzero(fit.used & ~fit.flags) if fit.loss is None else np.flatnonzero(fit.used)
+
+
+def _noise_changes(inp: Input, fit: Fit, idx: np.ndarray) -> tuple:
+    """(D (n, C, 6, P), W (n, 6, 6)) of the measurements ``idx``: the change of each residual
+    Jacobian (at the fit's estimate) when one measured pose moves by one column of its noise's
+    square root (a one-sigma move of a whitened noise coordinate: C of them, 6 per noisy pose;
+    estimated levels at their upper DETERMINACY_NOISE_Z standard-error bound), and the inverse
+    residual covariances (axbycz.observability.determinacy)."""
+    noise = ResidualNoise(inp.model, inp.stack, inp.given, fit.components)
+    # estimated noise levels at their upper bound: a level estimated low would pass directions
+    # the noise alone informs as determined (params.DETERMINACY_NOISE_Z)
+    theta = fit.theta + DETERMINACY_NOISE_Z * np.sqrt(np.clip(np.diag(fit.theta_cov), 0.0, None)) \
+        if len(fit.theta) else fit.theta
+    stack = inp.stack if len(idx) == inp.n else inp.stack.subset(idx)
+    # (the Jacobians at the initial estimate are not taken where no noise is estimated)
+    J0 = fit.jacobians[idx] if fit.jacobians.any() else residuals_and_jacobians(inp.model, fit.estimates, stack)[1]
+    D = []
+    for pose in inp.model.measurements:
+        w, U = np.linalg.eigh(noise.pose_covariances(pose, fit.components, theta)[idx])
+        roots = U * np.sqrt(np.clip(w, 0.0, None))[:, None, :]
+        for c in range(6):
+            if not roots[:, :, c].any():
+                continue
+            moved = stack.replaced(pose, right_perturbed(stack.matrices[pose], roots[:, :, c]))
+            D.append(residuals_and_jacobians(inp.model, fit.estimates, moved)[1] - J0)
+    if not D:
+        D = [np.zeros_like(J0)]
+    return np.stack(D, axis=1), np.linalg.inv(fit.covs[idx])
+
+
+def _weakly_informed(inp: Input, fit: Fit, Lam: np.ndarray) -> bool:
+    """Whether the determinacy test could refuse: the smallest eigenvalue of the scaled
+    information is below DETERMINACY_GATE times the relative noise level squared (above it the
+    noise's share of any direction's information is far too small to matter)."""
+    d = np.sqrt(np.clip(np.diag(Lam), 1e-300, None))
+    low = float(np.linalg.eigvalsh(Lam / np.outer(d, d))[0])
+    return low < DETERMINACY_GATE * _relative_noise_sq(inp, fit)
+
+
+def _tested(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
+    """axbycz.observability.determinacy at the fit where it could matter, else []."""
+    if inp.params.determinacy_alpha >= 1 or not _weakly_informed(inp, fit, Lam):
         return []
-    dirs = weak_directions(Lam, inp.names, p.weak_ratio * _relative_noise_sq(inp, fit))
-    if not dirs:
-        return []
-    return [f"weakly excited: {describe_weak(dirs)}; motions with larger rotations about other axes "
-            f"would sharpen them (the sigmas reported account for it)"]
+    D, W = _noise_changes(inp, fit, _in_fit(fit))
+    return determinacy(Lam, D, W, inp.names, inp.params.determinacy_alpha)
+
+
+def _refuse_undetermined(inp: Input, tested: list) -> None:
+    """Refuse the directions of ``tested`` that hold no more information than the noise makes."""
+    failing = [c for c in tested if c["q"] <= c["q_crit"]]
+    if failing:
+        refuse(inp.model.name, [dict(p, group=g, q=c["q"], q_crit=c["q_crit"], alpha=inp.params.determinacy_alpha)
+                                for g, c in enumerate(failing) for p in c["parts"]])
+
+
+def _profile(inp: Input, fit: Fit, keys: dict, tested: list) -> None:
+    """The profile check on the weakest PROFILE_DIRECTIONS directions of ``tested``: moving
+    PROFILE_K posterior sigmas along one, either way, must change the cost (under the final
+    noise model) by PROFILE_K^2 / 2 within a factor ``profile_factor``; else the covariance does
+    not describe the likelihood there, and the direction is refused.  Only at an optimum (the
+    maximum-likelihood method): elsewhere the cost falls along some direction."""
+    f = inp.params.profile_factor
+    if not tested or not np.isfinite(f) or inp.method != "mle":
+        return
+    graph = calibration_graph(inp, keys, fit.covs, fit.used, fit.loss)
+    c0 = graph.error(fit.values)
+    dims = [1 if kinds[0][0] == SCALAR_KIND else 6 for _, _, kinds in block_layout(inp.names)]
+    off = np.concatenate([[0], np.cumsum(dims)])
+    expected = PROFILE_K ** 2 / 2
+    for c in tested[:PROFILE_DIRECTIONS]:
+        for sign in (1.0, -1.0):
+            step = gtsam.VectorValues()
+            for a, name in enumerate(inp.names):
+                step.insert(keys[name], sign * PROFILE_K * c["vector"][off[a]:off[a + 1]])
+            rise = graph.error(fit.values.retract(step)) - c0
+            if not expected / f <= rise <= expected * f:
+                refuse(inp.model.name, [dict(p, group=0, profile=float(rise), profile_k=PROFILE_K, profile_factor=f)
+                                        for p in c["parts"]])
 
 
 def _initial_information(inp: Input, fit: Fit, keys: dict) -> np.ndarray:
@@ -126,27 +202,70 @@ def _initial_information(inp: Input, fit: Fit, keys: dict) -> np.ndarray:
 
 
 def screen_degeneracy(inp: Input, fit: Fit, keys: dict) -> None:
-    """Refuse, before any optimization, directions the information at the initial estimate
-    leaves EARLY_DEGENERACY_MARGIN times below the refusal floor of :func:`check_degeneracy`:
-    data that no optimization can make determined (one arm about one axis up to its noise)
-    would otherwise spend every noise pass before the same refusal.  The margin keeps data
-    near the floor for the check at the optimum."""
-    p = inp.params
-    Lam = _initial_information(inp, fit, keys)
-    check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=np.inf, max_sigma_trans=np.inf,
-                        noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit) / EARLY_DEGENERACY_MARGIN)
+    """Refuse, before any optimization, the directions that the information at the initial
+    estimate leaves undetermined by the determinacy test: data that no optimization can make
+    determined (one arm about one axis up to its noise) would otherwise spend every noise pass
+    before the same refusal (the initial estimate's information is the optimum's to first
+    order)."""
+    _refuse_undetermined(inp, _tested(inp, fit, _initial_information(inp, fit, keys)))
 
 
-def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, relative: bool = True) -> float:
-    """Refuse directions not determined by the data: exactly (singular information) or,
-    with ``relative``, not beyond what the noise alone gives."""
+def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, keys: dict | None = None) -> tuple:
+    """Refuse directions not determined by the data: exactly (singular information; without
+    ``keys`` only that), a posterior sigma beyond ``max_sigma_rot`` / ``max_sigma_trans``, no
+    more information than the noise makes (axbycz.observability), or a likelihood that is not
+    the quadratic the covariance assumes (the profile check).  Returns (the scaled condition
+    number, the directions the determinacy test examined and passed: weakly determined)."""
     p = inp.params
-    if not relative:
+    if keys is None:
         return check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=np.inf,
-                                   max_sigma_trans=np.inf)
-    return check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=p.max_sigma_rot,
-                               max_sigma_trans=p.max_sigma_trans,
-                               noise_floor=p.degeneracy_ratio * _relative_noise_sq(inp, fit))
+                                   max_sigma_trans=np.inf), []
+    condition = check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=p.max_sigma_rot,
+                                    max_sigma_trans=p.max_sigma_trans)
+    tested = _tested(inp, fit, Lam)
+    _refuse_undetermined(inp, tested)
+    _profile(inp, fit, keys, tested)
+    return condition, tested
+
+
+def weak_note(tested: list) -> list:
+    """A note naming the directions the determinacy test examined and passed, with their
+    posterior sigmas: weakly excited (the data's information in them is less than
+    DETERMINACY_GATE times the noise level's, so the test ran; see params)."""
+    if not tested:
+        return []
+    dirs = [dict(p, group=g) for g, c in enumerate(tested) for p in c["parts"]]
+    q = ", ".join(f"{c['q']:.3g}x" for c in tested[:3])
+    return [f"weakly excited: {describe_weak(dirs)}; these hold {q} the information the noise alone would give "
+            f"(the determinacy test refuses at or below {tested[0]['q_crit']:.3g}x); motions with larger rotations about "
+            f"other axes would sharpen them (the sigmas reported account for it)"]
+
+
+def sigma_warnings(inp: Input, cov: np.ndarray | None) -> list:
+    """A warning per unknown whose largest rotation (translation) sigma in ``cov`` (the reported
+    covariance, parameters in ``inp.names`` order) exceeds ``warn_sigma_rot`` (``warn_sigma_trans``):
+    a result a user would not accept without more data."""
+    if cov is None:
+        return []
+    p = inp.params
+    out = []
+    for name, start, kinds in block_layout(inp.names):
+        if kinds[0][0] == SCALAR_KIND:
+            continue
+        for kind, sl, limit, option in (("rotation", slice(0, 3), p.warn_sigma_rot, "warn_sigma_rot"),
+                                        ("translation", slice(3, 6), p.warn_sigma_trans, "warn_sigma_trans")):
+            idx = np.arange(start, start + 6)[sl]
+            w, U = np.linalg.eigh(cov[np.ix_(idx, idx)])
+            sigma = float(np.sqrt(max(w[-1], 0.0)))
+            if sigma > limit:
+                part = {"group": 0, "unknown": name, "kind": kind, "axis": U[:, -1], "sigma": sigma}
+                out.append(f"weakly determined: {describe_weak([part])} exceeds {_fmt(limit, kind)} "
+                           f"({option}); measurements with larger rotations about other axes would determine it better")
+    return out
+
+
+def _fmt(value: float, kind: str) -> str:
+    return f"{np.degrees(value):.3g} deg" if kind == "rotation" else f"{1e3 * value:.3g} mm"
 
 
 def _correlated_in_time(covs: np.ndarray, vectors: np.ndarray) -> bool:

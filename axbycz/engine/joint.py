@@ -130,7 +130,9 @@ def solve_joint(problem: JointProblem) -> JointSolution:
     Lam, condition = None, float("nan")
     if problem.check_degeneracy:
         Lam, _ = information(lin, keys, problem.report)
-        condition = check_observability(Lam, list(problem.report), problem.problem)
+        condition = check_observability(Lam, list(problem.report), problem.problem,
+                                        max_sigma_rot=problem.params.max_sigma_rot,
+                                        max_sigma_trans=problem.params.max_sigma_trans)
     marginals = gtsam.Marginals(lin, out.values)
     return JointSolution(
         estimates={n: _read(out.values, keys[n], like[n]) for n in names},

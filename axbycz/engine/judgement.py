@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from axbycz.errors import ImplausibleDataError
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.loop import SCALE
 from axbycz.residuals import residual_vectors, residuals_and_jacobians
@@ -177,10 +177,28 @@ def _refuse_implausible(inp: Input, findings: list, base_misfit=None) -> None:
     # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
     # fails too: that is degeneracy, not a mistake in the data
     check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")
+    raise _implausible(inp, findings, *_diagnosis(inp, base_misfit))
+
+
+def _diagnosis(inp: Input, base_misfit=None) -> tuple:
+    """(the likely mistake or None, its fit factor): axbycz.plausibility.diagnose on the data."""
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
-    mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
-                               scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes)
-    raise _implausible(inp, findings, mistake, factor)
+    return diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
+                    scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes)
+
+
+def mistake_before_degeneracy(inp: Input, exc: DegenerateDataError) -> None:
+    """Raise, for data the determinacy test or the profile check refuses (``exc``), the mistake
+    whose fix makes the loop fit plainly better (the diagnosis of implausible data) if there is
+    one, as an ImplausibleDataError naming it: a mistake, not poor excitation, is then what to
+    fix.  Else ``exc`` stands."""
+    if not inp.params.check_plausibility or inp.method != "mle":
+        raise exc
+    mistake, factor = _diagnosis(inp)
+    if mistake is None:
+        raise exc
+    groups = len({d["group"] for d in exc.directions})
+    raise _implausible(inp, [f"as given, the data leave {groups} direction(s) undetermined"], mistake, factor) from exc
 
 
 def _implausible(inp: Input, findings: list, mistake, factor: float) -> ImplausibleDataError:

@@ -76,10 +76,26 @@ SCALE_FIT = 2.0
 #: Arm rotations spanning a second axis by less than this (rad RMS; 0.2 arcsec, finer than any
 #: arm reports) rotate about one axis exactly: refused before any fit.
 EXACT_EXCITATION_RAD = 1e-6
-#: Before any optimization, directions whose information at the initial estimate is this many
-#: times below the degeneracy floor are refused (engine.checks.screen_degeneracy): so far below
-#: that the optimum cannot lift them over it; the others wait for the check at the optimum.
-EARLY_DEGENERACY_MARGIN = 3.0
+#: The determinacy test (axbycz.observability, test 3) runs only where the smallest eigenvalue of
+#: the scaled information is below this many times the relative noise level squared (rotation
+#: variance plus translation variance over the data's squared length scale).  The noise-made
+#: information's largest scaled eigenvalue is kappa times that level, kappa 0.5-5.8 measured on
+#: every simulated cell (two PUMAs, UR5 + Panda, eye-in-hand UR5, one arm still, AX=XB, AX=YB,
+#: the humanoid twin, degenerate sets), so where the test is skipped every direction holds at
+#: least 1000 / kappa >= 170 times the noise's information, far above any critical value (at most
+#: chi2_isf(alpha, 1) = 10.8 at alpha = 1e-3): skipping it changes no decision unless kappa
+#: exceeded 90.  Only a shortcut: the test costs one Jacobian evaluation per noise coordinate.
+DETERMINACY_GATE = 1e3
+#: The determinacy test takes each estimated noise level (variance component) at its estimate plus
+#: this many standard errors (a one-sided 97.7% bound): the noise's information grows with the
+#: noise, and a level estimated low would pass directions the noise alone informs (measured: arm
+#: 1 about one axis, 200 records, A's rotation sigma estimated 0.79 mrad for 1.0, q 1.63 against
+#: 1.03 with the noise given).  Given noise is taken as given.
+DETERMINACY_NOISE_Z = 2.0
+#: The profile check moves this many posterior sigmas along each weak direction ...
+PROFILE_K = 3.0
+#: ... the weakest this many directions the determinacy test examined.
+PROFILE_DIRECTIONS = 3
 #: The sandwich covariance is advised only when it raises some parameter's sigma by this factor: on real sets the model covariance is within 0.3-1.8x of a jackknife and the
 #: sandwich within 0.5-1.4x, so smaller differences change nothing a user would do.
 SANDWICH_MATTERS = 1.5
@@ -136,15 +152,21 @@ class CalibrationParams:
     outlier_quantile : float or None
         If set, flags by this per-measurement chi2_6 quantile instead (no family-wise control).
     max_sigma_rot, max_sigma_trans : float
-        Posterior sigmas (rad, m) above which a direction counts as undetermined.
-    degeneracy_ratio : float
-        A direction whose scaled information is below this times the relative noise level
-        squared is not determined beyond the noise, and refused (axbycz.observability: on
-        exactly degenerate sets the noise alone makes 0.05-0.13 of it, so 1 leaves a margin
-        of 8 above them).
-    weak_ratio : float
-        A direction below this times the relative noise level squared (but above the
-        refusal) is weakly determined: the result says so in a note, with its sigma.
+        Posterior sigmas (rad, m) above which a direction counts as undetermined (0.25 rad, 14
+        deg, and 0.25 m, half the longest plausible hand-eye or tool offset: a 3-sigma range
+        wider than the unknown itself).
+    determinacy_alpha : float
+        Level of the determinacy test (axbycz.observability, test 3): the probability that a
+        direction the data do not determine, whose information is the noise's alone, passes as
+        determined (1e-3); 1 switches the test off.
+    profile_factor : float
+        The profile check: moving 3 posterior sigmas along a weak direction (one the determinacy
+        test examined) must change the cost by 4.5 (3^2 / 2) within this factor (2), else the
+        likelihood there is not the quadratic the covariance assumes and the direction is
+        refused; inf switches it off.
+    warn_sigma_rot, warn_sigma_trans : float
+        A result is warned of where an unknown's largest rotation (translation) sigma exceeds
+        these (1 deg, 5 mm: what a user of a calibration accepts).
     seeds, seed : int
         Multi-start seeds and the seed of every random draw of the initializer.
     consensus_subsets : int
@@ -164,10 +186,12 @@ class CalibrationParams:
     robust_threshold: float | None = None
     outlier_alpha: float = 0.01
     outlier_quantile: float | None = None
-    max_sigma_rot: float = 0.5
-    max_sigma_trans: float = 1.0
-    degeneracy_ratio: float = 1.0
-    weak_ratio: float = 10.0
+    max_sigma_rot: float = 0.25
+    max_sigma_trans: float = 0.25
+    determinacy_alpha: float = 1e-3
+    profile_factor: float = 2.0
+    warn_sigma_rot: float = float(np.radians(1.0))
+    warn_sigma_trans: float = 5e-3
     seeds: int = 48
     seed: int = 0
     consensus_subsets: int = CONSENSUS_MAX_SUBSETS
@@ -242,10 +266,12 @@ _PARAM_RANGES = (
     ("robust_threshold", _is_pos, "a positive number (or None: the default 3.55)"),
     ("outlier_alpha", lambda v: 0 < v < 1, "in (0, 1)"),
     ("outlier_quantile", lambda v: 0 < v < 1, "in (0, 1) (or None)"),
-    ("max_sigma_rot", _is_pos, "a positive number of radians"),
-    ("max_sigma_trans", _is_pos, "a positive number of metres"),
-    ("degeneracy_ratio", lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
-    ("weak_ratio", lambda v: math.isfinite(v) and v >= 0, "a number >= 0"),
+    ("max_sigma_rot", lambda v: v > 0, "a positive number of radians (inf: no limit)"),
+    ("max_sigma_trans", lambda v: v > 0, "a positive number of metres (inf: no limit)"),
+    ("determinacy_alpha", lambda v: 0 < v <= 1, "in (0, 1] (1: the test off)"),
+    ("profile_factor", lambda v: v >= 1, "a number >= 1 (inf: the check off)"),
+    ("warn_sigma_rot", _is_pos, "a positive number of radians"),
+    ("warn_sigma_trans", _is_pos, "a positive number of metres"),
     ("seeds", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
     ("seed", _is_int, "an integer"),
     ("consensus_subsets", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),

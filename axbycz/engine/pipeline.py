@@ -13,6 +13,7 @@ from axbycz.factors.loop import SCALE, shift_name
 from axbycz.graph import default_keys
 from axbycz.noise_estimation import component_sigmas
 from axbycz.plausibility import unit_mistakes
+from axbycz.errors import DegenerateDataError
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
 from axbycz.stats import chi2_sf, p_text
 from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
@@ -22,9 +23,10 @@ from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
 from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label, sigma_ratios
 from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale,
-                                  check_time_offsets, check_unique, finish, screen_degeneracy, weak_note)
-from axbycz.engine.judgement import (check_misspecified, check_plausible, noise_findings, outlier_findings,
-                                     plainly_plausible, screen_plausibility)
+                                  check_time_offsets, check_unique, finish, screen_degeneracy, sigma_warnings,
+                                  weak_note)
+from axbycz.engine.judgement import (check_misspecified, check_plausible, mistake_before_degeneracy, noise_findings,
+                                     outlier_findings, plainly_plausible, screen_plausibility)
 
 
 def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
@@ -151,14 +153,18 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     fit = reweight_and_optimize(inp, init, keys, screen=lambda f: screen_degeneracy(inp, f, keys)
                                 if plainly_plausible(inp, f) else None)
     lin, Lam, step = finish(inp, fit, keys)
-    check_degeneracy(inp, fit, Lam, relative=False)      # singular whatever the noise
+    check_degeneracy(inp, fit, Lam)      # singular whatever the noise
+    # mistakes and inconsistency before degeneracy: a set no fix makes plausible is implausible
     check_plausible(inp, fit, noise_findings)
-    condition = check_degeneracy(inp, fit, Lam)
     scale_warnings, scale_test = check_scale(inp, fit)
     scale_warnings = scale_warnings + check_time_offsets(inp, fit)
     camera_notes, camera_test = camera_noise_note(inp, fit)
     check_unique(inp, init)
     check_plausible(inp, fit, outlier_findings)
+    try:
+        condition, weak = check_degeneracy(inp, fit, Lam, keys)
+    except DegenerateDataError as exc:
+        mistake_before_degeneracy(inp, exc)
     names = inp.model.unknowns
     if method == "mle":
         joint, cov = estimate_covariance(inp, fit, lin, Lam, keys)
@@ -174,8 +180,8 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=warns + scale_warnings,
-        notes=weak_note(inp, fit, Lam) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
+        warnings=warns + scale_warnings + sigma_warnings(inp, joint),
+        notes=weak_note(weak) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
         camera_test=camera_test, serial_test=cov.serial, hac_covariance=cov.hac)

@@ -1,0 +1,127 @@
+"""The determinacy rule (issue 38): refuse only what the data cannot determine, by stated tests
+(axbycz.observability), and calibrate weakly excited data with their weak directions named."""
+import gtsam
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.metrics import tangent_error
+from axbycz.observability import determinacy
+from axbycz.presets import isotropic_covariance
+from axbycz.sim.noise import gaussian_noise
+from axbycz.sim.protocols import HEAD_NOISE, humanoid_head, mismatched_stream
+from axbycz.sim.scenario import default_scenario
+from axbycz.sim.synthetic import random_pose
+from axbycz.stats import chi2_quantile
+
+
+def test_determinacy_level_on_a_direction_the_noise_alone_informs():
+    """One parameter whose true Jacobians are zero: its information is the noise's alone
+    (J_i = sum_c D_ic z_ic).  The test must pass it as determined at the rate alpha (the
+    Satterthwaite reference), and refuse it otherwise; a determined parameter passes."""
+    rng = np.random.default_rng(0)
+    n, C, alpha, reps = 40, 6, 0.05, 2000
+    D = rng.normal(size=(n, C, 6, 1)) * rng.uniform(0.2, 2.0, size=(n, 1, 1, 1))
+    W = np.broadcast_to(np.eye(6), (n, 6, 6))
+    passed = 0
+    for _ in range(reps):
+        J = np.einsum("ncip,nc->nip", D, rng.normal(size=(n, C)))
+        Lam = np.einsum("nip,niq->pq", J, J)
+        out = determinacy(Lam, D, W, ["dt_A"], alpha)
+        passed += out[0]["q"] > out[0]["q_crit"]
+    # binomial(2000, 0.05): sd 0.0049; the Satterthwaite reference is approximate
+    assert abs(passed / reps - alpha) < 0.02, passed / reps
+    J = np.einsum("ncip,nc->nip", D, rng.normal(size=(n, C))) + 30.0    # true information added
+    Lam = np.einsum("nip,niq->pq", J, J)
+    out = determinacy(Lam, D, W, ["dt_A"], alpha)
+    assert out[0]["q"] > 5 * out[0]["q_crit"]
+
+
+def _nees(r, truth) -> float:
+    xi = np.concatenate([tangent_error(r.estimates[k], truth[k]) for k in r.unknowns])
+    return float(xi @ np.linalg.solve(r.joint_covariance()[:18, :18], xi))
+
+
+def test_humanoid_head_protocol_calibrates_with_its_weak_directions_named():
+    """The real dual-arm protocol of NOTES fact 6 (a head that only pans and tilts, held at three
+    poses about nearly one axis; low-cost noise): determined, though weakly; the default call
+    calibrates, names the weak direction with its sigma in a note, and its error is within its
+    covariance (chi-square of 18 dof, at 0.1% per set)."""
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        p = humanoid_head(rng)
+        m = p.noisy(HEAD_NOISE, rng)
+        r = axbycz.calibrate(m["A"], m["B"], m["C"])
+        weak = [n for n in r.notes if n.startswith("weakly excited")]
+        assert weak and "the information the noise alone would give" in weak[0], r.notes
+        assert _nees(r, p.truth) < chi2_quantile(0.999, 18) * 1.5, _nees(r, p.truth)
+
+
+def test_one_axis_arm_with_random_translations_is_refused_by_the_determinacy_test():
+    """Arm 1 rotates about its z axis only (random translations, 1 mrad / 1 mm noise): X's
+    translation along z trades against Y's whatever the translations; the information there is
+    the noise's (q near 1), refused naming it, with the noise given or estimated."""
+    rng = np.random.default_rng(1)
+    X, Y, Z = (random_pose(rng) for _ in range(3))
+    A = np.array([gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-3, 3)), rng.uniform(-0.5, 0.5, 3)).matrix()
+                  for _ in range(200)])
+    C = np.array([random_pose(rng) for _ in range(200)])
+    cov = isotropic_covariance(1e-3, 1e-3)
+    B = gaussian_noise(np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z, cov, rng)
+    A = gaussian_noise(A, cov, rng)
+    for kw in ({}, {"cov_A": cov, "cov_B": cov, "cov_C": cov}):
+        with pytest.raises(DegenerateDataError, match="the information the noise alone would give") as exc:
+            axbycz.calibrate(A, B, C, **kw)
+        named = {(d["unknown"], d["kind"]) for d in exc.value.directions}
+        assert ("X", "translation") in named and ("Y", "translation") in named, named
+        x = next(d for d in exc.value.directions if d["unknown"] == "X" and d["kind"] == "translation")
+        # along flange1's z, the rotation axis, written in X's own frame (the sensor's)
+        assert abs(x["axis"] @ X[:3, :3].T @ [0.0, 0.0, 1.0]) > 0.99, x["axis"]
+        assert x["q"] <= x["q_crit"]
+
+
+def test_the_profile_check_refuses_where_the_likelihood_is_not_quadratic():
+    """The profile check's mechanism: with the tolerance at its strictest (a factor 1: the cost must
+    rise by exactly 4.5 at 3 sigma) no nonlinear fit passes it, and the refusal says so; at the
+    default factor 2 the same weakly excited data calibrate; inf switches it off."""
+    rng = np.random.default_rng(0)
+    p = humanoid_head(rng)
+    m = p.noisy(HEAD_NOISE, rng)
+    with pytest.raises(DegenerateDataError, match="not the quadratic the covariance assumes"):
+        axbycz.calibrate(m["A"], m["B"], m["C"], profile_factor=1.0)
+    axbycz.calibrate(m["A"], m["B"], m["C"])
+    axbycz.calibrate(m["A"], m["B"], m["C"], profile_factor=float("inf"))
+
+
+@pytest.mark.slow
+def test_an_arm_stream_not_matching_the_sensor_is_implausible_not_degenerate():
+    """NOTES fact 7: arm 2's reported motion twice the true one (between two stops the arm turns
+    90 deg where the target turns 45): rich motions, inconsistent data: refused as implausible."""
+    rng = np.random.default_rng(0)
+    p = mismatched_stream(rng)
+    m = p.noisy({k: isotropic_covariance(1e-3, 1e-3) for k in "ABC"}, rng)
+    with pytest.raises(ImplausibleDataError):
+        axbycz.calibrate(m["A"], m["B"], m["C"])
+    C = p.info["C_true"]
+    r = axbycz.calibrate(m["A"], m["B"], gaussian_noise(C, isotropic_covariance(1e-3, 1e-3), rng))
+    assert not r.warnings, r.warnings
+
+
+def test_one_gross_record_of_a_small_set_is_left_out_and_named():
+    """NOTES fact 7: 22 stops, one recorded twice, the second copy 10.4 deg / 38 mm off: the set
+    calibrates, that record flagged (named by index) and left out."""
+    cell = default_scenario()
+    cov = {"A": isotropic_covariance(np.radians(0.2), 1e-3), "B": isotropic_covariance(np.radians(0.9), 4e-3),
+           "C": isotropic_covariance(np.radians(0.2), 1e-3)}
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        d = cell.sample(21, rng)
+        m = {k: gaussian_noise(T, cov[k], rng) for k, T in (("A", d.A), ("B", cell.loop_b(d.A, d.C)), ("C", d.C))}
+        j = int(rng.integers(21))
+        m = {k: np.insert(T, j + 1, T[j], axis=0) for k, T in m.items()}
+        m["B"][j + 1] = m["B"][j + 1] @ gtsam.Pose3(gtsam.Rot3.Expmap(np.radians(10.4) * np.array([0.6, 0.8, 0.0])),
+                                                     np.array([0.038, 0.0, 0.0])).matrix()
+        r = axbycz.calibrate(m["A"], m["B"], m["C"])
+        assert r.outliers.tolist() == [j + 1], (r.outliers, j + 1)
+        assert any("1 of 22 measurement(s) flagged as outliers and left out" in n for n in r.notes), r.notes
