@@ -123,7 +123,7 @@ def _nees(r, truth) -> float:
 
 def run_cell(make, sets: int, seed0: int) -> dict:
     out = collections.Counter()
-    times, nees, weak_warned = [], [], 0
+    times, nees, weak_warned, other = [], [], 0, collections.Counter()
     for s in range(sets):
         case = make(np.random.default_rng(seed0 + s))
         t = time.process_time()
@@ -132,13 +132,22 @@ def run_cell(make, sets: int, seed0: int) -> dict:
             out["calibrated"] += 1
             nees.append(_nees(r, case.truth))
             weak_warned += any(w.startswith("weakly determined") for w in r.warnings)
+            for w in {_kind(w) for w in r.warnings if not w.startswith("weakly determined")}:
+                other[w] += 1
         except DegenerateDataError:
             out["degenerate"] += 1
         except ImplausibleDataError:
             out["implausible"] += 1
         times.append(time.process_time() - t)
         out["sets"] += 1
-    return {"counts": out, "times": times, "nees": nees, "weak_warned": weak_warned}
+    return {"counts": out, "times": times, "nees": nees, "weak_warned": weak_warned, "other": other}
+
+
+def _kind(w: str) -> str:
+    for key in ("scale", "velocity", "sandwich", "converge", "millimetres", "given noise", "HAC"):
+        if key in w:
+            return key
+    return w[:30]
 
 
 def main(argv=None) -> int:
@@ -156,7 +165,7 @@ def main(argv=None) -> int:
             false_refusals += c["degenerate"] + c["implausible"]
         nees = f"{np.mean(res['nees']):.2f}" if res["nees"] else "-"
         rows.append(f"| {name} | {expected} | {c['sets']} | {c['calibrated']} | {c['degenerate']} | {c['implausible']} | "
-                    f"{res['weak_warned']} | {nees} | {np.median(res['times']):.2f} / {max(res['times']):.2f} |")
+                    f"{res['weak_warned']} | {', '.join(f'{k} {v}' for k, v in res['other'].items()) or 'none'} | {nees} | {np.median(res['times']):.2f} / {max(res['times']):.2f} |")
         print(rows[-1], flush=True)
     text = "\n".join([
         "# Determinacy: refusals where the data cannot determine, results where they can", "",
@@ -168,8 +177,8 @@ def main(argv=None) -> int:
         "NEES per unknown (6 expected; the realistic cells carry arm errors the model does not have). CPU "
         "seconds per call, median / max.", "",
         f"False refusals: **{false_refusals} of {good}** good sets.", "",
-        "| cell | expected | sets | calibrated | degenerate | implausible | weak sigma warned | NEES / unknown | "
-        "CPU s |", "|---|---|---|---|---|---|---|---|---|"] + rows) + "\n"
+        "| cell | expected | sets | calibrated | degenerate | implausible | weak sigma warned | other warnings | "
+        "NEES / unknown | CPU s |", "|---|---|---|---|---|---|---|---|---|---|"] + rows) + "\n"
     return publish(args.out, text)
 
 

@@ -125,3 +125,23 @@ def test_one_gross_record_of_a_small_set_is_left_out_and_named():
         r = axbycz.calibrate(m["A"], m["B"], m["C"])
         assert r.outliers.tolist() == [j + 1], (r.outliers, j + 1)
         assert any("1 of 22 measurement(s) flagged as outliers and left out" in n for n in r.notes), r.notes
+
+
+def test_batched_stack_algebra_matches_gtsam():
+    """The batched adjoints and the moved stack the determinacy test evaluates (numpy) equal
+    GTSAM's per-pose AdjointMap / inverse to 1e-12 (identity, random, small angles, near pi);
+    the first-order right perturbation agrees with T Exp(xi) to second order in xi."""
+    from axbycz.factors.measurements import batch_adjoints, measurement_stack, right_perturbed
+    rng = np.random.default_rng(5)
+    poses = [np.eye(4), random_pose(rng), gtsam.Pose3.Expmap(np.r_[1e-9, -2e-9, 1e-9, 0.3, 0.1, -0.2]).matrix(),
+             gtsam.Pose3.Expmap(np.r_[0.0, 0.0, np.pi - 1e-7, 1.0, 2.0, 3.0]).matrix()] + \
+        [random_pose(rng) for _ in range(20)]
+    T = np.array(poses)
+    ref = measurement_stack({"B": T})
+    np.testing.assert_allclose(batch_adjoints(T), ref.adjoints["B"], atol=1e-12)
+    moved = ref.replaced("B", T)
+    for key in ("inverses", "inv_adjoints", "adjoints"):
+        np.testing.assert_allclose(getattr(moved, key)["B"], getattr(ref, key)["B"], atol=1e-12)
+    xi = rng.normal(size=(len(T), 6)) * 1e-4
+    exact = np.array([t @ gtsam.Pose3.Expmap(x).matrix() for t, x in zip(T, xi)])
+    assert np.abs(right_perturbed(T, xi) - exact).max() < 1e-7
