@@ -103,7 +103,8 @@ class Diagnostics:
         Information: what the run decided on its own (outliers left out, components pooled,
         duplicate stamps dropped, weakly determined directions and their sigmas).
     covariance : str or None
-        Which covariance the result reports: "model", "sandwich" or "hac" (None: no covariance).
+        Which covariance the result reports: "model", "sandwich", "hac" or "model+sandwich" (the
+        model's raised to the sandwich where that is larger; None: no covariance).
     model_covariance, sandwich_covariance : (6U, 6U) arrays or None
         Both covariances (the sandwich only when asked or when the adequacy test rejects).
     covariance_inflation, covariance_inflation_worst : float or None

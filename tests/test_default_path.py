@@ -180,8 +180,17 @@ def test_sandwich_is_honest_when_the_given_noise_is_wrong_and_adequacy_says_so()
         rng = np.random.default_rng(90_000 + t)
         p = random_problem(50, rng)
         m = {k: gaussian_noise(v, cov_B if k == "B" else cAC, rng) for k, v in p.measurements.items()}
-        rm = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, **quick)
+        rm = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, covariance="model", **quick)
         rs = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, covariance="sandwich", **quick)
+        if t < 10 and rm.noise.adequacy["p_value"] < 1e-3:
+            # the default reports the covariance the evidence supports: the sandwich, with a note
+            ra = call(m, cov_A=cAC, cov_B=wrong, cov_C=cAC, **quick)
+            assert ra.diagnostics.covariance == "model+sandwich", ra.diagnostics.covariance
+            # never narrower than either in any direction
+            for other in (rm, rs):
+                gap = ra.joint_covariance() - other.joint_covariance()
+                assert np.linalg.eigvalsh(gap)[0] > -1e-12 * np.abs(gap).max(), np.linalg.eigvalsh(gap)[0]
+            assert any("the covariance reported is the model's raised to the sandwich" in n for n in ra.notes), ra.notes
         model.append(nees(rm.Y, p.truth["Y"], rm.covariance("Y")))
         sandwich.append(nees(rs.Y, p.truth["Y"], rs.covariance("Y")))
         p_wrong.append(rm.noise.adequacy["p_value"])

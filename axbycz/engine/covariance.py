@@ -180,10 +180,19 @@ def estimate_covariance(inp: Input, fit: Fit, lin, Lam: np.ndarray, keys: dict) 
     sandwich = bread @ (scores.T @ scores) @ bread + shared
     sandwich = 0.5 * (sandwich + sandwich.T)
     L = np.linalg.cholesky(model_cov)
-    ratios = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))
+    ratios, U = np.linalg.eigh(np.linalg.solve(L, np.linalg.solve(L, sandwich).T))
     # the mean over directions is the stable summary; the worst direction's ratio is biased
     # upward with few measurements (the largest eigenvalue of a noisy estimate)
     out.sandwich, out.inflation, out.inflation_worst = sandwich, float(np.mean(ratios)), float(ratios[-1])
+    # "auto": where the adequacy test rejects the noise model and the sandwich changes the answer
+    # (raises a sigma SANDWICH_MATTERS x the model's), the model raised to the sandwich in every
+    # direction where that is larger: a smaller sandwich is no more trustworthy than the model
+    # (both 0.5-1.8x a jackknife on real sets), so no direction is narrowed
+    if kind == "auto" and rejected and np.max(sigma_ratios(model_cov, sandwich)) >= SANDWICH_MATTERS:
+        LU = L @ U
+        out.kind = "model+sandwich"
+        envelope = (LU * np.maximum(ratios, 1.0)) @ LU.T
+        return 0.5 * (envelope + envelope.T), out
     return (sandwich if kind == "sandwich" else model_cov), out
 
 

@@ -136,9 +136,11 @@ class CalibrationParams:
         and lateral translation growing as the distance, depth as its square (not for AX=XB,
         whose B are motions).
     covariance : "auto", "model", "sandwich" or "hac"
-        Reported covariance ("auto", the default: the model's, except for records in time order
-        whose residuals are correlated (the lag-1 test at WARN_P) where the HAC covariance
-        raises some sigma by SANDWICH_MATTERS or more: the HAC, with a note): the inverse
+        Reported covariance ("auto", the default: the model's, except where the evidence
+        rejects it and another raises some sigma by SANDWICH_MATTERS or more, with a note: for
+        records in time order whose residuals are correlated (the lag-1 test at WARN_P) the HAC,
+        else where the adequacy test rejects the noise model (at WARN_P) the model's raised to
+        the sandwich in every direction where that is larger, "model+sandwich"): the inverse
         information under the noise model, or the
         Huber-White sandwich (per-measurement scores, leverage-corrected), honest when the
         noise model is wrong, or the HAC (Newey-West) sandwich, honest also when the errors of

@@ -102,7 +102,12 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
         k = int(np.argmax(ratios))
         worst = float(ratios[k])
         where = parameter_label(inp.names, k)
-        if chosen in ("auto", "model") and worst >= SANDWICH_MATTERS:
+        if chosen == "auto" and worst >= SANDWICH_MATTERS:
+            notes.append(f"the noise model does not describe the residuals (adequacy p {p_text(ad['p_value'])}): "
+                         f"the covariance reported is the model's raised to the sandwich (Huber-White) in every "
+                         f"direction where that is larger, which puts the sigma of {where} {worst:.2g}x the "
+                         f"model's (covariance='model' or 'sandwich' reports either alone)")
+        elif chosen == "model" and worst >= SANDWICH_MATTERS:
             w.append(f"the noise model does not describe the residuals (adequacy p {p_text(ad['p_value'])}) and "
                      f"the sandwich covariance puts the sigma of {where} {worst:.2g}x higher: use "
                      f"covariance='sandwich' (CLI: --covariance sandwich)")
