@@ -115,6 +115,17 @@ def _noise_argument(noise, covs: dict):
     return out
 
 
+def _as_arm(arm, name: str):
+    """An Arm as it is, or an arm by name (example-robot-data name or URDF path, as the CLI's
+    --arm1 takes it)."""
+    from axbycz.kinematics import Arm
+    if isinstance(arm, Arm):
+        return arm
+    if isinstance(arm, str):
+        return Arm.by_name(arm)
+    raise TypeError(f"{name} must be an axbycz.kinematics.Arm or an arm's name, got {type(arm).__name__}")
+
+
 def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=None, cov_C=None,
                sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
@@ -125,7 +136,8 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
 
     Parameters
     ----------
-    arm1, arm2 : axbycz.kinematics.Arm (arm1 holds the sensor; arm2 the target/tool)
+    arm1, arm2 : axbycz.kinematics.Arm or an arm's name (``Arm.by_name``: example-robot-data or a
+        URDF path); arm1 holds the sensor, arm2 the target/tool
     nominal : X, Y (, Z) as a dict of 4x4 / gtsam.Pose3, a CalibrationResult, or a result file
     n : captures to plan
     noise : {"A": 6x6, "B": 6x6, "C": 6x6}, a Table I level ("low", "medium", "high") or a
@@ -152,6 +164,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
     """
     if arm2 is None and cov_C is not None:
         raise ValueError("cov_C: without arm2 the plan is for AX=YB, which has no C")
+    arm1, arm2 = _as_arm(arm1, "arm1"), None if arm2 is None else _as_arm(arm2, "arm2")
     noise = _noise_argument(noise, {"A": cov_A, "B": cov_B, "C": cov_C})
     if mount not in MOUNTS:
         raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")

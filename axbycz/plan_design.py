@@ -42,10 +42,28 @@ def pose_noise(noise, measured) -> dict:
     out = {}
     for m in measured:
         c = noise.get(m) if isinstance(noise, dict) else None
-        out[m] = None if c is None else np.asarray(c, dtype=float)
+        out[m] = None if c is None else _covariance(np.asarray(c, dtype=float), m)
     if all(c is None for c in out.values()):
         raise ValueError("noise gives no covariance for any measured pose")
+    if not any(c is not None and np.linalg.eigvalsh(c)[0] > 0 for c in out.values()):
+        raise ValueError(f"noise: every pose's covariance is zero or singular ({', '.join(m for m in out)}): a plan "
+                         f"weighs captures by the information their noise leaves, so at least one pose needs a "
+                         f"positive definite covariance (sigmas > 0)")
     return out
+
+
+def _covariance(c: np.ndarray, pose: str) -> np.ndarray:
+    """A pose's planning noise as a symmetric positive semi-definite 6x6 (rad, m), or a
+    ValueError naming the pose."""
+    if c.shape != (6, 6) or not np.all(np.isfinite(c)):
+        raise ValueError(f"noise[{pose!r}]: expected a finite 6x6 covariance (rotation rad first, then "
+                         f"translation m), got shape {c.shape}")
+    if not np.allclose(c, c.T, rtol=1e-9, atol=1e-15):
+        raise ValueError(f"noise[{pose!r}]: the covariance is not symmetric")
+    w = np.linalg.eigvalsh(c)
+    if w[0] < -1e-12 * max(abs(w[-1]), 1e-300):
+        raise ValueError(f"noise[{pose!r}]: the covariance is not positive semi-definite (eigenvalue {w[0]:.3g})")
+    return c
 
 
 def with_pixel_noise(covs: dict, sensor: Camera, poses: dict, one_arm: bool, mount: str, notes: list) -> dict:

@@ -36,14 +36,18 @@ TIE_FLOOR = 1e-3
 
 @dataclass(frozen=True)
 class PlausibilityLimits:
-    """Largest plausible 1-sigma noise of a sensor and of an arm's flange pose, and the
-    largest plausible fraction of outliers (degrees, millimetres)."""
+    """Largest plausible 1-sigma noise of a sensor and of an arm's flange pose, the largest
+    plausible fraction of outliers, and the longest plausible offset of a sensor or tool from
+    its flange (degrees, millimetres)."""
 
     sensor_rot_deg: float = 5.0
     sensor_trans_mm: float = 50.0
     arm_rot_deg: float = 2.0
     arm_trans_mm: float = 20.0
     max_outlier_fraction: float = 0.5
+    #: a hand-eye or tool offset (X, Z: flange -> sensor, flange -> tool) longer than any arm's
+    #: tool (half a metre): an estimate beyond it is evidence of a mistake in the data
+    offset_mm: float = 500.0
 
     def pose_limit(self, pose: str, kind: str, sensor: str = "B") -> float:
         """Limit of one pose's block in rad (rotation) or m (translation)."""

@@ -145,3 +145,25 @@ def test_batched_stack_algebra_matches_gtsam():
     xi = rng.normal(size=(len(T), 6)) * 1e-4
     exact = np.array([t @ gtsam.Pose3.Expmap(x).matrix() for t, x in zip(T, xi)])
     assert np.abs(right_perturbed(T, xi) - exact).max() < 1e-7
+
+
+def test_an_offset_longer_than_any_tool_is_warned_of():
+    """The unknowns' magnitudes are evidence (issue 38, item 5): a robot-world file with the A and
+    B columns exchanged fits exactly with X' = Y^-1, putting the camera a metre from the flange;
+    the result warns of X's length and names the likely mistakes; the right file does not."""
+    from axbycz.handeye import robot_world
+    from axbycz.sim.protocols import eye_in_hand
+    rng = np.random.default_rng(3)
+    p = eye_in_hand(rng, 20)
+    c = isotropic_covariance(1e-3, 5e-4)
+    Y = p.truth["Y"].copy()
+    Y[:3, 3] = [1.0, 0.2, 0.3]
+    A = Y @ np.linalg.inv(p.measurements["B"]) @ np.linalg.inv(p.truth["X"])
+    A, B = gaussian_noise(A, c, rng), gaussian_noise(p.measurements["B"], c, rng)
+    assert not [w for w in robot_world(A, B).warnings if "translation is" in w]
+    r = robot_world(B, A)
+    warned = [w for w in r.warnings if w.startswith("X's translation is")]
+    assert warned and "columns exchanged" in warned[0] and "limits.offset_mm" in warned[0], r.warnings
+    from axbycz.plausibility import PlausibilityLimits
+    r = robot_world(B, A, limits=PlausibilityLimits(offset_mm=2000.0))
+    assert not [w for w in r.warnings if w.startswith("X's translation is")], r.warnings

@@ -229,3 +229,19 @@ def test_pnp_noise_is_noted_with_the_camera_model_and_isotropic_noise_is_not():
         B = gaussian_noise(np.linalg.inv(X) @ np.linalg.inv(A) @ Y @ C @ Z, COV_SENSOR, rng)
         r = axbycz.calibrate(A, B, C)
         assert not noted(r) and not r.diagnostics.camera_test["noted"], r.notes
+
+
+def test_given_noise_far_above_the_residuals_is_warned_of():
+    """Given noise 50x the true one (units mixed up): the covariances would be 50x too wide; the
+    lower tail of the given-noise test (same level, 0.1%) warns with the factor; the true noise
+    given does not warn."""
+    from axbycz.sim.synthetic import random_problem
+    rng = np.random.default_rng(2)
+    p = random_problem(30, rng)
+    m = p.noisy({k: COV_ARM for k in "ABC"}, rng)
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=COV_ARM, cov_B=COV_ARM, cov_C=COV_ARM)
+    assert not [w for w in r.warnings if "given noise" in w], r.warnings
+    big = COV_ARM * 50 ** 2
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=big, cov_B=big, cov_C=big)
+    warned = [w for w in r.warnings if w.startswith("residuals are far smaller than the given noise")]
+    assert warned and "too pessimistic" in warned[0], r.warnings

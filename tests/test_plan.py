@@ -357,3 +357,23 @@ def test_the_plan_states_the_floor_no_captures_go_below():
     note = next(n for n in plan.notes if "trace bound" in n)
     below = float(note.split("go below ")[1].split(" deg")[0])
     assert below <= plan.predicted["X"]["rot_deg"] + 5e-4 and plan.predicted["X"]["rot_deg"] < 1.02 * below
+
+
+def test_plan_poses_takes_arm_names_and_names_bad_noise():
+    """plan_poses with arm names (as the CLI's --arm1) plans; a covariance that is not positive
+    semi-definite, or noise that is zero on every pose, is a ValueError naming it (it was a
+    LinAlgError, and all-zero noise a plan of infinities)."""
+    from axbycz.cli import main
+    from axbycz.plan import plan_poses
+    from axbycz.sim.scenario import default_scenario
+    s = default_scenario()
+    p = plan_poses("puma560", "puma560", s.truth, 4, noise="medium", candidates=60, refine=False, exchange=False)
+    assert len(p.q1) == 4
+    with pytest.raises(ValueError, match=r"noise\['A'\]: the covariance is not positive semi-definite"):
+        plan_poses(s.arm1, s.arm2, s.truth, 4, noise={"A": -np.eye(6), "B": np.eye(6) * 1e-6, "C": np.eye(6) * 1e-6},
+                   candidates=60)
+    with pytest.raises(ValueError, match="every pose's covariance is zero or singular"):
+        plan_poses(s.arm1, s.arm2, s.truth, 4, noise={k: np.zeros((6, 6)) for k in "ABC"}, candidates=60)
+    with pytest.raises(TypeError, match="arm1 must be"):
+        plan_poses(3, s.arm2, s.truth, 4, noise="medium", candidates=60)
+    assert main(["plan", "--n", "4", "--candidates", "60", "--noise", "A=0,0;B=0,0;C=0,0"]) == 2

@@ -373,6 +373,7 @@ def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     import time
 
     from axbycz.errors import ImplausibleDataError
+    from axbycz.plausibility import PlausibilityLimits
     from axbycz.presets import paper_covariances
 
     c = paper_covariances("medium")
@@ -383,7 +384,8 @@ def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     with pytest.raises(ImplausibleDataError, match="searched from zero") as exc:
         calibrate_streams(off)
     assert "--time-offset estimate:A=SECONDS,C=SECONDS" in str(exc.value) and "look exchanged" not in str(exc.value)
-    r = calibrate_streams(off, offset_start={"A": -1.5})           # the clocks known roughly
+    # (the simulator's X sits 0.53 m from the flange, beyond the plausible offset: allowed here)
+    r = calibrate_streams(off, offset_start={"A": -1.5}, limits=PlausibilityLimits(offset_mm=1000.0))
     assert not r.warnings, r.warnings
     truth = {"A": 0.023 - 1.5, "C": -0.017}
     for k in "AC":

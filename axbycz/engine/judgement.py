@@ -279,3 +279,22 @@ def screen_plausibility(inp: Input, init: Initialization) -> None:
                f"(median-based), beyond {EARLY_FACTOR:g}x the largest plausible noise "
                f"({math.degrees(rot_lim):.3g} deg, {1e3 * trans_lim:.3g} mm)")
     _refuse_implausible(inp, [finding])
+
+
+def offset_warnings(inp: Input, fit: Fit) -> list:
+    """A warning per offset unknown (a sensor's or a tool's from its flange: ProblemSpec.offsets)
+    whose estimated translation is longer than ``limits.offset_mm``: no arm's tool is, so the
+    data more likely hold a mistake that the loop fits as well (columns exchanged, a pose
+    inverted, frames of another convention), which the estimate's magnitude alone shows."""
+    limit = 1e-3 * inp.params.limits.offset_mm
+    out = []
+    for name in inp.spec.offsets:
+        if name not in fit.estimates:
+            continue
+        length = float(np.linalg.norm(np.asarray(fit.estimates[name].translation())))
+        if length > limit:
+            out.append(f"{name}'s translation is {1e3 * length:.0f} mm, longer than any sensor's or tool's offset "
+                       f"from its flange ({1e3 * limit:.0f} mm, limits.offset_mm): check the data for a mistake "
+                       f"the loop fits as well (the pose columns exchanged, a pose inverted, another frame "
+                       f"convention); if the offset is real, raise limits.offset_mm")
+    return out

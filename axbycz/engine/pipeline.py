@@ -15,7 +15,7 @@ from axbycz.noise_estimation import component_sigmas
 from axbycz.plausibility import unit_mistakes
 from axbycz.errors import DegenerateDataError
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
-from axbycz.stats import chi2_sf, p_text
+from axbycz.stats import chi2_cdf, chi2_sf, p_text
 from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
                                   resolve_params)
 from axbycz.engine.problems import SPECS, ProblemSpec
@@ -26,7 +26,7 @@ from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_exc
                                   check_time_offsets, check_unique, finish, screen_degeneracy, sigma_warnings,
                                   weak_note)
 from axbycz.engine.judgement import (check_misspecified, check_plausible, mistake_before_degeneracy, noise_findings,
-                                     outlier_findings, plainly_plausible, screen_plausibility)
+                                     offset_warnings, outlier_findings, plainly_plausible, screen_plausibility)
 
 
 def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
@@ -66,6 +66,12 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
                  f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
                  f"likely too optimistic or the data hold outliers; give the noise as 'estimate' "
                  f"or check the data")
+    elif noise.source == "given" and noise.dof > 0 and chi2_cdf(noise.chi2, noise.dof) < WARN_P:
+        # the other tail, at the same level: residuals far smaller than the given noise implies
+        w.append(f"residuals are far smaller than the given noise implies (chi2/dof = {noise.chi2 / noise.dof:.3g}, "
+                 f"P(chi2 below) = {chi2_cdf(noise.chi2, noise.dof):.2g}): the covariances are too pessimistic "
+                 f"(sigmas about {np.sqrt(noise.dof / max(noise.chi2, 1e-300)):.2g}x too wide); give the noise as "
+                 f"'estimate' (CLI: leave out --noise) or check its units")
     ad = cov.adequacy or {}
     # the adequacy test rejects the noise model (its p-value is NaN with too few measurements)
     model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
@@ -185,7 +191,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=warns + scale_warnings + sigma_warnings(inp, joint),
+        warnings=offset_warnings(inp, fit) + warns + scale_warnings + sigma_warnings(inp, joint),
         notes=weak_note(weak) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,

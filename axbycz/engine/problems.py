@@ -36,6 +36,9 @@ class ProblemSpec:
     #: the sensor pose B is a target seen in the sensor's frame (its distance is |t_B|), so a
     #: camera's noise shape applies to it (not to AX=XB's relative motions or AX=YB's B)
     sensor_sees_target: bool = False
+    #: the unknowns that are offsets from a flange (a sensor's or a tool's: at most
+    #: PlausibilityLimits.offset_mm long)
+    offsets: tuple = ("X",)
 
 
 def _robust_init(params, poses) -> dict:
@@ -73,7 +76,7 @@ def _init_axby(arrays, guess, params, robust, scale=False, quick=False):
 SPECS = {
     "AXB=YCZ": ProblemSpec(AXBYCZ, 3, _init_axbycz, (("A", "flange1", ("X", "Y"), True),
                                                 ("C", "flange2", ("Z", "Y"), True)), (unpaired_mistake(),),
-                            sensor_sees_target=True),
+                            sensor_sees_target=True, offsets=("X", "Z")),
     "AX=XB": ProblemSpec(AXXB, 2, _init_axxb, (("A", "flange", ("X",), False),), (absolute_motion_mistake(),)),
     "AX=YB": ProblemSpec(AXYB, 3, _init_axyb, (("A", "flange", ("X", "Y"), True),)),
     "AXB=Y": ProblemSpec(AXBY, 3, _init_axby, (("A", "flange", ("X", "Y"), True),), sensor_sees_target=True),
