@@ -251,10 +251,10 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
     # ROUND_ITERATIONS: near the offsets a round converges in fewer, far from them more
     # iterations move them no further than the clip
     given = kwargs.get("max_iterations", ROUND_ITERATIONS)
+    guess = kwargs.pop("guess", None)
     relaxed = {**kwargs, "check_plausibility": False, "determinacy_alpha": 1.0, "profile_factor": float("inf"),
                "max_sigma_rot": float("inf"), "max_sigma_trans": float("inf"),
                "max_iterations": min(given, ROUND_ITERATIONS) if isinstance(given, int) else given}
-    guess = kwargs.pop("guess", None)
     for k in range(MAX_ROUNDS):
         sync = synchronize(streams, "B", offsets, max_gap_periods)
         # robot-world: the correlation puts the offsets within a few ms, so data no fit can make
@@ -271,8 +271,7 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
             break
     sync = synchronize(streams, "B", offsets, max_gap_periods)
     try:
-        r = calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess,
-                               **{k: v for k, v in kwargs.items() if k != "guess"})
+        r = calibrate_shifted(problem, sync.arrays, sync.velocities, guess=guess, **kwargs)
     except ImplausibleDataError as exc:
         if exc.cause is None and problem == "AXB=YCZ":
             # no mistake named: the offsets may lie beyond what the rounds reach from zero

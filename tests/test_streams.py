@@ -472,3 +472,22 @@ def test_score_tests_on_correlated_errors_keep_their_level_and_power():
             camera += bool((r.diagnostics.camera_test or {}).get("noted"))
     assert warned[1.0] == 0 and warned[1.01] >= 10, warned
     assert camera == 0, camera
+
+
+def test_stream_options_combine_scale_guess_and_given_offsets():
+    """Issue 36, items 1-2: calibrate_streams with scale='estimate' and a guess, a guess alone,
+    and a scale with the offsets given (None or a dict) each calibrate (they raised a TypeError
+    on 'guess' and 'B is scaled: give the value of scale'); a guess at the truth changes nothing
+    beyond the tolerance, a scale is estimated where asked."""
+    from axbycz.presets import paper_covariances
+
+    c = paper_covariances("medium")
+    sim = simulate_streams(6.0, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
+    guess = {k: sim.truth[k] for k in ("X", "Y")}
+    plain = calibrate_streams(sim.streams)
+    guessed = calibrate_streams(sim.streams, guess=guess)
+    for k in "XYZ":
+        assert np.linalg.norm(tangent_error(plain.estimates[k], guessed.estimates[k])) < 1e-6
+    for kw in ({"guess": guess}, {"time_offset": None}, {"time_offset": {"A": 0.023, "C": -0.017}}):
+        r = calibrate_streams(sim.streams, scale="estimate", **kw)
+        assert r.scale is not None and abs(r.scale - 1) < 0.1, (kw, r.scale)

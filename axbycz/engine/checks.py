@@ -13,6 +13,7 @@ import numpy as np
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.batch import whitening
 from axbycz.factors.evaluation import noise_transfers
+from axbycz.factors.loop import SCALE
 from axbycz.graph import read_estimates
 from axbycz.marginals import information
 from axbycz.noise_estimation import NoiseComponent, ResidualNoise
@@ -317,7 +318,8 @@ def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
 def _transfers(inp: Input, fit: Fit) -> dict:
     """The measured poses' noise transfers at the estimate (the residual's Jacobian by a right
     perturbation of each, axbycz.factors.loop.noise_transfers)."""
-    return noise_transfers(inp.model, [fit.estimates[k] for k in inp.model.unknowns], inp.stack)
+    return noise_transfers(inp.model, [fit.estimates[k] for k in inp.model.unknowns], inp.stack,
+                           scale=fit.estimates.get(SCALE))
 
 
 def _scale_step(inp: Input, fit: Fit) -> tuple:
