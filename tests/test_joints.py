@@ -386,3 +386,22 @@ def test_stated_kinematic_errors_and_pnp_noise_use_the_camera_model():
     lo, hi = chi2_quantile(0.01 / 6, 6 * T) / T, chi2_quantile(1 - 0.01 / 6, 6 * T) / T
     for k in "XYZ":
         assert lo <= np.mean(e[k]) <= hi, (k, np.mean(e[k]))
+
+
+def test_an_encoder_sigma_no_encoder_has_is_a_unit_mistake():
+    """encoder_sigma=57.3 (degrees where radians belong) is named as a unit mistake, in Python and
+    (--encoder-sigma in degrees) in the CLI, not taken for degenerate data."""
+    cell = default_scenario("ur5", "ur5")
+    d = cell.sample(8, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="no encoder's noise.*np.radians"):
+        axbycz.calibrate_joints(d.q1, d.B, d.q2, cell.arm1, cell.arm2, encoder_sigma=57.3)
+
+
+def test_cli_encoder_sigma_beyond_any_encoder_exits_2(tmp_path, capsys):
+    from axbycz.cli import main
+    path = str(tmp_path / "joints.csv")
+    assert main(["simulate", "--arm1", "ur5", "--arm2", "panda", "--joints", "--encoder-sigma", "0.01", "--n", "10",
+                 "--out", path]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", path, "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma", "57.3"]) == 2
+    assert "--encoder-sigma 57.3 (degrees per joint) is no encoder's noise" in capsys.readouterr().err

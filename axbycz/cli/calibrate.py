@@ -108,6 +108,11 @@ def _calibrate_dataset(ds, args):
                              f"{', '.join(Arm.available())}, or a URDF path)")
         if args.encoder_sigma is None:
             raise UsageError(f"{ds.path}: joint readings need --encoder-sigma DEG (1-sigma per joint)")
+        from axbycz.kinematics.encoder import ENCODER_SIGMA_MAX
+        if np.radians(args.encoder_sigma) > ENCODER_SIGMA_MAX:
+            raise UsageError(f"--encoder-sigma {args.encoder_sigma:g} (degrees per joint) is no encoder's noise (at most "
+                             f"{np.degrees(ENCODER_SIGMA_MAX):.3g} deg; encoders resolve 0.01 deg and better): check "
+                             f"its units")
         arm1, arm2 = Arm.by_name(args.arm1), Arm.by_name(args.arm2)
         for arm, key in ((arm1, "q1"), (arm2, "q2")):
             got = ds.joints[key].shape[1]
