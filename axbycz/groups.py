@@ -22,6 +22,7 @@ import dataclasses
 import numpy as np
 
 from axbycz.engine import Block, JointProblem, Variable, calibrate_axbycz, resolve_params, scaled_model, solve_joint
+from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.batch import whitened_batch_factor
@@ -56,6 +57,7 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     options = {k: v for k, v in kwargs.items() if k not in ("cov_A", "cov_B", "cov_C", "guess", "robust", "method",
                                                            "params", "scale")}
     params = resolve_params(kwargs.get("params"), options)
+    refuse_constraints(params, "several placements, robots or tools")
     A, B, C = as_pose_array(A, "A"), as_pose_array(B, "B"), as_pose_array(C, "C")
     n = check_same_length(A=A, B=B, C=C)
     labels = np.asarray(labels)

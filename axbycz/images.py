@@ -38,6 +38,7 @@ import numpy as np
 
 from axbycz.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
+from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.reprojection import CHAINS, INTRINSICS
 from axbycz.result import CalibrationResult
@@ -206,6 +207,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
         raise ValueError(f"board {board.spec()} is not the observations' board {obs.board.spec()}")
     fields = {f.name for f in dataclasses.fields(CalibrationParams)}
     p = resolve_params(params, {k: v for k, v in options.items() if k in fields})
+    refuse_constraints(p, "a calibration from images")
     A, C, rows, how = _match(A, C, obs, image_names, problem)
     hold = tuple(hold)
     bad = [h for h in hold if h not in INTRINSICS]

@@ -21,6 +21,7 @@ import dataclasses
 
 import numpy as np
 
+from axbycz.engine.params import refuse_constraints
 from axbycz.engine import (ROBUST_DEFAULT, Block, JointProblem, Variable, calibrate_axbycz, resolve_params,
                            solve_joint)
 from axbycz.errors import ImplausibleDataError
@@ -269,6 +270,7 @@ def _joint_space(r0: CalibrationResult, q1, q2, A, B, C, arm1, arm2, S1, S2, cov
         cov_B = _sensor_covariances(r0, stack)
     # every option as the propagated fit read it: params= with the keyword options applied
     opts = resolve_params(options.get("params"), {k: v for k, v in options.items() if k != "params"})
+    refuse_constraints(opts, "calibrate_joints(mode='joint_space')")
     placements = placements or {}
     pnames = {name: f"placement_{name}" for name in placements}
     # robust="auto": as in the propagated fit, Gaussian factors without its flagged outliers

@@ -321,8 +321,23 @@ def check_motion_excitation(arms, problem: str, limit_rad: float,
         raise DegenerateDataError(
             f"{problem}: degenerate data: the {pose} poses {what}: their rotations span "
             f"{'any axis' if none else 'a second axis'} by {spread:.3g} deg RMS, less than the "
-            f"{limit_name} ({np.degrees(limit_rad):.3g} deg), so {unknowns[0]} rotation "
-            f"{'' if none else 'about and translation along that axis '}"
-            f"{'and ' + ', '.join(unknowns[1:]) + ' ' if len(unknowns) > 1 else ''}"
-            f"{'are' if len(unknowns) > 1 else 'is'} not determined. Add measurements with "
-            f"rotations about non-parallel axes.", dirs)
+            f"{limit_name} ({np.degrees(limit_rad):.3g} deg), so "
+            + (f"{unknowns[0]} rotation {'and ' + ', '.join(unknowns[1:]) + ' are' if len(unknowns) > 1 else 'is'}"
+               if none else
+               f"{unknowns[0]} translation along that axis (and {unknowns[0]} rotation about it, unless the arm "
+               f"also translates){' and ' + ', '.join(unknowns[1:]) + ' are' if len(unknowns) > 1 else ' is'}")
+            + f" not determined. Add measurements with rotations about non-parallel axes"
+              f"{'' if none else _hold_advice(axis, unknowns[0])}.", dirs)
+
+
+def _hold_advice(axis: np.ndarray, unknown: str) -> str:
+    """What to give where an arm can only rotate about one axis (a SCARA, a planar base): the
+    unknown's translation along it, when the axis is one of its frame's."""
+    k = int(np.argmax(np.abs(axis)))
+    if abs(axis[k]) < 0.999:
+        return (", or, for an arm that can only rotate about this axis, a prior on the unknowns (holds take the "
+                "frame's x, y, z, and this axis is none of them)")
+    comp = "t" + "xyz"[k]
+    return (f"; or, for an arm that can only rotate about this axis (a SCARA, a planar base), give {unknown}'s "
+            f"translation along it: hold={{'{unknown}': {{'{comp}': METRES}}}} (CLI: --hold {unknown}.{comp}=METRES), "
+            f"the rest is then determined")

@@ -54,6 +54,7 @@ import numpy as np
 
 from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.engine import SPECS, resolve_params, residual_scale, scaled_model
+from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
@@ -126,6 +127,7 @@ class OnlineCalibration:
         if not (isinstance(reweight_tol, (int, float)) and np.isfinite(reweight_tol) and reweight_tol > 0):
             raise ValueError(f"reweight_tol must be a number > 0, got {reweight_tol!r}")
         self._params = resolve_params(params, options)   # an unknown or out-of-range option: now, not at the first fit
+        refuse_constraints(self._params, "an online calibration")
         spec = SPECS[problem]
         self.problem = problem
         self.model = scaled_model(spec.model) if scale else spec.model

@@ -36,7 +36,7 @@ def _pair_traces(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     return X.reshape(K, -1) @ np.swapaxes(Y, -1, -2).reshape(len(Y), -1).T
 
 
-def _reml(J, v, P, V, theta, system: bool = True):
+def _reml(J, v, P, V, theta, system: bool = True, extra=None):
     """REML log-likelihood (up to a constant) at ``theta`` and, with ``system``, the scoring
     system ``F theta = b`` (F_kl = tr(R V_k R V_l)) at a fixed linearization.
 
@@ -60,6 +60,8 @@ def _reml(J, v, P, V, theta, system: bool = True):
     WJ = W @ J
     WJf = WJ.reshape(-1, p)
     Lam = J.reshape(-1, p).T @ WJf
+    if extra is not None:                  # the information of priors on the parameters
+        Lam = Lam + extra
     Lam = 0.5 * (Lam + Lam.T)
     try:
         Lc = np.linalg.cholesky(Lam)
@@ -179,15 +181,16 @@ def _apply_floors(theta: np.ndarray, floors, bounds=None) -> np.ndarray:
 
 def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarray,
                         theta0, *, inliers: np.ndarray | None = None, floors=None,
-                        max_iterations: int = 50, tol: float = 1e-2) -> tuple:
+                        max_iterations: int = 50, tol: float = 1e-2, extra: np.ndarray | None = None) -> tuple:
     """REML estimates of theta (K,) at a fixed estimate, by non-negative Fisher scoring.
 
     J: (N, 6, p) unwhitened residual Jacobians, v: (N, 6) residuals, P: (N, 6, 6) known
     part, V: (K, N, 6, 6) unit components, theta0: starting values, inliers: boolean mask
     of the measurements to use (None: all), floors: (block, relative floor) from
     axbycz.noise_estimation.component_floors (None: only THETA_FLOOR).  Stops when every sigma moves by
-    less than ``tol`` of the largest sigma of its block.  Returns (theta, cov(theta),
-    iterations).
+    less than ``tol`` of the largest sigma of its block.  extra: (p, p) information of priors on
+    the parameters (held components, priors: axbycz.engine.constraints), added to J^T W J.
+    Returns (theta, cov(theta), iterations).
     """
     if inliers is not None:
         J, v, P, V = J[inliers], v[inliers], P[inliers], V[:, inliers]
@@ -201,7 +204,7 @@ def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarr
         caps = (np.maximum(floors[1] * raw, THETA_FLOOR), CAP_FACTOR * np.maximum(raw, THETA_FLOOR))
     theta = _apply_floors(theta0.copy(), floors, caps)
     it, step = 0, 0.5
-    ll, F, b = _reml(J, v, P, V, theta)
+    ll, F, b = _reml(J, v, P, V, theta, extra=extra)
     for it in range(1, max_iterations + 1):
         if F is None:                 # residual covariance singular (noise-free data)
             break
@@ -212,7 +215,7 @@ def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarr
         step = min(1.0, 2 * step)
         while True:
             new = _apply_floors(theta + step * (target - theta), floors, caps)
-            ll_new, F_new, b_new = _reml(J, v, P, V, new)
+            ll_new, F_new, b_new = _reml(J, v, P, V, new, extra=extra)
             if ll_new >= ll - 1e-9 * abs(ll) or step < 1e-3 or _settled(theta, new, block, tol):
                 break
             step *= 0.5

@@ -125,7 +125,43 @@ def fit_options(args) -> dict:
         if args.max_iterations < 0:
             raise UsageError("--max-iterations must be >= 0")
         kw["max_iterations"] = args.max_iterations
+    if getattr(args, "hold", None):
+        kw["hold"] = parse_holds(args.hold)
+    if getattr(args, "prior", None):
+        kw["prior"] = parse_priors(args.prior)
     return kw
+
+
+def parse_holds(specs) -> dict:
+    """``["X.tz=0.12", ...]`` -> ``{"X": {"tz": 0.12}}`` (the library checks the names)."""
+    out: dict = {}
+    for spec in specs:
+        name, dot, rest = spec.partition(".")
+        comp, eq, value = rest.partition("=")
+        try:
+            v = float(value)
+        except ValueError:
+            v = None
+        if not (dot and eq and name and comp) or v is None:
+            raise UsageError(f"--hold {spec!r}: expected UNKNOWN.COMPONENT=METRES, e.g. X.tz=0.12")
+        out.setdefault(name, {})[comp] = v
+    return out
+
+
+def parse_priors(specs) -> dict:
+    """``["X=result.json", ...]`` -> ``{"X": (pose, covariance)}`` from earlier result files."""
+    from axbycz.result_io import load_result
+    out = {}
+    for spec in specs:
+        name, eq, path = spec.partition("=")
+        if not (eq and name and path):
+            raise UsageError(f"--prior {spec!r}: expected UNKNOWN=RESULT_FILE, e.g. X=last_month.json")
+        try:
+            stored = load_result(path)
+            out[name] = (stored.pose(name), stored.covariance(name))
+        except (OSError, ValueError, KeyError) as exc:
+            raise UsageError(f"--prior {spec}: {exc}") from None
+    return out
 
 
 def truth_for(args):

@@ -326,6 +326,12 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
                         "camera where B's residuals show a camera's depth noise)")
     c.add_argument("--invert", action="append", choices=list(poses), metavar="POSE",
                    help="use POSE^-1 instead of POSE (repeatable): the fix for an inverted pose")
+    c.add_argument("--hold", action="append", metavar="U.COMP=METRES",
+                   help="hold a component instead of estimating it, e.g. X.tz=0.12 (the translation of X along "
+                        "its parent frame's z, m; repeatable): for an arm that can only rotate about one axis")
+    c.add_argument("--prior", action="append", metavar="U=RESULT",
+                   help="a Gaussian prior on unknown U from an earlier result file (its estimate and "
+                        "covariance; repeatable)")
     c.add_argument("--no-plausibility", action="store_true",
                    help="do not refuse noise levels no sensor or arm has (exit 5 otherwise)")
     c.add_argument("--scale", choices=["estimate"],

@@ -94,7 +94,10 @@ def check_excitation(inp: Input) -> None:
     EXACT_EXCITATION_RAD: rotations about one axis to the digits given, no rotation, one pose
     repeated): the unknowns on that arm's side are undetermined whatever the noise, and the
     optimizer would only meet a singular system.  Degeneracy under noise is judged after the
-    fit, on the information matrix (check_observability)."""
+    fit, on the information matrix (check_observability).  Held components and priors may
+    determine what the motions leave undetermined: then the information matrix decides."""
+    if inp.constraints:
+        return
     check_arms(inp, EXACT_EXCITATION_RAD, "numerical precision")
 
 
@@ -199,6 +202,9 @@ def _initial_information(inp: Input, fit: Fit, keys: dict) -> np.ndarray:
         return _information(inp, fit, keys)[1]
     used = fit.used
     Lam = np.einsum("nia,nib->ab", J[used], np.linalg.solve(fit.covs[used], J[used]))
+    extra = inp.prior_information(fit.estimates)
+    if extra is not None:
+        Lam = Lam + extra
     return 0.5 * (Lam + Lam.T)
 
 
@@ -294,6 +300,10 @@ def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
         robust_weights(inp, fit)[np.searchsorted(np.flatnonzero(fit.used), used)]
     WJ = (np.linalg.inv(fit.covs[used]) * w[:, None, None]) @ J
     H = np.einsum("nip,niq->pq", J, WJ)
+    extra = inp.prior_information(fit.estimates)
+    if extra is not None:                       # held components and priors
+        P = extra.shape[0]
+        H[:P, :P] += extra
     b = -np.einsum("nip,ni->p", WJ, e)
     try:
         step = np.linalg.solve(H, b)

@@ -6,6 +6,7 @@ Part of the engine (axbycz.engine: the stages and their order are in its docstri
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import gtsam
@@ -83,7 +84,8 @@ class NoiseState:
         while True:
             P, V = matrices or self.matrices(estimates, components)
             theta, cov, it = variance_components(J, v, P, V, theta, inliers=inliers, tol=tol,
-                                                 floors=component_floors(components, SENSOR))
+                                                 floors=component_floors(components, SENSOR),
+                                                 extra=self.inp.prior_information(estimates))
             iterations += it
             pooled = pool_step(components, theta, cov)
             if pooled is None:
@@ -140,7 +142,10 @@ def calibration_graph(inp: Input, keys: dict, covs: np.ndarray, used: np.ndarray
     """The batch loop factor of the ``used`` measurements with ``loss``."""
     idx = np.flatnonzero(used)
     stack = inp.stack if len(idx) == inp.n else inp.stack.subset(idx)
-    return build_graph(inp.model, keys, stack, covs[idx], loss, inp.params.robust_threshold)
+    graph = build_graph(inp.model, keys, stack, covs[idx], loss, inp.params.robust_threshold)
+    for f in inp.constraints.factors(keys):          # components held, priors
+        graph.add(f)
+    return graph
 
 
 def reweight_and_optimize(inp: Input, init: Initialization, keys: dict, screen=None) -> Fit:
@@ -262,3 +267,47 @@ def _check_regular(covs: np.ndarray) -> None:
         i = int(np.flatnonzero(singular)[0])
         raise ValueError(f"measurement {i}: the given covariances leave its residual covariance "
                          f"singular; give a positive definite noise for at least one pose")
+
+
+#: Starts of the rotation about an arm's one axis tried by :func:`constrained_start` (30 deg apart).
+AXIS_STARTS = 12
+#: Their residual sigmas (rad, m): a rough scale, only to rank the starts' costs.
+START_SIGMAS = (np.radians(1.0), 1e-2)
+
+
+def constrained_start(inp: Input, init: Initialization, keys: dict) -> Initialization:
+    """The initial estimate where components are held or priors given and arm 1 rotates about one
+    axis (a SCARA, a planar base; spread about a second axis below the largest plausible arm
+    noise): the closed forms leave the unknowns on its side turned arbitrarily about that axis
+    (``R_X -> R_u(phi) R_X``, ``R_Y -> R_w(phi) R_Y``, u the axis in the flange frame, w in the
+    base frame), which only the translations fix.  Of AXIS_STARTS turns, each optimized with the
+    constraints under START_SIGMAS, the start of the lowest cost is kept.  Arm 2's axis (AXB=YCZ)
+    is not searched."""
+    from axbycz.observability import motion_excitation
+    if not inp.constraints or inp.method != "mle":
+        return init
+    pose, _, unknowns, relative = inp.spec.arms[0]
+    R = inp.arrays[pose][:, :3, :3]
+    sig, U = motion_excitation(R, relative)
+    if sig[1] >= np.radians(inp.params.limits.arm_rot_deg):
+        return init
+    u = U[:, 2]
+    axes = {unknowns[0]: u, **({unknowns[1]: R[0] @ u} if len(unknowns) > 1 else {})}
+    covs = np.tile(np.diag(np.repeat(np.square(START_SIGMAS), 3)), (inp.n, 1, 1))
+    graph = calibration_graph(inp, keys, covs, np.ones(inp.n, dtype=bool), None)
+    best = None
+    for phi in np.linspace(0.0, 2 * np.pi, AXIS_STARTS, endpoint=False):
+        est = dict(init.estimates)
+        for name, axis in axes.items():
+            est[name] = gtsam.Pose3(gtsam.Rot3.Expmap(axis * phi), np.zeros(3)).compose(est[name])
+        est = inp.constraints.apply(est)
+        if inp.scale:
+            est[SCALE] = init.scale
+        for m in inp.shifted:
+            est[shift_name(m)] = 0.0
+        out = optimize(graph, initial_values(keys, est), max_iterations=inp.params.max_iterations)
+        if best is None or out.error < best[0]:
+            best = (out.error, read_estimates(out.values, keys, inp.model))
+    start = {k: v for k, v in best[1].items() if k in inp.model.unknowns}
+    return dataclasses.replace(init, estimates=start,
+                               scale=best[1].get(SCALE, init.scale) if inp.scale else init.scale)

@@ -5,6 +5,7 @@ Part of the engine (axbycz.engine: the stages and their order are in its docstri
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -19,6 +20,7 @@ from axbycz.residuals import residual_vectors
 from axbycz.result import Initialization
 from axbycz.engine.params import METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SENSOR, CalibrationParams
 from axbycz.engine.problems import ProblemSpec, loop_variant
+from axbycz.engine.constraints import Constraints, constraints
 
 
 @dataclass
@@ -41,6 +43,12 @@ class Input:
     #: pose -> (K (N, 6, q), Sigma (q, q), K Sigma K^T (N, 6, 6)): errors shared by all records
     #: through parameters (an arm's kinematic errors; axbycz.shared_errors)
     correlated: dict = field(default_factory=dict)
+    #: components held and priors (params.hold, params.prior)
+    constraints: Constraints = field(default_factory=Constraints)
+
+    def prior_information(self, estimates: dict) -> np.ndarray | None:
+        """(P, P) information of the constraints at ``estimates`` (None without constraints)."""
+        return self.constraints.information(estimates, self.names) if self.constraints else None
 
     @property
     def model(self) -> LoopModel:
@@ -165,8 +173,11 @@ def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, m
             raise ValueError(f"time shift of {name!r}: expected finite ({n}, 6) velocities of a robot pose")
     if shifts or probe:
         stack = stack.with_velocities({**probe, **shifts})
+    held = constraints(params.hold, params.prior, model.unknowns)
+    if held and method == "fixed":
+        raise ValueError("method='fixed' holds every unknown at the guess already: drop hold and prior")
     return Input(spec, arrays, n, given, estimated, _guess(guess, model), robust, method, params,
-                  stack, bool(scale), tuple(shifts), tuple(probe), correlated)
+                  stack, bool(scale), tuple(shifts), tuple(probe), correlated, held)
 
 
 # ----------------------------------------------------------------------------- initialize
@@ -177,4 +188,7 @@ def initialize_problem(inp: Input) -> Initialization:
         v = residual_vectors(inp.model, inp.guess, inp.stack)
         rms = float(np.degrees(np.sqrt(np.mean(np.sum(v[:, :3] ** 2, axis=1)))))
         return Initialization("fixed", dict(inp.guess), rms)
-    return inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None, inp.scale)
+    init = inp.spec.initialize(inp.arrays, inp.guess, inp.params, inp.robust is not None, inp.scale)
+    if inp.constraints:
+        init = dataclasses.replace(init, estimates=inp.constraints.apply(init.estimates))
+    return init

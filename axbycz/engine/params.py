@@ -175,6 +175,14 @@ class CalibrationParams:
         At most this many random subsets are tried by the consensus initialization.
     check_plausibility : bool
         Refuse noise levels no sensor or arm has (ImplausibleDataError).
+    hold : dict or None
+        Components held at given values instead of estimated, ``{"X": {"tz": 0.12}}``: the
+        translation of an unknown ``T_a_b`` along frame a's x, y or z (metres); for motion that
+        leaves them undetermined (a SCARA, a planar base: rotations about one axis).  The result's
+        notes say which were held (axbycz.engine.constraints).
+    prior : dict or None
+        Gaussian priors on unknowns, ``{"X": (pose, cov)}`` (4x4 or gtsam.Pose3; 6x6 covariance in
+        the Pose3 tangent at the pose, rotation rad first, then translation m).
     limits : PlausibilityLimits
         Those levels, and the largest plausible fraction of outliers.
     """
@@ -199,6 +207,8 @@ class CalibrationParams:
     consensus_subsets: int = CONSENSUS_MAX_SUBSETS
     check_plausibility: bool = True
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+    hold: dict | None = None
+    prior: dict | None = None
 
     def outlier_level(self, n: int) -> float:
         """Squared whitened residual norm above which one of n measurements is flagged."""
@@ -211,6 +221,15 @@ class CalibrationParams:
             return f"per-measurement chi2_6 quantile {self.outlier_quantile}"
         return f"chi2_6 quantile 1 - {self.outlier_alpha:g}/{n} (family-wise {self.outlier_alpha:g})"
 
+
+
+def refuse_constraints(params: CalibrationParams, where: str) -> None:
+    """ValueError for ``hold`` / ``prior`` given to an entry point that does not apply them."""
+    given = [k for k in ("hold", "prior") if getattr(params, k)]
+    if given:
+        raise ValueError(f"{' and '.join(given)} {'apply' if len(given) > 1 else 'applies'} to one set of unknowns "
+                         f"(calibrate, calibrate_axxb, calibrate_axyb, calibrate_axby, hand_eye, robot_world, "
+                         f"calibrate_streams, calibrate_joints in its default mode), not to {where}")
 
 
 def resolve_params(params: CalibrationParams | None, options: dict) -> CalibrationParams:

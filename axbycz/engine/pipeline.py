@@ -19,8 +19,9 @@ from axbycz.stats import chi2_cdf, chi2_sf, p_text
 from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
                                   resolve_params)
 from axbycz.engine.problems import SPECS, ProblemSpec
+from axbycz.engine.constraints import HOLD_SIGMA
 from axbycz.engine.inputs import Input, initialize_problem, validated_input
-from axbycz.engine.fit import Fit, residual_scale, reweight_and_optimize
+from axbycz.engine.fit import Fit, constrained_start, residual_scale, reweight_and_optimize
 from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label, sigma_ratios
 from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale,
                                   check_time_offsets, check_unique, finish, screen_degeneracy, sigma_warnings,
@@ -145,6 +146,16 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
 
 
 
+def _constraint_notes(inp: Input) -> list:
+    """What the user gave instead of the data: components held (not estimated) and priors."""
+    c = inp.constraints
+    if not c:
+        return []
+    return [f"given, not estimated from the data alone: {'; '.join(c.describe())} (their sigmas in the covariance "
+            f"are those of the hold, {1e6 * HOLD_SIGMA:g} micrometres, or of the prior; the other sigmas are conditional "
+            f"on them)"]
+
+
 def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, params,
           options, scale=None, shifts=None, probe=None, correlated=None) -> CalibrationResult:
     """The pipeline on one problem of the family: ``spec`` (SPECS[name]), the measured poses
@@ -156,9 +167,9 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     params = resolve_params(params, options)
     inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe, correlated)
     check_excitation(inp)
-    init = initialize_problem(inp)
-    screen_plausibility(inp, init)
     keys = default_keys(inp.model)
+    init = constrained_start(inp, initialize_problem(inp), keys)
+    screen_plausibility(inp, init)
     # data that no optimization can make determined are refused before it, where nothing in them
     # looks like a mistake (a mistake is named after the fit, not taken for poor excitation)
     fit = reweight_and_optimize(inp, init, keys, screen=lambda f: screen_degeneracy(inp, f, keys)
@@ -192,7 +203,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
         warnings=offset_warnings(inp, fit) + warns + scale_warnings + sigma_warnings(inp, joint),
-        notes=weak_note(weak) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
+        notes=_constraint_notes(inp) + weak_note(weak) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
         camera_test=camera_test, serial_test=cov.serial, hac_covariance=cov.hac)

@@ -1,0 +1,147 @@
+"""Low-DOF motion is a calibration, not a refusal (issue 38, item 2): a SCARA's or a planar base's
+rotations are all about one axis, which leaves the sensor's translation along it undetermined;
+held at a value the user gives, the rest is calibrated with an honest covariance."""
+import gtsam
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.errors import DegenerateDataError
+from axbycz.handeye import robot_world
+from axbycz.io import pose_columns, write_atomic, xyzq_from_matrix
+from axbycz.metrics import tangent_error
+from axbycz.presets import isotropic_covariance
+from axbycz.sim.noise import gaussian_noise
+from axbycz.sim.synthetic import random_pose
+from axbycz.stats import chi2_quantile
+
+COV = isotropic_covariance(1e-3, 5e-4)
+
+
+def scara(rng, n: int = 30) -> np.ndarray:
+    """Flange poses of a SCARA (two revolute links of 0.35 and 0.3 m, a prismatic z, a wrist about
+    z): every rotation about the base's z."""
+    A = []
+    for _ in range(n):
+        t1, t2, t4 = rng.uniform(-1.5, 1.5, 3)
+        x = 0.35 * np.cos(t1) + 0.3 * np.cos(t1 + t2)
+        y = 0.35 * np.sin(t1) + 0.3 * np.sin(t1 + t2)
+        A.append(gtsam.Pose3(gtsam.Rot3.Rz(t1 + t2 + t4), np.array([x, y, 0.4 - rng.uniform(0, 0.15)])).matrix())
+    return np.array(A)
+
+
+def _eye_in_hand(rng, n: int = 30):
+    """AX = YB: a camera on the SCARA's flange (X, 8 cm) looking at a fixed board (Y): B the board
+    in the camera frame."""
+    X, Y = random_pose(rng, trans_scale=0.08), random_pose(rng, trans_scale=0.3)
+    Y[:3, 3] += [0.4, 0.0, -0.3]
+    A = scara(rng, n)
+    return A, np.linalg.inv(Y) @ A @ X, {"X": X, "Y": Y}
+
+
+def _eye_to_hand(rng, n: int = 30):
+    """AX = YB: a board on the SCARA's flange (X) seen by a fixed camera above (Y, base -> camera):
+    B the board in the camera frame."""
+    X = random_pose(rng, trans_scale=0.05)
+    Y = gtsam.Pose3(gtsam.Rot3.Rx(np.pi).compose(gtsam.Rot3.Expmap(rng.normal(size=3) * 0.1)),
+                    np.array([0.3, 0.1, 1.2])).matrix()
+    A = scara(rng, n)
+    return A, np.linalg.inv(Y) @ A @ X, {"X": X, "Y": Y}
+
+
+def _nees(r, truth) -> float:
+    xi = np.concatenate([tangent_error(r.estimates[k], truth[k]) for k in r.unknowns])
+    return float(xi @ np.linalg.solve(r.joint_covariance()[:6 * len(r.unknowns), :6 * len(r.unknowns)], xi))
+
+
+@pytest.mark.parametrize("cell", [_eye_in_hand, _eye_to_hand])
+def test_scara_with_the_sensor_offset_along_its_axis_held_is_exact_on_exact_data(cell):
+    rng = np.random.default_rng(0)
+    A, B, truth = cell(rng)
+    with pytest.raises(DegenerateDataError, match=r"hold=\{'X': \{'tz': METRES\}\} \(CLI: --hold X.tz=METRES\)"):
+        axbycz.calibrate_axyb(A, B)
+    r = axbycz.calibrate_axyb(A, B, hold={"X": {"tz": truth["X"][2, 3]}}, cov_A=np.eye(6) * 1e-12,
+                              cov_B=np.eye(6) * 1e-12)
+    for k in "XY":
+        assert np.abs(tangent_error(r.estimates[k], truth[k])).max() < 1e-6, k
+    assert any("X.tz held at" in n for n in r.notes), r.notes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cell", [_eye_in_hand, _eye_to_hand])
+def test_scara_calibration_is_honest_and_keeps_the_held_value(cell):
+    """20 noisy sets, the noise estimated: X.tz stays at the hold; the error of the rest is within
+    its covariance (the held direction, error 0 and sigma 10 micrometres, adds nothing: 11 dof per
+    set, the mean NEES within the 99% interval of chi2_{11T}/T)."""
+    T, e = 20, []
+    for seed in range(T):
+        rng = np.random.default_rng(100 + seed)
+        A, B, truth = cell(rng)
+        A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
+        r = axbycz.calibrate_axyb(A, B, hold={"X": {"tz": truth["X"][2, 3]}})
+        assert abs(np.asarray(r.estimates["X"].translation())[2] - truth["X"][2, 3]) < 1e-5
+        e.append(_nees(r, truth))
+    lo, hi = chi2_quantile(0.005, 11 * T) / T, chi2_quantile(0.995, 11 * T) / T
+    assert lo <= np.mean(e) <= hi, np.mean(e)
+
+
+def test_planar_base_hand_eye_with_the_height_held():
+    """AX = XB of a mobile base (motions in the plane, rotations about z): X's height is
+    undetermined; held, the rest is recovered and the refusal without it says what to give."""
+    rng = np.random.default_rng(1)
+    X = random_pose(rng, trans_scale=0.2)
+    A = np.array([gtsam.Pose3(gtsam.Rot3.Rz(rng.uniform(-2, 2)), np.r_[rng.uniform(-1, 1, 2), 0.0]).matrix()
+                  for _ in range(30)])
+    B = np.linalg.inv(X) @ A @ X
+    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
+    with pytest.raises(DegenerateDataError, match=r"hold=\{'X': \{'tz'"):
+        axbycz.calibrate_axxb(A, B)
+    r = axbycz.calibrate_axxb(A, B, hold={"X": {"tz": X[2, 3]}})
+    err = tangent_error(r.estimates["X"], X)
+    assert np.degrees(np.linalg.norm(err[:3])) < 0.1 and np.linalg.norm(err[3:]) < 2e-3, err
+
+
+def test_a_prior_determines_what_the_motion_leaves_open():
+    """A prior on Y (an earlier calibration of the board, 1 mm / 0.1 deg) in place of the hold:
+    the SCARA calibrates, X's height follows from the prior, Y stays within it."""
+    rng = np.random.default_rng(2)
+    A, B, truth = _eye_in_hand(rng)
+    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
+    cov = isotropic_covariance(np.radians(0.1), 1e-3)
+    r = axbycz.calibrate_axyb(A, B, prior={"Y": (truth["Y"], cov)})
+    assert np.linalg.norm(tangent_error(r.estimates["X"], truth["X"])[3:]) < 5e-3
+    assert any("Y with a prior" in n for n in r.notes), r.notes
+
+
+def test_holds_and_priors_are_checked_and_refused_where_they_do_not_apply():
+    rng = np.random.default_rng(3)
+    A, B, truth = _eye_in_hand(rng)
+    for hold, match in (({"W": {"tz": 0.1}}, "'W' is not an unknown"), ({"X": {"rz": 0.1}}, "component 'rz' cannot"),
+                        ({"X": {"tz": float("nan")}}, "finite number of metres"), ({"X": 0.1}, "expected a dict")):
+        with pytest.raises(ValueError, match=match):
+            axbycz.calibrate_axyb(A, B, hold=hold)
+    with pytest.raises(ValueError, match="symmetric positive definite"):
+        axbycz.calibrate_axyb(A, B, prior={"Y": (truth["Y"], np.zeros((6, 6)))})
+    from axbycz.online import OnlineCalibration
+    with pytest.raises(ValueError, match="not to an online calibration"):
+        OnlineCalibration("AX=YB", hold={"X": {"tz": 0.1}})
+
+
+def test_cli_hold(tmp_path, capsys):
+    """robot-world --hold X.tz=METRES on a SCARA's file: calibrates, the report says it is held;
+    a malformed spec exits 2."""
+    from axbycz.cli import main
+    rng = np.random.default_rng(4)
+    A, B, truth = _eye_in_hand(rng)
+    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
+    path = tmp_path / "scara.csv"
+    header = pose_columns("A") + pose_columns("B")
+    rows = [",".join(repr(float(v)) for v in xyzq_from_matrix(a) + xyzq_from_matrix(np.linalg.inv(b)))
+            for a, b in zip(A, B)]
+    write_atomic(str(path), ",".join(header) + "\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "r.json"
+    # robot-world: A X B' = Y with B' the board in the camera frame (B above is camera in board: inverted)
+    assert main(["robot-world", str(path), "--hold", f"X.tz={float(truth['X'][2, 3])!r}", "--out", str(out)]) == 0
+    assert "X.tz held at" in capsys.readouterr().out
+    assert main(["robot-world", str(path), "--hold", "X.tz"]) == 2
+    assert "expected UNKNOWN.COMPONENT=METRES" in capsys.readouterr().err
