@@ -101,9 +101,27 @@ def _xyzq(T: np.ndarray) -> tuple:
     return T[:3, 3], xyzw
 
 
-def export_transform(T, unknown: str, fmt: str, frames: dict | None = None, problem: str | None = None) -> str:
+def export_transform(T, unknown: str, fmt: str, frames: dict | None = None, problem: str | None = None,
+                     held: dict | None = None) -> str:
     """The text of transform ``T`` (4x4 or gtsam.Pose3, validated) of ``unknown`` (X, Y, Z or a
-    group's Y[label]) of a ``problem`` result (frame_roles) in format ``fmt``."""
+    group's Y[label]) of a ``problem`` result (frame_roles) in format ``fmt``; ``held``
+    (component -> metres) the components held at the user's values instead of estimated, said
+    in a comment (a ROS 2 command: a comment line before it)."""
+    text = _transform_text(T, unknown, fmt, frames, problem)
+    if not held:
+        return text
+    what = ", ".join(f"{unknown}.{c} = {v:.6g} m" for c, v in held.items())
+    line = f"held at the user's values, not estimated: {what}"
+    if fmt == "urdf":
+        head, _, rest = text.partition("\n")
+        return f"{head}\n<!-- {line} -->\n{rest}"
+    if fmt == "opencv-yaml":
+        head, _, rest = text.partition("---\n")
+        return f"{head}---\n# {line}\n{rest}"
+    return f"# {line}\n{text}"
+
+
+def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str | None) -> str:
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     import gtsam                        # (imported here: the CLI's parser reads this module's names)

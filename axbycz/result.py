@@ -127,6 +127,10 @@ class Diagnostics:
     hac_covariance : (6U, 6U) array or None
         The HAC (Newey-West) covariance, computed when asked or when the test above rejects
         independence (GTSAM's Pose3 tangent at the estimate, as every covariance).
+    held : dict
+        Components held at the user's values instead of estimated, ``{"X": {"tz": 0.12}}`` (m).
+    priors : tuple
+        The unknowns that had a prior.
     """
 
     condition: float = float("nan")
@@ -147,6 +151,8 @@ class Diagnostics:
     camera_test: dict | None = None
     serial_test: dict | None = None
     hac_covariance: np.ndarray | None = None
+    held: dict = field(default_factory=dict)
+    priors: tuple = ()
 
     def with_notes(self, notes) -> "Diagnostics":
         """A copy with ``notes`` added (before the run's own)."""

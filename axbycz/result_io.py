@@ -80,6 +80,9 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
         "outliers": [int(i) for i in result.outliers],          # 0-based measurement indices
         "warnings": result.warnings,
         "notes": result.notes,
+        # components held at the user's values, not estimated (m), and unknowns with a prior
+        "held": result.diagnostics.held,
+        "priors": list(result.diagnostics.priors),
         "n_measurements": int(n_measurements if n_measurements is not None else len(res.whitened)),
         "version": version,
         "input_sha256": input_sha256,

@@ -145,3 +145,30 @@ def test_cli_hold(tmp_path, capsys):
     assert "X.tz held at" in capsys.readouterr().out
     assert main(["robot-world", str(path), "--hold", "X.tz"]) == 2
     assert "expected UNKNOWN.COMPONENT=METRES" in capsys.readouterr().err
+
+
+def test_the_result_file_and_every_export_say_what_was_held(tmp_path, capsys):
+    import json
+
+    from axbycz.cli import main
+    from axbycz.export import FORMATS
+    rng = np.random.default_rng(5)
+    A, B, truth = _eye_in_hand(rng)
+    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
+    path = tmp_path / "scara.csv"
+    header = pose_columns("A") + pose_columns("B")
+    rows = [",".join(repr(float(v)) for v in xyzq_from_matrix(a) + xyzq_from_matrix(np.linalg.inv(b)))
+            for a, b in zip(A, B)]
+    write_atomic(str(path), ",".join(header) + "\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "r.json"
+    assert main(["robot-world", str(path), "--hold", "X.tz=0.05", "--quiet", "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["held"] == {"X": {"tz": 0.05}} and d["priors"] == []
+    assert abs(d["X"]["matrix"][2][3] - 0.05) < 1e-4
+    for fmt in FORMATS:
+        capsys.readouterr()
+        assert main(["export", str(out), "--unknown", "X", "--to", fmt]) == 0
+        assert "held at the user's values, not estimated: X.tz = 0.05 m" in capsys.readouterr().out, fmt
+    capsys.readouterr()
+    assert main(["export", str(out), "--unknown", "Y", "--to", "tf2-yaml"]) == 0
+    assert "held" not in capsys.readouterr().out

@@ -27,7 +27,8 @@ def cmd_export(args, out=None) -> int:
     if args.frames:
         frames.update({k: v for k, v in parse_frames(args.frames).items()
                        if f"{k}=" in args.frames})
-    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames, stored.data.get("problem"))
+    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames, stored.data.get("problem"),
+                            held=(stored.data.get("held") or {}).get(args.unknown))
     if args.out:
         write_atomic(args.out, text)
     else:

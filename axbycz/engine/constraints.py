@@ -75,6 +75,13 @@ class Constraints:
             out[sl, sl] += A.T @ A
         return out
 
+    def held(self) -> dict:
+        """``{unknown: {component: metres}}`` of the holds (the result's record of them)."""
+        out: dict = {}
+        for name, axis, value in self.holds:
+            out.setdefault(name, {})[HOLD_COMPONENTS[axis]] = value
+        return out
+
     @property
     def names(self) -> tuple:
         """The unknowns the constraints touch."""

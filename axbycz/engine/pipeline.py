@@ -206,7 +206,8 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
         notes=_constraint_notes(inp) + weak_note(weak) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
-        camera_test=camera_test, serial_test=cov.serial, hac_covariance=cov.hac)
+        camera_test=camera_test, serial_test=cov.serial, hac_covariance=cov.hac,
+        held=inp.constraints.held(), priors=tuple(inp.constraints.priors))
     poses_est = {k: v for k, v in fit.estimates.items() if k in names}
     shift_est = None
     if inp.shifted:
