@@ -169,7 +169,7 @@ def determinacy(Lam: np.ndarray, D: np.ndarray, W: np.ndarray, names, alpha: flo
     cov = np.linalg.inv(Lam)
     blocks = block_layout(names)
     starts = {name: (start, kinds) for name, start, kinds in blocks}
-    out = []
+    out: list = []
     for j in range(len(m) - 1, -1, -1):
         if len(out) >= at_least and (m[j] <= 0 or 1.0 / m[j] > q_any):
             break

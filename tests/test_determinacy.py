@@ -167,3 +167,25 @@ def test_an_offset_longer_than_any_tool_is_warned_of():
     from axbycz.plausibility import PlausibilityLimits
     r = robot_world(B, A, limits=PlausibilityLimits(offset_mm=2000.0))
     assert not [w for w in r.warnings if w.startswith("X's translation is")], r.warnings
+
+
+@pytest.mark.slow
+def test_the_scale_score_test_holds_its_level_when_the_noise_model_is_wrong():
+    """Issue 38, item 6: B's noise given 3x too small (a rejected noise model) on a metric sensor:
+    with the model's variance the scale's z-scores would be about 3x too large; with the larger
+    of the model's and the sandwich's they keep RMS near 1 and no set warns of a scale."""
+    from axbycz.sim.synthetic import random_problem
+    true, given = isotropic_covariance(2e-3, 2e-3), isotropic_covariance(2e-3 / 3, 2e-3 / 3)
+    z, warned = [], 0
+    for seed in range(30):
+        rng = np.random.default_rng(7000 + seed)
+        p = random_problem(40, rng)
+        m = p.noisy({"A": isotropic_covariance(1e-4, 1e-4), "B": true, "C": isotropic_covariance(1e-4, 1e-4)}, rng)
+        r = axbycz.calibrate(m["A"], m["B"], m["C"], cov_A=isotropic_covariance(1e-4, 1e-4), cov_B=given,
+                             cov_C=isotropic_covariance(1e-4, 1e-4), check_plausibility=True)
+        st = r.diagnostics.scale_test
+        z.append(st["z"])
+        warned += st["warned"]
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.6 <= rms <= 1.5, rms
+    assert warned <= 1, warned

@@ -285,8 +285,9 @@ def _correlated_in_time(covs: np.ndarray, vectors: np.ndarray) -> bool:
 def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
     """The Gauss-Newton step of k extra parameters from 0 jointly with the unknowns, to first
     order, under the fit's noise model (weights of the final graph): columns (N, 6, k) are the
-    residuals' derivatives by them; for records in time order whose residuals are correlated,
-    the step's sigma is the HAC one (engine.covariance.hac_meat).  Returns (steps (k,),
+    residuals' derivatives by them; the step's sigma is the larger of the model's and the
+    sandwich's (for records in time order whose residuals are correlated, the HAC one:
+    engine.covariance.hac_meat).  Returns (steps (k,),
     posterior sigmas (k,), how many times smaller the translation residuals' RMS is after the
     step); sigmas inf where the data cannot tell."""
     k = columns.shape[-1]
@@ -321,6 +322,11 @@ def _joint_step(inp: Input, fit: Fit, columns: np.ndarray) -> tuple:
         if _correlated_in_time(fit.covs[used], after):
             meat, _ = hac_meat(np.einsum("nip,ni->np", WJ, after))
             var = np.maximum(var, np.diag(Hi @ meat @ Hi)[-k:])
+    # the sandwich (Huber-White) variance where it is larger: a score test whose variance comes
+    # from a noise model the residuals reject overstates its evidence; where the model holds the
+    # two agree to sampling error and the larger is slightly conservative
+    g = np.einsum("nip,ni->np", WJ, after)
+    var = np.maximum(var, np.diag(Hi @ (g.T @ g) @ Hi)[-k:])
     rms = lambda x: float(np.sqrt(np.mean(np.sum(x[:, 3:] ** 2, axis=1))))
     return step[-k:], np.sqrt(np.maximum(var, 1e-300)), rms(e) / max(rms(after), 1e-300)
 

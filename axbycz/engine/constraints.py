@@ -49,8 +49,8 @@ class Constraints:
 
     def factors(self, keys) -> list:
         """The GTSAM factors on the unknowns' ``keys`` (name -> key)."""
-        out = [gtsam.PriorFactorPose3(keys[name], pose, gtsam.noiseModel.Gaussian.Covariance(cov))
-               for name, (pose, cov) in self.priors.items()]
+        out: list = [gtsam.PriorFactorPose3(keys[name], pose, gtsam.noiseModel.Gaussian.Covariance(cov))
+                     for name, (pose, cov) in self.priors.items()]
         noise = gtsam.noiseModel.Isotropic.Sigma(1, HOLD_SIGMA)
         for name, axis, value in self.holds:
             out.append(gtsam.CustomFactor(noise, [keys[name]], _held(keys[name], axis, value)))

@@ -295,7 +295,7 @@ def constrained_start(inp: Input, init: Initialization, keys: dict) -> Initializ
     axes = {unknowns[0]: u, **({unknowns[1]: R[0] @ u} if len(unknowns) > 1 else {})}
     covs = np.tile(np.diag(np.repeat(np.square(START_SIGMAS), 3)), (inp.n, 1, 1))
     graph = calibration_graph(inp, keys, covs, np.ones(inp.n, dtype=bool), None)
-    best = None
+    best: tuple = (np.inf, dict(init.estimates))
     for phi in np.linspace(0.0, 2 * np.pi, AXIS_STARTS, endpoint=False):
         est = dict(init.estimates)
         for name, axis in axes.items():
@@ -306,7 +306,7 @@ def constrained_start(inp: Input, init: Initialization, keys: dict) -> Initializ
         for m in inp.shifted:
             est[shift_name(m)] = 0.0
         out = optimize(graph, initial_values(keys, est), max_iterations=inp.params.max_iterations)
-        if best is None or out.error < best[0]:
+        if out.error < best[0]:
             best = (out.error, read_estimates(out.values, keys, inp.model))
     start = {k: v for k, v in best[1].items() if k in inp.model.unknowns}
     return dataclasses.replace(init, estimates=start,
