@@ -12,6 +12,8 @@ on disk) live in :mod:`axbycz.result_io`.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import hashlib
 import json
 import math
@@ -372,8 +374,21 @@ def load_dataset(path: str, prefixes: dict | None = None, poses: tuple = ("A", "
     if path.lower().endswith(".json"):
         if label_columns:
             raise DataFormatError(f"{path}: label columns ({', '.join(label_columns)}) need a CSV file")
-        return _read_json(path, tuple(poses))
+        ds = _read_json(path, tuple(poses))
+        return _in_metres(ds) if fmt is not None and fmt.units == "mm" else ds
     return read_pose_csv(path, prefixes, tuple(poses), fmt, tuple(label_columns))
+
+
+def _in_metres(ds: Dataset) -> Dataset:
+    """A JSON data set whose translations are millimetres (``units="mm"``) in metres: the poses'
+    translations times 1e-3, the covariances' translation rows and columns too."""
+    poses = {k: np.array(T, dtype=float) for k, T in ds.poses.items()}
+    for T in poses.values():
+        T[:, :3, 3] *= 1e-3
+    unit = np.r_[np.ones(3), np.full(3, 1e-3)]
+    covs = {k: c * np.outer(unit, unit) for k, c in ds.covariances.items()}
+    return dataclasses.replace(ds, poses=poses, covariances=covs,
+                               notes=list(ds.notes) + ["translations read as millimetres (--units mm)"])
 
 
 # ------------------------------------------------------------------------------- writing

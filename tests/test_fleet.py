@@ -169,3 +169,13 @@ def test_ctrl_c_stops_batch_and_study_within_2_s(tmp_path, command):
             assert (tmp_path / "res" / f"{stem}.json").exists() == (r["status"] == "ok")
     else:
         assert not (tmp_path / "study.csv").exists()
+
+
+def test_batch_refuses_its_own_options_in_calibrate_options(tmp_path, fleet, capsys):
+    """--calibrate-options '--out x.json' names --out as batch's own (it failed on every file
+    with 'No such file'), before any folder is made."""
+    from axbycz.cli import main
+    out = tmp_path / "never"
+    assert main(["batch", *fleet[:1], "--out-dir", str(out), "--calibrate-options", "--out x.json"]) == 2
+    assert "--out is batch's own" in capsys.readouterr().err
+    assert not out.exists()

@@ -94,3 +94,18 @@ def test_normalized_quaternions_are_one_note_per_pose(tmp_path):
     assert not ds.warnings
     assert 1 <= len(ds.notes) <= 3 and all("normalized" in n and "quaternion(s)" in n for n in ds.notes)
     assert all(n.count(",") <= 25 for n in ds.notes)
+
+
+def test_units_mm_applies_to_json_files_too(tmp_path):
+    """--units mm (PoseFormat(units="mm")) on a JSON file: its translations read as millimetres
+    (it was ignored, and the refusal then advised the --units mm already given)."""
+    from axbycz.io import PoseFormat, load_dataset, write_pose_json
+    rng = np.random.default_rng(0)
+    T = np.array([np.eye(4)] * 3)
+    T[:, :3, 3] = rng.uniform(-500, 500, (3, 3))
+    path = str(tmp_path / "mm.json")
+    write_pose_json(path, T, T, T)
+    ds = load_dataset(path, fmt=PoseFormat(units="mm"))
+    np.testing.assert_allclose(ds.poses["A"][:, :3, 3], T[:, :3, 3] * 1e-3)
+    assert any("millimetres" in n for n in ds.notes)
+    np.testing.assert_allclose(load_dataset(path).poses["A"], T)

@@ -55,6 +55,12 @@ def cmd_batch(args, out=None) -> int:
     dup = sorted({s for s in stems if stems.count(s) > 1})
     if dup:
         raise UsageError(f"files with the same name would share a result: {', '.join(dup)}")
+    import shlex
+    options = shlex.split(args.calibrate_options)
+    own = [o for o in options if o.split("=")[0] in BATCH_OWN]
+    if own:
+        raise UsageError(f"--calibrate-options: {', '.join(own)} {'are' if len(own) > 1 else 'is'} batch's own (each "
+                         f"result goes to --out-dir/<stem>.json, one per file): leave {'them' if len(own) > 1 else 'it'} out")
     outputs = {"summary": (os.path.join(args.out_dir, "summary.csv"), "table")}
     outputs.update({f"result of {f}": (os.path.join(args.out_dir, s + ".json"), "result")
                     for f, s in zip(args.files, stems)})
@@ -62,8 +68,6 @@ def cmd_batch(args, out=None) -> int:
     if not os.access(args.out_dir, os.W_OK):
         raise UsageError(f"{args.out_dir}: not a writable folder")
     guard_outputs(outputs, args.files)
-    import shlex
-    options = shlex.split(args.calibrate_options)
     rows, complete = run_batch(args.files, args.out_dir, batch_calibrate_file, options, jobs=args.jobs,
                                executor=args.executor, scheduler=args.scheduler)
     path = os.path.join(args.out_dir, "summary.csv")
@@ -78,6 +82,10 @@ def cmd_batch(args, out=None) -> int:
     for r in bad:
         print(f"   {r['file']}: exit {r['exit_code']}: {r['message']}", file=out)
     return EXIT_OK if not bad else 1
+
+
+#: calibrate's options that batch sets itself for each file: not accepted in --calibrate-options
+BATCH_OWN = ("--out", "--plot")
 
 
 def demo_files() -> tuple:
