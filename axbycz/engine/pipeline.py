@@ -136,7 +136,10 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
         caveat = ("; the noise model does not describe the residuals (adequacy p "
                   f"{p_text(ad['p_value'])}), so some may be good records with more noise than the model's"
                   if model_rejected else "")
-        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left} ({noise.outlier_rule}){caveat}")
+        idx = np.flatnonzero(fit.flags)
+        which = ", ".join(str(int(i)) for i in idx[:12]) + (f" and {k - 12} more" if k > 12 else "")
+        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left}: record(s) {which} (0-based; "
+                     f"{noise.outlier_rule}){caveat}")
     pooled = [c["name"] for c in noise.components if c["pooled"] and c["kind"] == "rotation"]
     if pooled:
         notes.append(f"the data cannot separate the noise of {', '.join(pooled)}: each pooled (its sigma is "
