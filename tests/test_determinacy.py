@@ -124,7 +124,7 @@ def test_one_gross_record_of_a_small_set_is_left_out_and_named():
                                                      np.array([0.038, 0.0, 0.0])).matrix()
         r = axbycz.calibrate(m["A"], m["B"], m["C"])
         assert r.outliers.tolist() == [j + 1], (r.outliers, j + 1)
-        assert any(f"1 of 22 measurement(s) flagged as outliers and left out: record(s) {j + 1} (0-based" in n
+        assert any(f"1 of 22 measurement(s) flagged as outliers and left out of the fit: record(s) {j + 1} (0-based" in n
                    for n in r.notes), r.notes
 
 
