@@ -132,6 +132,15 @@ def _requaternioned(name, order):
     return f
 
 
+def _each(poses: tuple, fix_of):
+    """One fix applied to every pose in turn (``fix_of(pose)``: its fix of the data)."""
+    def f(d):
+        for p in poses:
+            d = fix_of(p)(d)
+        return d
+    return f
+
+
 def _mistakes(poses: tuple) -> list:
     out = []
     for p in poses:
@@ -142,6 +151,16 @@ def _mistakes(poses: tuple) -> list:
         out.append(Mistake(f"xyzw {p}", f"{p}'s quaternions look written x, y, z, w but read as w, x, y, z",
                            "give them in the documented order (CLI: drop --quat-order wxyz)",
                            _requaternioned(p, [3, 0, 1, 2])))
+    if len(poses) > 1:
+        # one exporter writes every pose: all of them w first (or x first) at once
+        names = ", ".join(poses)
+        out.append(Mistake("wxyz all", f"every pose's quaternions ({names}) look written w, x, y, z but read as "
+                           f"x, y, z, w", f"give the quaternion columns in the documented order (CLI: name them "
+                           f"P_q1..P_q4 and pass --quat-order wxyz)",
+                           _each(poses, lambda p: _requaternioned(p, [1, 2, 3, 0]))))
+        out.append(Mistake("xyzw all", f"every pose's quaternions ({names}) look written x, y, z, w but read as "
+                           f"w, x, y, z", "give them in the documented order (CLI: drop --quat-order wxyz)",
+                           _each(poses, lambda p: _requaternioned(p, [3, 0, 1, 2]))))
     for p in poses:
         out.append(Mistake(f"invert {p}", f"{p} looks inverted",
                            f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data (Python: pass its inverse; "

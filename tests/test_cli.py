@@ -401,3 +401,33 @@ def test_kinematic_sigma_on_pnp_data_uses_the_camera_model_unless_a_model_is_giv
         notes[which] = load_result(str(res)).data["notes"]
     assert any("noise_model='camera'" in n and "estimated in a camera's shape" in n for n in notes["auto"])
     assert not any("estimated in a camera's shape" in n for n in notes["isotropic"])
+
+
+def test_every_quaternion_written_w_first_is_named_and_the_fix_calibrates(tmp_path, capsys):
+    """A file whose exporter wrote every pose's quaternion w first under qx..qw headers: named as
+    such (it was the generic 'no rigid loop fits'), and the advised fix (columns P_q1..P_q4,
+    --quat-order wxyz) calibrates."""
+    import csv as csvmod
+    from axbycz.cli import main
+    src = tmp_path / "d.csv"
+    assert main(["simulate", "--n", "20", "--seed", "3", "--out", str(src)]) == 0
+    rows = list(csvmod.reader(open(src)))
+    h = rows[0]
+    for r in rows[1:]:
+        for P in "ABC":
+            ix = [h.index(f"{P}_q{c}") for c in "xyzw"]
+            vals = [r[i] for i in ix]
+            for i, v in zip(ix, [vals[3], vals[0], vals[1], vals[2]]):
+                r[i] = v
+    bad = tmp_path / "wfirst.csv"
+    with open(bad, "w", newline="") as f:
+        csvmod.writer(f).writerows(rows)
+    capsys.readouterr()
+    assert main(["calibrate", str(bad), "--quiet"]) == 5
+    assert "Every pose's quaternions (A, B, C) look written w, x, y, z" in capsys.readouterr().err
+    fixed = tmp_path / "fixed.csv"
+    text = bad.read_text()
+    for a, b in (("_qx", "_q1"), ("_qy", "_q2"), ("_qz", "_q3"), ("_qw", "_q4")):
+        text = text.replace(a, b)
+    fixed.write_text(text)
+    assert main(["calibrate", str(fixed), "--quat-order", "wxyz", "--quiet"]) == 0
