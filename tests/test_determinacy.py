@@ -190,3 +190,23 @@ def test_the_scale_score_test_holds_its_level_when_the_noise_model_is_wrong():
     rms = float(np.sqrt(np.mean(np.square(z))))
     assert 0.6 <= rms <= 1.5, rms
     assert warned <= 1, warned
+
+
+def test_a_guess_the_data_do_not_fit_is_dropped_and_named():
+    """A guess of X 180 deg off (issue 38, item 5: it was refused as implausible data): the data
+    fit without it, so it is dropped with a warning naming how far it is, and the result is the
+    guess-free one; a guess that fits changes nothing."""
+    from axbycz.sim.synthetic import random_problem
+    rng = np.random.default_rng(0)
+    p = random_problem(30, rng, trans_scale=0.2)
+    c = isotropic_covariance(1e-3, 1e-3)
+    m = p.noisy({k: c for k in "ABC"}, rng)
+    bad = {"X": p.truth["X"] @ gtsam.Pose3(gtsam.Rot3.Rx(np.pi), np.zeros(3)).matrix(), "Z": p.truth["Z"]}
+    r = axbycz.calibrate(m["A"], m["B"], m["C"], guess=bad)
+    warned = [w for w in r.warnings if w.startswith("the guess does not fit the data")]
+    assert warned and "X 180 deg" in warned[0], r.warnings
+    free = axbycz.calibrate(m["A"], m["B"], m["C"])
+    good = axbycz.calibrate(m["A"], m["B"], m["C"], guess={k: p.truth[k] for k in "XZ"})
+    assert not [w for w in good.warnings if "guess" in w]
+    for k in "XYZ":
+        assert np.abs(tangent_error(r.estimates[k], free.estimates[k])).max() < 1e-6

@@ -5,6 +5,7 @@ Part of the engine (axbycz.engine: the stages and their order are in its docstri
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +14,8 @@ from axbycz.factors.loop import SCALE, shift_name
 from axbycz.graph import default_keys
 from axbycz.noise_estimation import component_sigmas
 from axbycz.plausibility import unit_mistakes
-from axbycz.errors import DegenerateDataError
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.metrics import pose_errors
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
 from axbycz.stats import chi2_cdf, chi2_sf, p_text
 from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
@@ -159,6 +161,33 @@ def _constraint_notes(inp: Input) -> list:
             f"on them)"]
 
 
+def _start(inp: Input, keys: dict) -> tuple:
+    """(input, initial estimate, warnings): the initializer's start, screened for plausibility.  A
+    guess the data do not fit (the loop misfits beyond 3x the plausible noise from it, while it
+    fits without the guess) is dropped, with a warning naming it, rather than the data refused
+    as implausible."""
+    init = constrained_start(inp, initialize_problem(inp), keys)
+    try:
+        screen_plausibility(inp, init)
+        return inp, init, []
+    except ImplausibleDataError:
+        if not inp.guess or inp.method == "fixed":
+            raise
+        free = dataclasses.replace(inp, guess={})
+        free_init = constrained_start(free, initialize_problem(free), keys)
+        try:
+            screen_plausibility(free, free_init)
+        except ImplausibleDataError:
+            raise                                # the data's fault, not the guess's: named without it
+    moved = []
+    for name, g in inp.guess.items():
+        rot, trans = pose_errors(g, free_init.estimates[name])
+        moved.append(f"{name} {math.degrees(rot):.3g} deg / {1e3 * trans:.3g} mm")
+    return free, free_init, [f"the guess does not fit the data (the loop misfits beyond 3x the plausible noise from it) "
+                             f"and was dropped: the start from the closed forms is {', '.join(moved)} from it; "
+                             f"check the guess's frames, or leave it out"]
+
+
 def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, params,
           options, scale=None, shifts=None, probe=None, correlated=None) -> CalibrationResult:
     """The pipeline on one problem of the family: ``spec`` (SPECS[name]), the measured poses
@@ -171,8 +200,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe, correlated)
     check_excitation(inp)
     keys = default_keys(inp.model)
-    init = constrained_start(inp, initialize_problem(inp), keys)
-    screen_plausibility(inp, init)
+    inp, init, guess_warnings = _start(inp, keys)
     # data that no optimization can make determined are refused before it, where nothing in them
     # looks like a mistake (a mistake is named after the fit, not taken for poor excitation)
     fit = reweight_and_optimize(inp, init, keys, screen=lambda f: screen_degeneracy(inp, f, keys)
@@ -205,7 +233,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
-        warnings=offset_warnings(inp, fit) + warns + scale_warnings + sigma_warnings(inp, joint),
+        warnings=guess_warnings + offset_warnings(inp, fit) + warns + scale_warnings + sigma_warnings(inp, joint),
         notes=_constraint_notes(inp) + weak_note(weak) + notes + camera_notes + ([cov.note] if cov.note else []), covariance=cov.kind,
         model_covariance=cov.model, sandwich_covariance=cov.sandwich, covariance_inflation=cov.inflation,
         covariance_inflation_worst=cov.inflation_worst, scale_test=scale_test,
