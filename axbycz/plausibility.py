@@ -132,6 +132,15 @@ def _requaternioned(name, order):
     return f
 
 
+def _transposed(name):
+    """The rotations of ``name`` transposed, the translations kept (a matrix written by columns)."""
+    def f(d):
+        T = np.array(d[name], dtype=float)
+        T[:, :3, :3] = np.swapaxes(T[:, :3, :3], 1, 2)
+        return {**d, name: T}
+    return f
+
+
 def _each(poses: tuple, fix_of):
     """One fix applied to every pose in turn (``fix_of(pose)``: its fix of the data)."""
     def f(d):
@@ -161,6 +170,10 @@ def _mistakes(poses: tuple) -> list:
         out.append(Mistake("xyzw all", f"every pose's quaternions ({names}) look written x, y, z, w but read as "
                            f"w, x, y, z", "give them in the documented order (CLI: drop --quat-order wxyz)",
                            _each(poses, lambda p: _requaternioned(p, [3, 0, 1, 2]))))
+        out.append(Mistake("transpose all", f"every pose's rotation matrix ({names}) looks transposed (written "
+                           f"column by column: R^T where R belongs)", "write the rotations row by row (Python: "
+                           "swap the rotation block's axes; the translation stays)",
+                           _each(poses, _transposed)))
     for p in poses:
         out.append(Mistake(f"invert {p}", f"{p} looks inverted",
                            f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data (Python: pass its inverse; "

@@ -210,3 +210,18 @@ def test_a_guess_the_data_do_not_fit_is_dropped_and_named():
     assert not [w for w in good.warnings if "guess" in w]
     for k in "XYZ":
         assert np.abs(tangent_error(r.estimates[k], free.estimates[k])).max() < 1e-6
+
+
+def test_rotations_written_transposed_are_named():
+    """Issue 38, item 5: every pose's rotation block written column by column (R^T, the translation
+    right): named as such (it was the generic 'no rigid loop fits')."""
+    from axbycz.sim.synthetic import random_problem
+    rng = np.random.default_rng(0)
+    p = random_problem(30, rng, trans_scale=0.2)
+    c = isotropic_covariance(1e-3, 1e-3)
+    m = p.noisy({k: c for k in "ABC"}, rng)
+    for v in m.values():
+        v[:, :3, :3] = np.swapaxes(v[:, :3, :3], 1, 2).copy()
+    with pytest.raises(ImplausibleDataError, match="looks transposed") as exc:
+        axbycz.calibrate(m["A"], m["B"], m["C"])
+    assert exc.value.cause == "transpose all"
