@@ -431,3 +431,20 @@ def test_every_quaternion_written_w_first_is_named_and_the_fix_calibrates(tmp_pa
         text = text.replace(a, b)
     fixed.write_text(text)
     assert main(["calibrate", str(fixed), "--quat-order", "wxyz", "--quiet"]) == 0
+
+
+def test_an_inversion_with_an_equivalent_fix_says_what_the_other_would_mean(tmp_path, capsys):
+    """--invert B on a two-arm file: B inverted fits exactly as A and C exchanged would, with X
+    and Z exchanged in meaning; the note says so (the wrong one of the two was silent)."""
+    from axbycz.cli import main
+    from axbycz.io import load_dataset, write_pose_csv
+    src = tmp_path / "d.csv"
+    assert main(["simulate", "--n", "20", "--seed", "3", "--out", str(src)]) == 0
+    ds = load_dataset(str(src))
+    bad = tmp_path / "binv.csv"
+    write_pose_csv(str(bad), ds.poses["A"], np.linalg.inv(ds.poses["B"]), ds.poses["C"])
+    out = tmp_path / "r.json"
+    capsys.readouterr()
+    assert main(["calibrate", str(bad), "--invert", "B", "--quiet", "--out", str(out)]) == 0
+    notes = json.loads(out.read_text())["notes"]
+    assert any("A and C exchanged instead" in n and "X and Z exchange their meaning" in n for n in notes), notes

@@ -140,6 +140,16 @@ def _calibrate_dataset(ds, args):
                             **groups, **kw)
 
 
+#: (loop, pose inverted as asked) -> (the fix that fits exactly as well, what it would mean): an
+#: exactly equivalent fix exchanges the meaning of the unknowns (README "What each check decides")
+EQUIVALENT_FIXES = {
+    ("AXB=YCZ", "B"): ("A and C exchanged", "X and Z exchange their meaning (X would be the tool's offset on arm 2, "
+                       "Z the sensor's on arm 1)"),
+    ("AXB=Y", "B"): ("A inverted", "X and Y exchange their meaning (X the target's pose, Y the sensor's)"),
+    ("AXB=Y", "A"): ("B inverted", "X and Y exchange their meaning (X the target's pose, Y the sensor's)"),
+}
+
+
 def _apply_inversions(ds, items) -> list:
     """--invert POSE: replace that pose by its inverse in the dataset (in memory)."""
     done: list = []
@@ -213,7 +223,10 @@ def cmd_calibrate(args, out=None) -> int:
     truth = truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
-        ds.notes.append(f"{name} inverted as asked (--invert {name})")
+        alt = EQUIVALENT_FIXES.get(({"AXB=YCZ": "AXB=YCZ", "robot-world": "AXB=Y"}.get(problem), name))
+        ds.notes.append(f"{name} inverted as asked (--invert {name})" + (
+            f"; the data fit exactly as well with {alt[0]} instead: only the set-up tells which was wrong, and "
+            f"if it was that, {alt[1]}" if alt else ""))
     try:
         with progress(f"calibrating {len(ds)} measurements of {ds.path}", args.quiet):
             result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
