@@ -127,20 +127,25 @@ def test_holds_and_priors_are_checked_and_refused_where_they_do_not_apply():
         OnlineCalibration("AX=YB", hold={"X": {"tz": 0.1}})
 
 
+def _scara_file(tmp_path, seed: int) -> tuple:
+    """(path, truth) of a noisy SCARA eye-in-hand CSV for robot-world: A X B' = Y, B' the board in
+    the camera frame (the inverse of _eye_in_hand's B, the camera in the board's frame)."""
+    rng = np.random.default_rng(seed)
+    A, B, truth = _eye_in_hand(rng)
+    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
+    path = tmp_path / "scara.csv"
+    rows = [",".join(repr(float(v)) for v in xyzq_from_matrix(a) + xyzq_from_matrix(np.linalg.inv(b)))
+            for a, b in zip(A, B)]
+    write_atomic(str(path), ",".join(pose_columns("A") + pose_columns("B")) + "\n" + "\n".join(rows) + "\n")
+    return path, truth
+
+
 def test_cli_hold(tmp_path, capsys):
     """robot-world --hold X.tz=METRES on a SCARA's file: calibrates, the report says it is held;
     a malformed spec exits 2."""
     from axbycz.cli import main
-    rng = np.random.default_rng(4)
-    A, B, truth = _eye_in_hand(rng)
-    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
-    path = tmp_path / "scara.csv"
-    header = pose_columns("A") + pose_columns("B")
-    rows = [",".join(repr(float(v)) for v in xyzq_from_matrix(a) + xyzq_from_matrix(np.linalg.inv(b)))
-            for a, b in zip(A, B)]
-    write_atomic(str(path), ",".join(header) + "\n" + "\n".join(rows) + "\n")
+    path, truth = _scara_file(tmp_path, 4)
     out = tmp_path / "r.json"
-    # robot-world: A X B' = Y with B' the board in the camera frame (B above is camera in board: inverted)
     assert main(["robot-world", str(path), "--hold", f"X.tz={float(truth['X'][2, 3])!r}", "--out", str(out)]) == 0
     assert "X.tz held at" in capsys.readouterr().out
     assert main(["robot-world", str(path), "--hold", "X.tz"]) == 2
@@ -152,14 +157,7 @@ def test_the_result_file_and_every_export_say_what_was_held(tmp_path, capsys):
 
     from axbycz.cli import main
     from axbycz.export import FORMATS
-    rng = np.random.default_rng(5)
-    A, B, truth = _eye_in_hand(rng)
-    A, B = gaussian_noise(A, COV, rng), gaussian_noise(B, COV, rng)
-    path = tmp_path / "scara.csv"
-    header = pose_columns("A") + pose_columns("B")
-    rows = [",".join(repr(float(v)) for v in xyzq_from_matrix(a) + xyzq_from_matrix(np.linalg.inv(b)))
-            for a, b in zip(A, B)]
-    write_atomic(str(path), ",".join(header) + "\n" + "\n".join(rows) + "\n")
+    path, _ = _scara_file(tmp_path, 5)
     out = tmp_path / "r.json"
     assert main(["robot-world", str(path), "--hold", "X.tz=0.05", "--quiet", "--out", str(out)]) == 0
     d = json.loads(out.read_text())
