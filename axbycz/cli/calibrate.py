@@ -223,7 +223,8 @@ def cmd_calibrate(args, out=None) -> int:
     truth = truth_for(args)
     inverted = _apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
-        alt = EQUIVALENT_FIXES.get(({"AXB=YCZ": "AXB=YCZ", "robot-world": "AXB=Y"}.get(problem), name))
+        loop = {"AXB=YCZ": "AXB=YCZ", "robot-world": "AXB=Y"}.get(problem, "")
+        alt = EQUIVALENT_FIXES.get((loop, name))
         ds.notes.append(f"{name} inverted as asked (--invert {name})" + (
             f"; the data fit exactly as well with {alt[0]} instead: only the set-up tells which was wrong, and "
             f"if it was that, {alt[1]}" if alt else ""))
