@@ -1,7 +1,8 @@
 """Measured poses as data: gtsam.Pose3 conversion and the stack of N measurements of a loop.
 
-A leaf module (numpy and GTSAM only): the factors, the noise model and the validation of
-user input all share these types without importing each other.
+A leaf module (numpy and GTSAM; scipy's batched rotation exponential for moved stacks): the
+factors, the noise model and the validation of user input all share these types without
+importing each other.
 """
 from __future__ import annotations
 

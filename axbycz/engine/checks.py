@@ -94,16 +94,16 @@ def check_excitation(inp: Input) -> None:
     EXACT_EXCITATION_RAD: rotations about one axis to the digits given, no rotation, one pose
     repeated): the unknowns on that arm's side are undetermined whatever the noise, and the
     optimizer would only meet a singular system.  Degeneracy under noise is judged after the
-    fit, on the information matrix (check_observability).  Held components and priors may
-    determine what the motions leave undetermined: then the information matrix decides."""
-    if inp.constraints:
-        return
+    fit, on the information matrix (check_observability)."""
     check_arms(inp, EXACT_EXCITATION_RAD, "numerical precision")
 
 
 def check_arms(inp: Input, limit_rad: float, limit_name: str) -> None:
     """check_motion_excitation on the spec's arm poses (their rotations must span two axes by
-    more than ``limit_rad``)."""
+    more than ``limit_rad``); not where components are held or priors given, which may determine
+    what the motions leave undetermined (then the information matrix decides)."""
+    if inp.constraints:
+        return
     check_motion_excitation([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
                              for pose, frame, unknowns, relative in inp.spec.arms],
                             inp.model.name, limit_rad, limit_name)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from axbycz.observability import SCALAR_KIND, block_layout
 from axbycz.validation import as_pose3
 
 __all__ = ["HOLD_COMPONENTS", "HOLD_SIGMA", "Constraints", "constraints"]
@@ -59,20 +60,18 @@ class Constraints:
     def information(self, estimates, names) -> np.ndarray:
         """(P, P) information of the factors at ``estimates`` (name -> gtsam.Pose3), parameters in
         ``names`` order (6 columns per pose, 1 per scalar: the engine's joint order)."""
-        starts, start = {}, 0
-        for name in names:
-            starts[name] = start
-            start += 6 if isinstance(estimates.get(name), gtsam.Pose3) else 1
-        out = np.zeros((start, start))
-        keys = {name: k for k, name in enumerate(starts)}
+        layout = block_layout(names)
+        size = sum(1 if kinds[0][0] == SCALAR_KIND else 6 for _, _, kinds in layout)
+        out = np.zeros((size, size))
+        starts = {name: start for name, start, _ in layout}
+        keys = {name: k for k, name in enumerate(names)}
         values = gtsam.Values()
         for name in self.names:
             values.insert(keys[name], estimates[name])
         for f in self.factors(keys):
-            name = names[f.keys()[0]]
+            start = starts[names[f.keys()[0]]]
             A = np.asarray(f.linearize(values).jacobian()[0])
-            sl = slice(starts[name], starts[name] + 6)
-            out[sl, sl] += A.T @ A
+            out[start:start + 6, start:start + 6] += A.T @ A
         return out
 
     def held(self) -> dict:

@@ -176,8 +176,7 @@ def _refuse_implausible(inp: Input, findings: list, base_misfit=None) -> None:
             findings=findings)
     # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
     # fails too: that is degeneracy, not a mistake in the data
-    if not inp.constraints:
-        check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")
+    check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")
     raise _implausible(inp, findings, *_diagnosis(inp, base_misfit))
 
 
