@@ -7,6 +7,7 @@ Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 """
 from __future__ import annotations
 
+from axbycz.engine.threads import blas_limited
 from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SPECS, CalibrationParams,
                            calibrate_axbycz, resolve_params, solve)
 from axbycz.correspondence import CORRESPONDENCE
@@ -32,6 +33,7 @@ _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
         All other options; keyword options (e.g. ``covariance="sandwich"``) override its fields."""
 
 
+@blas_limited
 def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
               method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
               placement=None, robot=None, tool=None, correspondence: str = "known", groups=None,
@@ -99,6 +101,7 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
                             method=method, params=params, scale=scale, **options)
 
 
+@blas_limited
 def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
                    method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
                    **options) -> CalibrationResult:
@@ -111,6 +114,7 @@ def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
                       guess, robust, method, params, options, scale)
 
 
+@blas_limited
 def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
                    method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
                    **options) -> CalibrationResult:
@@ -122,6 +126,7 @@ def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
                       guess, robust, method, params, options, scale)
 
 
+@blas_limited
 def calibrate_axby(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DEFAULT,
                    method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
                    **options) -> CalibrationResult:

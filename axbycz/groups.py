@@ -21,6 +21,7 @@ import dataclasses
 
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.engine import Block, JointProblem, Variable, calibrate_axbycz, resolve_params, scaled_model, solve_joint
 from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
@@ -42,6 +43,7 @@ def _key_name(name: str, label, grouped: tuple) -> str:
     return f"{name}[{label}]" if name in grouped else name
 
 
+@blas_limited
 def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs) -> CalibrationResult:
     """AXB=YCZ with per-group unknowns: exactly one of ``placement``, ``robot``, ``tool`` is a
     sequence of N labels (one per measurement); kwargs as :func:`axbycz.calibrate` (per group).

@@ -31,6 +31,7 @@ import dataclasses
 
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.calibration import calibrate_axby, calibrate_axxb
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.measurements import measurement_stack
@@ -61,6 +62,7 @@ def _pair_index(n: int, pairs: str) -> tuple:
     raise ValueError(f"pairs must be one of {PAIRS}, got {pairs!r}")
 
 
+@blas_limited
 def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs) -> CalibrationResult:
     """X = flange -> sensor from absolute poses A (base -> flange) and B (target in the sensor
     frame), the target fixed; kwargs as calibrate_axxb (noise "estimate", robust, ...).
@@ -132,6 +134,7 @@ def _noise_on_absolute_poses(A, B, cov_A, cov_B, options: dict) -> tuple:
     return filled.get("A", cov_A), filled.get("B", cov_B), r
 
 
+@blas_limited
 def robot_world(A, B, *, cov_A=None, cov_B=None, **kwargs) -> CalibrationResult:
     """X = flange -> sensor and Y = base -> target from ``A_i X B_i = Y`` (A base -> flange, B
     the target in the sensor frame); kwargs as calibrate_axby."""

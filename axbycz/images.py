@@ -36,6 +36,7 @@ import os
 import gtsam
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
 from axbycz.engine.params import refuse_constraints
@@ -168,6 +169,7 @@ def _match(A, C, obs: Observations, image_names, problem: str) -> tuple:
     return A, C, [pos[im.name] for im in obs.images], "matched to the poses in image order"
 
 
+@blas_limited
 def calibrate_from_observations(A, observations: Observations, board: Board | None = None, *,
                                 problem: str = "eye_in_hand", C=None, camera=None,
                                 intrinsics: str | None = None, hold=(), image_names=None,

@@ -21,6 +21,7 @@ import dataclasses
 
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.engine.params import refuse_constraints
 from axbycz.engine import (ROBUST_DEFAULT, Block, JointProblem, Variable, calibrate_axbycz, resolve_params,
                            solve_joint)
@@ -133,6 +134,7 @@ def _placement_covariance(sigma, dof: int, name: str) -> np.ndarray | None:
     return np.kron(np.eye(dof), np.diag([s[1] ** 2] * 3 + [s[0] ** 2] * 3))
 
 
+@blas_limited
 def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=None,
                      kinematic_sigma=None, kinematic_sigma2=None,
                      cov_B="estimate", mode: str = "propagated", limits: str = "refuse",

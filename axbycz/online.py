@@ -52,6 +52,7 @@ from typing import Callable
 import gtsam
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.engine import SPECS, resolve_params, residual_scale, scaled_model
 from axbycz.engine.params import refuse_constraints
@@ -160,6 +161,7 @@ class OnlineCalibration:
         self.last_result: CalibrationResult | None = None
 
     # ------------------------------------------------------------------ data in
+    @blas_limited
     def add(self, *poses) -> None:
         """Add one measurement (one 4x4 pose per measured pose, in ``model.measurements``
         order: A, B, C for AXB=YCZ) or a chunk of them ((k, 4, 4) each)."""
@@ -461,6 +463,7 @@ class OnlineCalibration:
         self._summaries = [(res.getNewFactorsIndices()[0], first, entries[-1][2])]
         self._factors = [e for e in self._factors if e not in entries]
 
+    @blas_limited
     def flush(self) -> None:
         """Put the measurements still waiting for a full chunk into ISAM2 now, and finish an
         epoch's rebuild in progress (ISAM2 then weighs every measurement by the newest noise)."""
@@ -551,6 +554,7 @@ class OnlineCalibration:
         s = np.sqrt(np.diag(self.covariance(name)))
         return np.degrees(s[:3]), 1e3 * s[3:]
 
+    @blas_limited
     def result(self) -> CalibrationResult:
         """The full CalibrationResult of all data so far: calibrate() from the current estimate
         (estimates, covariances, noise, residuals, diagnostics); DegenerateDataError naming the

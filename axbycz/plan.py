@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axyb import AXYB
 from axbycz.plan_refine import refine_in_joint_space
@@ -126,6 +127,7 @@ def _as_arm(arm, name: str):
     raise TypeError(f"{name} must be an axbycz.kinematics.Arm or an arm's name, got {type(arm).__name__}")
 
 
+@blas_limited
 def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=None, cov_C=None,
                sensor: Camera | None = None, criterion: str = "D",
                existing=None, seed: int = 0, candidates: int = 5000, margin: float = 0.05,
@@ -252,6 +254,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
                 optimality=opt)
 
 
+@blas_limited
 def next_best(arm1, arm2, nominal, noise, existing, **kwargs) -> Plan:
     """The single next capture that most improves the criterion given the measurements so far
     (``existing``: a CalibrationResult or a ready OnlineCalibration); other arguments as

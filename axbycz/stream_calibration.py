@@ -21,6 +21,7 @@ import os
 
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, calibrate_shifted, loop_misfit, resolve_params
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
@@ -47,6 +48,7 @@ def _problem_of(names) -> str:
     raise ValueError(f"streams must be A, B, C (AXB=YCZ) or A, B (robot-world A X B = Y), got {', '.join(sorted(names))}")
 
 
+@blas_limited
 def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
                       max_offset: float = 0.5, offset_start: dict | None = None, **kwargs) -> CalibrationResult:
     """Calibrate from timestamped streams: name ("A", "B", "C"; B the sensor and the clock)

@@ -8,9 +8,17 @@ base2gripper``: A = world2cam, X = base2world, Y = gripper2cam, B = base2gripper
 ``cv2.calibrateRobotWorldHandEye(..., CALIB_ROBOT_WORLD_HAND_EYE_SHAH)``, our closed form alone
 (``axbycz.linear.axyb_closed_form``), the linear call through the pipeline (``method="linear"``:
 validation, checks, covariance), the default call with the noise given and the default call
-(noise estimated).  Target (issue 21): the default call within 2x Shah at N=100 and 3x at N=1000,
-linear in N; our closed form within 1.5x Shah.  The X errors show what each buys.
-Writes a markdown table to FILE and prints it.
+(noise estimated).  Wall time and CPU time (``time.process_time``: all threads of the process)
+side by side.  Targets (issue 37): the default call <= 2.5x Shah at N=100 and <= 2x at N=1000,
+the noise given <= 1.5x at both.  The X errors show what each buys.
+
+Threads (issue 37, item 1): the default call again with BLAS left at the machine's thread count
+(``axbycz.engine.threads.BLAS_THREADS = None``) beside the library's cap, each on an idle
+machine and with every core busy (one spinning process per core); target: the busy wall time
+<= 3x the idle one.
+CPU time of a call measured right after an uncapped one (Shah, our closed form) can include
+OpenBLAS's worker threads spinning down from it (seen as CPU above wall in "ours linear").
+Writes markdown tables to FILE and prints them.
 """
 from __future__ import annotations
 
@@ -58,13 +66,69 @@ def closed_form(A, B):
     return X
 
 
+def _spin(stop) -> None:
+    while not stop.is_set():
+        pass
+
+
+def busy_cores():
+    """One spinning process per core; call the returned function to stop them."""
+    import multiprocessing as mp
+    stop = mp.Event()
+    procs = [mp.Process(target=_spin, args=(stop,), daemon=True) for _ in range(os.cpu_count() or 1)]
+    for p in procs:
+        p.start()
+    time.sleep(0.2)
+
+    def done() -> None:
+        stop.set()
+        for p in procs:
+            p.join()
+    return done
+
+
+def timed(f, rounds: int) -> tuple:
+    """Median wall and CPU seconds of ``f()`` over ``rounds`` calls."""
+    wall, cpu = [], []
+    for _ in range(rounds):
+        t, c = time.perf_counter(), time.process_time()
+        f()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return float(np.median(wall)), float(np.median(cpu))
+
+
+def thread_rows(A, B, rounds: int) -> list:
+    """The default call: BLAS capped or not, idle or every core busy (wall and CPU ms)."""
+    from axbycz.engine import threads
+    default = threads.BLAS_THREADS
+    out = {}
+    for busy in (False, True):
+        stop = busy_cores() if busy else None
+        try:
+            for cap in (default, None):
+                threads.BLAS_THREADS = cap
+                out[busy, cap] = timed(lambda: axbycz.calibrate_axyb(A, B), rounds)
+        finally:
+            threads.BLAS_THREADS = default
+            if stop:
+                stop()
+    rows = []
+    for cap, label in ((default, f"capped at {default} (library default)"), (None, "machine default")):
+        (wi, ci), (wb, cb) = out[False, cap], out[True, cap]
+        rows.append([len(A), label, f"{1e3 * wi:.1f}", f"{1e3 * ci:.1f}", f"{1e3 * wb:.1f}", f"{1e3 * cb:.1f}",
+                     f"{wb / wi:.1f}"])
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ns", default="100,1000,3000")
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results_batch_vs_opencv.md"))
     args = ap.parse_args(argv)
-    rows = []
+    rows: list = []
+    trows: list = []
     for n in (int(v) for v in args.ns.split(",")):
         A, B, cA, cB, X = data(n)
         methods = {
@@ -74,26 +138,36 @@ def main(argv=None) -> int:
             "ours, noise given": lambda: axbycz.calibrate_axyb(A, B, cov_A=cA, cov_B=cB).estimates["X"].matrix(),
             "ours default": lambda: axbycz.calibrate_axyb(A, B).estimates["X"].matrix(),
         }
-        times: dict = {k: [] for k in methods}
+        wall: dict = {k: [] for k in methods}
+        cpu: dict = {k: [] for k in methods}
         errors = {}
         for k, f in methods.items():
             errors[k] = tangent_error(f(), X)                       # also the warm-up
         for _ in range(args.rounds):
             for k, f in methods.items():
-                t = time.perf_counter()
-                f()
-                times[k].append(time.perf_counter() - t)
-        med = {k: float(np.median(v)) for k, v in times.items()}
+                w, c = timed(f, 1)
+                wall[k].append(w)
+                cpu[k].append(c)
+        mw = {k: float(np.median(v)) for k, v in wall.items()}
+        mc = {k: float(np.median(v)) for k, v in cpu.items()}
         for k in methods:
             rot, tra = np.linalg.norm(errors[k][:3]), np.linalg.norm(errors[k][3:])
-            rows.append([n, k, f"{1e3 * med[k]:.1f}", f"{med[k] / med['OpenCV Shah']:.1f}",
-                         f"{1e6 * med[k] / n:.0f}", f"{np.degrees(rot):.4f}", f"{1e3 * tra:.3f}"])
+            rows.append([n, k, f"{1e3 * mw[k]:.1f}", f"{1e3 * mc[k]:.1f}", f"{mw[k] / mw['OpenCV Shah']:.1f}",
+                         f"{mc[k] / mc['OpenCV Shah']:.1f}", f"{1e6 * mw[k] / n:.0f}", f"{np.degrees(rot):.4f}",
+                         f"{1e3 * tra:.3f}"])
+        if n in (100, 1000):
+            trows += thread_rows(A, B, args.rounds)
     text = ("# AX=YB: the batch calibration against OpenCV's Shah closed form\n\n"
             f"`python benchmarks/bench_batch_vs_opencv.py --ns {args.ns} --rounds {args.rounds}`. Machine: {machine()}. "
             "Same process and data; the methods alternate within each round; medians over the rounds.\n\n"
-            + table(["N", "method", "ms", "x Shah", "us / pose", "X rot err (deg)", "X tra err (mm)"], rows)
-            + "\n\nTargets (issue 21): the default call <= 2x Shah at N = 100 and <= 3x at N = 1000; "
-              "our closed form <= 1.5x Shah.\n")
+            + table(["N", "method", "wall ms", "CPU ms", "x Shah (wall)", "x Shah (CPU)", "wall us / pose",
+                     "X rot err (deg)", "X tra err (mm)"], rows)
+            + "\n\nTargets (issue 37): the default call <= 2.5x Shah at N = 100 and <= 2x at N = 1000; "
+              "the noise given <= 1.5x Shah at both.\n\n"
+            "## The default call and BLAS threads, idle and with every core busy\n\n"
+            + table(["N", "BLAS threads", "idle wall ms", "idle CPU ms", "busy wall ms", "busy CPU ms",
+                     "busy / idle wall"], trows)
+            + "\n\nTarget (issue 37): busy wall <= 3x idle wall.\n")
     return publish(args.out, text)
 
 

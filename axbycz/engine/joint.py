@@ -24,6 +24,7 @@ from typing import Callable
 import gtsam
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.loop import SCALE, SHIFT
 from axbycz.marginals import information, joint_marginal_covariance
@@ -93,6 +94,7 @@ def _read(values: gtsam.Values, key: int, like) -> object:
     return values.atPose3(key) if isinstance(like, gtsam.Pose3) else np.asarray(values.atVector(key))
 
 
+@blas_limited
 def solve_joint(problem: JointProblem) -> JointSolution:
     """Optimize the blocks' factors and the priors over every variable (Levenberg-Marquardt
     from the initial values, at most ``params.max_iterations``), check the reported variables'

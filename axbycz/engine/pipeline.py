@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from axbycz.engine.threads import blas_limited
 from axbycz.factors.loop import SCALE, shift_name
 from axbycz.graph import default_keys
 from axbycz.noise_estimation import component_sigmas
@@ -188,6 +189,7 @@ def _start(inp: Input, keys: dict) -> tuple:
                              f"check the guess's frames, or leave it out"]
 
 
+@blas_limited
 def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, params,
           options, scale=None, shifts=None, probe=None, correlated=None) -> CalibrationResult:
     """The pipeline on one problem of the family: ``spec`` (SPECS[name]), the measured poses
