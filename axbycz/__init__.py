@@ -24,7 +24,7 @@ from axbycz.handeye import hand_eye, robot_world
 from axbycz.images import ImageCalibrationResult, calibrate_from_observations
 from axbycz.io import load_dataset
 from axbycz.result_io import load_result
-from axbycz.plausibility import PlausibilityLimits
+from axbycz.engine.mistakes import PlausibilityLimits
 from axbycz.joints import calibrate_joints
 from axbycz.stream_calibration import calibrate_streams
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals

@@ -1,6 +1,6 @@
 """The public calibration calls: calibrate() (AXB=YCZ, with groups of unknowns),
 calibrate_axxb(), calibrate_axyb(), calibrate_axby(); each builds its problem for the one
-pipeline, :func:`axbycz.engine.solve` (groups: :mod:`axbycz.groups`, on the same engine).
+pipeline, :func:`axbycz.engine.solve` (groups: :mod:`axbycz.engine.groups`, on the same engine).
 
 Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 ``T * Exp(xi)``, ``xi = [rot; trans]``).
@@ -10,9 +10,9 @@ from __future__ import annotations
 from axbycz.engine.threads import blas_limited
 from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SPECS, CalibrationParams,
                            calibrate_axbycz, resolve_params, solve)
-from axbycz.correspondence import CORRESPONDENCE
+from axbycz.engine.correspondence import CORRESPONDENCE
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.groups import calibrate_groups
+from axbycz.engine.groups import calibrate_groups
 from axbycz.result import CalibrationResult
 
 __all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "CalibrationParams", "resolve_params",
@@ -52,7 +52,7 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
         estimated; if some are given, the others are noise-free unless ``"estimate"``.
     guess : dict, optional
         Any of "X", "Y", "Z" (4x4 or gtsam.Pose3); rotations of X and Z seed the paper's
-        iteration.  Without them a guess-free initializer is used (see axbycz.initialization).
+        iteration.  Without them a guess-free initializer is used (see axbycz.engine.initialization).
     scale : None or "estimate"
         "estimate": B's translations are known up to a factor s (a monocular camera, a
         visual-odometry trajectory): the metric B is ``[R_B, s t_B]``; s is estimated with
@@ -60,13 +60,13 @@ def calibrate(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust
     placement, robot, tool : optional, a label per measurement
         Several placements of robot 2's base (one Y per label), several robots with robot 1's
         sensor (one Y and one Z per label) or several tools (one Z per label): estimates keyed
-        ``"Y[label]"``, ``"Z[label]"`` (axbycz.groups).
+        ``"Y[label]"``, ``"Z[label]"`` (axbycz.engine.groups).
     correspondence : "known" (default) or "unknown"
         "unknown": which B row belongs with which A and C rows is not known within each group of
         ``groups`` (a label per record; in each group one arm holds still while the other
         moves; None: the runs of consecutive records with one arm still, read from the data);
         the pairing is recovered from the screw invariants of the motions
-        (axbycz.correspondence), then the paired fit runs on it; ``r.correspondence`` holds it.
+        (axbycz.engine.correspondence), then the paired fit runs on it; ``r.correspondence`` holds it.
     {options}
 
     Returns
@@ -144,8 +144,8 @@ def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:
 
     import numpy as np
 
-    from axbycz.correspondence import MIN_RUN, recover_pairing, still_runs
-    from axbycz.validation import as_pose_array, check_same_length
+    from axbycz.engine.correspondence import MIN_RUN, recover_pairing, still_runs
+    from axbycz.engine.validation import as_pose_array, check_same_length
 
     A, B, C = as_pose_array(A, "A"), as_pose_array(B, "B"), as_pose_array(C, "C")
     check_same_length(A=A, B=B, C=C)

@@ -126,7 +126,7 @@ def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     import gtsam                        # (imported here: the CLI's parser reads this module's names)
 
-    from axbycz.validation import as_pose3
+    from axbycz.engine.validation import as_pose3
     roles = frame_roles(unknown, problem)
     T = as_pose3(T, unknown).matrix()
     frames = check_frames(frames)

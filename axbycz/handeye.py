@@ -36,7 +36,7 @@ from axbycz.calibration import calibrate_axby, calibrate_axxb
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.measurements import measurement_stack
 from axbycz.result import CalibrationResult
-from axbycz.validation import as_covariances, as_pose_array, check_same_length
+from axbycz.engine.validation import as_covariances, as_pose_array, check_same_length
 
 __all__ = ["hand_eye", "robot_world", "PAIRS"]
 

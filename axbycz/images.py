@@ -43,7 +43,7 @@ from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.reprojection import CHAINS, INTRINSICS
 from axbycz.result import CalibrationResult
-from axbycz.validation import as_pose_array
+from axbycz.engine.validation import as_pose_array
 from axbycz.image_result import ImageCalibrationResult
 from axbycz.pnp import MIN_CORNERS, PnPPoses, pnp_poses
 from axbycz.vision import Board, Observations

@@ -30,12 +30,12 @@ from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.kinematic import kinematic_loop_factor
 from axbycz.factors.noise import residual_noise_model
-from axbycz.residuals import residual_vectors
+from axbycz.engine.residuals import residual_vectors
 from axbycz.kinematics.arm import Arm
 from axbycz.kinematics.encoder import encoder_covariance, flange_poses_and_covariances
-from axbycz.noise_estimation import NoiseComponent, ResidualNoise
-from axbycz.stats import p_text
-from axbycz.validation import as_covariances, as_pose_array, check_same_length, pose3_list
+from axbycz.engine.noise_estimation import NoiseComponent, ResidualNoise
+from axbycz.engine.stats import p_text
+from axbycz.engine.validation import as_covariances, as_pose_array, check_same_length, pose3_list
 from axbycz.result import CalibrationResult, Residuals
 
 __all__ = ["calibrate_joints", "ENCODER_MODES", "LIMIT_POLICIES"]
@@ -90,7 +90,7 @@ def _better_arm_model(q1, B, q2, arm1, arm2, A, C):
     FIT_FACTOR times better than the models given, else None."""
     from axbycz.engine import loop_misfit
     from axbycz.kinematics import Arm
-    from axbycz.plausibility import FIT_FACTOR
+    from axbycz.engine.mistakes import FIT_FACTOR
 
     base = loop_misfit("AXB=YCZ", {"A": A, "B": B, "C": C})
     best = None
@@ -156,7 +156,7 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
         accuracy; e.g. (1e-4, 1e-4)), and arm 2's unless ``kinematic_sigma2`` is given.  These
         errors are one draw of the arm shared by every record: the flange poses' noise gets
         their per-record part (Arm.placement_jacobian) and the covariance their correlation
-        (axbycz.shared_errors), so the sigmas stay honest where the model is not exact; with
+        (axbycz.engine.shared_errors), so the sigmas stay honest where the model is not exact; with
         ``mode="joint_space"`` each arm's placement errors are one vector variable of the graph
         with that prior (both sigmas > 0), their posterior in ``r.joint_angles``.  None: the
         arms' models are exact (the covariance is then optimistic by the kinematic errors).

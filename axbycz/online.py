@@ -27,10 +27,10 @@ Design
   (:meth:`flush` finishes it at once).
 * **Noise from every measurement, a chunk at a time.**  After each rebuild and each flush the
   chunks are queued; an add with nothing else to do takes one chunk's Fisher-scoring system of
-  the variance components (axbycz.reml.scoring_sums: its residuals at the estimate of the
+  the variance components (axbycz.engine.reml.scoring_sums: its residuals at the estimate of the
   moment, weights at the epoch's noise, outliers by the chunk's own scale left out) and adds it
   to running sums.  An epoch's noise is then one scoring step from them
-  (axbycz.reml.scoring_solution): the ML noise of all data at ISAM2's estimate, at the cost of a
+  (axbycz.engine.reml.scoring_solution): the ML noise of all data at ISAM2's estimate, at the cost of a
   K x K solve.  Until the sums hold EPOCH_SAMPLE measurements, and for a camera-shaped or
   scaled noise model, calibrate() re-estimates it on an evenly spread sample with the estimate
   held (method="fixed"; from it, for a scaled loop).
@@ -60,13 +60,13 @@ from axbycz.errors import DegenerateDataError
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.evaluation import residual_covariances
-from axbycz.noise_estimation import NoiseComponent, ResidualNoise
-from axbycz.reml import scoring_solution, scoring_sums
-from axbycz.residuals import residual_vectors
+from axbycz.engine.noise_estimation import NoiseComponent, ResidualNoise
+from axbycz.engine.reml import scoring_solution, scoring_sums
+from axbycz.engine.residuals import residual_vectors
 from axbycz.factors.measurements import measurement_stack
-from axbycz.graph import default_keys, initial_values, read_estimates
+from axbycz.engine.graph import default_keys, initial_values, read_estimates
 from axbycz.result import CalibrationResult, NoiseSummary
-from axbycz.validation import as_pose_array
+from axbycz.engine.validation import as_pose_array
 
 __all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
 

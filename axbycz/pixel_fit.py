@@ -16,7 +16,7 @@ from scipy.stats import chi2
 from axbycz.camera import CameraModel
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.reprojection import CHAINS, INTRINSICS, reprojection_factor
-from axbycz.optimizer import optimize
+from axbycz.engine.optimizer import optimize
 from axbycz.result import CalibrationResult
 from axbycz.pnp import MIN_CORNERS, PnPPoses
 from axbycz.vision import Observations
@@ -198,7 +198,7 @@ def arm_covariances(problem: str, options: dict, pose_r: CalibrationResult, n: i
     """"A"/"C" -> (n, 6, 6) covariance of each image's reported pose: as given (cov_A / cov_C:
     one 6x6 or one per pose row), else the pose stage's estimate; ARM_FLOOR added to the
     diagonal (a component the data put at zero stays a proper prior)."""
-    from axbycz.validation import as_covariances
+    from axbycz.engine.validation import as_covariances
 
     est = pose_r.noise.pose_covariances(arms_of(problem))
     floor = np.diag([ARM_FLOOR[0] ** 2] * 3 + [ARM_FLOOR[1] ** 2] * 3)

@@ -4,7 +4,7 @@ For AXB=YCZ a candidate is a pair of joint configurations (q1, q2): A = fk1(q1),
 and, at the nominal unknowns, ``B = X^-1 A^-1 Y C Z`` (the target in the sensor frame).  Its
 information about the unknowns is ``J^T Sigma_e^-1 J`` (J: the loop Jacobian at the nominal
 unknowns, Sigma_e: the measured poses' noise propagated to the residual, as calibrate() uses
-them; axbycz.bounds), and the information of a set of measurements is the sum.  The planner
+them; axbycz.engine.bounds), and the information of a set of measurements is the sum.  The planner
 draws a pool of candidates that satisfy the constraints (joint limits with a margin; the
 sensor on arm 1's flange sees the target: distance within range, off-axis angle within half
 the field of view, the target's +z normal facing the sensor within ``max_incidence``), picks
@@ -51,7 +51,7 @@ from axbycz.plan_refine import refine_in_joint_space
 from axbycz.plan_views import Camera, MOUNTS, as_matrix, candidate_pool, feasibility
 from axbycz.plan_design import (CRITERIA, Selector, capture_floor, pose_noise, predicted_sigmas, prior_information,
                                 whitened_jacobians, with_pixel_noise)
-from axbycz.validation import as_covariances
+from axbycz.engine.validation import as_covariances
 
 __all__ = ["Camera", "Plan", "plan_poses", "next_best", "poses_needed", "candidate_pool", "predicted_sigmas",
            "random_visible_sigmas", "planning_problem", "nominal_poses", "CRITERIA"]

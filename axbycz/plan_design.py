@@ -13,9 +13,9 @@ import gtsam
 import numpy as np
 
 from axbycz.factors.measurements import measurement_stack
-from axbycz.noise_estimation import ResidualNoise
+from axbycz.engine.noise_estimation import ResidualNoise
 from axbycz.presets import PAPER_LEVELS, paper_covariances
-from axbycz.residuals import residuals_and_jacobians
+from axbycz.engine.residuals import residuals_and_jacobians
 from axbycz.plan_views import Camera
 
 __all__ = ["predicted_sigmas", "capture_floor", "Selector", "CRITERIA"]

@@ -7,7 +7,7 @@ import numpy as np
 
 from axbycz.io import write_atomic
 from axbycz.result import CalibrationResult
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 __all__ = ["plot_residuals", "plot_image_residuals", "require_matplotlib"]
 

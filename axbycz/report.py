@@ -9,9 +9,9 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.metrics import nees, pose_errors
+from axbycz.engine.metrics import nees, pose_errors
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
-from axbycz.stats import p_text
+from axbycz.engine.stats import p_text
 
 __all__ = ["format_pose", "format_report", "format_errors"]
 

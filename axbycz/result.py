@@ -85,7 +85,7 @@ class Diagnostics:
     Attributes
     ----------
     condition : float
-        Condition number of the information matrix (scaled, see axbycz.observability).
+        Condition number of the information matrix (scaled, see axbycz.engine.observability).
     step_sigma : float
         The Gauss-Newton step left at the estimate, in posterior sigmas (``converged`` means
         it is below ``CalibrationParams.step_tol_sigma``).
@@ -313,7 +313,7 @@ class CalibrationResult:
     time_shifts: dict | None = None
     #: calibrate(..., placement= / robot= / tool=): the grouping, its labels and their sizes
     groups: dict | None = None
-    #: calibrate(..., correspondence="unknown"): the pairing recovered (axbycz.correspondence:
+    #: calibrate(..., correspondence="unknown"): the pairing recovered (axbycz.engine.correspondence:
     #: "still" arm per group, "reassigned" records, "rows" of A and C paired with each B row)
     correspondence: dict | None = None
 

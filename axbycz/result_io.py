@@ -16,7 +16,7 @@ import numpy as np
 
 from axbycz.io import write_atomic, xyzq_from_matrix
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
-from axbycz.validation import as_pose3
+from axbycz.engine.validation import as_pose3
 
 __all__ = ["result_to_dict", "image_result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
 

@@ -123,7 +123,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
 
 def _noise_fraction(r: CalibrationResult, limits) -> float:
     """The largest estimated noise component of ``r`` over its plausible limit."""
-    from axbycz.plausibility import noise_fraction
+    from axbycz.engine.mistakes import noise_fraction
 
     return noise_fraction(((c["poses"], c["kind"], c["sigma"]) for c in r.noise.components), limits)
 
@@ -163,7 +163,7 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
     """Refuse naming an exchange of two streams (_EXCHANGES) when the streams exchanged back fit
     FIT_FACTOR times better (a full run, after the quick screen); not at all when the streams as
     given misfit by less than ``min_misfit`` (their quick misfit over the plausible limits)."""
-    from axbycz.plausibility import FIT_FACTOR
+    from axbycz.engine.mistakes import FIT_FACTOR
 
     params = kwargs.get("params")
     mine = _quick_misfit(streams, offsets, max_gap_periods, params)

@@ -6,7 +6,7 @@ Data: ``A_i X = Y B_i`` (OpenCV's robot-world equation ``world2cam base2world = 
 base2gripper``: A = world2cam, X = base2world, Y = gripper2cam, B = base2gripper), random poses, noise 0.05 deg / 0.2 mm on A and 0.02 deg /
 0.1 mm on B.  Times (median over rounds, the methods alternating within each round):
 ``cv2.calibrateRobotWorldHandEye(..., CALIB_ROBOT_WORLD_HAND_EYE_SHAH)``, our closed form alone
-(``axbycz.linear.axyb_closed_form``), the linear call through the pipeline (``method="linear"``:
+(``axbycz.engine.linear.axyb_closed_form``), the linear call through the pipeline (``method="linear"``:
 validation, checks, covariance), the default call with the noise given and the default call
 (noise estimated).  Wall time and CPU time (``time.process_time``: all threads of the process)
 side by side.  Targets (issue 37): the default call <= 2.5x Shah at N=100 and <= 2x at N=1000,
@@ -33,7 +33,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, publish, table  # noqa: E402
 
 import axbycz  # noqa: E402
-from axbycz.metrics import tangent_error  # noqa: E402
+from axbycz.engine.metrics import tangent_error  # noqa: E402
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance  # noqa: E402
 
 
@@ -58,8 +58,8 @@ def shah(A, B):
 
 
 def closed_form(A, B):
-    """Our Kronecker closed form alone (axbycz.linear.axyb_closed_form), as X."""
-    from axbycz.linear import axyb_closed_form
+    """Our Kronecker closed form alone (axbycz.engine.linear.axyb_closed_form), as X."""
+    from axbycz.engine.linear import axyb_closed_form
     RX, tX, _, _ = axyb_closed_form(A[:, :3, :3], A[:, :3, 3], B[:, :3, :3], B[:, :3, 3])
     X = np.eye(4)
     X[:3, :3], X[:3, 3] = RX, tX

@@ -4,7 +4,7 @@ inconsistent sets named as implausible (never degenerate), and the time a refusa
 
     python benchmarks/bench_determinacy.py [--sets 40]
 
-Writes benchmarks/results_determinacy.md.  The rule (axbycz.observability): a direction is
+Writes benchmarks/results_determinacy.md.  The rule (axbycz.engine.observability): a direction is
 undetermined when the information is singular, a posterior sigma exceeds max_sigma_rot /
 max_sigma_trans, the information holds no more than the noise alone would give (the
 determinacy test at level determinacy_alpha = 1e-3), or moving 3 sigma along a weak
@@ -26,7 +26,7 @@ from _common import machine, publish  # noqa: E402
 import axbycz
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.handeye import robot_world
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.presets import paper_covariances
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.protocols import HEAD_NOISE, LOW_COST_NOISE, eye_in_hand, humanoid_head, mismatched_stream, one_arm_still

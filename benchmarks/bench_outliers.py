@@ -20,7 +20,7 @@ CASE = r"""
 import json, resource, sys, time
 import numpy as np
 import axbycz
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.noise import paper_noise
 from axbycz.sim.scenario import default_scenario
 from axbycz.sim.synthetic import random_pose

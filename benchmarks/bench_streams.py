@@ -18,7 +18,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, table, write_atomic  # noqa: E402
 
 import axbycz  # noqa: E402
-from axbycz.metrics import tangent_error  # noqa: E402
+from axbycz.engine.metrics import tangent_error  # noqa: E402
 from axbycz.sim.noise import isotropic_covariance  # noqa: E402
 from axbycz.sim.streams import simulate_streams  # noqa: E402
 from axbycz.stream_calibration import calibrate_streams  # noqa: E402

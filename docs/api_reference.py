@@ -15,7 +15,7 @@ import sys
 
 #: module -> the names documented (its __all__, in that order)
 MODULES = ("axbycz", "axbycz.handeye", "axbycz.online", "axbycz.plan", "axbycz.export", "axbycz.io",
-           "axbycz.result_io", "axbycz.streams", "axbycz.images", "axbycz.vision", "axbycz.camera", "axbycz.correspondence", "axbycz.factors", "axbycz.kinematics", "axbycz.sim.efficiency")
+           "axbycz.result_io", "axbycz.streams", "axbycz.images", "axbycz.vision", "axbycz.camera", "axbycz.engine.correspondence", "axbycz.factors", "axbycz.kinematics", "axbycz.sim.efficiency")
 OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "api.md")
 
 

@@ -13,7 +13,7 @@ import argparse
 import numpy as np
 
 import axbycz
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.noise import paper_noise
 from axbycz.sim.scenario import default_scenario
 

@@ -22,7 +22,7 @@ import numpy as np
 
 import axbycz
 from axbycz.io import xyzq_from_matrix
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario
 from axbycz.vision import Board, detect
 

@@ -18,7 +18,7 @@ import gtsam
 import numpy as np
 
 from axbycz.factors import Loop, loop_factor
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.synthetic import random_pose
 
 LOOP = Loop("A X = Y P")

@@ -17,9 +17,9 @@ def robust_threshold(dim: int = 6, quantile_value: float | None = None) -> float
     The square root of the 95% chi-square quantile of ``dim`` degrees of freedom, so that
     inliers keep (nearly) full weight; callers may pass their own value.
     """
-    from axbycz.stats import chi2_quantile
+    from scipy.stats import chi2
 
-    return math.sqrt(chi2_quantile(0.95, dim)) if quantile_value is None else float(quantile_value)
+    return math.sqrt(float(chi2.ppf(0.95, dim))) if quantile_value is None else float(quantile_value)
 
 
 def m_estimator(robust: str, threshold: float | None = None, dim: int = 6):

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from axbycz.linear import chordal_mean
+from axbycz.engine.linear import chordal_mean
 
 __all__ = ["BaselineFailed", "tsai_axxb", "opencv_hand_eye", "HAND_EYE_METHODS", "li_axyb", "three_step", "two_step", "usable_tsai_pairs"]
 

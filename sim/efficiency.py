@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from axbycz.metrics import nees, tangent_error
+from axbycz.engine.metrics import nees, tangent_error
 from axbycz.sim.noise import isotropic_covariance
 
 __all__ = ["STRUCTURES", "CELLS", "PROBLEMS", "efficiency_trial", "EfficiencySummary", "summarize_efficiency"]
@@ -144,7 +144,7 @@ class EfficiencySummary:
 
 def summarize_efficiency(trials: list) -> EfficiencySummary:
     """Summary of ``efficiency_trial`` results of one configuration."""
-    from axbycz.stats import chi2_quantile
+    from axbycz.engine.stats import chi2_quantile
     k = len(trials)
     unknowns = tuple(trials[0]["default"]["errors"])
     rms: dict = {}

@@ -1,6 +1,6 @@
 """A correspondence-free moment estimator of AXB=YCZ (the family of Ma, Goh, Ruan, Chirikjian
 2018, "Probabilistic approaches to the AXB=YCZ calibration problem in multi-robot systems"):
-the comparison for :mod:`axbycz.correspondence`, which recovers the pairing instead.
+the comparison for :mod:`axbycz.engine.correspondence`, which recovers the pairing instead.
 
 In a group of records with arm 1 still (A fixed), ``B_i = K C_i Z`` with ``K = X^-1 A^-1 Y`` for
 every i, so the *distributions* of {B_i} and {C_i} are related without any pairing:
@@ -26,7 +26,7 @@ import itertools
 import gtsam
 import numpy as np
 
-from axbycz.correspondence import still_arm
+from axbycz.engine.correspondence import still_arm
 
 __all__ = ["se3_mean", "moment_covariance", "conjugating_pose", "moment_axbycz"]
 

@@ -27,13 +27,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from axbycz.bounds import crlb, crlb_sigmas
+from axbycz.engine.bounds import crlb, crlb_sigmas
 from axbycz.calibration import calibrate
 from axbycz.errors import DegenerateDataError
 from axbycz.executors import map_tasks
 from axbycz.factors.measurements import pose3_list
-from axbycz.initialization import initialize_axbycz
-from axbycz.metrics import pose_errors
+from axbycz.engine.initialization import initialize_axbycz
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step
 from axbycz.sim.noise import PAPER_LEVELS, paper_noise
 from axbycz.sim.scenario import default_scenario

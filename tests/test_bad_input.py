@@ -68,7 +68,7 @@ def test_small_projection_is_accepted(data):
 
 
 def test_near_orthonormal_rotations_are_projected_and_exact_ones_kept(data):
-    from axbycz.validation import as_pose_array
+    from axbycz.engine.validation import as_pose_array
     B = data["B"].copy()
     B[0, :3, :3] += 1e-7
     out = as_pose_array(B, "B")

@@ -9,7 +9,7 @@ from axbycz.factors import AXBYCZ, loop_error
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXYB
 from axbycz.factors.batch import loop_errors, measurement_stack, whitened_batch_factor, whitening
-from axbycz.graph import build_graph
+from axbycz.engine.graph import build_graph
 
 POINTS = ["identity", "random", "random_large"]
 N = 5
@@ -130,8 +130,8 @@ def test_batch_factors_of_chunks_in_isam2_match_the_batch_solve():
     """Measurements arriving in chunks: one batch factor per chunk, added to ISAM2 incrementally,
     end at the same estimate as one tight Levenberg-Marquardt solve of all of them."""
     import axbycz
-    from axbycz.graph import initial_values
-    from axbycz.optimizer import optimize
+    from axbycz.engine.graph import initial_values
+    from axbycz.engine.optimizer import optimize
     from axbycz.sim.noise import gaussian_noise, isotropic_covariance
     from axbycz.sim.synthetic import random_problem
     rng = np.random.default_rng(7)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import axbycz
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
 

@@ -9,7 +9,7 @@ import pytest
 import axbycz
 from axbycz.cli import main
 from axbycz.result_io import load_result
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 
 
 def run(*argv, capsys=None):

@@ -1,4 +1,4 @@
-"""Correspondence-free AXB=YCZ (axbycz.correspondence): the screw invariants, the runs with one
+"""Correspondence-free AXB=YCZ (axbycz.engine.correspondence): the screw invariants, the runs with one
 arm still, the pairing recovered on Ma et al.'s protocol, the diagnosis that offers it, the CLI
 and bad input."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import axbycz
-from axbycz.correspondence import recover_pairing, screw_invariants, still_runs
+from axbycz.engine.correspondence import recover_pairing, screw_invariants, still_runs
 from axbycz.errors import ImplausibleDataError
 from axbycz.sim.noise import paper_noise
 from axbycz.sim.protocols import one_arm_still
@@ -192,7 +192,7 @@ def test_records_the_invariants_cannot_place_leave_an_honest_fit():
     every record; those left unplaced are outliers of the paired fit, and the covariance of what
     remains is as honest as the fit on the true pairing (mean NEES of X, Y, Z within 1.3x of it,
     over 6 captures fully scrambled), so no separate covariance of the pairing is needed there."""
-    from axbycz.metrics import nees
+    from axbycz.engine.metrics import nees
     from axbycz.presets import paper_half_widths
     from axbycz.sim.noise import UniformNoise
 

@@ -9,12 +9,12 @@ import pytest
 
 import axbycz
 from axbycz import CalibrationParams, DegenerateDataError, ImplausibleDataError
-from axbycz.bounds import crlb
-from axbycz.metrics import nees, pose_errors, tangent_error
+from axbycz.engine.bounds import crlb
+from axbycz.engine.metrics import nees, pose_errors, tangent_error
 from axbycz.sim.noise import paper_noise
 from axbycz.sim.scenario import default_scenario
 from axbycz.sim.synthetic import random_pose
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 
 @pytest.fixture(scope="module")
@@ -240,7 +240,7 @@ def test_plausibility_opt_out_and_limits(cell):
     r = call(bad, check_plausibility=False, determinacy_alpha=1.0)
     assert r.noise.sigma("B", "rotation") > np.radians(5)
     # limits are configurable: a 0.01 deg sensor limit makes the clean data implausible
-    from axbycz.plausibility import PlausibilityLimits
+    from axbycz.engine.mistakes import PlausibilityLimits
     with pytest.raises(ImplausibleDataError):
         call(m, limits=PlausibilityLimits(sensor_rot_deg=0.01))
 

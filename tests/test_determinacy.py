@@ -1,19 +1,19 @@
 """The determinacy rule (issue 38): refuse only what the data cannot determine, by stated tests
-(axbycz.observability), and calibrate weakly excited data with their weak directions named."""
+(axbycz.engine.observability), and calibrate weakly excited data with their weak directions named."""
 import gtsam
 import numpy as np
 import pytest
 
 import axbycz
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.metrics import tangent_error
-from axbycz.observability import determinacy
+from axbycz.engine.metrics import tangent_error
+from axbycz.engine.observability import determinacy
 from axbycz.presets import isotropic_covariance
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.protocols import HEAD_NOISE, humanoid_head, mismatched_stream
 from axbycz.sim.scenario import default_scenario
 from axbycz.sim.synthetic import random_pose
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 
 def test_determinacy_level_on_a_direction_the_noise_alone_informs():
@@ -165,7 +165,7 @@ def test_an_offset_longer_than_any_tool_is_warned_of():
     r = robot_world(B, A)
     warned = [w for w in r.warnings if w.startswith("X's translation is")]
     assert warned and "columns exchanged" in warned[0] and "limits.offset_mm" in warned[0], r.warnings
-    from axbycz.plausibility import PlausibilityLimits
+    from axbycz.engine.mistakes import PlausibilityLimits
     r = robot_world(B, A, limits=PlausibilityLimits(offset_mm=2000.0))
     assert not [w for w in r.warnings if w.startswith("X's translation is")], r.warnings
 

@@ -35,7 +35,7 @@ def test_online_slam_example(capsys):
     """Camera poses as variables of a VO graph, X and Y in ISAM2: X within 5 sigma of the
     truth (each tangent axis) and its sigma shrinking as poses arrive."""
     import numpy as np
-    from axbycz.metrics import tangent_error
+    from axbycz.engine.metrics import tangent_error
     out = load("online_slam").main(seed=2, n=30, every=10)
     assert "1-sigma" in capsys.readouterr().out
     xi = tangent_error(out["X"], out["truth"]["X"])
@@ -48,7 +48,7 @@ def test_online_slam_example(capsys):
 def test_from_images_example(capsys):
     """Rendered images, detection, calibration with the intrinsics: X within 5 sigma per axis."""
     import numpy as np
-    from axbycz.metrics import tangent_error
+    from axbycz.engine.metrics import tangent_error
     out = load("from_images").main(seed=3, n=12)
     assert "images show the whole board" in capsys.readouterr().out
     r = out["result"]

@@ -161,7 +161,7 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
     """REML on residuals of a linear model y = J b + e, e ~ N(0, sum theta_k V_k): the mean
     estimate over 300 draws lies within 4 standard errors of the truth (the fit's degrees of
     freedom removed: plain mean squares would be 30% low here, 18 of 60 dof)."""
-    from axbycz.reml import variance_components
+    from axbycz.engine.reml import variance_components
     rng = np.random.default_rng(3)
     n, p = 10, 18
     J, V = _linear_model(rng, n, p, 2)
@@ -181,11 +181,11 @@ def test_reml_variance_components_are_unbiased_on_a_linear_model():
 
 
 def test_scoring_sums_are_the_ml_system_and_add_over_sets():
-    """axbycz.reml.scoring_sums against the per-measurement definition (F_kl = sum tr(W V_k W
+    """axbycz.engine.reml.scoring_sums against the per-measurement definition (F_kl = sum tr(W V_k W
     V_l), b_k = sum v^T W V_k W v - tr(W V_k W P)), additive over disjoint sets, and iterated
     scoring_solution reaches the ML variances of residuals drawn from them (2000 measurements:
     within 5%)."""
-    from axbycz.reml import scoring_solution, scoring_sums
+    from axbycz.engine.reml import scoring_solution, scoring_sums
     rng = np.random.default_rng(5)
     n, K = 40, 3
     A = rng.normal(size=(K, n, 6, 3))
@@ -221,13 +221,13 @@ def test_scoring_sums_are_the_ml_system_and_add_over_sets():
 
 
 def test_component_score_has_its_null_distribution_and_power_on_a_linear_model():
-    """The REML score test of a variance component at 0 (axbycz.reml.component_score) on a
+    """The REML score test of a variance component at 0 (axbycz.engine.reml.component_score) on a
     linear model with rotation and translation components estimated: where the tested component
     (translation along a direction per record, growing as r^4, a camera's depth noise) is
     absent, its p-values are uniform enough that p < 0.05 comes in 5% of 400 draws (binomial
     99.9% band 2-9%) and p < 0.01 in at most 3%; where the depth variance is 5x the lateral at
     the median record (PnP's is 10-100x), p < 0.001 in at least 90%."""
-    from axbycz.reml import component_score, variance_components
+    from axbycz.engine.reml import component_score, variance_components
     rng = np.random.default_rng(11)
     n, p = 40, 12
     J, V = _linear_model(rng, n, p, 3)

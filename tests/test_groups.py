@@ -9,7 +9,7 @@ import axbycz
 from axbycz.cli import main
 from axbycz.errors import DegenerateDataError
 from axbycz.io import pose_columns, write_atomic, xyzq_from_matrix
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import paper_noise
 from axbycz.sim.scenario import default_scenario
 
@@ -102,7 +102,7 @@ def test_scale_with_groups_is_refined_jointly():
     shared variable of the joint refinement (it was left out: X off by 0.1 m), last in the joint
     covariance; the estimates are as good as calibrate() with the truth's grouping can be, and
     the scale within 4 sigma of the truth."""
-    from axbycz.metrics import tangent_error
+    from axbycz.engine.metrics import tangent_error
     from axbycz.sim.noise import gaussian_noise, isotropic_covariance
     from axbycz.sim.synthetic import random_problem
     rng = np.random.default_rng(1)

@@ -8,7 +8,7 @@ import pytest
 from axbycz.cli import main
 from axbycz.handeye import hand_eye, robot_world
 from axbycz.io import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
-from axbycz.metrics import nees, tangent_error
+from axbycz.engine.metrics import nees, tangent_error
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance
 from axbycz.sim.synthetic import random_pose
 
@@ -40,7 +40,7 @@ def test_given_noise_propagates_honestly():
     """100 data sets: mean NEES of X (hand-eye, disjoint pairs) and of X, Y (robot-world)
     with the pose covariances propagated to the relative motions / inverted B, inside the
     family-wise 99% interval of the mean of 100 chi2_6 variables (generous: 4.6-7.6)."""
-    from axbycz.stats import chi2_quantile
+    from axbycz.engine.stats import chi2_quantile
     he, rx, ry = [], [], []
     for t in range(100):
         X, T, A, B = _cell(20, 100 + t)

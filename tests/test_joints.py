@@ -4,10 +4,10 @@ import pytest
 from scipy.stats import ttest_rel
 
 import axbycz
-from axbycz.metrics import nees, pose_errors, tangent_error
+from axbycz.engine.metrics import nees, pose_errors, tangent_error
 from axbycz.sim.noise import encoder_noise, gaussian_noise, isotropic_covariance
 from axbycz.sim.scenario import default_scenario
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 
 @pytest.fixture(scope="module")

@@ -6,12 +6,12 @@ import pytest
 import axbycz
 from axbycz.errors import ImplausibleDataError
 from axbycz.handeye import robot_world
-from axbycz.metrics import nees, tangent_error
+from axbycz.engine.metrics import nees, tangent_error
 from axbycz.report import format_report
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance, shared_gaussian_noise
 from axbycz.sim.protocols import one_arm_still
 from axbycz.sim.synthetic import random_pose
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 COV_ARM = isotropic_covariance(np.radians(0.05), 0.2e-3)
 COV_SENSOR = isotropic_covariance(np.radians(0.1), 1e-3)

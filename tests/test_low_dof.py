@@ -9,11 +9,11 @@ import axbycz
 from axbycz.errors import DegenerateDataError
 from axbycz.handeye import robot_world
 from axbycz.io import pose_columns, write_atomic, xyzq_from_matrix
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.presets import isotropic_covariance
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.synthetic import random_pose
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 COV = isotropic_covariance(1e-3, 5e-4)
 

@@ -5,7 +5,7 @@ import pytest
 
 import axbycz
 from axbycz.errors import DegenerateDataError
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.online import OnlineCalibration
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_pose, random_problem

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 import axbycz
-from axbycz.bounds import fisher_information
+from axbycz.engine.bounds import fisher_information
 from axbycz.errors import DegenerateDataError
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_problem
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 COV = isotropic_covariance(2e-3, 1e-3)
 
@@ -80,7 +80,7 @@ def test_no_deprecated_layers_remain():
     with pytest.raises(ImportError):
         from axbycz.kinematics import joint_covariance  # noqa: F401
     with pytest.raises(ImportError):
-        from axbycz.graph import optimize  # noqa: F401
+        from axbycz.engine.graph import optimize  # noqa: F401
 
 
 @pytest.mark.parametrize("option, value", [

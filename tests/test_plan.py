@@ -4,7 +4,7 @@ import pytest
 
 import axbycz
 from axbycz.cli import main
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.plan import Camera, next_best, plan_poses, poses_needed
 from axbycz.plan import random_visible_sigmas
 from axbycz.presets import paper_covariances

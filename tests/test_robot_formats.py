@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from axbycz.cli import main
 from axbycz.compat.opencv import calibrate_hand_eye, calibrate_robot_world_hand_eye
 from axbycz.io import PoseFormat, load_dataset, write_pose_csv
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.sim.synthetic import random_pose, random_problem
 
 

@@ -9,10 +9,10 @@ import axbycz
 from axbycz.cli import main
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.io import write_pose_csv
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 PROBLEMS = {"AXB=YCZ": (random_problem, axbycz.calibrate),
             "AX=XB": (random_axxb_problem, axbycz.calibrate_axxb),

@@ -2,7 +2,7 @@
 against the brute-force covariance of the estimator under the correlated errors."""
 import numpy as np
 
-from axbycz.shared_errors import repeated_readings, shared_error_information
+from axbycz.engine.shared_errors import repeated_readings, shared_error_information
 from axbycz.sim.synthetic import random_pose
 
 
@@ -50,7 +50,7 @@ def test_shared_term_equals_the_estimators_covariance_under_correlated_errors():
 def test_correlated_term_equals_the_estimators_covariance_under_errors_through_shared_parameters():
     """Errors K_i delta with delta ~ N(0, P) shared by every record: Phi + Phi M Phi is the
     brute-force Cov = Phi J^T W Sigma W J Phi, Sigma_ij = T_i K_i P K_j^T T_j^T (+ the rest on i = j)."""
-    from axbycz.shared_errors import correlated_error_information
+    from axbycz.engine.shared_errors import correlated_error_information
 
     rng = np.random.default_rng(2)
     n, p, q = 11, 5, 7

@@ -10,10 +10,10 @@ import pytest
 from scipy.stats import ttest_rel
 
 import axbycz
-from axbycz.metrics import nees, pose_errors, tangent_error
+from axbycz.engine.metrics import nees, pose_errors, tangent_error
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 
 TRIALS = 200
 
@@ -160,7 +160,7 @@ def test_mean_nees_of_the_special_cases_with_given_noise(problem):
 
 
 def test_p_values_in_messages_never_read_zero():
-    from axbycz.stats import p_text
+    from axbycz.engine.stats import p_text
 
     assert p_text(0.0) == "< 1e-300" and p_text(4.8e-9) == "= 4.8e-09" and p_text(0.5) == "= 0.5"
 

@@ -8,7 +8,7 @@ import pytest
 import axbycz
 from axbycz.cli import main
 from axbycz.io import DataFormatError, xyzq_from_matrix
-from axbycz.metrics import tangent_error
+from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.streams import simulate_streams
 from axbycz.stream_calibration import calibrate_streams
@@ -373,7 +373,7 @@ def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     import time
 
     from axbycz.errors import ImplausibleDataError
-    from axbycz.plausibility import PlausibilityLimits
+    from axbycz.engine.mistakes import PlausibilityLimits
     from axbycz.presets import paper_covariances
 
     c = paper_covariances("medium")

@@ -5,7 +5,7 @@ import io
 import numpy as np
 import pytest
 
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.sim.baselines import BaselineFailed, three_step, tsai_axxb, two_step, usable_tsai_pairs
 from axbycz.sim.noise import PAPER_LEVELS, UniformNoise, inject_outliers, paper_noise
 from axbycz.sim.scenario import default_scenario, motion_spread_deg

@@ -21,7 +21,7 @@ stage a function in its module, called from :func:`solve`.
 
 * **Noise.**  Given covariances of the measured poses are propagated to each measurement's
   residual at the current estimate (axbycz.factors.loop).  Poses whose noise is not given
-  (all of them by default) get variance components (axbycz.noise_estimation): isotropic
+  (all of them by default) get variance components (axbycz.engine.noise_estimation): isotropic
   rotation and translation variances per pose (or per axis for the sensor B), estimated by
   REML with the fit's degrees of freedom removed, pooled where the data cannot separate
   them.  Estimate and noise model alternate until the noise sigmas move by less than
@@ -47,7 +47,7 @@ from axbycz.engine.params import (COVARIANCES, GROSS_ADEQUACY_P, GROSS_NOISE_FRA
 from axbycz.engine.problems import SPECS, ProblemSpec, scaled_model
 from axbycz.engine.judgement import loop_misfit
 from axbycz.engine.pipeline import calibrate_axbycz, calibrate_shifted, solve
-from axbycz.engine.joint import Block, JointProblem, JointSolution, Variable, solve_joint
+from axbycz.engine.blocks import Block, JointProblem, JointSolution, Variable, solve_joint
 from axbycz.engine.fit import residual_scale
 
 __all__ = ["solve", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz",

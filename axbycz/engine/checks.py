@@ -1,6 +1,6 @@
 """The information stage and the checks after the fit: convergence (the remaining step in
 posterior sigmas), motion excitation, determinacy (directions the data do not determine: the
-tests of axbycz.observability and the profile check), B's scale and unestimated clock offsets
+tests of axbycz.engine.observability and the profile check), B's scale and unestimated clock offsets
 (score tests), a unique solution.
 
 Part of the engine (axbycz.engine: the stages and their order are in its docstring).
@@ -14,18 +14,18 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.batch import whitening
 from axbycz.factors.evaluation import noise_transfers
 from axbycz.factors.loop import SCALE
-from axbycz.graph import read_estimates
-from axbycz.marginals import information
-from axbycz.noise_estimation import NoiseComponent, ResidualNoise
-from axbycz.reml import component_score
-from axbycz.optimizer import optimize
-from axbycz.residuals import residuals_and_jacobians
-from axbycz.observability import (SCALAR_KIND, block_layout, check_motion_excitation, check_observability,
+from axbycz.engine.graph import read_estimates
+from axbycz.engine.marginals import information
+from axbycz.engine.noise_estimation import NoiseComponent, ResidualNoise
+from axbycz.engine.reml import component_score
+from axbycz.engine.optimizer import optimize
+from axbycz.engine.residuals import residuals_and_jacobians
+from axbycz.engine.observability import (SCALAR_KIND, block_layout, check_motion_excitation, check_observability,
                                   describe_weak, determinacy, refuse)
 from axbycz.factors.measurements import right_perturbed
-from axbycz.plausibility import scale_mistake
+from axbycz.engine.mistakes import scale_mistake
 from axbycz.result import Initialization
-from axbycz.stats import norm_sf, p_text
+from axbycz.engine.stats import norm_sf, p_text
 from axbycz.engine.params import (CAMERA_NOTE_ALPHA, DETERMINACY_GATE, DETERMINACY_NOISE_Z, EXACT_EXCITATION_RAD, MIN_NOISE_DOF,
                                   PROFILE_DIRECTIONS, PROFILE_K, SCALE_FIT, SCALE_GROSS_REL, SCALE_WARN_ALPHA,
                                   SCALE_WARN_REL, SCALE_WARN_Z, SCALE_Z, SENSOR, WARN_P)
@@ -120,7 +120,7 @@ def _noise_changes(inp: Input, fit: Fit, idx: np.ndarray) -> tuple:
     Jacobian (at the fit's estimate) when one measured pose moves by one column of its noise's
     square root (a one-sigma move of a whitened noise coordinate: C of them, 6 per noisy pose;
     estimated levels at their upper DETERMINACY_NOISE_Z standard-error bound), and the inverse
-    residual covariances (axbycz.observability.determinacy)."""
+    residual covariances (axbycz.engine.observability.determinacy)."""
     noise = ResidualNoise(inp.model, inp.stack, inp.given, fit.components)
     # estimated noise levels at their upper bound: a level estimated low would pass directions
     # the noise alone informs as determined (params.DETERMINACY_NOISE_Z)
@@ -153,7 +153,7 @@ def _weakly_informed(inp: Input, fit: Fit, Lam: np.ndarray) -> bool:
 
 
 def _tested(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
-    """axbycz.observability.determinacy at the fit where it could matter, else []."""
+    """axbycz.engine.observability.determinacy at the fit where it could matter, else []."""
     if inp.params.determinacy_alpha >= 1 or not _weakly_informed(inp, fit, Lam):
         return []
     D, W = _noise_changes(inp, fit, _in_fit(fit))
@@ -220,7 +220,7 @@ def screen_degeneracy(inp: Input, fit: Fit, keys: dict) -> None:
 def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, keys: dict | None = None) -> tuple:
     """Refuse directions not determined by the data: exactly (singular information; without
     ``keys`` only that), a posterior sigma beyond ``max_sigma_rot`` / ``max_sigma_trans``, no
-    more information than the noise makes (axbycz.observability), or a likelihood that is not
+    more information than the noise makes (axbycz.engine.observability), or a likelihood that is not
     the quadratic the covariance assumes (the profile check).  Returns (the scaled condition
     number, the directions the determinacy test examined and passed: weakly determined)."""
     p = inp.params
@@ -411,7 +411,7 @@ def camera_noise_note(inp: Input, fit: Fit) -> tuple:
     """The score test of a camera's depth noise in B's residuals (noise of B estimated under the
     isotropic or per-axis model, B a target seen by the sensor): the REML score of one more
     component, B's translation along the line of sight growing as the squared distance
-    (noise_estimation.CAMERA_SHAPES "depth"), at 0 (axbycz.reml.component_score: its
+    (noise_estimation.CAMERA_SHAPES "depth"), at 0 (axbycz.engine.reml.component_score: its
     quadratic form referred to a scaled chi-square; for records in time order whose residuals
     are correlated, its variance the HAC one of its per-record terms); noted when
     p < CAMERA_NOTE_ALPHA (0.001: measured 0.3% of exact-model sets, 0.7% of realistic ones

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.observability import SCALAR_KIND, block_layout
-from axbycz.validation import as_pose3
+from axbycz.engine.observability import SCALAR_KIND, block_layout
+from axbycz.engine.validation import as_pose3
 
 __all__ = ["HOLD_COMPONENTS", "HOLD_SIGMA", "Constraints", "constraints"]
 

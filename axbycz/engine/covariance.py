@@ -14,9 +14,9 @@ import numpy as np
 from axbycz.factors.batch import whitening
 from axbycz.factors.loop import SCALE
 from axbycz.factors.noise import m_estimator
-from axbycz.marginals import joint_marginal_covariance
-from axbycz.shared_errors import correlated_error_information, repeated_readings, shared_error_information
-from axbycz.stats import chi2_sf
+from axbycz.engine.marginals import joint_marginal_covariance
+from axbycz.engine.shared_errors import correlated_error_information, repeated_readings, shared_error_information
+from axbycz.engine.stats import chi2_sf
 from axbycz.engine.params import ADEQUACY_MIN_N, LEVERAGE_FLOOR, SANDWICH_MATTERS, WARN_P
 from axbycz.engine.inputs import Input
 from axbycz.engine.fit import Fit, NoiseState
@@ -93,7 +93,7 @@ class CovarianceOutcome:
 
 def _shared_errors(inp: Input, fit: Fit, bread: np.ndarray) -> tuple:
     """(p, p) covariance the independent noise model leaves out where measurements share an
-    error (axbycz.shared_errors): a measured pose's reading repeats (an arm held still), or the
+    error (axbycz.engine.shared_errors): a measured pose's reading repeats (an arm held still), or the
     poses' errors go through parameters shared by all records (``inp.correlated``: an arm's
     kinematic errors); and a note saying which and how much it raises the sigmas (None when
     nothing is shared)."""

@@ -13,13 +13,13 @@ import gtsam
 import numpy as np
 
 from axbycz.factors.loop import SCALE, shift_name
-from axbycz.graph import build_graph, initial_values, read_estimates
-from axbycz.optimizer import optimize
-from axbycz.residuals import residual_vectors, residuals_and_jacobians
-from axbycz.noise_estimation import ResidualNoise, candidate_components, component_floors, pool_step, pool_to_budget
-from axbycz.reml import THETA_FLOOR, variance_components
+from axbycz.engine.graph import build_graph, initial_values, read_estimates
+from axbycz.engine.optimizer import optimize
+from axbycz.engine.residuals import residual_vectors, residuals_and_jacobians
+from axbycz.engine.noise_estimation import ResidualNoise, candidate_components, component_floors, pool_step, pool_to_budget
+from axbycz.engine.reml import THETA_FLOOR, variance_components
 from axbycz.result import Initialization
-from axbycz.stats import chi2_quantile
+from axbycz.engine.stats import chi2_quantile
 from axbycz.engine.params import COV_SETTLED, REML_TOL, REML_TOL_START, ROBUST_DEFAULT, SENSOR, SINGULAR_RATIO
 from axbycz.engine.inputs import Input
 
@@ -283,7 +283,7 @@ def constrained_start(inp: Input, init: Initialization, keys: dict) -> Initializ
     base frame), which only the translations fix.  Of AXIS_STARTS turns, each optimized with the
     constraints under START_SIGMAS, the start of the lowest cost is kept.  Arm 2's axis (AXB=YCZ)
     is not searched."""
-    from axbycz.observability import motion_excitation
+    from axbycz.engine.observability import motion_excitation
     if not inp.constraints or inp.method != "mle":
         return init
     pose, _, unknowns, relative = inp.spec.arms[0]

@@ -15,8 +15,8 @@ from axbycz.errors import DegenerateDataError
 from axbycz.factors.measurements import MeasurementStack, measurement_stack
 from axbycz.factors.loop import LoopModel, parameter_names
 from axbycz.factors.noise import ROBUST_LOSSES
-from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
-from axbycz.residuals import residual_vectors
+from axbycz.engine.validation import as_covariances, as_pose3, as_pose_array, check_same_length
+from axbycz.engine.residuals import residual_vectors
 from axbycz.result import Initialization
 from axbycz.engine.params import METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SENSOR, CalibrationParams
 from axbycz.engine.problems import ProblemSpec, loop_variant
@@ -41,7 +41,7 @@ class Input:
     shifted: tuple = ()         # poses read from streams at an adjustable time (calibrate_streams)
     probed: tuple = ()          # poses from streams at fixed offsets: velocities for the score test only
     #: pose -> (K (N, 6, q), Sigma (q, q), K Sigma K^T (N, 6, 6)): errors shared by all records
-    #: through parameters (an arm's kinematic errors; axbycz.shared_errors)
+    #: through parameters (an arm's kinematic errors; axbycz.engine.shared_errors)
     correlated: dict = field(default_factory=dict)
     #: components held and priors (params.hold, params.prior)
     constraints: Constraints = field(default_factory=Constraints)

@@ -1,6 +1,6 @@
 """Plausibility: the screen at the initial estimate, the noise and outlier findings against
 the plausible limits, the diagnosis of a likely mistake (candidate fixes compared on a
-quick fit, axbycz.plausibility) and the misspecification check after the covariance.
+quick fit, axbycz.engine.mistakes) and the misspecification check after the covariance.
 
 Part of the engine (axbycz.engine: the stages and their order are in its docstring).
 """
@@ -16,10 +16,10 @@ import numpy as np
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.loop import SCALE
-from axbycz.residuals import residual_vectors, residuals_and_jacobians
-from axbycz.plausibility import component_limit, diagnose, noise_fraction
+from axbycz.engine.residuals import residual_vectors, residuals_and_jacobians
+from axbycz.engine.mistakes import component_limit, diagnose, noise_fraction
 from axbycz.result import Initialization
-from axbycz.stats import chi2_quantile, p_text
+from axbycz.engine.stats import chi2_quantile, p_text
 from axbycz.engine.params import (DIAGNOSIS_N, DIAGNOSIS_SEEDS, DIAGNOSIS_SUBSETS, EARLY_FACTOR, GROSS_ADEQUACY_P,
                                   GROSS_INFLATION, GROSS_NOISE_FRACTION, GROSS_OUTLIER_FRACTION, SENSOR,
                                   CalibrationParams, resolve_params)
@@ -181,7 +181,7 @@ def _refuse_implausible(inp: Input, findings: list, base_misfit=None) -> None:
 
 
 def _diagnosis(inp: Input, base_misfit=None) -> tuple:
-    """(the likely mistake or None, its fit factor): axbycz.plausibility.diagnose on the data."""
+    """(the likely mistake or None, its fit factor): axbycz.engine.mistakes.diagnose on the data."""
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     return diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
                     scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes)

@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from axbycz.initialization import CONSENSUS_MAX_SUBSETS
-from axbycz.noise_estimation import NOISE_MODELS
-from axbycz.plausibility import PlausibilityLimits
-from axbycz.stats import chi2_isf, chi2_quantile, norm_isf
+from axbycz.engine.initialization import CONSENSUS_MAX_SUBSETS
+from axbycz.engine.noise_estimation import NOISE_MODELS
+from axbycz.engine.mistakes import PlausibilityLimits
+from axbycz.engine.stats import chi2_isf, chi2_quantile, norm_isf
 
 
 #: How the estimates are obtained: maximum likelihood, the linear method, or held at the guess
@@ -76,7 +76,7 @@ SCALE_FIT = 2.0
 #: Arm rotations spanning a second axis by less than this (rad RMS; 0.2 arcsec, finer than any
 #: arm reports) rotate about one axis exactly: refused before any fit.
 EXACT_EXCITATION_RAD = 1e-6
-#: The determinacy test (axbycz.observability, test 3) runs only where the smallest eigenvalue of
+#: The determinacy test (axbycz.engine.observability, test 3) runs only where the smallest eigenvalue of
 #: the scaled information is below this many times the relative noise level squared (rotation
 #: variance plus translation variance over the data's squared length scale).  The noise-made
 #: information's largest scaled eigenvalue is kappa times that level, kappa 0.5-5.8 measured on
@@ -158,7 +158,7 @@ class CalibrationParams:
         deg, and 0.25 m, half the longest plausible hand-eye or tool offset: a 3-sigma range
         wider than the unknown itself).
     determinacy_alpha : float
-        Level of the determinacy test (axbycz.observability, test 3): the probability that a
+        Level of the determinacy test (axbycz.engine.observability, test 3): the probability that a
         direction the data do not determine, whose information is the noise's alone, passes as
         determined (1e-3); 1 switches the test off.
     profile_factor : float

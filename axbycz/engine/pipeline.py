@@ -12,13 +12,13 @@ import numpy as np
 
 from axbycz.engine.threads import blas_limited
 from axbycz.factors.loop import SCALE, shift_name
-from axbycz.graph import default_keys
-from axbycz.noise_estimation import component_sigmas
-from axbycz.plausibility import unit_mistakes
+from axbycz.engine.graph import default_keys
+from axbycz.engine.noise_estimation import component_sigmas
+from axbycz.engine.mistakes import unit_mistakes
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.metrics import pose_errors
+from axbycz.engine.metrics import pose_errors
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
-from axbycz.stats import chi2_cdf, chi2_sf, p_text
+from axbycz.engine.stats import chi2_cdf, chi2_sf, p_text
 from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
                                   resolve_params)
 from axbycz.engine.problems import SPECS, ProblemSpec
@@ -197,7 +197,7 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
     options (CalibrationParams fields) as calibrate() takes them; ``shifts`` (name -> (N, 6)
     body velocities): those poses get a time-shift variable; ``probe``: velocities for the
     score test of an unestimated clock offset; ``correlated`` (name -> (K, Sigma)): errors of
-    those poses shared by all records through parameters (axbycz.shared_errors)."""
+    those poses shared by all records through parameters (axbycz.engine.shared_errors)."""
     params = resolve_params(params, options)
     inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe, correlated)
     check_excitation(inp)
@@ -265,7 +265,7 @@ def calibrate_axbycz(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None,
     ``correlated_errors``: pose name -> (K (N, 6, q), Sigma (q, q)), the pose's error in record i
     is ``K_i delta`` with ``delta ~ N(0, Sigma)`` shared by all records (an arm's kinematic
     errors: :func:`axbycz.calibrate_joints` ``kinematic_sigma``); the fit weighs by the
-    per-record part and the covariance adds the correlation (axbycz.shared_errors).
+    per-record part and the covariance adds the correlation (axbycz.engine.shared_errors).
     """
     return solve(SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C}, {"A": cov_A, "B": cov_B, "C": cov_C},
                  guess, robust, method, params, options, scale, correlated=correlated_errors)

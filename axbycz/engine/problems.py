@@ -16,8 +16,8 @@ from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axxb import AXXB
 from axbycz.factors.axyb import AXBY, AXYB
 from axbycz.factors.loop import LoopModel
-from axbycz.initialization import initialize_axbycz, initialize_axxb, initialize_axyb
-from axbycz.plausibility import absolute_motion_mistake, unpaired_mistake
+from axbycz.engine.initialization import initialize_axbycz, initialize_axxb, initialize_axyb
+from axbycz.engine.mistakes import absolute_motion_mistake, unpaired_mistake
 from axbycz.result import Initialization
 from axbycz.engine.params import DIAGNOSIS_ITERATIONS, SENSOR
 

@@ -5,7 +5,7 @@ marginals).
 
 Where a calibration holds more than one set of measurements on shared unknowns, each set is
 first run through the pipeline (:func:`axbycz.engine.solve`: noise, outliers, checks), then the
-sets are refined jointly here: several placements, robots or tools (axbycz.groups: one batch
+sets are refined jointly here: several placements, robots or tools (axbycz.engine.groups: one batch
 loop factor per group on its keys) and joint readings as variables (axbycz.joints,
 ``mode="joint_space"``: a kinematic loop factor per reading, the joint angles and the arms'
 placement errors as variables with priors).  A new kind of block is a :class:`Block` whose
@@ -27,9 +27,9 @@ import numpy as np
 from axbycz.engine.threads import blas_limited
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.loop import SCALE, SHIFT
-from axbycz.marginals import information, joint_marginal_covariance
-from axbycz.observability import check_observability
-from axbycz.optimizer import optimize
+from axbycz.engine.marginals import information, joint_marginal_covariance
+from axbycz.engine.observability import check_observability
+from axbycz.engine.optimizer import optimize
 from axbycz.engine.params import CalibrationParams
 
 __all__ = ["Variable", "Block", "JointProblem", "JointSolution", "solve_joint"]

@@ -13,7 +13,7 @@ with ``P_i`` the first-order propagation of the given covariances and ``V_k,i`` 
 unit covariance of component k (axbycz.factors.loop.residual_covariances).
 
 The theta_k are variance components estimated by restricted maximum likelihood (REML,
-Fisher scoring, in axbycz.reml): ``sum_l tr(R V_k R V_l) theta_l = (R v)^T V_k (R v) - tr(R V_k R P)`` with
+Fisher scoring, in axbycz.engine.reml): ``sum_l tr(R V_k R V_l) theta_l = (R v)^T V_k (R v) - tr(R V_k R P)`` with
 ``W = Sigma_e^-1``, v the residuals at the estimate and ``R = W - W J Lambda^-1 J^T W``, so
 the degrees of freedom the fit uses are removed.  The scoring step is solved under
 ``theta >= 0`` (a non-negative least-squares form of the same equations).
@@ -35,7 +35,7 @@ import numpy as np
 from axbycz.factors.measurements import MeasurementStack
 from axbycz.factors.loop import SCALE, LoopModel
 from axbycz.factors.evaluation import noise_transfers, residual_covariances
-from axbycz.reml import THETA_FLOOR, total_covariance
+from axbycz.engine.reml import THETA_FLOOR, total_covariance
 
 __all__ = ["NoiseComponent", "ResidualNoise", "component_sigmas",
            "POOL_REL_SE", "DOF_PER_COMPONENT", "BASE_FLOOR", "NOISE_MODELS",
@@ -210,7 +210,7 @@ class ResidualNoise:
 
     @staticmethod
     def total(P: np.ndarray, V: np.ndarray, theta) -> np.ndarray:
-        """P + sum_k theta_k V_k (axbycz.reml.total_covariance)."""
+        """P + sum_k theta_k V_k (axbycz.engine.reml.total_covariance)."""
         return total_covariance(P, V, theta)
 
 

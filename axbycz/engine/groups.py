@@ -29,9 +29,9 @@ from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.measurements import measurement_stack
-from axbycz.residuals import residual_vectors
+from axbycz.engine.residuals import residual_vectors
 from axbycz.result import CalibrationResult, Residuals
-from axbycz.validation import as_pose_array, check_same_length
+from axbycz.engine.validation import as_pose_array, check_same_length
 
 __all__ = ["calibrate_groups", "GROUPINGS"]
 

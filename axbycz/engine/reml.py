@@ -3,15 +3,15 @@ system, the non-negative Fisher scoring of :func:`variance_components` and the s
 one more component (:func:`component_score`).
 
 The residual covariance of measurement i is ``S_i = P_i + sum_k theta_k V_k,i`` (P: the given
-part, V: the unit components, axbycz.noise_estimation builds both).  A leaf of numpy, scipy's
-NNLS and axbycz.stats: it knows matrices, not poses or components.
+part, V: the unit components, axbycz.engine.noise_estimation builds both).  A leaf of numpy, scipy's
+NNLS and axbycz.engine.stats: it knows matrices, not poses or components.
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import nnls
 
-from axbycz.stats import chi2_sf, norm_isf
+from axbycz.engine.stats import chi2_sf, norm_isf
 
 __all__ = ["THETA_FLOOR", "CAP_FACTOR", "total_covariance", "variance_components", "component_score",
            "scoring_sums", "scoring_solution"]
@@ -187,7 +187,7 @@ def variance_components(J: np.ndarray, v: np.ndarray, P: np.ndarray, V: np.ndarr
     J: (N, 6, p) unwhitened residual Jacobians, v: (N, 6) residuals, P: (N, 6, 6) known
     part, V: (K, N, 6, 6) unit components, theta0: starting values, inliers: boolean mask
     of the measurements to use (None: all), floors: (block, relative floor) from
-    axbycz.noise_estimation.component_floors (None: only THETA_FLOOR).  Stops when every sigma moves by
+    axbycz.engine.noise_estimation.component_floors (None: only THETA_FLOOR).  Stops when every sigma moves by
     less than ``tol`` of the largest sigma of its block.  extra: (p, p) information of priors on
     the parameters (held components, priors: axbycz.engine.constraints), added to J^T W J.
     Returns (theta, cov(theta), iterations).

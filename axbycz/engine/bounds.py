@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from axbycz.factors.axbycz import AXBYCZ
-from axbycz.residuals import residuals_and_jacobians
-from axbycz.noise_estimation import ResidualNoise
+from axbycz.engine.residuals import residuals_and_jacobians
+from axbycz.engine.noise_estimation import ResidualNoise
 from axbycz.factors.measurements import measurement_stack
-from axbycz.validation import as_covariances, as_pose3, as_pose_array, check_same_length
+from axbycz.engine.validation import as_covariances, as_pose3, as_pose_array, check_same_length
 
 __all__ = ["fisher_information", "crlb", "crlb_sigmas"]
 

@@ -40,7 +40,7 @@ REFERENCES = 2
 MIN_RUN = 5
 #: An arm counts as still between two records when it moved less than this (rad, m) and, in
 #: these units (rotation and translation summed), less than STILL_RATIO of the other arm's
-#: motion: an arm's pose noise is below 2 deg and 20 mm (axbycz.plausibility's limits), a
+#: motion: an arm's pose noise is below 2 deg and 20 mm (axbycz.engine.mistakes's limits), a
 #: moving arm's steps are far larger.
 STILL_MOTION = (np.radians(2.0), 0.02)
 STILL_RATIO = 0.1

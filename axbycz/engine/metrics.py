@@ -4,7 +4,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.validation import as_pose3
+from axbycz.engine.validation import as_pose3
 
 __all__ = ["pose_errors", "tangent_error", "nees"]
 

@@ -11,7 +11,7 @@ import gtsam
 import numpy as np
 
 from axbycz.factors.measurements import pose3_list
-from axbycz.linear import project_to_so3
+from axbycz.engine.linear import project_to_so3
 
 __all__ = ["as_pose_array", "as_pose3", "pose3_list", "as_covariances", "check_same_length", "ORTHONORMAL_TOL"]
 

@@ -1,7 +1,7 @@
 """Factor graph of a loop calibration: keys, factors, initial values.
 
-Optimization lives in :mod:`axbycz.optimizer`, information and marginals in
-:mod:`axbycz.marginals`, residual evaluation in :mod:`axbycz.residuals`.
+Optimization lives in :mod:`axbycz.engine.optimizer`, information and marginals in
+:mod:`axbycz.engine.marginals`, residual evaluation in :mod:`axbycz.engine.residuals`.
 """
 from __future__ import annotations
 

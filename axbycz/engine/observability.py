@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from axbycz.errors import DegenerateDataError
-from axbycz.stats import chi2_isf
+from axbycz.engine.stats import chi2_isf
 
 __all__ = ["undetermined_directions", "check_observability", "describe_directions", "describe_weak",
            "noise_information", "determinacy", "refuse", "block_layout", "motion_excitation", "check_motion_excitation"]

@@ -33,12 +33,12 @@ import gtsam
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from axbycz.linear import (RotationSolution, axxb_closed_form, axxb_translation, axyb_closed_form,
+from axbycz.engine.linear import (RotationSolution, axxb_closed_form, axxb_translation, axyb_closed_form,
                            axyb_translations, kronecker_rotations, paper_rotations,
                            paper_translations)
-from axbycz.plausibility import PlausibilityLimits
+from axbycz.engine.mistakes import PlausibilityLimits
 from axbycz.result import Initialization, InitializationDetails
-from axbycz.stats import chi2_isf, chi2_quantile
+from axbycz.engine.stats import chi2_isf, chi2_quantile
 
 __all__ = ["Initialization", "initialize_axbycz", "initialize_axxb", "initialize_axyb",
            "rotation_rms_deg", "pose_from", "MULTISTART_MAX", "CONSENSUS_SCORE_SAMPLE",

@@ -222,9 +222,9 @@ def shift_mistakes(poses: tuple, sensor: str) -> list:
 def unpaired_mistake() -> Mistake:
     """AXB=YCZ records taken in runs with one arm still, B's rows out of order within the runs:
     the loop fits once each run is paired by its motions' screw invariants
-    (axbycz.correspondence; the runs read from the data by ``still_runs``)."""
+    (axbycz.engine.correspondence; the runs read from the data by ``still_runs``)."""
     def f(d):
-        from axbycz.correspondence import recover_pairing, still_runs
+        from axbycz.engine.correspondence import recover_pairing, still_runs
         runs = still_runs(d["A"], d["C"])
         if runs is None:
             return d
