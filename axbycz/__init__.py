@@ -20,13 +20,13 @@ if not _os.path.isdir(_os.path.join(__path__[0], "factors")) and \
 
 from axbycz.calibration import CalibrationParams, calibrate, calibrate_axby, calibrate_axxb, calibrate_axyb
 from axbycz.errors import DataFormatError, DegenerateDataError, ImplausibleDataError
-from axbycz.handeye import hand_eye, robot_world
-from axbycz.images import ImageCalibrationResult, calibrate_from_observations
-from axbycz.io import load_dataset
-from axbycz.result_io import load_result
+from axbycz.calibration import hand_eye, robot_world
+from axbycz.vision.image_calibration import ImageCalibrationResult, calibrate_from_observations
+from axbycz.io.pose_files import load_dataset
+from axbycz.io.result_files import load_result
 from axbycz.engine.mistakes import PlausibilityLimits
 from axbycz.joints import calibrate_joints
-from axbycz.stream_calibration import calibrate_streams
+from axbycz.streams.stream_calibration import calibrate_streams
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
 
 __version__ = "0.1.0"

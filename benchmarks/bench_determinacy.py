@@ -25,7 +25,7 @@ from _common import machine, publish  # noqa: E402
 
 import axbycz
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.handeye import robot_world
+from axbycz.calibration import robot_world
 from axbycz.engine.metrics import tangent_error
 from axbycz.presets import paper_covariances
 from axbycz.sim.noise import gaussian_noise

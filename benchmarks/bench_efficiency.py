@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import publish, table  # noqa: E402
 
-from axbycz.executors import map_tasks
+from axbycz.fleet.executors import map_tasks
 from axbycz.sim.efficiency import CELLS, STRUCTURES, efficiency_trial, summarize_efficiency
 
 

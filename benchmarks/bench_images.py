@@ -26,10 +26,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import machine, table, write_atomic  # noqa: E402
 
 from axbycz import calibrate_axyb, robot_world  # noqa: E402
-from axbycz.images import calibrate_from_observations, pnp_poses  # noqa: E402
+from axbycz.vision.image_calibration import calibrate_from_observations, pnp_poses  # noqa: E402
 from axbycz.sim.baselines import HAND_EYE_METHODS, BaselineFailed, opencv_hand_eye  # noqa: E402
 from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario, projected_corners  # noqa: E402
-from axbycz.vision import Board, detect  # noqa: E402
+from axbycz.vision.targets import Board, detect  # noqa: E402
 
 BOARD = Board.chessboard(9, 6, 0.025)
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results_images.md")

@@ -23,7 +23,7 @@ from _common import publish  # noqa: E402
 
 import axbycz
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.handeye import robot_world
+from axbycz.calibration import robot_world
 from axbycz.engine.metrics import nees
 from axbycz.sim.realistic import quantized, realistic_cell, realistic_eye_in_hand
 from axbycz.sim.scenario import default_scenario

@@ -24,8 +24,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import machine, table, write_atomic  # noqa: E402
 
-from axbycz.online import OnlineCalibration  # noqa: E402
-from axbycz.plan import Camera, candidate_pool, next_best  # noqa: E402
+from axbycz.online.online_calibration import OnlineCalibration  # noqa: E402
+from axbycz.planning.planner import Camera, candidate_pool, next_best  # noqa: E402
 from axbycz.presets import paper_covariances  # noqa: E402
 from axbycz.sim.noise import gaussian_noise  # noqa: E402
 from axbycz.sim.scenario import default_scenario  # noqa: E402

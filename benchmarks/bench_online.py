@@ -19,7 +19,7 @@ from _common import machine, table, write_atomic  # noqa: E402
 
 import axbycz  # noqa: E402
 from axbycz.engine.metrics import tangent_error  # noqa: E402
-from axbycz.online import OnlineCalibration  # noqa: E402
+from axbycz.online.online_calibration import OnlineCalibration  # noqa: E402
 from axbycz.sim.noise import isotropic_covariance  # noqa: E402
 from axbycz.sim.synthetic import random_problem  # noqa: E402
 

@@ -15,8 +15,8 @@ import time
 sys.path.insert(0, os.path.dirname(__file__))
 from _common import machine, table, write_atomic  # noqa: E402
 
-from axbycz.plan import Camera, plan_poses  # noqa: E402
-from axbycz.plan import random_visible_sigmas  # noqa: E402
+from axbycz.planning.planner import Camera, plan_poses  # noqa: E402
+from axbycz.planning.planner import random_visible_sigmas  # noqa: E402
 from axbycz.sim.scenario import default_scenario  # noqa: E402
 
 

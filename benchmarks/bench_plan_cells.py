@@ -27,9 +27,9 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import machine, table, write_atomic  # noqa: E402
 
-import axbycz.plan as pl  # noqa: E402
-from axbycz.plan_design import Selector, pose_noise, whitened_jacobians, with_pixel_noise  # noqa: E402
-from axbycz.plan_views import feasibility  # noqa: E402
+import axbycz.planning.planner as pl  # noqa: E402
+from axbycz.planning.design import Selector, pose_noise, whitened_jacobians, with_pixel_noise  # noqa: E402
+from axbycz.planning.candidates import feasibility  # noqa: E402
 from axbycz.kinematics import Arm  # noqa: E402
 from axbycz.presets import paper_covariances  # noqa: E402
 from axbycz.sim.scenario import default_scenario  # noqa: E402
@@ -71,7 +71,7 @@ def rotation_bound_anywhere(arm1, arm2, nominal, covs, mount, unknown: str, seed
     is at least the inverse of its information block, whose trace over N captures is at most N
     times the largest per-capture trace t(q) = tr(L_rot^T L_rot); with the block's eigenvalues
     summing to that, tr(inverse) >= 9 / (N max t).  max t: over the pool, then a local ascent
-    in joint space (axbycz.plan_views.feasibility's constraints) from its 20 best candidates."""
+    in joint space (axbycz.planning.candidates.feasibility's constraints) from its 20 best candidates."""
     model, unknowns = pl.planning_problem(arm2)
     nom = pl.nominal_poses(nominal, unknowns)
     cam = pl.Camera()

@@ -21,7 +21,7 @@ import axbycz  # noqa: E402
 from axbycz.engine.metrics import tangent_error  # noqa: E402
 from axbycz.sim.noise import isotropic_covariance  # noqa: E402
 from axbycz.sim.streams import simulate_streams  # noqa: E402
-from axbycz.stream_calibration import calibrate_streams  # noqa: E402
+from axbycz.streams.stream_calibration import calibrate_streams  # noqa: E402
 
 
 def main(argv=None) -> str:

@@ -14,8 +14,8 @@ import os
 import sys
 
 #: module -> the names documented (its __all__, in that order)
-MODULES = ("axbycz", "axbycz.handeye", "axbycz.online", "axbycz.plan", "axbycz.export", "axbycz.io",
-           "axbycz.result_io", "axbycz.streams", "axbycz.images", "axbycz.vision", "axbycz.camera", "axbycz.engine.correspondence", "axbycz.factors", "axbycz.kinematics", "axbycz.sim.efficiency")
+MODULES = ("axbycz", "axbycz.calibration", "axbycz.online.online_calibration", "axbycz.planning.planner", "axbycz.io.robot_exports", "axbycz.io.pose_files",
+           "axbycz.io.result_files", "axbycz.streams.pose_streams", "axbycz.vision.image_calibration", "axbycz.vision.targets", "axbycz.vision.camera", "axbycz.engine.correspondence", "axbycz.factors", "axbycz.kinematics", "axbycz.sim.efficiency")
 OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "api.md")
 
 

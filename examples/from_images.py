@@ -4,7 +4,7 @@ Renders the board as the camera sees it from n arm configurations (distortion, b
 noise; boards partly outside the image are not found and are skipped), writes the images and
 the robot's poses (one CSV row per image) to a folder, then, as a user would:
 
-1. ``axbycz.vision.detect`` finds the board's corners in each image;
+1. ``axbycz.vision.targets.detect`` finds the board's corners in each image;
 2. ``axbycz.calibrate_from_observations`` estimates X (flange -> camera), Y (base -> board)
    and the camera's intrinsics from the pixels, with their covariance;
 
@@ -21,10 +21,10 @@ import tempfile
 import numpy as np
 
 import axbycz
-from axbycz.io import xyzq_from_matrix
+from axbycz.io.pose_files import xyzq_from_matrix
 from axbycz.engine.metrics import pose_errors
 from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario
-from axbycz.vision import Board, detect
+from axbycz.vision.targets import Board, detect
 
 
 def write_capture(folder: str, seed: int, n: int) -> tuple:

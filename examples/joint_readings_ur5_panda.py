@@ -14,7 +14,7 @@ import numpy as np
 
 import axbycz
 from axbycz.engine.metrics import pose_errors
-from axbycz.report import format_pose
+from axbycz.report.text_report import format_pose
 from axbycz.sim.noise import encoder_noise, gaussian_noise, isotropic_covariance
 from axbycz.sim.scenario import default_scenario
 

@@ -73,7 +73,7 @@ def _problem(problem: str, cell: str, n: int, rng: np.random.Generator):
 
 def _fit(problem: str, m: dict, covs: dict | None):
     from axbycz.calibration import calibrate, calibrate_axyb
-    from axbycz.handeye import hand_eye, robot_world
+    from axbycz.calibration import hand_eye, robot_world
     kw = {} if covs is None else {f"cov_{k}": v for k, v in covs.items()}
     if problem == "AXB=YCZ":
         return calibrate(m["A"], m["B"], m["C"], **kw)

@@ -6,7 +6,7 @@
 * :class:`Renderer`: draws the board as a camera sees it: the board's texture (black and white
   squares, a white margin) sampled along each pixel's ray (distortion included), supersampled
   and averaged (anti-aliased), then blurred and with sensor noise; the detector of
-  axbycz.vision then finds it as it would in a real image.
+  axbycz.vision.targets then finds it as it would in a real image.
 * :func:`image_scenario`: arm poses and truth of the three problems (camera on the flange and a
   fixed board; a fixed camera and the board on the flange; AXB=YCZ), visible configurations of
   the simulated cells, the board's centre where the cells put their target.
@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.camera import CameraModel
-from axbycz.plan import Camera, candidate_pool
+from axbycz.vision.camera import CameraModel
+from axbycz.planning.planner import Camera, candidate_pool
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.scenario import default_scenario
-from axbycz.vision import Board, ImageCorners, Observations
+from axbycz.vision.targets import Board, ImageCorners, Observations
 
 __all__ = ["DEFAULT_CAMERA", "projected_corners", "Renderer", "ImageScenario", "image_scenario"]
 

@@ -12,8 +12,8 @@
 * **Sensor scale**: B's translations times ``scale`` (a focal length or depth bias).
 * **Capture protocols**: random visible poses, or trials with one arm still (``one_arm_still``).
 
-Poses are visible to the camera (axbycz.plan.Camera) and within the joint limits
-(axbycz.plan.candidate_pool).  Frames: A = base1 -> flange1, B = the target in the camera frame
+Poses are visible to the camera (axbycz.planning.planner.Camera) and within the joint limits
+(axbycz.planning.planner.candidate_pool).  Frames: A = base1 -> flange1, B = the target in the camera frame
 (what solvePnP returns), C = base2 -> flange2; robot-world (no arm 2): ``A X B = Y``, Y = base ->
 target.
 """
@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from axbycz.kinematics import Arm
-from axbycz.plan import Camera, candidate_pool
+from axbycz.planning.planner import Camera, candidate_pool
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.scenario import Scenario, default_scenario
 

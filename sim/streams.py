@@ -9,7 +9,7 @@ import numpy as np
 
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.synthetic import random_pose
-from axbycz.streams import Stream
+from axbycz.streams.pose_streams import Stream
 
 __all__ = ["SimulatedStreams", "simulate_streams", "smooth_trajectory"]
 

@@ -30,7 +30,7 @@ import numpy as np
 from axbycz.engine.bounds import crlb, crlb_sigmas
 from axbycz.calibration import calibrate
 from axbycz.errors import DegenerateDataError
-from axbycz.executors import map_tasks
+from axbycz.fleet.executors import map_tasks
 from axbycz.factors.measurements import pose3_list
 from axbycz.engine.initialization import initialize_axbycz
 from axbycz.engine.metrics import pose_errors
@@ -63,7 +63,7 @@ class StudyConfig:
     jobs: int | None = None
     arm1: str = "puma560"
     arm2: str = "puma560"
-    executor: str = "processes"        # or "dask" (axbycz.executors)
+    executor: str = "processes"        # or "dask" (axbycz.fleet.executors)
     scheduler: str | None = None       # a Dask scheduler address (default: a LocalCluster)
 
     def __post_init__(self):
@@ -251,7 +251,7 @@ def plot_study(rows: list, path: str) -> None:
     """The paper's Fig. 2 layout: RMS rotation (top) and translation (bottom) error vs N for X,
     Y, Z; color = noise level (red high, orange medium, blue low), marker/line = method; the
     bound as thin dotted black lines.  Saved as PNG."""
-    from axbycz.plots import require_matplotlib, save_figure
+    from axbycz.report.plots import require_matplotlib, save_figure
     plt = require_matplotlib()
     summary = summarize(rows)
     colors = {"high": "tab:red", "medium": "tab:orange", "low": "tab:blue"}

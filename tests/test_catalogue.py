@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.io import pose_columns, write_atomic, xyzq_from_matrix
+from axbycz.io.pose_files import pose_columns, write_atomic, xyzq_from_matrix
 
 MARK = "PRIOR"
 
@@ -57,7 +57,7 @@ def _cell(lines, row, col, value):
 
 
 def _invert_b(lines):
-    from axbycz.io import matrix_from_xyzq
+    from axbycz.io.pose_files import matrix_from_xyzq
     head = lines[0].split(",")
     cols = [head.index(c) for c in pose_columns("B")]
     out = [lines[0]]

@@ -8,7 +8,7 @@ import pytest
 
 import axbycz
 from axbycz.cli import main
-from axbycz.result_io import load_result
+from axbycz.io.result_files import load_result
 from axbycz.engine.metrics import tangent_error
 
 
@@ -152,7 +152,7 @@ def test_wrong_joint_count_and_missing_options(tmp_path, capsys):
 
 def test_degenerate_exit_3(tmp_path, capsys):
     import gtsam
-    from axbycz.io import write_pose_csv
+    from axbycz.io.pose_files import write_pose_csv
     from axbycz.sim.synthetic import random_pose
     rng = np.random.default_rng(0)
     X, Y, Z = (random_pose(rng) for _ in range(3))
@@ -231,7 +231,7 @@ def test_json_per_measurement_covariances(tmp_path):
 
 
 def _write(tmp_path, name, m):
-    from axbycz.io import write_pose_csv
+    from axbycz.io.pose_files import write_pose_csv
     path = tmp_path / name
     write_pose_csv(str(path), m["A"], m["B"], m["C"])
     return path
@@ -318,11 +318,11 @@ def test_progress_on_stderr_and_ctrl_c_exits_130(monkeypatch, capsys, tmp_path, 
     """A long call says what runs on stderr (not with --quiet); Ctrl-C is exit 130 with no
     traceback and no output."""
     import time as _time
-    import axbycz.cliutil as cliutil
-    monkeypatch.setattr(cliutil, "PROGRESS_AFTER", 0.05)
-    with cliutil.progress("working", quiet=False):
+    import axbycz.cli.common as common
+    monkeypatch.setattr(common, "PROGRESS_AFTER", 0.05)
+    with common.progress("working", quiet=False):
         _time.sleep(0.2)
-    with cliutil.progress("silent", quiet=True):
+    with common.progress("silent", quiet=True):
         _time.sleep(0.2)
     err = capsys.readouterr().err
     assert "axbycz: working: 0 s" in err and "silent" not in err
@@ -387,7 +387,7 @@ def test_kinematic_sigma_on_pnp_data_uses_the_camera_model_unless_a_model_is_giv
     """calibrate from joint readings with --kinematic-sigma on B from PnP: without --noise-model
     the library chooses (the camera model, noted); --noise-model isotropic keeps the isotropic
     model: the CLI passes the option only when given."""
-    from axbycz.io import write_joint_csv
+    from axbycz.io.pose_files import write_joint_csv
     from axbycz.sim.realistic import quantized, realistic_cell
 
     d = realistic_cell(60, np.random.default_rng(91_000))
@@ -437,7 +437,7 @@ def test_an_inversion_with_an_equivalent_fix_says_what_the_other_would_mean(tmp_
     """--invert B on a two-arm file: B inverted fits exactly as A and C exchanged would, with X
     and Z exchanged in meaning; the note says so (the wrong one of the two was silent)."""
     from axbycz.cli import main
-    from axbycz.io import load_dataset, write_pose_csv
+    from axbycz.io.pose_files import load_dataset, write_pose_csv
     src = tmp_path / "d.csv"
     assert main(["simulate", "--n", "20", "--seed", "3", "--out", str(src)]) == 0
     ds = load_dataset(str(src))

@@ -8,7 +8,7 @@ import pytest
 
 import axbycz
 from axbycz.errors import ImplausibleDataError
-from axbycz.handeye import hand_eye, robot_world
+from axbycz.calibration import hand_eye, robot_world
 from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance
 from axbycz.sim.protocols import eye_in_hand

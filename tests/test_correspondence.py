@@ -134,8 +134,8 @@ def test_bad_input_is_named():
 @pytest.mark.slow
 def test_cli_correspondence_unknown(tmp_path, capsys):
     from axbycz.cli import main
-    from axbycz.io import xyzq_from_matrix
-    from axbycz.result_io import load_result
+    from axbycz.io.pose_files import xyzq_from_matrix
+    from axbycz.io.result_files import load_result
 
     p, m, trial, rng = _capture(9, "medium")
     B = _scrambled(m["B"], trial, 1.0, rng)

@@ -7,9 +7,9 @@ import pytest
 
 from axbycz.cli import main
 from axbycz.errors import DataFormatError
-from axbycz.io import load_dataset, write_pose_csv
+from axbycz.io.pose_files import load_dataset, write_pose_csv
 from axbycz.sim.synthetic import random_problem
-from axbycz.streams import read_stream
+from axbycz.streams.pose_streams import read_stream
 
 
 @pytest.fixture

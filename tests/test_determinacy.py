@@ -152,7 +152,7 @@ def test_an_offset_longer_than_any_tool_is_warned_of():
     """The unknowns' magnitudes are evidence (issue 38, item 5): a robot-world file with the A and
     B columns exchanged fits exactly with X' = Y^-1, putting the camera a metre from the flange;
     the result warns of X's length and names the likely mistakes; the right file does not."""
-    from axbycz.handeye import robot_world
+    from axbycz.calibration import robot_world
     from axbycz.sim.protocols import eye_in_hand
     rng = np.random.default_rng(3)
     p = eye_in_hand(rng, 20)

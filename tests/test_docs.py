@@ -13,5 +13,5 @@ def test_api_reference_is_current():
     with open(os.path.join(ROOT, "docs", "api.md")) as f:
         text = f.read()
     assert "(no docstring)" not in text
-    for name in ("axbycz.calibrate(", "axbycz.hand_eye(", "axbycz.online.OnlineCalibration", "axbycz.load_dataset("):
+    for name in ("axbycz.calibrate(", "axbycz.hand_eye(", "axbycz.online.online_calibration.OnlineCalibration", "axbycz.load_dataset("):
         assert name in text, name

@@ -4,7 +4,7 @@ the full grid, two cells x three structures x N = 15, 30, 100, is benchmarks/ben
 import numpy as np
 import pytest
 
-from axbycz.handeye import hand_eye
+from axbycz.calibration import hand_eye
 from axbycz.sim.efficiency import CELLS, efficiency_trial, summarize_efficiency
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance
 from axbycz.sim.protocols import eye_in_hand

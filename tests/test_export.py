@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.export import FORMATS, export_transform, parse_frames
+from axbycz.io.robot_exports import FORMATS, export_transform, parse_frames
 
 T = gtsam.Pose3(gtsam.Rot3.RzRyRx(0.3, -1.1, 2.6), np.array([0.12, -0.034, 0.5678])).matrix()
 FRAMES = parse_frames("flange1=tool0,sensor=camera_link")
@@ -124,8 +124,8 @@ def test_truncated_results_and_unsafe_frame_options_are_named(tmp_path, capsys):
 
 
 def test_robot_world_y_is_exported_as_base_to_target(tmp_path, capsys):
-    from axbycz.handeye import robot_world
-    from axbycz.result_io import result_to_dict, save_result
+    from axbycz.calibration import robot_world
+    from axbycz.io.result_files import result_to_dict, save_result
     from axbycz.sim.protocols import eye_in_hand
     p = eye_in_hand(np.random.default_rng(3), 12)
     res = tmp_path / "rw.json"

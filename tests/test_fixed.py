@@ -9,7 +9,7 @@ import pytest
 import axbycz
 from axbycz.cli import main
 from axbycz.errors import ImplausibleDataError
-from axbycz.online import OnlineCalibration
+from axbycz.online.online_calibration import OnlineCalibration
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
 

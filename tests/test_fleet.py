@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.executors import map_tasks
+from axbycz.fleet.executors import map_tasks
 
 
 def _square(x):
@@ -69,7 +69,7 @@ def test_batch_and_study_identical_on_dask(tmp_path, fleet):
 
 _INTERRUPT_SCRIPT = """
 import os, signal, threading, time, sys
-from axbycz.executors import TasksInterrupted, map_tasks
+from axbycz.fleet.executors import TasksInterrupted, map_tasks
 def slow_square(x):
     time.sleep(0.2)
     return x * x

@@ -8,7 +8,7 @@ import pytest
 import axbycz
 from axbycz.cli import main
 from axbycz.errors import DegenerateDataError
-from axbycz.io import pose_columns, write_atomic, xyzq_from_matrix
+from axbycz.io.pose_files import pose_columns, write_atomic, xyzq_from_matrix
 from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import paper_noise
 from axbycz.sim.scenario import default_scenario

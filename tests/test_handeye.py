@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.handeye import hand_eye, robot_world
-from axbycz.io import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
+from axbycz.calibration import hand_eye, robot_world
+from axbycz.io.pose_files import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
 from axbycz.engine.metrics import nees, tangent_error
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance
 from axbycz.sim.synthetic import random_pose
@@ -88,7 +88,7 @@ def test_too_few_motions_is_the_same_error_as_calibrate_axxb():
 
 
 def test_online_covariance_by_name():
-    from axbycz.online import OnlineCalibration
+    from axbycz.online.online_calibration import OnlineCalibration
     X, T, A, B = _cell(20, 3)
     oc = OnlineCalibration("AX=YB", cov_A=CA, cov_B=CB)
     oc.add(A, np.linalg.inv(B))

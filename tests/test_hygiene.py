@@ -137,7 +137,7 @@ def test_messages_name_the_path_once_and_outliers_carry_lines(tmp_path, data, ca
         err = capsys.readouterr().err
         assert err.count(str(bad)) == 1, err
     # a gross outlier after two blank lines: the report and the JSON give its file line and index
-    from axbycz.io import load_dataset, write_pose_csv
+    from axbycz.io.pose_files import load_dataset, write_pose_csv
     ds = load_dataset(str(data))
     B = ds.poses["B"].copy()
     B[10, :3, 3] += 0.3

@@ -14,12 +14,12 @@ from gtsam.utils.numerical_derivative import numericalDerivative11
 
 cv2 = pytest.importorskip("cv2")
 
-from axbycz.camera import CameraModel, camera_info_yaml, load_camera, save_camera_info  # noqa: E402
+from axbycz.vision.camera import CameraModel, camera_info_yaml, load_camera, save_camera_info  # noqa: E402
 from axbycz.errors import DataFormatError  # noqa: E402
 from axbycz.factors.reprojection import CHAINS, project, reprojection_error, reprojection_factor  # noqa: E402
-from axbycz.images import calibrate_from_observations, pnp_poses  # noqa: E402
+from axbycz.vision.image_calibration import calibrate_from_observations, pnp_poses  # noqa: E402
 from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario, projected_corners  # noqa: E402
-from axbycz.vision import Board, Observations, detect, parse_board, read_corners, write_corners  # noqa: E402
+from axbycz.vision.targets import Board, Observations, detect, parse_board, read_corners, write_corners  # noqa: E402
 
 K9 = DEFAULT_CAMERA.params
 BOARD = Board.chessboard(9, 6, 0.025)
@@ -427,7 +427,7 @@ def test_from_rendered_images_end_to_end(rendered):
 
 # ----------------------------------------------------------------------------- CLI
 def _write_poses(path, sc, names=None, with_c=False):
-    from axbycz.io import xyzq_from_matrix
+    from axbycz.io.pose_files import xyzq_from_matrix
 
     cols = [f"A_{c}" for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
     if with_c:
@@ -441,7 +441,7 @@ def _write_poses(path, sc, names=None, with_c=False):
 
 def test_cli_from_corners_writes_result_and_exports(tmp_path, capsys):
     from axbycz.cli import main
-    from axbycz.result_io import load_result
+    from axbycz.io.result_files import load_result
 
     rng = np.random.default_rng(9)
     sc = image_scenario(14, rng, arm_sigma=(1e-4, 1e-4))
@@ -481,7 +481,7 @@ def test_cli_from_corners_writes_result_and_exports(tmp_path, capsys):
 @pytest.mark.slow
 def test_cli_from_images_eye_to_hand(tmp_path, capsys):
     from axbycz.cli import main
-    from axbycz.result_io import load_result
+    from axbycz.io.result_files import load_result
 
     rng = np.random.default_rng(10)
     sc = image_scenario(12, rng, problem="eye_to_hand", arm_sigma=(1e-4, 1e-4))
@@ -505,7 +505,7 @@ def test_cli_from_images_eye_to_hand(tmp_path, capsys):
 @pytest.mark.slow
 def test_image_residual_plot(tmp_path):
     pytest.importorskip("matplotlib")
-    from axbycz.plots import plot_image_residuals
+    from axbycz.report.plots import plot_image_residuals
 
     rng = np.random.default_rng(14)
     sc = image_scenario(8, rng)
@@ -526,7 +526,7 @@ def test_planning_from_pixels_predicts_the_pixel_fit():
     predicted X sigma (from the corners' PnP information) is what calibrate_from_observations
     reports on those captures (within 10%)."""
     from axbycz.kinematics import Arm
-    from axbycz.plan import Camera, plan_poses
+    from axbycz.planning.planner import Camera, plan_poses
     from axbycz.sim.noise import gaussian_noise
 
     X = gtsam.Pose3(gtsam.Rot3.Rz(0.3), np.array([0.0, 0.05, 0.06]))
@@ -615,7 +615,7 @@ def test_rendered_images_pixel_fit_is_honest_and_beats_the_usual_pipeline():
     from scipy.stats import chi2
 
     from axbycz import robot_world
-    from axbycz.camera import calibrate_intrinsics
+    from axbycz.vision.camera import calibrate_intrinsics
     from axbycz.sim.baselines import HAND_EYE_METHODS, BaselineFailed, opencv_hand_eye
 
     sets = 16
@@ -659,7 +659,7 @@ def test_rendered_images_pixel_fit_is_honest_and_beats_the_usual_pipeline():
 def test_charuco_partial_views_calibrate():
     """A ChArUco board seen close, partly outside most images: the corners found (by id) in every
     image are used; X within a few sigma of the truth, the intrinsics estimated."""
-    from axbycz.plan import Camera
+    from axbycz.planning.planner import Camera
 
     board = Board.charuco(7, 5, 0.04, 0.03)
     rng = np.random.default_rng(40)
@@ -682,7 +682,7 @@ def test_intrinsics_from_calibrate_camera_are_refined_by_default():
     mean NEES of X in band over 8 rendered sets, while fixed is far above it."""
     from scipy.stats import chi2
 
-    from axbycz.camera import calibrate_intrinsics
+    from axbycz.vision.camera import calibrate_intrinsics
 
     renderer = Renderer(DEFAULT_CAMERA, supersample=2)
     nees: dict = {"default": [], "fixed": []}

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.io import QUAT_REFUSE, QUAT_WARN, DataFormatError, load_dataset, pose_columns, write_pose_csv, xyzq_from_matrix
-from axbycz.truth import read_truth, write_truth
+from axbycz.io.pose_files import QUAT_REFUSE, QUAT_WARN, DataFormatError, load_dataset, pose_columns, write_pose_csv, xyzq_from_matrix
+from axbycz.io.truth_files import read_truth, write_truth
 from axbycz.sim.synthetic import random_problem
 
 
@@ -84,7 +84,7 @@ def test_normalized_quaternions_are_one_note_per_pose(tmp_path):
     """50 rows whose quaternions are printed to 5 digits: one note per pose with the count, the
     largest deviation and the first 20 lines, no warning (normalizing changes no answer)."""
     rng = np.random.default_rng(3)
-    from axbycz.io import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
+    from axbycz.io.pose_files import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
     p = random_problem(50, rng)
     rows = [[round(x, 5) for x in xyzq_from_matrix(a) + xyzq_from_matrix(b) + xyzq_from_matrix(c)]
             for a, b, c in zip(*(p.measurements[k] for k in "ABC"))]
@@ -99,7 +99,7 @@ def test_normalized_quaternions_are_one_note_per_pose(tmp_path):
 def test_units_mm_applies_to_json_files_too(tmp_path):
     """--units mm (PoseFormat(units="mm")) on a JSON file: its translations read as millimetres
     (it was ignored, and the refusal then advised the --units mm already given)."""
-    from axbycz.io import PoseFormat, load_dataset, write_pose_json
+    from axbycz.io.pose_files import PoseFormat, load_dataset, write_pose_json
     rng = np.random.default_rng(0)
     T = np.array([np.eye(4)] * 3)
     T[:, :3, 3] = rng.uniform(-500, 500, (3, 3))

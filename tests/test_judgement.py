@@ -5,9 +5,9 @@ import pytest
 
 import axbycz
 from axbycz.errors import ImplausibleDataError
-from axbycz.handeye import robot_world
+from axbycz.calibration import robot_world
 from axbycz.engine.metrics import nees, tangent_error
-from axbycz.report import format_report
+from axbycz.report.text_report import format_report
 from axbycz.sim.noise import gaussian_noise, isotropic_covariance, shared_gaussian_noise
 from axbycz.sim.protocols import one_arm_still
 from axbycz.sim.synthetic import random_pose

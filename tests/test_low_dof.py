@@ -7,8 +7,8 @@ import pytest
 
 import axbycz
 from axbycz.errors import DegenerateDataError
-from axbycz.handeye import robot_world
-from axbycz.io import pose_columns, write_atomic, xyzq_from_matrix
+from axbycz.calibration import robot_world
+from axbycz.io.pose_files import pose_columns, write_atomic, xyzq_from_matrix
 from axbycz.engine.metrics import tangent_error
 from axbycz.presets import isotropic_covariance
 from axbycz.sim.noise import gaussian_noise
@@ -122,7 +122,7 @@ def test_holds_and_priors_are_checked_and_refused_where_they_do_not_apply():
             axbycz.calibrate_axyb(A, B, hold=hold)
     with pytest.raises(ValueError, match="symmetric positive definite"):
         axbycz.calibrate_axyb(A, B, prior={"Y": (truth["Y"], np.zeros((6, 6)))})
-    from axbycz.online import OnlineCalibration
+    from axbycz.online.online_calibration import OnlineCalibration
     with pytest.raises(ValueError, match="not to an online calibration"):
         OnlineCalibration("AX=YB", hold={"X": {"tz": 0.1}})
 
@@ -156,7 +156,7 @@ def test_the_result_file_and_every_export_say_what_was_held(tmp_path, capsys):
     import json
 
     from axbycz.cli import main
-    from axbycz.export import FORMATS
+    from axbycz.io.robot_exports import FORMATS
     path, _ = _scara_file(tmp_path, 5)
     out = tmp_path / "r.json"
     assert main(["robot-world", str(path), "--hold", "X.tz=0.05", "--quiet", "--out", str(out)]) == 0

@@ -6,7 +6,7 @@ import pytest
 import axbycz
 from axbycz.errors import DegenerateDataError
 from axbycz.engine.metrics import tangent_error
-from axbycz.online import OnlineCalibration
+from axbycz.online.online_calibration import OnlineCalibration
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_pose, random_problem
 
@@ -160,7 +160,7 @@ def test_online_bad_input():
     (dict(reweight_tol=-1.0), ValueError, "reweight_tol must be a number > 0"),
 ])
 def test_online_options_are_checked_when_made(kw, error, message):
-    from axbycz.online import OnlineCalibration
+    from axbycz.online.online_calibration import OnlineCalibration
     with pytest.raises(error, match=message):
         OnlineCalibration(**kw)
 

@@ -5,8 +5,8 @@ import pytest
 import axbycz
 from axbycz.cli import main
 from axbycz.engine.metrics import tangent_error
-from axbycz.plan import Camera, next_best, plan_poses, poses_needed
-from axbycz.plan import random_visible_sigmas
+from axbycz.planning.planner import Camera, next_best, plan_poses, poses_needed
+from axbycz.planning.planner import random_visible_sigmas
 from axbycz.presets import paper_covariances
 from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.scenario import default_scenario
@@ -179,7 +179,7 @@ def test_plan_rejects_collisions_with_urdf_geometry():
 
 
 def test_next_best_from_an_online_calibration(cell):
-    from axbycz.online import OnlineCalibration
+    from axbycz.online.online_calibration import OnlineCalibration
     covs = paper_covariances("medium")
     rng = np.random.default_rng(9)
     d = cell.sample(10, rng)
@@ -228,8 +228,8 @@ def test_plan_reports_its_distance_from_the_best_possible(cell):
     plan's and random ones), and the D-optimal plan chosen from the pool is within a few percent
     of it; moved in joint space (the default) the plan goes below it, its configurations within
     the limits and seen, and the notes say which."""
-    from axbycz.plan_design import Selector, pose_noise, whitened_jacobians
-    import axbycz.plan as pl
+    from axbycz.planning.design import Selector, pose_noise, whitened_jacobians
+    import axbycz.planning.planner as pl
 
     pooled = plan_poses(cell.arm1, cell.arm2, cell.truth, 10, "medium", seed=3, candidates=400, refine=False)
     assert pooled.optimality is not None and 1.0 <= pooled.optimality < 1.1
@@ -265,7 +265,7 @@ def test_next_best_starts_from_the_online_calibrations_current_information(cell)
     """next_best(existing=OnlineCalibration) plans from ISAM2's information of the measurements
     added so far (not a stale result of the first ones): the plan's information is the online
     one plus the capture's."""
-    from axbycz.online import OnlineCalibration
+    from axbycz.online.online_calibration import OnlineCalibration
 
     covs = paper_covariances("medium")
     rng = np.random.default_rng(8)
@@ -306,7 +306,7 @@ def test_minimax_criterion_gains_are_its_scores_and_its_bound_holds():
     traces of the inverse information): the vectorized gains equal the score after adding each
     candidate, and the relaxation bound (the best convex combination of the blocks) is below
     the score of every subset tried."""
-    from axbycz.plan_design import Selector
+    from axbycz.planning.design import Selector
 
     rng = np.random.default_rng(0)
     L = rng.normal(size=(60, 6, 12))
@@ -333,14 +333,14 @@ def test_minimax_criterion_gains_are_its_scores_and_its_bound_holds():
 
 
 def test_the_plan_states_the_floor_no_captures_go_below():
-    """The trace bound (plan_design.capture_floor) is below the predicted sigmas of every subset
+    """The trace bound (axbycz.planning.design.capture_floor) is below the predicted sigmas of every subset
     of the captures it is taken over; with a fixed sensor and the target on a UR5 (eye to hand)
     each capture gives X's rotation the same information, so the plan for X sits on the floor
     and its note says so."""
     import gtsam
 
     from axbycz.kinematics import Arm
-    from axbycz.plan_design import capture_floor, predicted_sigmas
+    from axbycz.planning.design import capture_floor, predicted_sigmas
 
     rng = np.random.default_rng(1)
     L = rng.normal(size=(40, 6, 12))
@@ -364,7 +364,7 @@ def test_plan_poses_takes_arm_names_and_names_bad_noise():
     semi-definite, or noise that is zero on every pose, is a ValueError naming it (it was a
     LinAlgError, and all-zero noise a plan of infinities)."""
     from axbycz.cli import main
-    from axbycz.plan import plan_poses
+    from axbycz.planning.planner import plan_poses
     from axbycz.sim.scenario import default_scenario
     s = default_scenario()
     p = plan_poses("puma560", "puma560", s.truth, 4, noise="medium", candidates=60, refine=False, exchange=False)

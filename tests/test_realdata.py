@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from axbycz.cli import main
-from axbycz.streams import read_stream
+from axbycz.streams.pose_streams import read_stream
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "eth"
 PRIME = REAL / "prime_sense_1"

@@ -6,7 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from axbycz.cli import main
 from axbycz.compat.opencv import calibrate_hand_eye, calibrate_robot_world_hand_eye
-from axbycz.io import PoseFormat, load_dataset, write_pose_csv
+from axbycz.io.pose_files import PoseFormat, load_dataset, write_pose_csv
 from axbycz.engine.metrics import tangent_error
 from axbycz.sim.synthetic import random_pose, random_problem
 
@@ -85,7 +85,7 @@ def test_opencv_front_end_matches_the_truth_and_opencv():
 def test_degrees_read_as_radians_are_refused_with_the_fix(tmp_path, written, read):
     """Angles read as radians beyond 2 pi cannot be radians: refused, the message naming the
     pose, the columns and the format that reads them (which then reads the true poses)."""
-    from axbycz.io import DataFormatError
+    from axbycz.io.pose_files import DataFormatError
     p = random_problem(12, np.random.default_rng(3)).measurements
     deg = PoseFormat("m", written)
 

@@ -8,7 +8,7 @@ import pytest
 import axbycz
 from axbycz.cli import main
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.io import write_pose_csv
+from axbycz.io.pose_files import write_pose_csv
 from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axxb_problem, random_axyb_problem, random_problem
@@ -51,7 +51,7 @@ def test_scale_estimated_with_noise_within_its_sigma(problem):
     for k in p.truth:
         xi = tangent_error(r.estimates[k], p.truth[k])
         assert np.all(np.abs(xi) < 4 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
-    from axbycz.report import format_report
+    from axbycz.report.text_report import format_report
     assert "scale of B's translations (estimated)" in format_report(r)
 
 

@@ -7,12 +7,12 @@ import pytest
 
 import axbycz
 from axbycz.cli import main
-from axbycz.io import DataFormatError, xyzq_from_matrix
+from axbycz.io.pose_files import DataFormatError, xyzq_from_matrix
 from axbycz.engine.metrics import tangent_error
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.streams import simulate_streams
-from axbycz.stream_calibration import calibrate_streams
-from axbycz.streams import (Stream, correlation_offset, interpolate, read_bag, read_stamped_csv, read_stream,
+from axbycz.streams.stream_calibration import calibrate_streams
+from axbycz.streams.pose_streams import (Stream, correlation_offset, interpolate, read_bag, read_stamped_csv, read_stream,
                             read_tum, synchronize)
 
 COV_ROBOT, COV_SENSOR = isotropic_covariance(2e-4, 1e-4), isotropic_covariance(1e-3, 1e-3)
@@ -135,7 +135,7 @@ def test_clocks_apart_by_more_than_the_recordings_overlap_are_aligned():
     then estimates the offset to 1 ms and within 4 sigma, X and Y within 4 sigma of the truth,
     with a note saying how the clocks were aligned; the wide search itself finds the shift to
     a few ms."""
-    from axbycz.streams import overlap_seconds, wide_correlation_offset
+    from axbycz.streams.pose_streams import overlap_seconds, wide_correlation_offset
 
     sim = simulate_streams(15.0, seed=4, problem="AX=YB", offsets={"A": 100.0}, cov_robot=COV_ROBOT,
                            cov_sensor=COV_SENSOR)

@@ -8,7 +8,7 @@ Output files are written only by a successful run, atomically, so a failed run l
 existing output untouched.  A run longer than 2 s says so on stderr every 5 s (not with --quiet).
 
 One module per command (calibrate, simulate, plan, export, study; demo and batch with the parser
-in main), each parse -> call the library -> report; the shared adapter is axbycz.cliutil.
+in main), each parse -> call the library -> report; the shared adapter is axbycz.cli.common.
 """
 from __future__ import annotations
 

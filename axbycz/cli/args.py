@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 
-from axbycz.cliutil import UsageError
+from axbycz.cli.common import UsageError
 
 def ranged(kind, lo=None, hi=None, *, lo_open=False, hi_open=False):
     """An argparse type: ``kind`` (int or float) within [lo, hi] (open ends where asked), its
@@ -70,7 +70,7 @@ def int_list(text: str, what: str) -> tuple:
 
 
 def pose_arg(text: str, what: str) -> np.ndarray:
-    from axbycz.io import matrix_from_xyzq
+    from axbycz.io.pose_files import matrix_from_xyzq
     try:
         v = [float(x) for x in text.split(",")]
     except ValueError:
@@ -150,7 +150,7 @@ def parse_holds(specs) -> dict:
 
 def parse_priors(specs) -> dict:
     """``["X=result.json", ...]`` -> ``{"X": (pose, covariance)}`` from earlier result files."""
-    from axbycz.result_io import load_result
+    from axbycz.io.result_files import load_result
     out = {}
     for spec in specs:
         name, eq, path = spec.partition("=")
@@ -166,6 +166,6 @@ def parse_priors(specs) -> dict:
 
 def truth_for(args):
     """The true X, Y, Z of ``--truth FILE`` (None without it)."""
-    from axbycz.truth import read_truth
+    from axbycz.io.truth_files import read_truth
     path = getattr(args, "truth", None)
     return read_truth(path) if path else None

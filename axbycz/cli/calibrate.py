@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from axbycz.cliutil import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes,
+from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes,
                             print_report, progress)
 from axbycz.cli.args import SIGMA, HelpFormatter, fit_options, mm_deg, parse_noise, pose_arg, ranged, truth_for
 from axbycz.cli.streams import calibrate_streams_command
@@ -67,7 +67,7 @@ def _line_hint(msg: str, ds) -> str:
 
 def _special_case(ds, args, problem: str):
     """hand-eye (AX=XB from absolute poses) or robot-world (A X B = Y) on a pose file."""
-    from axbycz.handeye import hand_eye, robot_world
+    from axbycz.calibration import hand_eye, robot_world
     guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
              for k in "XY" if getattr(args, f"guess_{k}", None)}
     noise = parse_noise(args.noise, ("A", "B"))
@@ -181,8 +181,8 @@ def _has_pose_columns(path: str, pose: str) -> bool:
 def cmd_calibrate(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
-    from axbycz.io import load_dataset
-    from axbycz.result_io import result_to_dict
+    from axbycz.io.pose_files import load_dataset
+    from axbycz.io.result_files import result_to_dict
     from axbycz.cli.images import cmd_images, uses_images
     if uses_images(args):
         return cmd_images(args, out)
@@ -199,7 +199,7 @@ def cmd_calibrate(args, out=None) -> int:
         raise UsageError("--time-offset applies to --stream inputs")
     t0 = time.perf_counter()
     fmt = check_outputs(args, [args.data] + ([args.truth] if getattr(args, "truth", None) else []))
-    from axbycz.export import parse_frames
+    from axbycz.io.robot_exports import parse_frames
     try:
         frames = parse_frames(getattr(args, "frames", None))
     except ValueError as exc:
@@ -207,7 +207,7 @@ def cmd_calibrate(args, out=None) -> int:
     # with the result document on stdout, the report goes to stderr
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     problem = getattr(args, "problem", "AXB=YCZ")
-    from axbycz.io import PoseFormat
+    from axbycz.io.pose_files import PoseFormat
     try:
         fmt_in = PoseFormat(args.units, args.rotation, args.quat_order)
     except ValueError as exc:
@@ -240,7 +240,7 @@ def cmd_calibrate(args, out=None) -> int:
             msg = (f"implausible data with --invert {n}: the loop fits {exc.factor:.3g}x better without it, "  # type: ignore[attr-defined]
                    f"so {n} was right as given; drop --invert {n}")
         if getattr(exc, "findings", None) is not None and getattr(exc, "cause", None) is None:
-            from axbycz.readings import better_euler_sequence
+            from axbycz.io.euler_sequence import better_euler_sequence
             loop = "AXB=YCZ" if problem == "AXB=YCZ" else "AXB=Y"
             found = better_euler_sequence(ds.path, loop, fmt_in, parse_prefixes(args.prefix), tuple(ds.poses))
             if found is not None:
@@ -276,7 +276,7 @@ def cmd_calibrate(args, out=None) -> int:
                           extra=extra, lines=lines)
     emit_result(args, data, fmt, report_to)
     if args.plot:
-        from axbycz.plots import plot_residuals
+        from axbycz.report.plots import plot_residuals
         plot_residuals(result, args.plot, lines=lines)
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)

@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import sys
 
-from axbycz.cliutil import EXIT_OK, UsageError, guard_outputs
-from axbycz.export import CAMERA_FORMAT, DEFAULT_FRAMES, FORMATS as EXPORT_FORMATS
+from axbycz.cli.common import EXIT_OK, UsageError, guard_outputs
+from axbycz.io.robot_exports import CAMERA_FORMAT, DEFAULT_FRAMES, FORMATS as EXPORT_FORMATS
 from axbycz.cli.args import HelpFormatter
 
 def cmd_export(args, out=None) -> int:
     """Write one calibrated transform in a robot format: to --out, or to stdout (nothing else)."""
     out = out or sys.stdout
-    from axbycz.export import export_transform, frames_of, parse_frames
-    from axbycz.io import write_atomic
-    from axbycz.result_io import load_result
+    from axbycz.io.robot_exports import export_transform, frames_of, parse_frames
+    from axbycz.io.pose_files import write_atomic
+    from axbycz.io.result_files import load_result
     guard_outputs({"--out": (args.out, None)}, [args.result])
     stored = load_result(args.result)
     if args.to == CAMERA_FORMAT:
-        from axbycz.export import export_camera
+        from axbycz.vision.camera import export_camera
         text = export_camera(stored.data, args.result)
         write_atomic(args.out, text) if args.out else out.write(text)
         return EXIT_OK

@@ -14,7 +14,7 @@ import os
 import sys
 import time
 
-from axbycz.cliutil import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress
+from axbycz.cli.common import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress
 
 __all__ = ["add_image_options", "uses_images", "cmd_images"]
 
@@ -80,12 +80,12 @@ def _refuse_pose_options(args) -> None:
 def cmd_images(args, out=None) -> int:
     out = out or sys.stdout
     import axbycz
-    from axbycz.export import parse_frames
-    from axbycz.images import calibrate_from_observations
-    from axbycz.io import PoseFormat, load_dataset
-    from axbycz.report import format_image_report
-    from axbycz.result_io import image_result_to_dict
-    from axbycz.vision import detect, parse_board, read_corners
+    from axbycz.io.robot_exports import parse_frames
+    from axbycz.vision.image_calibration import calibrate_from_observations
+    from axbycz.io.pose_files import PoseFormat, load_dataset
+    from axbycz.report.text_report import format_image_report
+    from axbycz.io.result_files import image_result_to_dict
+    from axbycz.vision.targets import detect, parse_board, read_corners
 
     t0 = time.perf_counter()
     if args.data:
@@ -107,7 +107,7 @@ def cmd_images(args, out=None) -> int:
         raise UsageError(str(exc)) from None
     size = _image_size(args.image_size)
     hold = tuple(h.strip() for h in (args.hold_intrinsics or "").split(",") if h.strip())
-    from axbycz.camera import INTRINSICS
+    from axbycz.vision.camera import INTRINSICS
     if any(h not in INTRINSICS for h in hold):
         raise UsageError(f"--hold-intrinsics: expected names from {','.join(INTRINSICS)}, got {args.hold_intrinsics!r}")
     inputs = [args.poses] + [p for p in (args.corners, args.camera) if p]
@@ -136,7 +136,7 @@ def cmd_images(args, out=None) -> int:
         print(f"warning: {w}", file=sys.stderr)
     truth = None
     if getattr(args, "truth", None):
-        from axbycz.truth import read_truth
+        from axbycz.io.truth_files import read_truth
         truth = read_truth(args.truth)
     source = args.images or args.corners
     if args.quiet:
@@ -149,7 +149,7 @@ def cmd_images(args, out=None) -> int:
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)
     emit_result(args, data, fmt, report_to)
     if args.plot:
-        from axbycz.plots import plot_image_residuals
+        from axbycz.report.plots import plot_image_residuals
         plot_image_residuals(result, obs, args.plot, images=args.images)
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)

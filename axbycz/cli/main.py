@@ -7,7 +7,7 @@ import argparse
 import os
 import sys
 
-from axbycz.cliutil import (EXIT_DEGENERATE, EXIT_IMPLAUSIBLE, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, UsageError,
+from axbycz.cli.common import (EXIT_DEGENERATE, EXIT_IMPLAUSIBLE, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, UsageError,
                             guard_outputs)
 from axbycz.cli.args import COUNT, HelpFormatter
 from axbycz.cli.calibrate import CALIBRATE_EXAMPLES, HANDEYE_EXAMPLES, add_calibrate_parser, cmd_calibrate
@@ -47,8 +47,8 @@ def add_batch_parser(sub) -> None:
 
 def cmd_batch(args, out=None) -> int:
     out = out or sys.stdout
-    from axbycz.batch import run_batch, summary_csv
-    from axbycz.io import write_atomic
+    from axbycz.fleet.batch_runs import run_batch, summary_csv
+    from axbycz.io.pose_files import write_atomic
     if os.path.exists(args.out_dir) and not os.path.isdir(args.out_dir):
         raise UsageError(f"--out-dir {args.out_dir}: a file, not a folder")
     stems = [os.path.splitext(os.path.basename(f))[0] for f in args.files]
@@ -178,7 +178,7 @@ def batch_calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
     import contextlib
     import io
 
-    from axbycz.batch import result_path, summary_row
+    from axbycz.fleet.batch_runs import result_path, summary_row
     out = result_path(path, out_dir)
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):

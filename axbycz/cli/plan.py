@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from axbycz.cliutil import EXIT_OK, UsageError, guard_outputs
+from axbycz.cli.common import EXIT_OK, UsageError, guard_outputs
 from axbycz.cli.args import COUNT, HelpFormatter, SEED, parse_noise, ranged
 
 PLAN_EXAMPLES = """examples:
@@ -21,9 +21,9 @@ Cramer-Rao bound, as in the study).  Without --nominal the bundled default cell'
 
 def cmd_plan(args, out=None) -> int:
     out = out or sys.stdout
-    from axbycz.io import write_atomic
+    from axbycz.io.pose_files import write_atomic
     from axbycz.kinematics import Arm
-    from axbycz.plan import Camera, plan_poses
+    from axbycz.planning.planner import Camera, plan_poses
     try:
         lo, hi = (float(v) for v in args.range.split(","))
     except ValueError:
@@ -50,8 +50,8 @@ def cmd_plan(args, out=None) -> int:
     if args.camera or args.board:
         if not (args.camera and args.board):
             raise UsageError("planning from pixels needs both --camera FILE and --board SPEC")
-        from axbycz.camera import load_camera
-        from axbycz.vision import parse_board
+        from axbycz.vision.camera import load_camera
+        from axbycz.vision.targets import parse_board
         try:
             pixels = dict(intrinsics=load_camera(args.camera), board=parse_board(args.board),
                           pixel_sigma=args.pixel_sigma)
@@ -86,7 +86,7 @@ def cmd_plan(args, out=None) -> int:
     else:
         print(text, file=out, end="")
     if args.plot:
-        from axbycz.plots import plot_plan
+        from axbycz.report.plots import plot_plan
         plot_plan(plan, args.plot, arm1=arm1, arm2=arm2, nominal=nominal, noise=noise, camera=camera, seed=args.seed,
                   mount=args.mount or "eye_in_hand", collision=args.collision)
         print(f"plot written to {args.plot}", file=out)

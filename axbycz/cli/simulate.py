@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 
-from axbycz.cliutil import EXIT_OK, UsageError, guard_outputs
+from axbycz.cli.common import EXIT_OK, UsageError, guard_outputs
 from axbycz.cli.args import COUNT, HelpFormatter, SEED, SIGMA, ranged
 
 SIMULATE_EXAMPLES = """examples:
@@ -20,8 +20,8 @@ Writes the dataset (CSV or JSON, by the extension of --out) and the truth next t
 
 def cmd_simulate(args, out=None) -> int:
     out = out or sys.stdout
-    from axbycz.io import write_joint_csv, write_pose_csv, write_pose_json
-    from axbycz.truth import truth_path, write_truth
+    from axbycz.io.pose_files import write_joint_csv, write_pose_csv, write_pose_json
+    from axbycz.io.truth_files import truth_path, write_truth
     from axbycz.sim.dataset import simulate
     if args.encoder_sigma is not None and not args.joints:
         raise UsageError("--encoder-sigma is the encoder noise of joint readings: add --joints")

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from axbycz.cliutil import EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, print_report, progress
+from axbycz.cli.common import EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, print_report, progress
 from axbycz.cli.args import fit_options, parse_noise, truth_for
 
 __all__ = ["calibrate_streams_command"]
@@ -47,8 +47,8 @@ def _fixed_offsets(text):
 def calibrate_streams_command(args, out):
     """--stream NAME=SPEC ...: timestamped streams, B the sensor clock."""
     import axbycz
-    from axbycz.result_io import result_to_dict
-    from axbycz.stream_calibration import calibrate_streams
+    from axbycz.io.result_files import result_to_dict
+    from axbycz.streams.stream_calibration import calibrate_streams
     t0 = time.perf_counter()
     specs = {}
     for item in args.stream:
@@ -72,7 +72,7 @@ def calibrate_streams_command(args, out):
     fmt = check_outputs(args, inputs)
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     truth = truth_for(args)
-    from axbycz.streams import read_stream
+    from axbycz.streams.pose_streams import read_stream
     streams = {k: read_stream(v) for k, v in specs.items()}
     for name in dict.fromkeys(getattr(args, "invert", None) or []):
         if name not in streams:

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from axbycz.cliutil import EXIT_OK, guard_outputs
+from axbycz.cli.common import EXIT_OK, guard_outputs
 from axbycz.cli.args import COUNT, HelpFormatter, SEED, int_list, joined
 
 STUDY_EXAMPLES = """examples:
@@ -24,7 +24,7 @@ and prints RMS errors and RMS / bound per cell.
 
 def cmd_study(args, out=None) -> int:
     out = out or sys.stdout
-    from axbycz.io import write_atomic
+    from axbycz.io.pose_files import write_atomic
     from axbycz.sim.study import StudyConfig, format_summary, plot_study, rows_to_csv, run_study, summarize
     cfg = StudyConfig(trials=args.trials, ns=int_list(joined(args.ns), "--ns"),
                       levels=tuple(joined(args.levels).split(",")), methods=tuple(joined(args.methods).split(",")),

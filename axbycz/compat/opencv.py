@@ -22,7 +22,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from axbycz.handeye import hand_eye, robot_world
+from axbycz.calibration import hand_eye, robot_world
 
 __all__ = ["calibrate_hand_eye", "calibrate_robot_world_hand_eye"]
 
@@ -52,7 +52,7 @@ def calibrate_hand_eye(R_gripper2base, t_gripper2base, R_target2cam, t_target2ca
                        cov_target=None, **kwargs) -> tuple:
     """As ``cv2.calibrateHandEye``: returns (R_cam2gripper, t_cam2gripper (3x1), covariance 6x6 of
     the cam -> gripper transform, the CalibrationResult).  ``cov_gripper``, ``cov_target``: the
-    poses' noise (axbycz's cov_A, cov_B); kwargs as axbycz.handeye.hand_eye (pairs, robust, ...)."""
+    poses' noise (axbycz's cov_A, cov_B); kwargs as axbycz.calibration.hand_eye (pairs, robust, ...)."""
     A = _poses(R_gripper2base, t_gripper2base, "R_gripper2base")
     B = _poses(R_target2cam, t_target2cam, "R_target2cam")
     r = hand_eye(A, B, cov_A=cov_gripper, cov_B=cov_target, **kwargs)

@@ -11,13 +11,30 @@ Stages, each a function, the data flowing one way (see :func:`solve`), one modul
       -> check_misspecified (judgement) -> the result (pipeline)
 
 Several measurement blocks on shared variables (placements, robots or tools; joint readings as
-variables) run each block through :func:`solve`, then the joint stage (joint):
+variables) run each block through :func:`solve`, then the joint stage (blocks):
 a :class:`JointProblem` (named variables, measurement blocks, priors, the options) and its one
 solve, :func:`solve_joint`.
 
-The modules import one way: params (options, constants), problems (SPECS), inputs, fit,
-covariance, checks, judgement, pipeline; joint (on params only).  A new problem is a ProblemSpec in problems; a new
-stage a function in its module, called from :func:`solve`.
+The modules in four groups; a module imports only modules of its own group or earlier ones:
+
+1. foundations, importing no other engine module: ``stats`` (scipy's distributions),
+   ``threads`` (BLAS threads in a public call), ``linear`` (closed forms, the seed paper's
+   method), ``graph`` (keys, factors, values), ``optimizer`` (GTSAM's LM), ``residuals``,
+   ``marginals``, ``shared_errors`` (errors shared between records), ``correspondence``
+   (pairing recovered);
+2. built on them: ``validation`` (poses and covariances checked), ``metrics`` (errors against
+   a truth), ``reml``, ``noise_estimation`` (the residual noise model, its variance
+   components), ``observability`` (which directions the data determine), ``bounds`` (Fisher
+   information, Cramer-Rao), ``mistakes`` (the plausibility limits, the usual mistakes),
+   ``initialization``;
+3. options and problems: ``params`` (CalibrationParams, constants), ``constraints`` (holds,
+   priors), ``problems`` (SPECS);
+4. the stages: ``inputs``, ``fit``, ``covariance``, ``checks``, ``judgement``, ``pipeline``
+   (:func:`solve`); ``blocks`` (several blocks on shared variables, :func:`solve_joint`) and
+   ``groups`` (placements, robots, tools as blocks).
+
+A new problem is a ProblemSpec in problems; a new stage a function in its module, called from
+:func:`solve`.
 
 * **Noise.**  Given covariances of the measured poses are propagated to each measurement's
   residual at the current estimate (axbycz.factors.loop).  Poses whose noise is not given

@@ -278,7 +278,7 @@ def calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, estimate:
     velocities) read from streams: with ``estimate`` each gets a time-shift variable in the
     graph (axbycz.factors.loop.LoopModel.shifted), in ``r.time_shifts`` with its sigma and last
     in the joint covariance; else the velocities only serve the score test of a clock offset
-    left unestimated (for axbycz.stream_calibration)."""
+    left unestimated (for axbycz.streams.stream_calibration)."""
     spec = SPECS[problem]
     covs = {m: options.pop(f"cov_{m}", None) for m in spec.model.measurements}
     return solve(spec, {m: arrays[m] for m in spec.model.measurements}, covs, guess, robust, method, params,

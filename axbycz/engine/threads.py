@@ -7,7 +7,7 @@ time, and far longer walls when the other cores are busy.  Every public call is 
 :func:`blas_limited`: the BLAS and OpenMP libraries loaded in the process (numpy's and
 scipy's OpenBLAS, MKL, libgomp, ...; found by threadpoolctl) run single-threaded for the call
 and get their own thread counts back afterwards.  Nested calls enter the limit once.  Work that should use
-several cores (fleets, Monte Carlo studies) runs one process per core (axbycz.executors).
+several cores (fleets, Monte Carlo studies) runs one process per core (axbycz.fleet.executors).
 
 The limit is the process's: two Python threads calibrating at once share it, and the last to
 return restores the count.

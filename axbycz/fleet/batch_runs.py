@@ -48,7 +48,7 @@ def run_batch(files, out_dir: str, worker: Callable, options=(), *, jobs: int | 
     options)`` (a module-level function: it runs in other processes) calibrates one file into
     :func:`result_path` and returns its :func:`summary_row`.  After Ctrl-C (every worker
     stopped) the files not finished get the status "interrupted" and complete is False."""
-    from axbycz.executors import TasksInterrupted, map_tasks
+    from axbycz.fleet.executors import TasksInterrupted, map_tasks
     started = time.time()
     try:
         return map_tasks(worker, [(f, out_dir, tuple(options)) for f in files], jobs=jobs,

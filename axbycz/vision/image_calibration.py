@@ -26,7 +26,7 @@ The covariance is the joint marginal of the unknowns and the intrinsics under th
 noise: 6x6 per pose in GTSAM's Pose3 tangent at the estimate (right perturbation ``T Exp(xi)``,
 ``xi = [rot; trans]``), 9x9 for the intrinsics in INTRINSICS order (px for fx, fy, cx, cy).
 
-The pixel stage is in axbycz.pixel_fit; this module the entry point, the pose stage and the result.
+The pixel stage is in axbycz.vision.pixel_stage; this module the entry point, the pose stage and the result.
 """
 from __future__ import annotations
 
@@ -37,17 +37,17 @@ import gtsam
 import numpy as np
 
 from axbycz.engine.threads import blas_limited
-from axbycz.camera import CameraModel, calibrate_intrinsics, load_camera
+from axbycz.vision.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
 from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.reprojection import CHAINS, INTRINSICS
 from axbycz.result import CalibrationResult
 from axbycz.engine.validation import as_pose_array
-from axbycz.image_result import ImageCalibrationResult
-from axbycz.pnp import MIN_CORNERS, PnPPoses, pnp_poses
-from axbycz.vision import Board, Observations
-from axbycz.pixel_fit import PIXEL_FLOOR, PixelFit, PoseStage, arms_of, pixel_stage, unknowns_of
+from axbycz.vision.image_result import ImageCalibrationResult
+from axbycz.vision.pnp import MIN_CORNERS, PnPPoses, pnp_poses
+from axbycz.vision.targets import Board, Observations
+from axbycz.vision.pixel_stage import PIXEL_FLOOR, PixelFit, PoseStage, arms_of, pixel_stage, unknowns_of
 
 __all__ = ["PROBLEMS", "ImageCalibrationResult", "calibrate_from_observations", "pnp_poses", "PnPPoses"]
 
@@ -65,7 +65,7 @@ def _pose_fit(problem: str, A, B, C, options: dict) -> CalibrationResult:
     rows are the images, its scale the board's size, an inverted pose the other mount)."""
     from axbycz.calibration import calibrate, calibrate_axyb
     from axbycz.errors import ImplausibleDataError
-    from axbycz.handeye import robot_world
+    from axbycz.calibration import robot_world
 
     try:
         if problem == "eye_in_hand":
@@ -179,7 +179,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     Parameters
     ----------
     A : (N, 4, 4) base1 -> flange1 per image (metres)
-    observations : Observations (axbycz.vision.detect or read_corners)
+    observations : Observations (axbycz.vision.targets.detect or read_corners)
     board : the target (default: the observations' board)
     problem : "eye_in_hand" (camera on the flange, target fixed: X = flange -> camera, Y = base ->
         target), "eye_to_hand" (camera fixed, target on the flange: X = flange -> target, Y = base
@@ -202,7 +202,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     if problem not in PROBLEMS:
         raise ValueError(f"problem must be one of {PROBLEMS}, got {problem!r}")
     if not isinstance(observations, Observations):
-        raise TypeError("observations must be axbycz.vision.Observations (from detect() or read_corners())")
+        raise TypeError("observations must be axbycz.vision.targets.Observations (from detect() or read_corners())")
     obs = observations
     given_camera = camera is not None
     if board is not None and board != obs.board:

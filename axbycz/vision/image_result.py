@@ -1,4 +1,4 @@
-"""The result of a calibration from images (axbycz.images.calibrate_from_observations): data,
+"""The result of a calibration from images (axbycz.vision.image_calibration.calibrate_from_observations): data,
 indexed by name; covariances 6x6 per pose in GTSAM's Pose3 tangent at the estimate (right
 perturbation ``T Exp(xi)``, ``xi = [rot; trans]``), 9x9 for the camera in INTRINSICS order."""
 from __future__ import annotations
@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.camera import CameraModel
+from axbycz.vision.camera import CameraModel
 from axbycz.factors.reprojection import INTRINSICS
 from axbycz.result import CalibrationResult
 

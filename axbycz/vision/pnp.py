@@ -1,5 +1,5 @@
 """Each image's target pose by PnP, with its covariance from the corners: the poses a
-calibration from images starts from (axbycz.images).  B = the target in the camera frame
+calibration from images starts from (axbycz.vision.image_calibration).  B = the target in the camera frame
 (OpenCV's target2cam); covariances in GTSAM's Pose3 tangent of B (right perturbation, rotation
 first), per unit pixel variance."""
 from __future__ import annotations
@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from axbycz.camera import CameraModel
-from axbycz.vision import Observations
+from axbycz.vision.camera import CameraModel
+from axbycz.vision.targets import Observations
 
 __all__ = ["PnPPoses", "pnp_poses", "MIN_CORNERS"]
 

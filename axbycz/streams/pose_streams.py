@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.csvfile import csv_rows
-from axbycz.io import DataFormatError, PoseFormat
+from axbycz.io.csv_dialect import csv_rows
+from axbycz.io.pose_files import DataFormatError, PoseFormat
 
 __all__ = ["Stream", "read_tum", "read_stamped_csv", "read_bag", "read_stream", "Synchronized",
            "synchronize", "interpolate", "correlation_offset", "wide_correlation_offset", "overlap_seconds",
@@ -103,7 +103,7 @@ class Stream:
 
 def _pose_of(v, where: str) -> np.ndarray:
     """4x4 pose of (x, y, z, qx, qy, qz, qw): the quaternion check and normalization of the pose
-    files (axbycz.io.PoseFormat; a stream keeps no warnings of its own)."""
+    files (axbycz.io.pose_files.PoseFormat; a stream keeps no warnings of its own)."""
     if not all(math.isfinite(x) for x in v):
         raise DataFormatError(f"{where}: non-finite value")
     return PoseFormat().matrix(list(v), where, [], "pose")

@@ -1,4 +1,4 @@
-"""Human-readable reports of calibration results (text; plots are in axbycz.plots).
+"""Human-readable reports of calibration results (text; plots are in axbycz.report.plots).
 
 Translations in millimetres, rotations as axis-angle in degrees and as a quaternion
 (x, y, z, w); uncertainties 1-sigma and 3-sigma per axis of GTSAM's Pose3 tangent at the
@@ -176,7 +176,7 @@ def _closing(result, truth: dict | None) -> list:
 
 
 def format_image_report(result, *, source: str = "", truth: dict | None = None) -> str:
-    """The text report of a calibration from images (axbycz.images.ImageCalibrationResult):
+    """The text report of a calibration from images (axbycz.vision.image_calibration.ImageCalibrationResult):
     the unknowns and the camera with their 1-sigma, the pixel fit, the images left out."""
     from axbycz.factors.reprojection import INTRINSICS
 

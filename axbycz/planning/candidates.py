@@ -2,7 +2,7 @@
 pixels with intrinsics and a board), the candidate pool of joint configurations the arms reach
 within their limits where the sensor sees the target, collisions rejected on request.
 
-Part of the planner (axbycz.plan: the method is in its docstring).
+Part of the planner (axbycz.planning.planner: the method is in its docstring).
 """
 from __future__ import annotations
 
@@ -22,8 +22,8 @@ class Camera:
     within ``range_m`` and ``fov_deg / 2`` of the +z axis, and whose +z normal points back at
     the sensor within ``max_incidence_deg``.
 
-    With ``intrinsics`` (axbycz.camera.CameraModel, with its image size) and ``board``
-    (axbycz.vision.Board) the target frame is the board's own (OpenCV's: origin at its first
+    With ``intrinsics`` (axbycz.vision.camera.CameraModel, with its image size) and ``board``
+    (axbycz.vision.targets.Board) the target frame is the board's own (OpenCV's: origin at its first
     corner, z away from a camera that sees the printed side; the frame calibrate_from_observations
     reports), the cone and incidence tests apply to its centre and printed side
     (:meth:`Board.centre_pose`), the camera sees the whole board in its image (every point in
@@ -123,7 +123,7 @@ def feasibility(arm1, arm2, nominal: dict, sensor: Camera, margin: float = 0.05,
     poses at the nominal unknowns ({"A", "B"(, "C")}: (k, 4, 4)) and ``ok`` (k,) True where
     both arms are within their limits (``margin`` rad inside), the sensor sees the target and,
     with ``collision``, neither arm collides (URDF geometry).  The candidate pool and the
-    joint-space refinement (axbycz.plan_refine) both use it."""
+    joint-space refinement (axbycz.planning.joint_refine) both use it."""
     notes = notes if notes is not None else []
     free = _collision_filter(arm1, arm2, nominal, notes) if collision else None
     X, Y = nominal["X"].matrix(), nominal["Y"].matrix()

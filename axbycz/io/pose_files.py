@@ -1,4 +1,4 @@
-"""Measurement files: reading (CSV, JSON) and writing them (a simulation's truth file: axbycz.truth).
+"""Measurement files: reading (CSV, JSON) and writing them (a simulation's truth file: axbycz.io.truth_files).
 
 Pose CSV: a header row, one measurement per row, each pose as named columns
 ``P_x,P_y,P_z,P_qx,P_qy,P_qz,P_qw`` (metres, unit quaternion, P in A, B, C); column order is
@@ -8,7 +8,7 @@ free and other columns are ignored.  Joint CSV: ``q1_0..q1_{n-1}``, ``q2_0..q2_{
 
 Every file is written atomically (temporary file, then rename), so a failed run never
 overwrites or truncates an earlier output.  Result files (the schema of a CalibrationResult
-on disk) live in :mod:`axbycz.result_io`.
+on disk) live in :mod:`axbycz.io.result_files`.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from axbycz.csvfile import csv_rows
+from axbycz.io.csv_dialect import csv_rows
 from axbycz.errors import DataFormatError
 
 __all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pose_csv", "write_pose_csv",

@@ -17,7 +17,7 @@ import numpy as np
 from axbycz.errors import DataFormatError
 from axbycz.factors.reprojection import INTRINSICS, project
 
-__all__ = ["CameraModel", "load_camera", "camera_info_yaml", "save_camera_info", "calibrate_intrinsics", "INTRINSICS"]
+__all__ = ["CameraModel", "load_camera", "camera_info_yaml", "export_camera", "save_camera_info", "calibrate_intrinsics", "INTRINSICS"]
 
 
 @dataclass(frozen=True)
@@ -179,7 +179,7 @@ def load_camera(path: str) -> CameraModel:
         except json.JSONDecodeError as e:
             raise DataFormatError(f"{path}: not valid JSON ({e})") from None
     else:
-        from axbycz.result_io import yaml_module
+        from axbycz.io.result_files import yaml_module
 
         try:
             data = yaml_module().safe_load(text)
@@ -213,9 +213,23 @@ def camera_info_yaml(camera: CameraModel, cov: np.ndarray | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def export_camera(data: dict, where: str = "the result file") -> str:
+    """The ROS camera_info YAML of a calibration-from-images result's ``camera`` entry (its
+    9x9 covariance, when estimated, as a comment)."""
+    cam = data.get("camera")
+    if not isinstance(cam, dict):
+        raise ValueError(f"{where}: no camera (only a calibration from images has intrinsics)")
+    try:
+        model = CameraModel.from_params(cam["params"], cam.get("size"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: camera: {exc}") from None
+    cov = cam.get("covariance")
+    return camera_info_yaml(model, None if cov is None else np.array(cov, dtype=float))
+
+
 def save_camera_info(path: str, camera: CameraModel, cov: np.ndarray | None = None) -> None:
     """Write ``camera`` as a ROS camera_info YAML, atomically."""
-    from axbycz.io import write_atomic
+    from axbycz.io.pose_files import write_atomic
 
     write_atomic(path, camera_info_yaml(camera, cov))
 

@@ -98,17 +98,17 @@ def check_outputs(args, inputs) -> str:
     fmt = args.format or by_ext or "json"
     guard_outputs({"--out": (args.out, "result"), "--plot": (getattr(args, "plot", None), "plot")}, inputs)
     if fmt == "yaml":
-        from axbycz.result_io import yaml_module
+        from axbycz.io.result_files import yaml_module
         yaml_module()
     if getattr(args, "plot", None):
-        from axbycz.plots import require_matplotlib
+        from axbycz.report.plots import require_matplotlib
         require_matplotlib()
     return fmt
 
 
 def emit_result(args, data: dict, fmt: str, out) -> None:
     """The result document: to --out (atomically), or to stdout for --out - or --format alone."""
-    from axbycz.result_io import dumps_result, save_result
+    from axbycz.io.result_files import dumps_result, save_result
     if args.out and args.out != "-":
         save_result(args.out, data, fmt)
         if not args.quiet:
@@ -119,7 +119,7 @@ def emit_result(args, data: dict, fmt: str, out) -> None:
 
 def print_report(args, result, report_to, **kw) -> None:
     """The report (its warnings in it), or with --quiet the warnings alone on stderr."""
-    from axbycz.report import format_report
+    from axbycz.report.text_report import format_report
     if not args.quiet:
         print(format_report(result, **kw), file=report_to)
         return

@@ -11,7 +11,7 @@ import os
 import numpy as np
 
 from axbycz.errors import DataFormatError
-from axbycz.io import write_atomic
+from axbycz.io.pose_files import write_atomic
 
 __all__ = ["truth_path", "write_truth", "read_truth"]
 

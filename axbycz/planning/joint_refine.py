@@ -6,17 +6,17 @@ the best captures lie between its points: on the two-PUMA cell and the UR5 eye-i
 captures, and moving each planned configuration in joint space takes 15 of them below that
 (benchmarks/results_plan_cells.md).  Each pass proposes, for each capture in turn, random
 moves of both configurations (Gaussian, a step shrinking from ``STEP_START`` to ``STEP_END`` rad
-over the passes), keeps those the planner's rule allows (axbycz.plan_views.feasibility:
+over the passes), keeps those the planner's rule allows (axbycz.planning.candidates.feasibility:
 limits, visibility, collisions) and takes the one that improves the criterion most with the
 other captures held (the Selector's Woodbury gains), if any does.
 
-Part of the planner (axbycz.plan: the method is in its docstring).
+Part of the planner (axbycz.planning.planner: the method is in its docstring).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from axbycz.plan_design import Selector
+from axbycz.planning.design import Selector
 
 __all__ = ["PASSES", "PROPOSALS", "STEP_START", "STEP_END", "refine_in_joint_space"]
 
@@ -36,9 +36,9 @@ def refine_in_joint_space(sel: Selector, L: np.ndarray, q1: np.ndarray, q2: np.n
     ----------
     sel : Selector whose criterion, weights and prior (information of earlier measurements) are
         the plan's; its candidate Jacobians are not used
-    L : (n, 6, p) whitened Jacobians of the n captures (plan_design.whitened_jacobians)
+    L : (n, 6, p) whitened Jacobians of the n captures (planning.design.whitened_jacobians)
     q1, q2 : (n, dof1), (n, dof2) their configurations (rad; dof2 = 0 for AX=YB)
-    check : ``(q1, q2) -> (poses, ok)``, axbycz.plan_views.feasibility
+    check : ``(q1, q2) -> (poses, ok)``, axbycz.planning.candidates.feasibility
     jacobians : ``poses -> (k, 6, p)`` the whitened Jacobians of measured poses
     rng : the proposals' generator (the plan's seed: deterministic)
 

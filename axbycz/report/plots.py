@@ -5,7 +5,7 @@ import io as _io
 
 import numpy as np
 
-from axbycz.io import write_atomic
+from axbycz.io.pose_files import write_atomic
 from axbycz.result import CalibrationResult
 from axbycz.engine.stats import chi2_quantile
 
@@ -59,7 +59,7 @@ def plot_plan(plan, path: str, *, arm1, arm2, nominal, noise, camera, seed: int 
     """Predicted 1-sigma (rotation deg, translation mm) of each unknown against the number of
     captures: the plan (in capture order) and the median of random visible sets (drawn as the
     plan's candidates: the same mount and collision filter)."""
-    from axbycz.plan import random_visible_sigmas
+    from axbycz.planning.planner import random_visible_sigmas
     plt = require_matplotlib()
     n = len(plan.predicted_by_step)
     unknowns = list(plan.predicted)
@@ -85,7 +85,7 @@ def plot_plan(plan, path: str, *, arm1, arm2, nominal, noise, camera, seed: int 
 
 def plot_image_residuals(result, observations, path: str, *, images=None, worst: int = 2,
                          magnify: float = 20.0) -> None:
-    """A calibration from images (axbycz.images.ImageCalibrationResult) as a PNG: the
+    """A calibration from images (axbycz.vision.image_calibration.ImageCalibrationResult) as a PNG: the
     reprojection RMS of every image used (px), and for the ``worst`` images the detected
     corners (circles) against the fit's (crosses), the residuals drawn ``magnify`` times long,
     corners left out in orange.  ``images``: image name -> array or file, or a folder (the

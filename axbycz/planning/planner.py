@@ -10,7 +10,7 @@ sensor on arm 1's flange sees the target: distance within range, off-axis angle 
 the field of view, the target's +z normal facing the sensor within ``max_incidence``), picks
 greedily the candidate that most improves the criterion, then exchanges (Fedorov) selected
 and unselected ones while that improves it, then moves each selected capture in joint space
-while that improves it, under the same constraints (axbycz.plan_refine; ``refine=False`` keeps
+while that improves it, under the same constraints (axbycz.planning.joint_refine; ``refine=False`` keeps
 the pool's), and orders the final set greedily (capture order: each prefix is as good as the
 greedy can make it).
 
@@ -34,7 +34,7 @@ With ``collision=True`` candidates in self-collision or arm-arm collision are re
 URDF's collision geometry (axbycz.kinematics.collision: Pinocchio and coal, the SRDF's disabled
 pairs); arms without geometry are not checked (the plan's ``notes`` say so).
 
-Modules: axbycz.plan_views (the sensor and the candidates), axbycz.plan_design (information,
+Modules: axbycz.planning.candidates (the sensor and the candidates), axbycz.planning.design (information,
 selection, bound); this one the entry points and the Plan.
 """
 from __future__ import annotations
@@ -47,9 +47,9 @@ import numpy as np
 from axbycz.engine.threads import blas_limited
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.axyb import AXYB
-from axbycz.plan_refine import refine_in_joint_space
-from axbycz.plan_views import Camera, MOUNTS, as_matrix, candidate_pool, feasibility
-from axbycz.plan_design import (CRITERIA, Selector, capture_floor, pose_noise, predicted_sigmas, prior_information,
+from axbycz.planning.joint_refine import refine_in_joint_space
+from axbycz.planning.candidates import Camera, MOUNTS, as_matrix, candidate_pool, feasibility
+from axbycz.planning.design import (CRITERIA, Selector, capture_floor, pose_noise, predicted_sigmas, prior_information,
                                 whitened_jacobians, with_pixel_noise)
 from axbycz.engine.validation import as_covariances
 
@@ -81,7 +81,7 @@ class Plan:
 def nominal_poses(nominal, unknowns) -> dict:
     """X, Y(, Z) as gtsam.Pose3 from a dict, a CalibrationResult or a StoredResult / file."""
     if isinstance(nominal, str):
-        from axbycz.result_io import load_result
+        from axbycz.io.result_files import load_result
         nominal = load_result(nominal)
     if hasattr(nominal, "pose"):
         return {k: nominal.pose(k) for k in unknowns}
@@ -162,7 +162,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
         through Pinocchio and coal; arms without it, such as the DH PUMA 560, are not checked and
         the plan's ``notes`` say so)
     refine : after the selection, move each capture in joint space while that improves the
-        criterion, under the same constraints (axbycz.plan_refine): the plan may leave the pool
+        criterion, under the same constraints (axbycz.planning.joint_refine): the plan may leave the pool
     """
     if arm2 is None and cov_C is not None:
         raise ValueError("cov_C: without arm2 the plan is for AX=YB, which has no C")
@@ -223,7 +223,7 @@ def plan_poses(arm1, arm2, nominal, n: int, noise=None, *, cov_A=None, cov_B=Non
         Q1, Q2, Lc, moved = refine_in_joint_space(sel, Lc, Q1, Q2, check, lambda ps: jacobians(ps, []), rng)
         if moved:
             notes.append(f"{moved} move(s) in joint space took the captures off the candidate pool where that "
-                         f"improved the criterion (axbycz.plan_refine)")
+                         f"improved the criterion (axbycz.planning.joint_refine)")
     # capture order: greedy among the chosen
     order_sel = Selector(Lc, sel.prior, criterion, unknowns, sel.weights)
     order = order_sel.greedy(len(chosen))

@@ -13,7 +13,7 @@ from dataclasses import replace
 
 from axbycz.engine import loop_misfit
 from axbycz.errors import DataFormatError
-from axbycz.io import PoseFormat, load_dataset
+from axbycz.io.pose_files import PoseFormat, load_dataset
 from axbycz.engine.mistakes import FIT_FACTOR
 
 __all__ = ["EULER_SEQUENCES", "better_euler_sequence"]

@@ -91,7 +91,7 @@ class Board:
 
     def centre_pose(self) -> np.ndarray:
         """4x4 pose of the board frame in the *target frame* of planning and simulation
-        (axbycz.plan.Camera, axbycz.sim): that frame's origin at the board's centre and its z
+        (axbycz.planning.planner.Camera, axbycz.sim): that frame's origin at the board's centre and its z
         axis towards a camera that sees the printed side (the board's own z points away):
         ``P_target = Rx(pi) (P_board - centre)``."""
         T = np.eye(4)
@@ -347,7 +347,7 @@ def detect(images, board: Board, names=None) -> Observations:
 def read_corners(path: str, board: Board, size: tuple | None = None) -> Observations:
     """Detections from a CSV with a header ``image, point_id, u, v`` (pixels, OpenCV's
     convention; one row per point found; images in order of first appearance)."""
-    from axbycz.csvfile import csv_rows
+    from axbycz.io.csv_dialect import csv_rows
 
     if not os.path.isfile(path):
         raise DataFormatError(f"{path}: no such corners file")
@@ -394,7 +394,7 @@ def read_corners(path: str, board: Board, size: tuple | None = None) -> Observat
 
 def write_corners(path: str, obs: Observations) -> None:
     """Write detections as the CSV :func:`read_corners` reads, atomically."""
-    from axbycz.io import write_atomic
+    from axbycz.io.pose_files import write_atomic
 
     lines = ["image,point_id,u,v"]
     for im in obs.images:

@@ -3,7 +3,7 @@ corners (the arms' poses as variables with priors, the intrinsics a Vector varia
 the pixel noise from the fit's redundancy, outlier corners and images (PixelFit), from the
 pose stage's result (PoseStage).
 
-Part of axbycz.images (its docstring has the method).
+Part of axbycz.vision.image_calibration (its docstring has the method).
 """
 from __future__ import annotations
 
@@ -13,13 +13,13 @@ import gtsam
 import numpy as np
 from scipy.stats import chi2
 
-from axbycz.camera import CameraModel
+from axbycz.vision.camera import CameraModel
 from axbycz.errors import DegenerateDataError
 from axbycz.factors.reprojection import CHAINS, INTRINSICS, reprojection_factor
 from axbycz.engine.optimizer import optimize
 from axbycz.result import CalibrationResult
-from axbycz.pnp import MIN_CORNERS, PnPPoses
-from axbycz.vision import Observations
+from axbycz.vision.pnp import MIN_CORNERS, PnPPoses
+from axbycz.vision.targets import Observations
 
 __all__ = ["PoseStage", "PixelFit", "pixel_stage"]
 

@@ -14,7 +14,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from axbycz.io import write_atomic, xyzq_from_matrix
+from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 from axbycz.engine.validation import as_pose3
 
@@ -93,7 +93,7 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
 
 
 def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", extra: dict | None = None) -> dict:
-    """A calibration from images (axbycz.images.ImageCalibrationResult) as plain data: the poses
+    """A calibration from images (axbycz.vision.image_calibration.ImageCalibrationResult) as plain data: the poses
     as result_to_dict writes them, the camera (params in INTRINSICS order, 9x9 covariance when
     estimated), the pixel statistics and the pose stage's noise."""
     from axbycz.factors.reprojection import INTRINSICS

@@ -542,7 +542,7 @@ class OnlineCalibration:
         """ISAM2's current joint information of the estimated parameters (the unknowns' 6
         columns each in ``model.unknowns`` order, then the scale when estimated): the inverse
         of their joint marginal covariance, over the measurements in ISAM2 (what a planner
-        starts from: axbycz.plan.next_best)."""
+        starts from: axbycz.planning.planner.next_best)."""
         self._require_ready()
         assert self._isam is not None
         keys = gtsam.KeyVector([self.keys[k] for k in self._names])

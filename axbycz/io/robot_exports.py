@@ -19,7 +19,7 @@ import re
 
 import numpy as np
 
-__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "CAMERA_FORMAT", "export_camera", "frames_of", "frame_roles", "export_transform",
+__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "CAMERA_FORMAT", "frames_of", "frame_roles", "export_transform",
            "parse_frames", "check_frames"]
 
 DEFAULT_FRAMES = {"base1": "base1", "flange1": "flange1", "sensor": "sensor", "base2": "base2",
@@ -169,19 +169,3 @@ def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str
             f"   data: [ {', '.join(_f(v) for v in R.reshape(-1))} ]\n"
             "t: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n"
             f"   data: [ {', '.join(_f(v) for v in t)} ]\n")
-
-
-def export_camera(data: dict, where: str = "the result file") -> str:
-    """The ROS camera_info YAML of a calibration-from-images result's ``camera`` entry (its
-    9x9 covariance, when estimated, as a comment)."""
-    from axbycz.camera import CameraModel, camera_info_yaml
-
-    cam = data.get("camera")
-    if not isinstance(cam, dict):
-        raise ValueError(f"{where}: no camera (only a calibration from images has intrinsics)")
-    try:
-        model = CameraModel.from_params(cam["params"], cam.get("size"))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: camera: {exc}") from None
-    cov = cam.get("covariance")
-    return camera_info_yaml(model, None if cov is None else np.array(cov, dtype=float))

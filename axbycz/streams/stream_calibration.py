@@ -1,7 +1,7 @@
 """calibrate_streams(): calibration from unsynchronized, timestamped pose streams.
 
 The sensor stream B is the clock; the robot streams are interpolated at its stamps
-(axbycz.streams.synchronize).  With ``time_offset="estimate"`` each robot stream's offset
+(axbycz.streams.pose_streams.synchronize).  With ``time_offset="estimate"`` each robot stream's offset
 (seconds added to its stamps to put them on the sensor clock) is initialized by the
 cross-correlation of angular speeds (robot-world AXB=Y; AXB=YCZ from zero: its sensor turns with both arms,
 so its angular speed is neither arm's) and refined as variables of the graph: a robot pose read
@@ -25,7 +25,7 @@ from axbycz.engine.threads import blas_limited
 from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, calibrate_shifted, loop_misfit, resolve_params
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.result import CalibrationResult
-from axbycz.streams import (MAX_GAP_PERIODS, Stream, correlation_offset, overlap_seconds, read_stream, synchronize,
+from axbycz.streams.pose_streams import (MAX_GAP_PERIODS, Stream, correlation_offset, overlap_seconds, read_stream, synchronize,
                             wide_correlation_offset)
 
 __all__ = ["calibrate_streams", "OFFSET_TOL", "MAX_ROUNDS", "ROUND_ITERATIONS"]
@@ -52,10 +52,10 @@ def _problem_of(names) -> str:
 def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods: float = MAX_GAP_PERIODS,
                       max_offset: float = 0.5, offset_start: dict | None = None, **kwargs) -> CalibrationResult:
     """Calibrate from timestamped streams: name ("A", "B", "C"; B the sensor and the clock)
-    -> Stream or a file spec for :func:`axbycz.streams.read_stream`.
+    -> Stream or a file spec for :func:`axbycz.streams.pose_streams.read_stream`.
 
     B is what the sensor reports in every problem: the target (A, B: the fixed target of the
-    robot-world loop A X B = Y, Y = base -> target, as :func:`axbycz.handeye.robot_world`;
+    robot-world loop A X B = Y, Y = base -> target, as :func:`axbycz.calibration.robot_world`;
     AXB=YCZ: the tool) in the sensor frame.
     A and C are base -> flange.
 

@@ -3,7 +3,7 @@ unknowns), the pose noise (presets, covariances, pixels), the criteria (D or an 
 blocks), greedy selection and Fedorov exchange (Selector), the continuous relaxation's lower
 bound (Frank-Wolfe), and the predicted sigmas.
 
-Part of the planner (axbycz.plan: the method is in its docstring).
+Part of the planner (axbycz.planning.planner: the method is in its docstring).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from axbycz.factors.measurements import measurement_stack
 from axbycz.engine.noise_estimation import ResidualNoise
 from axbycz.presets import PAPER_LEVELS, paper_covariances
 from axbycz.engine.residuals import residuals_and_jacobians
-from axbycz.plan_views import Camera
+from axbycz.planning.candidates import Camera
 
 __all__ = ["predicted_sigmas", "capture_floor", "Selector", "CRITERIA"]
 
@@ -287,7 +287,7 @@ class Selector:
     def optimality_of(self, M: np.ndarray, n: int) -> float:
         """The criterion of information M (n captures, wherever they are) over the lower bound
         for any n of the candidates: below 1 where the captures beat every n of the pool
-        (moved off it in joint space, axbycz.plan_refine)."""
+        (moved off it in joint space, axbycz.planning.joint_refine)."""
         score, bound = self.score(M), self.lower_bound(n)
         if self.criterion == "D":
             return float(math.exp((score - bound) / self.L.shape[-1]))      # det ratio, per parameter

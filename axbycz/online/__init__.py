@@ -1,0 +1,2 @@
+"""Online calibration: measurements arrive one by one or in chunks, the estimate follows on
+ISAM2 (``online_calibration``: :class:`OnlineCalibration`)."""
