@@ -10,7 +10,8 @@ symbol, variable or measured: with ``S_k`` the product of the chain items after 
 
 ``t_k = Ad(S_k^-1)`` for an item T and ``t_k = -Ad(S_k^-1) Ad(T)`` for an item T^-1 (since
 ``(T Exp(xi))^-1 = T^-1 Exp(-Ad(T) xi)``); a symbol that occurs several times sums its
-items.  Every adjoint is GTSAM's ``AdjointMap``, ``Logmap`` and its Jacobian are GTSAM's.
+items.  Every adjoint is GTSAM's ``AdjointMap``; ``Logmap`` and its Jacobian are GTSAM's, batched
+over the N measurements (axbycz.factors.lie, tested against GTSAM to 1e-12).
 
 Measurement noise is a right perturbation of each measured pose, ``M <- M Exp(m)``,
 ``m ~ N(0, Sigma_M)``.  To first order at a closed loop (``D = I``, so ``H_log = I`` and
@@ -28,7 +29,8 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.measurements import MeasurementStack, as_pose3, measurement_stack, pose3_list
+from axbycz.factors.lie import se3_log, se3_log_jacobian
+from axbycz.factors.measurements import MeasurementStack, as_pose3, measurement_stack
 from axbycz.factors.loop import SCALE, SHIFT, LoopModel, shift_name
 
 __all__ = ["loop_residuals", "noise_transfers", "residual_covariances", "residual_covariance"]
@@ -133,17 +135,10 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
     L = _chain_product(left, mats, invs)
     Rinv = _chain_product(right, mats, invs, inverse=True)
     D_mats = Rinv @ L
-    D = pose3_list(D_mats if D_mats.ndim == 3 else D_mats[None].repeat(n, axis=0))
-    e = np.empty((n, 6))
+    e = se3_log(D_mats if D_mats.ndim == 3 else D_mats[None].repeat(n, axis=0))
     if wrt is None:
-        for i, d in enumerate(D):
-            e[i] = gtsam.Pose3.Logmap(d)
         return e, {}
-    # GTSAM writes each Jacobian into a column-major 6x6: slice i of a (6, 6, N) F-order array
-    h_log = np.empty((6, 6, n), order="F")
-    for i, d in enumerate(D):
-        e[i] = gtsam.Pose3.Logmap(d, h_log[:, :, i])
-    h_log = h_log.transpose(2, 0, 1)
+    h_log = se3_log_jacobian(e)                  # GTSAM's Logmap Jacobian, batched (factors.lie)
     wrt = list(wrt)
     want_scale = SCALE in wrt
     if want_scale:

@@ -12,7 +12,8 @@ from typing import Mapping
 import gtsam
 import numpy as np
 
-__all__ = ["pose3_list", "as_pose3", "MeasurementStack", "measurement_stack", "batch_adjoints", "right_perturbed"]
+__all__ = ["pose3_list", "as_pose3", "MeasurementStack", "measurement_stack", "batch_adjoints", "rigid_inverses",
+           "right_perturbed"]
 
 
 def pose3_list(matrices) -> list:
@@ -128,25 +129,31 @@ class MeasurementStack:
         return MeasurementStack(self.n, self.matrices, self.inverses, self.inv_adjoints, self.adjoints, v)
 
 
+def rigid_inverses(T: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) inverses of rigid transforms, ``[R^T, -R^T t]`` (batched numpy)."""
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(T[:, :3, :3], 1, 2)
+    out[:, :3, :3] = Rt
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", Rt, T[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def measurement_stack(measured: Mapping) -> MeasurementStack:
     """Stack measured poses: name -> (N, 4, 4) array or sequence of gtsam.Pose3 / 4x4 arrays.
 
-    Inverses and adjoints are computed once here, by GTSAM, pose by pose.
+    Inverses and adjoints are computed once here, in batched numpy (:func:`rigid_inverses`,
+    :func:`batch_adjoints`: GTSAM's ``inverse`` and ``AdjointMap`` over the stack).
     """
     mats, invs, ads_inv, ads = {}, {}, {}, {}
     n = None
     for name, poses in measured.items():
-        if isinstance(poses, np.ndarray):
-            ps = pose3_list(poses)
-        else:
-            ps = [p if isinstance(p, gtsam.Pose3) else gtsam.Pose3(np.asarray(p, dtype=float)) for p in poses]
-        if n is not None and len(ps) != n:
-            raise ValueError(f"measured pose {name!r} has {len(ps)} entries, expected {n}")
-        n = len(ps)
-        inv = [p.inverse() for p in ps]
-        mats[name] = (np.array(poses, dtype=float) if isinstance(poses, np.ndarray)
-                      else np.array([p.matrix() for p in ps])).reshape(n, 4, 4)
-        invs[name] = np.array([q.matrix() for q in inv]).reshape(n, 4, 4)
-        ads[name] = np.array([p.AdjointMap() for p in ps]).reshape(n, 6, 6)
-        ads_inv[name] = np.array([q.AdjointMap() for q in inv]).reshape(n, 6, 6)
+        if not isinstance(poses, np.ndarray):
+            poses = [p.matrix() if isinstance(p, gtsam.Pose3) else p for p in poses]
+        T = np.array(poses, dtype=float).reshape(-1, 4, 4)
+        if n is not None and len(T) != n:
+            raise ValueError(f"measured pose {name!r} has {len(T)} entries, expected {n}")
+        n = len(T)
+        mats[name], invs[name] = T, rigid_inverses(T)
+        ads[name], ads_inv[name] = batch_adjoints(T), batch_adjoints(invs[name])
     return MeasurementStack(0 if n is None else n, mats, invs, ads_inv, ads)

@@ -198,8 +198,14 @@ CASES = {
 }
 
 
+#: cases that need an optional extra (skipped where it is not installed)
+NEEDS = {"export truncated YAML": "yaml"}
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_catalogue(base, tmp_path, capsys, name):
+    if name in NEEDS:
+        pytest.importorskip(NEEDS[name])
     setup, argv, code, words = CASES[name]
     _copy(base, tmp_path)
     if setup is not None:

@@ -114,13 +114,17 @@ def test_truncated_results_and_unsafe_frame_options_are_named(tmp_path, capsys):
     cut.write_text(res.read_text()[:400])
     assert main(["export", str(cut), "--to", "urdf"]) == 2
     assert "cut.json: line" in capsys.readouterr().err
+    assert main(["export", str(res), "--to", "ros2-static", "--frames", "sensor=cam;rm -rf x"]) == 2
+    assert "not a ROS frame name" in capsys.readouterr().err
+
+
+def test_a_truncated_yaml_result_is_named(tmp_path, capsys):
+    pytest.importorskip("yaml")                  # the optional extra 'yaml'
     bad = tmp_path / "bad.yaml"
     bad.write_text("X: [1, 2\nmethod: mle\n")
     assert main(["export", str(bad), "--to", "urdf"]) == 2
     err = capsys.readouterr().err
     assert "bad.yaml: line" in err and "not valid YAML" in err
-    assert main(["export", str(res), "--to", "ros2-static", "--frames", "sensor=cam;rm -rf x"]) == 2
-    assert "not a ROS frame name" in capsys.readouterr().err
 
 
 def test_robot_world_y_is_exported_as_base_to_target(tmp_path, capsys):

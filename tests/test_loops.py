@@ -252,10 +252,13 @@ def test_one_measurement_chain_equals_the_vectorized_evaluator(spec, point, scal
     e_ref, J_ref = loop_residuals(model, xs, stack, wrt=names, scale=scale, shifts=shifts)
     chain = measurement_chain(model, meas, vel)
     e, J = chain.residual(xs, scale, shifts, jacobians=True)
-    np.testing.assert_allclose(e, e_ref[0], atol=1e-9)
+    # within 0.045 rad of pi GTSAM's Logmap takes a first-order branch, off by up to ~1e-7
+    # (tests/test_lie.py); the reference is the exact logarithm there
+    tol = 1e-6 if np.linalg.norm(e_ref[0, :3]) > np.pi - 0.045 else 1e-9
+    np.testing.assert_allclose(e, e_ref[0], atol=tol)
     assert len(J) == len(names)
     for name, Jj in zip(names, J):
-        np.testing.assert_allclose(Jj, J_ref[name][0], atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(Jj, J_ref[name][0], atol=tol, err_msg=name)
     e0, none = chain.residual(xs, scale, shifts)
     assert none is None
     np.testing.assert_allclose(e0, e, atol=1e-14)
