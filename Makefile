@@ -4,10 +4,10 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-# the package folders: adding or removing a module changes their time stamp, and the strict
-# editable install (which links each file so editors and mypy see axbycz.factors etc.) must be
-# redone to link it
-PKG_DIRS := axbycz factors kinematics sim
+# the package folders and every folder inside them: adding or removing a module changes its
+# folder's time stamp, and the strict editable install (which links each file so editors and
+# mypy see axbycz.factors etc.) must be redone to link it
+PKG_DIRS := $(shell find axbycz factors kinematics sim -type d -not -name __pycache__)
 
 .PHONY: install demo test quick typecheck bench docs clean
 

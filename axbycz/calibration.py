@@ -38,8 +38,8 @@ import dataclasses
 import numpy as np
 
 from axbycz.engine.threads import blas_limited
-from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SPECS, CalibrationParams,
-                           calibrate_axbycz, resolve_params, solve)
+from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, CalibrationParams, calibrate_axbycz,
+                           request, resolve_params, solve)
 from axbycz.engine.correspondence import CORRESPONDENCE
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.engine.groups import calibrate_groups
@@ -142,8 +142,8 @@ def calibrate_axxb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
     A_i: relative flange motions, B_i: the matching relative sensor motions.  method="linear"
     is the Park-Martin closed form.
     """
-    return solve(SPECS["AX=XB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, params, options, scale)
+    return solve(request("AX=XB", {"A": A, "B": B}, cov_A=cov_A, cov_B=cov_B, guess=guess, robust=robust,
+                         method=method, params=params, scale=scale, **options))
 
 
 @blas_limited
@@ -154,8 +154,8 @@ def calibrate_axyb(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
 
     method="linear" is the Kronecker closed form.
     """
-    return solve(SPECS["AX=YB"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, params, options, scale)
+    return solve(request("AX=YB", {"A": A, "B": B}, cov_A=cov_A, cov_B=cov_B, guess=guess, robust=robust,
+                         method=method, params=params, scale=scale, **options))
 
 
 @blas_limited
@@ -166,8 +166,8 @@ def calibrate_axby(A, B, *, cov_A=None, cov_B=None, guess=None, robust=ROBUST_DE
     A_i = base -> flange, B_i = the target in the sensor frame (as the sensor reports it),
     X = flange -> sensor, Y = base -> target.  The noise of B is estimated (or given) on B
     itself.  method="linear" is the Kronecker closed form (on B^-1)."""
-    return solve(SPECS["AXB=Y"], {"A": A, "B": B}, {"A": cov_A, "B": cov_B},
-                      guess, robust, method, params, options, scale)
+    return solve(request("AXB=Y", {"A": A, "B": B}, cov_A=cov_A, cov_B=cov_B, guess=guess, robust=robust,
+                         method=method, params=params, scale=scale, **options))
 
 
 #: Motions formed from the absolute poses (None: none, the robot-world loop on every pose).

@@ -28,7 +28,8 @@ The modules in four groups; a module imports only modules of its own group or ea
    information, Cramer-Rao), ``mistakes`` (the plausibility limits, the usual mistakes),
    ``initialization``;
 3. options and problems: ``params`` (CalibrationParams, constants), ``constraints`` (holds,
-   priors), ``problems`` (SPECS);
+   priors), ``problems`` (SPECS), ``request`` (one calibration as :func:`solve` takes it: the
+   problem, the poses, their noise, every option);
 4. the stages: ``inputs``, ``fit``, ``covariance``, ``checks``, ``judgement``, ``pipeline``
    (:func:`solve`); ``blocks`` (several blocks on shared variables, :func:`solve_joint`) and
    ``groups`` (placements, robots, tools as blocks).
@@ -62,12 +63,13 @@ from __future__ import annotations
 from axbycz.engine.params import (COVARIANCES, GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, METHODS, MIN_NOISE_DOF,
                                   ROBUST_DEFAULT, CalibrationParams, resolve_params)
 from axbycz.engine.problems import SPECS, ProblemSpec, scaled_model
+from axbycz.engine.request import Request, request
 from axbycz.engine.judgement import loop_misfit
 from axbycz.engine.pipeline import calibrate_axbycz, calibrate_shifted, solve
 from axbycz.engine.blocks import Block, JointProblem, JointSolution, Variable, solve_joint
 from axbycz.engine.fit import residual_scale
 
-__all__ = ["solve", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz",
+__all__ = ["solve", "Request", "request", "solve_joint", "JointProblem", "JointSolution", "Variable", "Block", "calibrate_axbycz",
            "calibrate_shifted", "loop_misfit", "SPECS", "ProblemSpec", "scaled_model", "CalibrationParams",
            "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF", "GROSS_ADEQUACY_P",
            "GROSS_NOISE_FRACTION", "residual_scale"]

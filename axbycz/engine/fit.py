@@ -55,6 +55,25 @@ class Fit:
         return w2
 
 
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """What :meth:`NoiseState.estimate` returns: the components kept (after pooling), their
+    variances theta and its covariance, the scoring iterations taken, and the given part P
+    (N, 6, 6) and unit components V (K, N, 6, 6) of the kept components at the estimate."""
+
+    components: list
+    theta: np.ndarray
+    theta_cov: np.ndarray
+    iterations: int
+    P: np.ndarray
+    V: np.ndarray
+
+    @property
+    def covs(self) -> np.ndarray:
+        """(N, 6, 6) residual covariances ``P + sum_k theta_k V_k``."""
+        return ResidualNoise.total(self.P, self.V, self.theta)
+
+
 class NoiseState:
     """Residual noise model of one calibration: given part and estimated components."""
 
@@ -67,14 +86,14 @@ class NoiseState:
         return self.model.propagated(estimates), self.model.component_matrices(estimates, components)
 
     def estimate(self, estimates, v, J, components, theta, inliers, tol: float = REML_TOL,
-                 matrices=None) -> tuple:
+                 matrices=None) -> NoiseEstimate:
         """REML components at ``estimates`` on ``inliers``, pooling what is not separable
         (``tol``: of the scoring iteration, relative to the largest sigma of a block).
 
-        ``matrices``: ``self.matrices(estimates, components)`` if already at hand.  Returns
-        (components, theta, cov(theta), iterations, (P, V) of the returned components)."""
+        ``matrices``: ``self.matrices(estimates, components)`` if already at hand."""
         if not components:
-            return components, theta, np.zeros((0, 0)), 0, matrices or self.matrices(estimates, components)
+            return NoiseEstimate(components, theta, np.zeros((0, 0)), 0,
+                                 *(matrices or self.matrices(estimates, components)))
         dof = 6 * int(np.sum(inliers)) - J.shape[-1]
         pooled_comps, theta = pool_to_budget(components, theta, dof, SENSOR)
         if len(pooled_comps) != len(components):
@@ -89,7 +108,7 @@ class NoiseState:
             iterations += it
             pooled = pool_step(components, theta, cov)
             if pooled is None:
-                return components, theta, cov, iterations, (P, V)
+                return NoiseEstimate(components, theta, cov, iterations, P, V)
             components, theta = pooled
             matrices = None
 
@@ -172,15 +191,14 @@ def reweight_and_optimize(inp: Input, init: Initialization, keys: dict, screen=N
     # REML at the initial estimate: its residuals are near the optimum's (the linear start is
     # within a few sigma), so the first optimization already runs under nearly final weights
     # (a rough estimate: the pass after the first optimization refines it)
-    comps, theta, theta_cov, noise_it, (P, V) = noise.estimate(
-        est, v, J, comps, theta, start_in, tol=REML_TOL_START if inp.method == "mle" else REML_TOL)
-    S = ResidualNoise.total(P, V, theta)
-    if not comps:
+    ne = noise.estimate(est, v, J, comps, theta, start_in, tol=REML_TOL_START if inp.method == "mle" else REML_TOL)
+    S = ne.covs
+    if not ne.components:
         _check_regular(S)
     level = p.outlier_level(inp.n)
     flags = ~start_in | _flag(_whitened_sq(v, S), level)
-    fit = Fit(est, values, theta, comps, theta_cov, flags, all_in, None, S, v, J,
-               noise_iterations=noise_it, V=V)
+    fit = Fit(est, values, ne.theta, ne.components, ne.theta_cov, flags, all_in, None, S, v, J,
+              noise_iterations=ne.iterations, V=ne.V)
     if inp.method == "linear":
         return fit
     if inp.method == "fixed":
@@ -208,11 +226,8 @@ def _settle_at_estimate(inp: Input, noise: NoiseState, fit: Fit, level: float) -
             break
         fit.used = ~fit.flags
         if fit.components:
-            comps, theta, cov, it, (P, V) = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
-                                                           fit.components, fit.theta, fit.used)
-            fit.noise_iterations += it
-            fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
-            fit.covs = ResidualNoise.total(P, V, theta)
+            _take(fit, noise.estimate(fit.estimates, fit.vectors, fit.jacobians, fit.components, fit.theta,
+                                      fit.used))
         fit.flags = _flag(fit.whitened(), level)
 
 
@@ -235,18 +250,23 @@ def _run_stage(inp: Input, noise: NoiseState, keys: dict, fit: Fit, loss, drop: 
         old_theta, old_flags, old_covs = fit.theta, fit.flags, fit.covs
         P, V = noise.matrices(fit.estimates, fit.components)
         flags = _flag(_whitened_sq(fit.vectors, ResidualNoise.total(P, V, fit.theta)), level)
-        comps, theta, cov, it, (P, V) = noise.estimate(fit.estimates, fit.vectors, fit.jacobians,
-                                                       fit.components, fit.theta, ~flags, matrices=(P, V))
-        fit.noise_iterations += it
-        same_structure = len(comps) == len(fit.components)
-        fit.components, fit.theta, fit.theta_cov, fit.V = comps, theta, cov, V
-        fit.covs = ResidualNoise.total(P, V, theta)
+        ne = noise.estimate(fit.estimates, fit.vectors, fit.jacobians, fit.components, fit.theta, ~flags,
+                            matrices=(P, V))
+        same_structure = len(ne.components) == len(fit.components)
+        _take(fit, ne)
         fit.flags = _flag(fit.whitened(), level)
         if not same_structure:
             continue
-        if not _noise_moved(old_theta, theta, old_covs, ResidualNoise.total(P, V, old_theta),
+        if not _noise_moved(old_theta, ne.theta, old_covs, ResidualNoise.total(ne.P, ne.V, old_theta),
                             p.noise_tol) and np.array_equal(fit.flags, old_flags):
             break
+
+
+def _take(fit: Fit, ne: NoiseEstimate) -> None:
+    """The fit's noise model set to the estimate ``ne``."""
+    fit.noise_iterations += ne.iterations
+    fit.components, fit.theta, fit.theta_cov, fit.V = ne.components, ne.theta, ne.theta_cov, ne.V
+    fit.covs = ne.covs
 
 
 def _noise_moved(old_theta, theta, old_covs, covs_at_old_theta, tol: float) -> bool:

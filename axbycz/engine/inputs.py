@@ -21,6 +21,7 @@ from axbycz.result import Initialization
 from axbycz.engine.params import METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, SENSOR, CalibrationParams
 from axbycz.engine.problems import ProblemSpec, loop_variant
 from axbycz.engine.constraints import Constraints, constraints
+from axbycz.engine.request import Request
 
 
 @dataclass
@@ -133,9 +134,11 @@ def _check_fixed(model: LoopModel, guess, scale, shifts) -> None:
                          "estimated: drop scale/the streams' offsets, or use method='mle'")
 
 
-def validated_input(spec: ProblemSpec, poses: dict, covs: dict, guess, robust, method,
-              params: CalibrationParams, scale=None, shifts: dict | None = None,
-              probe: dict | None = None, correlated: dict | None = None) -> Input:
+def validated_input(req: Request) -> Input:
+    """``req``'s poses, noise specs, guess and options checked and bound into one Input: a
+    ValueError or DegenerateDataError names what is wrong and where."""
+    spec, poses, covs, guess, robust, method = req.spec, req.poses, dict(req.covs), req.guess, req.robust, req.method
+    params, scale, shifts, probe, correlated = req.params, req.scale, req.shifts, req.probe, req.correlated
     model = spec.model
     if scale not in (None, "estimate"):
         raise ValueError(f"scale must be None or 'estimate', got {scale!r}")

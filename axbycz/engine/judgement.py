@@ -147,8 +147,8 @@ def _audit(inp: Input, fit: Fit) -> Fit | None:
     comps = list(noise.model.components)
     inl = np.ones(inp.n, dtype=bool)
     theta = noise.start(fit.estimates, fit.vectors, inl)
-    comps, theta, cov, _, _ = noise.estimate(fit.estimates, fit.vectors, fit.jacobians, comps, theta, inl)
-    return dataclasses.replace(fit, components=comps, theta=theta, theta_cov=cov,
+    ne = noise.estimate(fit.estimates, fit.vectors, fit.jacobians, comps, theta, inl)
+    return dataclasses.replace(fit, components=ne.components, theta=ne.theta, theta_cov=ne.theta_cov,
                                flags=np.zeros(inp.n, dtype=bool))
 
 

@@ -164,8 +164,8 @@ def _mistakes(poses: tuple) -> list:
         # one exporter writes every pose: all of them w first (or x first) at once
         names = ", ".join(poses)
         out.append(Mistake("wxyz all", f"every pose's quaternions ({names}) look written w, x, y, z but read as "
-                           f"x, y, z, w", f"give the quaternion columns in the documented order (CLI: name them "
-                           f"P_q1..P_q4 and pass --quat-order wxyz)",
+                           f"x, y, z, w", "give the quaternion columns in the documented order (CLI: name them "
+                           "P_q1..P_q4 and pass --quat-order wxyz)",
                            _each(poses, lambda p: _requaternioned(p, [1, 2, 3, 0]))))
         out.append(Mistake("xyzw all", f"every pose's quaternions ({names}) look written x, y, z, w but read as "
                            f"w, x, y, z", "give them in the documented order (CLI: drop --quat-order wxyz)",

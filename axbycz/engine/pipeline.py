@@ -19,9 +19,8 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.engine.metrics import pose_errors
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
 from axbycz.engine.stats import chi2_cdf, chi2_sf, p_text
-from axbycz.engine.params import (ROBUST_DEFAULT, SANDWICH_MATTERS, SENSOR, WARN_P, CalibrationParams,
-                                  resolve_params)
-from axbycz.engine.problems import SPECS, ProblemSpec
+from axbycz.engine.params import SANDWICH_MATTERS, SENSOR, WARN_P
+from axbycz.engine.request import Request, request
 from axbycz.engine.constraints import HOLD_SIGMA
 from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, constrained_start, residual_scale, reweight_and_optimize
@@ -190,16 +189,12 @@ def _start(inp: Input, keys: dict) -> tuple:
 
 
 @blas_limited
-def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, params,
-          options, scale=None, shifts=None, probe=None, correlated=None) -> CalibrationResult:
-    """The pipeline on one problem of the family: ``spec`` (SPECS[name]), the measured poses
-    and their covariance specs (name -> as cov_* of calibrate), the guess, loss, method and
-    options (CalibrationParams fields) as calibrate() takes them; ``shifts`` (name -> (N, 6)
-    body velocities): those poses get a time-shift variable; ``probe``: velocities for the
-    score test of an unestimated clock offset; ``correlated`` (name -> (K, Sigma)): errors of
-    those poses shared by all records through parameters (axbycz.engine.shared_errors)."""
-    params = resolve_params(params, options)
-    inp = validated_input(spec, poses, covs, guess, robust, method, params, scale, shifts, probe, correlated)
+def solve(req: Request) -> CalibrationResult:
+    """The pipeline on one problem of the family: every stage of the engine's docstring in
+    order on ``req`` (axbycz.engine.request: the problem, the poses, their noise, the options),
+    then the result with its noise summary, warnings and notes."""
+    inp = validated_input(req)
+    method, params, robust = inp.method, inp.params, inp.robust
     check_excitation(inp)
     keys = default_keys(inp.model)
     inp, init, guess_warnings = _start(inp, keys)
@@ -257,29 +252,24 @@ def solve(spec: "ProblemSpec", poses: dict, covs: dict, guess, robust, method, p
 
 
 
-def calibrate_axbycz(A, B, C, *, cov_A=None, cov_B=None, cov_C=None, guess=None, robust=ROBUST_DEFAULT,
-                     method: str = "mle", params: CalibrationParams | None = None, scale: str | None = None,
-                     correlated_errors: dict | None = None, **options) -> CalibrationResult:
-    """AXB=YCZ on one set of unknowns: :func:`axbycz.calibrate` without groups (its arguments).
+def calibrate_axbycz(A, B, C, **kwargs) -> CalibrationResult:
+    """AXB=YCZ on one set of unknowns: :func:`axbycz.calibrate` without groups (its keywords;
+    ``correlated_errors`` as below).
 
     ``correlated_errors``: pose name -> (K (N, 6, q), Sigma (q, q)), the pose's error in record i
     is ``K_i delta`` with ``delta ~ N(0, Sigma)`` shared by all records (an arm's kinematic
     errors: :func:`axbycz.calibrate_joints` ``kinematic_sigma``); the fit weighs by the
     per-record part and the covariance adds the correlation (axbycz.engine.shared_errors).
     """
-    return solve(SPECS["AXB=YCZ"], {"A": A, "B": B, "C": C}, {"A": cov_A, "B": cov_B, "C": cov_C},
-                 guess, robust, method, params, options, scale, correlated=correlated_errors)
+    return solve(request("AXB=YCZ", {"A": A, "B": B, "C": C}, **kwargs))
 
 
-def calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, estimate: bool = True, guess=None,
-                       robust=ROBUST_DEFAULT, method: str = "mle", params: CalibrationParams | None = None,
-                       scale: str | None = None, **options) -> CalibrationResult:
+def calibrate_shifted(problem: str, arrays: dict, velocities: dict, *, estimate: bool = True,
+                      **kwargs) -> CalibrationResult:
     """calibrate() (or calibrate_axby()) with the poses in ``velocities`` (name -> (N, 6) body
     velocities) read from streams: with ``estimate`` each gets a time-shift variable in the
     graph (axbycz.factors.loop.LoopModel.shifted), in ``r.time_shifts`` with its sigma and last
     in the joint covariance; else the velocities only serve the score test of a clock offset
-    left unestimated (for axbycz.streams.stream_calibration)."""
-    spec = SPECS[problem]
-    covs = {m: options.pop(f"cov_{m}", None) for m in spec.model.measurements}
-    return solve(spec, {m: arrays[m] for m in spec.model.measurements}, covs, guess, robust, method, params,
-                      options, scale, velocities if estimate else None, None if estimate else velocities)
+    left unestimated (for axbycz.streams.stream_calibration).  ``kwargs``: calibrate()'s."""
+    return solve(request(problem, arrays, shifts=velocities if estimate else None,
+                         probe=None if estimate else velocities, **kwargs))
