@@ -40,13 +40,17 @@ Design
   are ISAM2's current ones over the measurements in it (a partial chunk waits: :meth:`flush`
   puts it in), cheap enough to read after every add.
 
+The parts, each a module of axbycz.online tested alone: the buffer and the readiness schedule
+(``buffer``), the incremental solver (``incremental``: ISAM2, its chunk factors and summary),
+the running noise statistics (``noise_statistics``); :class:`OnlineCalibration` composes them
+with the weights, the epochs and their spread rebuild.
+
 Covariances are 6x6 in GTSAM's Pose3 tangent at the estimate (right perturbation
 ``T * Exp(xi)``, ``xi = [rot; trans]``).
 """
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Callable
 
 import gtsam
@@ -61,17 +65,16 @@ from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.evaluation import residual_covariances
 from axbycz.engine.noise_estimation import NoiseComponent, ResidualNoise
-from axbycz.engine.reml import scoring_solution, scoring_sums
 from axbycz.engine.residuals import residual_vectors
-from axbycz.factors.measurements import measurement_stack
-from axbycz.engine.graph import default_keys, initial_values, read_estimates
+from axbycz.engine.graph import default_keys, initial_values
 from axbycz.result import CalibrationResult, NoiseSummary
 from axbycz.engine.validation import as_pose_array
+from axbycz.online.buffer import READY_GROWTH, MeasurementBuffer, Readiness
+from axbycz.online.incremental import IncrementalSolver
+from axbycz.online.noise_statistics import NoiseStatistics
 
 __all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
 
-#: While not ready, readiness is tried again once the buffer has grown by this factor.
-READY_GROWTH = 1.25
 #: A new epoch (noise re-estimated, ISAM2 rebuilt on all data) when the data have grown by this factor.
 EPOCH_GROWTH = 2.0
 #: Chunk factors kept as such; older ones are summarized into one linear factor (below).
@@ -132,7 +135,6 @@ class OnlineCalibration:
         spec = SPECS[problem]
         self.problem = problem
         self.model = scaled_model(spec.model) if scale else spec.model
-        self._min = spec.min_measurements
         covs = {"A": cov_A, "B": cov_B, "C": cov_C}
         self._covs = {m: covs[m] for m in self.model.measurements}
         self._fit_kw = dict(robust=robust, scale=scale, params=params, **options)
@@ -141,24 +143,22 @@ class OnlineCalibration:
         self.reweight_tol = float(reweight_tol)
         self.keys = default_keys(self.model)
         self._names = parameter_names(self.model)
-        self._poses: dict = {m: [] for m in self.model.measurements}
-        self._stacks: dict = {}            # (first, last) -> MeasurementStack of a full chunk
-        self.n = 0
-        self._isam: gtsam.ISAM2 | None = None
-        self._in_isam = 0                  # measurements in ISAM2's factors
-        self._factors: list = []           # (ISAM2 factor index, first, last) per chunk
-        self._summaries: list = []         # (ISAM2 factor index, first, last) per linear summary
+        self._buffer = MeasurementBuffer(self.model.measurements, self.chunk)
+        self._readiness = Readiness(spec.min_measurements)
+        self._solver: IncrementalSolver | None = None
+        self._stats = NoiseStatistics()
         self._pose_covs: dict = {}         # measured pose -> 6x6 used for the weights
         self._weighted_at: dict = {}       # the estimate the weights were computed at
         self._epoch_n = 0
         self._noise: NoiseSummary | None = None     # the noise the weights are at
-        self._stats: list = []             # [F, b, measurements] of the running noise statistics
-        self._queue: list = []             # chunk spans whose statistics are still to be taken
         self._pending: _Rebuild | None = None      # an epoch's rebuild of ISAM2, a chunk per add
         self._maintenance = False          # the last flush's re-weighting check and compaction are due
-        self._next_try = self._min
-        self._not_ready: DegenerateDataError | None = None
         self.last_result: CalibrationResult | None = None
+
+    @property
+    def n(self) -> int:
+        """Measurements added so far."""
+        return self._buffer.n
 
     # ------------------------------------------------------------------ data in
     @blas_limited
@@ -172,17 +172,15 @@ class OnlineCalibration:
         for m, T in zip(self.model.measurements, poses):
             a = np.asarray(T, dtype=float)
             arrays[m] = as_pose_array(a[None] if a.shape == (4, 4) else a, m)
-        k = len(arrays[self.model.measurements[0]])
-        if any(len(a) != k for a in arrays.values()):
-            raise ValueError(f"{self.problem}: add() got different numbers of poses per measured pose")
-        for m, a in arrays.items():
-            self._poses[m].append(a)
-        self.n += k
-        if self._isam is None:
-            if self.n >= self._next_try:
+        try:
+            self._buffer.append(arrays)
+        except ValueError:
+            raise ValueError(f"{self.problem}: add() got different numbers of poses per measured pose") from None
+        if self._solver is None:
+            if self._readiness.due(self.n):
                 self._try_start()
             return
-        busy = self.n - self._in_isam >= self.chunk
+        busy = self.n - self._solver.n_in >= self.chunk
         if busy:                           # first, so that an epoch covers every measurement added
             self._flush(maintain=False)
         if self.n >= EPOCH_GROWTH * self._epoch_n and self._noise_estimated():
@@ -197,29 +195,16 @@ class OnlineCalibration:
             self._maintain()
         elif self._pending is not None:
             self._rebuild_step()
-        elif self._queue:
-            self._accumulate(*self._queue.pop())
+        elif self._stats.pending:
+            self._accumulate(*self._stats.next_span())
 
     @property
     def ready(self) -> bool:
         """The data determine every unknown (ISAM2 is running)."""
-        return self._isam is not None
-
-    def _arrays(self) -> dict:
-        """name -> (n, 4, 4) every measurement so far; the pieces added are joined once and kept
-        joined (a flush then joins only the new ones, not all N again)."""
-        for m, v in self._poses.items():
-            if len(v) != 1:
-                joined = np.concatenate(v) if v else np.empty((0, 4, 4))
-                joined.setflags(write=False)               # shared with every caller
-                self._poses[m] = [joined]
-        return {m: v[0] for m, v in self._poses.items()}
+        return self._solver is not None
 
     def _calibrate(self, guess=None, sample: int | None = None, method: str | None = None) -> CalibrationResult:
-        a = self._arrays()
-        if sample is not None and self.n > sample:
-            pick = np.linspace(0, self.n - 1, sample).round().astype(int)
-            a = {m: v[pick] for m, v in a.items()}
+        a = self._buffer.arrays() if sample is None else self._buffer.sample(sample)
         kw = dict(self._fit_kw)
         if guess:
             kw["guess"] = {k: v for k, v in guess.items() if k != SCALE}
@@ -231,13 +216,12 @@ class OnlineCalibration:
         try:
             r = self._calibrate()
         except DegenerateDataError as exc:
-            self._not_ready = exc
-            self._next_try = max(self.n + 1, math.ceil(READY_GROWTH * self.n))
+            self._readiness.failed(self.n, exc)
             return
-        self._not_ready = None
+        self._readiness.passed()
         self._rebuild(r)
 
-    # ------------------------------------------------------------------ ISAM2
+    # ------------------------------------------------------------------ weights
     def _noise_covs(self, noise) -> dict:
         """Per measured pose, the 6x6 covariance the weights use: the given one, or from the
         estimated components (a pooled component's variance split equally between its poses)."""
@@ -250,55 +234,65 @@ class OnlineCalibration:
                 out[pose] = out[pose] + c
         return out
 
-    def _chunk_stack(self, a: dict, first: int, last: int):
-        """The measurement stack of one chunk, kept once the chunk is full (it never changes
-        then): an epoch's rebuild re-weights every chunk, and GTSAM's per-pose conversions of a
-        stack cost more than the rest of the rebuild.  Memory: the stacks' poses, inverses and
-        adjoints, about 0.8 KB per measured pose (2.5 KB per AXB=YCZ measurement)."""
-        key = (first, last)
-        stack = self._stacks.get(key)
-        if stack is None:
-            stack = measurement_stack({m: v[first:last] for m, v in a.items()})
-            if last - first == self.chunk:
-                self._stacks[key] = stack
-        return stack
-
-    def _chunk_factor(self, a: dict, first: int, last: int, est: dict, pose_covs: dict | None = None):
-        stack = self._chunk_stack(a, first, last)
+    def _chunk_factor(self, first: int, last: int, est: dict, pose_covs: dict | None = None):
+        stack = self._buffer.stack(first, last)
         xs = [est[k] for k in self.model.unknowns]
         covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in (pose_covs or self._pose_covs).items()}
         S = residual_covariances(self.model, xs, stack, covs, scale=est.get(SCALE))
         S = S + 1e-18 * np.eye(6)              # noise-free data: keep the whitening finite
         return whitened_batch_factor(self.model, [self.keys[k] for k in self._names], stack, S)
 
-    def _rebuild(self, r: CalibrationResult, est: dict | None = None, noise=None) -> None:
-        """A new epoch's ISAM2 from result ``r``: the noise ``noise`` (default: r's), weights at
-        ``est`` (default: r's estimate); the running noise statistics start again at that noise,
-        every chunk queued for them."""
-        self.last_result = r
-        if est is None:
-            est = dict(r.estimates)
-            if self.model.scaled:
-                est[SCALE] = r.scale
-        self._noise = noise or r.noise
-        self._pose_covs = self._noise_covs(self._noise)
-        params = gtsam.ISAM2Params()
-        self._isam = gtsam.ISAM2(params)
-        self._factors = []
-        self._summaries = []
+    def _chunk_graph(self, spans: list, est: dict, pose_covs: dict | None = None) -> gtsam.NonlinearFactorGraph:
         graph = gtsam.NonlinearFactorGraph()
-        a = self._arrays()
-        for first in range(0, self.n, self.chunk):
-            last = min(first + self.chunk, self.n)
-            graph.add(self._chunk_factor(a, first, last, est))
-            self._factors.append((first, last))
-        res = self._isam.update(graph, initial_values(self.keys, est))
-        self._factors = [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), self._factors)]
-        self._in_isam = self.n
+        for first, last in spans:
+            graph.add(self._chunk_factor(first, last, est, pose_covs))
+        return graph
+
+    def _given_covariance(self, pose: str) -> np.ndarray | None:
+        """The 6x6 given noise of measured ``pose`` (None: noise-free or estimated)."""
+        c = self._covs[pose]
+        if c is None or isinstance(c, str):
+            return None
+        c = np.asarray(c, dtype=float)
+        return np.diag(c ** 2) if c.shape == (6,) else c
+
+    def _weights_change(self, est: dict, span: tuple) -> float:
+        """Largest relative change (Frobenius) of the residual covariances of the measurements
+        ``span`` between the weights' estimate and ``est``."""
+        first, last = span
+        stack = self._buffer.stack(first, last)           # the chunk's own, built by its factor
+        covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
+        S = {}
+        for label, e in (("new", est), ("old", self._weighted_at)):
+            S[label] = residual_covariances(self.model, [e[k] for k in self.model.unknowns], stack, covs,
+                                            scale=e.get(SCALE))
+        num = np.linalg.norm(S["new"] - S["old"], axis=(1, 2))
+        den = np.maximum(np.linalg.norm(S["old"], axis=(1, 2)), 1e-300)
+        return float(np.max(num / den))
+
+    # ------------------------------------------------------------------ epochs
+    def _rebuild(self, r: CalibrationResult) -> None:
+        """A new epoch's ISAM2 from result ``r`` (its noise, weights at its estimate); the running
+        noise statistics start again at that noise, every chunk queued for them."""
+        self.last_result = r
+        est = dict(r.estimates)
+        if self.model.scaled:
+            est[SCALE] = r.scale
+        self._noise = r.noise
+        self._pose_covs = self._noise_covs(self._noise)
+        spans = self._buffer.grid(0, self.n)
+        self._solver = IncrementalSolver(self.model, self.keys, self._chunk_graph(spans, est),
+                                         initial_values(self.keys, est), spans)
         self._epoch_n = self.n
         self._weighted_at = est
-        self._stats = []
-        self._queue = [(f, l) for _, f, l in reversed(self._factors)] if self._running_statistics() else []
+        self._restart_statistics()
+
+    def _restart_statistics(self) -> None:
+        assert self._solver is not None
+        if self._running_statistics():
+            self._stats.restart(self._buffer.grid(0, self._solver.n_in))
+        else:
+            self._stats.stop()
 
     def _epoch(self) -> None:
         """The noise re-estimated at ISAM2's estimate of all data, the weights at that estimate:
@@ -308,12 +302,12 @@ class OnlineCalibration:
         # finished the last rebuild and taken the statistics: both at once, then
         while self._pending is not None:
             self._rebuild_step()
-        while self._queue:
-            self._accumulate(*self._queue.pop())
+        while self._stats.pending:
+            self._accumulate(*self._stats.next_span())
         est = self._current()
-        if self._stats and self._stats[2] >= EPOCH_SAMPLE:
+        if self._stats.count >= EPOCH_SAMPLE:
             assert self._noise is not None and self.last_result is not None
-            theta = scoring_solution(self._stats[0], self._stats[1])
+            theta = self._stats.solution()
             comps = [{**c, "sigma": float(np.sqrt(t)), "sigma_se": float("nan")}
                      for c, t in zip(self._noise.components, theta)]
             r, noise = self.last_result, dataclasses.replace(self._noise, components=comps)
@@ -322,13 +316,11 @@ class OnlineCalibration:
             # fit would not be used, and costs as much again
             r = self._calibrate(est, sample=EPOCH_SAMPLE, method="mle" if self.model.scaled else "fixed")
             noise = r.noise
+        assert self._solver is not None
+        n_in = self._solver.n_in
         self._pending = _Rebuild(r, noise, self._noise_covs(noise), est, initial_values(self.keys, est),
-                                 self._in_isam, self._grid(0, self._in_isam)[::-1], gtsam.GaussianFactorGraph())
+                                 n_in, self._buffer.grid(0, n_in)[::-1], gtsam.GaussianFactorGraph())
         self._epoch_n = self.n
-
-    def _grid(self, first: int, last: int) -> list:
-        """The chunk spans (first, last) that cover measurements ``first:last``."""
-        return [(f, min(f + self.chunk, last)) for f in range(first, last, self.chunk)]
 
     def _rebuild_step(self) -> None:
         """One chunk of the pending rebuild: its factor at the epoch's estimate and noise,
@@ -337,34 +329,28 @@ class OnlineCalibration:
         assert p is not None
         if p.spans:
             first, last = p.spans.pop()
-            f = self._chunk_factor(self._arrays(), first, last, p.est, p.pose_covs)
-            p.linear.push_back(f.linearize(p.values))
+            p.linear.push_back(self._chunk_factor(first, last, p.est, p.pose_covs).linearize(p.values))
         if not p.spans:
             self._finish_rebuild()
 
     def _finish_rebuild(self) -> None:
         """The new ISAM2: the measurements of the epoch as one linear factor (their Hessian at the
-        epoch's estimate and noise, as :meth:`_compact` makes), those that came since as chunk
+        epoch's estimate and noise, as a compaction makes), those that came since as chunk
         factors at the current estimate, with the new noise's weights."""
         p = self._pending
-        assert p is not None
+        assert p is not None and self._solver is not None
         est = self._current()
         self._pose_covs = p.pose_covs
-        a = self._arrays()
         graph = gtsam.NonlinearFactorGraph()
         graph.push_back(gtsam.LinearContainerFactor(gtsam.HessianFactor(p.linear), p.values))
-        spans = self._grid(p.n_in, self._in_isam)
+        spans = self._buffer.grid(p.n_in, self._solver.n_in)
         for first, last in spans:
-            graph.add(self._chunk_factor(a, first, last, est))
-        isam = gtsam.ISAM2(gtsam.ISAM2Params())
-        idx = list(isam.update(graph, initial_values(self.keys, est)).getNewFactorsIndices())
-        self._isam = isam
-        self._summaries = [(idx[0], 0, p.n_in)]
-        self._factors = [(i, f, l) for i, (f, l) in zip(idx[1:], spans)]
+            graph.add(self._chunk_factor(first, last, est))
+        self._solver = IncrementalSolver(self.model, self.keys, graph, initial_values(self.keys, est), spans,
+                                         summary_span=(0, p.n_in))
         self.last_result, self._noise, self._weighted_at = p.result, p.noise, est
         self._pending = None
-        self._stats = []
-        self._queue = self._grid(0, self._in_isam)[::-1] if self._running_statistics() else []
+        self._restart_statistics()
 
     def _running_statistics(self) -> bool:
         """The epochs' noise can come from running statistics: estimated isotropic or per-axis
@@ -379,7 +365,7 @@ class OnlineCalibration:
         None) to the running noise statistics."""
         assert self._noise is not None
         est = self._current()
-        stack = self._chunk_stack(self._arrays(), first, last)
+        stack = self._buffer.stack(first, last)
         given = {m: None if c is None else np.broadcast_to(c, (last - first, 6, 6))
                  for m, c in ((m, self._given_covariance(m)) for m in self.model.measurements)}
         comps = [NoiseComponent(c["kind"], tuple(c["poses"]), c["axis"]) for c in self._noise.components]
@@ -391,77 +377,39 @@ class OnlineCalibration:
         w2 = np.einsum("ni,ni->n", v, np.linalg.solve(S, v[..., None])[..., 0])
         keep = (np.ones(len(v), dtype=bool) if self._fit_kw["robust"] is None
                 else w2 <= self._params.outlier_level(self.n) * residual_scale(w2))
-        F, b = scoring_sums(v[keep], P[keep], V[:, keep], theta)
-        if self._stats:
-            F, b = F + self._stats[0], b + self._stats[1]
-        self._stats = [F, b, int(keep.sum()) + (self._stats[2] if self._stats else 0)]
+        self._stats.add(v[keep], P[keep], V[:, keep], theta)
 
-    def _given_covariance(self, pose: str) -> np.ndarray | None:
-        """The 6x6 given noise of measured ``pose`` (None: noise-free or estimated)."""
-        c = self._covs[pose]
-        if c is None or isinstance(c, str):
-            return None
-        c = np.asarray(c, dtype=float)
-        return np.diag(c ** 2) if c.shape == (6,) else c
-
+    # ------------------------------------------------------------------ ISAM2 upkeep
     def _flush(self, maintain: bool = True) -> None:
         """Pending measurements into ISAM2 as chunk factors, then (``maintain``; else at the next
         add with nothing else to do) :meth:`_maintain`."""
-        if self._isam is None or self._in_isam >= self.n:
+        if self._solver is None or self._solver.n_in >= self.n:
             return
-        est = self._current()
-        graph = gtsam.NonlinearFactorGraph()
-        spans = []
-        a = self._arrays()
-        for first in range(self._in_isam, self.n, self.chunk):
-            last = min(first + self.chunk, self.n)
-            graph.add(self._chunk_factor(a, first, last, est))
-            spans.append((first, last))
-        res = self._isam.update(graph, gtsam.Values())
-        self._factors += [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), spans)]
-        self._in_isam = self.n
+        spans = self._buffer.grid(self._solver.n_in, self.n)
+        self._solver.add(self._chunk_graph(spans, self._current()), spans)
         if self._running_statistics():
-            self._queue[:0] = spans[::-1]          # taken after those queued before (pop() from the end)
+            self._stats.queue(spans)
         self._maintenance = True
         if maintain:
             self._maintain()
 
     def _maintain(self) -> None:
         """After a flush: re-weight if the estimate moved the newest chunk's weights by more than
-        ``reweight_tol``, and summarize the older chunk factors."""
+        ``reweight_tol``, and summarize the older chunk factors (their weights are settled by
+        then; the next epoch rebuilds from every measurement)."""
         self._maintenance = False
-        if self._isam is None or not self._factors:
+        if self._solver is None or not self._solver.factors:
             return
-        _, first, last = self._factors[-1]
-        if self._weights_change(self._current(), self._arrays(), (first, last)) > self.reweight_tol:
-            self._reweight()
-        if len(self._factors) > COMPACT_AFTER:
-            self._compact(self._factors[:-1])
+        _, first, last = self._solver.factors[-1]
+        est = self._current()
+        if self._weights_change(est, (first, last)) > self.reweight_tol:
+            self._solver.replace_chunks(self._chunk_graph([(f, l) for _, f, l in self._solver.factors], est))
+            self._weighted_at = est
+        if len(self._solver.factors) > COMPACT_AFTER:
+            self._solver.compact(self._solver.factors[:-1])
 
     def _noise_estimated(self) -> bool:
         return self.last_result is not None and self.last_result.noise.source != "given"
-
-    def _compact(self, entries: list) -> None:
-        """Summarize the chunk factors ``entries`` into one linear factor on the unknowns (their
-        Hessian at the current estimate, gtsam.LinearContainerFactor).  ISAM2 re-eliminates
-        every factor on X, Y, Z at each update (they are all the variables, so it takes its
-        batch path): summarized, the old measurements cost a small dense factor instead of
-        their loop residuals.  Their weights are settled by then (re-weighting changes them by
-        less than ``reweight_tol``); the next epoch rebuilds from every measurement.  The earlier
-        summaries go into the new one (re-linearized, which moves a quadratic by nothing but its
-        linearization point): one summary, whatever N."""
-        assert self._isam is not None
-        values = self._isam.calculateEstimate()
-        factors = self._isam.getFactorsUnsafe()
-        linear = gtsam.GaussianFactorGraph()
-        for idx, _, _ in self._summaries + entries:
-            linear.push_back(factors.at(idx).linearize(values))
-        summary = gtsam.NonlinearFactorGraph()
-        summary.push_back(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
-        res = self._isam.update(summary, gtsam.Values(), [idx for idx, _, _ in self._summaries + entries])
-        first = min([f for _, f, _ in self._summaries] + [entries[0][1]])
-        self._summaries = [(res.getNewFactorsIndices()[0], first, entries[-1][2])]
-        self._factors = [e for e in self._factors if e not in entries]
 
     @blas_limited
     def flush(self) -> None:
@@ -471,46 +419,18 @@ class OnlineCalibration:
             self._rebuild_step()
         self._flush()
 
-    def _weights_change(self, est: dict, a: dict, span: tuple) -> float:
-        """Largest relative change (Frobenius) of the residual covariances of the measurements
-        ``span`` of ``a`` between the weights' estimate and ``est``."""
-        first, last = span
-        stack = self._chunk_stack(a, first, last)           # the chunk's own, built by its factor
-        covs = {m: np.broadcast_to(c, (last - first, 6, 6)) for m, c in self._pose_covs.items()}
-        S = {}
-        for label, e in (("new", est), ("old", self._weighted_at)):
-            S[label] = residual_covariances(self.model, [e[k] for k in self.model.unknowns], stack, covs,
-                                            scale=e.get(SCALE))
-        num = np.linalg.norm(S["new"] - S["old"], axis=(1, 2))
-        den = np.maximum(np.linalg.norm(S["old"], axis=(1, 2)), 1e-300)
-        return float(np.max(num / den))
-
-    def _reweight(self) -> None:
-        """Replace every chunk factor by one weighted at the current estimate."""
-        assert self._isam is not None
-        est = self._current()
-        graph = gtsam.NonlinearFactorGraph()
-        remove = []
-        a = self._arrays()
-        for idx, first, last in self._factors:
-            graph.add(self._chunk_factor(a, first, last, est))
-            remove.append(idx)
-        res = self._isam.update(graph, gtsam.Values(), remove)
-        self._factors = [(i, f, l) for i, (_, f, l) in zip(res.getNewFactorsIndices(), self._factors)]
-        self._weighted_at = est
-
     def _current(self) -> dict:
-        assert self._isam is not None
-        return read_estimates(self._isam.calculateEstimate(), self.keys, self.model)
+        assert self._solver is not None
+        return self._solver.estimate()
 
     # ------------------------------------------------------------------ results out
     def _require_ready(self) -> None:
-        if self._isam is None:
-            if self._not_ready is not None:
-                raise DegenerateDataError(f"not ready after {self.n} measurement(s): {self._not_ready}",
-                                          self._not_ready.directions)
+        if self._solver is None:
+            err = self._readiness.error
+            if err is not None:
+                raise DegenerateDataError(f"not ready after {self.n} measurement(s): {err}", err.directions)
             raise DegenerateDataError(
-                f"{self.problem}: not ready: {self.n} measurement(s), at least {self._min} needed", [])
+                f"{self.problem}: not ready: {self.n} measurement(s), at least {self._readiness.least} needed", [])
 
     @property
     def estimates(self) -> dict:
@@ -533,10 +453,10 @@ class OnlineCalibration:
         """ISAM2's current marginal covariance of unknown ``name`` (6x6, GTSAM Pose3 tangent at
         the estimate, right perturbation, rotation rad first, then translation m)."""
         self._require_ready()
-        assert self._isam is not None
+        assert self._solver is not None
         if name not in self.keys:
             raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {tuple(self.keys)}")
-        return np.asarray(self._isam.marginalCovariance(self.keys[name]))
+        return self._solver.marginal_covariance(name)
 
     def information(self) -> np.ndarray:
         """ISAM2's current joint information of the estimated parameters (the unknowns' 6
@@ -544,9 +464,8 @@ class OnlineCalibration:
         of their joint marginal covariance, over the measurements in ISAM2 (what a planner
         starts from: axbycz.planning.planner.next_best)."""
         self._require_ready()
-        assert self._isam is not None
-        keys = gtsam.KeyVector([self.keys[k] for k in self._names])
-        return np.asarray(self._isam.jointMarginalInformation(keys).fullMatrix())
+        assert self._solver is not None
+        return self._solver.joint_information(self._names)
 
     def sigmas_deg_mm(self, name: str) -> tuple:
         """ISAM2's current 1-sigma of unknown ``name``: (rotation x, y, z deg, translation
