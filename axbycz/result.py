@@ -6,17 +6,95 @@ Covariances are 6x6 blocks in GTSAM's Pose3 tangent at the estimate: right pertu
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
 
 __all__ = ["COVARIANCE_CONVENTION", "Residuals", "NoiseSummary", "CalibrationResult", "Diagnostics",
-           "Initialization", "InitializationDetails"]
+           "Initialization", "InitializationDetails", "PoseEstimates", "JointCovariance"]
 
 COVARIANCE_CONVENTION = (
     "6x6 covariance in GTSAM's Pose3 tangent at the estimate: right perturbation "
     "T_true = T_est * Exp(xi), xi = [rotation (rad) x, y, z; translation (m) x, y, z]"
 )
+
+
+class PoseEstimates:
+    """What every result shares (a batch calibration, one from images, an online one as it
+    runs): ``estimates`` (unknown -> gtsam.Pose3) and ``X``, ``Y``, ``Z`` from them (None where
+    the problem has no such unknown), ``covariance(name)`` (6x6 per unknown, GTSAM's Pose3
+    tangent at the estimate, right perturbation, rotation first) and the sigmas from it."""
+
+    if TYPE_CHECKING:                  # a dataclass field in the results, a property online
+        @property
+        def estimates(self) -> dict: ...
+
+    def covariance(self, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def X(self) -> gtsam.Pose3 | None:
+        return self.estimates.get("X")
+
+    @property
+    def Y(self) -> gtsam.Pose3 | None:
+        return self.estimates.get("Y")
+
+    @property
+    def Z(self) -> gtsam.Pose3 | None:
+        return self.estimates.get("Z")
+
+    def sigmas_deg_mm(self, name: str) -> tuple:
+        """1-sigma of unknown ``name``: (rotation about x, y, z in deg, translation x, y, z in mm)."""
+        s = np.sqrt(np.diag(self.covariance(name)))
+        return np.degrees(s[:3]), 1e3 * s[3:]
+
+
+class JointCovariance(PoseEstimates):
+    """A result with a joint covariance ``joint_cov`` over its ``parameters`` in order (the
+    unknown poses first, 6 rows each; :meth:`width` gives any other parameter's rows)."""
+
+    problem: str
+    unknowns: tuple
+    joint_cov: np.ndarray | None
+
+    @property
+    def parameters(self) -> tuple:
+        return tuple(self.unknowns)
+
+    def width(self, name: str) -> int:
+        """Rows of parameter ``name`` in the joint covariance (6 for an unknown pose)."""
+        return 6 if name in self.unknowns else 1
+
+    def index(self, name: str) -> slice:
+        """The rows / columns of parameter ``name`` (see ``parameters``) in the joint covariance."""
+        start = 0
+        for p in self.parameters:
+            width = self.width(p)
+            if p == name:
+                if self.joint_cov is not None and start + width > len(self.joint_cov):
+                    # placements / robots / tools refine the poses jointly, not the scale
+                    raise KeyError(f"{name!r} is not in this result's joint covariance (its "
+                                   f"{len(self.joint_cov)} rows hold {', '.join(self.unknowns)})")
+                return slice(start, start + width)
+            start += width
+        raise KeyError(f"{self.problem} has no parameter {name!r}; parameters are {self.parameters}")
+
+    def joint_covariance(self) -> np.ndarray:
+        """The joint marginal covariance of ``parameters``; ``index(name)`` gives a parameter's rows."""
+        if self.joint_cov is None:
+            raise ValueError(self._no_covariance())
+        return self.joint_cov.copy()
+
+    def _no_covariance(self) -> str:
+        return "this result has no covariance"
+
+    def covariance(self, name: str) -> np.ndarray:
+        """Marginal covariance of parameter ``name`` (6x6 for an unknown pose: see
+        COVARIANCE_CONVENTION)."""
+        b = self.index(name)
+        return self.joint_covariance()[b, b]
 
 
 @dataclass
@@ -275,7 +353,7 @@ class NoiseSummary:
 
 
 @dataclass
-class CalibrationResult:
+class CalibrationResult(JointCovariance):
     """Estimates of a loop calibration (AXB=YCZ, AX=XB or AX=YB) and their uncertainty.
 
     ``X``, ``Y``, ``Z`` are gtsam.Pose3 (None where the problem has no such unknown).
@@ -329,18 +407,6 @@ class CalibrationResult:
             return None
 
     @property
-    def X(self) -> gtsam.Pose3 | None:
-        return self.estimates.get("X")
-
-    @property
-    def Y(self) -> gtsam.Pose3 | None:
-        return self.estimates.get("Y")
-
-    @property
-    def Z(self) -> gtsam.Pose3 | None:
-        return self.estimates.get("Z")
-
-    @property
     def warnings(self) -> list:
         """What to act on (each says what to do)."""
         return list(self.diagnostics.warnings)
@@ -357,40 +423,10 @@ class CalibrationResult:
         return tuple(self.unknowns) + (("scale",) if self.scale is not None else ()) + \
             tuple(f"dt_{m}" for m in (self.time_shifts or {}))
 
-    def index(self, name: str) -> slice:
-        """The rows / columns of parameter ``name`` (see ``parameters``) in the joint covariance."""
-        start = 0
-        for p in self.parameters:
-            width = 6 if p in self.unknowns else 1
-            if p == name:
-                if self.joint_cov is not None and start + width > len(self.joint_cov):
-                    # placements / robots / tools refine the poses jointly, not the scale
-                    raise KeyError(f"{name!r} is not in this result's joint covariance (its "
-                                   f"{len(self.joint_cov)} rows hold {', '.join(self.unknowns)})")
-                return slice(start, start + width)
-            start += width
-        raise KeyError(f"{self.problem} has no parameter {name!r}; parameters are {self.parameters}")
-
-    def _block(self, name: str) -> slice:
-        if name not in self.unknowns:
-            raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {self.unknowns}")
-        return self.index(name)
-
-    def joint_covariance(self) -> np.ndarray:
-        """The joint marginal covariance of ``parameters`` (6 rows per unknown pose in
-        ``unknowns`` order, then the scale and the time shifts when estimated, 1 row each); use
-        ``index(name)`` for a parameter's rows."""
-        if self.joint_cov is None:
-            raise ValueError(f"method={self.method!r} gives no covariance; use method='mle'")
-        return self.joint_cov.copy()
+    def _no_covariance(self) -> str:
+        return f"method={self.method!r} gives no covariance; use method='mle'"
 
     def covariance(self, name: str) -> np.ndarray:
         """Marginal covariance of parameter ``name``: 6x6 for an unknown pose (see
         COVARIANCE_CONVENTION), 1x1 for "scale" or a time shift "dt_<pose>" (s^2)."""
-        b = self.index(name)
-        return self.joint_covariance()[b, b]
-
-    def sigmas_deg_mm(self, name: str) -> tuple:
-        """1-sigma of unknown ``name``: (rotation about x, y, z in deg, translation x, y, z in mm)."""
-        s = np.sqrt(np.diag(self.covariance(name)))
-        return np.degrees(s[:3]), 1e3 * s[3:]
+        return super().covariance(name)

@@ -67,7 +67,7 @@ from axbycz.factors.evaluation import residual_covariances
 from axbycz.engine.noise_estimation import NoiseComponent, ResidualNoise
 from axbycz.engine.residuals import residual_vectors
 from axbycz.engine.graph import default_keys, initial_values
-from axbycz.result import CalibrationResult, NoiseSummary
+from axbycz.result import CalibrationResult, NoiseSummary, PoseEstimates
 from axbycz.engine.validation import as_pose_array
 from axbycz.online.buffer import READY_GROWTH, MeasurementBuffer, Readiness
 from axbycz.online.incremental import IncrementalSolver
@@ -106,7 +106,7 @@ class _Rebuild:
     linear: gtsam.GaussianFactorGraph
 
 
-class OnlineCalibration:
+class OnlineCalibration(PoseEstimates):
     """Incremental calibration of ``problem`` ("AXB=YCZ", "AX=YB" or "AX=XB") on gtsam.ISAM2.
 
     Parameters
@@ -466,12 +466,6 @@ class OnlineCalibration:
         self._require_ready()
         assert self._solver is not None
         return self._solver.joint_information(self._names)
-
-    def sigmas_deg_mm(self, name: str) -> tuple:
-        """ISAM2's current 1-sigma of unknown ``name``: (rotation x, y, z deg, translation
-        x, y, z mm), from :meth:`covariance`."""
-        s = np.sqrt(np.diag(self.covariance(name)))
-        return np.degrees(s[:3]), 1e3 * s[3:]
 
     @blas_limited
     def result(self) -> CalibrationResult:

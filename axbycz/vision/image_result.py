@@ -5,18 +5,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import gtsam
 import numpy as np
 
 from axbycz.vision.camera import CameraModel
 from axbycz.factors.reprojection import INTRINSICS
-from axbycz.result import CalibrationResult
+from axbycz.result import CalibrationResult, JointCovariance
 
 __all__ = ["ImageCalibrationResult"]
 
 
 @dataclass
-class ImageCalibrationResult:
+class ImageCalibrationResult(JointCovariance):
     """Estimates of a calibration from images and their uncertainty, indexed by name.
 
     ``estimates``: unknown -> gtsam.Pose3; ``camera``: the intrinsics (estimated or as given);
@@ -50,43 +49,17 @@ class ImageCalibrationResult:
     notes: list = field(default_factory=list)
 
     @property
-    def X(self) -> gtsam.Pose3:
-        return self.estimates["X"]
-
-    @property
-    def Y(self) -> gtsam.Pose3:
-        return self.estimates["Y"]
-
-    @property
-    def Z(self) -> gtsam.Pose3 | None:
-        return self.estimates.get("Z")
-
-    @property
     def parameters(self) -> tuple:
+        """The unknown poses, then "camera" (9 rows, INTRINSICS order) when the intrinsics are estimated."""
         return tuple(self.unknowns) + (("camera",) if self.intrinsics == "estimate" else ())
 
-    def index(self, name: str) -> slice:
-        start = 0
-        for p in self.parameters:
-            width = 9 if p == "camera" else 6
-            if p == name:
-                return slice(start, start + width)
-            start += width
-        raise KeyError(f"{self.problem} from images has no parameter {name!r}; parameters are {self.parameters}")
+    def width(self, name: str) -> int:
+        return 9 if name == "camera" else 6
 
     def covariance(self, name: str) -> np.ndarray:
         """6x6 of an unknown pose (GTSAM Pose3 tangent, right perturbation, rotation first), or
         9x9 of "camera" (INTRINSICS order)."""
-        b = self.index(name)
-        return self.joint_cov[b, b].copy()
-
-    def joint_covariance(self) -> np.ndarray:
-        return self.joint_cov.copy()
-
-    def sigmas_deg_mm(self, name: str) -> tuple:
-        """1-sigma of unknown ``name``: (rotation about x, y, z in deg, translation x, y, z in mm)."""
-        s = np.sqrt(np.diag(self.covariance(name)))
-        return np.degrees(s[:3]), 1e3 * s[3:]
+        return super().covariance(name)
 
     def camera_sigmas(self) -> dict:
         """1-sigma of each intrinsic (INTRINSICS names; px for fx, fy, cx, cy)."""
