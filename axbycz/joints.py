@@ -26,6 +26,7 @@ from axbycz.engine.params import refuse_constraints
 from axbycz.engine import (ROBUST_DEFAULT, Block, JointProblem, Variable, calibrate_axbycz, resolve_params,
                            solve_joint)
 from axbycz.errors import ImplausibleDataError
+from axbycz.findings import ANYWAY, Fix, refusal
 from axbycz.factors.axbycz import AXBYCZ
 from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.kinematic import kinematic_loop_factor
@@ -70,9 +71,11 @@ def _check_radians(q: np.ndarray, arm, name: str) -> None:
     if size.max() > bound + 1e-9:
         i, k = np.unravel_index(int(np.argmax(size)), size.shape)
         j = int(np.flatnonzero(rev)[k])
-        raise ValueError(f"{name}[{i}]: joint {j} ({arm.joint_names[j]}) reads {q[i, j]:.6g}, beyond a turn and "
-                         f"{arm.name}'s limits: the readings look like degrees; give them in radians "
-                         f"(Python: np.radians({name}); CLI: the joint columns in radians)")
+        raise ValueError(refusal(
+            "{name}[{i}]: joint {j} ({joint}) reads {value:.6g}, beyond a turn and {arm}'s limits: the readings look "
+            "like degrees; give them in radians{fix}", "joints-in-degrees",
+            Fix(name, "radians", python=f" (np.radians({name}))", cli=" (the joint columns in radians)"),
+            name=name, i=int(i), j=j, joint=arm.joint_names[j], value=float(q[i, j]), arm=arm.name))
 
 
 def _limit_violations(q: np.ndarray, arm, name: str) -> list:
@@ -218,14 +221,15 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
         if exc.cause is not None:       # a named mistake of B (e.g. inverted) stands as it is
             raise
         other = _better_arm_model(q1, B, q2, arm1, arm2, A, C)
-        hint = (f"{other[0]} looks like a {other[1]!r}, not a {other[2]!r}: the loop fits {other[3]:.3g}x better "
-                f"with its kinematics (pass that arm; CLI --{'arm1' if other[0] == 'arm 1' else 'arm2'} "
-                f"{other[1]})" if other is not None else
+        which = "arm1" if other is not None and other[0] == "arm 1" else "arm2"
+        hint = (refusal("{arm} looks like a {model!r}, not a {given!r}: the loop fits {factor:.3g}x better with its "
+                        "kinematics (pass {fix})", "arm-model", Fix(which, other[1]), arm=other[0], model=other[1],
+                        given=other[2], factor=other[3]) if other is not None else
                 f"check the arms ({arm1.name}, {arm2.name}: model, URDF and flange frame) and that the rows of "
                 f"q1, B and q2 belong together")
         raise ImplausibleDataError(
-            f"the arm model does not fit the joint readings ({'; '.join(exc.findings)}): {hint}. To calibrate "
-            f"anyway pass check_plausibility=False (--no-plausibility).",
+            refusal("the arm model does not fit the joint readings ({what}): {hint}. To calibrate anyway pass {fix}.",
+                    "arm-model", ANYWAY, what="; ".join(exc.findings), hint=hint),
             cause=None if other is None else f"arm {other[1]}", factor=None if other is None else other[3],
             findings=exc.findings) from None
     result = dataclasses.replace(result, diagnostics=dataclasses.replace(

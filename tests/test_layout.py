@@ -7,7 +7,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 #: the parts of the package, from the ground up; a part imports only its own layer or lower ones
 LAYERS = [
-    {"errors", "presets", "result", "fleet", "factors", "kinematics"},
+    {"errors", "findings", "presets", "result", "fleet", "factors", "kinematics"},
     {"engine"},
     {"calibration", "joints", "io"},
     {"planning", "streams", "online"},

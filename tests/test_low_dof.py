@@ -58,8 +58,11 @@ def _nees(r, truth) -> float:
 def test_scara_with_the_sensor_offset_along_its_axis_held_is_exact_on_exact_data(cell):
     rng = np.random.default_rng(0)
     A, B, truth = cell(rng)
-    with pytest.raises(DegenerateDataError, match=r"hold=\{'X': \{'tz': METRES\}\} \(CLI: --hold X.tz=METRES\)"):
+    with pytest.raises(DegenerateDataError, match=r"hold=\{'X': \{'tz': METRES\}\}") as exc:
         axbycz.calibrate_axyb(A, B)
+    finding = exc.value.args[0]                   # the fix as data, in the CLI's words too
+    assert finding.kind == "refusal" and finding.fixes[0].option == "hold"
+    assert "--hold X.tz=METRES" in finding.words("cli") and "hold={" not in finding.words("cli")
     r = axbycz.calibrate_axyb(A, B, hold={"X": {"tz": truth["X"][2, 3]}}, cov_A=np.eye(6) * 1e-12,
                               cov_B=np.eye(6) * 1e-12)
     for k in "XY":

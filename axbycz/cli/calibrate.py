@@ -11,7 +11,8 @@ import time
 
 import numpy as np
 
-from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes,
+from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, CommandError, UsageError, check_outputs, emit_result,
+                            exit_code, message_of, parse_prefixes,
                             print_report, progress)
 from axbycz.cli.args import SIGMA, HelpFormatter, fit_options, mm_deg, parse_noise, pose_arg, ranged, truth_for
 from axbycz.cli.streams import calibrate_streams_command
@@ -232,7 +233,7 @@ def cmd_calibrate(args, out=None) -> int:
         with progress(f"calibrating {len(ds)} measurements of {ds.path}", args.quiet):
             result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
     except ValueError as exc:
-        msg = str(exc)
+        msg = message_of(exc)
         undone = [n for n in inverted if getattr(exc, "cause", None) == f"invert {n}"]
         if undone:
             # the fix named is the inversion the user asked for: the pose was right as given
@@ -251,8 +252,7 @@ def cmd_calibrate(args, out=None) -> int:
                     f"{ds.path}'")
         msg = msg if msg.startswith(ds.path) else f"{ds.path}: {msg}"
         # hand-eye residuals are motions between rows, not rows: no line hints
-        exc.args = (_line_hint(msg, ds) if problem != "hand-eye" else msg,) + exc.args[1:]
-        raise
+        raise CommandError(exit_code(exc), _line_hint(msg, ds) if problem != "hand-eye" else msg) from exc
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
     if ds.notes:

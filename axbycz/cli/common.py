@@ -41,8 +41,37 @@ class progress:
         if self.thread.is_alive():
             self.thread.join()
 
+
 class UsageError(ValueError):
     """Bad command-line values (exit code 2)."""
+
+
+class CommandError(Exception):
+    """A refusal restated in the command's own words (with what it knows of the file: lines,
+    flags): the exit code of the library's error it restates and the message to print."""
+
+    def __init__(self, code: int, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code of a library error: 3 degenerate, 5 implausible, 2 other bad input."""
+    from axbycz.errors import DegenerateDataError, ImplausibleDataError
+    if isinstance(exc, DegenerateDataError):
+        return EXIT_DEGENERATE
+    if isinstance(exc, ImplausibleDataError):
+        return EXIT_IMPLAUSIBLE
+    return EXIT_INPUT
+
+
+def message_of(exc: BaseException) -> str:
+    """An error's message in the command line's words: a Finding (axbycz.findings) rendered with
+    flags, any other message as it is."""
+    from axbycz.findings import Finding
+    if exc.args and isinstance(exc.args[0], Finding):
+        return exc.args[0].words("cli")
+    return str(exc)
 
 
 def same_file(a: str, b: str) -> bool:
@@ -119,12 +148,13 @@ def emit_result(args, data: dict, fmt: str, out) -> None:
 
 def print_report(args, result, report_to, **kw) -> None:
     """The report (its warnings in it), or with --quiet the warnings alone on stderr."""
+    from axbycz.findings import in_words
     from axbycz.report.text_report import format_report
     if not args.quiet:
-        print(format_report(result, **kw), file=report_to)
+        print(format_report(result, audience="cli", **kw), file=report_to)
         return
     for w in result.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        print(f"warning: {in_words(w, 'cli')}", file=sys.stderr)
 
 
 def parse_prefixes(items) -> dict:

@@ -140,10 +140,11 @@ def cmd_images(args, out=None) -> int:
         truth = read_truth(args.truth)
     source = args.images or args.corners
     if args.quiet:
+        from axbycz.findings import in_words
         for w in result.warnings:
-            print(f"warning: {w}", file=sys.stderr)
+            print(f"warning: {in_words(w, 'cli')}", file=sys.stderr)
     else:
-        print(format_image_report(result, source=source, truth=truth), file=report_to)
+        print(format_image_report(result, source=source, truth=truth, audience="cli"), file=report_to)
     extra = {"input": os.path.basename(args.poses), "images": os.path.abspath(source),
              "board": board.spec(), "elapsed_s": time.perf_counter() - t0, "frames": frames}
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)

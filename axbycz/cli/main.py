@@ -7,7 +7,8 @@ import argparse
 import os
 import sys
 
-from axbycz.cli.common import (EXIT_DEGENERATE, EXIT_IMPLAUSIBLE, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, UsageError,
+from axbycz.cli.common import (EXIT_DEGENERATE, EXIT_IMPLAUSIBLE, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, CommandError,
+                            UsageError, message_of,
                             guard_outputs)
 from axbycz.cli.args import COUNT, HelpFormatter
 from axbycz.cli.calibrate import CALIBRATE_EXAMPLES, HANDEYE_EXAMPLES, add_calibrate_parser, cmd_calibrate
@@ -153,14 +154,16 @@ def run(argv=None) -> tuple:
         return args.func(args), ""
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED, ""
+    except CommandError as exc:
+        return exc.code, str(exc)
     except DegenerateDataError as exc:
-        return EXIT_DEGENERATE, str(exc)
+        return EXIT_DEGENERATE, message_of(exc)
     except ImplausibleDataError as exc:
-        return EXIT_IMPLAUSIBLE, str(exc)
+        return EXIT_IMPLAUSIBLE, message_of(exc)
     except (ValueError, OSError) as exc:
         # files that cannot be read or written, a scheduler that cannot be reached: the
         # message says which
-        return EXIT_INPUT, str(exc)
+        return EXIT_INPUT, message_of(exc)
 
 
 def main(argv=None) -> int:

@@ -11,6 +11,7 @@ import gtsam
 import numpy as np
 
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.findings import ANYWAY, Finding, Fix, refusal
 from axbycz.factors.batch import whitening
 from axbycz.factors.evaluation import noise_transfers
 from axbycz.factors.loop import SCALE
@@ -363,9 +364,10 @@ def check_time_offsets(inp: Input, fit: Fit) -> list:
     for m, d, sg in zip(inp.probed, step, sigma):
         z = abs(d) / sg
         if z > SCALE_WARN_Z:
-            out.append(f"the residuals follow {m}'s velocity: its clock looks offset by a further "
-                       f"{1e3 * d:+.3g} ms ({z:.3g} sigma, score test at level {SCALE_WARN_ALPHA:g}); estimate "
-                       f"the offsets with time_offset='estimate' (CLI: --time-offset estimate)")
+            out.append(Finding("the residuals follow {pose}'s velocity: its clock looks offset by a further "
+                               "{ms:+.3g} ms ({z:.3g} sigma, score test at level {level:g}); estimate the offsets "
+                               "with {fix}", kind="warning", code="clock-offset", fixes=(Fix("time_offset", "estimate"),),
+                               pose=m, ms=1e3 * float(d), z=float(z), level=SCALE_WARN_ALPHA))
     return out
 
 
@@ -397,13 +399,14 @@ def check_scale(inp: Input, fit: Fit) -> tuple:
         finding = (f"the loop fits far better with {SENSOR}'s translations times {1 + ds:.4g}: translation "
                    f"residuals {ratio:.3g}x smaller, {z:.3g} sigma from 1")
         raise ImplausibleDataError(
-            f"{inp.model.name}: implausible data ({finding}). {mistake.fix[0].upper() + mistake.fix[1:]}. "
-            f"To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            refusal("{model}: implausible data ({what}). {advice}. To calibrate anyway pass {fix}.", "sensor-scale",
+                    ANYWAY, model=inp.model.name, what=finding, advice=mistake.fix),
             cause=mistake.key, factor=ratio, findings=[finding])
     if warned:
-        return [f"{SENSOR}'s translations fit better times {1 + ds:.5g} ({z:.3g} sigma from 1, score test at "
-                f"level {SCALE_WARN_ALPHA:g}): the sensor's scale looks off (a camera's intrinsics, a depth "
-                f"bias, units); estimate it with scale='estimate' (CLI: --scale estimate)"], test
+        return [Finding("{sensor}'s translations fit better times {factor:.5g} ({z:.3g} sigma from 1, score test at "
+                        "level {level:g}): the sensor's scale looks off (a camera's intrinsics, a depth bias, units); "
+                        "estimate it with {fix}", kind="warning", code="sensor-scale", fixes=(Fix("scale", "estimate"),),
+                        sensor=SENSOR, factor=1 + float(ds), z=float(z), level=SCALE_WARN_ALPHA)], test
     return [], test
 
 
@@ -446,10 +449,11 @@ def camera_noise_note(inp: Input, fit: Fit) -> tuple:
     p = test["p"]
     if not test["noted"]:
         return [], test
-    return [f"{SENSOR}'s translation noise grows along the line of sight with the target's distance (score test "
-            f"of a depth component ~d^2: p {p_text(p)}, level {CAMERA_NOTE_ALPHA:g}), as a camera's "
-            f"(PnP) does: if {SENSOR} comes from a camera, noise_model='camera' (CLI: --noise-model camera) "
-            f"weighs each view by its distance, and flags fewer good views as outliers"], test
+    return [Finding("{sensor}'s translation noise grows along the line of sight with the target's distance (score "
+                    "test of a depth component ~d^2: p {p}, level {level:g}), as a camera's (PnP) does: if {sensor} "
+                    "comes from a camera, {fix} weighs each view by its distance, and flags fewer good views as "
+                    "outliers", kind="note", code="camera-noise", fixes=(Fix("noise_model", "camera"),),
+                    sensor=SENSOR, p=p_text(p), level=CAMERA_NOTE_ALPHA)], test
 
 
 def check_unique(inp: Input, init: Initialization) -> None:

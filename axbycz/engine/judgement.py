@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.findings import ANYWAY, Fix, refusal
 from axbycz.factors.measurements import measurement_stack
 from axbycz.factors.loop import SCALE
 from axbycz.engine.residuals import residual_vectors, residuals_and_jacobians
@@ -169,11 +170,11 @@ def _refuse_implausible(inp: Input, findings: list, base_misfit=None) -> None:
     estimates held (method="fixed") it is they that do not fit: no mistake in the data is
     looked for."""
     if inp.method == "fixed":
-        raise ImplausibleDataError(
-            f"{inp.model.name}: the data do not fit the held estimates with plausible noise ({'; '.join(findings)}). "
-            f"The calibration does not hold for these data, or they hold a mistake: calibrate them "
-            f"(method='mle') to tell which. To evaluate anyway pass check_plausibility=False (--no-plausibility).",
-            findings=findings)
+        raise ImplausibleDataError(refusal(
+            "{model}: the data do not fit the held estimates with plausible noise ({what}). The calibration does "
+            "not hold for these data, or they hold a mistake: calibrate them ({fix0}) to tell which. To evaluate "
+            "anyway pass {fix1}.", "held-estimates-misfit", Fix("method", "mle"), ANYWAY, model=inp.model.name,
+            what="; ".join(findings)), findings=findings)
     # a fit of motions that do not rotate about two axes beyond the largest plausible arm noise
     # fails too: that is degeneracy, not a mistake in the data
     check_arms(inp, math.radians(inp.params.limits.arm_rot_deg), "largest plausible arm noise")
@@ -206,14 +207,16 @@ def _implausible(inp: Input, findings: list, mistake, factor: float) -> Implausi
     to check)."""
     what = "; ".join(findings)
     if mistake is not None:
-        cause = f"{mistake.symptom}: the loop fits {factor:.3g}x better with it undone; {mistake.fix}"
+        symptom = mistake.symptom[0].upper() + mistake.symptom[1:]
+        cause = refusal("{symptom}: the loop fits {factor:.3g}x better with it undone; {advice}", "mistake",
+                        symptom=symptom, factor=factor, advice=mistake.fix)
     else:
-        cause = (f"no rigid loop fits the data: check that the rows of {', '.join(inp.model.measurements)} "
-                 f"belong together (same order, same instants) and that each pose is in the documented frames")
-    cause = cause[0].upper() + cause[1:]
+        cause = refusal("No rigid loop fits the data: check that the rows of {poses} belong together (same order, "
+                        "same instants) and that each pose is in the documented frames", "no-loop",
+                        poses=", ".join(inp.model.measurements))
     return ImplausibleDataError(
-        f"{inp.model.name}: implausible data ({what}). {cause}. To calibrate anyway pass "
-        f"check_plausibility=False (--no-plausibility).",
+        refusal("{model}: implausible data ({what}). {cause}. To calibrate anyway pass {fix}.", "implausible",
+                ANYWAY, model=inp.model.name, what=what, cause=cause),
         cause=None if mistake is None else mistake.key, factor=None if mistake is None else factor,
         findings=findings)
 

@@ -19,6 +19,8 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from axbycz.findings import Finding, Fix
+
 __all__ = ["PlausibilityLimits", "Mistake", "component_limit", "diagnose", "scale_mistake", "unit_mistakes",
            "shift_mistakes", "absolute_motion_mistake", "unpaired_mistake", "noise_fraction", "FIT_FACTOR"]
 
@@ -82,8 +84,15 @@ class Mistake:
 
     key: str                      # e.g. "invert B": what --invert / the fix names
     symptom: str                  # e.g. "B looks inverted"
-    fix: str                      # what the user should do
+    fix: str                      # what the user should do (a Finding where Python and the CLI say it apart)
     apply: Callable[[dict], dict]
+
+
+def _advice(template: str, python: str = "", cli: str = "", option: str = "", value=None, **quantities) -> Finding:
+    """A fix's words, ``{fix}`` in ``template`` said as Python (``python``) or the CLI (``cli``)
+    says it; ``option`` / ``value``: the keyword it sets, where it is one."""
+    return Finding(template, kind="refusal", code="mistake-fix", fixes=(Fix(option, value, python=python, cli=cli),),
+                   **quantities)
 
 
 def _inverted(name):
@@ -111,12 +120,13 @@ def unit_mistakes(arrays: Mapping, poses: tuple, sensor: str) -> list:
     names = ", ".join(poses)
     if reach > MAX_REACH_M:
         return [Mistake("mm all", f"every translation looks like millimetres (the flanges {reach:.3g} m from "
-                        f"their bases, beyond any arm's reach)", f"give the translations of {names} in metres "
-                        f"(Python: divide them by 1000; CLI: --units mm)", _scaled(poses, 1e-3))]
+                        f"their bases, beyond any arm's reach)", _advice("give the translations of {names} in metres{fix}",
+                        " (divide them by 1000)", " (--units mm)", "units", "mm", names=names),
+                        _scaled(poses, 1e-3))]
     if reach < MIN_REACH_M:
         return [Mistake("m as mm", f"every translation looks like metres read as millimetres (the flanges "
-                        f"{1e3 * reach:.3g} mm from their bases)", "give the translations in metres (CLI: "
-                        "drop --units mm)", _scaled(poses, 1e3))]
+                        f"{1e3 * reach:.3g} mm from their bases)", _advice("give the translations in metres{fix}",
+                        cli=" (drop --units mm)"), _scaled(poses, 1e3))]
     return []
 
 
@@ -155,40 +165,43 @@ def _mistakes(poses: tuple) -> list:
     for p in poses:
         # written w, x, y, z into columns read as x, y, z, w: the true x is in the y column, ...
         out.append(Mistake(f"wxyz {p}", f"{p}'s quaternions look written w, x, y, z but read as x, y, z, w",
-                           f"give {p}'s quaternion columns in the documented order (CLI: name them {p}_q1..{p}_q4 "
-                           f"and pass --quat-order wxyz)", _requaternioned(p, [1, 2, 3, 0])))
+                           _advice("give {p}'s quaternion columns in the documented order{fix}",
+                                   cli=f" (name them {p}_q1..{p}_q4 and pass --quat-order wxyz)", p=p),
+                           _requaternioned(p, [1, 2, 3, 0])))
         out.append(Mistake(f"xyzw {p}", f"{p}'s quaternions look written x, y, z, w but read as w, x, y, z",
-                           "give them in the documented order (CLI: drop --quat-order wxyz)",
+                           _advice("give them in the documented order{fix}", cli=" (drop --quat-order wxyz)"),
                            _requaternioned(p, [3, 0, 1, 2])))
     if len(poses) > 1:
         # one exporter writes every pose: all of them w first (or x first) at once
         names = ", ".join(poses)
         out.append(Mistake("wxyz all", f"every pose's quaternions ({names}) look written w, x, y, z but read as "
-                           f"x, y, z, w", "give the quaternion columns in the documented order (CLI: name them "
-                           "P_q1..P_q4 and pass --quat-order wxyz)",
+                           f"x, y, z, w", _advice("give the quaternion columns in the documented order{fix}",
+                                                cli=" (name them P_q1..P_q4 and pass --quat-order wxyz)"),
                            _each(poses, lambda p: _requaternioned(p, [1, 2, 3, 0]))))
         out.append(Mistake("xyzw all", f"every pose's quaternions ({names}) look written x, y, z, w but read as "
-                           f"w, x, y, z", "give them in the documented order (CLI: drop --quat-order wxyz)",
+                           f"w, x, y, z", _advice("give them in the documented order{fix}", cli=" (drop --quat-order wxyz)"),
                            _each(poses, lambda p: _requaternioned(p, [3, 0, 1, 2]))))
         out.append(Mistake("transpose all", f"every pose's rotation matrix ({names}) looks transposed (written "
-                           f"column by column: R^T where R belongs)", "write the rotations row by row (Python: "
-                           "swap the rotation block's axes; the translation stays)",
+                           f"column by column: R^T where R belongs)",
+                           _advice("write the rotations row by row{fix}",
+                                   " (swap the rotation block's axes; the translation stays)"),
                            _each(poses, _transposed)))
     for p in poses:
         out.append(Mistake(f"invert {p}", f"{p} looks inverted",
-                           f"{p} must be {_FRAME_TEXT.get(p, p)}; fix the data (Python: pass its inverse; "
-                           f"CLI: --invert {p})", _inverted(p)))
+                           _advice("{p} must be {frame}; fix the data{fix}", " (pass its inverse)",
+                                   f" (--invert {p})", "invert", p, p=p, frame=_FRAME_TEXT.get(p, p)),
+                           _inverted(p)))
     if "A" in poses and "B" in poses and "C" in poses:
         # (in AX=YB, AXB=Y the loop fits A and B exchanged as well, with X and Y inverted)
         out.append(Mistake("swap A B", "A and B look exchanged (the sensor's poses read as arm 1's, e.g. the "
                            "streams' files given the other way round)",
-                           "A must be arm 1's flange in its base, B the target in the sensor frame; exchange "
-                           "them (CLI: --stream A=... B=..., or the columns)",
+                           _advice("A must be arm 1's flange in its base, B the target in the sensor frame; "
+                                   "exchange them{fix}", cli=" (--stream A=... B=..., or the columns)"),
                            lambda d: {**d, "A": d["B"], "B": d["A"]}))
     if "A" in poses and "C" in poses:
         out.append(Mistake("swap A C", "A and C look swapped",
-                           "A must come from the arm holding the sensor, C from the arm holding the "
-                           "tool; swap them (CLI: swap the columns, or --prefix A=... C=...)",
+                           _advice("A must come from the arm holding the sensor, C from the arm holding the "
+                                   "tool; swap them{fix}", cli=" (swap the columns, or --prefix A=... C=...)"),
                            lambda d: {**d, "A": d["C"], "C": d["A"]}))
     # (all translations in millimetres is self-consistent, a scaled world: no fit can tell)
     for p in poses:
@@ -232,8 +245,11 @@ def unpaired_mistake() -> Mistake:
         return {**d, "A": A2, "C": C2}
     return Mistake("correspondence unknown", "the rows of B look out of order against A's and C's within the runs "
                    "where one arm holds still",
-                   "calibrate(..., correspondence='unknown') pairs them by their motions (CLI --correspondence "
-                   "unknown; the runs are read from the data, or give them: groups=labels, --group-column COL)", f)
+                   _advice("{fix} pairs them by their motions (the runs are read from the data, or give them: "
+                           "{groups})", "calibrate(..., correspondence='unknown')", "--correspondence unknown",
+                           "correspondence", "unknown", groups=Finding("{fix}", kind="refusal", code="groups",
+                                                                       fixes=(Fix("groups", "labels", python="groups=labels",
+                                                                                  cli="--group-column COL"),))), f)
 
 
 def absolute_motion_mistake() -> Mistake:
@@ -244,8 +260,9 @@ def absolute_motion_mistake() -> Mistake:
         i = np.arange(0, len(A) - 1, 2)
         return {"A": np.linalg.inv(A[i + 1]) @ A[i], "B": B[i + 1] @ np.linalg.inv(B[i])}
     return Mistake("absolute poses", "A and B look like absolute poses (the flange in the base frame, the target "
-                   "in the sensor frame), not relative motions", "calibrate absolute poses with hand_eye(A, B) "
-                   "(CLI: axbycz hand-eye), which uses every pose", f)
+                   "in the sensor frame), not relative motions",
+                   _advice("calibrate absolute poses with {fix}, which uses every pose", "hand_eye(A, B)",
+                           "axbycz hand-eye"), f)
 
 
 _FRAME_TEXT = {"A": "base1 -> flange1 (the flange in the base frame)",
@@ -268,8 +285,10 @@ def _scaled(poses: tuple, s: float):
 def scale_mistake(sensor: str, s: float) -> Mistake:
     """The sensor's translations known only up to scale: the loop fits with them times s."""
     return Mistake(f"scale {sensor}", f"{sensor}'s translations look scaled (the loop fits with them "
-                   f"times {s:.4g})", f"{sensor} may be known only up to scale (e.g. monocular visual "
-                   f"odometry): pass scale='estimate' (--scale estimate), or fix its units", _scaled((sensor,), s))
+                   f"times {s:.4g})", Finding("{sensor} may be known only up to scale (e.g. monocular visual "
+                                               "odometry): pass {fix}, or fix its units", kind="refusal",
+                                               code="mistake-fix", fixes=(Fix("scale", "estimate"),),
+                                               sensor=sensor), _scaled((sensor,), s))
 
 
 def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,

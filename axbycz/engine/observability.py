@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from axbycz.errors import DegenerateDataError
+from axbycz.findings import Finding, Fix
 from axbycz.engine.stats import chi2_isf
 
 __all__ = ["undetermined_directions", "check_observability", "describe_directions", "describe_weak",
@@ -318,26 +319,28 @@ def check_motion_excitation(arms, problem: str, limit_rad: float,
         what = ("do not rotate" if none else
                 f"all rotate about one axis [{', '.join(f'{a:+.3f}' for a in axis)}] ({frame} frame)")
         spread = np.degrees(sig[2] if none else sig[1])
-        raise DegenerateDataError(
-            f"{problem}: degenerate data: the {pose} poses {what}: their rotations span "
-            f"{'any axis' if none else 'a second axis'} by {spread:.3g} deg RMS, less than the "
-            f"{limit_name} ({np.degrees(limit_rad):.3g} deg), so "
-            + (f"{unknowns[0]} rotation {'and ' + ', '.join(unknowns[1:]) + ' are' if len(unknowns) > 1 else 'is'}"
-               if none else
-               f"{unknowns[0]} translation along that axis (and {unknowns[0]} rotation about it, unless the arm "
-               f"also translates){' and ' + ', '.join(unknowns[1:]) + ' are' if len(unknowns) > 1 else ' is'}")
-            + f" not determined. Add measurements with rotations about non-parallel axes"
-              f"{'' if none else _hold_advice(axis, unknowns[0])}.", dirs)
+        head = (f"{problem}: degenerate data: the {pose} poses {what}: their rotations span "
+                f"{'any axis' if none else 'a second axis'} by {spread:.3g} deg RMS, less than the "
+                f"{limit_name} ({np.degrees(limit_rad):.3g} deg), so "
+                + (f"{unknowns[0]} rotation {'and ' + ', '.join(unknowns[1:]) + ' are' if len(unknowns) > 1 else 'is'}"
+                   if none else
+                   f"{unknowns[0]} translation along that axis (and {unknowns[0]} rotation about it, unless the arm "
+                   f"also translates){' and ' + ', '.join(unknowns[1:]) + ' are' if len(unknowns) > 1 else ' is'}"))
+        advice, fixes = ("", ()) if none else _hold_advice(axis, unknowns[0])
+        raise DegenerateDataError(Finding("{head} not determined. Add measurements with rotations about non-parallel "
+                                          "axes" + advice + ".", kind="refusal", code="arm-excitation", fixes=fixes,
+                                          head=head), dirs)
 
 
-def _hold_advice(axis: np.ndarray, unknown: str) -> str:
-    """What to give where an arm can only rotate about one axis (a SCARA, a planar base): the
-    unknown's translation along it, when the axis is one of its frame's."""
+def _hold_advice(axis: np.ndarray, unknown: str) -> tuple:
+    """(template, fixes): what to give where an arm can only rotate about one axis (a SCARA, a
+    planar base): the unknown's translation along it, when the axis is one of its frame's."""
     k = int(np.argmax(np.abs(axis)))
     if abs(axis[k]) < 0.999:
         return (", or, for an arm that can only rotate about this axis, a prior on the unknowns (holds take the "
-                "frame's x, y, z, and this axis is none of them)")
+                "frame's x, y, z, and this axis is none of them)"), ()
     comp = "t" + "xyz"[k]
     return (f"; or, for an arm that can only rotate about this axis (a SCARA, a planar base), give {unknown}'s "
-            f"translation along it: hold={{'{unknown}': {{'{comp}': METRES}}}} (CLI: --hold {unknown}.{comp}=METRES), "
-            f"the rest is then determined")
+            f"translation along it: {{fix}}, the rest is then determined"), \
+        (Fix("hold", {unknown: {comp: "METRES"}}, python=f"hold={{'{unknown}': {{'{comp}': METRES}}}}",
+            cli=f"--hold {unknown}.{comp}=METRES"),)

@@ -16,6 +16,7 @@ from axbycz.engine.graph import default_keys
 from axbycz.engine.noise_estimation import component_sigmas
 from axbycz.engine.mistakes import unit_mistakes
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.findings import Finding, Fix
 from axbycz.engine.metrics import pose_errors
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
 from axbycz.engine.stats import chi2_cdf, chi2_sf, p_text
@@ -57,6 +58,10 @@ def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
             f", times the residuals' own scale {residual_scale(w2):.3g}" if residual_scale(w2) > 1 else ""))
 
 
+#: The fix "estimate the noise" (Python: cov_<pose>='estimate'; the CLI: no --noise).
+ESTIMATE_NOISE = Fix("noise", "estimate")
+
+
 def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
               cov: CovarianceOutcome) -> tuple:
     """(warnings, notes): a warning says what to do and is given only when it changes the
@@ -65,16 +70,17 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
     notes: list = []
     n = inp.n
     if noise.source == "given" and noise.dof > 0 and noise.p_value < WARN_P:
-        w.append(f"residuals are inconsistent with the given noise (chi2/dof = "
-                 f"{noise.chi2 / noise.dof:.3g}, p = {noise.p_value:.2g}): the covariances are "
-                 f"likely too optimistic or the data hold outliers; give the noise as 'estimate' "
-                 f"or check the data")
+        w.append(Finding("residuals are inconsistent with the given noise (chi2/dof = {ratio:.3g}, p = {p:.2g}): "
+                         "the covariances are likely too optimistic or the data hold outliers; {fix} or "
+                         "check the data", kind="warning", code="given-noise-too-small",
+                         fixes=(ESTIMATE_NOISE,), ratio=noise.chi2 / noise.dof, p=noise.p_value))
     elif noise.source == "given" and noise.dof > 0 and chi2_cdf(noise.chi2, noise.dof) < WARN_P:
         # the other tail, at the same level: residuals far smaller than the given noise implies
-        w.append(f"residuals are far smaller than the given noise implies (chi2/dof = {noise.chi2 / noise.dof:.3g}, "
-                 f"P(chi2 below) = {chi2_cdf(noise.chi2, noise.dof):.2g}): the covariances are too pessimistic "
-                 f"(sigmas about {np.sqrt(noise.dof / max(noise.chi2, 1e-300)):.2g}x too wide); give the noise as "
-                 f"'estimate' (CLI: leave out --noise) or check its units")
+        w.append(Finding("residuals are far smaller than the given noise implies (chi2/dof = {ratio:.3g}, "
+                         "P(chi2 below) = {p:.2g}): the covariances are too pessimistic (sigmas about {wide:.2g}x "
+                         "too wide); {fix} or check its units", kind="warning", code="given-noise-too-large",
+                         fixes=(ESTIMATE_NOISE,), ratio=noise.chi2 / noise.dof, p=chi2_cdf(noise.chi2, noise.dof),
+                         wide=float(np.sqrt(noise.dof / max(noise.chi2, 1e-300)))))
     ad = cov.adequacy or {}
     # the adequacy test rejects the noise model (its p-value is NaN with too few measurements)
     model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
@@ -91,15 +97,18 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
                 f"errors)")
         if ratios[k] >= SANDWICH_MATTERS and chosen == "auto":
             hac_advised = True
-            notes.append(f"{what}: the covariance reported is the HAC (Newey-West, Bartlett bandwidth "
-                         f"{cov.serial['bandwidth']:.3g} samples), which counts that; it puts the sigma of "
-                         f"{parameter_label(inp.names, k)} {ratios[k]:.2g}x the model's, which takes the samples as "
-                         f"independent (covariance='model' reports that one)")
+            notes.append(Finding("{what}: the covariance reported is the HAC (Newey-West, Bartlett bandwidth "
+                                 "{bandwidth:.3g} samples), which counts that; it puts the sigma of {where} {ratio:.2g}x "
+                                 "the model's, which takes the samples as independent ({fix} reports that one)",
+                                 kind="note", code="hac-reported", fixes=(Fix("covariance", "model"),), what=what,
+                                 bandwidth=cov.serial["bandwidth"], where=parameter_label(inp.names, k),
+                                 ratio=float(ratios[k])))
         elif ratios[k] >= SANDWICH_MATTERS:
             hac_advised = True
-            w.append(f"{what}, so the covariance, which takes the samples as independent, is optimistic: the HAC "
-                     f"(Newey-West) covariance puts the sigma of {parameter_label(inp.names, k)} {ratios[k]:.2g}x "
-                     f"higher; use covariance='hac' (CLI: --covariance hac)")
+            w.append(Finding("{what}, so the covariance, which takes the samples as independent, is optimistic: the "
+                             "HAC (Newey-West) covariance puts the sigma of {where} {ratio:.2g}x higher; use {fix}",
+                             kind="warning", code="hac-advised", fixes=(Fix("covariance", "hac"),), what=what,
+                             where=parameter_label(inp.names, k), ratio=float(ratios[k])))
         else:
             notes.append(f"{what}, but the HAC (Newey-West) covariance raises no sigma by {SANDWICH_MATTERS:g}x or "
                          f"more (at most {ratios[k]:.2g}x, {parameter_label(inp.names, k)}): the model covariance "
@@ -112,24 +121,29 @@ def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
         worst = float(ratios[k])
         where = parameter_label(inp.names, k)
         if chosen == "auto" and worst >= SANDWICH_MATTERS:
-            notes.append(f"the noise model does not describe the residuals (adequacy p {p_text(ad['p_value'])}): "
-                         f"the covariance reported is the model's raised to the sandwich (Huber-White) in every "
-                         f"direction where that is larger, which puts the sigma of {where} {worst:.2g}x the "
-                         f"model's (covariance='model' or 'sandwich' reports either alone)")
+            notes.append(Finding("the noise model does not describe the residuals (adequacy p {p}): the covariance "
+                                 "reported is the model's raised to the sandwich (Huber-White) in every direction where "
+                                 "that is larger, which puts the sigma of {where} {ratio:.2g}x the model's ({fix0} or "
+                                 "{fix1} reports either alone)", kind="note", code="envelope-reported",
+                                 fixes=(Fix("covariance", "model"), Fix("covariance", "sandwich")),
+                                 p=p_text(ad["p_value"]), where=where, ratio=worst))
         elif chosen == "model" and worst >= SANDWICH_MATTERS:
-            w.append(f"the noise model does not describe the residuals (adequacy p {p_text(ad['p_value'])}) and "
-                     f"the sandwich covariance puts the sigma of {where} {worst:.2g}x higher: use "
-                     f"covariance='sandwich' (CLI: --covariance sandwich)")
+            w.append(Finding("the noise model does not describe the residuals (adequacy p {p}) and the sandwich "
+                             "covariance puts the sigma of {where} {ratio:.2g}x higher: use {fix}", kind="warning",
+                             code="sandwich-advised", fixes=(Fix("covariance", "sandwich"),), p=p_text(ad["p_value"]),
+                             where=where, ratio=worst))
         elif chosen in ("auto", "model"):
             notes.append(f"the adequacy test rejects the noise model's structure (p {p_text(ad['p_value'])}), but "
                          f"the sandwich covariance raises no sigma by {SANDWICH_MATTERS:g}x or more (at most "
                          f"{worst:.2g}x, {where}): the model covariance stands")
     if inp.method == "mle" and not converged:
-        w.append("the optimization did not converge: raise max_iterations or give a guess")
+        w.append(Finding("the optimization did not converge: raise {fix} or give a guess", kind="warning",
+                         code="not-converged", fixes=(Fix("max_iterations", ...),)))
     units = unit_mistakes(inp.arrays, inp.model.measurements, SENSOR)
     if units:
         # a scaled world closes the loop as well: only the arms' reach tells the units
-        w.append(f"{units[0].symptom}: {units[0].fix}")
+        w.append(Finding("{symptom}: {advice}", kind="warning", code="units", symptom=units[0].symptom,
+                         advice=units[0].fix))
     k = int(fit.flags.sum())
     if k:
         left = " and left out of the fit" if not fit.used[fit.flags].any() else ""

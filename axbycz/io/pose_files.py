@@ -27,6 +27,7 @@ import numpy as np
 
 from axbycz.io.csv_dialect import csv_rows
 from axbycz.errors import DataFormatError
+from axbycz.findings import Finding, Fix, refusal
 
 __all__ = ["DataFormatError", "Dataset", "PoseFormat", "load_dataset", "read_pose_csv", "write_pose_csv",
            "write_joint_csv", "write_pose_json", "write_atomic", "pose_columns", "matrix_from_xyzq", "xyzq_from_matrix",
@@ -132,17 +133,19 @@ class PoseFormat:
         worst = int(np.argmax(size))
         deg_form = self.rotation + ":deg"
         if not self.degrees and size[worst] > 2 * np.pi:
-            raise DataFormatError(
-                f"{path}: {name}'s angles (columns {cols[3]}..{cols[-1]}) reach {size[worst]:.4g}, beyond 2 pi: "
-                f"they look like degrees; read them as degrees (Python: PoseFormat(rotation={deg_form!r}); "
-                f"CLI: --rotation {deg_form})")
+            raise DataFormatError(refusal(
+                "{path}: {name}'s angles (columns {first}..{last}) reach {size:.4g}, beyond 2 pi: they look like "
+                "degrees; read them as degrees ({fix})", "angles-in-degrees",
+                Fix("rotation", deg_form, python=f"PoseFormat(rotation={deg_form!r})"), path=path, name=name,
+                first=cols[3], last=cols[-1], size=float(size[worst])))
         if self.degrees and len(angles) >= 3 and size.max() <= np.pi:
             rad_form = self.rotation[:-len(":deg")]
-            warnings.append(
-                f"{path}: {name}'s angles read as degrees (columns {cols[3]}..{cols[-1]}) are all within "
-                f"+-{size.max():.3g}: they look like radians (every pose within a few degrees of the base's "
-                f"axes); if so read them as radians (Python: PoseFormat(rotation={rad_form!r}); "
-                f"CLI: --rotation {rad_form})")
+            warnings.append(Finding(
+                "{path}: {name}'s angles read as degrees (columns {first}..{last}) are all within +-{size:.3g}: they "
+                "look like radians (every pose within a few degrees of the base's axes); if so read them as "
+                "radians ({fix})", kind="warning", code="angles-in-radians",
+                fixes=(Fix("rotation", rad_form, python=f"PoseFormat(rotation={rad_form!r})"),), path=path,
+                name=name, first=cols[3], last=cols[-1], size=float(size.max())))
 
     def columns(self, prefix: str) -> list:
         kind = self.rotation.split(":")[0]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from axbycz.findings import in_words
 from axbycz.engine.metrics import nees, pose_errors
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
 from axbycz.engine.stats import p_text
@@ -104,11 +105,13 @@ def _noise_lines(result: CalibrationResult) -> list:
 
 
 def format_report(result: CalibrationResult, *, source: str = "", first_line: int | None = None,
-                  truth: dict | None = None, lines=None) -> str:
+                  truth: dict | None = None, lines=None, audience: str = "python") -> str:
     """The full text report: estimates with uncertainty, residuals, convergence, warnings.
 
     first_line: file line of measurement 0, to print outliers as file lines; lines: the file
-    line of every measurement (takes precedence: blank lines in a file shift the numbers).
+    line of every measurement (takes precedence: blank lines in a file shift the numbers);
+    audience: "python" or "cli", whose words the notes' and warnings' fixes are in
+    (axbycz.findings: keyword arguments or flags).
     """
     n = len(result.residuals.whitened)
     out = [f"axbycz {result.problem} calibration" + (f" of {source}" if source else ""),
@@ -160,24 +163,26 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
                    f"{', left out of the fit' if left else ''}: {where}")
     else:
         out.append("   no outliers flagged")
-    return "\n".join(out + _closing(result, truth))
+    return "\n".join(out + _closing(result, truth, audience))
 
 
-def _closing(result, truth: dict | None) -> list:
-    """The notes, the warnings and the errors against a truth: the end of every report."""
+def _closing(result, truth: dict | None, audience: str = "python") -> list:
+    """The notes, the warnings (in ``audience``'s words) and the errors against a truth: the
+    end of every report."""
     out = []
     if result.notes:
-        out += ["", "Notes:"] + [f"   - {w}" for w in result.notes]
+        out += ["", "Notes:"] + [f"   - {in_words(w, audience)}" for w in result.notes]
     if result.warnings:
-        out += ["", "Warnings:"] + [f"   - {w}" for w in result.warnings]
+        out += ["", "Warnings:"] + [f"   - {in_words(w, audience)}" for w in result.warnings]
     if truth is not None:
         out += ["", format_errors(result, truth)]
     return out
 
 
-def format_image_report(result, *, source: str = "", truth: dict | None = None) -> str:
+def format_image_report(result, *, source: str = "", truth: dict | None = None, audience: str = "python") -> str:
     """The text report of a calibration from images (axbycz.vision.image_calibration.ImageCalibrationResult):
-    the unknowns and the camera with their 1-sigma, the pixel fit, the images left out."""
+    the unknowns and the camera with their 1-sigma, the pixel fit, the images left out (``audience``:
+    as :func:`format_report`)."""
     from axbycz.factors.reprojection import INTRINSICS
 
     out = [f"axbycz {result.problem} calibration from images" + (f" of {source}" if source else ""),
@@ -207,4 +212,4 @@ def format_image_report(result, *, source: str = "", truth: dict | None = None) 
     if result.outlier_corners:
         out.append(f"   corners left out: {sum(len(v) for v in result.outlier_corners.values())} in "
                    f"{len(result.outlier_corners)} image(s)")
-    return "\n".join(out + _closing(result, truth))
+    return "\n".join(out + _closing(result, truth, audience))

@@ -24,6 +24,7 @@ import numpy as np
 from axbycz.engine.threads import blas_limited
 from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, calibrate_shifted, loop_misfit, resolve_params
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.findings import ANYWAY, Fix, refusal
 from axbycz.result import CalibrationResult
 from axbycz.streams.pose_streams import (MAX_GAP_PERIODS, Stream, correlation_offset, overlap_seconds, read_stream, synchronize,
                             wide_correlation_offset)
@@ -188,8 +189,10 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
         fits = (f"{factor:.3g}x better the other way round (noise sigma over its limit)" if math.isfinite(factor)
                 else "plausibly the other way round")
         raise ImplausibleDataError(
-            f"AXB=YCZ: implausible data ({finding}). {a} and {b} look exchanged ({what}): the streams fit {fits}; "
-            f"exchange them (CLI: {cli}). To calibrate anyway pass check_plausibility=False (--no-plausibility).",
+            refusal("AXB=YCZ: implausible data ({what}). {a} and {b} look exchanged ({how}): the streams fit {fits}; "
+                    "exchange them{fix0}. To calibrate anyway pass {fix1}.", "streams-exchanged",
+                    Fix("streams", None, python="", cli=f" ({cli})"), ANYWAY, what=finding, a=a, b=b, how=what,
+                    fits=fits),
             cause=f"swap {a} {b}", factor=factor, findings=[finding])
 
 
@@ -279,10 +282,14 @@ def _calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods
             # no mistake named: the offsets may lie beyond what the rounds reach from zero
             reached = ", ".join(f"{k} {1e3 * offsets[k]:+.0f} ms" for k in robots)
             where = "from the start given" if offset_start else "from zero"
-            exc.args = (f"{exc.args[0]} The clock offsets were searched {where} (reached {reached}; they move at "
-                        f"most {MAX_ROUNDS * max_offset / 4:g} s in {MAX_ROUNDS} rounds): if the clocks differ by "
-                        f"more, start the search near them (offset_start={{'A': seconds, 'C': seconds}}; CLI: "
-                        f"--time-offset estimate:A=SECONDS,C=SECONDS).",) + exc.args[1:]
+            raise ImplausibleDataError(refusal(
+                "{refusal} The clock offsets were searched {where} (reached {reached}; they move at most {reach:g} s "
+                "in {rounds} rounds): if the clocks differ by more, start the search near them ({fix}).",
+                "clock-search", Fix("offset_start", None, python="offset_start={'A': seconds, 'C': seconds}",
+                                    cli="--time-offset estimate:A=SECONDS,C=SECONDS"),
+                refusal=exc.args[0] if exc.args else str(exc), where=where, reached=reached,
+                reach=MAX_ROUNDS * max_offset / 4, rounds=MAX_ROUNDS),
+                cause=exc.cause, factor=exc.factor, findings=exc.findings) from exc
         raise
     shifts = r.time_shifts or {}
     offsets = {k: offsets[k] + shifts[k]["value"] for k in robots}

@@ -41,6 +41,7 @@ from axbycz.vision.camera import CameraModel, calibrate_intrinsics, load_camera
 from axbycz.engine import CalibrationParams, resolve_params
 from axbycz.engine.params import refuse_constraints
 from axbycz.errors import DegenerateDataError
+from axbycz.findings import Finding, Fix
 from axbycz.factors.reprojection import CHAINS, INTRINSICS
 from axbycz.result import CalibrationResult
 from axbycz.engine.validation import as_pose_array
@@ -292,8 +293,9 @@ def _result(stage: PoseStage, pix: PixelFit, obs: Observations, camera: CameraMo
                         f"{', '.join(obs.images[i].name for i in sorted(pix.outlier_images)[:10])}; look at them "
                         f"(a wrong detection, or a pose that is not the image's)")
     if not pix.converged:
-        warnings.append("the pixel-level optimization did not converge (an optimization stopped at "
-                        "max_iterations): raise max_iterations (CLI: --max-iterations)")
+        warnings.append(Finding("the pixel-level optimization did not converge (an optimization stopped at "
+                                "max_iterations): raise {fix}", kind="warning", code="not-converged",
+                                fixes=(Fix("max_iterations", ...),)))
     if corner_out:
         notes.append(f"{sum(len(v) for v in corner_out.values())} corner(s) in {len(corner_out)} image(s) left out "
                      f"as outliers (chi2_2 quantile 1 - {alpha:g}/{pix.n_corners})")

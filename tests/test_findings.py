@@ -1,0 +1,68 @@
+"""Findings as data (axbycz.findings): the kind, the quantities and the fix as option -> value,
+rendered in Python's words (keyword arguments) by the library and in flags by the command line,
+from one place."""
+import pickle
+
+import numpy as np
+import pytest
+
+import axbycz
+from axbycz.cli import main
+from axbycz.findings import Finding, Fix, in_words
+from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+from axbycz.sim.synthetic import random_axyb_problem
+
+
+def test_a_fix_in_each_audiences_words():
+    assert Fix("covariance", "sandwich").words() == "covariance='sandwich'"
+    assert Fix("covariance", "sandwich").words("cli") == "--covariance sandwich"
+    assert Fix("noise_model", "camera").words("cli") == "--noise-model camera"
+    assert Fix("max_iterations", ...).words() == "max_iterations"
+    assert Fix("max_iterations", ...).words("cli") == "--max-iterations"
+    assert Fix("check_plausibility", False).words("cli") == "--no-plausibility"
+    assert "cov_<pose>='estimate'" in Fix("noise", "estimate").words()
+    assert "leave out --noise" in Fix("noise", "estimate").words("cli")
+    assert Fix("hold", {"X": {"tz": 0.1}}, python="P", cli="C").words("cli") == "C"
+    with pytest.raises(ValueError):
+        Fix("scale", "estimate").words("matlab")
+
+
+def test_a_finding_is_its_python_text_with_its_data():
+    f = Finding("{pose} looks off by {ms:+.3g} ms; use {fix}", kind="warning", code="clock-offset",
+                fixes=(Fix("time_offset", "estimate"),), pose="A", ms=12.345)
+    assert f == "A looks off by +12.3 ms; use time_offset='estimate'" and isinstance(f, str)
+    assert f.words("cli") == "A looks off by +12.3 ms; use --time-offset estimate"
+    assert (f.kind, f.code, f.quantities["ms"]) == ("warning", "clock-offset", 12.345)
+    g = pickle.loads(pickle.dumps(f))                      # process pools and Dask carry results
+    assert isinstance(g, Finding) and g.words("cli") == f.words("cli") and g.fixes == f.fixes
+    assert in_words("plain text", "cli") == "plain text" and in_words(f, "cli") == f.words("cli")
+    with pytest.raises(ValueError):
+        Finding("x", kind="hint", code="x")
+
+
+def _too_noisy_given(tmp_path):
+    """Data with 10x less noise than the noise given: the warning names the fix."""
+    rng = np.random.default_rng(2)
+    p = random_axyb_problem(40, rng)
+    c = isotropic_covariance(np.radians(0.01), 5e-5)
+    return {m: gaussian_noise(p.measurements[m], c, rng) for m in ("A", "B")}
+
+
+def test_the_library_says_the_keyword_the_command_line_the_flag(tmp_path, capsys):
+    m = _too_noisy_given(tmp_path)
+    big = isotropic_covariance(np.radians(0.5), 3e-3)
+    r = axbycz.robot_world(m["A"], np.linalg.inv(m["B"]), cov_A=big, cov_B=big)
+    w = next(w for w in r.warnings if "far smaller than the given noise" in w)
+    assert isinstance(w, Finding) and w.code == "given-noise-too-large"
+    assert "cov_<pose>='estimate'" in w and "--noise" not in w
+    # the same finding through the command line: in flags, not keywords
+    from axbycz.io.pose_files import _csv_text, pose_columns, write_atomic, xyzq_from_matrix
+    path = str(tmp_path / "rw.csv")
+    write_atomic(path, _csv_text(pose_columns("A") + pose_columns("B"),
+                                 [xyzq_from_matrix(a) + xyzq_from_matrix(np.linalg.inv(b)) for a, b in zip(m["A"], m["B"])]))
+    capsys.readouterr()
+    assert main(["robot-world", path, "--noise", "A=0.5,3;B=0.5,3"]) == 0
+    out = capsys.readouterr()
+    text = out.out + out.err
+    assert "far smaller than the given noise" in text
+    assert "leave out --noise" in text and "cov_<pose>" not in text
