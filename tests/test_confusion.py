@@ -6,6 +6,7 @@ import functools
 import numpy as np
 import pytest
 
+from axbycz.findings import in_words
 import axbycz
 from axbycz.errors import ImplausibleDataError
 from axbycz.calibration import hand_eye, robot_world
@@ -181,7 +182,7 @@ def test_the_mistake_is_named_and_its_fix_works(name, noisy, key):
         return
     # a scaled world closes the loop: only the arms' reach names the units, as a warning
     assert key in ("mm all", "m as mm"), (key, r.warnings)
-    assert any("millimetres" in w and "--units mm" in w for w in r.warnings), r.warnings
+    assert any("millimetres" in w and "--units mm" in in_words(w, "cli") for w in r.warnings), r.warnings
 
 
 @pytest.mark.parametrize("noisy", [False, True])

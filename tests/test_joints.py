@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from scipy.stats import ttest_rel
 
+from axbycz.findings import in_words
 import axbycz
 from axbycz.engine.metrics import nees, pose_errors, tangent_error
 from axbycz.sim.noise import encoder_noise, gaussian_noise, isotropic_covariance
@@ -280,7 +281,9 @@ def test_the_wrong_arm_model_is_named():
     q1, q2 = encoder_noise(d.q1, 1e-4, rng), encoder_noise(d.q2, 1e-4, rng)
     with pytest.raises(ImplausibleDataError, match="arm 1 looks like a 'ur10', not a 'ur5'") as exc:
         axbycz.calibrate_joints(q1, d.B, q2, Arm.by_name("ur5"), panda, encoder_sigma=1e-4)
-    assert exc.value.cause == "arm ur10" and "--arm1 ur10" in str(exc.value)
+    # the fix in each audience's words: Python's keyword, the CLI's flag
+    assert exc.value.cause == "arm ur10" and "arm1='ur10'" in str(exc.value)
+    assert "--arm1 ur10" in in_words(exc.value.args[0], "cli")
     axbycz.calibrate_joints(q1, d.B, q2, ur10, panda, encoder_sigma=1e-4)
 
 

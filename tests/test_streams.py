@@ -5,6 +5,7 @@ import gtsam
 import numpy as np
 import pytest
 
+from axbycz.findings import in_words
 import axbycz
 from axbycz.cli import main
 from axbycz.io.pose_files import DataFormatError, xyzq_from_matrix
@@ -340,7 +341,7 @@ def test_streams_a_and_b_exchanged_are_refused_and_named():
     arms = {**sim.streams, "A": sim.streams["C"], "C": sim.streams["A"]}     # the arms' files exchanged
     with pytest.raises(ImplausibleDataError, match="A and C look exchanged") as exc:
         calibrate_streams(arms)
-    assert exc.value.cause == "swap A C" and "--stream C=<arm 2's>" in str(exc.value)
+    assert exc.value.cause == "swap A C" and "--stream C=<arm 2's>" in in_words(exc.value.args[0], "cli")
 
 
 @pytest.mark.slow
@@ -357,7 +358,7 @@ def test_short_streams_with_the_arms_exchanged_are_named_not_degenerate():
     arms = {**sim.streams, "A": sim.streams["C"], "C": sim.streams["A"]}
     with pytest.raises(ImplausibleDataError, match="A and C look exchanged") as exc:
         calibrate_streams(arms)
-    assert exc.value.cause == "swap A C" and "--stream C=<arm 2's>" in str(exc.value)
+    assert exc.value.cause == "swap A C" and "--stream C=<arm 2's>" in in_words(exc.value.args[0], "cli")
     calibrate_streams(sim.streams)                                  # the same streams as recorded
     short = simulate_streams(1.6, seed=0, cov_robot=c["A"], cov_sensor=c["B"], problem="AXB=YCZ")
     with pytest.raises(DegenerateDataError):
@@ -383,7 +384,8 @@ def test_clock_offset_beyond_reach_names_the_clocks_and_the_option():
     t0 = time.perf_counter()
     with pytest.raises(ImplausibleDataError, match="searched from zero") as exc:
         calibrate_streams(off)
-    assert "--time-offset estimate:A=SECONDS,C=SECONDS" in str(exc.value) and "look exchanged" not in str(exc.value)
+    assert "offset_start={'A': seconds, 'C': seconds}" in str(exc.value) and "look exchanged" not in str(exc.value)
+    assert "--time-offset estimate:A=SECONDS,C=SECONDS" in in_words(exc.value.args[0], "cli")
     # (the simulator's X sits 0.53 m from the flange, beyond the plausible offset: allowed here)
     r = calibrate_streams(off, offset_start={"A": -1.5}, limits=PlausibilityLimits(offset_mm=1000.0))
     assert not r.warnings, r.warnings

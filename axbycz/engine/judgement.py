@@ -39,10 +39,11 @@ def _median_misfit(v: np.ndarray) -> tuple:
                  for sl in (slice(0, 3), slice(3, 6)))
 
 
-def _quick_misfit(inp: Input, arrays: dict) -> tuple:
+def _quick_misfit(inp: Input, arrays: dict, robust: bool = True) -> tuple:
     """Robust (median-based) rotation and translation sigma of the loop of ``arrays`` after
-    the guess-free linear initialization on at most DIAGNOSIS_N of its measurements, and the
-    length of X's translation there, m (for diagnose)."""
+    the guess-free linear initialization on at most DIAGNOSIS_N of its measurements (with
+    ``robust``, by consensus where gross outliers are seen), and the length of X's translation
+    there, m (for diagnose)."""
     n = len(next(iter(arrays.values())))
     pick = np.linspace(0, n - 1, min(n, DIAGNOSIS_N)).round().astype(int)
     sub = {k: v[pick] for k, v in arrays.items()}
@@ -50,7 +51,7 @@ def _quick_misfit(inp: Input, arrays: dict) -> tuple:
     # fix that is right fits plainly; the wrong ones would spend the whole budget)
     init = inp.spec.initialize(sub, {}, dataclasses.replace(inp.params, seeds=DIAGNOSIS_SEEDS,
                                                             consensus_subsets=DIAGNOSIS_SUBSETS),
-                               True, inp.scale, quick=True)
+                               robust, inp.scale, quick=True)
     est = {**init.estimates, **({SCALE: init.scale} if inp.scale else {})}
     # the poses as given (a time shift needs velocities the candidate fixes do not carry; the
     # diagnosis compares fixes at zero shift)
@@ -185,7 +186,8 @@ def _diagnosis(inp: Input, base_misfit=None) -> tuple:
     """(the likely mistake or None, its fit factor): axbycz.engine.mistakes.diagnose on the data."""
     scale_of = None if inp.scale else functools.partial(_quick_scale, inp)
     return diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
-                    scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes)
+                    scale_of, base_misfit=base_misfit, extra=inp.spec.mistakes,
+                    plain=functools.partial(_quick_misfit, inp, robust=False))
 
 
 def mistake_before_degeneracy(inp: Input, exc: DegenerateDataError) -> None:
@@ -254,7 +256,7 @@ def check_misspecified(inp: Input, fit: Fit, cov: "CovarianceOutcome") -> None:
         return
     # a sensor scale has its own score test and policy (check_scale): not a refusal here
     mistake, factor = diagnose(inp.arrays, functools.partial(_quick_misfit, inp), inp.params.limits, SENSOR,
-                               None, extra=inp.spec.mistakes)
+                               None, extra=inp.spec.mistakes, plain=functools.partial(_quick_misfit, inp, robust=False))
     if mistake is None:
         return
     raise _implausible(inp, [finding], mistake, factor)

@@ -291,9 +291,17 @@ def scale_mistake(sensor: str, s: float) -> Mistake:
                                                sensor=sensor), _scaled((sensor,), s))
 
 
+def _or_inf(misfit: Callable[[dict], tuple], arrays: dict) -> tuple:
+    """misfit(arrays), or infinite misfits where the quick fit fails."""
+    try:
+        return misfit(arrays)
+    except (ValueError, np.linalg.LinAlgError):
+        return (float("inf"), float("inf"))
+
+
 def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: PlausibilityLimits,
              sensor: str = "B", scale_of: Callable[[dict], float] | None = None,
-             base_misfit: tuple | None = None, extra: tuple = ()) -> tuple:
+             base_misfit: tuple | None = None, extra: tuple = (), plain: Callable[[dict], tuple] | None = None) -> tuple:
     """The likely mistake behind implausible data.
 
     arrays: name -> (N, 4, 4) measured poses; misfit(arrays) -> (rotation sigma rad,
@@ -304,7 +312,11 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
     the linear method with a scale): tried after the usual mistakes, named only when it fits
     twice as well as the best of them (a millimetre file is named as such).  base_misfit:
     misfit(arrays) if the caller has it already.  extra: the problem's own candidate mistakes
-    (e.g. absolute_motion_mistake for AX=XB).
+    (e.g. absolute_motion_mistake for AX=XB).  plain: the same misfit without the robust
+    initialization (no consensus): each candidate is screened with it first,
+    and only those whose plain fit beats the data as given get the robust ``misfit`` (a fix that
+    is right fits better even before its outliers are found; the wrong ones, most of the
+    candidates, then cost a closed form instead of a consensus).
     """
     poses = tuple(arrays)
     rot_lim = limits.loop_limit(poses, "rotation", sensor)
@@ -334,7 +346,10 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
             candidates.append(scale_mistake(sensor, s))
     fits = []          # the fixes that make the loop plausible, with their fit factors
     for m in candidates:
-        b = badness(m.apply(dict(arrays)), m.key)
+        fixed_arrays = m.apply(dict(arrays))
+        if plain is not None and badness(fixed_arrays, known=_or_inf(plain, fixed_arrays)) >= base:
+            continue
+        b = badness(fixed_arrays, m.key)
         if b <= 1.0:
             fits.append((m, base / max(b, 1e-300)))
     if not fits or max(f for _, f in fits) < FIT_FACTOR:

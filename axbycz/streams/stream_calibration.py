@@ -191,7 +191,7 @@ def _refuse_if_exchanged(streams: dict, run, kwargs: dict, r: CalibrationResult 
         raise ImplausibleDataError(
             refusal("AXB=YCZ: implausible data ({what}). {a} and {b} look exchanged ({how}): the streams fit {fits}; "
                     "exchange them{fix0}. To calibrate anyway pass {fix1}.", "streams-exchanged",
-                    Fix("streams", None, python="", cli=f" ({cli})"), ANYWAY, what=finding, a=a, b=b, how=what,
+                    Fix("streams", None, python=f" (streams[{a!r}] and streams[{b!r}] exchanged)", cli=f" ({cli})"), ANYWAY, what=finding, a=a, b=b, how=what,
                     fits=fits),
             cause=f"swap {a} {b}", factor=factor, findings=[finding])
 
