@@ -1,5 +1,6 @@
-"""A simulated calibration data set as the command line writes it: a two-arm cell, the
-paper's noise, optional gross outliers of B and encoder noise on joint readings."""
+"""A simulated calibration data set as the command line writes it: a two-arm cell (or one arm
+with a camera on its flange), the paper's noise, optional gross outliers of B and encoder noise
+on joint readings."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -7,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from axbycz.sim.noise import encoder_noise, inject_outliers, paper_noise
+from axbycz.sim.protocols import eye_in_hand
 from axbycz.sim.scenario import default_scenario
 
 __all__ = ["SimulatedData", "simulate"]
@@ -24,7 +26,7 @@ class SimulatedData:
     B: np.ndarray
     X: np.ndarray
     Y: np.ndarray
-    Z: np.ndarray
+    Z: np.ndarray | None
     A: np.ndarray | None = None
     C: np.ndarray | None = None
     q1: np.ndarray | None = None
@@ -41,13 +43,18 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
 
     noise: a Table I level ("low", "medium", "high") on A, B and C, or "none"; outliers:
     fraction of B corrupted by gross perturbations; joints: joint readings instead of A and C,
-    with Gaussian encoder noise of ``encoder_sigma_deg`` per joint.
+    with Gaussian encoder noise of ``encoder_sigma_deg`` per joint.  ``arm2="none"``: one arm
+    with a camera on its flange looking at a fixed target (axbycz.sim.protocols.eye_in_hand:
+    no arm model, the flange's poses follow the views): A and B only, the truth X
+    (flange -> camera) and Y (base -> target), Z None; what ``axbycz hand-eye`` calibrates.
     """
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
     if not 0.0 <= outliers < 1.0:
         raise ValueError(f"outliers must be a fraction in [0, 1), got {outliers}")
     rng = np.random.default_rng(seed)
+    if arm2 == "none":
+        return _eye_in_hand(n, rng, noise, outliers, seed, joints)
     cell = default_scenario(arm1, arm2)
     data = cell.sample(n, rng)
     levels = None if noise == "none" else paper_noise(noise)
@@ -65,3 +72,20 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
         out.A = levels["A"].apply(data.A, rng) if levels else data.A
         out.C = levels["C"].apply(data.C, rng) if levels else data.C
     return out
+
+
+def _eye_in_hand(n: int, rng: np.random.Generator, noise: str, outliers: float, seed: int,
+                 joints: bool) -> SimulatedData:
+    """One arm, a camera on its flange, a fixed target (``simulate(arm2="none")``)."""
+    if joints:
+        raise ValueError("joint readings need arm models: one arm without a model (arm2='none') writes poses")
+    p = eye_in_hand(rng, n)
+    levels = None if noise == "none" else paper_noise(noise)
+    A = levels["A"].apply(p.measurements["A"], rng) if levels else p.measurements["A"]
+    B = levels["B"].apply(p.measurements["B"], rng) if levels else p.measurements["B"]
+    bad = np.zeros(0, dtype=int)
+    if outliers:
+        B, bad = inject_outliers(B, outliers, rng)
+    meta = {"arm1": "none", "arm2": "none", "mount": "eye_in_hand", "noise": noise, "seed": seed, "n": n,
+            "joints": False, "outliers": bad.tolist()}
+    return SimulatedData(B=B, X=p.truth["X"], Y=p.truth["Y"], Z=None, A=A, outliers=bad, meta=meta)

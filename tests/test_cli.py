@@ -215,6 +215,16 @@ def test_demo_runs(capsys):
     assert "Errors against the truth" in out and "NEES" in out
 
 
+def test_the_hand_eye_demo_runs_on_its_bundled_sample(capsys):
+    """``axbycz demo --hand-eye``: one arm, a camera on its flange; X and the target's pose Y
+    against the bundled truth, each within 4 of its sigmas (NEES of 6 dof below chi2_6's 99.99%)."""
+    assert run("demo", "--hand-eye") == 0
+    out = capsys.readouterr().out
+    assert "X  flange -> sensor" in out and "Y  base -> target" in out and "Z " not in out
+    nees = [float(line.split("NEES")[1].split()[0]) for line in out.splitlines() if "NEES" in line]
+    assert len(nees) == 2 and max(nees) < 27.9, out
+
+
 def test_json_per_measurement_covariances(tmp_path):
     data = tmp_path / "d.json"
     assert run("simulate", "--n", 15, "--noise", "low", "--out", data) == 0
@@ -448,3 +458,22 @@ def test_an_inversion_with_an_equivalent_fix_says_what_the_other_would_mean(tmp_
     assert main(["calibrate", str(bad), "--invert", "B", "--quiet", "--out", str(out)]) == 0
     notes = json.loads(out.read_text())["notes"]
     assert any("A and C exchanged instead" in n and "X and Z exchange their meaning" in n for n in notes), notes
+
+
+def test_a_one_arm_hand_eye_set_from_simulate_calibrates_within_its_sigmas(tmp_path, capsys):
+    """The first hand-eye job needs no simulator of one's own: simulate --arm2 none writes a
+    camera-on-flange file (A, B) and its truth (X, Y); hand-eye recovers X within its sigmas."""
+    data, res = str(tmp_path / "he.csv"), str(tmp_path / "he.json")
+    assert run("simulate", "--arm2", "none", "--n", 30, "--seed", 4, "--out", data) == 0
+    header = open(data).readline()
+    assert "A_x" in header and "B_qw" in header and "C_x" not in header
+    truth = json.load(open(tmp_path / "he.truth.json"))
+    assert "Z" not in truth and truth["mount"] == "eye_in_hand"
+    capsys.readouterr()
+    assert run("hand-eye", data, "--truth", str(tmp_path / "he.truth.json"), "--out", res) == 0
+    assert "Errors against the truth" in capsys.readouterr().out
+    r = load_result(res)
+    for k in ("X", "Y"):
+        xi = tangent_error(r.estimates[k], np.array(truth[k]))
+        assert np.all(np.abs(xi) < 4 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
+    assert run("simulate", "--arm2", "none", "--joints", "--out", str(tmp_path / "j.csv")) == 2

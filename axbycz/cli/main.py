@@ -89,30 +89,41 @@ def cmd_batch(args, out=None) -> int:
 BATCH_OWN = ("--out", "--plot")
 
 
-def demo_files() -> tuple:
-    """The bundled default dataset and its truth file."""
+#: The bundled samples (axbycz/data): stem -> what the demo says of it and the command it runs.
+SAMPLES = {
+    "default": ("two PUMA 560 arms, 50 measurements with the paper's medium noise", "calibrate"),
+    "eye_in_hand": ("one arm, a camera on its flange looking at a fixed target, 30 poses with the paper's "
+                    "medium noise", "hand-eye"),
+}
+
+
+def demo_files(sample: str = "default") -> tuple:
+    """A bundled sample's data file and its truth file (``SAMPLES``)."""
     here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
-    return os.path.join(here, "default.csv"), os.path.join(here, "default.truth.json")
+    return os.path.join(here, f"{sample}.csv"), os.path.join(here, f"{sample}.truth.json")
 
 
 def add_demo_parser(sub) -> None:
     """The ``demo`` subcommand's options."""
-    d = sub.add_parser("demo", help="calibrate the bundled default dataset and compare with its truth",
-                       epilog="example:\n  axbycz demo --out demo_result.json",
+    d = sub.add_parser("demo", help="calibrate a bundled sample and compare with its truth",
+                       epilog="examples:\n  axbycz demo --out demo_result.json\n"
+                              "  axbycz demo --hand-eye            # one arm, a camera on its flange",
                        formatter_class=HelpFormatter)
+    d.add_argument("--hand-eye", action="store_true",
+                   help="the one-arm sample (hand-eye: a camera on the flange) instead of the two arms")
     d.add_argument("--out", help="also write the result file")
     d.add_argument("--plot", metavar="PNG")
     d.set_defaults(func=cmd_demo)
 
 
-
 def cmd_demo(args, out=None) -> int:
     out = out or sys.stdout
-    data, truth = demo_files()
-    print(f"axbycz demo: two PUMA 560 arms, 50 measurements with the paper's medium noise\n"
-          f"(bundled {os.path.relpath(data)}), noise not given: estimated for A, B and C from the residuals.\n",
-          file=out)
-    argv = ["calibrate", data, "--truth", truth]
+    sample = "eye_in_hand" if getattr(args, "hand_eye", False) else "default"
+    data, truth = demo_files(sample)
+    what, command = SAMPLES[sample]
+    print(f"axbycz demo: {what}\n(bundled {os.path.relpath(data)}), noise not given: estimated from the "
+          f"residuals.\n", file=out)
+    argv = [command, data, "--truth", truth]
     if args.out:
         argv += ["--out", args.out]
     if args.plot:

@@ -12,6 +12,8 @@ SIMULATE_EXAMPLES = """examples:
   axbycz simulate --n 50 --noise medium --seed 1 --out data.csv
   axbycz simulate --arm1 ur5 --arm2 panda --joints --encoder-sigma 0.01 --n 40 --out joints.csv
   axbycz simulate --n 30 --outliers 0.1 --out data.json
+  axbycz simulate --arm2 none --n 30 --out hand_eye.csv      # one arm, a camera on its flange
+  axbycz hand-eye hand_eye.csv --truth hand_eye.truth.json
 
 Writes the dataset (CSV or JSON, by the extension of --out) and the truth next to it
 (<out stem>.truth.json: X, Y, Z, arms, noise, seed).
@@ -60,7 +62,8 @@ def add_simulate_parser(sub) -> None:
     s = sub.add_parser("simulate", help="write a simulated dataset and its truth",
                        epilog=SIMULATE_EXAMPLES, formatter_class=HelpFormatter)
     s.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
-    s.add_argument("--arm2", default="puma560", help="arm holding the tool")
+    s.add_argument("--arm2", default="puma560", help="arm holding the tool; 'none': one arm with a camera on "
+                   "its flange and a fixed target (A, B: a hand-eye file; its truth X, Y)")
     s.add_argument("--n", type=COUNT, default=50, help="measurements")
     s.add_argument("--noise", choices=["none", "low", "medium", "high"], default="medium",
                    help="the paper's Table I level on A, B and C")

@@ -418,18 +418,21 @@ def _csv_text(header: list, rows: list) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_pose_csv(path: str, A, B, C) -> None:
-    """Write poses A, B, C ((N, 4, 4), metres) as a pose CSV (named columns P_x..P_qw, unit
-    quaternions, w >= 0), atomically."""
-    header = [c for n in "ABC" for c in pose_columns(n)]
-    rows = [xyzq_from_matrix(a) + xyzq_from_matrix(b) + xyzq_from_matrix(c) for a, b, c in zip(A, B, C)]
+def write_pose_csv(path: str, A, B, C=None) -> None:
+    """Write poses A, B and C ((N, 4, 4), metres; without C a one-arm file: A and B) as a pose
+    CSV (named columns P_x..P_qw, unit quaternions, w >= 0), atomically."""
+    poses = {"A": A, "B": B, **({"C": C} if C is not None else {})}
+    header = [c for n in poses for c in pose_columns(n)]
+    rows = [sum((xyzq_from_matrix(T) for T in row), []) for row in zip(*poses.values())]
     write_atomic(path, _csv_text(header, rows))
 
 
-def write_pose_json(path: str, A, B, C) -> None:
-    """``{"measurements": [{"A": 4x4, "B": 4x4, "C": 4x4}, ...]}`` (the JSON read_dataset reads)."""
-    doc = {"measurements": [{"A": np.asarray(a, dtype=float).tolist(), "B": np.asarray(b, dtype=float).tolist(),
-                             "C": np.asarray(c, dtype=float).tolist()} for a, b, c in zip(A, B, C)]}
+def write_pose_json(path: str, A, B, C=None) -> None:
+    """``{"measurements": [{"A": 4x4, "B": 4x4, "C": 4x4}, ...]}`` (the JSON read_dataset reads;
+    without C, A and B only)."""
+    poses = {"A": A, "B": B, **({"C": C} if C is not None else {})}
+    doc = {"measurements": [{k: np.asarray(T, dtype=float).tolist() for k, T in zip(poses, row)}
+                            for row in zip(*poses.values())]}
     write_atomic(path, json.dumps(doc) + "\n")
 
 

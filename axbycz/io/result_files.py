@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 
 from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, PoseEstimates
 from axbycz.engine.validation import as_pose3
 
 __all__ = ["result_to_dict", "image_result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
@@ -170,8 +170,10 @@ def save_result(path: str, data: dict, fmt: str | None = None) -> None:
 
 
 @dataclass
-class StoredResult:
-    """A result file loaded back: estimates as gtsam.Pose3 and covariances as arrays."""
+class StoredResult(PoseEstimates):
+    """A result file loaded back: estimates as gtsam.Pose3 and covariances as arrays (the result
+    protocol of axbycz.result.PoseEstimates: ``estimates``, X, Y, Z, ``covariance(name)``,
+    ``sigmas_deg_mm``)."""
 
     data: dict
     where: str = "the result file"       # the file's path, for messages
@@ -207,16 +209,9 @@ class StoredResult:
         return gtsam.Pose3(T)
 
     @property
-    def X(self):
-        return self.pose("X") if "X" in self.data else None
-
-    @property
-    def Y(self):
-        return self.pose("Y") if "Y" in self.data else None
-
-    @property
-    def Z(self):
-        return self.pose("Z") if "Z" in self.data else None
+    def estimates(self) -> dict:
+        """name -> gtsam.Pose3 of every stored unknown (each validated: :meth:`pose`)."""
+        return {k: self.pose(k) for k in self.unknowns}
 
     def covariance(self, name: str) -> np.ndarray:
         """The stored 6x6 covariance of ``name`` (GTSAM Pose3 tangent at the estimate, right

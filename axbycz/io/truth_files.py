@@ -1,7 +1,8 @@
 """Truth files of simulated data: the true X, Y, Z beside a data file (``<stem>.truth.json``),
 written by ``axbycz simulate`` and read by ``--truth`` to report the errors.
 
-Poses are 4x4 (``T_flange1_sensor``, ``T_base1_base2``, ``T_flange2_tool``, metres).
+Poses are 4x4 (``T_flange1_sensor``, ``T_base1_base2``, ``T_flange2_tool``, metres); a one-arm
+set's truth has X (flange -> sensor) and Y (base -> target) and no Z.
 """
 from __future__ import annotations
 
@@ -22,16 +23,18 @@ def truth_path(data_path: str) -> str:
     return stem + ".truth.json"
 
 
-def write_truth(path: str, X, Y, Z, **meta) -> None:
-    """Write the true X, Y, Z (4x4, ``T_flange1_sensor``, ``T_base1_base2``, ``T_flange2_tool``,
-    metres) and how the data were made (``meta``: JSON-serializable) to ``path``."""
-    doc = {"X": np.asarray(X, dtype=float).tolist(), "Y": np.asarray(Y, dtype=float).tolist(),
-           "Z": np.asarray(Z, dtype=float).tolist(), **meta}
+def write_truth(path: str, X, Y, Z=None, **meta) -> None:
+    """Write the true X, Y and Z (4x4, ``T_flange1_sensor``, ``T_base1_base2``, ``T_flange2_tool``,
+    metres; Z None for a one-arm set, whose Y is base -> target) and how the data were made
+    (``meta``: JSON-serializable) to ``path``."""
+    doc = {k: np.asarray(T, dtype=float).tolist() for k, T in (("X", X), ("Y", Y), ("Z", Z)) if T is not None}
+    doc.update(meta)
     write_atomic(path, json.dumps(doc, indent=2) + "\n")
 
 
 def read_truth(path: str) -> dict:
-    """The true X, Y, Z of a truth file as 4x4 arrays (DataFormatError naming what is wrong)."""
+    """The true X, Y and Z (Z where the file has it: two arms) of a truth file as 4x4 arrays
+    (DataFormatError naming what is wrong)."""
     try:
         with open(path) as f:
             doc = json.load(f)
@@ -39,6 +42,8 @@ def read_truth(path: str) -> dict:
         raise DataFormatError(f"{path}: cannot read the truth file: {exc}") from None
     out = {}
     for k in ("X", "Y", "Z"):
+        if k == "Z" and isinstance(doc, dict) and "Z" not in doc:
+            continue                          # a one-arm set
         try:
             T = np.array(doc[k], dtype=float)
         except (KeyError, TypeError, ValueError):
