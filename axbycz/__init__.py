@@ -27,6 +27,7 @@ from axbycz.io.result_files import load_result
 from axbycz.engine.mistakes import PlausibilityLimits
 from axbycz.joints import calibrate_joints
 from axbycz.streams.stream_calibration import calibrate_streams
+from axbycz.verification import Verification, verify
 from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, NoiseSummary, Residuals
 
 __version__ = "0.1.0"
@@ -34,5 +35,6 @@ __version__ = "0.1.0"
 __all__ = [
     "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "calibrate_joints", "calibrate_streams",
     "hand_eye", "robot_world", "calibrate_from_observations", "ImageCalibrationResult", "load_dataset", "load_result", "DataFormatError", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
-    "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "__version__",
+    "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "verify",
+    "Verification", "__version__",
 ]

@@ -9,7 +9,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAYERS = [
     {"errors", "findings", "presets", "result", "fleet", "factors", "kinematics"},
     {"engine"},
-    {"calibration", "joints", "io"},
+    {"calibration", "joints", "io", "verification"},
     {"planning", "streams", "online"},
     {"vision", "report", "compat"},
     {"sim"},

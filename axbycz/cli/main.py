@@ -16,6 +16,7 @@ from axbycz.cli.simulate import add_simulate_parser
 from axbycz.cli.plan import add_plan_parser
 from axbycz.cli.export import add_export_parser
 from axbycz.cli.study import add_study_parser
+from axbycz.cli.verify import add_verify_parser
 
 BATCH_EXAMPLES = """examples:
   axbycz batch cells/*.csv --out-dir results --jobs 2
@@ -151,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_export_parser(sub)
     add_batch_parser(sub)
     add_study_parser(sub)
+    add_verify_parser(sub)
 
     return p
 
