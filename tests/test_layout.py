@@ -23,7 +23,8 @@ ENGINE_GROUPS = [
      "correspondence"},
     {"validation", "metrics", "reml", "noise_estimation", "observability", "bounds", "mistakes", "initialization"},
     {"params", "constraints", "problems", "request"},
-    {"inputs", "fit", "covariance", "checks", "judgement", "pipeline", "blocks", "groups", "__init__"},
+    {"inputs", "fit", "covariance", "checks", "judgement", "fit_findings", "pipeline", "blocks", "groups",
+     "__init__"},
 ]
 
 FOLDERS = {"axbycz": "axbycz", "factors": "axbycz.factors", "kinematics": "axbycz.kinematics", "sim": "axbycz.sim"}

@@ -30,8 +30,8 @@ The modules in four groups; a module imports only modules of its own group or ea
 3. options and problems: ``params`` (CalibrationParams, constants), ``constraints`` (holds,
    priors), ``problems`` (SPECS), ``request`` (one calibration as :func:`solve` takes it: the
    problem, the poses, their noise, every option);
-4. the stages: ``inputs``, ``fit``, ``covariance``, ``checks``, ``judgement``, ``pipeline``
-   (:func:`solve`); ``blocks`` (several blocks on shared variables, :func:`solve_joint`) and
+4. the stages: ``inputs``, ``fit``, ``covariance``, ``checks``, ``judgement``, ``fit_findings``
+   (the findings of the fit in words), ``pipeline`` (:func:`solve`); ``blocks`` (several blocks on shared variables, :func:`solve_joint`) and
    ``groups`` (placements, robots, tools as blocks).
 
 A new problem is a ProblemSpec in problems; a new stage a function in its module, called from

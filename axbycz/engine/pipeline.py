@@ -14,18 +14,17 @@ from axbycz.engine.threads import blas_limited
 from axbycz.factors.loop import SCALE, shift_name
 from axbycz.engine.graph import default_keys
 from axbycz.engine.noise_estimation import component_sigmas
-from axbycz.engine.mistakes import unit_mistakes
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.findings import Finding, Fix
 from axbycz.engine.metrics import pose_errors
 from axbycz.result import CalibrationResult, Diagnostics, NoiseSummary, Residuals
-from axbycz.engine.stats import chi2_cdf, chi2_sf, p_text
-from axbycz.engine.params import SANDWICH_MATTERS, SENSOR, WARN_P
+from axbycz.engine.stats import chi2_sf
+from axbycz.engine.params import SENSOR
 from axbycz.engine.request import Request, request
 from axbycz.engine.constraints import HOLD_SIGMA
 from axbycz.engine.inputs import Input, initialize_problem, validated_input
 from axbycz.engine.fit import Fit, constrained_start, residual_scale, reweight_and_optimize
-from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance, parameter_label, sigma_ratios
+from axbycz.engine.covariance import CovarianceOutcome, estimate_covariance
+from axbycz.engine.fit_findings import fit_findings
 from axbycz.engine.checks import (camera_noise_note, check_degeneracy, check_excitation, check_scale,
                                   check_time_offsets, check_unique, finish, screen_degeneracy, sigma_warnings,
                                   weak_note)
@@ -56,113 +55,6 @@ def _noise_summary(inp: Input, fit: Fit, adequacy: dict) -> NoiseSummary:
         outlier_threshold=math.sqrt(inp.params.outlier_level(inp.n) * residual_scale(w2)),
         outlier_rule=inp.params.outlier_rule(inp.n) + (
             f", times the residuals' own scale {residual_scale(w2):.3g}" if residual_scale(w2) > 1 else ""))
-
-
-#: The fix "estimate the noise" (Python: cov_<pose>='estimate'; the CLI: no --noise).
-ESTIMATE_NOISE = Fix("noise", "estimate")
-
-
-def _warnings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit,
-              cov: CovarianceOutcome) -> tuple:
-    """(warnings, notes): a warning says what to do and is given only when it changes the
-    answer; a note is information on what the run decided."""
-    w: list = []
-    notes: list = []
-    n = inp.n
-    if noise.source == "given" and noise.dof > 0 and noise.p_value < WARN_P:
-        w.append(Finding("residuals are inconsistent with the given noise (chi2/dof = {ratio:.3g}, p = {p:.2g}): "
-                         "the covariances are likely too optimistic or the data hold outliers; {fix} or "
-                         "check the data", kind="warning", code="given-noise-too-small",
-                         fixes=(ESTIMATE_NOISE,), ratio=noise.chi2 / noise.dof, p=noise.p_value))
-    elif noise.source == "given" and noise.dof > 0 and chi2_cdf(noise.chi2, noise.dof) < WARN_P:
-        # the other tail, at the same level: residuals far smaller than the given noise implies
-        w.append(Finding("residuals are far smaller than the given noise implies (chi2/dof = {ratio:.3g}, "
-                         "P(chi2 below) = {p:.2g}): the covariances are too pessimistic (sigmas about {wide:.2g}x "
-                         "too wide); {fix} or check its units", kind="warning", code="given-noise-too-large",
-                         fixes=(ESTIMATE_NOISE,), ratio=noise.chi2 / noise.dof, p=chi2_cdf(noise.chi2, noise.dof),
-                         wide=float(np.sqrt(noise.dof / max(noise.chi2, 1e-300)))))
-    ad = cov.adequacy or {}
-    # the adequacy test rejects the noise model (its p-value is NaN with too few measurements)
-    model_rejected = ad.get("p_value") is not None and ad["p_value"] == ad["p_value"] and ad["p_value"] < WARN_P
-    hac_advised = False
-    chosen = inp.params.covariance
-    if cov.hac is not None and cov.model is not None and cov.serial is not None and chosen in ("auto", "model"):
-        # records in time order whose residuals are correlated: the HAC covariance counts what
-        # the model and the sandwich (samples independent) leave out; advised as the sandwich is
-        ratios = sigma_ratios(cov.model, cov.hac)
-        k = int(np.argmax(ratios))
-        rho = max(cov.serial["rho"], key=abs)
-        what = (f"the residuals are correlated in time (lag-1 autocorrelation up to {rho:.2g}, "
-                f"{cov.serial['test']} p {p_text(cov.serial['p_value'])}: a drifting trajectory or smooth tracking "
-                f"errors)")
-        if ratios[k] >= SANDWICH_MATTERS and chosen == "auto":
-            hac_advised = True
-            notes.append(Finding("{what}: the covariance reported is the HAC (Newey-West, Bartlett bandwidth "
-                                 "{bandwidth:.3g} samples), which counts that; it puts the sigma of {where} {ratio:.2g}x "
-                                 "the model's, which takes the samples as independent ({fix} reports that one)",
-                                 kind="note", code="hac-reported", fixes=(Fix("covariance", "model"),), what=what,
-                                 bandwidth=cov.serial["bandwidth"], where=parameter_label(inp.names, k),
-                                 ratio=float(ratios[k])))
-        elif ratios[k] >= SANDWICH_MATTERS:
-            hac_advised = True
-            w.append(Finding("{what}, so the covariance, which takes the samples as independent, is optimistic: the "
-                             "HAC (Newey-West) covariance puts the sigma of {where} {ratio:.2g}x higher; use {fix}",
-                             kind="warning", code="hac-advised", fixes=(Fix("covariance", "hac"),), what=what,
-                             where=parameter_label(inp.names, k), ratio=float(ratios[k])))
-        else:
-            notes.append(f"{what}, but the HAC (Newey-West) covariance raises no sigma by {SANDWICH_MATTERS:g}x or "
-                         f"more (at most {ratios[k]:.2g}x, {parameter_label(inp.names, k)}): the model covariance "
-                         f"stands")
-    if model_rejected and cov.sandwich is not None and cov.model is not None and not hac_advised:
-        # advised only where the model is overconfident: a sandwich that is smaller is no
-        # more trustworthy than the model it would replace (both 0.5-1.8x of a jackknife)
-        ratios = sigma_ratios(cov.model, cov.sandwich)
-        k = int(np.argmax(ratios))
-        worst = float(ratios[k])
-        where = parameter_label(inp.names, k)
-        if chosen == "auto" and worst >= SANDWICH_MATTERS:
-            notes.append(Finding("the noise model does not describe the residuals (adequacy p {p}): the covariance "
-                                 "reported is the model's raised to the sandwich (Huber-White) in every direction where "
-                                 "that is larger, which puts the sigma of {where} {ratio:.2g}x the model's ({fix0} or "
-                                 "{fix1} reports either alone)", kind="note", code="envelope-reported",
-                                 fixes=(Fix("covariance", "model"), Fix("covariance", "sandwich")),
-                                 p=p_text(ad["p_value"]), where=where, ratio=worst))
-        elif chosen == "model" and worst >= SANDWICH_MATTERS:
-            w.append(Finding("the noise model does not describe the residuals (adequacy p {p}) and the sandwich "
-                             "covariance puts the sigma of {where} {ratio:.2g}x higher: use {fix}", kind="warning",
-                             code="sandwich-advised", fixes=(Fix("covariance", "sandwich"),), p=p_text(ad["p_value"]),
-                             where=where, ratio=worst))
-        elif chosen in ("auto", "model"):
-            notes.append(f"the adequacy test rejects the noise model's structure (p {p_text(ad['p_value'])}), but "
-                         f"the sandwich covariance raises no sigma by {SANDWICH_MATTERS:g}x or more (at most "
-                         f"{worst:.2g}x, {where}): the model covariance stands")
-    if inp.method == "mle" and not converged:
-        w.append(Finding("the optimization did not converge: raise {fix} or give a guess", kind="warning",
-                         code="not-converged", fixes=(Fix("max_iterations", ...),)))
-    units = unit_mistakes(inp.arrays, inp.model.measurements, SENSOR)
-    if units:
-        # a scaled world closes the loop as well: only the arms' reach tells the units
-        w.append(Finding("{symptom}: {advice}", kind="warning", code="units", symptom=units[0].symptom,
-                         advice=units[0].fix))
-    k = int(fit.flags.sum())
-    if k:
-        left = " and left out of the fit" if not fit.used[fit.flags].any() else ""
-        # the flags' false-alarm rate holds where the noise model does; where the adequacy test
-        # rejects it (PnP noise under the isotropic model: 2-8% of good records flagged) say so
-        caveat = ("; the noise model does not describe the residuals (adequacy p "
-                  f"{p_text(ad['p_value'])}), so some may be good records with more noise than the model's"
-                  if model_rejected else "")
-        idx = np.flatnonzero(fit.flags)
-        which = ", ".join(str(int(i)) for i in idx[:12]) + (f" and {k - 12} more" if k > 12 else "")
-        notes.append(f"{k} of {n} measurement(s) flagged as outliers{left}: record(s) {which} (0-based; "
-                     f"{noise.outlier_rule}){caveat}")
-    pooled = [c["name"] for c in noise.components if c["pooled"] and c["kind"] == "rotation"]
-    if pooled:
-        notes.append(f"the data cannot separate the noise of {', '.join(pooled)}: each pooled (its sigma is "
-                     f"the root-sum-square of its poses')")
-    return w, notes
-
-
 
 
 def _constraint_notes(inp: Input) -> list:
@@ -240,7 +132,7 @@ def solve(req: Request) -> CalibrationResult:
     residuals = Residuals.from_vectors(fit.vectors, fit.covs, fit.whitened())
     outliers = np.flatnonzero(fit.flags)
     summary = _noise_summary(inp, fit, cov.adequacy)
-    warns, notes = _warnings(inp, summary, converged, fit, cov)
+    warns, notes = fit_findings(inp, summary, converged, fit, cov)
     diagnostics = Diagnostics(
         condition=condition, step_sigma=step, step_decrease=0.5 * step ** 2, robust=robust,
         used=fit.used.copy(), noise_iterations=fit.noise_iterations,
