@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import gtsam
 import numpy as np
 from scipy.stats import f as f_dist
 
@@ -42,7 +43,7 @@ from axbycz.factors.measurements import measurement_stack
 from axbycz.findings import Finding
 from axbycz.result import NoiseSummary
 
-__all__ = ["Verification", "verify", "MIN_CAPTURES"]
+__all__ = ["Verification", "verify", "drift", "MIN_CAPTURES"]
 
 #: The fewest new captures verify takes.
 MIN_CAPTURES = 3
@@ -168,7 +169,7 @@ def _name_moved(moved: list, T: float, dof: int, nu: int | None, alpha: float, h
 
 def _test(e: np.ndarray, J: np.ndarray, S: np.ndarray, P: np.ndarray, names: tuple, nu: int | None) -> tuple:
     """(T, per-unknown entries) of the module docstring, Sigma^-1 by Woodbury."""
-    n, p = len(e), J.shape[-1]
+    p = J.shape[-1]
     W = np.linalg.inv(S)
     We = (W @ e[..., None])[..., 0]                       # (n, 6)
     WJ = W @ J                                            # (n, 6, p)
@@ -215,3 +216,31 @@ def _verdict(holds: bool, T: float, dof: int, p: float, alpha: float, n: int, mo
     return Finding("the calibration does not hold on the {n} new captures (T {T:.4g} over {dof} dof, {test}, p {p}, "
                    "level {alpha:g}): {which}; calibrate again on new captures", kind="warning", code="moved",
                    n=n, T=T, dof=dof, test=test, p=p_text(p), alpha=alpha, which=which)
+
+
+def drift(reference, estimates: dict, covariance, alpha: float = 1e-3) -> tuple:
+    """Has a calibration drifted from ``reference`` (a result: estimates and covariances)?
+    ``estimates``: unknown -> gtsam.Pose3 of a calibration on other data, ``covariance(name)``
+    its 6x6 covariance.  Per unknown u, ``xi = Log(ref_u^-1 est_u)`` (the reference's tangent,
+    right perturbation) against ``P_ref + P_est`` (two independent estimates; the transport of
+    P_est between the tangents is of second order): ``d^2 = xi' (P_ref + P_est)^-1 xi ~ chi2_6``
+    where nothing moved, named at ``alpha / U`` (Bonferroni over the U unknowns).  Returns
+    (entries: ``unknown``, ``d2``, ``p_value``, ``rot_deg``, ``trans_mm``, ``drifted``; the
+    Finding, a warning naming what drifted, or None)."""
+    entries = []
+    names = [k for k in reference.estimates if k in estimates]
+    for name in names:
+        xi = gtsam.Pose3.Logmap(reference.estimates[name].between(estimates[name]))
+        C = np.asarray(reference.covariance(name), dtype=float) + np.asarray(covariance(name), dtype=float)
+        d2 = float(xi @ np.linalg.solve(C, xi))
+        p = chi2_sf(d2, 6)
+        entries.append({"unknown": name, "d2": d2, "p_value": p, "rot_deg": float(np.degrees(np.linalg.norm(xi[:3]))),
+                        "trans_mm": float(1e3 * np.linalg.norm(xi[3:])), "drifted": bool(p < alpha / len(names))})
+    moved = [e for e in entries if e["drifted"]]
+    if not moved:
+        return entries, None
+    which = "; ".join(f"{e['unknown']} by {e['rot_deg']:.3g} deg / {e['trans_mm']:.3g} mm (p {p_text(e['p_value'])})"
+                      for e in moved)
+    return entries, Finding("the estimate has left the reference calibration's confidence region: {which} (level "
+                            "{alpha:g} over the unknowns); the cell changed since the reference was taken, or the "
+                            "new data hold a mistake", kind="warning", code="drift", which=which, alpha=alpha)

@@ -82,3 +82,31 @@ def test_the_command_says_ok_or_moved_with_its_exit_code(tmp_path, capsys):
     assert main(["verify", str(tmp_path / "x.json"), str(tmp_path / "two.csv")]) == 2
     assert "at least 3" in capsys.readouterr().err
     assert json.load(open(tmp_path / "x.json"))["problem"] == "AXB=Y"
+
+
+def test_an_online_calibration_says_when_it_drifts_from_its_reference():
+    """OnlineCalibration(reference=...): no drift on new captures of the same cell (20 runs at
+    level 0.01: at most 2 false alarms, binomial P(3 or more) = 1e-3); the camera knocked by
+    1 deg / 2 mm: a drift warning naming X in every one of 5 runs."""
+    from axbycz.online.online_calibration import OnlineCalibration
+    false, named = 0, 0
+    for seed in range(20):
+        rng = np.random.default_rng(300 + seed)
+        A, B, X, Y = _captures(rng, 30)
+        ref = axbycz.calibrate_axyb(A, np.linalg.inv(B))          # AX=YB: A X = Y B^-1 (B: target in camera)
+        for knocked in ((False, True) if seed < 5 else (False,)):
+            A2, B2, _, _ = _captures(rng, 40, X @ KNOCK if knocked else X, Y)
+            oc = OnlineCalibration("AX=YB", reference=ref, drift_alpha=0.01, chunk=10)
+            oc.add(A2, np.linalg.inv(B2))
+            oc.flush()
+            d = oc.drift
+            if knocked:
+                named += d is not None and d.code == "drift" and "X by" in d
+                if seed == 0:
+                    assert any(getattr(w, "code", "") == "drift" for w in oc.result().warnings)
+            else:
+                false += d is not None
+    assert false <= 2, false
+    assert named == 5, named
+    with pytest.raises(ValueError, match="another problem"):
+        OnlineCalibration("AXB=YCZ", reference=ref)

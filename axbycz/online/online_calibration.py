@@ -72,6 +72,8 @@ from axbycz.engine.validation import as_pose_array
 from axbycz.online.buffer import READY_GROWTH, MeasurementBuffer, Readiness
 from axbycz.online.incremental import IncrementalSolver
 from axbycz.online.noise_statistics import NoiseStatistics
+from axbycz.findings import Finding
+from axbycz.verification import drift
 
 __all__ = ["OnlineCalibration", "READY_GROWTH", "EPOCH_GROWTH"]
 
@@ -116,6 +118,9 @@ class OnlineCalibration(PoseEstimates):
         measured pose, as calibrate() takes them (one for all measurements); nothing given:
         every pose's noise is estimated.
     robust, scale, params, **options : as calibrate() (used at every epoch and by result()).
+    reference : an earlier calibration of the same cell (a CalibrationResult or a loaded result
+        file): :attr:`drift` says when the estimate leaves its confidence region.
+    drift_alpha : the level of that test (axbycz.verification.drift).
     chunk : measurements per ISAM2 factor.
     reweight_tol : re-weight when the residual covariances at the current estimate differ from
         the weights' by more than this fraction (Frobenius norm, relative).
@@ -123,7 +128,7 @@ class OnlineCalibration(PoseEstimates):
 
     def __init__(self, problem: str = "AXB=YCZ", *, cov_A=None, cov_B=None, cov_C=None, robust="auto",
                  scale: str | None = None, params=None, chunk: int = 50, reweight_tol: float = 0.01,
-                 **options):
+                 reference=None, drift_alpha: float = 1e-3, **options):
         if problem not in SPECS:
             raise ValueError(f"problem must be one of {sorted(SPECS)}, got {problem!r}")
         if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
@@ -141,6 +146,13 @@ class OnlineCalibration(PoseEstimates):
         self._fit_kw.update({f"cov_{m}": c for m, c in self._covs.items()})
         self.chunk = int(chunk)
         self.reweight_tol = float(reweight_tol)
+        ref_problem = None if reference is None else (
+            reference.problem if hasattr(reference, "problem") else reference.data.get("problem"))
+        if ref_problem is not None and ref_problem != problem:
+            raise ValueError(f"reference: a calibration of another problem ({ref_problem!r}), not {problem!r}")
+        if not 0.0 < drift_alpha < 1.0:
+            raise ValueError(f"drift_alpha must be in (0, 1), got {drift_alpha!r}")
+        self.reference, self.drift_alpha = reference, float(drift_alpha)
         self.keys = default_keys(self.model)
         self._names = parameter_names(self.model)
         self._buffer = MeasurementBuffer(self.model.measurements, self.chunk)
@@ -467,12 +479,26 @@ class OnlineCalibration(PoseEstimates):
         assert self._solver is not None
         return self._solver.joint_information(self._names)
 
+    @property
+    def drift(self) -> Finding | None:
+        """A warning when ISAM2's estimate has left the reference calibration's confidence region
+        (axbycz.verification.drift at ``drift_alpha``), else None (also without a reference or
+        while not ready)."""
+        if self.reference is None or self._solver is None:
+            return None
+        return drift(self.reference, self._current(), self.covariance, self.drift_alpha)[1]
+
     @blas_limited
     def result(self) -> CalibrationResult:
         """The full CalibrationResult of all data so far: calibrate() from the current estimate
-        (estimates, covariances, noise, residuals, diagnostics); DegenerateDataError naming the
-        missing direction while not ready."""
+        (estimates, covariances, noise, residuals, diagnostics; with a reference, its drift
+        warning when the batch estimate has left the reference's confidence region);
+        DegenerateDataError naming the missing direction while not ready."""
         self._require_ready()
         r = self._calibrate(self.estimates)
+        if self.reference is not None:
+            moved = drift(self.reference, r.estimates, r.covariance, self.drift_alpha)[1]
+            if moved is not None:
+                r = dataclasses.replace(r, diagnostics=r.diagnostics.with_warnings([moved]))
         self.last_result = r
         return r
