@@ -42,12 +42,14 @@ from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, 
                            request, resolve_params, solve)
 from axbycz.engine.correspondence import CORRESPONDENCE
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.findings import Fix, refusal
 from axbycz.engine.groups import calibrate_groups
 from axbycz.factors.measurements import measurement_stack
 from axbycz.result import CalibrationResult
 from axbycz.engine.validation import as_covariances, as_pose_array, check_same_length
 
 __all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "hand_eye", "robot_world", "PAIRS",
+           "MOUNTS", "MOUNT_FRAMES",
            "CalibrationParams", "resolve_params", "METHODS", "ROBUST_DEFAULT", "COVARIANCES", "MIN_NOISE_DOF"]
 
 _OPTIONS_DOC = """robust : "auto" (default), "cauchy", "huber" or None
@@ -193,21 +195,32 @@ def _pair_index(n: int, pairs: str) -> tuple:
 
 
 @blas_limited
-def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, **kwargs) -> CalibrationResult:
-    """X = flange -> sensor from absolute poses A (base -> flange) and B (target in the sensor
-    frame), the target fixed; kwargs as calibrate_axxb (noise "estimate", robust, ...).
+def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, mount: str = "eye_in_hand",
+             **kwargs) -> CalibrationResult:
+    """X from absolute poses A (base -> flange) and B (the target in the sensor frame, as the
+    sensor reports it); kwargs as calibrate_axxb (noise "estimate", robust, ...).
 
+    mount : "eye_in_hand" (default) or "eye_to_hand"
+        eye_in_hand: the sensor on the flange, the target fixed (X = flange -> sensor);
+        eye_to_hand: the sensor fixed, the target on the flange (X = flange -> target), B as
+        the sensor reports it all the same (:func:`robot_world`).
     pairs : None (default), "disjoint", "consecutive" or "all"
-        None: every pose in the robot-world loop ``A_i X B_i = Y``, the target's pose Y
-        (base -> target) a second unknown (in the result beside X); else the relative motions
-        of those pairs of poses in ``A X = X B`` (module docstring), with the noise of A and B
-        (unless given) estimated on the absolute poses and propagated to the motions.
+        None: every pose in the robot-world loop, the fixed frame's pose Y (base -> target, or
+        base -> sensor eye to hand) a second unknown (in the result beside X); else the relative
+        motions of those pairs of poses in ``A X = X B`` (module docstring), with the noise of A
+        and B (unless given) estimated on the absolute poses and propagated to the motions
+        (eye in hand only).
     """
+    if mount not in MOUNTS:
+        raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
     if pairs is None:
-        r = robot_world(A, B, cov_A=cov_A, cov_B=cov_B, **kwargs)
+        r = robot_world(A, B, cov_A=cov_A, cov_B=cov_B, mount=mount, **kwargs)
+        fixed = "Y (base -> target)" if mount == "eye_in_hand" else "Y (base -> sensor)"
         return dataclasses.replace(r, diagnostics=r.diagnostics.with_notes(
-            ["hand-eye from every pose through the robot-world loop A X B = Y: Y (base -> target) is "
-             "estimated with X"]))
+            [f"hand-eye from every pose through the robot-world loop: {fixed} is estimated with X"]))
+    if mount != "eye_in_hand":
+        raise ValueError(f"pairs={pairs!r} forms eye-in-hand motions; with mount='eye_to_hand' use pairs=None "
+                         f"(every pose in the robot-world loop, an honest covariance)")
     A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
     n = check_same_length(A=A, B=B)
     i, j = _pair_index(n, pairs)
@@ -264,11 +277,37 @@ def _noise_on_absolute_poses(A, B, cov_A, cov_B, options: dict) -> tuple:
     return filled.get("A", cov_A), filled.get("B", cov_B), r
 
 
+#: Where the sensor is: on the flange looking at a fixed target, or fixed looking at a target on the flange.
+MOUNTS = ("eye_in_hand", "eye_to_hand")
+#: The frames of X and Y per mount (T_parent_child).
+MOUNT_FRAMES = {"eye_in_hand": {"X": ("flange", "sensor"), "Y": ("base", "target")},
+                "eye_to_hand": {"X": ("flange", "target"), "Y": ("base", "sensor")}}
+
+
 @blas_limited
-def robot_world(A, B, *, cov_A=None, cov_B=None, **kwargs) -> CalibrationResult:
-    """X = flange -> sensor and Y = base -> target from ``A_i X B_i = Y`` (A base -> flange, B
-    the target in the sensor frame); kwargs as calibrate_axby."""
-    return calibrate_axby(A, B, cov_A=cov_A, cov_B=cov_B, **kwargs)
+def robot_world(A, B, *, cov_A=None, cov_B=None, mount: str = "eye_in_hand", **kwargs) -> CalibrationResult:
+    """X and Y from absolute poses A (base -> flange) and B (the target in the sensor frame, as
+    the sensor reports it); kwargs as calibrate_axby.
+
+    mount="eye_in_hand" (default): the sensor on the flange, the target fixed:
+    ``A_i X B_i = Y``, X = flange -> sensor, Y = base -> target (calibrate_axby).
+    mount="eye_to_hand": the sensor fixed, the target on the flange: ``A_i X B_i^-1 = Y``, i.e.
+    ``A_i X = Y B_i`` (calibrate_axyb), X = flange -> target, Y = base -> sensor; B's noise is
+    B's own either way (it enters the loop as measured).  ``r.frames`` names them.
+    """
+    if mount not in MOUNTS:
+        raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
+    try:
+        r = (calibrate_axby if mount == "eye_in_hand" else calibrate_axyb)(A, B, cov_A=cov_A, cov_B=cov_B, **kwargs)
+    except ImplausibleDataError as exc:
+        if exc.cause != "invert B" or mount != "eye_in_hand":
+            raise
+        raise ImplausibleDataError(refusal(
+            "{refusal} If the sensor is fixed and the target on the flange (eye to hand), pass {fix}: with B as "
+            "given, that is the loop the data fit.", "eye-to-hand", Fix("mount", "eye_to_hand"),
+            refusal=exc.args[0] if exc.args else str(exc)), cause=exc.cause, factor=exc.factor,
+            findings=exc.findings) from exc
+    return dataclasses.replace(r, frames=MOUNT_FRAMES[mount])
 
 
 def _unpaired(A, B, C, groups, kwargs: dict) -> CalibrationResult:

@@ -12,7 +12,7 @@ import gtsam
 import numpy as np
 
 __all__ = ["COVARIANCE_CONVENTION", "Residuals", "NoiseSummary", "CalibrationResult", "Diagnostics",
-           "Initialization", "InitializationDetails", "PoseEstimates", "JointCovariance"]
+           "Initialization", "InitializationDetails", "PoseEstimates", "JointCovariance", "FRAMES", "frames_of"]
 
 COVARIANCE_CONVENTION = (
     "6x6 covariance in GTSAM's Pose3 tangent at the estimate: right perturbation "
@@ -352,6 +352,19 @@ class NoiseSummary:
         return None
 
 
+#: The frames of each unknown, by problem (T_parent_child: points of child into parent).
+FRAMES = {"AXB=YCZ": {"X": ("flange1", "sensor"), "Y": ("base1", "base2"), "Z": ("flange2", "tool")},
+          "AX=XB": {"X": ("flange", "sensor")},
+          "AX=YB": {"X": ("flange", "sensor"), "Y": ("base", "target")},
+          "AXB=Y": {"X": ("flange", "sensor"), "Y": ("base", "target")}}
+
+
+def frames_of(result) -> dict:
+    """unknown -> (parent, child) frame names of ``result`` (its own where it names them, else
+    its problem's: FRAMES)."""
+    return dict(getattr(result, "frames", None) or FRAMES.get(result.problem, {}))
+
+
 @dataclass
 class CalibrationResult(JointCovariance):
     """Estimates of a loop calibration (AXB=YCZ, AX=XB or AX=YB) and their uncertainty.
@@ -394,6 +407,9 @@ class CalibrationResult(JointCovariance):
     #: calibrate(..., correspondence="unknown"): the pairing recovered (axbycz.engine.correspondence:
     #: "still" arm per group, "reassigned" records, "rows" of A and C paired with each B row)
     correspondence: dict | None = None
+    #: unknown -> (parent, child): the frames each unknown maps between where the call knows
+    #: them by name (robot_world / hand_eye: the mount's), else None (:func:`frames_of`)
+    frames: dict | None = None
 
     @property
     def scale_sigma(self) -> float | None:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from axbycz.sim.noise import encoder_noise, inject_outliers, paper_noise
-from axbycz.sim.protocols import eye_in_hand
+from axbycz.sim.protocols import eye_in_hand, eye_to_hand
 from axbycz.sim.scenario import default_scenario
 
 __all__ = ["SimulatedData", "simulate"]
@@ -37,16 +37,18 @@ class SimulatedData:
 
 def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma560",
              noise: str = "medium", outliers: float = 0.0, joints: bool = False,
-             encoder_sigma_deg: float | None = None) -> SimulatedData:
+             encoder_sigma_deg: float | None = None, mount: str = "eye_in_hand") -> SimulatedData:
     """N measurements of the default cell (``arm1``, ``arm2`` by name), drawn from
     ``numpy.random.default_rng(seed)``.
 
     noise: a Table I level ("low", "medium", "high") on A, B and C, or "none"; outliers:
     fraction of B corrupted by gross perturbations; joints: joint readings instead of A and C,
     with Gaussian encoder noise of ``encoder_sigma_deg`` per joint.  ``arm2="none"``: one arm
-    with a camera on its flange looking at a fixed target (axbycz.sim.protocols.eye_in_hand:
-    no arm model, the flange's poses follow the views): A and B only, the truth X
-    (flange -> camera) and Y (base -> target), Z None; what ``axbycz hand-eye`` calibrates.
+    and a camera (no arm model, the flange's poses follow the views), ``mount`` "eye_in_hand"
+    (the camera on the flange, a fixed target: axbycz.sim.protocols.eye_in_hand; truth X =
+    flange -> camera, Y = base -> target) or "eye_to_hand" (the camera fixed, the target on the
+    flange: protocols.eye_to_hand; X = flange -> target, Y = base -> camera); A and B only (B the
+    target in the camera frame), Z None; what ``axbycz hand-eye [--mount ...]`` calibrates.
     """
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
@@ -54,7 +56,9 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
         raise ValueError(f"outliers must be a fraction in [0, 1), got {outliers}")
     rng = np.random.default_rng(seed)
     if arm2 == "none":
-        return _eye_in_hand(n, rng, noise, outliers, seed, joints)
+        return _one_arm(n, rng, noise, outliers, seed, joints, mount)
+    if mount != "eye_in_hand":
+        raise ValueError(f"mount={mount!r} is for one arm (arm2='none'); two arms hold the sensor and the tool")
     cell = default_scenario(arm1, arm2)
     data = cell.sample(n, rng)
     levels = None if noise == "none" else paper_noise(noise)
@@ -74,18 +78,20 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
     return out
 
 
-def _eye_in_hand(n: int, rng: np.random.Generator, noise: str, outliers: float, seed: int,
-                 joints: bool) -> SimulatedData:
-    """One arm, a camera on its flange, a fixed target (``simulate(arm2="none")``)."""
+def _one_arm(n: int, rng: np.random.Generator, noise: str, outliers: float, seed: int, joints: bool,
+             mount: str) -> SimulatedData:
+    """One arm and a camera (``simulate(arm2="none")``)."""
     if joints:
         raise ValueError("joint readings need arm models: one arm without a model (arm2='none') writes poses")
-    p = eye_in_hand(rng, n)
+    if mount not in ("eye_in_hand", "eye_to_hand"):
+        raise ValueError(f"mount must be 'eye_in_hand' or 'eye_to_hand', got {mount!r}")
+    p = (eye_in_hand if mount == "eye_in_hand" else eye_to_hand)(rng, n)
     levels = None if noise == "none" else paper_noise(noise)
     A = levels["A"].apply(p.measurements["A"], rng) if levels else p.measurements["A"]
     B = levels["B"].apply(p.measurements["B"], rng) if levels else p.measurements["B"]
     bad = np.zeros(0, dtype=int)
     if outliers:
         B, bad = inject_outliers(B, outliers, rng)
-    meta = {"arm1": "none", "arm2": "none", "mount": "eye_in_hand", "noise": noise, "seed": seed, "n": n,
+    meta = {"arm1": "none", "arm2": "none", "mount": mount, "noise": noise, "seed": seed, "n": n,
             "joints": False, "outliers": bad.tolist()}
     return SimulatedData(B=B, X=p.truth["X"], Y=p.truth["Y"], Z=None, A=A, outliers=bad, meta=meta)

@@ -16,7 +16,8 @@ from scipy.stats import uniform_direction
 from axbycz.presets import isotropic_covariance
 from axbycz.sim.synthetic import Problem, random_pose
 
-__all__ = ["one_arm_still", "eye_in_hand", "humanoid_head", "mismatched_stream", "LOW_COST_NOISE", "HEAD_NOISE"]
+__all__ = ["one_arm_still", "eye_in_hand", "eye_to_hand", "humanoid_head", "mismatched_stream", "LOW_COST_NOISE",
+           "HEAD_NOISE"]
 
 #: Noise covariances (6x6, right perturbation) of a low-cost cell: arms and sensor 1 deg / 5 mm per axis.
 LOW_COST_NOISE = {k: isotropic_covariance(np.radians(1.0), 5e-3) for k in "ABC"}
@@ -59,6 +60,32 @@ def one_arm_still(rng: np.random.Generator, *, trials: int = 6, per_trial: int =
                    info={"trial": np.array(trial)})
 
 
+def _views(rng: np.random.Generator, n: int, distance_m, tilt_deg: float, lateral_m: float) -> np.ndarray:
+    """(n, 4, 4) target poses in a camera's frame: at ``distance_m`` along the optical axis,
+    ``lateral_m`` off it, turned by up to ``tilt_deg`` from facing the camera."""
+    facing = gtsam.Rot3.Rx(np.pi)                  # the target's z axis towards the camera
+    Bs = []
+    for _ in range(n):
+        t = np.r_[rng.uniform(-lateral_m, lateral_m, 2), rng.uniform(*distance_m)]
+        axis = uniform_direction(3).rvs(random_state=rng)
+        R = facing.compose(gtsam.Rot3.Expmap(axis * np.radians(tilt_deg) * rng.uniform(0, 1)))
+        Bs.append(gtsam.Pose3(R, t).matrix())
+    return np.array(Bs)
+
+
+def eye_to_hand(rng: np.random.Generator, n: int, *, distance_m=(0.5, 1.5), tilt_deg: float = 35.0,
+                lateral_m: float = 0.15) -> Problem:
+    """Noise-free poses of a fixed camera looking at a target on the flange: B_i the target in the
+    camera frame (as PnP reports it, views as :func:`eye_in_hand`'s), ``A_i X = Y B_i`` with
+    X = flange -> target (within 10 cm of the flange) and Y = base -> camera (about a metre
+    from the base); the arm's pose A_i follows (``A_i = Y B_i X^-1``)."""
+    X = random_pose(rng, trans_scale=0.1)
+    Y = random_pose(rng, trans_scale=1.0)
+    B = _views(rng, n, distance_m, tilt_deg, lateral_m)
+    A = Y @ B @ np.linalg.inv(X)
+    return Problem(truth={"X": X, "Y": Y}, measurements={"A": A, "B": B})
+
+
 def eye_in_hand(rng: np.random.Generator, n: int, *, distance_m=(0.5, 1.5), tilt_deg: float = 35.0,
                 lateral_m: float = 0.15) -> Problem:
     """Noise-free poses of a camera on the flange looking at a fixed target: ``A_i X B_i = Y``
@@ -68,14 +95,7 @@ def eye_in_hand(rng: np.random.Generator, n: int, *, distance_m=(0.5, 1.5), tilt
     within 10 cm of the flange, Y the target about a metre from the base."""
     X = random_pose(rng, trans_scale=0.1)
     Y = random_pose(rng, trans_scale=1.0)
-    facing = gtsam.Rot3.Rx(np.pi)                  # the target's z axis towards the camera
-    Bs = []
-    for _ in range(n):
-        t = np.r_[rng.uniform(-lateral_m, lateral_m, 2), rng.uniform(*distance_m)]
-        axis = uniform_direction(3).rvs(random_state=rng)
-        R = facing.compose(gtsam.Rot3.Expmap(axis * np.radians(tilt_deg) * rng.uniform(0, 1)))
-        Bs.append(gtsam.Pose3(R, t).matrix())
-    B = np.array(Bs)
+    B = _views(rng, n, distance_m, tilt_deg, lateral_m)
     A = Y @ np.linalg.inv(B) @ np.linalg.inv(X)
     return Problem(truth={"X": X, "Y": Y}, measurements={"A": A, "B": B})
 

@@ -97,3 +97,41 @@ def test_online_covariance_by_name():
     np.testing.assert_allclose(np.degrees(np.sqrt(np.diag(C))[:3]), oc.sigmas_deg_mm("X")[0])
     with pytest.raises(KeyError, match="no unknown 'Z'"):
         oc.covariance("Z")
+
+
+def test_eye_to_hand_from_poses_is_a_mount_not_an_inversion(tmp_path, capsys):
+    """A fixed camera and the target on the flange, B as the camera reports it (the target in its
+    frame): mount="eye_to_hand" calibrates X = flange -> target and Y = base -> camera within
+    their sigmas, names them so in the result, the report and the result file; the default mount
+    refuses such data naming the mount as the fix (issue 35 item 3)."""
+    from axbycz.calibration import robot_world
+    from axbycz.errors import ImplausibleDataError
+    from axbycz.findings import in_words
+    from axbycz.sim.noise import gaussian_noise, isotropic_covariance
+    from axbycz.sim.protocols import eye_to_hand
+    rng = np.random.default_rng(8)
+    p = eye_to_hand(rng, 30)
+    cA, cB = isotropic_covariance(np.radians(0.02), 2e-4), isotropic_covariance(np.radians(0.05), 5e-4)
+    A, B = gaussian_noise(p.measurements["A"], cA, rng), gaussian_noise(p.measurements["B"], cB, rng)
+    for r in (robot_world(A, B, mount="eye_to_hand"), hand_eye(A, B, mount="eye_to_hand")):
+        assert r.frames == {"X": ("flange", "target"), "Y": ("base", "sensor")}
+        for k in "XY":
+            xi = tangent_error(r.estimates[k], p.truth[k])
+            assert xi @ np.linalg.solve(r.covariance(k), xi) < 27.9, k        # chi2_6 at 1 - 1e-4
+    with pytest.raises(ImplausibleDataError) as exc:
+        robot_world(A, B)
+    assert "mount='eye_to_hand'" in str(exc.value)
+    assert "--mount eye_to_hand" in in_words(exc.value.args[0], "cli")
+    with pytest.raises(ValueError, match="pairs=None"):
+        hand_eye(A, B, mount="eye_to_hand", pairs="disjoint")
+    data = tmp_path / "fixed_camera.csv"
+    assert main(["simulate", "--arm2", "none", "--mount", "eye_to_hand", "--n", "30", "--out", str(data)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "fc.json"
+    assert main(["hand-eye", str(data), "--mount", "eye_to_hand", "--truth", str(tmp_path / "fixed_camera.truth.json"),
+                 "--out", str(out)]) == 0
+    report = capsys.readouterr().out
+    assert "X  flange -> target" in report and "Y  base -> sensor" in report
+    d = json.loads(out.read_text())
+    assert (d["X"]["parent"], d["X"]["child"], d["Y"]["parent"], d["Y"]["child"]) == ("flange", "target", "base",
+                                                                                      "sensor")

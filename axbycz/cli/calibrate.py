@@ -79,10 +79,11 @@ def _special_case(ds, args, problem: str):
         covs.setdefault(f"cov_{k}", c)
     if getattr(args, "scale", None):
         kw["scale"] = args.scale
+    mount = getattr(args, "mount", "eye_in_hand")
     if problem == "hand-eye":
         return hand_eye(ds.poses["A"], ds.poses["B"], pairs=None if args.pairs == "none" else args.pairs,
-                        **covs, **kw)
-    return robot_world(ds.poses["A"], ds.poses["B"], **covs, **kw)
+                        mount=mount, **covs, **kw)
+    return robot_world(ds.poses["A"], ds.poses["B"], mount=mount, **covs, **kw)
 
 
 def _calibrate_dataset(ds, args):

@@ -45,7 +45,7 @@ def add_image_options(c, full: bool) -> None:
         g.add_argument("--mount", choices=list(MOUNTS), default="eye_in_hand",
                        help="eye_in_hand: camera on the flange, board fixed (X = flange -> camera, Y = base -> "
                             "board); eye_to_hand: camera fixed, board on the flange (X = flange -> board, Y = "
-                            "base -> camera)")
+                            "base -> camera); for pose files too (B the board in the camera frame either way)")
 
 
 def uses_images(args) -> bool:

@@ -14,6 +14,8 @@ SIMULATE_EXAMPLES = """examples:
   axbycz simulate --n 30 --outliers 0.1 --out data.json
   axbycz simulate --arm2 none --n 30 --out hand_eye.csv      # one arm, a camera on its flange
   axbycz hand-eye hand_eye.csv --truth hand_eye.truth.json
+  axbycz simulate --arm2 none --mount eye_to_hand --n 30 --out fixed_camera.csv
+  axbycz hand-eye fixed_camera.csv --mount eye_to_hand --truth fixed_camera.truth.json
 
 Writes the dataset (CSV or JSON, by the extension of --out) and the truth next to it
 (<out stem>.truth.json: X, Y, Z, arms, noise, seed).
@@ -43,7 +45,8 @@ def cmd_simulate(args, out=None) -> int:
             raise UsageError(f"{tp} is the truth of {owner or 'another data set'}; choose another --out")
     try:
         sim = simulate(args.n, seed=args.seed, arm1=args.arm1, arm2=args.arm2, noise=args.noise,
-                       outliers=args.outliers, joints=args.joints, encoder_sigma_deg=args.encoder_sigma)
+                       outliers=args.outliers, joints=args.joints, encoder_sigma_deg=args.encoder_sigma,
+                       mount=args.mount)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.joints:
@@ -64,6 +67,9 @@ def add_simulate_parser(sub) -> None:
     s.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
     s.add_argument("--arm2", default="puma560", help="arm holding the tool; 'none': one arm with a camera on "
                    "its flange and a fixed target (A, B: a hand-eye file; its truth X, Y)")
+    s.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"], default="eye_in_hand",
+                   help="with --arm2 none: the camera on the flange and the target fixed, or the camera fixed "
+                        "and the target on the flange (then calibrate with hand-eye --mount eye_to_hand)")
     s.add_argument("--n", type=COUNT, default=50, help="measurements")
     s.add_argument("--noise", choices=["none", "low", "medium", "high"], default="medium",
                    help="the paper's Table I level on A, B and C")

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 
 from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, PoseEstimates
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, PoseEstimates, frames_of
 from axbycz.engine.validation import as_pose3
 
 __all__ = ["result_to_dict", "image_result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
@@ -42,7 +42,9 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
     res = result.residuals
     flagged = set(result.outliers.tolist())
     used = result.diagnostics.used if result.diagnostics.used is not None else np.ones(len(res.whitened), dtype=bool)
-    out: dict[str, Any] = {name: _pose_entry(result.estimates[name], result.covariance(name) if has_cov else None)
+    frames = frames_of(result)
+    out: dict[str, Any] = {name: {**_pose_entry(result.estimates[name], result.covariance(name) if has_cov else None),
+                                  **({"parent": frames[name][0], "child": frames[name][1]} if name in frames else {})}
                            for name in result.unknowns}
     out.update({
         "joint_covariance": result.joint_covariance().tolist() if has_cov else None,

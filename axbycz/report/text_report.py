@@ -11,7 +11,7 @@ import numpy as np
 
 from axbycz.findings import in_words
 from axbycz.engine.metrics import nees, pose_errors
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, frames_of
 from axbycz.engine.stats import p_text
 
 __all__ = ["format_pose", "format_report", "format_errors"]
@@ -22,8 +22,6 @@ UNRESOLVED_SIGMA = 1e-9
 MAX_LISTED = 20
 
 _NAMES = {"X": "X  flange1 -> sensor", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> tool"}
-#: AX=YB (robot-world, A X B = Y): Y is the base -> target transform
-_NAMES_AXYB = {"X": "X  flange -> sensor", "Y": "Y  base -> target"}
 #: calibrations from images: the frames of each mount
 _NAMES_IMAGES = {"eye_in_hand": {"X": "X  flange -> camera", "Y": "Y  base -> target"},
                  "eye_to_hand": {"X": "X  flange -> target", "Y": "Y  base -> camera"},
@@ -123,7 +121,8 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     out.append("")
     for name in result.unknowns:
         cov = result.covariance(name) if result.joint_cov is not None else None
-        label = _NAMES_AXYB.get(name) if result.problem in ("AX=YB", "AXB=Y") else None
+        parent, child = frames_of(result).get(name, (None, None))
+        label = f"{name}  {parent} -> {child}" if parent else None
         out.append(format_pose(name, result.estimates[name], cov, label))
     if result.scale is not None:
         sig = result.scale_sigma
