@@ -135,3 +135,16 @@ def test_eye_to_hand_from_poses_is_a_mount_not_an_inversion(tmp_path, capsys):
     d = json.loads(out.read_text())
     assert (d["X"]["parent"], d["X"]["child"], d["Y"]["parent"], d["Y"]["child"]) == ("flange", "target", "base",
                                                                                       "sensor")
+
+
+def test_the_exports_of_an_eye_to_hand_result_name_its_frames(tmp_path, capsys):
+    data, res = tmp_path / "fc.csv", tmp_path / "fc.json"
+    assert main(["simulate", "--arm2", "none", "--mount", "eye_to_hand", "--n", "25", "--out", str(data)]) == 0
+    assert main(["hand-eye", str(data), "--mount", "eye_to_hand", "--out", str(res), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["export", str(res), "--to", "easy-handeye", "--unknown", "X"]) == 0
+    text = capsys.readouterr().out
+    assert "eye_on_hand: false" in text and "tracking_marker_frame: target" in text
+    assert "parent_frame: flange1" in text and "child_frame: target" in text
+    assert main(["export", str(res), "--to", "ros2-static", "--unknown", "Y"]) == 0
+    assert "--frame-id base1 --child-frame-id sensor" in capsys.readouterr().out

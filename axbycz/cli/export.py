@@ -11,7 +11,7 @@ from axbycz.cli.args import HelpFormatter
 def cmd_export(args, out=None) -> int:
     """Write one calibrated transform in a robot format: to --out, or to stdout (nothing else)."""
     out = out or sys.stdout
-    from axbycz.io.robot_exports import export_transform, frames_of, parse_frames
+    from axbycz.io.robot_exports import export_transform, frames_of, mount_of, parse_frames
     from axbycz.io.pose_files import write_atomic
     from axbycz.io.result_files import load_result
     guard_outputs({"--out": (args.out, None)}, [args.result])
@@ -27,7 +27,7 @@ def cmd_export(args, out=None) -> int:
     if args.frames:
         frames.update({k: v for k, v in parse_frames(args.frames).items()
                        if f"{k}=" in args.frames})
-    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames, stored.data.get("problem"),
+    text = export_transform(stored.pose(args.unknown), args.unknown, args.to, frames, mount_of(stored.data),
                             held=(stored.data.get("held") or {}).get(args.unknown))
     if args.out:
         write_atomic(args.out, text)

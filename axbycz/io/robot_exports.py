@@ -19,7 +19,8 @@ import re
 
 import numpy as np
 
-__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "CAMERA_FORMAT", "frames_of", "frame_roles", "export_transform",
+__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "CAMERA_FORMAT", "frames_of", "mount_of", "frame_roles",
+           "export_transform",
            "parse_frames", "check_frames"]
 
 DEFAULT_FRAMES = {"base1": "base1", "flange1": "flange1", "sensor": "sensor", "base2": "base2",
@@ -85,6 +86,15 @@ def parse_frames(text: str | None) -> dict:
             raise ValueError(f"--frames: expected ROLE=NAME with ROLE in {', '.join(DEFAULT_FRAMES)}, got {part!r}")
         out[role] = name.strip()
     return check_frames(out, "--frames")
+
+
+def mount_of(data: dict) -> str | None:
+    """The problem a result file's frames call for in frame_roles: "eye_to_hand" where its X is
+    flange -> target (a fixed sensor, the target on the flange), else its problem."""
+    x = data.get("X") if isinstance(data.get("X"), dict) else {}
+    if (x.get("parent"), x.get("child")) == ("flange", "target"):
+        return "eye_to_hand"
+    return data.get("problem")
 
 
 def frames_of(data: dict, where: str = "the result file") -> dict:
@@ -156,9 +166,11 @@ def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str
         eye_on_hand = roles == UNKNOWN_FRAMES["X"]
         base = frames["base1"] if roles[0] != "flange2" else frames["base2"]
         effector = frames["flange1"] if roles[0] != "flange2" else frames["flange2"]
+        # one arm (a target, not a tool on a second arm): the marker the sensor tracks is the target
+        marker = frames["target"] if problem in _TARGET_Y or problem == "eye_to_hand" else frames["tool"]
         return (f"eye_on_hand: {'true' if eye_on_hand else 'false'}\n"
                 f"robot_base_frame: {base}\nrobot_effector_frame: {effector}\n"
-                f"tracking_base_frame: {frames['sensor']}\ntracking_marker_frame: {frames['tool']}\n"
+                f"tracking_base_frame: {frames['sensor']}\ntracking_marker_frame: {marker}\n"
                 f"parent_frame: {parent}\nchild_frame: {child}\n"
                 f"transformation: {{x: {_f(t[0])}, y: {_f(t[1])}, z: {_f(t[2])}, "
                 f"qx: {_f(q[0])}, qy: {_f(q[1])}, qz: {_f(q[2])}, qw: {_f(q[3])}}}\n")
