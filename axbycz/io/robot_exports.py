@@ -91,8 +91,8 @@ def parse_frames(text: str | None) -> dict:
 def mount_of(data: dict) -> str | None:
     """The problem a result file's frames call for in frame_roles: "eye_to_hand" where its X is
     flange -> target (a fixed sensor, the target on the flange), else its problem."""
-    x = data.get("X") if isinstance(data.get("X"), dict) else {}
-    if (x.get("parent"), x.get("child")) == ("flange", "target"):
+    x = data.get("X")
+    if isinstance(x, dict) and (x.get("parent"), x.get("child")) == ("flange", "target"):
         return "eye_to_hand"
     return data.get("problem")
 
