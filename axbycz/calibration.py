@@ -42,7 +42,7 @@ from axbycz.engine import (COVARIANCES, METHODS, MIN_NOISE_DOF, ROBUST_DEFAULT, 
                            request, resolve_params, solve)
 from axbycz.engine.correspondence import CORRESPONDENCE
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
-from axbycz.findings import Fix, refusal
+from axbycz.findings import Finding, Fix, refusal
 from axbycz.engine.groups import calibrate_groups
 from axbycz.factors.measurements import measurement_stack
 from axbycz.result import CalibrationResult
@@ -221,6 +221,12 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, mount: s
     if mount != "eye_in_hand":
         raise ValueError(f"pairs={pairs!r} forms eye-in-hand motions; with mount='eye_to_hand' use pairs=None "
                          f"(every pose in the robot-world loop, an honest covariance)")
+    return _hand_eye_pairs(A, B, cov_A, cov_B, pairs, kwargs)
+
+
+def _hand_eye_pairs(A, B, cov_A, cov_B, pairs: str, kwargs: dict) -> CalibrationResult:
+    """hand_eye with ``pairs``: the motions of those pairs in ``A X = X B``, their noise
+    propagated exactly from the absolute poses' (estimated there where not given)."""
     A, B = as_pose_array(A, "A"), as_pose_array(B, "B")
     n = check_same_length(A=A, B=B)
     i, j = _pair_index(n, pairs)
@@ -252,8 +258,10 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, mount: s
             [f"the noise of {absolute.noise.estimated_pose} estimated on the absolute poses (robot-world loop "
              "A X B = Y) and propagated exactly to the motions"]))
     if pairs != "disjoint":
-        note = (f"pairs={pairs!r}: motions sharing a pose are correlated, so the reported covariance is "
-                "optimistic; the default (pairs=None: every pose in the robot-world loop) gives an honest one")
+        note = Finding("pairs={pairs!r}: motions sharing a pose are correlated, so the reported covariance is "
+                       "optimistic; the default ({fix}: every pose in the robot-world loop) gives an honest one",
+                       kind="warning", code="correlated-pairs", pairs=pairs,
+                       fixes=(Fix("pairs", None, python="pairs=None", cli="--pairs none"),))
         r = dataclasses.replace(r, diagnostics=dataclasses.replace(
             r.diagnostics, warnings=r.diagnostics.warnings + [note]))
     return r
