@@ -12,7 +12,8 @@ import gtsam
 import numpy as np
 
 __all__ = ["COVARIANCE_CONVENTION", "Residuals", "NoiseSummary", "CalibrationResult", "Diagnostics",
-           "Initialization", "InitializationDetails", "PoseEstimates", "JointCovariance", "FRAMES", "frames_of"]
+           "Initialization", "InitializationDetails", "PoseEstimates", "JointCovariance", "FRAMES", "frames_of",
+           "verdict"]
 
 COVARIANCE_CONVENTION = (
     "6x6 covariance in GTSAM's Pose3 tangent at the estimate: right perturbation "
@@ -357,6 +358,26 @@ FRAMES = {"AXB=YCZ": {"X": ("flange1", "sensor"), "Y": ("base1", "base2"), "Z": 
           "AX=XB": {"X": ("flange", "sensor")},
           "AX=YB": {"X": ("flange", "sensor"), "Y": ("base", "target")},
           "AXB=Y": {"X": ("flange", "sensor"), "Y": ("base", "target")}}
+
+
+def verdict(result) -> dict:
+    """The one-line answer a robotics engineer reads first, as data: per unknown its 3-sigma
+    bound in the worst direction (``rot_deg``, ``trans_mm``: 3 sqrt of the largest eigenvalue of
+    the rotation or translation block of its covariance; None without a covariance) and
+    ``data_ok`` (converged and no warning) with the first warning when not."""
+    bounds = {}
+    for name in result.unknowns:
+        try:
+            C = np.asarray(result.covariance(name), dtype=float)
+        except (KeyError, ValueError):
+            bounds[name] = {"rot_deg": None, "trans_mm": None}
+            continue
+        worst = [3.0 * float(np.sqrt(max(np.linalg.eigvalsh(C[b, b])[-1], 0.0))) for b in (slice(0, 3), slice(3, 6))]
+        bounds[name] = {"rot_deg": float(np.degrees(worst[0])), "trans_mm": 1e3 * worst[1]}
+    warnings = list(result.warnings)
+    ok = bool(result.converged) and not warnings
+    first = None if ok else (warnings[0] if warnings else "the optimization did not converge")
+    return {"unknowns": bounds, "data_ok": ok, "warnings": len(warnings), "first_warning": first}
 
 
 def frames_of(result) -> dict:

@@ -66,3 +66,22 @@ def test_the_library_says_the_keyword_the_command_line_the_flag(tmp_path, capsys
     text = out.out + out.err
     assert "far smaller than the given noise" in text
     assert "leave out --noise" in text and "cov_<pose>" not in text
+
+
+def test_the_verdict_comes_first_in_the_report_and_the_result_file(tmp_path, capsys):
+    """Issue 35 item 4: one line first, each unknown's 3-sigma bound in its worst direction and
+    'data OK', or 'check:' with the first warning in the reader's words."""
+    from axbycz.report.text_report import format_report
+    from axbycz.result import verdict
+    m = _too_noisy_given(tmp_path)
+    good = axbycz.robot_world(m["A"], np.linalg.inv(m["B"]))
+    v = verdict(good)
+    C = good.covariance("X")
+    assert abs(v["unknowns"]["X"]["trans_mm"] - 3e3 * np.sqrt(np.linalg.eigvalsh(C[3:, 3:])[-1])) < 1e-9
+    assert v["data_ok"] and format_report(good).splitlines()[1].startswith("Verdict: X known to ")
+    assert format_report(good).splitlines()[1].endswith("data OK")
+    big = isotropic_covariance(np.radians(0.5), 3e-3)
+    bad = axbycz.robot_world(m["A"], np.linalg.inv(m["B"]), cov_A=big, cov_B=big)
+    line = format_report(bad, audience="cli").splitlines()[1]
+    assert "check: residuals are far smaller" in line and "--noise" in line
+    assert not verdict(bad)["data_ok"]

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 
 from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, PoseEstimates, frames_of
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, PoseEstimates, frames_of, verdict
 from axbycz.engine.validation import as_pose3
 
 __all__ = ["result_to_dict", "image_result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
@@ -55,6 +55,8 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
                       for i, (r, t, w) in enumerate(zip(res.rotation_deg, res.translation_mm, res.whitened))],
         "outlier_lines": None if lines is None else [int(lines[i]) for i in result.outliers],
         "problem": result.problem,
+        # the answer first: each unknown's 3-sigma bound in its worst direction, and whether the data are OK
+        "verdict": verdict(result),
         "method": result.method,
         "initialization": {"method": result.initialization.method,
                            "rotation_rms_deg": result.initialization.rotation_rms_deg},

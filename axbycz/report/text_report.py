@@ -11,7 +11,7 @@ import numpy as np
 
 from axbycz.findings import in_words
 from axbycz.engine.metrics import nees, pose_errors
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, frames_of
+from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, frames_of, verdict
 from axbycz.engine.stats import p_text
 
 __all__ = ["format_pose", "format_report", "format_errors"]
@@ -113,6 +113,7 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     """
     n = len(result.residuals.whitened)
     out = [f"axbycz {result.problem} calibration" + (f" of {source}" if source else ""),
+           verdict_line(result, audience), "",
            f"   {n} measurements, method {result.method}, initialization {result.initialization.method}"
            f" (rotation misfit {result.initialization.rotation_rms_deg:.3g} deg RMS)",
            f"   {'converged' if result.converged else 'NOT converged'} after {result.iterations} iterations,"
@@ -163,6 +164,21 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     else:
         out.append("   no outliers flagged")
     return "\n".join(out + _closing(result, truth, audience))
+
+
+def verdict_line(result: CalibrationResult, audience: str = "python") -> str:
+    """``Verdict: X known to 0.64 mm / 0.056 deg, Y to ... (3-sigma, worst direction); data OK`` or
+    ``check:`` and the first warning (axbycz.result.verdict)."""
+    v = verdict(result)
+    known = [f"{k} to {b['trans_mm']:.2g} mm / {b['rot_deg']:.2g} deg" for k, b in v["unknowns"].items()
+             if b["trans_mm"] is not None]
+    if known:
+        known[0] = known[0].replace(" to ", " known to ", 1)
+    head = f"Verdict: {', '.join(known) + ' (3-sigma, worst direction)' if known else 'no covariance'}; "
+    if v["data_ok"]:
+        return head + "data OK"
+    more = f" (and {v['warnings'] - 1} more warning(s) below)" if v["warnings"] > 1 else ""
+    return head + "check: " + in_words(v["first_warning"], audience) + more
 
 
 def _closing(result, truth: dict | None, audience: str = "python") -> list:
