@@ -365,7 +365,7 @@ def verdict(result) -> dict:
     bound in the worst direction (``rot_deg``, ``trans_mm``: 3 sqrt of the largest eigenvalue of
     the rotation or translation block of its covariance; None without a covariance) and
     ``data_ok`` (converged and no warning) with the first warning when not."""
-    bounds = {}
+    bounds: dict = {}
     for name in result.unknowns:
         try:
             C = np.asarray(result.covariance(name), dtype=float)
