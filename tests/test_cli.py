@@ -477,3 +477,23 @@ def test_a_one_arm_hand_eye_set_from_simulate_calibrates_within_its_sigmas(tmp_p
         xi = tangent_error(r.estimates[k], np.array(truth[k]))
         assert np.all(np.abs(xi) < 4 * np.sqrt(np.diag(r.covariance(k)))), (k, xi)
     assert run("simulate", "--arm2", "none", "--joints", "--out", str(tmp_path / "j.csv")) == 2
+
+
+@pytest.mark.parametrize("cmd", ["calibrate", "hand-eye", "robot-world", "simulate", "plan", "export", "study",
+                                 "verify", "demo", "batch"])
+def test_help_is_a_screen_and_help_all_has_every_option(cmd, capsys):
+    """Issue 35 item 8: each command's --help within 60 lines, each default said once (never
+    '(default: None)'); --help-all, where a command hides options, lists them all."""
+    with pytest.raises(SystemExit):
+        main([cmd, "--help"])
+    brief = capsys.readouterr().out
+    assert len(brief.splitlines()) <= 60, len(brief.splitlines())
+    assert "(default: None)" not in brief and "(default: False)" not in brief
+    if "--help-all" in brief:
+        with pytest.raises(SystemExit):
+            main([cmd, "--help-all"])
+        full = capsys.readouterr().out
+        assert len(full.splitlines()) > len(brief.splitlines())
+        for flag in ("--robust", "--max-iterations", "--method"):
+            assert flag in full, flag
+        assert "--robust {" not in brief and "--max-iterations K" not in brief

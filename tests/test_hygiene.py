@@ -95,13 +95,16 @@ def test_result_to_stdout_and_quiet(data, capsys):
     assert capsys.readouterr().out == ""
 
 
-def test_lists_either_way_and_help_shows_defaults():
+def test_lists_either_way_and_help_shows_defaults(capsys):
     p = build_parser()
     a = p.parse_args(["study", "--ns", "10", "20", "--levels", "low,high"])
     b = p.parse_args(["study", "--ns", "10,20"])
     assert joined(a.ns) == joined(b.ns) == "10,20" and joined(a.levels) == "low,high"
-    text = p._subparsers._group_actions[0].choices["calibrate"].format_help()
-    assert "(default: 0.01)" in text and "degrees" in text
+    with pytest.raises(SystemExit):
+        main(["calibrate", "--help-all"])            # every option, each default once
+    text = " ".join(capsys.readouterr().out.split())      # the help's line wraps undone
+    assert "--outlier-alpha A family-wise false-flag rate on clean data (default 0.01)" in text
+    assert "degrees" in text and "(default: None)" not in text
 
 
 def test_simulate_never_overwrites_another_data_sets_truth(tmp_path, capsys):

@@ -52,7 +52,44 @@ def mm_deg(text: str) -> tuple:
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    """Examples kept as written; every option's default shown."""
+    """Examples kept as written; an option's default shown once: not where its help states it
+    already, nor where there is none (None, a flag's False)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return super()._get_help_string(action)
+
+
+class _HelpAll(argparse.Action):
+    """``--help-all``: the help with every option (``--help`` shows the common ones)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest, nargs=0, default=default, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        for action in parser._actions:
+            full = getattr(action, "full_help", None)
+            if full is not None:
+                action.help = full
+        parser.print_help()
+        parser.exit()
+
+
+def brief_help(parser: argparse.ArgumentParser, common: set) -> None:
+    """``--help`` of ``parser`` shows only the options in ``common`` (dests); ``--help-all``
+    shows them all.  Every option parses either way."""
+    hidden = 0
+    for action in parser._actions:
+        if action.option_strings and action.dest not in common and action.dest != "help" \
+                and action.help is not argparse.SUPPRESS:
+            action.full_help = action.help            # type: ignore[attr-defined]
+            action.help = argparse.SUPPRESS
+            hidden += 1
+    if hidden:
+        parser.add_argument("--help-all", action=_HelpAll,
+                            help=f"show every option (this help shows the common ones; {hidden} more)")
 
 
 def joined(value) -> str:

@@ -14,7 +14,8 @@ import numpy as np
 from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, CommandError, UsageError, check_outputs, emit_result,
                             exit_code, message_of, parse_prefixes,
                             print_report, progress)
-from axbycz.cli.args import SIGMA, HelpFormatter, fit_options, mm_deg, parse_noise, pose_arg, ranged, truth_for
+from axbycz.cli.args import (SIGMA, HelpFormatter, brief_help, fit_options, mm_deg, parse_noise, pose_arg, ranged,
+                             truth_for)
 from axbycz.cli.streams import calibrate_streams_command
 from axbycz.engine import METHODS
 
@@ -32,10 +33,8 @@ or POSE=estimate; poses not named are noise-free once any is named.  Default: th
 every pose (A, B, C) is estimated from the residuals (REML), pooled where the data cannot
 separate it.
 
-outliers: by default (--robust auto) gross outliers are found by consensus and a Cauchy fit,
-flagged when their whitened residual exceeds the family-wise threshold (chi2_6 quantile
-1 - alpha/N, --outlier-alpha 0.01), and left out of the final Gaussian fit; --robust none
-keeps every measurement in a Gaussian fit.
+outliers: found by consensus and a Cauchy fit, flagged beyond the family-wise chi2_6 threshold
+(--outlier-alpha) and left out of the final Gaussian fit (--robust; see --help-all).
 
 exit codes: 0 ok, 2 bad input, 3 degenerate data or too few measurements for the noise model,
 4 not converged, 5 implausible data (e.g. an inverted pose: the likely mistake is named;
@@ -284,6 +283,11 @@ def cmd_calibrate(args, out=None) -> int:
     return EXIT_OK
 
 
+#: The options ``--help`` shows (the dests); ``--help-all`` shows every one.
+COMMON_OPTIONS = {"data", "out", "quiet", "noise", "invert", "truth", "mount", "pairs", "stream", "images", "poses",
+                  "board", "encoder_sigma", "arm1", "arm2"}
+
+
 def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: str) -> None:
     """The options of calibrate (problem "AXB=YCZ", also streams and joint readings) and of the
     pose-file special cases hand-eye and robot-world (same report, result file, noise options,
@@ -385,4 +389,5 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
     c.add_argument("--truth", metavar="JSON", help="a truth file (from simulate) to report errors against")
     from axbycz.cli.images import add_image_options
     add_image_options(c, full)
+    brief_help(c, COMMON_OPTIONS)
     c.set_defaults(func=cmd_calibrate, problem=problem)
