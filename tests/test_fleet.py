@@ -179,3 +179,23 @@ def test_batch_refuses_its_own_options_in_calibrate_options(tmp_path, fleet, cap
     assert main(["batch", *fleet[:1], "--out-dir", str(out), "--calibrate-options", "--out x.json"]) == 2
     assert "--out is batch's own" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_batch_of_one_arm_files_summarizes_their_verdicts(tmp_path, capsys):
+    """batch --command hand-eye: one-arm files (eye in hand and, with the mount, eye to hand), the
+    summary with each file's verdict (data_ok, each unknown's 3-sigma bound)."""
+    files = []
+    for i, mount in enumerate(("eye_in_hand", "eye_in_hand")):
+        f = tmp_path / f"arm{i}.csv"
+        assert main(["simulate", "--arm2", "none", "--mount", mount, "--n", "20", "--seed", str(i), "--out", str(f)]) == 0
+        files.append(str(f))
+    out = tmp_path / "res"
+    assert main(["batch", *files, "--out-dir", str(out), "--command", "hand-eye", "--jobs", "1"]) == 0
+    rows = _summary(out)
+    assert [r["status"] for r in rows] == ["ok", "ok"] and all(r["data_ok"] in ("yes", "no") for r in rows)
+    assert all(float(r["X_3sigma_trans_mm"]) > 0 and r["Z_3sigma_trans_mm"] == "" for r in rows)
+    fixed = tmp_path / "fixed.csv"
+    assert main(["simulate", "--arm2", "none", "--mount", "eye_to_hand", "--n", "20", "--out", str(fixed)]) == 0
+    assert main(["batch", str(fixed), "--out-dir", str(tmp_path / "res2"), "--command", "hand-eye", "--jobs", "1",
+                 "--calibrate-options", "--mount eye_to_hand"]) == 0
+    assert json.loads((tmp_path / "res2" / "fixed.json").read_text())["X"]["child"] == "target"

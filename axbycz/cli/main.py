@@ -23,10 +23,12 @@ BATCH_EXAMPLES = """examples:
   axbycz batch cells/*.csv --out-dir results --executor dask --scheduler tcp://10.0.0.5:8786 \\
       --calibrate-options '--noise medium'
 
-Calibrates each file as 'axbycz calibrate FILE --quiet --out DIR/<stem>.json [--calibrate-options]'
-and writes DIR/summary.csv (file, status, exit_code, message, residual_rms_whitened, the largest
-1-sigma of each unknown in deg and mm).  A bad file never stops the rest; the command exits 0 when
-every file calibrated, 1 otherwise.
+  axbycz batch arms/*.csv --out-dir results --command hand-eye --calibrate-options '--mount eye_to_hand'
+
+Calibrates each file as 'axbycz COMMAND FILE --quiet --out DIR/<stem>.json [--calibrate-options]'
+and writes DIR/summary.csv (file, status, exit_code, message, the verdict: data_ok and each unknown's
+3-sigma bound in its worst direction in deg and mm, the residual RMS, the largest 1-sigma of each
+unknown).  A bad file never stops the rest; the command exits 0 when every file calibrated, 1 otherwise.
 """
 
 
@@ -41,6 +43,8 @@ def add_batch_parser(sub) -> None:
                    help="this machine's processes, or dask.distributed (extra 'dask')")
     b.add_argument("--scheduler", metavar="ADDR", help="with --executor dask: a scheduler address "
                                                        "(default: a local cluster)")
+    b.add_argument("--command", choices=["calibrate", "hand-eye", "robot-world"], default="calibrate",
+                   help="what each file is: two arms (calibrate) or one arm (hand-eye, robot-world)")
     b.add_argument("--calibrate-options", default="", metavar="'OPTIONS'",
                    help="options for every calibrate, quoted as one argument, e.g. '--noise medium'")
     b.set_defaults(func=cmd_batch)
@@ -70,7 +74,9 @@ def cmd_batch(args, out=None) -> int:
     if not os.access(args.out_dir, os.W_OK):
         raise UsageError(f"{args.out_dir}: not a writable folder")
     guard_outputs(outputs, args.files)
-    rows, complete = run_batch(args.files, args.out_dir, batch_calibrate_file, options, jobs=args.jobs,
+    import functools
+    worker = functools.partial(batch_calibrate_file, command=args.command)
+    rows, complete = run_batch(args.files, args.out_dir, worker, options, jobs=args.jobs,
                                executor=args.executor, scheduler=args.scheduler)
     path = os.path.join(args.out_dir, "summary.csv")
     write_atomic(path, summary_csv(rows))
@@ -188,9 +194,10 @@ def main(argv=None) -> int:
     return code
 
 
-def batch_calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
-    """The batch's worker: ``axbycz calibrate PATH --quiet --out OUT_DIR/<stem>.json OPTIONS``
-    in this process (its report and warnings kept off the batch's output), as a summary row."""
+def batch_calibrate_file(path: str, out_dir: str, options: tuple = (), command: str = "calibrate") -> dict:
+    """The batch's worker: ``axbycz COMMAND PATH --quiet --out OUT_DIR/<stem>.json OPTIONS``
+    (calibrate, hand-eye or robot-world) in this process (its report and warnings kept off the
+    batch's output), as a summary row."""
     import contextlib
     import io
 
@@ -199,7 +206,7 @@ def batch_calibrate_file(path: str, out_dir: str, options: tuple = ()) -> dict:
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         try:
-            code, message = run(["calibrate", path, "--quiet", "--out", out, *options])
+            code, message = run([command, path, "--quiet", "--out", out, *options])
         except SystemExit as exc:                     # argparse usage errors: its own last line
             lines = err.getvalue().strip().splitlines()
             code, message = int(exc.code or 2), (lines[-1] if lines else "bad --calibrate-options")

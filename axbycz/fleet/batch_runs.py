@@ -12,7 +12,9 @@ from typing import Callable
 
 __all__ = ["SUMMARY_COLUMNS", "result_path", "summary_row", "run_batch", "summary_csv"]
 
-SUMMARY_COLUMNS = ("file", "status", "exit_code", "message", "residual_rms_whitened",
+SUMMARY_COLUMNS = ("file", "status", "exit_code", "message", "data_ok", "first_warning",
+                   "X_3sigma_rot_deg", "X_3sigma_trans_mm", "Y_3sigma_rot_deg", "Y_3sigma_trans_mm",
+                   "Z_3sigma_rot_deg", "Z_3sigma_trans_mm", "residual_rms_whitened",
                    "X_sigma_rot_deg", "X_sigma_trans_mm", "Y_sigma_rot_deg", "Y_sigma_trans_mm",
                    "Z_sigma_rot_deg", "Z_sigma_trans_mm")
 
@@ -23,8 +25,8 @@ def result_path(path: str, out_dir: str) -> str:
 
 
 def summary_row(path: str, out: str | None, code, message: str = "") -> dict:
-    """The summary row of ``path``: calibrated into the result ``out`` (its whitened residual
-    RMS and largest sigmas read from it), or not (out None: the exit code and message)."""
+    """The summary row of ``path``: calibrated into the result ``out`` (its verdict, whitened
+    residual RMS and largest sigmas read from it), or not (out None: the exit code and message)."""
     row: dict = {c: "" for c in SUMMARY_COLUMNS}
     if out is None:
         row.update(file=path, status="error", exit_code=code, message=message)
@@ -34,6 +36,14 @@ def summary_row(path: str, out: str | None, code, message: str = "") -> dict:
         data = json.load(f)
     w = [r["whitened"] for r in data["residuals"]]
     row["residual_rms_whitened"] = f"{(sum(x * x for x in w) / len(w)) ** 0.5:.6g}"
+    verdict = data.get("verdict") or {}
+    if verdict:
+        row["data_ok"] = "yes" if verdict.get("data_ok") else "no"
+        row["first_warning"] = verdict.get("first_warning") or ""
+        for k, b in (verdict.get("unknowns") or {}).items():
+            if k in "XYZ" and b.get("rot_deg") is not None:
+                row[f"{k}_3sigma_rot_deg"] = f"{b['rot_deg']:.6g}"
+                row[f"{k}_3sigma_trans_mm"] = f"{b['trans_mm']:.6g}"
     for k in "XYZ":
         entry = data.get(k)
         if isinstance(entry, dict) and entry.get("sigma_rot_deg") is not None:
