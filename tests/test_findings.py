@@ -85,3 +85,20 @@ def test_the_verdict_comes_first_in_the_report_and_the_result_file(tmp_path, cap
     line = format_report(bad, audience="cli").splitlines()[1]
     assert "check: residuals are far smaller" in line and "--noise" in line
     assert not verdict(bad)["data_ok"]
+
+
+def test_three_poses_for_two_unknowns_are_warned_with_what_more_would_give():
+    """Issue 35 item 8: 3 poses for X and Y (12 parameters, 6 residual dof) with 1 mm / 0.05 deg
+    noise given were accepted silently; now a warning says a bad pose cannot be told from noise
+    and how many poses would let the checks see one; 10 poses are not warned."""
+    from axbycz.sim.protocols import eye_in_hand
+    rng = np.random.default_rng(1)
+    c = isotropic_covariance(np.radians(0.05), 1e-3)
+    for n, warned in ((3, True), (10, False)):
+        p = eye_in_hand(rng, n)
+        r = axbycz.robot_world(gaussian_noise(p.measurements["A"], c, rng), gaussian_noise(p.measurements["B"], c, rng),
+                               cov_A=c, cov_B=c)
+        few = [w for w in r.warnings if getattr(w, "code", "") == "few-measurements"]
+        assert bool(few) == warned, r.warnings
+        if warned:
+            assert "capture at least 4 (1 more)" in few[0]

@@ -35,6 +35,7 @@ def fit_findings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit, cov
     if model_rejected and not hac_chosen:
         sw, sn = sandwich_findings(inp, cov, ad["p_value"])
         w, notes = w + sw, notes + sn
+    w += redundancy_warnings(fit)
     if inp.method == "mle" and not converged:
         w.append(Finding("the optimization did not converge: raise {fix} or give a guess", kind="warning",
                          code="not-converged", fixes=(Fix("max_iterations", ...),)))
@@ -49,6 +50,23 @@ def fit_findings(inp: Input, noise: NoiseSummary, converged: bool, fit: Fit, cov
         notes.append(f"the data cannot separate the noise of {', '.join(pooled)}: each pooled (its sigma is "
                      f"the root-sum-square of its poses')")
     return w, notes
+
+
+def redundancy_warnings(fit: Fit) -> list:
+    """Fewer residual degrees of freedom than parameters (6 per used measurement less the p
+    parameters): one bad measurement then cannot be told from noise (no flag can be raised, the
+    residual checks have little power); what more measurements would give."""
+    used = int(np.sum(fit.used & ~fit.flags))
+    p = fit.jacobians.shape[-1]
+    dof = 6 * used - p
+    if dof >= p or used == 0:
+        return []
+    need = int(np.ceil(2 * p / 6))
+    return [Finding("{n} measurements leave {dof} residual degrees of freedom for {p} parameters: a mistake in one "
+                    "of them cannot be told from noise (no outlier can be flagged, the checks of the residuals have "
+                    "little power); capture at least {need} ({more} more), each doubling of them shrinking the "
+                    "sigmas by about 1/sqrt(2)", kind="warning", code="few-measurements", n=used, dof=dof, p=p,
+                    need=need, more=need - used)]
 
 
 def given_noise_warnings(noise: NoiseSummary) -> list:
