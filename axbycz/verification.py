@@ -100,9 +100,13 @@ def _noise(result, measured: tuple, given: dict, n: int) -> tuple:
         if cov is None and own is not None:
             cov, from_estimate = np.broadcast_to(own, (n, 6, 6)), True
         out[m] = cov
-    if all(c is None for c in out.values()):
-        raise ValueError(f"the result's noise was {noise.source}, not estimated: give the new captures' noise "
-                         f"(cov_{'=..., cov_'.join(measured)}=..., as calibrate takes it)")
+    # a pose the calibration had no estimated noise of: its noise was given there (the result
+    # does not keep it), so it must be given here too
+    missing = [m for m in measured if out[m] is None]
+    if missing and (noise.source != "estimated" or len(missing) == len(measured)):
+        raise ValueError(f"the result's noise of {', '.join(missing)} was given, not estimated (noise source "
+                         f"{noise.source!r}): give the new captures' {' and '.join(f'cov_{m}' for m in missing)}, as "
+                         f"calibrate takes it")
     return out, (max(int(noise.dof), 1) if from_estimate else None)
 
 

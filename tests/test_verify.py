@@ -110,3 +110,13 @@ def test_an_online_calibration_says_when_it_drifts_from_its_reference():
     assert named == 5, named
     with pytest.raises(ValueError, match="another problem"):
         OnlineCalibration("AXB=YCZ", reference=ref)
+
+
+def test_a_pose_whose_noise_was_given_must_be_given_again():
+    rng = np.random.default_rng(6)
+    A, B, X, Y = _captures(rng, 25)
+    r = axbycz.robot_world(A, B, cov_A=COV_A, cov_B="estimate")         # A given, B estimated
+    A2, B2, _, _ = _captures(rng, 5, X, Y)
+    with pytest.raises(ValueError, match="noise of A was given"):
+        axbycz.verify(r, A2, B2)
+    assert axbycz.verify(r, A2, B2, cov_A=COV_A).holds
