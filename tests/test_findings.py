@@ -102,3 +102,22 @@ def test_three_poses_for_two_unknowns_are_warned_with_what_more_would_give():
         assert bool(few) == warned, r.warnings
         if warned:
             assert "capture at least 4 (1 more)" in few[0]
+
+
+def test_a_result_with_findings_is_written_as_plain_text_in_yaml_and_json(tmp_path):
+    """Findings are str subclasses: the result file holds their text (YAML's safe dumper takes no
+    subclass of str)."""
+    pytest.importorskip("yaml")
+    import json
+    from axbycz.io.result_files import load_result, result_to_dict, save_result
+    m = _too_noisy_given(tmp_path)
+    big = isotropic_covariance(np.radians(0.5), 3e-3)
+    r = axbycz.robot_world(m["A"], np.linalg.inv(m["B"]), cov_A=big, cov_B=big)
+    assert any(isinstance(w, Finding) for w in r.warnings)
+    for ext in ("yaml", "json"):
+        path = str(tmp_path / f"r.{ext}")
+        save_result(path, result_to_dict(r))
+        stored = load_result(path)
+        assert any("far smaller than the given noise" in w for w in stored.data["warnings"])
+        assert type(stored.data["verdict"]["first_warning"]) is str
+    assert json.loads(open(tmp_path / "r.json").read())["verdict"]["data_ok"] is False

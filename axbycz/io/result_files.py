@@ -131,7 +131,10 @@ def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", e
 
 
 def _plain(v):
-    """numpy scalars and arrays -> Python floats, ints and lists (for JSON and YAML)."""
+    """numpy scalars and arrays -> Python floats, ints and lists, findings (str subclasses,
+    axbycz.findings) -> their text (for JSON and YAML: YAML's safe dumper takes no subclass)."""
+    if isinstance(v, str):
+        return str(v)
     if isinstance(v, dict):
         return {k: _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
