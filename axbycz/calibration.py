@@ -44,7 +44,7 @@ from axbycz.engine.correspondence import CORRESPONDENCE
 from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.findings import Finding, Fix, refusal
 from axbycz.engine.groups import calibrate_groups
-from axbycz.factors.measurements import measurement_stack
+from axbycz.factors.measurements import batch_adjoints
 from axbycz.result import CalibrationResult
 from axbycz.engine.validation import as_covariances, as_pose_array, check_same_length
 
@@ -177,8 +177,8 @@ PAIRS = (None, "disjoint", "consecutive", "all")
 
 
 def _adjoints(T: np.ndarray) -> np.ndarray:
-    """(N, 6, 6) GTSAM adjoints of poses (N, 4, 4), as the measurement stack computes them."""
-    return measurement_stack({"T": T}).adjoints["T"]
+    """(N, 6, 6) GTSAM adjoints of poses (N, 4, 4), batched."""
+    return batch_adjoints(np.asarray(T, dtype=float))
 
 
 def _pair_index(n: int, pairs: str) -> tuple:
@@ -219,8 +219,10 @@ def hand_eye(A, B, *, cov_A=None, cov_B=None, pairs: str | None = None, mount: s
         return dataclasses.replace(r, diagnostics=r.diagnostics.with_notes(
             [f"hand-eye from every pose through the robot-world loop: {fixed} is estimated with X"]))
     if mount != "eye_in_hand":
-        raise ValueError(f"pairs={pairs!r} forms eye-in-hand motions; with mount='eye_to_hand' use pairs=None "
-                         f"(every pose in the robot-world loop, an honest covariance)")
+        raise ValueError(refusal("{fix0} forms eye-in-hand motions; with {fix1} use {fix2} (every pose in the "
+                                 "robot-world loop, an honest covariance)", "pairs-eye-to-hand",
+                                 Fix("pairs", pairs), Fix("mount", mount),
+                                 Fix("pairs", None, python="pairs=None", cli="--pairs none")))
     return _hand_eye_pairs(A, B, cov_A, cov_B, pairs, kwargs)
 
 
@@ -258,10 +260,10 @@ def _hand_eye_pairs(A, B, cov_A, cov_B, pairs: str, kwargs: dict) -> Calibration
             [f"the noise of {absolute.noise.estimated_pose} estimated on the absolute poses (robot-world loop "
              "A X B = Y) and propagated exactly to the motions"]))
     if pairs != "disjoint":
-        note = Finding("pairs={pairs!r}: motions sharing a pose are correlated, so the reported covariance is "
-                       "optimistic; the default ({fix}: every pose in the robot-world loop) gives an honest one",
-                       kind="warning", code="correlated-pairs", pairs=pairs,
-                       fixes=(Fix("pairs", None, python="pairs=None", cli="--pairs none"),))
+        note = Finding("{fix0}: motions sharing a pose are correlated, so the reported covariance is optimistic; "
+                       "the default ({fix1}: every pose in the robot-world loop) gives an honest one",
+                       kind="warning", code="correlated-pairs",
+                       fixes=(Fix("pairs", pairs), Fix("pairs", None, python="pairs=None", cli="--pairs none")))
         r = dataclasses.replace(r, diagnostics=dataclasses.replace(
             r.diagnostics, warnings=r.diagnostics.warnings + [note]))
     return r

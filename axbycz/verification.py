@@ -14,9 +14,10 @@ with the calibration still right, ``e ~ N(0, Sigma)``, ``Sigma = blockdiag(S) + 
 freedom), ``T / 6n`` is referred to F(6n, nu) instead (the noise's own uncertainty: a
 prediction test, Chow's), where it is given to chi2_6n.  The calibration holds unless the
 p-value is below ``alpha``.  Which unknown moved: for each, the generalized least-squares shift
-of it alone that the new captures ask for, ``d = (J_u^T Sigma^-1 J_u)^-1 J_u^T Sigma^-1 e``
-(GTSAM's Pose3 tangent: right perturbation, rotation first), and its likelihood-ratio
-statistic ``L_u = e^T Sigma^-1 J_u d`` (chi2_6, or 6 F(6, nu), with the calibration right).  The
+of it alone that the new captures ask for, ``d = -(J_u^T Sigma^-1 J_u)^-1 J_u^T Sigma^-1 e``
+(the unknown's new value ``old Exp(d)``: GTSAM's Pose3 tangent, right perturbation, rotation
+first), and its likelihood-ratio statistic ``L_u = b^T (J_u^T Sigma^-1 J_u)^-1 b``,
+``b = J_u^T Sigma^-1 e`` (chi2_6, or 6 F(6, nu), with the calibration right).  The
 unknown of the largest L_u is named; if the rest, ``T - L_u``, still fails the test (over 6n - 6
 dof), the others whose own test rejects at ``alpha / U`` are named too (Bonferroni over the U
 unknowns).  A few captures do: three give 18 residuals.
@@ -40,7 +41,7 @@ from axbycz.engine.threads import blas_limited
 from axbycz.engine.validation import as_covariances, as_pose_array, check_same_length
 from axbycz.factors.evaluation import residual_covariances
 from axbycz.factors.measurements import measurement_stack
-from axbycz.findings import Finding
+from axbycz.findings import Finding, Fix, refusal
 from axbycz.result import NoiseSummary
 
 __all__ = ["Verification", "verify", "drift", "MIN_CAPTURES"]
@@ -63,7 +64,8 @@ class Verification:
         ``p_value`` (of the test that it alone moved),
         ``shift`` (6,) the shift the new captures ask for (GTSAM Pose3 tangent, right
         perturbation, rotation rad then translation m), ``rot_deg`` / ``trans_mm`` its sizes and
-        ``sigma_rot_deg`` / ``sigma_trans_mm`` their 1-sigma, ``moved`` (named at alpha / U)
+        ``sigma_rot_deg`` / ``sigma_trans_mm`` their 1-sigma, ``moved`` (named), and for the
+        first, ``explains`` (its move alone leaves the rest consistent)
     findings : the verdict as a Finding (a note where it holds, a warning where it does not)
     """
 
@@ -104,9 +106,12 @@ def _noise(result, measured: tuple, given: dict, n: int) -> tuple:
     # does not keep it), so it must be given here too
     missing = [m for m in measured if out[m] is None]
     if missing and (noise.source != "estimated" or len(missing) == len(measured)):
-        raise ValueError(f"the result's noise of {', '.join(missing)} was given, not estimated (noise source "
-                         f"{noise.source!r}): give the new captures' {' and '.join(f'cov_{m}' for m in missing)}, as "
-                         f"calibrate takes it")
+        raise ValueError(refusal(
+            "the result's noise of {poses} was given, not estimated (noise source {source!r}): give the new "
+            "captures' {fix}", "noise-needed",
+            Fix("noise", None, python=" and ".join(f"cov_{m}" for m in missing) + ", as calibrate takes it",
+                cli=" ".join(f"--noise {m}=ROT_DEG,TRANS_MM" for m in missing)),
+            poses=", ".join(missing), source=noise.source))
     return out, (max(int(noise.dof), 1) if from_estimate else None)
 
 
@@ -121,6 +126,12 @@ def verify(result, A, B, C=None, *, cov_A=None, cov_B=None, cov_C=None, alpha: f
         raise ValueError(f"the result's problem {problem!r} is not one verify knows ({', '.join(SPECS)})")
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
+    if problem == "AX=XB":
+        raise ValueError("verify tests absolute poses: a result of relative motions (AX=XB, hand_eye with pairs) "
+                         "cannot be held against them; calibrate with pairs=None (the robot-world loop) to verify")
+    if any("[" in k for k in (result.estimates if hasattr(result, "estimates") else {})):
+        raise ValueError("verify tests one set of unknowns: a grouped result (placements, robots, tools) is not "
+                         "verified; verify each group's own calibration")
     model = SPECS[problem].model
     given = {"A": A, "B": B, "C": C}
     missing = [m for m in model.measurements if given[m] is None]
@@ -166,6 +177,7 @@ def _name_moved(moved: list, T: float, dof: int, nu: int | None, alpha: float, h
     moved.sort(key=lambda m: -m["statistic"])
     moved[0]["moved"] = True
     rest = _sf(max(T - moved[0]["statistic"], 0.0), dof - 6, nu) if dof > 6 else 1.0
+    moved[0]["explains"] = bool(rest >= alpha)
     if rest < alpha:
         for m in moved[1:]:
             m["moved"] = bool(m["p_value"] < alpha / len(moved))
@@ -193,8 +205,8 @@ def _test(e: np.ndarray, J: np.ndarray, S: np.ndarray, P: np.ndarray, names: tup
         F = np.einsum("nia,nib->ab", Ju, sigma_inv(Ju))
         b = np.einsum("nia,ni->a", Ju, Se)
         cov = np.linalg.inv(F)
-        d = cov @ b
-        lr = float(b @ d)
+        d = -(cov @ b)                                    # the move: new = old Exp(d), to first order
+        lr = float(b @ cov @ b)
         s = np.sqrt(np.maximum(np.diag(cov), 0.0))
         moved.append({"unknown": name, "statistic": lr, "p_value": _sf(lr, 6, nu), "shift": d,
                       "rot_deg": float(np.degrees(np.linalg.norm(d[:3]))), "trans_mm": float(1e3 * np.linalg.norm(d[3:])),
@@ -214,7 +226,7 @@ def _verdict(holds: bool, T: float, dof: int, p: float, alpha: float, n: int, mo
     which = "; ".join(f"{m['unknown']} moved by {m['rot_deg']:.3g} deg / {m['trans_mm']:.3g} mm (1-sigma "
                       f"{m['sigma_rot_deg']:.2g} deg / {m['sigma_trans_mm']:.2g} mm, p {p_text(m['p_value'])})"
                       for m in named)
-    which += (" (that move alone explains the new captures)" if len(named) == 1 else
+    which += (" (that move alone explains the new captures)" if named[0].get("explains") else
               " (no one unknown's move explains the new captures: several moved, or their noise is larger "
               "than the calibration's)")
     return Finding("the calibration does not hold on the {n} new captures (T {T:.4g} over {dof} dof, {test}, p {p}, "
@@ -232,9 +244,10 @@ def drift(reference, estimates: dict, covariance, alpha: float = 1e-3) -> tuple:
     (entries: ``unknown``, ``d2``, ``p_value``, ``rot_deg``, ``trans_mm``, ``drifted``; the
     Finding, a warning naming what drifted, or None)."""
     entries = []
-    names = [k for k in reference.estimates if k in estimates]
+    ref = reference.estimates                        # a result file's: read and checked once
+    names = [k for k in ref if k in estimates]
     for name in names:
-        xi = gtsam.Pose3.Logmap(reference.estimates[name].between(estimates[name]))
+        xi = gtsam.Pose3.Logmap(ref[name].between(estimates[name]))
         C = np.asarray(reference.covariance(name), dtype=float) + np.asarray(covariance(name), dtype=float)
         d2 = float(xi @ np.linalg.solve(C, xi))
         p = chi2_sf(d2, 6)

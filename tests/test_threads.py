@@ -57,3 +57,26 @@ def test_a_nested_call_keeps_the_outer_limit():
         outer()
         assert _blas_threads() == before
     assert seen == [[threads.BLAS_THREADS] * len(before)] * 2
+
+
+def test_a_call_in_another_thread_is_limited_there_and_restored():
+    """A wrapped call in a worker thread runs capped in that thread and restores its counts."""
+    import threading
+    if not _blas_threads():
+        pytest.skip("no BLAS library found by threadpoolctl")
+    seen = []
+
+    @threads.blas_limited
+    def work():
+        seen.append(_blas_threads())
+
+    def run():
+        with threadpool_limits(2, user_api="blas"):
+            before = _blas_threads()
+            work()
+            seen.append(_blas_threads() == before)
+
+    t = threading.Thread(target=run)
+    t.start()
+    t.join()
+    assert seen[0] == [threads.BLAS_THREADS] * len(seen[0]) and seen[1] is True

@@ -43,6 +43,8 @@ def test_false_alarms_at_the_stated_level_and_a_knocked_camera_named():
             moved = [m["unknown"] for m in k.moved if m["moved"]]
             named += (not k.holds) and moved == ["X"]
             assert abs(k.moved[0]["rot_deg"] - 1.0) < 5 * k.moved[0]["sigma_rot_deg"] + 0.05
+            # the move asked for is the knock itself (new X = old X Exp(shift)), sign included
+            assert np.dot(k.moved[0]["shift"][:3], [1, 0, 0]) > 0.8 * np.radians(1.0)
     assert false <= 4, false
     assert named == 20, named
 

@@ -57,7 +57,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if "default" in text or action.default in (None, False, argparse.SUPPRESS) or not action.option_strings:
+        if "default" in text or action.default is None or action.default is False \
+                or action.default is argparse.SUPPRESS or not action.option_strings:
             return text
         return super()._get_help_string(action)
 

@@ -9,8 +9,11 @@ scipy's OpenBLAS, MKL, libgomp, ...; found by threadpoolctl) run single-threaded
 and get their own thread counts back afterwards.  Nested calls enter the limit once.  Work that should use
 several cores (fleets, Monte Carlo studies) runs one process per core (axbycz.fleet.executors).
 
-The limit is the process's: two Python threads calibrating at once share it, and the last to
-return restores the count.
+Each calling thread enters its own limit: numpy's and scipy's OpenBLAS (0.3.31 here) keep the
+thread count per calling thread (a limit set in one Python thread does not show in another: measured
+with threadpoolctl), so calls in several threads each limit and restore their own.  A library
+with one process-wide count (some MKL or older OpenBLAS builds) can be left at the limit by two
+threads' overlapping calls; run such work one process per core.
 """
 from __future__ import annotations
 
