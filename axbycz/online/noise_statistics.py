@@ -15,7 +15,7 @@ __all__ = ["NoiseStatistics"]
 
 class NoiseStatistics:
     """Sums ``F`` (K x K) and ``b`` (K) of the scoring system over the measurements taken, and
-    the chunk spans still to take (taken last-queued-first: :meth:`next_span`)."""
+    the chunk spans still to take, first queued first (:meth:`next_span`)."""
 
     def __init__(self) -> None:
         self.F: np.ndarray | None = None
