@@ -1,6 +1,6 @@
 """Measured poses as data: gtsam.Pose3 conversion and the stack of N measurements of a loop.
 
-A leaf module (numpy and GTSAM; scipy's batched rotation exponential for moved stacks): the
+A leaf module (numpy, GTSAM and factors.lie; scipy's batched rotation exponential for moved stacks): the
 factors, the noise model and the validation of user input all share these types without
 importing each other.
 """
@@ -11,6 +11,8 @@ from typing import Mapping
 
 import gtsam
 import numpy as np
+
+from axbycz.factors.lie import hat
 
 __all__ = ["pose3_list", "as_pose3", "MeasurementStack", "measurement_stack", "batch_adjoints", "rigid_inverses",
            "right_perturbed"]
@@ -40,13 +42,10 @@ def batch_adjoints(T: np.ndarray) -> np.ndarray:
     ``[[R, 0], [t^ R, R]]``, as ``gtsam.Pose3.AdjointMap`` (batched numpy, no per-pose call)."""
     T = np.asarray(T, dtype=float)
     R, t = T[:, :3, :3], T[:, :3, 3]
-    hat = np.zeros((len(T), 3, 3))
-    hat[:, 0, 1], hat[:, 0, 2], hat[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
-    hat = hat - np.swapaxes(hat, 1, 2)
     out = np.zeros((len(T), 6, 6))
     out[:, :3, :3] = R
     out[:, 3:, 3:] = R
-    out[:, 3:, :3] = hat @ R
+    out[:, 3:, :3] = hat(t) @ R
     return out
 
 
@@ -117,7 +116,7 @@ class MeasurementStack:
     def replaced(self, name: str, matrices: np.ndarray) -> "MeasurementStack":
         """The same measurements with pose ``name`` replaced by ``matrices`` (N, 4, 4): its
         inverses and adjoints in batched numpy (for many evaluations at moved poses)."""
-        inv = np.linalg.inv(matrices)
+        inv = rigid_inverses(np.asarray(matrices, dtype=float))
         put = lambda d, a: {**d, name: a}
         return MeasurementStack(self.n, put(self.matrices, matrices), put(self.inverses, inv),
                                 put(self.inv_adjoints, batch_adjoints(inv)),

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from axbycz.factors.lie import hat
+
 __all__ = [
     "project_to_so3", "chordal_mean", "paper_rotations", "paper_translations",
     "rotation_cost", "kronecker_rotations", "RotationSolution",
@@ -34,15 +36,6 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
 def chordal_mean(R: np.ndarray) -> np.ndarray:
     """Chordal L2 mean of rotations (N, 3, 3): the projection of their sum onto SO(3)."""
     return project_to_so3(R.sum(axis=0))
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Batched cross-product matrices [v]^ of vectors (..., 3)."""
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
 
 
 def _exp_so3(w: np.ndarray) -> np.ndarray:
@@ -101,9 +94,9 @@ def paper_rotations(RA, RB, RC, RX0, RZ0, RY0=None, *, max_iterations: int = 100
         F = np.empty((S, n, 3, 3, 9))                     # (seed, meas, column k, row, unknown)
         Mk = np.swapaxes(M, -1, -2)                       # Mk[..., k, :] = k-th column
         Pk = np.swapaxes(P, -1, -2)
-        F[..., 0:3] = -(RA[None, :, None] @ _skew(Mk))
-        F[..., 3:6] = _skew(Pk)
-        F[..., 6:9] = Q[:, :, None] @ _skew(np.swapaxes(RZ, -1, -2))[:, None]
+        F[..., 0:3] = -(RA[None, :, None] @ hat(Mk))
+        F[..., 3:6] = hat(Pk)
+        F[..., 6:9] = Q[:, :, None] @ hat(np.swapaxes(RZ, -1, -2))[:, None]
         q = Pk - Mk @ np.swapaxes(RA, 1, 2)[None, :]      # row k: column k of (P - R_A M)
         F = F.reshape(S, 9 * n, 9)  # type: ignore[assignment]
         q = q.reshape(S, 9 * n)
