@@ -95,7 +95,9 @@ class JointCovariance(PoseEstimates):
         """Marginal covariance of parameter ``name`` (6x6 for an unknown pose: see
         COVARIANCE_CONVENTION)."""
         b = self.index(name)
-        return self.joint_covariance()[b, b]
+        if self.joint_cov is None:
+            raise ValueError(self._no_covariance())
+        return self.joint_cov[b, b].copy()
 
 
 @dataclass

@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 
-from axbycz.factors.lie import se3_log, se3_log_jacobian
+from axbycz.factors.lie import se3_log
 from axbycz.factors.measurements import MeasurementStack, as_pose3, measurement_stack
 from axbycz.factors.loop import SCALE, SHIFT, LoopModel, shift_name
 
@@ -135,10 +135,10 @@ def loop_residuals(model: LoopModel, unknowns: Sequence, stack: MeasurementStack
     L = _chain_product(left, mats, invs)
     Rinv = _chain_product(right, mats, invs, inverse=True)
     D_mats = Rinv @ L
-    e = se3_log(D_mats if D_mats.ndim == 3 else D_mats[None].repeat(n, axis=0))
+    D_mats = D_mats if D_mats.ndim == 3 else D_mats[None].repeat(n, axis=0)
     if wrt is None:
-        return e, {}
-    h_log = se3_log_jacobian(e)                  # GTSAM's Logmap Jacobian, batched (factors.lie)
+        return se3_log(D_mats), {}
+    e, h_log = se3_log(D_mats, jacobian=True)   # GTSAM's Logmap and its Jacobian, batched (factors.lie)
     wrt = list(wrt)
     want_scale = SCALE in wrt
     if want_scale:

@@ -85,35 +85,41 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return w
 
 
-def se3_log(T: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) rigid transforms -> (N, 6) ``Pose3.Logmap``: ``[w; u]`` (rad, m)."""
+def se3_log(T: np.ndarray, jacobian: bool = False):
+    """(N, 4, 4) rigid transforms -> (N, 6) ``Pose3.Logmap``: ``[w; u]`` (rad, m); with
+    ``jacobian``, (that, the (N, 6, 6) Jacobians of :func:`se3_log_jacobian`), the angle's
+    coefficients computed once for both."""
     T = np.asarray(T, dtype=float)
     w = so3_log(T[:, :3, :3])
-    theta = np.linalg.norm(w, axis=1)
     W = hat(w)
-    # V^-1 = I - W/2 + e W^2, e = (1 - theta sin / (2 (1 - cos))) / theta^2 = c of the module
-    # docstring (the same coefficient as Jr^-1's, with W's sign flipped)
-    c = _coefficients(theta)[0]
+    coefficients = _coefficients(np.linalg.norm(w, axis=1))
+    # V^-1 = I - W/2 + c W^2, c of the module docstring (the same coefficient as Jr^-1's, with
+    # W's sign flipped)
+    c = coefficients[0]
     t = T[:, :3, 3]
     Wt = np.einsum("nij,nj->ni", W, t)
     u = t - 0.5 * Wt + c[:, None] * np.einsum("nij,nj->ni", W, Wt)
-    return np.concatenate([w, u], axis=1)
+    xi = np.concatenate([w, u], axis=1)
+    return (xi, _jacobian(W, hat(u), coefficients)) if jacobian else xi
 
 
 def se3_log_jacobian(xi: np.ndarray) -> np.ndarray:
     """(N, 6, 6) Jacobians of ``Pose3.Logmap`` (right perturbation) at the poses ``Exp(xi)``,
     ``xi`` (N, 6) as :func:`se3_log` returns it."""
     w, u = xi[:, :3], xi[:, 3:]
-    theta = np.linalg.norm(w, axis=1)
-    c, a, b, d = (k[:, None, None] for k in _coefficients(theta))
-    W, U = hat(w), hat(u)
+    return _jacobian(hat(w), hat(u), _coefficients(np.linalg.norm(w, axis=1)))
+
+
+def _jacobian(W: np.ndarray, U: np.ndarray, coefficients: tuple) -> np.ndarray:
+    """The module docstring's H from hat(w), hat(u) and the coefficients (c, a, b, d) of |w|."""
+    c, a, b, d = (k[:, None, None] for k in coefficients)
     WW = W @ W
     Jw = np.eye(3) + 0.5 * W + c * WW
     WU, UW = W @ U, U @ W
     WUW = WU @ W
     Q = (-0.5 * U + a * (WU + UW - WUW) + b * (W @ WU + UW @ W - 3 * WUW)
          + d * (WUW @ W + W @ WUW))
-    H = np.zeros((len(xi), 6, 6))
+    H = np.zeros((len(W), 6, 6))
     H[:, :3, :3] = Jw
     H[:, 3:, 3:] = Jw
     H[:, 3:, :3] = -Jw @ Q @ Jw
