@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 # mypy see axbycz.factors etc.) must be redone to link it
 PKG_DIRS := $(shell find axbycz factors kinematics sim -type d -not -name __pycache__)
 
-.PHONY: install demo test quick typecheck bench docs clean
+.PHONY: install demo test quick typecheck bench docs clean browser
 
 $(STAMP): pyproject.toml $(PKG_DIRS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,7 +28,16 @@ demo: $(STAMP)
 TEST_WORKERS ?= 2
 PARALLEL := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n $(TEST_WORKERS)
 
-test: $(STAMP)
+# the HTML report's tests open pages in Debian's chromium: installed here where it is absent and
+# apt-get may run (as root, or through sudo without a password); else the tests skip, saying why
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo -n)
+APT  := $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium
+browser:
+	@command -v chromium >/dev/null 2>&1 || { command -v apt-get >/dev/null 2>&1 && \
+	  { $(APT) >/dev/null 2>&1 || { $(SUDO) apt-get update >/dev/null 2>&1 && $(APT) >/dev/null 2>&1; }; }; } || \
+	  echo "chromium could not be installed: the HTML report's browser tests will skip"
+
+test: $(STAMP) browser
 	$(PARALLEL) -m "slow or not slow"
 
 quick: $(STAMP)

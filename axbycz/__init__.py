@@ -24,6 +24,7 @@ from axbycz.calibration import hand_eye, robot_world
 from axbycz.vision.image_calibration import ImageCalibrationResult, calibrate_from_observations
 from axbycz.io.pose_files import load_dataset
 from axbycz.io.result_files import load_result
+from axbycz.io.samples import sample_path
 from axbycz.engine.mistakes import PlausibilityLimits
 from axbycz.joints import calibrate_joints
 from axbycz.streams.stream_calibration import calibrate_streams
@@ -34,7 +35,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "calibrate_joints", "calibrate_streams",
-    "hand_eye", "robot_world", "calibrate_from_observations", "ImageCalibrationResult", "load_dataset", "load_result", "DataFormatError", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
+    "hand_eye", "robot_world", "calibrate_from_observations", "ImageCalibrationResult", "load_dataset", "load_result", "sample_path", "DataFormatError", "CalibrationResult", "Residuals", "NoiseSummary", "COVARIANCE_CONVENTION",
     "DegenerateDataError", "ImplausibleDataError", "CalibrationParams", "PlausibilityLimits", "verify",
     "Verification", "__version__",
 ]

@@ -45,7 +45,7 @@ from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.findings import Finding, Fix, refusal
 from axbycz.engine.groups import calibrate_groups
 from axbycz.factors.measurements import batch_adjoints
-from axbycz.result import CalibrationResult
+from axbycz.result import FRAMES, CalibrationResult
 from axbycz.engine.validation import as_covariances, as_pose_array, check_same_length
 
 __all__ = ["calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "hand_eye", "robot_world", "PAIRS",
@@ -290,8 +290,7 @@ def _noise_on_absolute_poses(A, B, cov_A, cov_B, options: dict) -> tuple:
 #: Where the sensor is: on the flange looking at a fixed target, or fixed looking at a target on the flange.
 MOUNTS = ("eye_in_hand", "eye_to_hand")
 #: The frames of X and Y per mount (T_parent_child).
-MOUNT_FRAMES = {"eye_in_hand": {"X": ("flange", "sensor"), "Y": ("base", "target")},
-                "eye_to_hand": {"X": ("flange", "target"), "Y": ("base", "sensor")}}
+MOUNT_FRAMES = {m: FRAMES[m] for m in MOUNTS}
 
 
 @blas_limited

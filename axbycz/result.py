@@ -359,7 +359,10 @@ class NoiseSummary:
 FRAMES = {"AXB=YCZ": {"X": ("flange1", "sensor"), "Y": ("base1", "base2"), "Z": ("flange2", "tool")},
           "AX=XB": {"X": ("flange", "sensor")},
           "AX=YB": {"X": ("flange", "sensor"), "Y": ("base", "target")},
-          "AXB=Y": {"X": ("flange", "sensor"), "Y": ("base", "target")}}
+          "AXB=Y": {"X": ("flange", "sensor"), "Y": ("base", "target")},
+          # one arm by its mount (calibrations from images; hand_eye / robot_world's mount=)
+          "eye_in_hand": {"X": ("flange", "sensor"), "Y": ("base", "target")},
+          "eye_to_hand": {"X": ("flange", "target"), "Y": ("base", "sensor")}}
 
 
 def verdict(result) -> dict:
@@ -377,7 +380,7 @@ def verdict(result) -> dict:
         worst = [3.0 * float(np.sqrt(max(np.linalg.eigvalsh(C[b, b])[-1], 0.0))) for b in (slice(0, 3), slice(3, 6))]
         bounds[name] = {"rot_deg": float(np.degrees(worst[0])), "trans_mm": 1e3 * worst[1]}
     warnings = list(result.warnings)
-    ok = bool(result.converged) and not warnings
+    ok = bool(getattr(result, "converged", True)) and not warnings      # (image fits: converged or raised)
     first = None if ok else (warnings[0] if warnings else "the optimization did not converge")
     return {"unknowns": bounds, "data_ok": ok, "warnings": len(warnings), "first_warning": first}
 

@@ -21,29 +21,9 @@ import tempfile
 import numpy as np
 
 import axbycz
-from axbycz.io.pose_files import xyzq_from_matrix
 from axbycz.engine.metrics import pose_errors
-from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario
-from axbycz.vision.targets import Board, detect
-
-
-def write_capture(folder: str, seed: int, n: int) -> tuple:
-    """The images (shot<i>.png) and robot.csv (image, A_x..A_qw) of a simulated capture; returns
-    (board, truth)."""
-    import cv2
-
-    rng = np.random.default_rng(seed)
-    board = Board.chessboard(9, 6, 0.025)
-    sc = image_scenario(n, rng, problem="eye_in_hand", arm_sigma=(1e-4, 1e-4))
-    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
-    lines = ["image,A_x,A_y,A_z,A_qx,A_qy,A_qz,A_qw"]
-    for i, (A, B) in enumerate(zip(sc.A, sc.B)):
-        name = f"shot{i}.png"
-        cv2.imwrite(os.path.join(folder, name), renderer.render(board, B, rng))
-        lines.append(name + "," + ",".join(repr(float(v)) for v in xyzq_from_matrix(A)))
-    with open(os.path.join(folder, "robot.csv"), "w") as f:
-        f.write("\n".join(lines) + "\n")
-    return board, sc.truth
+from axbycz.sim.images import DEFAULT_CAMERA, write_capture
+from axbycz.vision.targets import detect
 
 
 def main(seed: int = 0, n: int = 20, folder: str | None = None) -> dict:

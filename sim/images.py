@@ -24,7 +24,7 @@ from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.scenario import default_scenario
 from axbycz.vision.targets import Board, ImageCorners, Observations
 
-__all__ = ["DEFAULT_CAMERA", "projected_corners", "Renderer", "ImageScenario", "image_scenario"]
+__all__ = ["DEFAULT_CAMERA", "projected_corners", "Renderer", "ImageScenario", "image_scenario", "write_capture"]
 
 #: A 640 x 480 camera with moderate barrel distortion.
 DEFAULT_CAMERA = CameraModel(620.0, 615.0, 322.0, 238.0, (-0.12, 0.08, 4e-4, -3e-4, -0.01), size=(640, 480))
@@ -201,3 +201,34 @@ def image_scenario(n: int, rng: np.random.Generator, *, problem: str = "eye_in_h
         B = np.linalg.inv(Y) @ A_true @ Xb
         return ImageScenario(problem, noisy(A_true), B, {"X": Xb, "Y": Y})
     raise ValueError(f"problem must be 'eye_in_hand', 'eye_to_hand' or 'AXB=YCZ', got {problem!r}")
+
+
+def write_capture(folder: str, seed: int = 0, n: int = 20, *, problem: str = "eye_in_hand", ext: str = ".png",
+                  board: Board | None = None, noise: float = 2.0) -> tuple:
+    """A simulated capture as a user has one: the images (``shot<i><ext>``, ".png" or ".jpg" at
+    quality 90), ``robot.csv`` (columns image, A_x..A_qw: the flange pose reported with each
+    image, 0.1 mrad / 0.1 mm noise) and ``truth.json`` (X, Y as 4x4, the board, the camera) in
+    ``folder``; ``noise``: the sensor's noise (gray levels, 1-sigma; PNG files of noisy images
+    are large).  Boards partly outside an image are drawn as the camera sees them (not found by
+    a detector).  Returns (board, truth)."""
+    import os
+
+    import cv2
+
+    from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
+    from axbycz.io.truth_files import write_truth
+
+    rng = np.random.default_rng(seed)
+    board = board or Board.chessboard(9, 6, 0.025)
+    sc = image_scenario(n, rng, problem=problem, board=board, arm_sigma=(1e-4, 1e-4))
+    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
+    lines = ["image,A_x,A_y,A_z,A_qx,A_qy,A_qz,A_qw"]
+    params = [cv2.IMWRITE_JPEG_QUALITY, 90] if ext == ".jpg" else []
+    for i, (A, B) in enumerate(zip(sc.A, sc.B)):
+        name = f"shot{i:02d}{ext}"
+        cv2.imwrite(os.path.join(folder, name), renderer.render(board, B, rng, noise=noise), params)
+        lines.append(name + "," + ",".join(repr(float(v)) for v in xyzq_from_matrix(A)))
+    write_atomic(os.path.join(folder, "robot.csv"), "\n".join(lines) + "\n")
+    write_truth(os.path.join(folder, "truth.json"), sc.truth["X"], sc.truth["Y"], data="robot.csv",
+                problem=problem, board=board.spec(), camera=DEFAULT_CAMERA.params.tolist(), seed=seed, n=n)
+    return board, sc.truth

@@ -68,7 +68,7 @@ def test_export_cli(tmp_path, capsys):
     assert main(["export", str(res), "--to", "urdf", "--unknown", "Y", "--out", str(f)]) == 0
     assert capsys.readouterr().out == "" and 'child link="robot2_base"' in f.read_text()
     assert main(["calibrate", str(data), "--quiet", "--frames", "elbow=x"]) == 2
-    assert set(FORMATS) == {"urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml"}
+    assert set(FORMATS) == {"urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml", "moveit-launch"}
 
 
 def _result(tmp_path, edit):
@@ -139,3 +139,75 @@ def test_robot_world_y_is_exported_as_base_to_target(tmp_path, capsys):
     assert main(["export", str(res), "--to", "ros2-static", "--unknown", "Y", "--frames", "target=board"]) == 0
     out = capsys.readouterr().out
     assert "--frame-id base1 --child-frame-id board" in out
+
+
+def _launched(text: str) -> list:
+    """The Nodes a ROS 2 launch file builds, run with stand-ins for launch / launch_ros (the
+    file is executed as ROS would import it): a list of their keyword arguments."""
+    import sys
+    import types
+    nodes: list = []
+    launch, actions = types.ModuleType("launch"), types.ModuleType("launch_ros.actions")
+    launch.LaunchDescription = lambda items: list(items)
+    actions.Node = lambda **kw: nodes.append(kw) or kw
+    saved = {k: sys.modules.get(k) for k in ("launch", "launch_ros", "launch_ros.actions")}
+    sys.modules.update({"launch": launch, "launch_ros": types.ModuleType("launch_ros"), "launch_ros.actions": actions})
+    try:
+        space: dict = {}
+        exec(compile(text, "calibration.launch.py", "exec"), space)
+        assert len(space["generate_launch_description"]()) == len(nodes)
+    finally:
+        for k, v in saved.items():
+            sys.modules.pop(k) if v is None else sys.modules.__setitem__(k, v)
+    return nodes
+
+
+def _node_transform(node: dict) -> tuple:
+    a = node["arguments"]
+    kv = dict(zip(a[::2], a[1::2]))
+    q = gtsam.Rot3.Quaternion(*(float(kv[k]) for k in ("--qw", "--qx", "--qy", "--qz")))
+    return kv["--frame-id"], kv["--child-frame-id"], gtsam.Pose3(q, np.array([float(kv[k]) for k in
+                                                                               ("--x", "--y", "--z")])).matrix()
+
+
+def test_ros2_launch_publishes_every_unknown_with_the_frames_given(tmp_path, capsys):
+    """Issue 35 item 7: a launch.py with a static transform per unknown, the frames from
+    --frames, the result's transforms exactly; a MoveIt-Calibration-style file for one."""
+    data, res = tmp_path / "d.csv", tmp_path / "r.json"
+    assert main(["simulate", "--n", "20", "--out", str(data)]) == 0
+    assert main(["calibrate", str(data), "--quiet", "--out", str(res), "--frames", "sensor=camera_link"]) == 0
+    stored = json.loads(res.read_text())
+    capsys.readouterr()
+    assert main(["export", str(res), "--to", "ros2-launch", "--frames", "flange2=tool0"]) == 0
+    nodes = _launched(capsys.readouterr().out)
+    got = {(p, c): M for p, c, M in map(_node_transform, nodes)}
+    assert set(got) == {("flange1", "camera_link"), ("base1", "base2"), ("tool0", "tool")}
+    for k, key in (("X", ("flange1", "camera_link")), ("Y", ("base1", "base2")), ("Z", ("tool0", "tool"))):
+        np.testing.assert_allclose(got[key], stored[k]["matrix"], atol=1e-14)
+    assert all(n["package"] == "tf2_ros" and n["executable"] == "static_transform_publisher" for n in nodes)
+    assert len({n["name"] for n in nodes}) == 3
+    assert main(["export", str(res), "--to", "moveit-launch", "--unknown", "X"]) == 0
+    text = capsys.readouterr().out
+    assert '""" EYE-IN-HAND: flange1 -> camera_link """' in text
+    (node,) = _launched(text)
+    np.testing.assert_allclose(_node_transform(node)[2], stored["X"]["matrix"], atol=1e-14)
+
+
+def test_xacro_macro_holds_every_unknown(tmp_path, capsys):
+    import xml.etree.ElementTree as ET
+    from axbycz.io.robot_exports import export_transforms
+    text = export_transforms([("X", T, {"tz": 0.5678}), ("Y", np.eye(4), None)], "xacro", FRAMES, "AX=YB")
+    assert "held at the user's values, not estimated: X.tz = 0.5678 m" in text
+    root = ET.fromstring(text)
+    ns = {"xacro": "http://www.ros.org/wiki/xacro"}
+    macro = root.find("xacro:macro", ns)
+    assert macro.get("name") == "axbycz_calibration" and macro.get("params") == "declare_links:=true"
+    joints = {j.find("child").get("link"): j for j in macro.findall("joint")}
+    assert set(joints) == {"camera_link", "target"} and joints["target"].find("parent").get("link") == "base1"
+    o = joints["camera_link"].find("origin")
+    r, p, y = (float(v) for v in o.get("rpy").split())
+    back = gtsam.Pose3(gtsam.Rot3.RzRyRx(r, p, y), np.array([float(v) for v in o.get("xyz").split()])).matrix()
+    np.testing.assert_allclose(back, T, atol=1e-14)
+    assert len(macro.findall("xacro:if", ns)) == 2
+    with pytest.raises(ValueError, match="format must be one of"):
+        export_transforms([("X", T, None)], "urdf")

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, CommandError, UsageError, check_outputs, emit_result,
-                            exit_code, message_of, parse_prefixes,
+                            exit_code, message_of, parse_prefixes, write_page,
                             print_report, progress)
 from axbycz.cli.args import (SIGMA, HelpFormatter, brief_help, fit_options, mm_deg, parse_noise, pose_arg, ranged,
                              truth_for)
@@ -22,7 +22,7 @@ from axbycz.engine import METHODS
 CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
   axbycz calibrate data.csv --noise medium --robust cauchy --plot residuals.png
-  axbycz calibrate data.csv --invert B --covariance sandwich
+  axbycz calibrate data.csv --invert B --report report.html
   axbycz calibrate data.csv --noise A=0.05,0.25 --noise C=0.05,0.25 --noise B=estimate
   axbycz calibrate joints.csv --arm1 ur5 --arm2 panda --encoder-sigma 0.01 --out result.yaml
   axbycz calibrate --corners corners.csv --poses arms.csv --board chessboard:9x6:0.025 --camera cam.yaml
@@ -275,6 +275,7 @@ def cmd_calibrate(args, out=None) -> int:
     data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
                           extra=extra, lines=lines)
     emit_result(args, data, fmt, report_to)
+    write_page(args, data, ds.poses if ds.kind == "poses" else {"B": ds.poses["B"]}, report_to)
     if args.plot:
         from axbycz.report.plots import plot_residuals
         plot_residuals(result, args.plot, lines=lines)
@@ -284,7 +285,7 @@ def cmd_calibrate(args, out=None) -> int:
 
 
 #: The options ``--help`` shows (the dests); ``--help-all`` shows every one.
-COMMON_OPTIONS = {"data", "out", "quiet", "noise", "invert", "truth", "mount", "pairs", "stream", "images", "poses",
+COMMON_OPTIONS = {"data", "out", "report", "quiet", "noise", "invert", "truth", "mount", "pairs", "stream", "images", "poses",
                   "board", "encoder_sigma", "arm1", "arm2"}
 
 
@@ -299,8 +300,8 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
     c.add_argument("data", nargs="?", help="CSV (poses or joint readings) or JSON measurement file")
     if full:
         c.add_argument("--stream", action="append", metavar="NAME=SPEC",
-                       help="timestamped stream of pose NAME (A, B, C; B the sensor clock): a TUM file, a "
-                            "stamped CSV, or BAG:TOPIC[#CHILD_FRAME]; repeatable (A, B, C: AXB=YCZ; A, B: AX=YB)")
+                       help="stamped poses NAME (A, B, C; B the sensor clock): TUM, stamped CSV or "
+                            "BAG:TOPIC[#CHILD]; repeatable")
         c.add_argument("--time-offset", metavar="estimate|S|A=S,C=S|estimate:A=S,C=S",
                        help="with --stream: seconds added to a robot stream's stamps to put them on the sensor "
                             "clock, or 'estimate' (default), or 'estimate:A=S,C=S' to estimate them starting "
@@ -360,6 +361,7 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
                         "estimates held at the guess (every --guess-* given), to see how a calibration fits new data")
     c.add_argument("--max-iterations", type=ranged(int, 0), metavar="K", help="Levenberg-Marquardt iteration limit (default 100)")
     c.add_argument("--plot", metavar="PNG", help="write a residual plot (needs matplotlib)")
+    c.add_argument("--report", metavar="HTML", help="also write the report as a self-contained HTML page")
     c.add_argument("--prefix", action="append", metavar="POSE=PREFIX",
                    help="read pose POSE from columns PREFIX_x.. (default: the pose's name)")
     c.add_argument("--units", choices=["m", "mm"], default="m", help="translations in the file")

@@ -87,7 +87,7 @@ def same_file(a: str, b: str) -> bool:
 
 #: The extensions each kind of output may have (a mismatch is refused, never written).
 OUTPUT_EXTENSIONS = {"result": (".json", ".yaml", ".yml"), "plot": (".png", ".pdf", ".svg"),
-                     "data": (".csv", ".json"), "table": (".csv",)}
+                     "data": (".csv", ".json"), "table": (".csv",), "page": (".html", ".htm")}
 
 
 def guard_outputs(outputs: dict, inputs) -> None:
@@ -125,7 +125,8 @@ def check_outputs(args, inputs) -> str:
     if args.format and by_ext and args.format != by_ext:
         raise UsageError(f"--format {args.format} with --out {args.out}: the extension says {by_ext}")
     fmt = args.format or by_ext or "json"
-    guard_outputs({"--out": (args.out, "result"), "--plot": (getattr(args, "plot", None), "plot")}, inputs)
+    guard_outputs({"--out": (args.out, "result"), "--plot": (getattr(args, "plot", None), "plot"),
+                   "--report": (getattr(args, "report", None), "page")}, inputs)
     if fmt == "yaml":
         from axbycz.io.result_files import yaml_module
         yaml_module()
@@ -144,6 +145,18 @@ def emit_result(args, data: dict, fmt: str, out) -> None:
             print(f"\nresult written to {args.out} ({fmt})", file=out)
     elif args.out == "-" or args.format:
         sys.stdout.write(dumps_result(data, fmt))
+
+
+def write_page(args, data: dict, poses: dict | None, out, corners: dict | None = None) -> None:
+    """With --report: the result ``data`` as an HTML page (axbycz.report.html_report), written
+    atomically after the result file."""
+    if not getattr(args, "report", None):
+        return
+    from axbycz.io.pose_files import write_atomic
+    from axbycz.report.html_report import html_report
+    write_atomic(args.report, html_report(data, poses, corners=corners))
+    if not args.quiet:
+        print(f"HTML report written to {args.report}", file=out)
 
 
 def print_report(args, result, report_to, **kw) -> None:

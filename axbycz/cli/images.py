@@ -14,7 +14,7 @@ import os
 import sys
 import time
 
-from axbycz.cli.common import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress
+from axbycz.cli.common import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress, write_page
 
 __all__ = ["add_image_options", "uses_images", "cmd_images"]
 
@@ -149,6 +149,8 @@ def cmd_images(args, out=None) -> int:
              "board": board.spec(), "elapsed_s": time.perf_counter() - t0, "frames": frames}
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)
     emit_result(args, data, fmt, report_to)
+    from axbycz.report.html_report import worst_images
+    write_page(args, data, {"A": ds.poses["A"]}, report_to, corners=worst_images(result, obs))
     if args.plot:
         from axbycz.report.plots import plot_image_residuals
         plot_image_residuals(result, obs, args.plot, images=args.images)

@@ -16,6 +16,7 @@ from axbycz.cli.simulate import add_simulate_parser
 from axbycz.cli.plan import add_plan_parser
 from axbycz.cli.export import add_export_parser
 from axbycz.cli.study import add_study_parser
+from axbycz.cli.page import add_report_parser
 from axbycz.cli.verify import add_verify_parser
 
 BATCH_EXAMPLES = """examples:
@@ -93,48 +94,59 @@ def cmd_batch(args, out=None) -> int:
 
 
 #: calibrate's options that batch sets itself for each file: not accepted in --calibrate-options
-BATCH_OWN = ("--out", "--plot")
+BATCH_OWN = ("--out", "--plot", "--report")
 
 
-#: The bundled samples (axbycz/data): stem -> what the demo says of it and the command it runs.
-SAMPLES = {
-    "default": ("two PUMA 560 arms, 50 measurements with the paper's medium noise", "calibrate"),
-    "eye_in_hand": ("one arm, a camera on its flange looking at a fixed target, 30 poses with the paper's "
-                    "medium noise", "hand-eye"),
+#: The command each bundled sample (axbycz.io.samples) is calibrated with by ``demo``.
+DEMO_COMMANDS = {
+    "default": ["calibrate", "{data}"],
+    "eye_in_hand": ["hand-eye", "{data}"],
+    "eye_to_hand": ["hand-eye", "{data}", "--mount", "eye_to_hand"],
+    "images": ["hand-eye", "--images", "{data}", "--poses", "{data}/robot.csv", "--image-column", "image",
+               "--board", "chessboard:9x6:0.025"],
 }
 
 
 def demo_files(sample: str = "default") -> tuple:
-    """A bundled sample's data file and its truth file (``SAMPLES``)."""
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
-    return os.path.join(here, f"{sample}.csv"), os.path.join(here, f"{sample}.truth.json")
+    """A bundled sample's data file (folder, for images) and its truth file."""
+    from axbycz.io.samples import sample_path, truth_path_of
+    return sample_path(sample), truth_path_of(sample)
+
+
+def demo_command(sample: str) -> list:
+    """The command line ``axbycz demo --sample SAMPLE`` runs (without --truth / --out / ...)."""
+    data, _ = demo_files(sample)
+    return [a.replace("{data}", data) for a in DEMO_COMMANDS[sample]]
 
 
 def add_demo_parser(sub) -> None:
     """The ``demo`` subcommand's options."""
     d = sub.add_parser("demo", help="calibrate a bundled sample and compare with its truth",
                        epilog="examples:\n  axbycz demo --out demo_result.json\n"
-                              "  axbycz demo --hand-eye            # one arm, a camera on its flange",
+                              "  axbycz demo --sample eye_in_hand    # one arm, a camera on its flange\n"
+                              "  axbycz demo --sample images --report page.html",
                        formatter_class=HelpFormatter)
-    d.add_argument("--hand-eye", action="store_true",
-                   help="the one-arm sample (hand-eye: a camera on the flange) instead of the two arms")
+    d.add_argument("--sample", choices=list(DEMO_COMMANDS), default="default",
+                   help="default: two arms (AXB=YCZ); eye_in_hand / eye_to_hand: one arm, the camera on the flange "
+                        "/ fixed; images: hand-eye from 15 images of a chessboard")
+    d.add_argument("--hand-eye", action="store_true", help="the same as --sample eye_in_hand")
     d.add_argument("--out", help="also write the result file")
     d.add_argument("--plot", metavar="PNG")
+    d.add_argument("--report", metavar="HTML", help="also write the HTML report")
     d.set_defaults(func=cmd_demo)
 
 
 def cmd_demo(args, out=None) -> int:
+    from axbycz.io.samples import SAMPLES
     out = out or sys.stdout
-    sample = "eye_in_hand" if getattr(args, "hand_eye", False) else "default"
+    sample = "eye_in_hand" if getattr(args, "hand_eye", False) else getattr(args, "sample", "default")
     data, truth = demo_files(sample)
-    what, command = SAMPLES[sample]
-    print(f"axbycz demo: {what}\n(bundled {os.path.relpath(data)}), noise not given: estimated from the "
-          f"residuals.\n", file=out)
-    argv = [command, data, "--truth", truth]
-    if args.out:
-        argv += ["--out", args.out]
-    if args.plot:
-        argv += ["--plot", args.plot]
+    print(f"axbycz demo: {SAMPLES[sample][2]}\n(bundled {os.path.relpath(data)}), noise not given: estimated "
+          f"from the data.\n", file=out)
+    argv = demo_command(sample) + ["--truth", truth]
+    for flag in ("out", "plot", "report"):
+        if getattr(args, flag, None):
+            argv += [f"--{flag}", getattr(args, flag)]
     return cmd_calibrate(build_parser().parse_args(argv), out)
 
 
@@ -159,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_batch_parser(sub)
     add_study_parser(sub)
     add_verify_parser(sub)
+    add_report_parser(sub)
 
     return p
 

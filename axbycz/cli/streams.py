@@ -9,7 +9,8 @@ import time
 
 import numpy as np
 
-from axbycz.cli.common import EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, print_report, progress
+from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, print_report,
+                               progress, write_page)
 from axbycz.cli.args import fit_options, parse_noise, truth_for
 
 __all__ = ["calibrate_streams_command"]
@@ -91,4 +92,5 @@ def calibrate_streams_command(args, out):
     data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
                           extra={"input": source, "elapsed_s": time.perf_counter() - t0})
     emit_result(args, data, fmt, report_to)
+    write_page(args, data, None, report_to)             # (the matched poses are not kept: frames only)
     return EXIT_OK

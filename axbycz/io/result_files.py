@@ -102,7 +102,9 @@ def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", e
     estimated), the pixel statistics and the pose stage's noise."""
     from axbycz.factors.reprojection import INTRINSICS
 
-    out: dict[str, Any] = {name: _pose_entry(result.estimates[name], result.covariance(name))
+    frames = frames_of(result)
+    out: dict[str, Any] = {name: {**_pose_entry(result.estimates[name], result.covariance(name)),
+                                  **({"parent": frames[name][0], "child": frames[name][1]} if name in frames else {})}
                            for name in result.unknowns}
     cam = result.camera
     out.update({
@@ -110,6 +112,7 @@ def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", e
         "parameters": list(result.parameters),
         "covariance_convention": COVARIANCE_CONVENTION + "; camera: 9x9 over " + ", ".join(INTRINSICS),
         "problem": result.problem,
+        "verdict": verdict(result),
         "method": "mle-pixels",
         "converged": True,
         "camera": {"params": cam.params.tolist(), "names": list(INTRINSICS), "size": cam.size,

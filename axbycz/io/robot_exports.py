@@ -1,5 +1,6 @@
 """Exports of a calibrated transform to the formats robots read: URDF, ROS 2, tf2, easy_handeye,
-OpenCV.
+OpenCV, a MoveIt-Calibration-style launch file; and of every unknown of a result at once: a ROS 2
+launch file (``ros2-launch``) publishing each as a static transform, and a xacro macro.
 
 Each unknown is a transform ``T_parent_child`` (points of the child frame into the parent
 frame, metres): X = flange1 -> sensor, Y = base1 -> base2, Z = flange2 -> tool; in robot-world
@@ -19,8 +20,8 @@ import re
 
 import numpy as np
 
-__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "CAMERA_FORMAT", "frames_of", "mount_of", "frame_roles",
-           "export_transform",
+__all__ = ["DEFAULT_FRAMES", "UNKNOWN_FRAMES", "FORMATS", "RESULT_FORMATS", "CAMERA_FORMAT", "frames_of", "mount_of",
+           "frame_roles", "export_transform", "export_transforms",
            "parse_frames", "check_frames"]
 
 DEFAULT_FRAMES = {"base1": "base1", "flange1": "flange1", "sensor": "sensor", "base2": "base2",
@@ -32,7 +33,9 @@ _TARGET_Y = ("AXB=Y", "AX=YB", "eye_in_hand")
 #: a fixed camera and the target on the flange (calibration from images): X = flange1 -> target,
 #: Y = base1 -> sensor
 _EYE_TO_HAND = {"X": ("flange1", "target"), "Y": ("base1", "sensor")}
-FORMATS = ("urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml")
+FORMATS = ("urdf", "ros2-static", "tf2-yaml", "easy-handeye", "opencv-yaml", "moveit-launch")
+#: formats that hold every unknown of a result (one static transform / fixed joint each)
+RESULT_FORMATS = ("ros2-launch", "xacro")
 #: the camera's intrinsics of a calibration from images (a ROS camera_info YAML)
 CAMERA_FORMAT = "camera-info"
 #: a frame name every format reads as written (ROS names: letters, digits, _ / ~, plus . -)
@@ -128,7 +131,16 @@ def export_transform(T, unknown: str, fmt: str, frames: dict | None = None, prob
     if fmt == "opencv-yaml":
         head, _, rest = text.partition("---\n")
         return f"{head}---\n# {line}\n{rest}"
+    if fmt == "moveit-launch":
+        return _after_docstring(text, f"# {line}")
     return f"# {line}\n{text}"
+
+
+def _after_docstring(text: str, line: str) -> str:
+    """``line`` inserted after a launch file's leading docstring lines."""
+    lines = text.split("\n")
+    k = next(i for i, ln in enumerate(lines) if not ln.startswith('"""'))
+    return "\n".join(lines[:k] + [line] + lines[k:])
 
 
 def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str | None) -> str:
@@ -174,6 +186,10 @@ def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str
                 f"parent_frame: {parent}\nchild_frame: {child}\n"
                 f"transformation: {{x: {_f(t[0])}, y: {_f(t[1])}, z: {_f(t[2])}, "
                 f"qx: {_f(q[0])}, qy: {_f(q[1])}, qz: {_f(q[2])}, qw: {_f(q[3])}}}\n")
+    if fmt == "moveit-launch":
+        mount = "EYE-IN-HAND" if roles[0].startswith("flange") else "EYE-TO-HAND"
+        return (f'""" Static transform publisher acquired via axbycz calibration """\n'
+                f'""" {mount}: {parent} -> {child} """\n' + _launch_file([_node(unknown, t, q, parent, child)]))
     R = T[:3, :3]
     return ("%YAML:1.0\n---\n"
             f"# {parent} -> {child}: p_{parent} = R p_{child} + t (metres)\n"
@@ -181,3 +197,62 @@ def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str
             f"   data: [ {', '.join(_f(v) for v in R.reshape(-1))} ]\n"
             "t: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n"
             f"   data: [ {', '.join(_f(v) for v in t)} ]\n")
+
+
+def _node(unknown: str, t, q, parent: str, child: str) -> str:
+    """A launch_ros Node running tf2_ros' static_transform_publisher for parent -> child."""
+    name = re.sub(r"[^A-Za-z0-9_]", "_", f"axbycz_{unknown}_{parent}_to_{child}")
+    values = [("--x", t[0]), ("--y", t[1]), ("--z", t[2]), ("--qx", q[0]), ("--qy", q[1]), ("--qz", q[2]),
+              ("--qw", q[3])]
+    args = "".join(f'                "{k}", "{_f(v)}",\n' for k, v in values)
+    return (f'        Node(\n            package="tf2_ros",\n            executable="static_transform_publisher",\n'
+            f'            name="{name}",\n            output="log",\n            arguments=[\n{args}'
+            f'                "--frame-id", "{parent}",\n                "--child-frame-id", "{child}",\n'
+            f'            ],\n        ),\n')
+
+
+def _launch_file(nodes: list) -> str:
+    return ("from launch import LaunchDescription\nfrom launch_ros.actions import Node\n\n\n"
+            "def generate_launch_description() -> LaunchDescription:\n    return LaunchDescription([\n"
+            + "".join(nodes) + "    ])\n")
+
+
+def export_transforms(transforms, fmt: str, frames: dict | None = None, problem: str | None = None) -> str:
+    """Every unknown of a result in one file of ``fmt`` (RESULT_FORMATS): ``transforms`` a list of
+    (unknown, 4x4 or gtsam.Pose3, held components or None).  "ros2-launch": a ROS 2 launch file
+    with a static_transform_publisher node per unknown; "xacro": a macro
+    ``<xacro:axbycz_calibration declare_links="true"/>`` with a fixed joint per unknown (its
+    child link declared unless ``declare_links`` is false, for a description that has it).  The
+    held components are said in comments."""
+    if fmt not in RESULT_FORMATS:
+        raise ValueError(f"format must be one of {', '.join(RESULT_FORMATS)}, got {fmt!r}")
+    import gtsam
+
+    from axbycz.engine.validation import as_pose3
+    frames = check_frames(frames)
+    items, held_lines = [], []
+    for unknown, T, held in transforms:
+        parent, child = (frames[r] for r in frame_roles(unknown, problem))
+        if parent == child:
+            raise ValueError(f"{unknown}: parent and child frame are both named {parent!r}")
+        M = as_pose3(T, unknown).matrix()
+        items.append((unknown, M, parent, child))
+        held_lines += [f"{unknown}.{c} = {v:.6g} m" for c, v in (held or {}).items()]
+    what = [f"{u}: {p} -> {c}" for u, _, p, c in items]
+    held_text = ("held at the user's values, not estimated: " + ", ".join(held_lines)) if held_lines else ""
+    if fmt == "ros2-launch":
+        doc = '"""Static transforms of an axbycz calibration: ' + "; ".join(what) + ".\n" + (
+            f"{held_text}\n" if held_text else "") + '"""\n'
+        return doc + _launch_file([_node(u, *_xyzq(M), p, c) for u, M, p, c in items])
+    joints = []
+    for u, M, p, c in items:
+        rpy = gtsam.Rot3(M[:3, :3]).rpy()
+        joints.append(f'    <xacro:if value="${{declare_links}}"><link name="{c}"/></xacro:if>\n'
+                      f'    <joint name="{p}_to_{c}" type="fixed">\n      <parent link="{p}"/>\n'
+                      f'      <child link="{c}"/>\n      <origin xyz="{" ".join(_f(v) for v in M[:3, 3])}" '
+                      f'rpy="{" ".join(_f(v) for v in rpy)}"/>\n    </joint>\n')
+    return ('<?xml version="1.0"?>\n<!-- axbycz calibration: ' + "; ".join(what) + " -->\n"
+            + (f"<!-- {held_text} -->\n" if held_text else "")
+            + '<robot xmlns:xacro="http://www.ros.org/wiki/xacro">\n'
+            '  <xacro:macro name="axbycz_calibration" params="declare_links:=true">\n'
+            + "".join(joints) + "  </xacro:macro>\n</robot>\n")

@@ -22,12 +22,6 @@ UNRESOLVED_SIGMA = 1e-9
 MAX_LISTED = 20
 
 _NAMES = {"X": "X  flange1 -> sensor", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> tool"}
-#: calibrations from images: the frames of each mount
-_NAMES_IMAGES = {"eye_in_hand": {"X": "X  flange -> camera", "Y": "Y  base -> target"},
-                 "eye_to_hand": {"X": "X  flange -> target", "Y": "Y  base -> camera"},
-                 "AXB=YCZ": {"X": "X  flange1 -> camera", "Y": "Y  base1 -> base2", "Z": "Z  flange2 -> target"}}
-
-
 def _vec(v, fmt: str = "{:+9.3f}") -> str:
     return "[" + ", ".join(fmt.format(x) for x in v) + "]"
 
@@ -201,6 +195,7 @@ def format_image_report(result, *, source: str = "", truth: dict | None = None, 
     from axbycz.factors.reprojection import INTRINSICS
 
     out = [f"axbycz {result.problem} calibration from images" + (f" of {source}" if source else ""),
+           verdict_line(result, audience), "",
            f"   {len(result.images)} images used, corners' noise {result.pixel_sigma:.3f} px (estimated), "
            f"reprojection RMS {result.rms:.3f} px"]
     for arm, S in result.arm_covariances.items():
@@ -209,8 +204,9 @@ def format_image_report(result, *, source: str = "", truth: dict | None = None, 
                    f"{1e3 * s[3:].mean():.3g} mm")
     out.append("")
     for name in result.unknowns:
+        parent, child = frames_of(result).get(name, (None, None))
         out.append(format_pose(name, result.estimates[name], result.covariance(name),
-                               _NAMES_IMAGES.get(result.problem, {}).get(name)))
+                               f"{name}  {parent} -> {child}" if parent else None))
     cam = result.camera
     est = result.intrinsics == "estimate"
     sig = result.camera_sigmas() if est else {}
