@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from axbycz.sim.noise import encoder_noise, inject_outliers, paper_noise
+from axbycz.sim import protocols
 from axbycz.sim.protocols import eye_in_hand, eye_to_hand
 from axbycz.sim.scenario import default_scenario
 
@@ -49,6 +50,8 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
     flange -> camera, Y = base -> target) or "eye_to_hand" (the camera fixed, the target on the
     flange: protocols.eye_to_hand; X = flange -> target, Y = base -> camera); A and B only (B the
     target in the camera frame), Z None; what ``axbycz hand-eye [--mount ...]`` calibrates.
+    ``arm1="scara"`` with ``arm2="none"``: a SCARA's cell (protocols.scara), which leaves X's
+    translation along the base's z undetermined (``--hold X.tz=...``).
     """
     if n < 1:
         raise ValueError(f"n must be at least 1, got {n}")
@@ -56,7 +59,9 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
         raise ValueError(f"outliers must be a fraction in [0, 1), got {outliers}")
     rng = np.random.default_rng(seed)
     if arm2 == "none":
-        return _one_arm(n, rng, noise, outliers, seed, joints, mount)
+        return _one_arm(n, rng, noise, outliers, seed, joints, mount, scara=arm1 == "scara")
+    if arm1 == "scara":
+        raise ValueError("arm1='scara' is a one-arm cell: give arm2='none'")
     if mount != "eye_in_hand":
         raise ValueError(f"mount={mount!r} is for one arm (arm2='none'); two arms hold the sensor and the tool")
     cell = default_scenario(arm1, arm2)
@@ -79,19 +84,21 @@ def simulate(n: int, *, seed: int = 0, arm1: str = "puma560", arm2: str = "puma5
 
 
 def _one_arm(n: int, rng: np.random.Generator, noise: str, outliers: float, seed: int, joints: bool,
-             mount: str) -> SimulatedData:
-    """One arm and a camera (``simulate(arm2="none")``)."""
+             mount: str, scara: bool = False) -> SimulatedData:
+    """One arm and a camera (``simulate(arm2="none")``; ``scara``: a SCARA, every rotation about
+    its base's z, protocols.scara)."""
     if joints:
         raise ValueError("joint readings need arm models: one arm without a model (arm2='none') writes poses")
     if mount not in ("eye_in_hand", "eye_to_hand"):
         raise ValueError(f"mount must be 'eye_in_hand' or 'eye_to_hand', got {mount!r}")
-    p = (eye_in_hand if mount == "eye_in_hand" else eye_to_hand)(rng, n)
+    p = protocols.scara(rng, n, mount=mount) if scara else \
+        (eye_in_hand if mount == "eye_in_hand" else eye_to_hand)(rng, n)
     levels = None if noise == "none" else paper_noise(noise)
     A = levels["A"].apply(p.measurements["A"], rng) if levels else p.measurements["A"]
     B = levels["B"].apply(p.measurements["B"], rng) if levels else p.measurements["B"]
     bad = np.zeros(0, dtype=int)
     if outliers:
         B, bad = inject_outliers(B, outliers, rng)
-    meta = {"arm1": "none", "arm2": "none", "mount": mount, "noise": noise, "seed": seed, "n": n,
+    meta = {"arm1": "scara" if scara else "none", "arm2": "none", "mount": mount, "noise": noise, "seed": seed, "n": n,
             "joints": False, "outliers": bad.tolist()}
     return SimulatedData(B=B, X=p.truth["X"], Y=p.truth["Y"], Z=None, A=A, outliers=bad, meta=meta)

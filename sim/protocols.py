@@ -16,7 +16,7 @@ from scipy.stats import uniform_direction
 from axbycz.presets import isotropic_covariance
 from axbycz.sim.synthetic import Problem, random_pose
 
-__all__ = ["one_arm_still", "eye_in_hand", "eye_to_hand", "humanoid_head", "mismatched_stream", "LOW_COST_NOISE",
+__all__ = ["one_arm_still", "eye_in_hand", "eye_to_hand", "scara_poses", "scara", "humanoid_head", "mismatched_stream", "LOW_COST_NOISE",
            "HEAD_NOISE"]
 
 #: Noise covariances (6x6, right perturbation) of a low-cost cell: arms and sensor 1 deg / 5 mm per axis.
@@ -97,6 +97,39 @@ def eye_in_hand(rng: np.random.Generator, n: int, *, distance_m=(0.5, 1.5), tilt
     Y = random_pose(rng, trans_scale=1.0)
     B = _views(rng, n, distance_m, tilt_deg, lateral_m)
     A = Y @ np.linalg.inv(B) @ np.linalg.inv(X)
+    return Problem(truth={"X": X, "Y": Y}, measurements={"A": A, "B": B})
+
+
+def scara_poses(rng: np.random.Generator, n: int = 30) -> np.ndarray:
+    """Flange poses of a SCARA (two revolute links of 0.35 and 0.3 m, a prismatic z, a wrist about
+    z): every rotation about the base's z, so a sensor's offset along it is not determined."""
+    A = []
+    for _ in range(n):
+        t1, t2, t4 = rng.uniform(-1.5, 1.5, 3)
+        x = 0.35 * np.cos(t1) + 0.3 * np.cos(t1 + t2)
+        y = 0.35 * np.sin(t1) + 0.3 * np.sin(t1 + t2)
+        A.append(gtsam.Pose3(gtsam.Rot3.Rz(t1 + t2 + t4), np.array([x, y, 0.4 - rng.uniform(0, 0.15)])).matrix())
+    return np.array(A)
+
+
+def scara(rng: np.random.Generator, n: int = 30, *, mount: str = "eye_in_hand") -> Problem:
+    """Noise-free poses of a SCARA cell, B the target in the camera frame: "eye_in_hand" (a camera
+    8 cm from the flange, X = flange -> camera, looking at a fixed board, Y = base -> board) or
+    "eye_to_hand" (a board on the flange, X = flange -> board, seen by a camera 1.2 m above the
+    base, Y = base -> camera); ``A X B = Y`` and ``A X = Y B`` respectively."""
+    if mount == "eye_in_hand":
+        X, Y = random_pose(rng, trans_scale=0.08), random_pose(rng, trans_scale=0.3)
+        Y[:3, 3] += [0.4, 0.0, -0.3]
+        A = scara_poses(rng, n)
+        B = np.linalg.inv(X) @ np.linalg.inv(A) @ Y
+    elif mount == "eye_to_hand":
+        X = random_pose(rng, trans_scale=0.05)
+        Y = gtsam.Pose3(gtsam.Rot3.Rx(np.pi).compose(gtsam.Rot3.Expmap(rng.normal(size=3) * 0.1)),
+                        np.array([0.3, 0.1, 1.2])).matrix()
+        A = scara_poses(rng, n)
+        B = np.linalg.inv(Y) @ A @ X
+    else:
+        raise ValueError(f"mount must be 'eye_in_hand' or 'eye_to_hand', got {mount!r}")
     return Problem(truth={"X": X, "Y": Y}, measurements={"A": A, "B": B})
 
 

@@ -11,7 +11,7 @@ from axbycz.sim.noise import gaussian_noise
 from axbycz.sim.synthetic import random_pose
 from axbycz.streams.pose_streams import Stream
 
-__all__ = ["SimulatedStreams", "simulate_streams", "smooth_trajectory"]
+__all__ = ["SimulatedStreams", "simulate_streams", "smooth_trajectory", "write_streams"]
 
 
 @dataclass
@@ -80,3 +80,26 @@ def simulate_streams(duration: float = 20.0, *, seed: int = 0, robot_rate: float
         sync[name] = noisy(traj(tb), cov_robot)
     truth = {"X": X, "Y": Y} if Z is None else {"X": X, "Y": Y, "Z": Z}
     return SimulatedStreams(streams, truth, offsets, sync)
+
+
+#: the TUM file each simulated stream is written to by :func:`write_streams`
+STREAM_FILES = {"A": "robot1.tum", "B": "camera.tum", "C": "robot2.tum"}
+
+
+def write_streams(folder: str, *, seed: int = 0, problem: str = "AX=YB", duration: float = 20.0) -> dict:
+    """Simulated streams as TUM files (``timestamp tx ty tz qx qy qz qw``) in ``folder``:
+    robot1.tum (125 Hz, its clock 23 ms behind the camera's), camera.tum (30 Hz, B the target
+    in the camera frame) and, for "AXB=YCZ", robot2.tum (17 ms ahead); noise 0.01 deg / 0.05 mm
+    on the robots, 0.05 deg / 0.3 mm on the camera (1-sigma).  Returns the truth (X, Y[, Z] as
+    4x4, the offsets in seconds)."""
+    import os
+
+    from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
+
+    cov = lambda r_deg, t_mm: np.diag([np.radians(r_deg) ** 2] * 3 + [(1e-3 * t_mm) ** 2] * 3)   # noqa: E731
+    sim = simulate_streams(duration, seed=seed, problem=problem, cov_robot=cov(0.01, 0.05), cov_sensor=cov(0.05, 0.3))
+    for name, stream in sim.streams.items():
+        rows = [f"{float(t)!r} " + " ".join(repr(float(v)) for v in xyzq_from_matrix(T))
+                for t, T in zip(stream.stamps, stream.poses)]
+        write_atomic(os.path.join(folder, STREAM_FILES[name]), "\n".join(rows) + "\n")
+    return {**{k: v.tolist() for k, v in sim.truth.items()}, "offsets_s": dict(sim.offsets)}

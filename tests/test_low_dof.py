@@ -12,41 +12,25 @@ from axbycz.io.pose_files import pose_columns, write_atomic, xyzq_from_matrix
 from axbycz.engine.metrics import tangent_error
 from axbycz.presets import isotropic_covariance
 from axbycz.sim.noise import gaussian_noise
+from axbycz.sim.protocols import scara
 from axbycz.sim.synthetic import random_pose
 from axbycz.engine.stats import chi2_quantile
 
 COV = isotropic_covariance(1e-3, 5e-4)
 
 
-def scara(rng, n: int = 30) -> np.ndarray:
-    """Flange poses of a SCARA (two revolute links of 0.35 and 0.3 m, a prismatic z, a wrist about
-    z): every rotation about the base's z."""
-    A = []
-    for _ in range(n):
-        t1, t2, t4 = rng.uniform(-1.5, 1.5, 3)
-        x = 0.35 * np.cos(t1) + 0.3 * np.cos(t1 + t2)
-        y = 0.35 * np.sin(t1) + 0.3 * np.sin(t1 + t2)
-        A.append(gtsam.Pose3(gtsam.Rot3.Rz(t1 + t2 + t4), np.array([x, y, 0.4 - rng.uniform(0, 0.15)])).matrix())
-    return np.array(A)
-
-
 def _eye_in_hand(rng, n: int = 30):
-    """AX = YB: a camera on the SCARA's flange (X, 8 cm) looking at a fixed board (Y): B the board
-    in the camera frame."""
-    X, Y = random_pose(rng, trans_scale=0.08), random_pose(rng, trans_scale=0.3)
-    Y[:3, 3] += [0.4, 0.0, -0.3]
-    A = scara(rng, n)
-    return A, np.linalg.inv(Y) @ A @ X, {"X": X, "Y": Y}
+    """AX = YB: a camera on the SCARA's flange (X, 8 cm) looking at a fixed board (Y): B the camera
+    in the board frame (the inverse of what the camera reports)."""
+    p = scara(rng, n, mount="eye_in_hand")
+    return p.measurements["A"], np.linalg.inv(p.measurements["B"]), p.truth
 
 
 def _eye_to_hand(rng, n: int = 30):
     """AX = YB: a board on the SCARA's flange (X) seen by a fixed camera above (Y, base -> camera):
     B the board in the camera frame."""
-    X = random_pose(rng, trans_scale=0.05)
-    Y = gtsam.Pose3(gtsam.Rot3.Rx(np.pi).compose(gtsam.Rot3.Expmap(rng.normal(size=3) * 0.1)),
-                    np.array([0.3, 0.1, 1.2])).matrix()
-    A = scara(rng, n)
-    return A, np.linalg.inv(Y) @ A @ X, {"X": X, "Y": Y}
+    p = scara(rng, n, mount="eye_to_hand")
+    return p.measurements["A"], p.measurements["B"], p.truth
 
 
 def _nees(r, truth) -> float:
@@ -173,3 +157,29 @@ def test_the_result_file_and_every_export_say_what_was_held(tmp_path, capsys):
     capsys.readouterr()
     assert main(["export", str(out), "--unknown", "Y", "--to", "tf2-yaml"]) == 0
     assert "held" not in capsys.readouterr().out
+
+
+def test_a_noisy_scara_is_refused_naming_the_component_to_hold(tmp_path, capsys):
+    """With pose noise the arm's axes are not exactly parallel, so the exact excitation check
+    passes and the determinacy test refuses: it names the one-axis arm and the hold (within
+    3 noise sigmas of one axis), and the hold it names calibrates; a cell whose arm turns about
+    two axes is not called one-axis."""
+    from axbycz.cli import main
+    from axbycz.engine.observability import one_axis_arm
+    from axbycz.io.truth_files import read_truth
+    data = tmp_path / "scara.csv"
+    assert main(["simulate", "--arm1", "scara", "--arm2", "none", "--n", "30", "--out", str(data)]) == 0
+    capsys.readouterr()
+    assert main(["robot-world", str(data)]) == 3
+    err = capsys.readouterr().err
+    assert "rotations are all about one axis [-0.000, -0.000, +1.000] up to their noise" in err
+    assert "--hold X.tz=METRES" in err
+    tz = float(read_truth(str(tmp_path / "scara.truth.json"))["X"][2, 3])
+    assert main(["robot-world", str(data), "--hold", f"X.tz={tz!r}", "--quiet"]) == 0
+    rng = np.random.default_rng(1)
+    R = np.array([gtsam.Rot3.Expmap(rng.normal(size=3) * 0.5).matrix() for _ in range(30)])
+    assert one_axis_arm([("A", "flange", ("X",), R, False)], {"A": 1e-3}) is None
+    Rz = np.array([gtsam.Rot3.Rz(a).compose(gtsam.Rot3.Expmap(rng.normal(size=3) * 1e-3)).matrix()
+                   for a in rng.uniform(-1.5, 1.5, 30)])
+    axis, frame, unknown = one_axis_arm([("A", "flange", ("X",), Rz, False)], {"A": 1e-3})
+    assert abs(axis[2]) > 0.999 and (frame, unknown) == ("flange", "X")

@@ -22,7 +22,16 @@ def test_pose_samples_are_what_simulate_writes(name, args, tmp_path):
     assert filecmp.cmp(out, sample_path(name), shallow=False)
 
 
-@pytest.mark.parametrize("name", list(SAMPLES))
+def test_the_later_captures_are_of_the_same_cell(tmp_path):
+    out = tmp_path / "s.csv"
+    assert main(["simulate", "--arm2", "none", "--n", "36", "--seed", "1", "--out", str(out)]) == 0
+    rows = out.read_text().splitlines()
+    assert open(sample_path("later")).read().splitlines() == rows[:1] + rows[-6:]
+    assert main(["hand-eye", sample_path("eye_in_hand"), "--quiet", "--out", str(tmp_path / "x.json")]) == 0
+    assert main(["verify", str(tmp_path / "x.json"), sample_path("later")]) == 0
+
+
+@pytest.mark.parametrize("name", list(DEMO_COMMANDS))
 def test_every_sample_calibrates_to_its_truth(name, tmp_path, capsys):
     """The demo of each sample: exit 0, data OK, every unknown within the 0.999 chi-square
     region of its covariance around the truth."""
@@ -38,6 +47,6 @@ def test_every_sample_calibrates_to_its_truth(name, tmp_path, capsys):
 
 
 def test_sample_names_and_demo_commands_agree():
-    assert set(DEMO_COMMANDS) == set(SAMPLES)
+    assert set(DEMO_COMMANDS) == set(SAMPLES) - {"later"}
     with pytest.raises(ValueError, match="no bundled sample 'nope'; samples: default"):
         sample_path("nope")

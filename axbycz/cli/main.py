@@ -150,6 +150,44 @@ def cmd_demo(args, out=None) -> int:
     return cmd_calibrate(build_parser().parse_args(argv), out)
 
 
+def add_samples_parser(sub) -> None:
+    """The ``samples`` subcommand's options."""
+    s = sub.add_parser("samples", help="list the bundled samples, or copy them into a folder to try the recipes on",
+                       epilog="example:\n  axbycz samples --copy .    # default.csv, eye_in_hand.csv, ..., images/",
+                       formatter_class=HelpFormatter)
+    s.add_argument("--copy", metavar="DIR", help="copy every sample (data and truth files, the images folder) here")
+    s.set_defaults(func=cmd_samples)
+
+
+def cmd_samples(args, out=None) -> int:
+    """List the samples, or copy them into ``--copy`` (a file already there is kept if it is the
+    same and refused, before anything is copied, if it differs)."""
+    import filecmp
+    import shutil
+
+    from axbycz.io.samples import SAMPLES, sample_path, truth_path_of
+    out = out or sys.stdout
+    here = os.path.dirname(sample_path("default"))
+    files = sorted({os.path.relpath(p, here) for name in SAMPLES for p in (
+        [os.path.join(sample_path(name), f) for f in sorted(os.listdir(sample_path(name)))]
+        if os.path.isdir(sample_path(name)) else [sample_path(name), truth_path_of(name)])})
+    if not args.copy:
+        for name, (path, truth, what) in SAMPLES.items():
+            print(f"{name:12s} {path:18s} {what}", file=out)
+        return EXIT_OK
+    if not os.path.isdir(args.copy):
+        raise UsageError(f"--copy {args.copy}: not a folder")
+    clash = [f for f in files if os.path.exists(os.path.join(args.copy, f))
+             and not filecmp.cmp(os.path.join(here, f), os.path.join(args.copy, f), shallow=False)]
+    if clash:
+        raise UsageError(f"--copy {args.copy}: {', '.join(clash[:3])} already there and different; nothing copied")
+    for f in files:
+        os.makedirs(os.path.dirname(os.path.join(args.copy, f)) or args.copy, exist_ok=True)
+        shutil.copyfile(os.path.join(here, f), os.path.join(args.copy, f))
+    print(f"copied {len(files)} files of {len(SAMPLES)} samples to {args.copy}", file=out)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="axbycz", description="Simultaneous hand-eye (X), robot-robot (Y) and "
                                 "tool-flange (Z) calibration: A X B = Y C Z.",
@@ -166,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_simulate_parser(sub)
     add_demo_parser(sub)
+    add_samples_parser(sub)
     add_plan_parser(sub)
     add_export_parser(sub)
     add_batch_parser(sub)

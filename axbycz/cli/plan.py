@@ -63,8 +63,8 @@ def cmd_plan(args, out=None) -> int:
     camera = Camera(fov_deg=args.fov, range_m=(lo, hi), max_incidence_deg=args.max_incidence, **pixels)
     plan = plan_poses(arm1, arm2, nominal, args.n, noise, sensor=camera, criterion=args.criterion, seed=args.seed,
                       candidates=args.candidates, mount=args.mount or "eye_in_hand", collision=args.collision)
-    for note in plan.notes:
-        print(f"warning: {note}", file=sys.stderr)
+    for note in plan.notes:                     # information (how the plan was made, how good it is)
+        print(f"note: {note}", file=sys.stderr)
     unknowns = list(plan.predicted)
     header = [f"q1_{j}" for j in range(plan.q1.shape[1])]
     if plan.q2 is not None:

@@ -64,7 +64,8 @@ def add_simulate_parser(sub) -> None:
     """The ``simulate`` subcommand's options."""
     s = sub.add_parser("simulate", help="write a simulated dataset and its truth",
                        epilog=SIMULATE_EXAMPLES, formatter_class=HelpFormatter)
-    s.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF)")
+    s.add_argument("--arm1", default="puma560", help="arm holding the sensor (example-robot-data name or URDF; "
+                   "'scara' with --arm2 none: a SCARA, every rotation about one axis)")
     s.add_argument("--arm2", default="puma560", help="arm holding the tool; 'none': one arm with a camera on "
                    "its flange and a fixed target (A, B: a hand-eye file; its truth X, Y)")
     s.add_argument("--mount", choices=["eye_in_hand", "eye_to_hand"], default="eye_in_hand",

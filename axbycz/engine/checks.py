@@ -22,7 +22,7 @@ from axbycz.engine.reml import component_score
 from axbycz.engine.optimizer import optimize
 from axbycz.engine.residuals import residuals_and_jacobians
 from axbycz.engine.observability import (SCALAR_KIND, block_layout, check_motion_excitation, check_observability,
-                                  describe_weak, determinacy, refuse)
+                                  describe_weak, determinacy, one_axis_arm, refuse)
 from axbycz.factors.measurements import right_perturbed
 from axbycz.engine.mistakes import scale_mistake
 from axbycz.result import Initialization
@@ -161,12 +161,26 @@ def _tested(inp: Input, fit: Fit, Lam: np.ndarray) -> list:
     return determinacy(Lam, D, W, inp.names, inp.params.determinacy_alpha)
 
 
-def _refuse_undetermined(inp: Input, tested: list) -> None:
-    """Refuse the directions of ``tested`` that hold no more information than the noise makes."""
+def _refuse_undetermined(inp: Input, fit: Fit, tested: list) -> None:
+    """Refuse the directions of ``tested`` that hold no more information than the noise makes,
+    naming the component to hold where an arm rotates about one axis up to its noise."""
     failing = [c for c in tested if c["q"] <= c["q_crit"]]
     if failing:
         refuse(inp.model.name, [dict(p, group=g, q=c["q"], q_crit=c["q_crit"], alpha=inp.params.determinacy_alpha)
-                                for g, c in enumerate(failing) for p in c["parts"]])
+                                for g, c in enumerate(failing) for p in c["parts"]], _one_axis(inp, fit))
+
+
+def _one_axis(inp: Input, fit: Fit) -> tuple | None:
+    """axbycz.engine.observability.one_axis_arm on the spec's arms, each pose's rotation noise
+    as the fit has it (the RMS over its records and axes)."""
+    noise = ResidualNoise(inp.model, inp.stack, inp.given, fit.components)
+    sigma = {}
+    for pose, _, _, _ in inp.spec.arms:
+        if pose in inp.model.measurements:
+            S = noise.pose_covariances(pose, fit.components, fit.theta)
+            sigma[pose] = float(np.sqrt(np.mean(np.trace(S[:, :3, :3], axis1=1, axis2=2)) / 3.0))
+    return one_axis_arm([(pose, frame, unknowns, inp.arrays[pose][:, :3, :3], relative)
+                         for pose, frame, unknowns, relative in inp.spec.arms], sigma)
 
 
 def _profile(inp: Input, fit: Fit, keys: dict, tested: list) -> None:
@@ -215,7 +229,7 @@ def screen_degeneracy(inp: Input, fit: Fit, keys: dict) -> None:
     determined (one arm about one axis up to its noise) would otherwise spend every noise pass
     before the same refusal (the initial estimate's information is the optimum's to first
     order)."""
-    _refuse_undetermined(inp, _tested(inp, fit, _initial_information(inp, fit, keys)))
+    _refuse_undetermined(inp, fit, _tested(inp, fit, _initial_information(inp, fit, keys)))
 
 
 def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, keys: dict | None = None) -> tuple:
@@ -231,7 +245,7 @@ def check_degeneracy(inp: Input, fit: Fit, Lam: np.ndarray, keys: dict | None = 
     condition = check_observability(Lam, inp.names, inp.model.name, max_sigma_rot=p.max_sigma_rot,
                                     max_sigma_trans=p.max_sigma_trans)
     tested = _tested(inp, fit, Lam)
-    _refuse_undetermined(inp, tested)
+    _refuse_undetermined(inp, fit, tested)
     _profile(inp, fit, keys, tested)
     return condition, tested
 

@@ -250,14 +250,42 @@ def describe_directions(directions) -> str:
     return "; ".join(lines)
 
 
-def refuse(problem: str, directions: list) -> None:
+def refuse(problem: str, directions: list, one_axis: tuple | None = None) -> None:
     """Raise the DegenerateDataError naming each undetermined direction (``directions``: parts
-    as :func:`undetermined_directions` or :func:`determinacy` give them)."""
-    raise DegenerateDataError(
-        f"{problem}: degenerate data (motions do not excite every direction): "
-        + describe_directions(directions)
-        + " (axes in each unknown's own frame). Add measurements with rotations about "
-        "non-parallel axes.", directions)
+    as :func:`undetermined_directions` or :func:`determinacy` give them); ``one_axis`` (axis,
+    frame, unknown) where an arm rotates about one axis up to its noise: what to hold, too
+    (:func:`one_axis_arm`)."""
+    advice, fixes = ("", ()) if one_axis is None else _hold_advice(one_axis[0], one_axis[2])
+    where = "" if one_axis is None else (
+        f" The {one_axis[1]} rotations are all about one axis [{', '.join(f'{a:+.3f}' for a in one_axis[0])}] "
+        f"up to their noise.")
+    head = (f"{problem}: degenerate data (motions do not excite every direction): " + describe_directions(directions)
+            + " (axes in each unknown's own frame)." + where)
+    raise DegenerateDataError(Finding("{head} Add measurements with rotations about non-parallel axes" + advice + ".",
+                                      kind="refusal", code="undetermined", fixes=fixes, head=head), directions)
+
+
+def one_axis_arm(arms, sigma_rot) -> tuple | None:
+    """(axis, frame, first unknown on its side) of the first arm whose rotations span a second
+    axis by no more than ONE_AXIS_SIGMAS times its rotation noise (``sigma_rot``: pose name ->
+    1-sigma, rad; a motion between two poses has sqrt(2) times it): an arm that can only rotate
+    about one axis, as far as the data tell.  For rotations truly about one axis, that spread is
+    the noise's (its square about sigma^2 chi2 / dof over hundreds of dof), so such an arm is
+    missed with probability far below 1e-6; an arm that turns about a second axis by more is
+    not called one-axis.  Advice only: nothing is refused by it.  ``arms`` as
+    :func:`check_motion_excitation`'s."""
+    for pose, frame, unknowns, R, relative in arms:
+        s = sigma_rot.get(pose)
+        if not s:
+            continue
+        sig, U = motion_excitation(R, relative)
+        if sig[1] <= ONE_AXIS_SIGMAS * s * (np.sqrt(2.0) if relative else 1.0):
+            return U[:, 2], frame, unknowns[0]
+    return None
+
+
+#: :func:`one_axis_arm`: a second-axis spread within this many noise sigmas is the noise's
+ONE_AXIS_SIGMAS = 3.0
 
 
 def check_observability(Lam: np.ndarray, names, problem: str, **limits) -> float:

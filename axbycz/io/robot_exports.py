@@ -243,7 +243,11 @@ def export_transforms(transforms, fmt: str, frames: dict | None = None, problem:
     if fmt == "ros2-launch":
         doc = '"""Static transforms of an axbycz calibration: ' + "; ".join(what) + ".\n" + (
             f"{held_text}\n" if held_text else "") + '"""\n'
-        return doc + _launch_file([_node(u, *_xyzq(M), p, c) for u, M, p, c in items])
+        nodes = []
+        for u, M, p, c in items:
+            t, q = _xyzq(M)
+            nodes.append(_node(u, t, q, p, c))
+        return doc + _launch_file(nodes)
     joints = []
     for u, M, p, c in items:
         rpy = gtsam.Rot3(M[:3, :3]).rpy()
