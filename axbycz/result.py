@@ -363,6 +363,9 @@ FRAMES = {"AXB=YCZ": {"X": ("flange1", "sensor"), "Y": ("base1", "base2"), "Z": 
           # one arm by its mount (calibrations from images; hand_eye / robot_world's mount=)
           "eye_in_hand": {"X": ("flange", "sensor"), "Y": ("base", "target")},
           "eye_to_hand": {"X": ("flange", "target"), "Y": ("base", "sensor")}}
+#: one-arm results name their frames "base", "flange": the roles "base1", "flange1" that
+#: ``--frames`` and the exports (axbycz.io.robot_exports) name
+ROLE_OF = {"base": "base1", "flange": "flange1"}
 
 
 def verdict(result) -> dict:

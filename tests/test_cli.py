@@ -287,7 +287,7 @@ def test_bare_cli_too_few_measurements_for_the_noise_exits_3(tmp_path, table1_da
 def test_cli_options_reach_the_result(tmp_path, table1_data, capsys):
     path = _write(tmp_path, "ok.csv", table1_data)
     out = tmp_path / "r.json"
-    assert run("calibrate", path, "--covariance", "sandwich", "--robust", "none", "--out", out) == 0
+    assert run("calibrate", path, "--covariance", "sandwich", "--robust", "none", "--out", out, "--details") == 0
     d = load_result(str(out)).data
     assert d["covariance_kind"] == "sandwich" and d["robust"] is None
     assert {c["name"] for c in d["noise"]["components"]} >= {"A rot", "A+B+C tra"}

@@ -211,3 +211,24 @@ def test_xacro_macro_holds_every_unknown(tmp_path, capsys):
     assert len(macro.findall("xacro:if", ns)) == 2
     with pytest.raises(ValueError, match="format must be one of"):
         export_transforms([("X", T, None)], "urdf")
+
+
+def test_frames_reach_the_report_the_result_file_and_the_page(tmp_path, capsys):
+    """Issue 35 items 3-4: --frames names shown beside the roles in the report, written as
+    parent_frame / child_frame in the result and on the HTML page; the statistics under
+    "Details:" only with --details."""
+    from axbycz.io.samples import sample_path
+    out, page = tmp_path / "x.json", tmp_path / "x.html"
+    assert main(["hand-eye", sample_path("eye_in_hand"), "--frames", "flange1=tool0,sensor=camera_link",
+                 "--out", str(out), "--report", str(page)]) == 0
+    text = capsys.readouterr().out
+    assert "X  flange -> sensor  (tool0 -> camera_link)" in text and "Y  base -> target\n" in text
+    assert "Details:" not in text and "noise model adequacy" not in text and "(the statistics: --details)" in text
+    d = json.loads(out.read_text())
+    assert (d["X"]["parent"], d["X"]["child"], d["X"]["parent_frame"], d["X"]["child_frame"]) == \
+        ("flange", "sensor", "tool0", "camera_link")
+    assert "tool0 &rarr; camera_link" in page.read_text()
+    assert main(["hand-eye", sample_path("eye_in_hand"), "--details"]) == 0
+    detailed = capsys.readouterr().out
+    assert detailed.index("Details:") > detailed.index("Residuals per measurement:")
+    assert "noise model adequacy" in detailed and "outlier threshold" in detailed

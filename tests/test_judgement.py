@@ -120,7 +120,7 @@ def test_report_shows_unresolved_components_and_cuts_long_lists():
     bad = rng.choice(len(B), 30, replace=False)
     B[bad] = np.stack([random_pose(rng) for _ in bad])
     r = axbycz.calibrate(m["A"], B, m["C"])
-    text = format_report(r)
+    text = format_report(r, details=True)
     assert "e-1" not in text.split("noise model adequacy")[0].split("1-sigma:")[1] or "not resolved" in text
     assert len(r.outliers) >= 25 and "more (all in the result file)" in text
     assert "Notes:" in text and any("flagged as outliers" in n for n in r.notes)

@@ -259,7 +259,7 @@ def cmd_calibrate(args, out=None) -> int:
         result = dataclasses.replace(result, diagnostics=result.diagnostics.with_notes(ds.notes))
     lines = [ds.line_of(i) for i in range(len(ds))] \
         if ds.line_of(0) is not None and problem != "hand-eye" else None
-    print_report(args, result, report_to, source=ds.path, lines=lines, truth=truth)
+    print_report(args, result, report_to, source=ds.path, lines=lines, truth=truth, frame_names=frames)
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
@@ -285,7 +285,7 @@ def cmd_calibrate(args, out=None) -> int:
 
 
 #: The options ``--help`` shows (the dests); ``--help-all`` shows every one.
-COMMON_OPTIONS = {"data", "out", "report", "quiet", "noise", "invert", "truth", "mount", "pairs", "stream", "images", "poses",
+COMMON_OPTIONS = {"data", "out", "report", "quiet", "details", "noise", "invert", "truth", "mount", "pairs", "stream", "images", "poses",
                   "board", "encoder_sigma", "arm1", "arm2"}
 
 
@@ -310,6 +310,7 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
                        help="with --stream: never interpolate across a gap longer than K periods (default 3)")
     c.add_argument("--out", help="result file (.json or .yaml; '-' for stdout); written only on success")
     c.add_argument("--quiet", action="store_true", help="no report (warnings and errors still on stderr)")
+    c.add_argument("--details", action="store_true", help="the report's statistics too (noise, tests, convergence)")
     c.add_argument("--frames", metavar="ROLE=NAME,...",
                    help="frame names kept in the result for exports (roles base1, flange1, sensor, base2, "
                         "flange2, tool; default: the role names)")

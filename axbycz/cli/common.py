@@ -164,7 +164,7 @@ def print_report(args, result, report_to, **kw) -> None:
     from axbycz.findings import in_words
     from axbycz.report.text_report import format_report
     if not args.quiet:
-        print(format_report(result, audience="cli", **kw), file=report_to)
+        print(format_report(result, audience="cli", details=getattr(args, "details", False), **kw), file=report_to)
         return
     for w in result.warnings:
         print(f"warning: {in_words(w, 'cli')}", file=sys.stderr)

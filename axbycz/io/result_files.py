@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 
 from axbycz.io.pose_files import write_atomic, xyzq_from_matrix
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, PoseEstimates, frames_of, verdict
+from axbycz.result import COVARIANCE_CONVENTION, ROLE_OF, CalibrationResult, PoseEstimates, frames_of, verdict
 from axbycz.engine.validation import as_pose3
 
 __all__ = ["result_to_dict", "image_result_to_dict", "dumps_result", "save_result", "load_result", "StoredResult", "yaml_module"]
@@ -35,6 +35,16 @@ def _pose_entry(pose: gtsam.Pose3, cov) -> dict:
     return entry
 
 
+def _frame_entry(result, name: str, names: dict | None) -> dict:
+    """An unknown's frames: ``parent`` and ``child`` (their roles, axbycz.result.FRAMES) and
+    ``parent_frame`` / ``child_frame`` (the names given with ``--frames``, else the roles)."""
+    roles = frames_of(result).get(name)
+    if roles is None:
+        return {}
+    named = [(names or {}).get(ROLE_OF.get(r, r), r) for r in roles]
+    return {"parent": roles[0], "child": roles[1], "parent_frame": named[0], "child_frame": named[1]}
+
+
 def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measurements: int | None = None,
                    version: str = "", extra: dict | None = None, lines=None) -> dict:
     """The result as plain data with the documented keys (JSON / YAML contract)."""
@@ -42,9 +52,8 @@ def result_to_dict(result: CalibrationResult, *, input_sha256: str = "", n_measu
     res = result.residuals
     flagged = set(result.outliers.tolist())
     used = result.diagnostics.used if result.diagnostics.used is not None else np.ones(len(res.whitened), dtype=bool)
-    frames = frames_of(result)
     out: dict[str, Any] = {name: {**_pose_entry(result.estimates[name], result.covariance(name) if has_cov else None),
-                                  **({"parent": frames[name][0], "child": frames[name][1]} if name in frames else {})}
+                                  **_frame_entry(result, name, (extra or {}).get("frames"))}
                            for name in result.unknowns}
     out.update({
         "joint_covariance": result.joint_covariance().tolist() if has_cov else None,
@@ -102,9 +111,8 @@ def image_result_to_dict(result, *, input_sha256: str = "", version: str = "", e
     estimated), the pixel statistics and the pose stage's noise."""
     from axbycz.factors.reprojection import INTRINSICS
 
-    frames = frames_of(result)
     out: dict[str, Any] = {name: {**_pose_entry(result.estimates[name], result.covariance(name)),
-                                  **({"parent": frames[name][0], "child": frames[name][1]} if name in frames else {})}
+                                  **_frame_entry(result, name, (extra or {}).get("frames"))}
                            for name in result.unknowns}
     cam = result.camera
     out.update({

@@ -31,8 +31,12 @@ def _pose(data: dict, name: str) -> np.ndarray | None:
 
 
 def _label(data: dict, name: str, role: int, default: str) -> str:
+    """The frame name (``--frames``, else the role) of ``name``'s parent (role 0) or child (1)."""
     entry = data.get(name)
-    return str(entry.get(("parent", "child")[role], default)) if isinstance(entry, dict) else default
+    if not isinstance(entry, dict):
+        return default
+    key = ("parent", "child")[role]
+    return str(entry.get(f"{key}_frame", entry.get(key, default)))
 
 
 def scene_of(data: dict, poses: dict | None = None) -> dict:
@@ -56,7 +60,7 @@ def scene_of(data: dict, poses: dict | None = None) -> dict:
             frames[_label(data, "X", 1, "X") + " (record 0)"] = AX[0]
             points["sensor"] = AX[:, :3, 3]
             if B is not None and Y is not None:
-                fixed = _label(data, "X", 1, "") == "target"        # a fixed sensor: Y is base -> sensor
+                fixed = (data.get("X") or {}).get("child") == "target"   # a fixed sensor: Y is base -> sensor
                 points["seen"] = ((Y @ B) if fixed else (AX @ B))[:, :3, 3]
     if C is not None and Y is not None and Z is not None:
         YC = Y @ C

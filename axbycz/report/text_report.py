@@ -11,7 +11,7 @@ import numpy as np
 
 from axbycz.findings import in_words
 from axbycz.engine.metrics import nees, pose_errors
-from axbycz.result import COVARIANCE_CONVENTION, CalibrationResult, frames_of, verdict
+from axbycz.result import COVARIANCE_CONVENTION, ROLE_OF, CalibrationResult, frames_of, verdict
 from axbycz.engine.stats import p_text
 
 __all__ = ["format_pose", "format_report", "format_errors"]
@@ -97,67 +97,104 @@ def _noise_lines(result: CalibrationResult) -> list:
 
 
 def format_report(result: CalibrationResult, *, source: str = "", first_line: int | None = None,
-                  truth: dict | None = None, lines=None, audience: str = "python") -> str:
-    """The full text report: estimates with uncertainty, residuals, convergence, warnings.
+                  truth: dict | None = None, lines=None, audience: str = "python", details: bool = False,
+                  frame_names: dict | None = None) -> str:
+    """The text report: the verdict first, then each estimate with its uncertainty, the
+    residuals, the notes and warnings; with ``details`` the statistics under a "Details"
+    heading (method, initialization, convergence, every noise component, the adequacy test, the
+    covariance kind and convention, the outlier rule: docs/python.md explains each).
 
     first_line: file line of measurement 0, to print outliers as file lines; lines: the file
     line of every measurement (takes precedence: blank lines in a file shift the numbers);
     audience: "python" or "cli", whose words the notes' and warnings' fixes are in
-    (axbycz.findings: keyword arguments or flags).
+    (axbycz.findings: keyword arguments or flags); frame_names: role -> the user's frame name
+    (``--frames``; axbycz.io.robot_exports.frame_name), shown beside each unknown's roles.
     """
     n = len(result.residuals.whitened)
+    noise = "noise given" if result.noise.source == "given" else f"noise {result.noise.source}"
     out = [f"axbycz {result.problem} calibration" + (f" of {source}" if source else ""),
            verdict_line(result, audience), "",
-           f"   {n} measurements, method {result.method}, initialization {result.initialization.method}"
-           f" (rotation misfit {result.initialization.rotation_rms_deg:.3g} deg RMS)",
-           f"   {'converged' if result.converged else 'NOT converged'} after {result.iterations} iterations,"
-           f" cost {result.cost:.6g}"]
-    out += _noise_lines(result)
-    out.append("")
+           f"   {n} measurements; {'converged' if result.converged else 'NOT converged'}; {noise}", ""]
     for name in result.unknowns:
         cov = result.covariance(name) if result.joint_cov is not None else None
-        parent, child = frames_of(result).get(name, (None, None))
-        label = f"{name}  {parent} -> {child}" if parent else None
-        out.append(format_pose(name, result.estimates[name], cov, label))
+        out.append(format_pose(name, result.estimates[name], cov, _label(result, name, frame_names)))
     if result.scale is not None:
         sig = result.scale_sigma
         out.append(f"scale of B's translations (estimated)\n   s = {result.scale:.6g}"
                    + (f" +- {sig:.3g} (1-sigma; 3-sigma {3 * sig:.3g})" if sig is not None else ""))
-    if result.time_offsets:
-        out.append("time offsets (s added to each robot stream's stamps to put them on the sensor clock)")
-        for k, v in result.time_offsets.items():
-            sig = v.get("sigma")
-            value = (f"{v['value']:+.6f} s" if abs(v["value"]) >= 1 else f"{1e3 * v['value']:+.3f} ms")
-            out.append(f"   {k}: {value}" + (f" +- {1e3 * sig:.3f} ms (1-sigma)" if sig else " (given)"))
-        if result.sync:
-            dropped = ", ".join(f"{k} {n}" for k, n in result.sync["dropped"].items())
-            out.append(f"   {result.sync['measurements']} of {result.sync['reference_samples']} sensor samples "
-                       f"matched (dropped, no robot sample within the gap limit: {dropped})")
+    out += _time_offset_lines(result)
     if result.joint_cov is None:
         out.append("   (no covariance: the linear method has no noise model)")
-    else:
-        out.append(f"   covariance: {COVARIANCE_CONVENTION}")
     res = result.residuals.summary()
     out += ["", "Residuals per measurement:",
             f"   rotation    RMS {res['rotation_deg']['rms']:.4g} deg, max {res['rotation_deg']['max']:.4g} deg",
             f"   translation RMS {res['translation_mm']['rms']:.4g} mm, max {res['translation_mm']['max']:.4g} mm",
-            f"   whitened    RMS {res['whitened']['rms']:.3g}, max {res['whitened']['max']:.3g}"
-            f" (about sqrt(6) = 2.45 expected)"]
-    if len(result.outliers):
-        line = (lambda i: int(lines[i])) if lines is not None else \
-            ((lambda i: first_line + i) if first_line else (lambda i: None))
-        where = ", ".join(
-            (f"line {line(i)} (#{i})" if line(i) is not None else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
-            for i in result.outliers[:MAX_LISTED])
-        if len(result.outliers) > MAX_LISTED:
-            where += f" and {len(result.outliers) - MAX_LISTED} more (all in the result file)"
-        used = result.diagnostics.used
-        left = used is not None and not np.any(np.asarray(used)[result.outliers])
-        out.append(f"   {len(result.outliers)} flagged outlier(s) (whitened norm)"
-                   f"{', left out of the fit' if left else ''}: {where}")
+            _outlier_line(result, first_line, lines)]
+    out += _closing(result, truth, audience)
+    if details:
+        out += ["", "Details:"] + _detail_lines(result, res)
     else:
-        out.append("   no outliers flagged")
-    return "\n".join(out + _closing(result, truth, audience))
+        out += ["", f"(the statistics: {'--details' if audience == 'cli' else 'format_report(r, details=True)'})"]
+    return "\n".join(out)
+
+
+def _label(result: CalibrationResult, name: str, frame_names: dict | None) -> str | None:
+    """``X  flange1 -> sensor`` and, where ``--frames`` named them otherwise, ``(tool0 -> camera)``."""
+    parent, child = frames_of(result).get(name, (None, None))
+    if not parent:
+        return None
+    label = f"{name}  {parent} -> {child}"
+    if frame_names:
+        roles = tuple(ROLE_OF.get(r, r) for r in (parent, child))
+        named = tuple(frame_names.get(r, r) for r in roles)
+        if named != roles:
+            label += f"  ({named[0]} -> {named[1]})"
+    return label
+
+
+
+def _time_offset_lines(result: CalibrationResult) -> list:
+    if not result.time_offsets:
+        return []
+    out = ["time offsets (s added to each robot stream's stamps to put them on the sensor clock)"]
+    for k, v in result.time_offsets.items():
+        sig = v.get("sigma")
+        value = (f"{v['value']:+.6f} s" if abs(v["value"]) >= 1 else f"{1e3 * v['value']:+.3f} ms")
+        out.append(f"   {k}: {value}" + (f" +- {1e3 * sig:.3f} ms (1-sigma)" if sig else " (given)"))
+    if result.sync:
+        dropped = ", ".join(f"{k} {n}" for k, n in result.sync["dropped"].items())
+        out.append(f"   {result.sync['measurements']} of {result.sync['reference_samples']} sensor samples "
+                   f"matched (dropped, no robot sample within the gap limit: {dropped})")
+    return out
+
+
+def _outlier_line(result: CalibrationResult, first_line: int | None, lines) -> str:
+    if not len(result.outliers):
+        return "   no outliers flagged"
+    line = (lambda i: int(lines[i])) if lines is not None else \
+        ((lambda i: first_line + i) if first_line else (lambda i: None))
+    where = ", ".join(
+        (f"line {line(i)} (#{i})" if line(i) is not None else f"#{i}") + f" ({result.residuals.whitened[i]:.1f})"
+        for i in result.outliers[:MAX_LISTED])
+    if len(result.outliers) > MAX_LISTED:
+        where += f" and {len(result.outliers) - MAX_LISTED} more (all in the result file)"
+    used = result.diagnostics.used
+    left = used is not None and not np.any(np.asarray(used)[result.outliers])
+    return (f"   {len(result.outliers)} flagged outlier(s) (whitened norm)"
+            f"{', left out of the fit' if left else ''}: {where}")
+
+
+def _detail_lines(result: CalibrationResult, res: dict) -> list:
+    out = [f"   method {result.method}, initialization {result.initialization.method}"
+           f" (rotation misfit {result.initialization.rotation_rms_deg:.3g} deg RMS)",
+           f"   {'converged' if result.converged else 'NOT converged'} after {result.iterations} iterations,"
+           f" cost {result.cost:.6g}"]
+    out += _noise_lines(result)
+    if result.joint_cov is not None:
+        out.append(f"   covariance: {COVARIANCE_CONVENTION}")
+    out.append(f"   whitened residuals RMS {res['whitened']['rms']:.3g}, max {res['whitened']['max']:.3g}"
+               f" (about sqrt(6) = 2.45 expected)")
+    return out
 
 
 def verdict_line(result: CalibrationResult, audience: str = "python") -> str:
