@@ -19,6 +19,7 @@ from axbycz.errors import DataFormatError  # noqa: E402
 from axbycz.factors.reprojection import CHAINS, project, reprojection_error, reprojection_factor  # noqa: E402
 from axbycz.vision.image_calibration import calibrate_from_observations, pnp_poses  # noqa: E402
 from axbycz.sim.images import DEFAULT_CAMERA, Renderer, image_scenario, projected_corners  # noqa: E402
+from axbycz.vision import targets  # noqa: E402
 from axbycz.vision.targets import Board, Observations, detect, parse_board, read_corners, write_corners  # noqa: E402
 
 K9 = DEFAULT_CAMERA.params
@@ -756,3 +757,77 @@ def test_held_intrinsics():
     reprojection_error([gtsam.Pose3(sc.A[0]), gtsam.Pose3(sc.truth["X"])], [gtsam.Pose3(sc.truth["Y"])], K9, P, uv, H)
     np.testing.assert_allclose(Ab[:, -7:], H[-1][:, free], atol=1e-12)
     assert f.error(v) < 1e-16
+
+
+def test_a_wrong_board_is_named_before_every_image_is_read(capsys):
+    """Issue 33 item 3: none of the first images shows the board given, a neighbour does: the
+    error names it (the CLI with its --board) after the first images only; dictionary names and
+    sizes in millimetres are refused when the spec is read."""
+    from axbycz.cli import main
+    from axbycz.errors import DataFormatError
+    from axbycz.io.samples import sample_path
+    from axbycz.vision.targets import PROBE_IMAGES, neighbour_boards, parse_board
+    folder = sample_path("images")
+    read = []
+    real_gray = targets._gray
+
+    def counting(im, name):
+        read.append(name)
+        return real_gray(im, name)
+    targets._gray = counting
+    try:
+        with pytest.raises(DataFormatError, match=r"chessboard:9x6:0.025 is \(in 5 of them\)") as err:
+            detect(folder, parse_board("chessboard:8x6:0.025"))
+    finally:
+        targets._gray = real_gray
+    assert len(read) == PROBE_IMAGES and err.value.args[0].fixes[0].cli == "--board chessboard:9x6:0.025"
+    poses = os.path.join(folder, "robot.csv")
+    assert main(["hand-eye", "--images", folder, "--poses", poses, "--image-column", "image",
+                 "--board", "chessboard:10x7:0.025", "--quiet"]) == 2
+    assert "--board chessboard:9x6:0.025" in capsys.readouterr().err
+    assert parse_board("charuco:5x7:0.04:0.03:5x5_100").dictionary == "DICT_5X5_100"
+    with pytest.raises(ValueError, match="unknown ArUco dictionary '5X5_100x'; OpenCV's are DICT_4X4_50"):
+        parse_board("charuco:5x7:0.04:0.03:5X5_100x")
+    with pytest.raises(ValueError, match=r"20 mm is 0.02"):
+        parse_board("chessboard:9x6:20")
+    assert parse_board("chessboard:9x6:0.025") not in neighbour_boards(parse_board("chessboard:9x6:0.025"))
+    counts = []
+    obs = detect(folder, parse_board("chessboard:9x6:0.025"), progress=lambda k, n: counts.append((k, n)))
+    assert counts[-1] == (len(obs.order), len(obs.order)) and len(counts) == len(obs.order)
+
+
+def test_pose_files_as_users_have_them(tmp_path, capsys):
+    """Issue 33 item 4: row-major 4x4 matrices (16 numbers a line, or 4 lines of 4; MATLAB's and
+    robots' exports, --units mm too) read as A; the column 'image' used without --image-column;
+    the count mismatch named in the command line's words."""
+    from axbycz.cli import main
+    from axbycz.errors import DataFormatError
+    from axbycz.io.pose_files import load_dataset
+    from axbycz.io.samples import sample_path
+    folder = sample_path("images")
+    A = load_dataset(os.path.join(folder, "robot.csv"), poses=("A",), label_columns=("image",)).poses["A"]
+    np.savetxt(tmp_path / "m16.txt", A.reshape(-1, 16), fmt="%.12f")
+    np.savetxt(tmp_path / "m4.csv", A.reshape(-1, 4), fmt="%.12f", delimiter=",")
+    mm = A.copy()
+    mm[:, :3, 3] *= 1e3
+    np.savetxt(tmp_path / "mm.txt", mm.reshape(-1, 16), fmt="%.9f")
+    for name, units in (("m16.txt", "m"), ("m4.csv", "m"), ("mm.txt", "mm")):
+        from axbycz.io.pose_files import PoseFormat
+        got = load_dataset(str(tmp_path / name), poses=("A",), fmt=PoseFormat(units)).poses["A"]
+        np.testing.assert_allclose(got, A, atol=1e-9)
+    with pytest.raises(DataFormatError, match="holds one pose per row; A and B need a pose CSV"):
+        load_dataset(str(tmp_path / "m16.txt"), poses=("A", "B"))
+    bad = A.reshape(-1, 16).copy()
+    bad[2, 12] = 0.5
+    np.savetxt(tmp_path / "bad.txt", bad, fmt="%.12f")
+    with pytest.raises(DataFormatError, match=r"bad.txt: line 3: the matrix's last row"):
+        load_dataset(str(tmp_path / "bad.txt"), poses=("A",))
+    board = "chessboard:9x6:0.025"
+    assert main(["hand-eye", "--images", folder, "--poses", str(tmp_path / "m16.txt"), "--board", board,
+                 "--quiet", "--out", str(tmp_path / "m.json")]) == 0
+    assert main(["hand-eye", "--images", folder, "--poses", os.path.join(folder, "robot.csv"), "--board", board]) == 0
+    assert "matched to the poses by image name" in capsys.readouterr().out
+    np.savetxt(tmp_path / "short.txt", A[:-2].reshape(-1, 16), fmt="%.12f")
+    assert main(["hand-eye", "--images", folder, "--poses", str(tmp_path / "short.txt"), "--board", board]) == 2
+    err = capsys.readouterr().err
+    assert "15 images and 13 poses of A" in err and "--image-column COLUMN" in err and "image_names" not in err

@@ -16,11 +16,12 @@ PROGRESS_AFTER, PROGRESS_EVERY = 2.0, 5.0
 
 class progress:
     """Context manager: while the block runs longer than PROGRESS_AFTER seconds, a line on stderr
-    every PROGRESS_EVERY seconds saying what runs and for how long (nothing with ``quiet``)."""
+    every PROGRESS_EVERY seconds saying what runs, how far (``update(done, total)``, e.g. from
+    detect's ``progress``) and for how long (nothing with ``quiet``)."""
 
     def __init__(self, what: str, quiet: bool = False):
         import threading
-        self.what, self.quiet = what, quiet
+        self.what, self.quiet, self.count = what, quiet, ""
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
 
@@ -28,8 +29,11 @@ class progress:
         t0 = time.perf_counter()
         wait = PROGRESS_AFTER
         while not self.stop.wait(wait):
-            print(f"axbycz: {self.what}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+            print(f"axbycz: {self.what}{self.count}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
             wait = PROGRESS_EVERY
+
+    def update(self, done: int, total: int) -> None:
+        self.count = f" {done}/{total}"
 
     def __enter__(self):
         if not self.quiet:

@@ -5,7 +5,7 @@ for calibrate, C_*, as every pose file), the target in ``--board`` and the intri
 ``--camera`` (estimated when not given).
 
 Images are matched to the poses' rows in order (one row per image, in the images' natural file
-order, including images where the board is not found), or by name with ``--image-column``.
+order, including images where the board is not found), or by name with ``--image-column`` (the column ``image`` when the file has one).
 Same report, result file, exit codes and output guards as the pose commands.
 """
 from __future__ import annotations
@@ -39,7 +39,8 @@ def add_image_options(c, full: bool) -> None:
                    help="intrinsics held at --camera's (or calibrateCamera's) values while the others are "
                         "estimated, comma-separated from fx,fy,cx,cy,k1,k2,p1,p2,k3 (e.g. k3)")
     g.add_argument("--image-column", metavar="NAME",
-                   help="the --poses column naming each row's image (default: rows in the images' order)")
+                   help="the --poses column naming each row's image (default: its column 'image' if it has one, "
+                        "else the rows in the images' order)")
     g.add_argument("--image-size", metavar="WxH", help="with --corners and no --camera: the images' size in px")
     if not full:
         g.add_argument("--mount", choices=list(MOUNTS), default="eye_in_hand",
@@ -75,6 +76,18 @@ def _refuse_pose_options(args) -> None:
         raise UsageError("--pairs applies to pose files; from images every image is used once")
     if args.method != "mle":
         raise UsageError("--method linear applies to pose files; from images the fit is maximum likelihood")
+
+
+def _image_column_of(path: str) -> str | None:
+    """The poses file's column named ``image`` (any case), used to match images by name when
+    --image-column is not given; None for a file without one."""
+    from axbycz.io.csv_dialect import csv_rows
+    try:
+        table, _ = csv_rows(path)
+    except (OSError, ValueError):
+        return None                     # (load_dataset names what is wrong with the file)
+    header = [h.strip() for h in table[0][1]] if table else []
+    return next((h for h in header if h.lower() == "image"), None)
 
 
 def cmd_images(args, out=None) -> int:
@@ -115,13 +128,15 @@ def cmd_images(args, out=None) -> int:
     report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
     full = args.problem == "AXB=YCZ"
     problem = "AXB=YCZ" if full else args.mount
+    column = args.image_column or _image_column_of(args.poses)
     ds = load_dataset(args.poses, parse_prefixes(args.prefix), ("A", "C") if full else ("A",), fmt_in,
-                      (args.image_column,) if args.image_column else ())
-    with progress(f"detecting {board.spec()}" if args.images else f"reading {args.corners}", args.quiet):
-        obs = detect(args.images, board) if args.images else read_corners(args.corners, board, size)
+                      (column,) if column else ())
+    with progress(f"detecting {board.spec()}" if args.images else f"reading {args.corners}", args.quiet) as shown:
+        obs = detect(args.images, board, progress=shown.update) if args.images else \
+            read_corners(args.corners, board, size)
     if size is not None and obs.size is None:
         obs.size = size
-    names = list(ds.labels[args.image_column]) if args.image_column else None
+    names = list(ds.labels[column]) if column else None
     options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
                    outlier_alpha=args.outlier_alpha, check_plausibility=not args.no_plausibility)
     if args.noise_model is not None:

@@ -233,6 +233,8 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     line_of = [k for k, _ in numbered]
     if not rows:
         raise DataFormatError(f"{path}: empty file (expected a header row and measurements)")
+    if all(_numeric(r) for r in rows):
+        return _matrix_file(path, rows, line_of, tuple(poses), fmt, read_notes)
     header = [h.strip() for h in rows[0]]
     body = rows[1:]
     if not body:
@@ -280,6 +282,49 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
                    joints={k: v[keep] for k, v in jvals.items()},
                    notes=read_notes + _normalized_notes(path, warnings), warnings=unit_warnings, sha256=_sha256(path),
                    first_line=int(lines[keep][0]), lines=lines[keep], labels={k: v[keep] for k, v in labels.items()})
+
+
+def _numbers(row: list) -> list:
+    """The cells of ``row``, each split at white space (numbers separated by spaces)."""
+    return [x for c in row for x in c.split()]
+
+
+def _numeric(row: list) -> bool:
+    """Every cell of ``row`` a number (a headerless file of matrices has no other rows)."""
+    try:
+        cells = _numbers(row)
+        return bool(cells) and all(math.isfinite(float(c)) for c in cells)
+    except ValueError:
+        return False
+
+
+def _matrix_file(path: str, rows: list, line_of: list, poses: tuple, fmt: PoseFormat, notes: list) -> Dataset:
+    """A headerless file of row-major 4x4 matrices (16 numbers a line, or 4 lines of 4 a matrix:
+    MATLAB's and many robots' exports) as the one pose it holds (metres, or ``fmt.units``)."""
+    if len(poses) != 1:
+        raise DataFormatError(f"{path}: a file of 4x4 matrices (no header) holds one pose per row; "
+                              f"{' and '.join(poses)} need a pose CSV with named columns ({', '.join(pose_columns('A')[:3])}, ...)")
+    values = [[float(c) for c in _numbers(r)] for r in rows]
+    widths = {len(v) for v in values}
+    if widths == {16}:
+        M, lines = np.array(values).reshape(-1, 4, 4), np.array(line_of)
+    elif widths == {4} and len(values) % 4 == 0:
+        M, lines = np.array(values).reshape(-1, 4, 4), np.array(line_of[::4])
+    else:
+        raise DataFormatError(f"{path}: numbers without a header, {sorted(widths)} per line: a file of 4x4 "
+                              f"matrices has 16 a line (row-major) or 4 lines of 4 per matrix; a pose CSV starts "
+                              f"with a header row")
+    for T, line in zip(M, lines):
+        if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
+            raise DataFormatError(f"{path}: line {line}: the matrix's last row is {T[3].tolist()}, not 0 0 0 1 "
+                                  f"(a row-major 4x4 pose; a column-major or 3x4 export needs converting)")
+        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4):
+            raise DataFormatError(f"{path}: line {line}: the matrix's rotation block is not orthonormal (to 1e-4)")
+    if fmt.units == "mm":
+        M[:, :3, 3] *= 1e-3
+    unit = " (translations in millimetres, --units mm)" if fmt.units == "mm" else ""
+    return Dataset(path=path, kind="poses", poses={poses[0]: M}, sha256=_sha256(path), first_line=int(lines[0]),
+                   lines=lines, notes=notes + [f"{path}: {len(M)} row-major 4x4 matrices read as {poses[0]}{unit}"])
 
 
 def _first_of_repeats(path: str, columns: list, lines: np.ndarray, warnings: list) -> np.ndarray:

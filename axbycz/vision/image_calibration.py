@@ -90,8 +90,8 @@ def _image_hint(problem: str, cause: str | None, A, B) -> str | None:
         return None
     if cause.startswith("shift B"):
         return ("the images look shifted by one against the arm's poses (an image missing, a pose row too many "
-                "or a header row read as data): match them by name (image_names=, CLI --image-column) or fix "
-                "the rows")
+                "or a header row read as data): match them by name (Python image_names=, the command line "
+                "--image-column) or fix the rows")
     if cause.startswith("scale B"):
         return "the board's size looks off (the fit wants its points scaled): check the board's square size"
     if cause in ("invert A", "invert B") and problem in ("eye_in_hand", "eye_to_hand"):
@@ -163,9 +163,13 @@ def _match(A, C, obs: Observations, image_names, problem: str) -> tuple:
                          f"to; matched by name, file name or file name without extension)")
     order = obs.order if obs.order else obs.names
     if len(order) != len(A):
-        raise ValueError(f"{len(order)} images and {len(A)} poses of A: the poses are matched to the images in "
-                         f"order (one pose per image, including images where the board was not found), or by "
-                         f"name with image_names=")
+        from axbycz.findings import Finding, Fix
+        raise ValueError(Finding(
+            "{images} images and {poses} poses of A: the poses are matched to the images in order (one pose per "
+            "image, including images where the board was not found), or by name: {fix}", kind="refusal",
+            code="images-and-poses", images=len(order), poses=len(A),
+            fixes=(Fix("image_names", ..., python="image_names=[the image of each pose row]",
+                       cli="--image-column COLUMN (the poses file's column of image names)"),)))
     pos = {n: r for r, n in enumerate(order)}
     return A, C, [pos[im.name] for im in obs.images], "matched to the poses in image order"
 

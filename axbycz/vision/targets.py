@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,9 +20,17 @@ import numpy as np
 from axbycz.errors import DataFormatError
 
 __all__ = ["Board", "ImageCorners", "Observations", "detect", "read_corners", "write_corners", "parse_board",
-           "image_files"]
+           "image_files", "neighbour_boards", "shows", "DICTIONARIES"]
 
 KINDS = ("chessboard", "charuco", "circles")
+#: OpenCV's predefined ArUco dictionaries (cv2.aruco.DICT_*), the names a ChArUco board takes
+DICTIONARIES = tuple(f"DICT_{b}X{b}_{n}" for b in (4, 5, 6, 7) for n in (50, 100, 250, 1000)) + (
+    "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10", "DICT_APRILTAG_36h11",
+    "DICT_ARUCO_MIP_36h12")
+#: a square or spacing this long (m) is no calibration board's: a size in millimetres
+MAX_SQUARE_M = 1.0
+#: images :func:`detect` checks first: a board none of them shows is compared with its neighbours
+PROBE_IMAGES = 5
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 
 
@@ -45,6 +54,11 @@ class Board:
             raise ValueError(f"a board has at least 2 x 2 points, got {self.cols} x {self.rows}")
         if not (np.isfinite(self.square_m) and self.square_m > 0):
             raise ValueError(f"the board's square / spacing must be positive metres, got {self.square_m}")
+        if self.square_m >= MAX_SQUARE_M:
+            raise ValueError(f"a square / spacing of {self.square_m:g} m is no calibration board's: the size is in "
+                             f"metres ({self.square_m:g} mm is {self.square_m / 1000:g})")
+        if self.kind == "charuco" and self.dictionary not in DICTIONARIES:
+            raise ValueError(f"unknown ArUco dictionary {self.dictionary!r}; OpenCV's are {', '.join(DICTIONARIES)}")
         if self.kind == "charuco":
             if self.marker_m is None or not 0 < self.marker_m < self.square_m:
                 raise ValueError(f"a ChArUco board's marker side must be between 0 and the square side "
@@ -131,12 +145,23 @@ def parse_board(text: str) -> Board:
         if parts[0] == "charuco":
             if len(parts) < 4:
                 raise ValueError("a ChArUco board needs the marker side: charuco:COLSxROWS:SQUARE_M:MARKER_M")
-            return Board.charuco(cols, rows, size, float(parts[3]), *(parts[4:5] or ["DICT_4X4_50"]))
+            return Board.charuco(cols, rows, size, float(parts[3]),
+                                 *([_dictionary_name(d) for d in parts[4:5]] or ["DICT_4X4_50"]))
         if parts[0] == "circles":
             return Board.circles(cols, rows, size, asymmetric=parts[3:4] == ["asymmetric"])
         return Board.chessboard(cols, rows, size)
     except ValueError as e:
         raise ValueError(f"board {text!r}: {e}") from None
+
+
+def _dictionary_name(text: str) -> str:
+    """A dictionary as written in a board spec: OpenCV's name, any case, DICT_ optional."""
+    name = text.strip().upper()
+    name = name if name.startswith("DICT_") else "DICT_" + name
+    for known in DICTIONARIES:
+        if known.upper() == name:
+            return known
+    return text
 
 
 @dataclass(frozen=True)
@@ -311,9 +336,16 @@ def _detect_one(gray: np.ndarray, board: Board):
     return (ids.ravel().astype(int), corners.reshape(-1, 2).astype(float)), ""
 
 
-def detect(images, board: Board, names=None) -> Observations:
+def detect(images, board: Board, names=None, progress=None) -> Observations:
     """Find ``board`` in each image: a folder (its image files in natural order), a list of
-    files, or a list of arrays (gray or BGR); ``names`` for arrays (default ``image_<i>``)."""
+    files, or a list of arrays (gray or BGR); ``names`` for arrays (default ``image_<i>``);
+    ``progress(done, total)`` called after each image.
+
+    First a quick look (:func:`shows`) at the first PROBE_IMAGES images: where none shows the
+    board but one of its neighbours (:func:`neighbour_boards`: the next sizes, a ChArUco board's
+    other dictionaries) is in them, DataFormatError names that board before any detection (a
+    neighbour's size is never found on a board of another size: the detector needs every
+    corner)."""
     if isinstance(images, (str, os.PathLike)):
         images = image_files(os.fspath(images))
     images = list(images)
@@ -322,9 +354,12 @@ def detect(images, board: Board, names=None) -> Observations:
                  for i, im in enumerate(images)]
     if len(names) != len(images):
         raise ValueError(f"{len(names)} names for {len(images)} images")
+    first = [_gray(im, name) for im, name in zip(images[:PROBE_IMAGES], names[:PROBE_IMAGES])]
+    if first and not any(shows(g, board) for g in first):
+        _name_the_board(board, first, len(images))
     found, missing, size = [], [], None
-    for im, name in zip(images, names):
-        gray = _gray(im, name)
+    for k, (im, name) in enumerate(zip(images, names)):
+        gray = first[k] if k < len(first) else _gray(im, name)
         s = (gray.shape[1], gray.shape[0])
         if size is None:
             size = s
@@ -336,12 +371,71 @@ def detect(images, board: Board, names=None) -> Observations:
             missing.append((name, why))
         else:
             found.append(ImageCorners(name, *out))
+        if progress is not None:
+            progress(k + 1, len(images))
     notes = []
     if board.half_turn_ambiguous:
         notes.append(f"the board {board.spec()} looks the same after a half turn: its origin may be taken at "
                      f"the opposite corner in some images (a chessboard with cols + rows odd, e.g. 9x6, or an "
                      f"asymmetric circle grid avoids it)")
     return Observations(board, found, missing, size, notes, list(names))
+
+
+def neighbour_boards(board: Board) -> list:
+    """Boards a user may have meant: the sizes one row or column off (and transposed, for a
+    ChArUco board or a circle grid: a chessboard is found either way round), and for ChArUco the
+    same board with each other dictionary."""
+    out = []
+    for dc in (-1, 0, 1):
+        for dr in (-1, 0, 1):
+            for c, r in ((board.cols + dc, board.rows + dr), (board.rows + dr, board.cols + dc)):
+                if c < 2 or r < 2 or (c, r) == (board.cols, board.rows):
+                    continue
+                if board.kind == "chessboard" and (r, c) == (board.cols, board.rows):
+                    continue
+                b = dataclasses.replace(board, cols=c, rows=r)
+                if b not in out:
+                    out.append(b)
+    if board.kind == "charuco":
+        out += [dataclasses.replace(board, dictionary=d) for d in DICTIONARIES if d != board.dictionary]
+    return out
+
+
+def shows(gray: np.ndarray, board: Board) -> bool:
+    """``board`` is in the image (a quick look: at most 1000 px wide, no sub-pixel refinement)."""
+    import cv2
+
+    scale = min(1.0, 1000.0 / max(gray.shape))
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale < 1 else gray
+    if board.kind == "chessboard":
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+        return bool(cv2.findChessboardCorners(small, (int(board.cols), int(board.rows)), None, flags)[0])
+    if board.kind == "circles":
+        flags = cv2.CALIB_CB_ASYMMETRIC_GRID if board.asymmetric else cv2.CALIB_CB_SYMMETRIC_GRID
+        return bool(cv2.findCirclesGrid(small, (int(board.cols), int(board.rows)), flags=flags)[0])
+    _, ids, _, _ = cv2.aruco.CharucoDetector(board.cv_board()).detectBoard(small)
+    return ids is not None and len(ids) >= 4
+
+
+def _name_the_board(board: Board, grays: list, total: int) -> None:
+    """Raise DataFormatError naming the neighbour of ``board`` that ``grays`` (the first images,
+    none showing ``board``) show in the most of them, if any does."""
+    best, count = None, 0
+    for b in neighbour_boards(board):
+        n = sum(shows(g, b) for g in grays)
+        if n > count:
+            best, count = b, n
+            if n == len(grays):
+                break
+    if best is None:
+        return
+    from axbycz.findings import Finding, Fix
+    raise DataFormatError(Finding(
+        "the board {given} is in none of the first {k} of {total} images, but {found} is (in {count} of them): "
+        "{fix}", kind="refusal", code="wrong-board", given=board.spec(), k=len(grays), total=total,
+        found=best.spec(), count=count,
+        fixes=(Fix("board", best.spec(), python=f"board=parse_board({best.spec()!r})",
+                   cli=f"--board {best.spec()}"),)))
 
 
 def read_corners(path: str, board: Board, size: tuple | None = None) -> Observations:
