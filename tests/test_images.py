@@ -5,6 +5,7 @@ slow tests)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 
 import gtsam
@@ -470,7 +471,7 @@ def test_cli_from_corners_writes_result_and_exports(tmp_path, capsys):
     assert "plumb_bob" in text and "# 1-sigma of fx" in text
     # options that mean nothing here are refused, not ignored; a failed run leaves the result
     before = open(out).read()
-    for extra, msg in ((["--invert", "B"], "pose files"), (["--images", str(tmp_path)], "not both"),
+    for extra, msg in ((["--invert", "B"], "B is measured from the images"), (["--scale", "estimate"], "pose files"), (["--images", str(tmp_path)], "not both"),
                        (["--intrinsics", "fixed"], "needs --camera"), (["--image-size", "640"], "WIDTHxHEIGHT")):
         assert main(base + extra + ["--out", out]) == 2
         assert msg in capsys.readouterr().err
@@ -602,7 +603,7 @@ def test_mistakes_are_named_for_images():
     shifted = Observations(BOARD, obs.images[1:], [], obs.size, [], obs.order[1:])
     with pytest.raises(ImplausibleDataError, match="images look shifted by one against the arm's poses"):
         calibrate_from_observations(sc.A[:-1], shifted, camera=DEFAULT_CAMERA, intrinsics="fixed")
-    with pytest.raises(ImplausibleDataError, match="pass problem='eye_in_hand'"):
+    with pytest.raises(ImplausibleDataError, match=r"problem='eye_in_hand' \(CLI --mount eye_in_hand\)"):
         calibrate_from_observations(sc.A, obs, camera=DEFAULT_CAMERA, intrinsics="fixed", problem="eye_to_hand")
 
 
@@ -831,3 +832,31 @@ def test_pose_files_as_users_have_them(tmp_path, capsys):
     assert main(["hand-eye", "--images", folder, "--poses", str(tmp_path / "short.txt"), "--board", board]) == 2
     err = capsys.readouterr().err
     assert "15 images and 13 poses of A" in err and "--image-column COLUMN" in err and "image_names" not in err
+
+
+def test_an_inverted_arm_pose_is_never_answered_with_x_and_y_exchanged(tmp_path, capsys):
+    """Issue 33 item 2: the arm's poses inverted fit the images exactly as the other mount does,
+    with X and Y exchanged in meaning: the refusal names first the fix that keeps the mount
+    (--invert A, with X's offset), then the other mount; --invert A works with images."""
+    from axbycz.cli import main
+    from axbycz.io.pose_files import load_dataset, xyzq_from_matrix
+    from axbycz.io.samples import sample_path
+    from axbycz.io.truth_files import read_truth
+    folder = sample_path("images")
+    d = load_dataset(os.path.join(folder, "robot.csv"), poses=("A",), label_columns=("image",))
+    inv = tmp_path / "inverted.csv"
+    inv.write_text("image,A_x,A_y,A_z,A_qx,A_qy,A_qz,A_qw\n" + "".join(
+        n + "," + ",".join(repr(float(v)) for v in xyzq_from_matrix(T)) + "\n"
+        for n, T in zip(d.labels["image"], np.linalg.inv(d.poses["A"]))))
+    args = ["hand-eye", "--images", folder, "--poses", str(inv), "--board", "chessboard:9x6:0.025"]
+    assert main(args + ["--quiet"]) == 5
+    err = capsys.readouterr().err
+    first, second = err.index("--invert A"), err.index("--mount eye_to_hand")
+    assert first < second and "X, the camera, is then 78 mm from the flange" in err
+    out = tmp_path / "r.json"
+    assert main(args + ["--invert", "A", "--out", str(out)]) == 0
+    assert "A inverted as asked (--invert A)" in capsys.readouterr().out
+    truth, r = read_truth(os.path.join(folder, "truth.json")), json.loads(out.read_text())
+    assert np.linalg.norm(np.array(r["X"]["matrix"])[:3, 3] - truth["X"][:3, 3]) < 1e-3
+    assert main(args + ["--invert", "B"]) == 2
+    assert "B is measured from the images" in capsys.readouterr().err

@@ -10,9 +10,12 @@ Same report, result file, exit codes and output guards as the pose commands.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
+
+import numpy as np
 
 from axbycz.cli.common import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress, write_page
 
@@ -68,7 +71,10 @@ def _image_size(text: str | None):
 
 def _refuse_pose_options(args) -> None:
     """Options of the pose-file path that mean nothing here."""
-    for attr in ("invert", "scale", "stream", "noise", "guess_X", "guess_Y", "guess_Z",
+    if set(getattr(args, "invert", None) or []) - {"A", "C"}:
+        raise UsageError("--invert B: B is measured from the images; --invert A (or C) inverts the arms' poses, "
+                         "--mount the other mount")
+    for attr in ("scale", "stream", "noise", "guess_X", "guess_Y", "guess_Z",
                  "placement_column", "robot_column", "tool_column", "arm1", "arm2", "encoder_sigma"):
         if getattr(args, attr, None):
             raise UsageError(f"--{attr.replace('_', '-')} applies to pose files, not to a calibration from images")
@@ -137,6 +143,11 @@ def cmd_images(args, out=None) -> int:
     if size is not None and obs.size is None:
         obs.size = size
     names = list(ds.labels[column]) if column else None
+    for pose in dict.fromkeys(getattr(args, "invert", None) or []):
+        if pose not in ds.poses:
+            raise UsageError(f"--invert {pose}: the poses file has no {pose} (only {', '.join(ds.poses)})")
+        ds.poses[pose] = np.linalg.inv(ds.poses[pose])
+        ds.notes.append(f"{pose} inverted as asked (--invert {pose})")
     options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
                    outlier_alpha=args.outlier_alpha, check_plausibility=not args.no_plausibility)
     if args.noise_model is not None:
@@ -147,6 +158,8 @@ def cmd_images(args, out=None) -> int:
         result = calibrate_from_observations(ds.poses["A"], obs, problem=problem,
                                              C=ds.poses.get("C"), camera=args.camera,
                                              intrinsics=args.intrinsics, image_names=names, hold=hold, **options)
+    if ds.notes:
+        result = dataclasses.replace(result, notes=list(ds.notes) + list(result.notes))
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
     truth = None

@@ -95,14 +95,43 @@ def _image_hint(problem: str, cause: str | None, A, B) -> str | None:
     if cause.startswith("scale B"):
         return "the board's size looks off (the fit wants its points scaled): check the board's square size"
     if cause in ("invert A", "invert B") and problem in ("eye_in_hand", "eye_to_hand"):
-        other = "eye_to_hand" if problem == "eye_in_hand" else "eye_in_hand"
-        misfit = loop_misfit("AX=YB" if other == "eye_to_hand" else "AXB=Y", {"A": A, "B": B})
-        if misfit <= 1.0:
-            what = ("a fixed camera and the board on the flange" if other == "eye_to_hand"
-                    else "the camera on the flange and a fixed board")
-            return (f"the images fit {what}, not problem={problem!r}: pass problem={other!r} "
-                    f"(CLI --mount {other})")
+        return _mount_or_inverted_hint(problem, A, B)
     return None
+
+
+#: what X is in each mount (its translation is the offset a hint states)
+_X_MEANS = {"eye_in_hand": "the camera", "eye_to_hand": "the board"}
+
+
+def _mount_or_inverted_hint(problem: str, A, B) -> str | None:
+    """Where the arm's poses fit inverted or under the other mount: the two fit the images alike
+    (the other mount's loop is this one's with A inverted and X, Y exchanged), so only the set-up
+    tells.  The hint names both readings with the offset of X each gives, the one that keeps the
+    mount given first (an inverted A: ``--invert A``, Python ``np.linalg.inv(A)``), so that no
+    result is returned with X and Y exchanged in meaning unless the user says the mount."""
+    from axbycz.calibration import calibrate_axyb, robot_world
+    from axbycz.engine import loop_misfit
+
+    other = "eye_to_hand" if problem == "eye_in_hand" else "eye_in_hand"
+    fits = {}
+    for mount, arm in ((problem, np.linalg.inv(A)), (other, A)):
+        loop = "AXB=Y" if mount == "eye_in_hand" else "AX=YB"
+        if loop_misfit(loop, {"A": arm, "B": B}) <= 1.0:
+            call = robot_world if mount == "eye_in_hand" else calibrate_axyb
+            r = call(arm, B, method="linear", check_plausibility=False, robust=None)
+            fits[mount] = 1e3 * float(np.linalg.norm(r.X.translation()))
+    if not fits:
+        return None
+    said = {problem: f"A inverted (the flange's poses in the base given as the base in the flange): pass "
+                     f"np.linalg.inv(A) (CLI --invert A); X, {_X_MEANS[problem]}, is then {{mm:.0f}} mm from "
+                     f"the flange",
+            other: f"the other mount, {_X_MEANS[other]} on the flange: problem={other!r} (CLI --mount {other}); "
+                   f"X, {_X_MEANS[other]}, is then {{mm:.0f}} mm from the flange"}
+    readings = [said[m].format(mm=mm) for m, mm in fits.items()]
+    if len(readings) == 1:
+        return f"the images fit {readings[0]}"
+    return (f"the images fit either {readings[0]}, or {readings[1]}: the two fit alike, only the set-up tells "
+            f"which (you gave problem={problem!r})")
 
 
 def _resolve_camera(camera, intrinsics, obs: Observations, fix_k3: bool = False) -> tuple:
