@@ -119,7 +119,7 @@ def _mount_or_inverted_hint(problem: str, A, B) -> str | None:
         if loop_misfit(loop, {"A": arm, "B": B}) <= 1.0:
             call = robot_world if mount == "eye_in_hand" else calibrate_axyb
             r = call(arm, B, method="linear", check_plausibility=False, robust=None)
-            fits[mount] = 1e3 * float(np.linalg.norm(r.X.translation()))
+            fits[mount] = 1e3 * float(np.linalg.norm(r.estimates["X"].translation()))
     if not fits:
         return None
     said = {problem: f"A inverted (the flange's poses in the base given as the base in the flange): pass "
