@@ -22,9 +22,9 @@ __all__ = [
     "propagated_noise_models", "whitened_batch_factor",
 ]
 from axbycz.factors.kinematic import kinematic_loop_factor, with_kinematic_poses  # noqa: E402
-from axbycz.factors.serialize import FactorDescription, build, describe, load_graph, save_graph  # noqa: E402
+from axbycz.factors.serialize import FactorDescription, build, describe, load_graph, rekey, save_graph  # noqa: E402
 
-__all__ += ["kinematic_loop_factor", "with_kinematic_poses", "FactorDescription", "describe", "build", "save_graph",
+__all__ += ["kinematic_loop_factor", "with_kinematic_poses", "FactorDescription", "describe", "build", "rekey", "save_graph",
             "load_graph"]
 from axbycz.factors.reprojection import (CHAINS, INTRINSICS, project, reprojection_error,  # noqa: E402
                                          reprojection_factor)

@@ -860,3 +860,28 @@ def test_an_inverted_arm_pose_is_never_answered_with_x_and_y_exchanged(tmp_path,
     assert np.linalg.norm(np.array(r["X"]["matrix"])[:3, 3] - truth["X"][:3, 3]) < 1e-3
     assert main(args + ["--invert", "B"]) == 2
     assert "B is measured from the images" in capsys.readouterr().err
+
+
+def test_reprojection_factors_travel_in_graph_files(tmp_path):
+    """A graph of reprojection factors (intrinsics a variable, or fixed; a robust pixel noise)
+    saved as plain data and loaded back: the same error at the same values."""
+    from axbycz.factors import load_graph, save_graph
+    rng = np.random.default_rng(3)
+    sc = image_scenario(3, rng, problem="eye_in_hand")
+    obs = projected_corners(BOARD, DEFAULT_CAMERA, sc.B)
+    P, uv = obs.points(0), obs.images[0].uv + 0.3
+    kx, ky, ka, kk = (gtsam.symbol(c, 0) for c in "xyak")
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.345),
+                                            gtsam.noiseModel.Isotropic.Sigma(2 * len(P), 0.3))
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(reprojection_factor("eye_in_hand", {"X": kx, "Y": ky, "A": ka}, {}, P, uv, robust, kk))
+    graph.add(reprojection_factor("eye_in_hand", {"X": kx, "Y": ky}, {"A": gtsam.Pose3(sc.A[0])}, P, uv,
+                                  gtsam.noiseModel.Unit.Create(2 * len(P)), K9))
+    v = gtsam.Values()
+    for k, T in ((kx, sc.truth["X"]), (ky, sc.truth["Y"]), (ka, sc.A[0])):
+        v.insert(k, gtsam.Pose3(T))
+    v.insert(kk, K9)
+    save_graph(str(tmp_path / "pixels.graph"), graph, v)
+    g2, v2 = load_graph(str(tmp_path / "pixels.graph"))
+    for i in range(2):
+        assert g2.at(i).error(v2) == pytest.approx(graph.at(i).error(v), rel=1e-12)

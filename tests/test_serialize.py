@@ -104,5 +104,103 @@ def test_save_graph_refuses_what_it_cannot_write_and_load_graph_what_it_did_not(
         load_graph(str(path))
     other = tmp_path / "o.pkl"
     other.write_bytes(pickle.dumps({"something": 1}))
-    with pytest.raises(ValueError, match="not a graph file"):
+    with pytest.raises(ValueError, match="not a graph file of save_graph but a pickle"):
         load_graph(str(other))
+
+
+class _Boom:
+    """A pickle that runs code when loaded (writes a file)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def test_load_graph_runs_no_code_and_refuses_tampered_files(tmp_path):
+    """Issue 36 item 5: the file is plain data read without pickles; a crafted pickle is refused
+    unread (its code never runs), and every field of a tampered file is checked with an error
+    naming it."""
+    import io
+    import json
+    import zipfile
+    evil, touched = tmp_path / "evil.graph", tmp_path / "touched"
+    evil.write_bytes(pickle.dumps({"format": "axbycz-graph", "version": 1, "x": _Boom(str(touched))}))
+    with pytest.raises(ValueError, match="a pickle runs code when loaded"):
+        load_graph(str(evil))
+    assert not touched.exists()
+    _, m, values = _data()
+    graph = gtsam.NonlinearFactorGraph()
+    for f in _factors(m).values():
+        graph.add(f)
+    good = tmp_path / "g.graph"
+    save_graph(str(good), graph, values)
+    assert zipfile.ZipFile(good).testzip() is None
+    with np.load(good, allow_pickle=False) as z:
+        files = {k: z[k] for k in z.files}
+    meta = json.loads(str(files["meta"]))
+
+    def tampered(edit):
+        doc = json.loads(json.dumps(meta))
+        arrays = dict(files)
+        edit(doc, arrays)
+        arrays["meta"] = np.array(json.dumps(doc))
+        path = tmp_path / "t.graph"
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        path.write_bytes(buf.getvalue())
+        return str(path)
+    cases = [
+        (lambda d, a: d["factors"][0].update(kind="exec"), "factor entry 0: kind must be one of"),
+        (lambda d, a: d["factors"][0].update(keys=["x"]), "keys must be a list of non-negative integers"),
+        (lambda d, a: d["factors"][0]["model"].update(left=["A", "Q"]), "factor entry 0"),
+        (lambda d, a: d["factors"][0]["noise"].update(type="Eval"), "unknown noise model type 'Eval'"),
+        (lambda d, a: d["factors"][0]["measured"].update(A="nope"), "measured A: no finite array"),
+        (lambda d, a: a.update({d["factors"][2]["measured"]["A"]: np.full((8, 4, 4), np.nan)}), "no finite array"),
+        (lambda d, a: d.update(version=99), "not a graph file of save_graph"),
+        (lambda d, a: a.update(gtsam=np.array("22 serialization::archive garbage")), "GTSAM could not read"),
+    ]
+    for edit, message in cases:
+        with pytest.raises(ValueError, match=message):
+            load_graph(tampered(edit))
+    obj = tmp_path / "obj.graph"
+    with open(obj, "wb") as f:
+        np.savez(f, meta=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(ValueError, match="not a graph file"):
+        load_graph(str(obj))
+
+
+def test_foreign_factors_skipped_on_request_isam2_saved_and_graphs_rekeyed(tmp_path):
+    from axbycz.factors import rekey
+    p, m, values = _data(12, 2)
+    fs = _factors(m)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(fs["whitened"])
+    graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1), [KEYS[0]], lambda this, v, H: np.zeros(1)))
+    graph.add(gtsam.PriorFactorPose3(KEYS[0], gtsam.Pose3(p.truth["X"]), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+    path = tmp_path / "g.graph"
+    with pytest.raises(TypeError, match=r"factor 1: .*skip_foreign=True"):
+        save_graph(str(path), graph, values)
+    save_graph(str(path), graph, values, skip_foreign=True)
+    g2, _ = load_graph(str(path))
+    assert g2.size() == 2
+    with np.load(path, allow_pickle=False) as z:
+        import json
+        assert json.loads(str(z["meta"]))["skipped"] == [{"index": 1, "why": "a CustomFactor that is not axbycz's"}]
+    isam = gtsam.ISAM2()
+    clean = gtsam.NonlinearFactorGraph()
+    clean.add(fs["whitened"])
+    clean.add(graph.at(2))
+    isam.update(clean, values)
+    save_graph(str(path), isam)
+    g3, v3 = load_graph(str(path))
+    assert g3.size() == 2 and v3.size() == 3
+    assert g3.error(v3) == pytest.approx(clean.error(isam.calculateEstimate()), rel=1e-12)
+    new = [gtsam.symbol(c, 7) for c in "xyz"]
+    moved = rekey(clean, dict(zip(KEYS, new)))
+    v4 = gtsam.Values()
+    for old, k in zip(KEYS, new):
+        v4.insert(k, values.atPose3(old))
+    assert [list(moved.at(i).keys()) for i in range(2)] == [new, [new[0]]]
+    assert moved.error(v4) == pytest.approx(clean.error(values), rel=1e-14)
