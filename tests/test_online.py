@@ -165,21 +165,30 @@ def test_online_options_are_checked_when_made(kw, error, message):
         OnlineCalibration(**kw)
 
 
-def test_estimates_are_cheap_and_lag_a_partial_chunk_until_flush():
-    """.estimates reads ISAM2 (no factor made): measurements waiting for a full chunk are not in
-    it until flush(), after which it changes; reading it never changes what ISAM2 holds."""
-    p, m = _data(130, 5)
-    oc = OnlineCalibration(cov_A=COV, cov_B=COV, cov_C=COV, chunk=50)
+def test_estimates_cover_every_measurement_added_and_pending_is_public():
+    """Issue 36 item 4: measurements waiting for a full chunk (``pending``, at most chunk - 1)
+    are counted in ``.estimates`` and ``.covariance`` by one Gauss-Newton step: within 0.1 sigma
+    of the batch of all N after any add, the sigmas within 2%; reading them changes nothing in
+    ISAM2; flush() puts the pending ones in."""
+    p, m = _data(150, 5)
+    kw = dict(cov_A=COV, cov_B=COV, cov_C=COV)
+    oc = OnlineCalibration(**kw, chunk=50)
     oc.add(m["A"][:100], m["B"][:100], m["C"][:100])
-    before = oc.estimates
-    for i in range(100, 130):
+    assert oc.pending == 0
+    for i in range(100, 149):
         oc.add(m["A"][i], m["B"][i], m["C"][i])
-        oc.estimates
-    same = oc.estimates
-    assert all(np.array_equal(before[k].matrix(), same[k].matrix()) for k in "XYZ")
+        assert oc.pending == i + 1 - 100
+        if i in (100, 117, 148):
+            n_in = oc._solver.n_in
+            est = oc.estimates
+            batch = axbycz.calibrate(m["A"][:i + 1], m["B"][:i + 1], m["C"][:i + 1], **kw)
+            for k in "XYZ":
+                assert _sigma_distance(est[k], batch.estimates[k], batch.covariance(k)) < 0.1, (i, k)
+                np.testing.assert_allclose(np.sqrt(np.diag(oc.covariance(k))),
+                                           np.sqrt(np.diag(batch.covariance(k))), rtol=0.02)
+            assert oc._solver.n_in == n_in
+    before = oc.estimates
     oc.flush()
-    after = oc.estimates
-    assert any(not np.allclose(same[k].matrix(), after[k].matrix(), atol=1e-12) for k in "XYZ")
-    batch = axbycz.calibrate(m["A"][:130], m["B"][:130], m["C"][:130], cov_A=COV, cov_B=COV, cov_C=COV)
+    assert oc.pending == 0
     for k in "XYZ":
-        assert _sigma_distance(after[k], batch.estimates[k], batch.covariance(k)) < 0.05
+        assert _sigma_distance(oc.estimates[k], before[k], oc.covariance(k)) < 0.05

@@ -10,7 +10,7 @@ import gtsam
 import numpy as np
 
 from axbycz.engine.graph import read_estimates
-from axbycz.factors.loop import LoopModel
+from axbycz.factors.loop import SCALE, LoopModel
 
 __all__ = ["IncrementalSolver"]
 
@@ -36,6 +36,8 @@ class IncrementalSolver:
         self.factors = [(i, f, l) for i, (f, l) in zip(idx, spans)]
         ends = [l for _, _, l in self.summaries + self.factors]
         self.n_in = max(ends, default=0)
+        #: counts ISAM2's updates: what is computed from its estimate holds while it stands
+        self.version = 0
 
     def estimate(self) -> dict:
         """The current estimate: name -> gtsam.Pose3 (and SCALE -> float when estimated)."""
@@ -44,12 +46,14 @@ class IncrementalSolver:
     def add(self, graph: gtsam.NonlinearFactorGraph, spans: list) -> None:
         """Chunk factors ``graph`` (one per span of ``spans``, newer than every factor in)."""
         res = self._isam.update(graph, gtsam.Values())
+        self.version += 1
         self.factors += [(i, f, l) for i, (f, l) in zip(res.getNewFactorsIndices(), spans)]
         self.n_in = max(self.n_in, max((l for _, l in spans), default=0))
 
     def replace_chunks(self, graph: gtsam.NonlinearFactorGraph) -> None:
         """Every chunk factor replaced by the one of ``graph`` in the same order (re-weighted)."""
         res = self._isam.update(graph, gtsam.Values(), [idx for idx, _, _ in self.factors])
+        self.version += 1
         self.factors = [(i, f, l) for i, (_, f, l) in zip(res.getNewFactorsIndices(), self.factors)]
 
     def compact(self, entries: list) -> None:
@@ -66,6 +70,7 @@ class IncrementalSolver:
         summary = gtsam.NonlinearFactorGraph()
         summary.push_back(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
         res = self._isam.update(summary, gtsam.Values(), [idx for idx, _, _ in old])
+        self.version += 1
         first = min(f for _, f, _ in old)
         self.summaries = [(res.getNewFactorsIndices()[0], first, entries[-1][2])]
         self.factors = [e for e in self.factors if e not in entries]
@@ -74,6 +79,24 @@ class IncrementalSolver:
         """(6, 6) marginal covariance of unknown ``name`` (GTSAM's Pose3 tangent at the estimate,
         right perturbation, rotation first)."""
         return np.asarray(self._isam.marginalCovariance(self.keys[name]))
+
+    def stepped(self, factor, names: tuple) -> tuple:
+        """(estimate, joint covariance of ``names``) with ``factor`` (measurements not in ISAM2 yet,
+        on the variables ``names`` in that order) counted too: one Gauss-Newton step from ISAM2's
+        estimate, on ISAM2's joint information of ``names`` plus the factor's at that estimate
+        (the exact optimum of the quadratic model both make)."""
+        values = self._isam.calculateEstimate()
+        A, b = factor.linearize(values).jacobian()
+        H = self.joint_information(names) + A.T @ A
+        delta = np.linalg.solve(H, A.T @ b)
+        step = gtsam.VectorValues()
+        off = 0
+        for name in names:
+            dim = 1 if name == SCALE else 6
+            step.insert(self.keys[name], delta[off:off + dim])
+            off += dim
+        H_inv = np.linalg.inv(H)
+        return read_estimates(values.retract(step), self.keys, self.model), 0.5 * (H_inv + H_inv.T)
 
     def joint_information(self, names: tuple) -> np.ndarray:
         """Joint information of the variables ``names`` (their marginal covariance's inverse)."""

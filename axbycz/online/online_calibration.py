@@ -37,8 +37,9 @@ Design
 * :meth:`OnlineCalibration.result` gives the full CalibrationResult: calibrate() on all the
   data from the current estimate (so it is within convergence tolerance of the batch
   result on the same data); :attr:`estimates`, :meth:`covariance` and :meth:`sigmas_deg_mm`
-  are ISAM2's current ones over the measurements in it (a partial chunk waits: :meth:`flush`
-  puts it in), cheap enough to read after every add.
+  cover every measurement added: ISAM2's, with the :attr:`pending` ones (waiting for their
+  chunk to fill; :meth:`flush` puts them in) counted by one Gauss-Newton step, cheap enough to
+  read after every add.
 
 The parts, each a module of axbycz.online tested alone: the buffer and the readiness schedule
 (``buffer``), the incremental solver (``incremental``: ISAM2, its chunk factors and summary),
@@ -164,6 +165,7 @@ class OnlineCalibration(PoseEstimates):
         self._epoch_n = 0
         self._noise: NoiseSummary | None = None     # the noise the weights are at
         self._pending: _Rebuild | None = None      # an epoch's rebuild of ISAM2, a chunk per add
+        self._stepped: tuple | None = None         # _with_pending's last answer, with what it holds for
         self._maintenance = False          # the last flush's re-weighting check and compaction are due
         self.last_result: CalibrationResult | None = None
 
@@ -445,12 +447,33 @@ class OnlineCalibration(PoseEstimates):
                 f"{self.problem}: not ready: {self.n} measurement(s), at least {self._readiness.least} needed", [])
 
     @property
+    def pending(self) -> int:
+        """Measurements added and not yet in ISAM2's factors (every one, while not ready; then at
+        most ``chunk - 1``: a full chunk goes in at the add that fills it).  :attr:`estimates`,
+        :meth:`covariance` and :meth:`information` count them all the same."""
+        return self.n if self._solver is None else self.n - self._solver.n_in
+
+    def _with_pending(self) -> tuple:
+        """(estimate, joint covariance of the parameters or None) over every measurement added:
+        ISAM2's, and where some are pending, one Gauss-Newton step with their factor at the
+        current weights (IncrementalSolver.stepped); kept until the next add or ISAM2 update."""
+        assert self._solver is not None
+        key = (self.n, id(self._solver), self._solver.version)
+        if self._stepped is None or self._stepped[0] != key:
+            if self.pending == 0:
+                self._stepped = (key, self._current(), None)
+            else:
+                factor = self._chunk_factor(self._solver.n_in, self.n, self._current())
+                self._stepped = (key, *self._solver.stepped(factor, self._names))
+        return self._stepped[1], self._stepped[2]
+
+    @property
     def estimates(self) -> dict:
-        """ISAM2's current estimate (name -> gtsam.Pose3, and SCALE -> float when estimated)
-        over the measurements in ISAM2 (a partial chunk waits until full or :meth:`flush`);
-        DegenerateDataError while not ready."""
+        """The current estimate over every measurement added (name -> gtsam.Pose3, and SCALE ->
+        float when estimated): ISAM2's, the :attr:`pending` measurements counted by one
+        Gauss-Newton step; DegenerateDataError while not ready."""
         self._require_ready()
-        return self._current()
+        return self._with_pending()[0]
 
     @property
     def noise(self) -> NoiseSummary:
@@ -462,22 +485,28 @@ class OnlineCalibration(PoseEstimates):
         return self._noise
 
     def covariance(self, name: str) -> np.ndarray:
-        """ISAM2's current marginal covariance of unknown ``name`` (6x6, GTSAM Pose3 tangent at
+        """The current marginal covariance of unknown ``name`` over every measurement added (ISAM2's,
+        the pending ones counted as in :attr:`estimates`; 6x6, GTSAM Pose3 tangent at
         the estimate, right perturbation, rotation rad first, then translation m)."""
         self._require_ready()
         assert self._solver is not None
         if name not in self.keys:
             raise KeyError(f"{self.problem} has no unknown {name!r}; unknowns are {tuple(self.keys)}")
-        return self._solver.marginal_covariance(name)
+        cov = self._with_pending()[1]
+        if cov is None:
+            return self._solver.marginal_covariance(name)
+        i = 6 * list(self._names).index(name)
+        return cov[i:i + 6, i:i + 6]
 
     def information(self) -> np.ndarray:
         """ISAM2's current joint information of the estimated parameters (the unknowns' 6
         columns each in ``model.unknowns`` order, then the scale when estimated): the inverse
-        of their joint marginal covariance, over the measurements in ISAM2 (what a planner
+        of their joint marginal covariance, over every measurement added (what a planner
         starts from: axbycz.planning.planner.next_best)."""
         self._require_ready()
         assert self._solver is not None
-        return self._solver.joint_information(self._names)
+        cov = self._with_pending()[1]
+        return self._solver.joint_information(self._names) if cov is None else np.linalg.inv(cov)
 
     @property
     def drift(self) -> Finding | None:
@@ -486,7 +515,7 @@ class OnlineCalibration(PoseEstimates):
         while not ready)."""
         if self.reference is None or self._solver is None:
             return None
-        return drift(self.reference, self._current(), self.covariance, self.drift_alpha)[1]
+        return drift(self.reference, self.estimates, self.covariance, self.drift_alpha)[1]
 
     @blas_limited
     def result(self) -> CalibrationResult:
