@@ -493,3 +493,37 @@ def test_stream_options_combine_scale_guess_and_given_offsets():
     for kw in ({"guess": guess}, {"time_offset": None}, {"time_offset": {"A": 0.023, "C": -0.017}}):
         r = calibrate_streams(sim.streams, scale="estimate", **kw)
         assert r.scale is not None and abs(r.scale - 1) < 0.1, (kw, r.scale)
+
+
+def test_body_velocities_are_a_smoothing_derivative():
+    """Issue 36 item 3: exact on a constant twist; on noisy samples several times less noisy
+    than the one-sample difference (about sqrt(2) / sqrt(12 / 6^3) = 6x by its stated sigma)."""
+    from axbycz.streams.pose_streams import body_velocities
+    from axbycz.sim.noise import gaussian_noise
+    twist = np.array([0.3, -0.2, 0.5, 0.1, 0.05, -0.2])
+    h = 1 / 125
+    stamps = np.arange(0, 2, h)
+    poses = np.array([gtsam.Pose3.Expmap(twist * s).matrix() for s in stamps])
+    t = np.linspace(0.1, 1.9, 37)
+    np.testing.assert_allclose(body_velocities(Stream(stamps, poses), t), np.tile(twist, (len(t), 1)), atol=1e-9)
+    rng = np.random.default_rng(0)
+    noisy = Stream(stamps, gaussian_noise(poses, isotropic_covariance(1e-4, 1e-4), rng))
+    err_smooth = body_velocities(noisy, t) - twist
+    err_secant = interpolate(noisy, t, 1.0)[1] - twist
+    assert np.sqrt(np.mean(err_secant ** 2)) > 3 * np.sqrt(np.mean(err_smooth ** 2))
+
+
+@pytest.mark.slow
+def test_time_offset_sigmas_hold_over_seeds():
+    """Issue 36 item 2 for the offset: z-scores of a 35 ms offset over 40 simulated recordings
+    (a 125 Hz robot with 0.02 deg / 0.1 mm noise, a 30 Hz camera with 0.1 deg / 0.5 mm) with
+    RMS in [0.85, 1.15] and mean within +-0.3 (with one-sample velocities the RMS was 1.45)."""
+    cov = lambda r, t: np.diag([np.radians(r) ** 2] * 3 + [(1e-3 * t) ** 2] * 3)     # noqa: E731
+    z = []
+    for seed in range(40):
+        sim = simulate_streams(20.0, seed=seed, problem="AX=YB", offsets={"A": 0.035}, cov_robot=cov(0.02, 0.1),
+                               cov_sensor=cov(0.1, 0.5))
+        v = calibrate_streams(sim.streams).time_offsets["A"]
+        z.append((v["value"] - 0.035) / v["sigma"])
+    z = np.array(z)
+    assert 0.85 <= np.sqrt(np.mean(z ** 2)) <= 1.15 and abs(z.mean()) <= 0.3, (np.sqrt(np.mean(z ** 2)), z.mean())

@@ -289,6 +289,44 @@ def interpolate(stream: Stream, t: np.ndarray, max_gap: float) -> tuple:
     return poses, vel, valid
 
 
+#: samples each side of the time a velocity is taken at (body_velocities)
+VELOCITY_HALF_WINDOW = 3
+
+
+def body_velocities(stream: Stream, t: np.ndarray, poses: np.ndarray | None = None,
+                    half_window: int = VELOCITY_HALF_WINDOW) -> np.ndarray:
+    """(K, 6) body velocities of ``stream`` at times ``t`` (its own clock; rotation rad/s, then
+    translation m/s, GTSAM's tangent order), for the time-shifted factors (``M Exp(-d v)``).
+
+    A smoothing derivative: the ``2 half_window`` samples nearest each time, as tangents at the
+    pose there (``poses``, default the stream interpolated at ``t``: ``xi_j = Log(T^-1 T_j)``),
+    fitted by least squares with ``v dt + a dt^2 / 2`` (dt = t_j - t).  Its error: for pose
+    noise sigma per sample (white) and sample period h, each component's sigma is about
+    ``sigma / h * sqrt(12 / m^3)`` with m = 2 half_window samples (0.2 sigma / h at m = 6, where a
+    one-sample difference has sqrt(2) sigma / h), and its bias is the trajectory's third
+    derivative times (m h)^2 / 40 or so, far below the noise for a robot's smooth motion at its
+    controller rate; a one-sample difference's noise in v attenuates a fitted time offset
+    (errors in the regressor), which the smoothing removes."""
+    from axbycz.factors.lie import se3_log
+    from axbycz.factors.measurements import rigid_inverses
+
+    t = np.asarray(t, dtype=float)
+    n = len(stream.stamps)
+    m = min(2 * int(half_window), n)
+    if poses is None:
+        poses = interpolate(stream, t, np.inf)[0]
+    first = np.clip(np.searchsorted(stream.stamps, t) - m // 2, 0, n - m)
+    idx = first[:, None] + np.arange(m)[None, :]                         # (K, m) samples around each t
+    dt = stream.stamps[idx] - t[:, None]
+    rel = np.einsum("kij,kmjl->kmil", rigid_inverses(poses), stream.poses[idx])
+    xi = se3_log(rel.reshape(-1, 4, 4)).reshape(len(t), m, 6)
+    design = np.stack([dt, 0.5 * dt ** 2], axis=2) if m >= 3 else dt[:, :, None]
+    # the normal equations of every time at once: (D^T D) c = D^T xi, D (m, 2) or (m, 1)
+    DtD = np.einsum("kmi,kmj->kij", design, design)
+    Dtx = np.einsum("kmi,kmc->kic", design, xi)
+    return np.linalg.solve(DtD, Dtx)[:, 0, :]
+
+
 @dataclass
 class Synchronized:
     """Measurements on the sensor clock: ``arrays`` name -> (N, 4, 4), ``stamps`` (N,) sensor
@@ -320,8 +358,9 @@ def synchronize(streams: dict, reference: str = "B", offsets: dict | None = None
     for name, s in streams.items():
         if name == reference:
             continue
-        poses, vel, valid = interpolate(s, ref.stamps - offsets.get(name, 0.0), max_gap_periods * s.period)
-        arrays[name], vels[name] = poses, vel
+        t = ref.stamps - offsets.get(name, 0.0)
+        poses, _, valid = interpolate(s, t, max_gap_periods * s.period)
+        arrays[name], vels[name] = poses, body_velocities(s, t, poses)
         dropped[name] = int(np.sum(~valid))
         keep &= valid
     if not keep.any():
