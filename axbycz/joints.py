@@ -175,6 +175,11 @@ def calibrate_joints(q1, B, q2, arm1, arm2, *, encoder_sigma, encoder_sigma2=Non
     """
     if mode not in ENCODER_MODES:
         raise ValueError(f"mode must be one of {ENCODER_MODES}, got {mode!r}")
+    given = [k for k in ("cov_A", "cov_C") if k in options]
+    if given:
+        raise ValueError(f"{', '.join(given)}: calibrate_joints computes the flange poses' noise from the joint "
+                         f"readings (encoder_sigma, encoder_sigma2; the arms' accuracy: kinematic_sigma); "
+                         f"give those instead")
     arm1, arm2 = _as_arm(arm1, "arm1"), _as_arm(arm2, "arm2")
     if limits not in LIMIT_POLICIES:
         raise ValueError(f"limits must be one of {LIMIT_POLICIES}, got {limits!r}")

@@ -1,4 +1,5 @@
-"""Write docs/api.md, the API reference, from the public names' signatures and docstrings.
+"""Write docs/api.md, the API reference, from the public names' signatures and docstrings, and
+docs/options.md, the option contract (axbycz.engine.option_contract).
 
     python docs/api_reference.py            # rewrite docs/api.md
     python docs/api_reference.py --check    # exit 1 if docs/api.md is not what the code says
@@ -65,16 +66,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true")
     args = ap.parse_args(argv)
-    text = reference()
+    from axbycz.engine.option_contract import markdown
+    pages = {OUT: reference(), os.path.join(os.path.dirname(OUT), "options.md"): markdown()}
     if args.check:
-        with open(OUT) as f:
-            current = f.read()
-        if current != text:
-            print(f"{OUT} is out of date: run python docs/api_reference.py", file=sys.stderr)
-            return 1
-        return 0
-    with open(OUT, "w") as f:
-        f.write(text)
+        stale = [p for p, text in pages.items() if not os.path.exists(p) or open(p).read() != text]
+        for p in stale:
+            print(f"{p} is out of date: run python docs/api_reference.py", file=sys.stderr)
+        return 1 if stale else 0
+    for p, text in pages.items():
+        with open(p, "w") as f:
+            f.write(text)
     return 0
 
 

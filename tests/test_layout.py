@@ -22,7 +22,7 @@ ENGINE_GROUPS = [
     {"stats", "threads", "linear", "graph", "optimizer", "residuals", "marginals", "shared_errors",
      "correspondence"},
     {"validation", "metrics", "reml", "noise_estimation", "observability", "bounds", "mistakes", "initialization"},
-    {"params", "constraints", "problems", "request"},
+    {"params", "constraints", "problems", "request", "option_contract"},
     {"inputs", "fit", "covariance", "checks", "judgement", "fit_findings", "pipeline", "blocks", "groups",
      "__init__"},
 ]

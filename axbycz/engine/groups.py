@@ -55,6 +55,10 @@ def calibrate_groups(A, B, C, *, placement=None, robot=None, tool=None, **kwargs
     if kwargs.get("method") == "fixed":
         raise ValueError(f"method='fixed' holds one set of unknowns at the guess; with {grouping}= groups it is not "
                          f"supported: evaluate each group's records on their own")
+    if kwargs.get("method") == "linear":
+        raise ValueError(f"method='linear' solves one set of unknowns in closed form; with {grouping}= groups the "
+                         f"shared unknowns are estimated jointly by maximum likelihood (method='mle'), or calibrate "
+                         f"each group's records on their own")
     grouped = GROUPINGS[grouping]
     options = {k: v for k, v in kwargs.items() if k not in ("cov_A", "cov_B", "cov_C", "guess", "robust", "method",
                                                            "params", "scale")}

@@ -241,6 +241,7 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     given_camera = camera is not None
     if board is not None and board != obs.board:
         raise ValueError(f"board {board.spec()} is not the observations' board {obs.board.spec()}")
+    _refuse_pose_only(options)
     fields = {f.name for f in dataclasses.fields(CalibrationParams)}
     p = resolve_params(params, {k: v for k, v in options.items() if k in fields})
     refuse_constraints(p, "a calibration from images")
@@ -257,6 +258,25 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     stage = _pose_stage(problem, obs, camera, A, C, rows, options, params, notes)
     pix = pixel_stage(stage, obs, camera, intrinsics, options, rows, p.outlier_alpha, hold, p.max_iterations)
     return _result(stage, pix, obs, camera, intrinsics, p.outlier_alpha, notes)
+
+
+#: options of the pose calls that a calibration from images cannot take: (option, the value it
+#: may have) -> why (axbycz.engine.option_contract)
+IMAGE_REFUSALS = {
+    "method": ("mle", "the fit on the pixels is maximum likelihood (the linear and fixed methods are the pose "
+                      "calls')"),
+    "scale": (None, "the board's size gives the scale (a wrong square size is named by its own test)"),
+    "noise_model": (None, "B's noise comes from the corners (each image's PnP covariance), not from a model"),
+    "cov_B": (None, "B is measured from the images, its noise from the corners"),
+    "covariance": ("auto", "the pixel fit reports its model covariance (the pose stage's sandwich or HAC would "
+                           "not describe it)"),
+}
+
+
+def _refuse_pose_only(options: dict) -> None:
+    for name, (allowed, why) in IMAGE_REFUSALS.items():
+        if name in options and options[name] != allowed and not (name == "covariance" and options[name] == "model"):
+            raise ValueError(f"{name}={options[name]!r}: a calibration from images takes no {name}: {why}")
 
 
 def _missing_notes(obs: Observations) -> list:
