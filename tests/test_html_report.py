@@ -131,3 +131,13 @@ def test_page_in_a_browser(two_arm_page, tmp_path):
     assert turned > 0.002, "the 3D view does not turn"
     elsewhere = shots[0.7][:y] == shots[2.2][:y]
     assert elsewhere.all(), "only the 3D view changes with its angle"
+
+
+def test_the_page_of_a_command_says_its_fixes_as_flags(tmp_path):
+    """A warning's fix on a page written by the command line is its flag, not a keyword."""
+    data, _ = demo_files("default")
+    page = tmp_path / "p.html"
+    assert main(["calibrate", data, "--quiet", "--noise", "low", "--report", str(page)]) == 0
+    text = page.read_text()
+    assert "Check:" in text and "--" in text.split("Check:")[1].split("</p>")[0]
+    assert "cov_A=" not in text and "noise='estimate'" not in text

@@ -275,7 +275,7 @@ def cmd_calibrate(args, out=None) -> int:
     data = result_to_dict(result, input_sha256=ds.sha256, n_measurements=len(ds), version=axbycz.__version__,
                           extra=extra, lines=lines)
     emit_result(args, data, fmt, report_to)
-    write_page(args, data, ds.poses if ds.kind == "poses" else {"B": ds.poses["B"]}, report_to)
+    write_page(args, data, ds.poses if ds.kind == "poses" else {"B": ds.poses["B"]}, report_to, result=result)
     if args.plot:
         from axbycz.report.plots import plot_residuals
         plot_residuals(result, args.plot, lines=lines)

@@ -151,13 +151,20 @@ def emit_result(args, data: dict, fmt: str, out) -> None:
         sys.stdout.write(dumps_result(data, fmt))
 
 
-def write_page(args, data: dict, poses: dict | None, out, corners: dict | None = None) -> None:
+def write_page(args, data: dict, poses: dict | None, out, corners: dict | None = None, result=None) -> None:
     """With --report: the result ``data`` as an HTML page (axbycz.report.html_report), written
-    atomically after the result file."""
+    atomically after the result file; the findings of ``result`` in the command line's words
+    (flags, not keyword arguments)."""
     if not getattr(args, "report", None):
         return
+    from axbycz.findings import in_words
     from axbycz.io.pose_files import write_atomic
     from axbycz.report.html_report import html_report
+    if result is not None:
+        data = dict(data, warnings=[in_words(w, "cli") for w in result.warnings],
+                    notes=[in_words(n, "cli") for n in result.notes])
+        if (data.get("verdict") or {}).get("first_warning") and result.warnings:
+            data["verdict"] = dict(data["verdict"], first_warning=in_words(result.warnings[0], "cli"))
     write_atomic(args.report, html_report(data, poses, corners=corners))
     if not args.quiet:
         print(f"HTML report written to {args.report}", file=out)

@@ -178,7 +178,7 @@ def cmd_images(args, out=None) -> int:
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)
     emit_result(args, data, fmt, report_to)
     from axbycz.report.html_report import worst_images
-    write_page(args, data, {"A": ds.poses["A"]}, report_to, corners=worst_images(result, obs))
+    write_page(args, data, {"A": ds.poses["A"]}, report_to, corners=worst_images(result, obs), result=result)
     if args.plot:
         from axbycz.report.plots import plot_image_residuals
         plot_image_residuals(result, obs, args.plot, images=args.images)

@@ -92,5 +92,5 @@ def calibrate_streams_command(args, out):
     data = result_to_dict(result, n_measurements=len(result.residuals.whitened), version=axbycz.__version__,
                           extra={"input": source, "elapsed_s": time.perf_counter() - t0})
     emit_result(args, data, fmt, report_to)
-    write_page(args, data, None, report_to)             # (the matched poses are not kept: frames only)
+    write_page(args, data, None, report_to, result=result)   # (the matched poses are not kept: frames only)
     return EXIT_OK
