@@ -885,3 +885,15 @@ def test_reprojection_factors_travel_in_graph_files(tmp_path):
     g2, v2 = load_graph(str(tmp_path / "pixels.graph"))
     for i in range(2):
         assert g2.at(i).error(v2) == pytest.approx(graph.at(i).error(v), rel=1e-12)
+
+
+def test_pose_stage_advice_the_pixel_fit_cannot_take_is_not_passed_on():
+    """Issue 33 item 6: a pose-stage warning whose fix is a covariance, noise model or scale (none
+    of which a calibration from images takes) is not a note there; others are."""
+    from axbycz.findings import Finding, Fix
+    from axbycz.vision.image_calibration import pose_stage_notes
+    sandwich = Finding("the sandwich raises a sigma 1.8x: {fix}", kind="warning", code="sandwich",
+                       fixes=(Fix("covariance", "sandwich"),))
+    other = Finding("X's translation is 612 mm: {fix}", kind="warning", code="offset",
+                    fixes=(Fix("limits", ...),))
+    assert pose_stage_notes([sandwich, other]) == [f"pose-level fit (PnP poses): {other}"]

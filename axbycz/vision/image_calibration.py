@@ -273,6 +273,16 @@ IMAGE_REFUSALS = {
 }
 
 
+def pose_stage_notes(warnings: list, scaled: bool = False) -> list:
+    """The pose stage's warnings as notes of a calibration from images, but none whose fix the
+    pixel fit does not take (IMAGE_REFUSALS: a sandwich covariance, a noise model, a scale;
+    there they would change nothing) and, where the board's size is warned of (``scaled``),
+    not the pose stage's own scale warning."""
+    return [f"pose-level fit (PnP poses): {w}" for w in warnings
+            if not (scaled and "translations fit better times" in w)
+            and not any(f.option in IMAGE_REFUSALS for f in getattr(w, "fixes", ()))]
+
+
 def _refuse_pose_only(options: dict) -> None:
     for name, (allowed, why) in IMAGE_REFUSALS.items():
         if name in options and options[name] != allowed and not (name == "covariance" and options[name] == "model"):
@@ -358,8 +368,7 @@ def _result(stage: PoseStage, pix: PixelFit, obs: Observations, camera: CameraMo
         warnings.append(f"the board's points fit better scaled by {st['factor']:.5g} ({st['z']:.3g} sigma from 1): "
                         f"its size looks off by {100 * (st['factor'] - 1):+.2g}% (a printer scales boards); "
                         f"measure the squares and give the board's true size (every translation scales with it)")
-    notes += [f"pose-level fit (PnP poses): {w}" for w in stage.result.warnings
-              if not (scaled and "translations fit better times" in w)]
+    notes += pose_stage_notes(stage.result.warnings, scaled)
     return ImageCalibrationResult(
         problem=problem, unknowns=unknowns_of(problem), estimates={u: values.atPose3(keys[u]) for u in unknowns_of(problem)},
         camera=cam, intrinsics=intrinsics, joint_cov=0.5 * (joint + joint.T), pixel_sigma=pix.sigma,
