@@ -63,6 +63,8 @@ def board_texture(board: Board, px_per_square: int = 32) -> tuple:
 
     s = board.square_m
     m_px = s / px_per_square
+    if board.kind == "aprilgrid":
+        return _aprilgrid_texture(board, px_per_square)
     if board.kind == "charuco":
         cols, rows = board.cols, board.rows
         img = board.cv_board().generateImage((cols * px_per_square, rows * px_per_square), marginSize=0)
@@ -91,6 +93,33 @@ def board_texture(board: Board, px_per_square: int = 32) -> tuple:
         cv2.circle(img, (int(round(c[0] * 16)), int(round(c[1] * 16))), int(round(0.3 * s / m_px * 16)), 0, -1,
                    lineType=cv2.LINE_AA, shift=4)
     return img, m_px, lo               # circles drawn with their centres on pixel centres
+
+
+def _aprilgrid_texture(board: Board, px: int) -> tuple:
+    """Kalibr's AprilGrid drawn in its y-up frame (texture row r at y = origin + r m_px, so each
+    tag is placed upside down in the array and comes out upright on the board): AprilTag 36h11
+    tags with a two-bit black border, a black square of the gap's size at every tag corner, a
+    one-tag white margin."""
+    import cv2
+
+    px = max(px, 100)                  # texture pixels per tag: the gap's rounding below 0.5 / px of a tag
+    s, gap = board.square_m, board.square_m * board.spacing
+    m_px = s / px
+    g = int(round(gap / m_px))
+    pitch = px + g
+    W, H = board.cols * pitch - g + 2 * px, board.rows * pitch - g + 2 * px
+    img = np.full((H, W), 255, np.uint8)
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    for t in range(board.cols * board.rows):
+        c0, r0 = px + (t % board.cols) * pitch, px + (t // board.cols) * pitch
+        img[r0:r0 + px, c0:c0 + px] = np.flipud(cv2.aruco.generateImageMarker(d, t, px, borderBits=2))
+        for dr in (-g, px):
+            for dc in (-g, px):
+                r, c = r0 + dr, c0 + dc
+                if 0 <= r and r + g <= H and 0 <= c and c + g <= W:
+                    img[r:r + g, c:c + g] = 0
+    origin = np.array([-s, -s]) + 0.5 * m_px
+    return img, m_px, origin
 
 
 class Renderer:

@@ -23,7 +23,6 @@ CALIBRATE_EXAMPLES = """examples:
   axbycz calibrate data.csv --out result.json
   axbycz calibrate data.csv --noise medium --robust cauchy --plot residuals.png
   axbycz calibrate data.csv --invert B --report report.html
-  axbycz calibrate data.csv --noise A=0.05,0.25 --noise C=0.05,0.25 --noise B=estimate
   axbycz calibrate joints.csv --arm1 ur5 --arm2 panda --encoder-sigma 0.01 --out result.yaml
   axbycz calibrate --corners corners.csv --poses arms.csv --board chessboard:9x6:0.025 --camera cam.yaml
 

@@ -31,8 +31,8 @@ def add_image_options(c, full: bool) -> None:
     g.add_argument("--corners", metavar="CSV", help="the board's detections: columns image, point_id, u, v (px)")
     g.add_argument("--poses", metavar="CSV", help="the arms' poses, one row per image: A_* columns"
                    + (" and C_*" if full else "") + " (same conventions as a pose file)")
-    g.add_argument("--board", metavar="SPEC", help="the target: chessboard:COLSxROWS:SQUARE_M (inner corners), "
-                   "charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT], circles:COLSxROWS:SPACING_M[:asymmetric]")
+    g.add_argument("--board", metavar="SPEC", help="chessboard:CxR:SQUARE_M, charuco:CxR:SQUARE_M:MARKER_M[:DICT], "
+                   "circles:CxR:M[:asymmetric], aprilgrid:CxR:TAG_M:SPACING or a Kalibr YAML")
     g.add_argument("--camera", metavar="FILE", help="intrinsics: a ROS camera_info or OpenCV YAML file (default: "
                    "estimated from the images)")
     g.add_argument("--intrinsics", choices=["fixed", "estimate"], default="estimate",

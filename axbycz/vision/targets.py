@@ -22,7 +22,16 @@ from axbycz.errors import DataFormatError
 __all__ = ["Board", "ImageCorners", "Observations", "detect", "read_corners", "write_corners", "parse_board",
            "image_files", "neighbour_boards", "shows", "DICTIONARIES"]
 
-KINDS = ("chessboard", "charuco", "circles")
+KINDS = ("chessboard", "charuco", "circles", "aprilgrid")
+#: an AprilGrid's tags (Kalibr's: AprilTag 36h11 with a black border two bits wide)
+APRILGRID_DICTIONARY = "DICT_APRILTAG_36h11"
+#: an AprilGrid tag's black border over its side (2 of 10 bits)
+TAG_BORDER = 0.2
+#: the saddle refinement's half-window over the nearest other edge's distance from a tag corner
+SADDLE_WINDOW = 0.8
+#: OpenCV's corner order of a marker (top-left, top-right, bottom-right, bottom-left as printed)
+#: -> Kalibr's (bottom-left, bottom-right, top-right, top-left in its y-up target frame)
+_APRILGRID_CORNER = (3, 2, 1, 0)
 #: OpenCV's predefined ArUco dictionaries (cv2.aruco.DICT_*), the names a ChArUco board takes
 DICTIONARIES = tuple(f"DICT_{b}X{b}_{n}" for b in (4, 5, 6, 7) for n in (50, 100, 250, 1000)) + (
     "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10", "DICT_APRILTAG_36h11",
@@ -37,7 +46,9 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".
 @dataclass(frozen=True)
 class Board:
     """A calibration target.  ``cols`` x ``rows``: inner corners (chessboard), squares
-    (ChArUco) or circles; ``square_m``: square side or circle spacing, metres."""
+    (ChArUco), circles or tags (AprilGrid); ``square_m``: square side, circle spacing or tag
+    side (edge to edge), metres; ``spacing``: an AprilGrid's gap between tags over the tag side
+    (Kalibr's tagSpacing)."""
 
     kind: str
     cols: int
@@ -46,6 +57,7 @@ class Board:
     marker_m: float | None = None
     dictionary: str | None = None
     asymmetric: bool = False
+    spacing: float = 0.0
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -57,6 +69,9 @@ class Board:
         if self.square_m >= MAX_SQUARE_M:
             raise ValueError(f"a square / spacing of {self.square_m:g} m is no calibration board's: the size is in "
                              f"metres ({self.square_m:g} mm is {self.square_m / 1000:g})")
+        if self.kind == "aprilgrid" and not 0.0 < self.spacing < 1.0:
+            raise ValueError(f"an AprilGrid's tagSpacing is the gap between tags over the tag side, in (0, 1), got "
+                             f"{self.spacing}")
         if self.kind == "charuco" and self.dictionary not in DICTIONARIES:
             raise ValueError(f"unknown ArUco dictionary {self.dictionary!r}; OpenCV's are {', '.join(DICTIONARIES)}")
         if self.kind == "charuco":
@@ -76,6 +91,14 @@ class Board:
         return cls("charuco", cols, rows, square_m, marker_m, dictionary)
 
     @classmethod
+    def aprilgrid(cls, cols: int, rows: int, tag_m: float, spacing: float) -> "Board":
+        """Kalibr's AprilGrid: ``cols`` x ``rows`` AprilTag 36h11 tags (ids 0.. along x, then
+        rows upwards) of side ``tag_m``, ``spacing`` x ``tag_m`` apart.  Its points are each tag's
+        corners in Kalibr's order and frame (point 4 id + k; origin at tag 0's bottom-left
+        corner, x along the rows, y up, z out of the printed side)."""
+        return cls("aprilgrid", cols, rows, tag_m, dictionary=APRILGRID_DICTIONARY, spacing=spacing)
+
+    @classmethod
     def circles(cls, cols: int, rows: int, spacing_m: float, asymmetric: bool = False) -> "Board":
         """A grid of ``cols`` x ``rows`` circles (OpenCV's pattern size), ``spacing_m`` apart."""
         return cls("circles", cols, rows, spacing_m, asymmetric=asymmetric)
@@ -89,6 +112,13 @@ class Board:
         """(M, 3) the board's points in the target frame, metres, in OpenCV's order (ids 0..M-1)."""
         if self.kind == "charuco":
             return np.asarray(self.cv_board().getChessboardCorners(), dtype=float).reshape(-1, 3)
+        if self.kind == "aprilgrid":
+            s, pitch = self.square_m, self.square_m * (1.0 + self.spacing)
+            tags = np.arange(self.rows * self.cols)
+            origin = np.stack([tags % self.cols, tags // self.cols], axis=1) * pitch
+            corners = np.array([[0, 0], [s, 0], [s, s], [0, s]], dtype=float)
+            xy = (origin[:, None, :] + corners[None, :, :]).reshape(-1, 2)
+            return np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
         j, i = np.mgrid[0:self.rows, 0:self.cols]
         i, j = i.ravel().astype(float), j.ravel().astype(float)
         if self.kind == "circles" and self.asymmetric:
@@ -104,6 +134,15 @@ class Board:
         return self.kind == "circles" and not self.asymmetric
 
     def centre_pose(self) -> np.ndarray:
+        """4x4 pose of the board frame in the target frame of planning and simulation (see
+        :meth:`_centre_pose`); an AprilGrid's own z already points out of its printed side."""
+        if self.kind == "aprilgrid":
+            T = np.eye(4)
+            T[:3, 3] = -self.points.mean(axis=0)
+            return T
+        return self._centre_pose()
+
+    def _centre_pose(self) -> np.ndarray:
         """4x4 pose of the board frame in the *target frame* of planning and simulation
         (axbycz.planning.planner.Camera, axbycz.sim): that frame's origin at the board's centre and its z
         axis towards a camera that sees the printed side (the board's own z points away):
@@ -128,12 +167,18 @@ class Board:
             return f"charuco:{self.cols}x{self.rows}:{self.square_m}:{self.marker_m}:{self.dictionary}"
         if self.kind == "circles":
             return f"circles:{self.cols}x{self.rows}:{self.square_m}" + (":asymmetric" if self.asymmetric else "")
+        if self.kind == "aprilgrid":
+            return f"aprilgrid:{self.cols}x{self.rows}:{self.square_m}:{self.spacing}"
         return f"chessboard:{self.cols}x{self.rows}:{self.square_m}"
 
 
 def parse_board(text: str) -> Board:
-    """A board from ``chessboard:9x6:0.025``, ``charuco:5x7:0.04:0.03[:DICT_4X4_50]`` or
-    ``circles:4x11:0.02[:asymmetric]`` (metres)."""
+    """A board from ``chessboard:9x6:0.025``, ``charuco:5x7:0.04:0.03[:DICT_4X4_50]``,
+    ``circles:4x11:0.02[:asymmetric]``, ``aprilgrid:6x6:0.088:0.3`` (metres; tagSpacing a
+    ratio) or a Kalibr target YAML file (``target_type: aprilgrid``, ``checkerboard`` or
+    ``circlegrid``)."""
+    if str(text).lower().endswith((".yaml", ".yml")):
+        return read_kalibr_target(str(text))
     parts = str(text).split(":")
     m = re.fullmatch(r"(\d+)x(\d+)", parts[1]) if len(parts) >= 3 else None
     if not m or parts[0] not in KINDS:
@@ -149,6 +194,10 @@ def parse_board(text: str) -> Board:
                                  *([_dictionary_name(d) for d in parts[4:5]] or ["DICT_4X4_50"]))
         if parts[0] == "circles":
             return Board.circles(cols, rows, size, asymmetric=parts[3:4] == ["asymmetric"])
+        if parts[0] == "aprilgrid":
+            if len(parts) < 4:
+                raise ValueError("an AprilGrid needs its tagSpacing: aprilgrid:COLSxROWS:TAG_M:SPACING")
+            return Board.aprilgrid(cols, rows, size, float(parts[3]))
         return Board.chessboard(cols, rows, size)
     except ValueError as e:
         raise ValueError(f"board {text!r}: {e}") from None
@@ -162,6 +211,38 @@ def _dictionary_name(text: str) -> str:
         if known.upper() == name:
             return known
     return text
+
+
+def read_kalibr_target(path: str) -> Board:
+    """A Kalibr target YAML file as a Board: ``aprilgrid`` (tagCols, tagRows, tagSize,
+    tagSpacing), ``checkerboard`` (targetCols, targetRows: inner corners; rowSpacingMeters) or
+    ``circlegrid`` (targetCols, targetRows, spacingMeters, asymmetricGrid)."""
+    from axbycz.io.result_files import yaml_module
+    if not os.path.isfile(path):
+        raise DataFormatError(f"{path}: no such target file")
+    with open(path, encoding="utf-8") as f:
+        doc = yaml_module().safe_load(f)
+    if not isinstance(doc, dict) or "target_type" not in doc:
+        raise DataFormatError(f"{path}: not a Kalibr target file (no target_type)")
+    kind = str(doc["target_type"]).strip("'\"")
+    need = {"aprilgrid": ("tagCols", "tagRows", "tagSize", "tagSpacing"),
+            "checkerboard": ("targetCols", "targetRows", "rowSpacingMeters"),
+            "circlegrid": ("targetCols", "targetRows", "spacingMeters")}.get(kind)
+    if need is None:
+        raise DataFormatError(f"{path}: target_type {kind!r}: expected aprilgrid, checkerboard or circlegrid")
+    missing = [k for k in need if k not in doc]
+    if missing:
+        raise DataFormatError(f"{path}: a {kind} target needs {', '.join(missing)}")
+    try:
+        if kind == "aprilgrid":
+            return Board.aprilgrid(int(doc["tagCols"]), int(doc["tagRows"]), float(doc["tagSize"]),
+                                   float(doc["tagSpacing"]))
+        if kind == "checkerboard":
+            return Board.chessboard(int(doc["targetCols"]), int(doc["targetRows"]), float(doc["rowSpacingMeters"]))
+        return Board.circles(int(doc["targetCols"]), int(doc["targetRows"]), float(doc["spacingMeters"]),
+                             asymmetric=bool(doc.get("asymmetricGrid", False)))
+    except (TypeError, ValueError) as exc:
+        raise DataFormatError(f"{path}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -329,11 +410,58 @@ def _detect_one(gray: np.ndarray, board: Board):
             return ((np.arange(len(uv)), uv), "") if ok else (None, "the circle grid is seen mirrored")
         uv, why = _oriented(gray, board, uv)
         return ((np.arange(len(uv)), uv), "") if uv is not None else (None, why)
+    if board.kind == "aprilgrid":
+        return _detect_aprilgrid(gray, board)
     det = cv2.aruco.CharucoDetector(board.cv_board())
     corners, ids, _, _ = det.detectBoard(gray)
     if ids is None or len(ids) < 4:
         return None, f"{0 if ids is None else len(ids)} ChArUco corners found (at least 4 needed)"
     return (ids.ravel().astype(int), corners.reshape(-1, 2).astype(float)), ""
+
+
+def _aprilgrid_tags(gray: np.ndarray, spacing: float = 0.3, refine: bool = True) -> tuple:
+    """(ids (k,), corners (k, 4, 2) px in OpenCV's order) of the AprilTag 36h11 tags with a
+    two-bit black border (Kalibr's) in ``gray``.  ``refine``: each corner moved to the saddle
+    where the tag meets the grid's corner square (cv2.cornerSubPix; its half-window SADDLE_WINDOW
+    of the distance to the nearest other edge, the tag's border or the gap, so that no other
+    corner is in reach): the marker detector's own corners, fitted to a contour that the corner
+    squares join, are off by 1-2 px on rendered grids, the saddles by 0.06 px RMS at Kalibr's
+    spacing 0.3 (at 0.2, where the gap is as narrow as the border, some converge elsewhere: the
+    pixel fit's corner outlier rule leaves those out)."""
+    import cv2
+
+    params = cv2.aruco.DetectorParameters()
+    params.markerBorderBits = 2
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), params)
+    corners, ids, _ = det.detectMarkers(gray)
+    if ids is None:
+        return np.zeros(0, dtype=int), np.zeros((0, 4, 2))
+    quads = np.asarray(corners, dtype=float).reshape(-1, 4, 2)
+    if refine:
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+        for q in quads:
+            side = float(np.min(np.linalg.norm(q - np.roll(q, 1, axis=0), axis=1)))
+            win = int(np.clip(round(SADDLE_WINDOW * min(TAG_BORDER, spacing) * side), 2, 11))
+            q[:] = cv2.cornerSubPix(gray, q.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1),
+                                    crit).reshape(4, 2)
+    return ids.ravel().astype(int), quads
+
+
+def _detect_aprilgrid(gray: np.ndarray, board: Board):
+    """An AprilGrid's tag corners as board points (4 id + Kalibr's corner index); at least two
+    tags; a tag id beyond cols x rows means the grid is larger than the board says."""
+    ids, corners = _aprilgrid_tags(gray, board.spacing)
+    n_tags = board.cols * board.rows
+    if len(ids) and ids.max() >= n_tags:
+        raise DataFormatError(f"tag id {int(ids.max())} seen, but {board.spec()} has tags 0..{n_tags - 1}: the grid "
+                              f"has more tags (check tagCols and tagRows)")
+    if len(ids) < 2:
+        return None, f"{len(ids)} AprilGrid tag(s) found (at least 2 needed)"
+    order = np.argsort(ids)
+    point = (4 * ids[order, None] + np.array(_APRILGRID_CORNER)[None, :]).ravel()
+    uv = corners[order].reshape(-1, 2)
+    by_point = np.argsort(point)
+    return (point[by_point], uv[by_point]), ""
 
 
 def detect(images, board: Board, names=None, progress=None) -> Observations:
@@ -398,6 +526,8 @@ def neighbour_boards(board: Board) -> list:
                     out.append(b)
     if board.kind == "charuco":
         out += [dataclasses.replace(board, dictionary=d) for d in DICTIONARIES if d != board.dictionary]
+    if board.kind == "aprilgrid":
+        return []                       # its tags are found whatever their number: any size shows them
     return out
 
 
@@ -413,6 +543,8 @@ def shows(gray: np.ndarray, board: Board) -> bool:
     if board.kind == "circles":
         flags = cv2.CALIB_CB_ASYMMETRIC_GRID if board.asymmetric else cv2.CALIB_CB_SYMMETRIC_GRID
         return bool(cv2.findCirclesGrid(small, (int(board.cols), int(board.rows)), flags=flags)[0])
+    if board.kind == "aprilgrid":
+        return len(_aprilgrid_tags(small, refine=False)[0]) >= 2
     _, ids, _, _ = cv2.aruco.CharucoDetector(board.cv_board()).detectBoard(small)
     return ids is not None and len(ids) >= 4
 
