@@ -65,6 +65,8 @@ def board_texture(board: Board, px_per_square: int = 32) -> tuple:
     m_px = s / px_per_square
     if board.kind == "aprilgrid":
         return _aprilgrid_texture(board, px_per_square)
+    if board.kind == "marker":
+        return _marker_texture(board, px_per_square)
     if board.kind == "charuco":
         cols, rows = board.cols, board.rows
         img = board.cv_board().generateImage((cols * px_per_square, rows * px_per_square), marginSize=0)
@@ -93,6 +95,19 @@ def board_texture(board: Board, px_per_square: int = 32) -> tuple:
         cv2.circle(img, (int(round(c[0] * 16)), int(round(c[1] * 16))), int(round(0.3 * s / m_px * 16)), 0, -1,
                    lineType=cv2.LINE_AA, shift=4)
     return img, m_px, lo               # circles drawn with their centres on pixel centres
+
+
+def _marker_texture(board: Board, px: int) -> tuple:
+    """One marker (one-bit border) in its y-up frame, centred, with a white margin of half its side."""
+    import cv2
+
+    px = max(px, 120)
+    m_px = board.square_m / px
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, str(board.dictionary)))
+    tag = np.flipud(cv2.aruco.generateImageMarker(d, int(board.marker_id), px, borderBits=1))
+    img = cv2.copyMakeBorder(tag, px // 2, px // 2, px // 2, px // 2, cv2.BORDER_CONSTANT, value=255)
+    origin = np.array([-board.square_m, -board.square_m]) + 0.5 * m_px
+    return img, m_px, origin
 
 
 def _aprilgrid_texture(board: Board, px: int) -> tuple:

@@ -930,3 +930,29 @@ def test_kalibr_aprilgrid_detected_and_calibrated(tmp_path):
         assert np.degrees(np.linalg.norm(xi[:3])) < 0.1 and np.linalg.norm(xi[3:]) < 5e-4, (k, xi)
     with pytest.raises(DataFormatError, match="tag id .* has tags 0..19: the grid has more tags"):
         detect(images[:3], Board.aprilgrid(5, 4, 0.03, 0.3))
+
+
+def test_a_single_marker_is_a_target():
+    """Issue 33 item 5: one ArUco / AprilTag marker (``marker:SIZE_M:ID:DICT``), its four corners
+    in OpenCV's order and frame: rendered views detected to 0.3 px RMS and a hand-eye calibration
+    with the camera known to 0.2 deg / 5 mm; another id is not taken for it."""
+    import cv2
+    board = parse_board("marker:0.12:7:APRILTAG_36h11")
+    assert board.spec() == "marker:0.12:7:DICT_APRILTAG_36h11" and board.n_points == 4
+    rng = np.random.default_rng(2)
+    sc = image_scenario(20, rng, problem="eye_in_hand", board=board, arm_sigma=(1e-4, 1e-4))
+    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
+    images = [renderer.render(board, B, rng) for B in sc.B]
+    obs = detect(images, board)
+    errors = []
+    for im in obs.images:
+        B = sc.B[int(im.name.split("_")[1])]
+        uv, _ = cv2.projectPoints(board.points[im.ids], cv2.Rodrigues(B[:3, :3])[0], B[:3, 3], DEFAULT_CAMERA.K,
+                                  DEFAULT_CAMERA.dist)
+        errors += list(np.linalg.norm(uv.reshape(-1, 2) - im.uv, axis=1))
+    assert len(obs.images) >= 15 and np.sqrt(np.mean(np.square(errors))) < 0.3
+    r = calibrate_from_observations(sc.A, obs, problem="eye_in_hand", camera=DEFAULT_CAMERA, intrinsics="fixed")
+    xi = gtsam.Pose3.Logmap(r.estimates["X"].between(gtsam.Pose3(sc.truth["X"])))
+    assert np.degrees(np.linalg.norm(xi[:3])) < 0.2 and np.linalg.norm(xi[3:]) < 5e-3
+    other = detect(images[:3], parse_board("marker:0.12:8:DICT_APRILTAG_36h11"))
+    assert not other.images and "marker 8 of DICT_APRILTAG_36h11 not found (ids seen: [7])" in other.missing[0][1]

@@ -317,7 +317,7 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
     c.add_argument("--noise", action="append", metavar="SPEC", help="measurement noise (see below); repeatable")
     if full:
         c.add_argument("--encoder-sigma", type=SIGMA, metavar="DEG",
-                       help="joint-encoder 1-sigma in degrees (the API's encoder_sigma is in radians)")
+                       help="joint-encoder 1-sigma, degrees (Python: radians)")
         c.add_argument("--kinematic-sigma", type=mm_deg, metavar="MM,DEG",
                        help="how far the arms' joint placements may be off their models (1-sigma per axis, "
                             "mm and degrees; the API's kinematic_sigma is in metres and radians): counted "

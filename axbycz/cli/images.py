@@ -32,7 +32,7 @@ def add_image_options(c, full: bool) -> None:
     g.add_argument("--poses", metavar="CSV", help="the arms' poses, one row per image: A_* columns"
                    + (" and C_*" if full else "") + " (same conventions as a pose file)")
     g.add_argument("--board", metavar="SPEC", help="chessboard:CxR:SQUARE_M, charuco:CxR:SQUARE_M:MARKER_M[:DICT], "
-                   "circles:CxR:M[:asymmetric], aprilgrid:CxR:TAG_M:SPACING or a Kalibr YAML")
+                   "circles:CxR:M[:asymmetric], aprilgrid:CxR:TAG_M:SPACING, marker:SIZE_M:ID:DICT or a Kalibr YAML")
     g.add_argument("--camera", metavar="FILE", help="intrinsics: a ROS camera_info or OpenCV YAML file (default: "
                    "estimated from the images)")
     g.add_argument("--intrinsics", choices=["fixed", "estimate"], default="estimate",

@@ -22,7 +22,7 @@ from axbycz.errors import DataFormatError
 __all__ = ["Board", "ImageCorners", "Observations", "detect", "read_corners", "write_corners", "parse_board",
            "image_files", "neighbour_boards", "shows", "DICTIONARIES"]
 
-KINDS = ("chessboard", "charuco", "circles", "aprilgrid")
+KINDS = ("chessboard", "charuco", "circles", "aprilgrid", "marker")
 #: an AprilGrid's tags (Kalibr's: AprilTag 36h11 with a black border two bits wide)
 APRILGRID_DICTIONARY = "DICT_APRILTAG_36h11"
 #: an AprilGrid tag's black border over its side (2 of 10 bits)
@@ -58,6 +58,8 @@ class Board:
     dictionary: str | None = None
     asymmetric: bool = False
     spacing: float = 0.0
+    #: a single marker's id in its dictionary
+    marker_id: int = 0
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -72,6 +74,9 @@ class Board:
         if self.kind == "aprilgrid" and not 0.0 < self.spacing < 1.0:
             raise ValueError(f"an AprilGrid's tagSpacing is the gap between tags over the tag side, in (0, 1), got "
                              f"{self.spacing}")
+        if self.kind == "marker" and (self.dictionary not in DICTIONARIES or not 0 <= int(self.marker_id) < 100000):
+            raise ValueError(f"a marker needs one of OpenCV's dictionaries ({', '.join(DICTIONARIES)}) and an id >= 0, "
+                             f"got {self.dictionary!r}, {self.marker_id!r}")
         if self.kind == "charuco" and self.dictionary not in DICTIONARIES:
             raise ValueError(f"unknown ArUco dictionary {self.dictionary!r}; OpenCV's are {', '.join(DICTIONARIES)}")
         if self.kind == "charuco":
@@ -99,6 +104,13 @@ class Board:
         return cls("aprilgrid", cols, rows, tag_m, dictionary=APRILGRID_DICTIONARY, spacing=spacing)
 
     @classmethod
+    def marker(cls, size_m: float, marker_id: int = 0, dictionary: str = "DICT_4X4_50") -> "Board":
+        """One ArUco or AprilTag marker of side ``size_m`` (edge to edge of its black border), its
+        points the four corners in OpenCV's order and frame (top-left, top-right, bottom-right,
+        bottom-left; origin at the centre, x right, y up, z out of the printed side)."""
+        return cls("marker", 2, 2, size_m, dictionary=dictionary, marker_id=int(marker_id))
+
+    @classmethod
     def circles(cls, cols: int, rows: int, spacing_m: float, asymmetric: bool = False) -> "Board":
         """A grid of ``cols`` x ``rows`` circles (OpenCV's pattern size), ``spacing_m`` apart."""
         return cls("circles", cols, rows, spacing_m, asymmetric=asymmetric)
@@ -112,6 +124,9 @@ class Board:
         """(M, 3) the board's points in the target frame, metres, in OpenCV's order (ids 0..M-1)."""
         if self.kind == "charuco":
             return np.asarray(self.cv_board().getChessboardCorners(), dtype=float).reshape(-1, 3)
+        if self.kind == "marker":
+            h = 0.5 * self.square_m
+            return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
         if self.kind == "aprilgrid":
             s, pitch = self.square_m, self.square_m * (1.0 + self.spacing)
             tags = np.arange(self.rows * self.cols)
@@ -135,8 +150,9 @@ class Board:
 
     def centre_pose(self) -> np.ndarray:
         """4x4 pose of the board frame in the target frame of planning and simulation (see
-        :meth:`_centre_pose`); an AprilGrid's own z already points out of its printed side."""
-        if self.kind == "aprilgrid":
+        :meth:`_centre_pose`); an AprilGrid's and a marker's own z already point out of the printed
+        side."""
+        if self.kind in ("aprilgrid", "marker"):
             T = np.eye(4)
             T[:3, 3] = -self.points.mean(axis=0)
             return T
@@ -169,6 +185,8 @@ class Board:
             return f"circles:{self.cols}x{self.rows}:{self.square_m}" + (":asymmetric" if self.asymmetric else "")
         if self.kind == "aprilgrid":
             return f"aprilgrid:{self.cols}x{self.rows}:{self.square_m}:{self.spacing}"
+        if self.kind == "marker":
+            return f"marker:{self.square_m}:{self.marker_id}:{self.dictionary}"
         return f"chessboard:{self.cols}x{self.rows}:{self.square_m}"
 
 
@@ -180,6 +198,14 @@ def parse_board(text: str) -> Board:
     if str(text).lower().endswith((".yaml", ".yml")):
         return read_kalibr_target(str(text))
     parts = str(text).split(":")
+    if parts[0] == "marker":
+        try:
+            if len(parts) < 2:
+                raise ValueError("expected marker:SIZE_M[:ID[:DICT]]")
+            return Board.marker(float(parts[1]), int(parts[2]) if len(parts) > 2 else 0,
+                                _dictionary_name(parts[3]) if len(parts) > 3 else "DICT_4X4_50")
+        except ValueError as e:
+            raise ValueError(f"board {text!r}: {e}") from None
     m = re.fullmatch(r"(\d+)x(\d+)", parts[1]) if len(parts) >= 3 else None
     if not m or parts[0] not in KINDS:
         raise ValueError(f"board {text!r}: expected KIND:COLSxROWS:SIZE_M (e.g. chessboard:9x6:0.025, "
@@ -412,6 +438,8 @@ def _detect_one(gray: np.ndarray, board: Board):
         return ((np.arange(len(uv)), uv), "") if uv is not None else (None, why)
     if board.kind == "aprilgrid":
         return _detect_aprilgrid(gray, board)
+    if board.kind == "marker":
+        return _detect_marker(gray, board)
     det = cv2.aruco.CharucoDetector(board.cv_board())
     corners, ids, _, _ = det.detectBoard(gray)
     if ids is None or len(ids) < 4:
@@ -445,6 +473,31 @@ def _aprilgrid_tags(gray: np.ndarray, spacing: float = 0.3, refine: bool = True)
             q[:] = cv2.cornerSubPix(gray, q.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1),
                                     crit).reshape(4, 2)
     return ids.ravel().astype(int), quads
+
+
+def _markers(gray: np.ndarray, dictionary: str) -> tuple:
+    """(ids (k,), corners (k, 4, 2) px, OpenCV's order) of ``dictionary``'s markers in ``gray``
+    (one-bit borders, corners refined to sub-pixel)."""
+    import cv2
+
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params)
+    corners, ids, _ = det.detectMarkers(gray)
+    if ids is None:
+        return np.zeros(0, dtype=int), np.zeros((0, 4, 2))
+    return ids.ravel().astype(int), np.asarray(corners, dtype=float).reshape(-1, 4, 2)
+
+
+def _detect_marker(gray: np.ndarray, board: Board):
+    """The one marker's four corners (points 0..3); not found where its id is absent or seen twice."""
+    ids, corners = _markers(gray, str(board.dictionary))
+    mine = np.flatnonzero(ids == board.marker_id)
+    if len(mine) != 1:
+        return None, (f"marker {board.marker_id} of {board.dictionary} " +
+                      ("not found" + (f" (ids seen: {sorted(set(ids.tolist()))[:10]})" if len(ids) else "")
+                       if not len(mine) else f"seen {len(mine)} times"))
+    return (np.arange(4), corners[mine[0]]), ""
 
 
 def _detect_aprilgrid(gray: np.ndarray, board: Board):
@@ -528,6 +581,8 @@ def neighbour_boards(board: Board) -> list:
         out += [dataclasses.replace(board, dictionary=d) for d in DICTIONARIES if d != board.dictionary]
     if board.kind == "aprilgrid":
         return []                       # its tags are found whatever their number: any size shows them
+    if board.kind == "marker":          # the same side with another dictionary (its id as given)
+        return [dataclasses.replace(board, dictionary=d) for d in DICTIONARIES if d != board.dictionary]
     return out
 
 
@@ -545,6 +600,8 @@ def shows(gray: np.ndarray, board: Board) -> bool:
         return bool(cv2.findCirclesGrid(small, (int(board.cols), int(board.rows)), flags=flags)[0])
     if board.kind == "aprilgrid":
         return len(_aprilgrid_tags(small, refine=False)[0]) >= 2
+    if board.kind == "marker":
+        return bool(np.any(_markers(small, str(board.dictionary))[0] == board.marker_id))
     _, ids, _, _ = cv2.aruco.CharucoDetector(board.cv_board()).detectBoard(small)
     return ids is not None and len(ids) >= 4
 
