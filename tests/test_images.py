@@ -899,30 +899,41 @@ def test_pose_stage_advice_the_pixel_fit_cannot_take_is_not_passed_on():
     assert pose_stage_notes([sandwich, other]) == [f"pose-level fit (PnP poses): {other}"]
 
 
+def _rendered(board, n: int, seed: int) -> tuple:
+    """(scenario, images, observations, px distance of every detected corner from its true
+    projection) of ``n`` rendered eye-in-hand views of ``board``."""
+    rng = np.random.default_rng(seed)
+    sc = image_scenario(n, rng, problem="eye_in_hand", board=board, arm_sigma=(1e-4, 1e-4))
+    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
+    images = [renderer.render(board, B, rng) for B in sc.B]
+    obs = detect(images, board)
+    return sc, images, obs, _corner_errors(obs, board, sc.B)
+
+
+def _corner_errors(obs, board, B_true) -> np.ndarray:
+    """px distance of every detected corner from its true projection (images named image_<i>)."""
+    import cv2
+    errors = []
+    for im in obs.images:
+        B = B_true[int(im.name.split("_")[1])]
+        uv, _ = cv2.projectPoints(board.points[im.ids], cv2.Rodrigues(B[:3, :3])[0], B[:3, 3], DEFAULT_CAMERA.K,
+                                  DEFAULT_CAMERA.dist)
+        errors += list(np.linalg.norm(uv.reshape(-1, 2) - im.uv, axis=1))
+    return np.array(errors)
+
+
 def test_kalibr_aprilgrid_detected_and_calibrated(tmp_path):
     """Issue 33 item 5: Kalibr's AprilGrid (its target YAML read; the tags' corners in Kalibr's
     order and frame), rendered as Kalibr prints it (two-bit tag borders, corner squares): corners
     found to 0.15 px RMS, a hand-eye calibration from them within its covariance; a grid with
     more tags than the spec says is named."""
-    import cv2
-
     from axbycz.vision.targets import Board, read_kalibr_target
     spec = tmp_path / "aprilgrid.yaml"
     spec.write_text("target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 5\ntagSize: 0.03\ntagSpacing: 0.3\n")
     board = parse_board(str(spec))
     assert board == Board.aprilgrid(6, 5, 0.03, 0.3) == read_kalibr_target(str(spec))
     assert board.n_points == 120 and np.allclose(board.points[4 * 7 + 2, :2], [0.039 + 0.03, 0.039 + 0.03])
-    rng = np.random.default_rng(1)
-    sc = image_scenario(14, rng, problem="eye_in_hand", board=board, arm_sigma=(1e-4, 1e-4))
-    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
-    images = [renderer.render(board, B, rng) for B in sc.B]
-    obs = detect(images, board)
-    errors = []
-    for im in obs.images:
-        B = sc.B[int(im.name.split("_")[1])]
-        uv, _ = cv2.projectPoints(board.points[im.ids], cv2.Rodrigues(B[:3, :3])[0], B[:3, 3], DEFAULT_CAMERA.K,
-                                  DEFAULT_CAMERA.dist)
-        errors += list(np.linalg.norm(uv.reshape(-1, 2) - im.uv, axis=1))
+    sc, images, obs, errors = _rendered(board, 14, 1)
     assert len(obs.images) >= 10 and np.sqrt(np.mean(np.square(errors))) < 0.15
     r = calibrate_from_observations(sc.A, obs, problem="eye_in_hand")
     for k in ("X", "Y"):                       # (mean NEES 8-9 over six such sets: see the notes)
@@ -936,20 +947,9 @@ def test_a_single_marker_is_a_target():
     """Issue 33 item 5: one ArUco / AprilTag marker (``marker:SIZE_M:ID:DICT``), its four corners
     in OpenCV's order and frame: rendered views detected to 0.3 px RMS and a hand-eye calibration
     with the camera known to 0.2 deg / 5 mm; another id is not taken for it."""
-    import cv2
     board = parse_board("marker:0.12:7:APRILTAG_36h11")
     assert board.spec() == "marker:0.12:7:DICT_APRILTAG_36h11" and board.n_points == 4
-    rng = np.random.default_rng(2)
-    sc = image_scenario(20, rng, problem="eye_in_hand", board=board, arm_sigma=(1e-4, 1e-4))
-    renderer = Renderer(DEFAULT_CAMERA, supersample=2)
-    images = [renderer.render(board, B, rng) for B in sc.B]
-    obs = detect(images, board)
-    errors = []
-    for im in obs.images:
-        B = sc.B[int(im.name.split("_")[1])]
-        uv, _ = cv2.projectPoints(board.points[im.ids], cv2.Rodrigues(B[:3, :3])[0], B[:3, 3], DEFAULT_CAMERA.K,
-                                  DEFAULT_CAMERA.dist)
-        errors += list(np.linalg.norm(uv.reshape(-1, 2) - im.uv, axis=1))
+    sc, images, obs, errors = _rendered(board, 20, 2)
     assert len(obs.images) >= 15 and np.sqrt(np.mean(np.square(errors))) < 0.3
     r = calibrate_from_observations(sc.A, obs, problem="eye_in_hand", camera=DEFAULT_CAMERA, intrinsics="fixed")
     xi = gtsam.Pose3.Logmap(r.estimates["X"].between(gtsam.Pose3(sc.truth["X"])))
