@@ -232,3 +232,19 @@ def test_frames_reach_the_report_the_result_file_and_the_page(tmp_path, capsys):
     detailed = capsys.readouterr().out
     assert detailed.index("Details:") > detailed.index("Residuals per measurement:")
     assert "noise model adequacy" in detailed and "outlier threshold" in detailed
+
+
+def test_whole_result_exports_of_groups_and_mounts_stay_valid():
+    """Review: a group's unknowns get their own child frame (no two joints or static transforms
+    with one child); MoveIt's header says eye-to-hand only for a fixed camera, and names any
+    other transform as such."""
+    import xml.etree.ElementTree as ET
+    from axbycz.io.robot_exports import export_transforms
+    text = export_transforms([("X", T, None), ("Y[left]", T, None), ("Y[right]", np.eye(4), None)], "xacro")
+    joints = ET.fromstring(text).find("{http://www.ros.org/wiki/xacro}macro").findall("joint")
+    children = [j.find("child").get("link") for j in joints]
+    assert children == ["sensor", "base2_left", "base2_right"] and len({j.get("name") for j in joints}) == 3
+    nodes = _launched(export_transforms([("Y[left]", T, None), ("Y[right]", T, None)], "ros2-launch"))
+    assert len({n["arguments"][-1] for n in nodes}) == 2
+    assert '""" EYE-TO-HAND: base1 -> sensor """' in export_transform(T, "Y", "moveit-launch", problem="eye_to_hand")
+    assert '""" TRANSFORM: flange1 -> target """' in export_transform(T, "X", "moveit-launch", problem="eye_to_hand")

@@ -141,3 +141,18 @@ def test_the_page_of_a_command_says_its_fixes_as_flags(tmp_path):
     text = page.read_text()
     assert "Check:" in text and "--" in text.split("Check:")[1].split("</p>")[0]
     assert "cov_A=" not in text and "noise='estimate'" not in text
+
+
+def test_the_target_as_seen_in_each_loop():
+    """Review: the 'seen' points are the target as each loop has it: A X B (B the target in the
+    sensor), Y B (a fixed sensor), A X B^-1 (AX=YB: B the sensor in the target)."""
+    import gtsam
+    rng = np.random.default_rng(4)
+    X, Y = (gtsam.Pose3.Expmap(rng.normal(size=6)).matrix() for _ in range(2))
+    A = np.array([gtsam.Pose3.Expmap(rng.normal(size=6)).matrix() for _ in range(5)])
+    for problem, child, B in (("AXB=Y", "sensor", np.linalg.inv(X) @ np.linalg.inv(A) @ Y),
+                              ("AX=YB", "sensor", np.linalg.inv(Y) @ A @ X)):
+        data = {"problem": problem, "X": {"matrix": X.tolist(), "parent": "flange", "child": child},
+                "Y": {"matrix": Y.tolist(), "parent": "base", "child": "target"}}
+        seen = np.array(scene_of(data, {"A": A, "B": B})["points"]["seen"])
+        np.testing.assert_allclose(seen, np.tile(Y[:3, 3], (5, 1)), atol=1e-9)

@@ -784,7 +784,7 @@ def test_a_wrong_board_is_named_before_every_image_is_read(capsys):
     assert len(read) == PROBE_IMAGES and err.value.args[0].fixes[0].cli == "--board chessboard:9x6:0.025"
     poses = os.path.join(folder, "robot.csv")
     assert main(["hand-eye", "--images", folder, "--poses", poses, "--image-column", "image",
-                 "--board", "chessboard:10x7:0.025", "--quiet"]) == 2
+                 "--board", "chessboard:8x5:0.025", "--quiet"]) == 2
     assert "--board chessboard:9x6:0.025" in capsys.readouterr().err
     assert parse_board("charuco:5x7:0.04:0.03:5x5_100").dictionary == "DICT_5X5_100"
     with pytest.raises(ValueError, match="unknown ArUco dictionary '5X5_100x'; OpenCV's are DICT_4X4_50"):
@@ -792,6 +792,9 @@ def test_a_wrong_board_is_named_before_every_image_is_read(capsys):
     with pytest.raises(ValueError, match=r"20 mm is 0.02"):
         parse_board("chessboard:9x6:20")
     assert parse_board("chessboard:9x6:0.025") not in neighbour_boards(parse_board("chessboard:9x6:0.025"))
+    # a board larger than the images show may be a partial view: never taken for a wrong board
+    obs = detect(folder, parse_board("chessboard:10x7:0.025"))
+    assert not obs.images and len(obs.missing) == len(obs.order)
     counts = []
     obs = detect(folder, parse_board("chessboard:9x6:0.025"), progress=lambda k, n: counts.append((k, n)))
     assert counts[-1] == (len(obs.order), len(obs.order)) and len(counts) == len(obs.order)
@@ -932,7 +935,8 @@ def test_kalibr_aprilgrid_detected_and_calibrated(tmp_path):
     spec.write_text("target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 5\ntagSize: 0.03\ntagSpacing: 0.3\n")
     board = parse_board(str(spec))
     assert board == Board.aprilgrid(6, 5, 0.03, 0.3) == read_kalibr_target(str(spec))
-    assert board.n_points == 120 and np.allclose(board.points[4 * 7 + 2, :2], [0.039 + 0.03, 0.039 + 0.03])
+    assert board.n_points == 120 and np.allclose(board.points[39, :2], [0.039 + 0.03, 0.039 + 0.03])   # tag 7's
+    assert np.allclose(board.points[[0, 1, 12, 13], :2], [[0, 0], [0.03, 0], [0, 0.03], [0.03, 0.03]])  # Kalibr's ids
     sc, images, obs, errors = _rendered(board, 14, 1)
     assert len(obs.images) >= 10 and np.sqrt(np.mean(np.square(errors))) < 0.15
     r = calibrate_from_observations(sc.A, obs, problem="eye_in_hand")
@@ -956,3 +960,19 @@ def test_a_single_marker_is_a_target():
     assert np.degrees(np.linalg.norm(xi[:3])) < 0.2 and np.linalg.norm(xi[3:]) < 5e-3
     other = detect(images[:3], parse_board("marker:0.12:8:DICT_APRILTAG_36h11"))
     assert not other.images and "marker 8 of DICT_APRILTAG_36h11 not found (ids seen: [7])" in other.missing[0][1]
+
+
+def test_review_image_refusals_and_matrix_files(tmp_path):
+    """Review: an array cov_B for images is refused naming it (it crashed on comparing an array);
+    a matrix pose file with a label column asked for is named, not a KeyError."""
+    from axbycz.cli import main
+    from axbycz.io.pose_files import load_dataset
+    from axbycz.io.samples import sample_path
+    folder = sample_path("images")
+    obs = detect(folder, parse_board("chessboard:9x6:0.025"))
+    rows = load_dataset(os.path.join(folder, "robot.csv"), poses=("A",), label_columns=("image",))
+    with pytest.raises(ValueError, match="cov_B=given: a calibration from images takes no cov_B"):
+        calibrate_from_observations(rows.poses["A"], obs, image_names=list(rows.labels["image"]), cov_B=np.eye(6))
+    np.savetxt(tmp_path / "m.txt", rows.poses["A"].reshape(-1, 16), fmt="%.12f")
+    assert main(["hand-eye", "--images", folder, "--poses", str(tmp_path / "m.txt"), "--image-column", "image",
+                 "--board", "chessboard:9x6:0.025", "--quiet"]) == 2

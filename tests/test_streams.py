@@ -527,3 +527,14 @@ def test_time_offset_sigmas_hold_over_seeds():
         z.append((v["value"] - 0.035) / v["sigma"])
     z = np.array(z)
     assert 0.85 <= np.sqrt(np.mean(z ** 2)) <= 1.15 and abs(z.mean()) <= 0.3, (np.sqrt(np.mean(z ** 2)), z.mean())
+
+
+def test_body_velocities_do_not_reach_across_a_gap():
+    """Review: samples beyond a gap in the stream are left out of the window (a constant twist,
+    a 0.2 s gap: the velocity next to it still exact)."""
+    from axbycz.streams.pose_streams import body_velocities
+    twist = np.array([0.3, -0.2, 0.5, 0.1, 0.05, -0.2])
+    stamps = np.r_[np.arange(0, 1, 0.008), np.arange(1.2, 2, 0.008)]
+    poses = np.array([gtsam.Pose3.Expmap(twist * (s if s < 1.1 else s + 0.3)).matrix() for s in stamps])
+    v = body_velocities(Stream(stamps, poses), np.array([0.98, 0.99, 1.21, 1.22]))
+    np.testing.assert_allclose(v, np.tile(twist, (4, 1)), atol=1e-6)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, CommandError, UsageError, check_outputs, emit_result,
-                            exit_code, message_of, parse_prefixes, write_page,
+                            apply_inversions, exit_code, message_of, parse_prefixes, write_page,
                             print_report, progress)
 from axbycz.cli.args import (SIGMA, HelpFormatter, brief_help, fit_options, mm_deg, parse_noise, pose_arg, ranged,
                              truth_for)
@@ -150,22 +150,6 @@ EQUIVALENT_FIXES = {
 }
 
 
-def _apply_inversions(ds, items) -> list:
-    """--invert POSE: replace that pose by its inverse in the dataset (in memory)."""
-    done: list = []
-    for name in items or []:
-        if name in done:
-            raise UsageError(f"--invert {name} given twice (twice cancels out: give it once, or not at all)")
-        if name not in ds.poses or (ds.kind == "joints" and name != "B"):
-            raise UsageError(f"--invert: {name} is not a measured pose of this file "
-                             f"({'B' if ds.kind == 'joints' else 'A, B, C'})")
-        if name in ds.covariances:
-            raise UsageError(f"--invert {name}: the file gives covariances of {name}; invert them in the file")
-        ds.poses[name] = np.linalg.inv(ds.poses[name])
-        done.append(name)
-    return done
-
-
 def _has_pose_columns(path: str, pose: str) -> bool:
     """The CSV's header names columns of ``pose`` (e.g. C_x): a file for another problem."""
     if not path.lower().endswith(".csv"):
@@ -221,7 +205,7 @@ def cmd_calibrate(args, out=None) -> int:
     ds = load_dataset(args.data, parse_prefixes(args.prefix), ("A", "B", "C") if problem == "AXB=YCZ" else ("A", "B"),
                       fmt_in, tuple(group_cols.values()))
     truth = truth_for(args)
-    inverted = _apply_inversions(ds, getattr(args, "invert", None))
+    inverted = apply_inversions(ds, getattr(args, "invert", None))
     for name in inverted:
         loop = {"AXB=YCZ": "AXB=YCZ", "robot-world": "AXB=Y"}.get(problem, "")
         alt = EQUIVALENT_FIXES.get((loop, name))

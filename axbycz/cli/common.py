@@ -181,6 +181,23 @@ def print_report(args, result, report_to, **kw) -> None:
         print(f"warning: {in_words(w, 'cli')}", file=sys.stderr)
 
 
+def apply_inversions(ds, items) -> list:
+    """--invert POSE: replace that pose by its inverse in the dataset (in memory)."""
+    import numpy as np
+    done: list = []
+    for name in items or []:
+        if name in done:
+            raise UsageError(f"--invert {name} given twice (twice cancels out: give it once, or not at all)")
+        if name not in ds.poses or (ds.kind == "joints" and name != "B"):
+            raise UsageError(f"--invert: {name} is not a measured pose of this file "
+                             f"({'B' if ds.kind == 'joints' else ', '.join(ds.poses)})")
+        if name in ds.covariances:
+            raise UsageError(f"--invert {name}: the file gives covariances of {name}; invert them in the file")
+        ds.poses[name] = np.linalg.inv(ds.poses[name])
+        done.append(name)
+    return done
+
+
 def parse_prefixes(items) -> dict:
     out = {}
     for item in items or []:

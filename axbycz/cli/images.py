@@ -15,9 +15,8 @@ import os
 import sys
 import time
 
-import numpy as np
-
-from axbycz.cli.common import EXIT_OK, UsageError, check_outputs, emit_result, parse_prefixes, progress, write_page
+from axbycz.cli.common import (EXIT_OK, UsageError, apply_inversions, check_outputs, emit_result, parse_prefixes,
+                               progress, write_page)
 
 __all__ = ["add_image_options", "uses_images", "cmd_images"]
 
@@ -143,10 +142,7 @@ def cmd_images(args, out=None) -> int:
     if size is not None and obs.size is None:
         obs.size = size
     names = list(ds.labels[column]) if column else None
-    for pose in dict.fromkeys(getattr(args, "invert", None) or []):
-        if pose not in ds.poses:
-            raise UsageError(f"--invert {pose}: the poses file has no {pose} (only {', '.join(ds.poses)})")
-        ds.poses[pose] = np.linalg.inv(ds.poses[pose])
+    for pose in apply_inversions(ds, getattr(args, "invert", None)):
         ds.notes.append(f"{pose} inverted as asked (--invert {pose})")
     options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
                    outlier_alpha=args.outlier_alpha, check_plausibility=not args.no_plausibility)

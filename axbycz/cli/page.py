@@ -18,7 +18,8 @@ def cmd_report(args, out=None) -> int:
     stored = load_result(args.result)
     poses = None
     if args.data:
-        names = ("A", "B", "C") if "Z" in stored.unknowns else ("A", "B")
+        arms = ("A", "C") if "Z" in stored.unknowns else ("A",)
+        names = arms if "pixels" in stored.data else arms[:1] + ("B",) + arms[1:]   # images: the arms' poses
         ds = load_dataset(args.data, None, names, PoseFormat(args.units, args.rotation, args.quat_order))
         recorded = stored.data.get("input_sha256")
         if recorded and ds.sha256 != recorded:
@@ -38,8 +39,9 @@ def add_report_parser(sub) -> None:
                        formatter_class=HelpFormatter)
     r.add_argument("result", help="a result file of axbycz calibrate, hand-eye or robot-world (.json or .yaml)")
     r.add_argument("--out", required=True, metavar="HTML", help="the page to write (.html)")
-    r.add_argument("--data", metavar="CSV", help="the pose file the result was computed from: adds the captured "
-                   "poses to the 3D view")
+    r.add_argument("--data", metavar="CSV", help="the pose file the result was computed from (for images its "
+                   "--poses file): adds the captured poses to the 3D view, as the file has them (calibrate's "
+                   "--invert and --prefix are not applied again)")
     r.add_argument("--units", choices=["m", "mm"], default="m", help="translations in --data")
     r.add_argument("--rotation", default="quat", metavar="quat|rotvec[:deg]|euler:SEQ[:deg]",
                    help="rotation columns of --data, as calibrate's --rotation")

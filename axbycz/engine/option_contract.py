@@ -8,7 +8,7 @@ rendered (:func:`markdown`; tests/test_docs.py holds the two equal).
 """
 from __future__ import annotations
 
-__all__ = ["ENTRY_POINTS", "OPTIONS", "CONTRACT", "markdown"]
+__all__ = ["ENTRY_POINTS", "OPTIONS", "CONTRACT", "IMAGE_REFUSALS", "markdown"]
 
 #: the public calls (``calibrate(placement=...)``: several placements, robots or tools)
 ENTRY_POINTS = ("calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "hand_eye", "robot_world",
@@ -41,14 +41,25 @@ _STREAMS = "a stream's clock offset: calibrate_streams only"
 _PAIRING = "the pairing of rows is recovered for AXB=YCZ only (calibrate)"
 _ONLINE = "OnlineCalibration is maximum likelihood on ISAM2, started from its own first calibration"
 _GROUPS = "one set of unknowns only: with placement, robot or tool groups it is not supported"
+#: options of the pose calls that a calibration from images refuses: option -> (the one value it
+#: may have, None for none; why), read by axbycz.vision.image_calibration
+IMAGE_REFUSALS = {
+    "method": ("mle", "the fit on the pixels is maximum likelihood (the linear and fixed methods are the pose "
+                      "calls')"),
+    "scale": (None, "the board's size gives the scale (a wrong square size is named by its own test)"),
+    "noise_model": (None, "B's noise comes from the corners (each image's PnP covariance), not from a model"),
+    "cov_B": (None, "B is measured from the images, its noise from the corners"),
+    "covariance": ("auto", "the pixel fit reports its model covariance (the pose stage's sandwich or HAC would "
+                           "not describe it)"),
+}
 _IMAGES = {
-    "scale='estimate'": "the board's size gives the scale",
-    "noise_model='per_axis'": "B's noise comes from the corners (each image's PnP covariance)",
-    "noise_model='camera'": "B's noise comes from the corners (each image's PnP covariance)",
-    "method='linear'": "the pixel fit is maximum likelihood",
-    "method='fixed'": "the pixel fit is maximum likelihood",
-    "covariance='sandwich'": "the pixel fit reports its model covariance",
-    "covariance='hac'": "the pixel fit reports its model covariance",
+    "scale='estimate'": IMAGE_REFUSALS["scale"][1],
+    "noise_model='per_axis'": IMAGE_REFUSALS["noise_model"][1],
+    "noise_model='camera'": IMAGE_REFUSALS["noise_model"][1],
+    "method='linear'": IMAGE_REFUSALS["method"][1],
+    "method='fixed'": IMAGE_REFUSALS["method"][1],
+    "covariance='sandwich'": IMAGE_REFUSALS["covariance"][1],
+    "covariance='hac'": IMAGE_REFUSALS["covariance"][1],
     "prior": "one set of unknowns from poses only (the pixel fit takes none)",
 }
 
@@ -79,6 +90,7 @@ CONTRACT = _contract()
 _NOTES = {
     ("cov_<pose> given", "calibrate_joints"): "cov_B only: the flange poses' noise comes from encoder_sigma",
     ("hold", "calibrate_from_observations"): "hold=('k3',): intrinsics held (the cell's test)",
+    ("cov_<pose> given", "calibrate_from_observations"): "cov_A, cov_C; B's noise comes from the corners",
 }
 
 

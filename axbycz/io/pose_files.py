@@ -234,6 +234,9 @@ def read_pose_csv(path: str, prefixes: dict | None = None, poses: tuple = ("A", 
     if not rows:
         raise DataFormatError(f"{path}: empty file (expected a header row and measurements)")
     if all(_numeric(r) for r in rows):
+        if label_columns:
+            raise DataFormatError(f"{path}: a file of 4x4 matrices has no columns, so no {', '.join(label_columns)} "
+                                  f"column: its rows are matched in order (leave out the column option)")
         return _matrix_file(path, rows, line_of, tuple(poses), fmt, read_notes)
     header = [h.strip() for h in rows[0]]
     body = rows[1:]

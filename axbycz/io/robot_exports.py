@@ -187,7 +187,9 @@ def _transform_text(T, unknown: str, fmt: str, frames: dict | None, problem: str
                 f"transformation: {{x: {_f(t[0])}, y: {_f(t[1])}, z: {_f(t[2])}, "
                 f"qx: {_f(q[0])}, qy: {_f(q[1])}, qz: {_f(q[2])}, qw: {_f(q[3])}}}\n")
     if fmt == "moveit-launch":
-        mount = "EYE-IN-HAND" if roles[0].startswith("flange") else "EYE-TO-HAND"
+        # MoveIt Calibration's header: the camera on the effector, or fixed (in the base)
+        mount = ("EYE-IN-HAND" if roles[0].startswith("flange") else "EYE-TO-HAND") if roles[1] == "sensor" \
+            else "TRANSFORM"
         return (f'""" Static transform publisher acquired via axbycz calibration """\n'
                 f'""" {mount}: {parent} -> {child} """\n' + _launch_file([_node(unknown, t, q, parent, child)]))
     R = T[:3, :3]
@@ -233,6 +235,8 @@ def export_transforms(transforms, fmt: str, frames: dict | None = None, problem:
     items, held_lines = [], []
     for unknown, T, held in transforms:
         parent, child = (frames[r] for r in frame_roles(unknown, problem))
+        if "[" in unknown:                  # a group's unknown (Y[left]): its own child frame
+            child = f"{child}_{re.sub(r'[^A-Za-z0-9_]', '_', unknown.split('[', 1)[1].rstrip(']'))}"
         if parent == child:
             raise ValueError(f"{unknown}: parent and child frame are both named {parent!r}")
         M = as_pose3(T, unknown).matrix()

@@ -81,7 +81,7 @@ class IncrementalSolver:
         return np.asarray(self._isam.marginalCovariance(self.keys[name]))
 
     def stepped(self, factor, names: tuple) -> tuple:
-        """(estimate, joint covariance of ``names``) with ``factor`` (measurements not in ISAM2 yet,
+        """(estimate, joint covariance of ``names``, its information) with ``factor`` (measurements not in ISAM2 yet,
         on the variables ``names`` in that order) counted too: one Gauss-Newton step from ISAM2's
         estimate, on ISAM2's joint information of ``names`` plus the factor's at that estimate
         (the exact optimum of the quadratic model both make)."""
@@ -96,7 +96,7 @@ class IncrementalSolver:
             step.insert(self.keys[name], delta[off:off + dim])
             off += dim
         H_inv = np.linalg.inv(H)
-        return read_estimates(values.retract(step), self.keys, self.model), 0.5 * (H_inv + H_inv.T)
+        return read_estimates(values.retract(step), self.keys, self.model), 0.5 * (H_inv + H_inv.T), H
 
     def joint_information(self, names: tuple) -> np.ndarray:
         """Joint information of the variables ``names`` (their marginal covariance's inverse)."""

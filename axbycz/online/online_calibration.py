@@ -454,18 +454,21 @@ class OnlineCalibration(PoseEstimates):
         return self.n if self._solver is None else self.n - self._solver.n_in
 
     def _with_pending(self) -> tuple:
-        """(estimate, joint covariance of the parameters or None) over every measurement added:
-        ISAM2's, and where some are pending, one Gauss-Newton step with their factor at the
-        current weights (IncrementalSolver.stepped); kept until the next add or ISAM2 update."""
-        assert self._solver is not None
-        key = (self.n, id(self._solver), self._solver.version)
-        if self._stepped is None or self._stepped[0] != key:
+        """(estimate, joint covariance of the parameters or None, its information or None) over
+        every measurement added: ISAM2's, and where some are pending, one Gauss-Newton step with
+        their factor at the current weights (IncrementalSolver.stepped); kept until the next add
+        or ISAM2 update (the solver itself in the key: a rebuilt one is another object)."""
+        solver = self._solver
+        assert solver is not None
+        held = self._stepped
+        if held is None or held[0] != (self.n, solver.version) or held[1] is not solver:
             if self.pending == 0:
-                self._stepped = (key, self._current(), None)
+                held = ((self.n, solver.version), solver, self._current(), None, None)
             else:
-                factor = self._chunk_factor(self._solver.n_in, self.n, self._current())
-                self._stepped = (key, *self._solver.stepped(factor, self._names))
-        return self._stepped[1], self._stepped[2]
+                factor = self._chunk_factor(solver.n_in, self.n, self._current())
+                held = ((self.n, solver.version), solver, *solver.stepped(factor, self._names))
+            self._stepped = held
+        return held[2], held[3], held[4]
 
     @property
     def estimates(self) -> dict:
@@ -505,8 +508,8 @@ class OnlineCalibration(PoseEstimates):
         starts from: axbycz.planning.planner.next_best)."""
         self._require_ready()
         assert self._solver is not None
-        cov = self._with_pending()[1]
-        return self._solver.joint_information(self._names) if cov is None else np.linalg.inv(cov)
+        info = self._with_pending()[2]
+        return self._solver.joint_information(self._names) if info is None else info
 
     @property
     def drift(self) -> Finding | None:

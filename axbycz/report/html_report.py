@@ -3,8 +3,9 @@ fixes, a rotatable 3D view of the frames and the captured poses, the residuals p
 the outliers marked, each unknown's uncertainty and the noise components.
 
 The page reads a result as written to a result file (the dict of
-:func:`axbycz.io.result_files.result_to_dict`), so ``axbycz calibrate --report`` and ``axbycz
-report RESULT.json`` draw the same page; the measured poses (``poses``: "A", "B", "C" as
+:func:`axbycz.io.result_files.result_to_dict`): ``axbycz calibrate --report`` draws it with the
+findings in the command line's words and, for images, the worst images' corners;
+``axbycz report RESULT.json`` from the file alone (the findings as stored); the measured poses (``poses``: "A", "B", "C" as
 (N, 4, 4), metres) add the captured poses to the 3D view.  Everything is inline (SVG, one
 script, no fonts or libraries fetched): the file opens offline.  The script marks the page for
 tests: ``body[data-ready]`` once drawn, ``body[data-errors]`` with any script error, and each
@@ -61,7 +62,9 @@ def scene_of(data: dict, poses: dict | None = None) -> dict:
             points["sensor"] = AX[:, :3, 3]
             if B is not None and Y is not None:
                 fixed = (data.get("X") or {}).get("child") == "target"   # a fixed sensor: Y is base -> sensor
-                points["seen"] = ((Y @ B) if fixed else (AX @ B))[:, :3, 3]
+                # AX=YB's B is the sensor in the target frame, the others' the target in the sensor's
+                seen = Y @ B if fixed else (AX @ np.linalg.inv(B) if data.get("problem") == "AX=YB" else AX @ B)
+                points["seen"] = seen[:, :3, 3]
     if C is not None and Y is not None and Z is not None:
         YC = Y @ C
         frames[_label(data, "Z", 0, "flange2") + " (record 0)"] = YC[0]

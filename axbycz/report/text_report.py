@@ -108,7 +108,7 @@ def format_report(result: CalibrationResult, *, source: str = "", first_line: in
     line of every measurement (takes precedence: blank lines in a file shift the numbers);
     audience: "python" or "cli", whose words the notes' and warnings' fixes are in
     (axbycz.findings: keyword arguments or flags); frame_names: role -> the user's frame name
-    (``--frames``; axbycz.io.robot_exports.frame_name), shown beside each unknown's roles.
+    (``--frames``; axbycz.io.robot_exports.parse_frames), shown beside each unknown's roles.
     """
     n = len(result.residuals.whitened)
     noise = "noise given" if result.noise.source == "given" else f"noise {result.noise.source}"

@@ -318,13 +318,21 @@ def body_velocities(stream: Stream, t: np.ndarray, poses: np.ndarray | None = No
     first = np.clip(np.searchsorted(stream.stamps, t) - m // 2, 0, n - m)
     idx = first[:, None] + np.arange(m)[None, :]                         # (K, m) samples around each t
     dt = stream.stamps[idx] - t[:, None]
+    # samples beyond a gap are left out: a window is m periods wide at most
+    period = float(np.median(np.diff(stream.stamps))) if n > 1 else 1.0
+    w = (np.abs(dt) <= (0.5 * m + 0.5) * period).astype(float)
     rel = np.einsum("kij,kmjl->kmil", rigid_inverses(poses), stream.poses[idx])
     xi = se3_log(rel.reshape(-1, 4, 4)).reshape(len(t), m, 6)
-    design = np.stack([dt, 0.5 * dt ** 2], axis=2) if m >= 3 else dt[:, :, None]
+    design = (np.stack([dt, 0.5 * dt ** 2], axis=2) if m >= 3 else dt[:, :, None]) * w[:, :, None]
     # the normal equations of every time at once: (D^T D) c = D^T xi, D (m, 2) or (m, 1)
     DtD = np.einsum("kmi,kmj->kij", design, design)
     Dtx = np.einsum("kmi,kmc->kic", design, xi)
-    return np.linalg.solve(DtD, Dtx)[:, 0, :]
+    few = w.sum(axis=1) < 3                                             # next to a gap: the secant
+    DtD[few] = np.eye(DtD.shape[1])
+    out = np.linalg.solve(DtD, Dtx)[:, 0, :]
+    if few.any():
+        out[few] = interpolate(stream, t[few], np.inf)[1]
+    return out
 
 
 @dataclass

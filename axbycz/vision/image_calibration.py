@@ -46,6 +46,7 @@ from axbycz.factors.reprojection import CHAINS, INTRINSICS
 from axbycz.result import CalibrationResult
 from axbycz.engine.validation import as_pose_array
 from axbycz.vision.image_result import ImageCalibrationResult
+from axbycz.engine.option_contract import IMAGE_REFUSALS
 from axbycz.vision.pnp import MIN_CORNERS, PnPPoses, pnp_poses
 from axbycz.vision.targets import Board, Observations
 from axbycz.vision.pixel_stage import PIXEL_FLOOR, PixelFit, PoseStage, arms_of, pixel_stage, unknowns_of
@@ -260,19 +261,6 @@ def calibrate_from_observations(A, observations: Observations, board: Board | No
     return _result(stage, pix, obs, camera, intrinsics, p.outlier_alpha, notes)
 
 
-#: options of the pose calls that a calibration from images cannot take: (option, the value it
-#: may have) -> why (axbycz.engine.option_contract)
-IMAGE_REFUSALS = {
-    "method": ("mle", "the fit on the pixels is maximum likelihood (the linear and fixed methods are the pose "
-                      "calls')"),
-    "scale": (None, "the board's size gives the scale (a wrong square size is named by its own test)"),
-    "noise_model": (None, "B's noise comes from the corners (each image's PnP covariance), not from a model"),
-    "cov_B": (None, "B is measured from the images, its noise from the corners"),
-    "covariance": ("auto", "the pixel fit reports its model covariance (the pose stage's sandwich or HAC would "
-                           "not describe it)"),
-}
-
-
 def pose_stage_notes(warnings: list, scaled: bool = False) -> list:
     """The pose stage's warnings as notes of a calibration from images, but none whose fix the
     pixel fit does not take (IMAGE_REFUSALS: a sandwich covariance, a noise model, a scale;
@@ -284,9 +272,15 @@ def pose_stage_notes(warnings: list, scaled: bool = False) -> list:
 
 
 def _refuse_pose_only(options: dict) -> None:
+    """ValueError naming an option of IMAGE_REFUSALS given with a value other than its one."""
     for name, (allowed, why) in IMAGE_REFUSALS.items():
-        if name in options and options[name] != allowed and not (name == "covariance" and options[name] == "model"):
-            raise ValueError(f"{name}={options[name]!r}: a calibration from images takes no {name}: {why}")
+        value = options.get(name)
+        if value is None:
+            continue
+        if allowed is None or not isinstance(value, str) or value not in (allowed, "model" if name == "covariance"
+                                                                         else allowed):
+            shown = f"{value!r}" if isinstance(value, str) else "given"
+            raise ValueError(f"{name}={shown}: a calibration from images takes no {name}: {why}")
 
 
 def _missing_notes(obs: Observations) -> list:

@@ -29,9 +29,9 @@ APRILGRID_DICTIONARY = "DICT_APRILTAG_36h11"
 TAG_BORDER = 0.2
 #: the saddle refinement's half-window over the nearest other edge's distance from a tag corner
 SADDLE_WINDOW = 0.8
-#: OpenCV's corner order of a marker (top-left, top-right, bottom-right, bottom-left as printed)
-#: -> Kalibr's (bottom-left, bottom-right, top-right, top-left in its y-up target frame)
-_APRILGRID_CORNER = (3, 2, 1, 0)
+#: OpenCV's corners of a tag (top-left, top-right, bottom-right, bottom-left as printed) as
+#: offsets (row, column) in Kalibr's grid of corners ((2 rows) x (2 cols), row 0 at the bottom)
+_APRILGRID_CORNER = ((1, 0), (1, 1), (0, 1), (0, 0))
 #: OpenCV's predefined ArUco dictionaries (cv2.aruco.DICT_*), the names a ChArUco board takes
 DICTIONARIES = tuple(f"DICT_{b}X{b}_{n}" for b in (4, 5, 6, 7) for n in (50, 100, 250, 1000)) + (
     "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10", "DICT_APRILTAG_36h11",
@@ -98,9 +98,11 @@ class Board:
     @classmethod
     def aprilgrid(cls, cols: int, rows: int, tag_m: float, spacing: float) -> "Board":
         """Kalibr's AprilGrid: ``cols`` x ``rows`` AprilTag 36h11 tags (ids 0.. along x, then
-        rows upwards) of side ``tag_m``, ``spacing`` x ``tag_m`` apart.  Its points are each tag's
-        corners in Kalibr's order and frame (point 4 id + k; origin at tag 0's bottom-left
-        corner, x along the rows, y up, z out of the printed side)."""
+        rows upwards) of side ``tag_m``, ``spacing`` x ``tag_m`` apart.  Its points are the tags'
+        corners numbered as Kalibr numbers them: row-major over the (2 rows) x (2 cols) grid of
+        corners (tag id's bottom-left corner is ``(id // cols) 4 cols + (id % cols) 2``, its
+        bottom-right that + 1, its top-left that + 2 cols); frame: origin at tag 0's bottom-left
+        corner, x along the rows, y up, z out of the printed side."""
         return cls("aprilgrid", cols, rows, tag_m, dictionary=APRILGRID_DICTIONARY, spacing=spacing)
 
     @classmethod
@@ -129,10 +131,8 @@ class Board:
             return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
         if self.kind == "aprilgrid":
             s, pitch = self.square_m, self.square_m * (1.0 + self.spacing)
-            tags = np.arange(self.rows * self.cols)
-            origin = np.stack([tags % self.cols, tags // self.cols], axis=1) * pitch
-            corners = np.array([[0, 0], [s, 0], [s, s], [0, s]], dtype=float)
-            xy = (origin[:, None, :] + corners[None, :, :]).reshape(-1, 2)
+            r, c = np.divmod(np.arange(4 * self.rows * self.cols), 2 * self.cols)
+            xy = np.stack([(c // 2) * pitch + (c % 2) * s, (r // 2) * pitch + (r % 2) * s], axis=1)
             return np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
         j, i = np.mgrid[0:self.rows, 0:self.cols]
         i, j = i.ravel().astype(float), j.ravel().astype(float)
@@ -508,11 +508,14 @@ def _detect_aprilgrid(gray: np.ndarray, board: Board):
     if len(ids) and ids.max() >= n_tags:
         raise DataFormatError(f"tag id {int(ids.max())} seen, but {board.spec()} has tags 0..{n_tags - 1}: the grid "
                               f"has more tags (check tagCols and tagRows)")
+    once = np.array([np.sum(ids == t) == 1 for t in ids], dtype=bool)   # a tag seen twice: neither is used
+    ids, corners = ids[once], corners[once]
     if len(ids) < 2:
-        return None, f"{len(ids)} AprilGrid tag(s) found (at least 2 needed)"
-    order = np.argsort(ids)
-    point = (4 * ids[order, None] + np.array(_APRILGRID_CORNER)[None, :]).ravel()
-    uv = corners[order].reshape(-1, 2)
+        return None, f"{len(ids)} AprilGrid tag(s) found once (at least 2 needed)"
+    offset = np.array([dr * 2 * board.cols + dc for dr, dc in _APRILGRID_CORNER])
+    base = (ids // board.cols) * 4 * board.cols + (ids % board.cols) * 2
+    point = (base[:, None] + offset[None, :]).ravel()
+    uv = corners.reshape(-1, 2)
     by_point = np.argsort(point)
     return (point[by_point], uv[by_point]), ""
 
@@ -524,9 +527,9 @@ def detect(images, board: Board, names=None, progress=None) -> Observations:
 
     First a quick look (:func:`shows`) at the first PROBE_IMAGES images: where none shows the
     board but one of its neighbours (:func:`neighbour_boards`: the next sizes, a ChArUco board's
-    other dictionaries) is in them, DataFormatError names that board before any detection (a
-    neighbour's size is never found on a board of another size: the detector needs every
-    corner)."""
+    other dictionaries) that is not a part of it is in them, DataFormatError names that board
+    before any detection (the detector needs every corner, so a board larger than the one given
+    is never found on it; a smaller one may be a partial view, and is not taken as evidence)."""
     if isinstance(images, (str, os.PathLike)):
         images = image_files(os.fspath(images))
     images = list(images)
@@ -606,11 +609,20 @@ def shows(gray: np.ndarray, board: Board) -> bool:
     return ids is not None and len(ids) >= 4
 
 
+def _part_of(small: Board, board: Board) -> bool:
+    """``small``'s grid fits inside ``board``'s (either way round): an image showing only part of
+    ``board`` may show all of ``small``, so finding it is no evidence of a wrong board."""
+    return small.kind == board.kind and ((small.cols <= board.cols and small.rows <= board.rows)
+                                         or (small.cols <= board.rows and small.rows <= board.cols))
+
+
 def _name_the_board(board: Board, grays: list, total: int) -> None:
     """Raise DataFormatError naming the neighbour of ``board`` that ``grays`` (the first images,
     none showing ``board``) show in the most of them, if any does."""
     best, count = None, 0
     for b in neighbour_boards(board):
+        if _part_of(b, board):              # a part of the board given may be all an image shows
+            continue
         n = sum(shows(g, b) for g in grays)
         if n > count:
             best, count = b, n
