@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import axbycz
-from axbycz.engine.option_contract import CONTRACT, ENTRY_POINTS, OPTIONS
+from axbycz.engine.option_contract import CLI_COMMANDS, CONTRACT, ENTRY_POINTS, OPTIONS
 from axbycz.online.online_calibration import OnlineCalibration
 from axbycz.sim.noise import isotropic_covariance
 from axbycz.sim.synthetic import random_axyb_problem, random_problem
@@ -166,3 +166,115 @@ def test_correspondence_unknown_on_runs_with_one_arm_still():
     r = axbycz.calibrate(A, B, C, correspondence="unknown", groups=p.info["trial"])
     assert r.correspondence is not None and _changed("correspondence='unknown'", r, {})
     assert gtsam.Pose3(p.truth["Y"]).equals(r.Y, 0.05)
+
+
+# ---- the command line: each command against the same options, as flags ---------------------
+CLI_ENTRIES = CLI_COMMANDS
+#: the options as the command line gives them (CalibrationParams has no flag: it is left out)
+CLI_OPTIONS = [o for o in OPTIONS if o not in ("params", "time_offset=None", "offset_start")]
+
+
+@functools.lru_cache(maxsize=None)
+def _cli_cells(folder: str) -> dict:
+    """command -> (argv, its default result file) in ``folder``."""
+    import json
+    from axbycz.cli import main
+    from axbycz.sim.streams import write_streams
+    os.chdir(folder)
+    write_streams(".", seed=1)
+    assert main(["simulate", "--arm1", "ur5", "--arm2", "panda", "--joints", "--encoder-sigma", "0.01", "--n", "25",
+                 "--seed", "3", "--out", "joints.csv"]) == 0
+    img = axbycz.sample_path("images")
+    argvs = {"calibrate FILE": ["calibrate", axbycz.sample_path("default")],
+             "hand-eye FILE": ["hand-eye", axbycz.sample_path("eye_in_hand")],
+             "robot-world FILE": ["robot-world", axbycz.sample_path("eye_in_hand")],
+             "calibrate --stream": ["calibrate", "--stream", "A=robot1.tum", "--stream", "B=camera.tum"],
+             "calibrate JOINTS": ["calibrate", "joints.csv", "--arm1", "ur5", "--arm2", "panda", "--encoder-sigma",
+                                  "0.01"],
+             "hand-eye --images": ["hand-eye", "--images", img, "--poses", os.path.join(img, "robot.csv"), "--board",
+                                   "chessboard:9x6:0.025"]}
+    out = {}
+    for k, (name, argv) in enumerate(argvs.items()):
+        base = os.path.join(folder, f"base{k}.json")
+        assert main(argv + ["--quiet", "--out", base]) == 0, name
+        out[name] = (argv, base, json.load(open(base)))
+    return out
+
+
+def _flags(option: str, command: str, base: str, d: dict) -> list:
+    from axbycz.io.pose_files import xyzq_from_matrix
+    guess = [f"--guess-{k}={','.join(repr(float(v)) for v in xyzq_from_matrix(np.array(d[k]['matrix'])))}"
+             for k in "XYZ" if isinstance(d.get(k), dict)]
+    noise = {"calibrate FILE": ["A", "B", "C"], "calibrate JOINTS": ["B"], "hand-eye --images": ["A"]}.get(command,
+                                                                                                        ["A", "B"])
+    return {
+        "guess": guess, "scale='estimate'": ["--scale", "estimate"], "time_offset={...}": ["--time-offset", "0.02"],
+        "cov_<pose> given": sum((["--noise", f"{p}=0.05,0.5"] for p in noise), []),
+        "noise_model='per_axis'": ["--noise-model", "per_axis"], "noise_model='camera'": ["--noise-model", "camera"],
+        "robust=None": ["--robust", "none"], "robust='cauchy'": ["--robust", "cauchy"],
+        "method='linear'": ["--method", "linear"], "method='fixed'": ["--method", "fixed"] + guess,
+        "covariance='sandwich'": ["--covariance", "sandwich"], "covariance='hac'": ["--covariance", "hac"],
+        "hold": (["--hold-intrinsics", "k3"] if command == "hand-eye --images" else
+                 ["--hold", f"X.tz={d['X']['matrix'][2][3]!r}"]),
+        "prior": ["--prior", f"Y={base}"],
+        "correspondence='unknown'": ["--correspondence", "unknown"],
+    }[option]
+
+
+def _cli_changed(option: str, d: dict, flags: list) -> bool:
+    """The result file shows what the flag does (an image result holds fewer fields: there the
+    run itself is the check)."""
+    if "pixels" in d:
+        return option != "hold" or np.allclose(np.array(d["camera"]["covariance"])[8], 0.0)
+    checks = {
+        "guess": lambda: d["initialization"]["method"] == "guess",
+        "scale='estimate'": lambda: d["scale"] is not None,
+        "time_offset={...}": lambda: d["time_offset_s"]["A"]["value"] == 0.02,
+        "cov_<pose> given": lambda: "given" in d["noise"]["source"] or "B" not in (d["noise"]["estimated_pose"] or ""),
+        "noise_model='per_axis'": lambda: d["noise"]["model"] == "per_axis",
+        "noise_model='camera'": lambda: d["noise"]["model"] == "camera",
+        "robust=None": lambda: d["robust"] is None,
+        "robust='cauchy'": lambda: d["robust"] == "cauchy",
+        "method='linear'": lambda: d["method"] == "linear",
+        "method='fixed'": lambda: d["method"] == "fixed",
+        "covariance='sandwich'": lambda: d["covariance_kind"] == "sandwich",
+        "covariance='hac'": lambda: d["covariance_kind"] == "hac",
+        "hold": lambda: d["held"] == {"X": {"tz": float(flags[1].split("=")[1])}},
+        "prior": lambda: d["priors"] == ["Y"],
+        "correspondence='unknown'": lambda: d["correspondence"] is not None,
+    }
+    return checks[option]()
+
+
+CLI_CELLS = [(o, c) for o in CLI_OPTIONS for c in CLI_ENTRIES if not (o == "correspondence='unknown'"
+                                                                      and c == "calibrate FILE")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("option, command", CLI_CELLS, ids=[f"{c}-{o}" for o, c in CLI_CELLS])
+def test_every_command_takes_or_refuses_each_flag(option, command, tmp_path_factory, capsys):
+    """Each command follows its Python call's contract: a flag taken changes the result file as
+    it should (a calibration from images holds intrinsics with --hold-intrinsics), a flag refused
+    exits 2 naming it."""
+    import json
+    from axbycz.cli import main
+    folder = str(tmp_path_factory.getbasetemp() / "cli_contract")
+    os.makedirs(folder, exist_ok=True)
+    here = os.getcwd()
+    try:
+        argv, base, d = _cli_cells(folder)[command]
+        os.chdir(folder)
+        flags = _flags(option, command, base, d)
+        out = os.path.join(folder, f"r-{abs(hash((option, command)))}.json")
+        try:
+            code = main(argv + flags + ["--quiet", "--out", out])
+        except SystemExit as exc:                    # argparse: a flag the command does not have
+            code = int(exc.code or 0)
+    finally:
+        os.chdir(here)
+    err = capsys.readouterr().err
+    if CONTRACT[option][CLI_ENTRIES[command]] is None:
+        assert code == 0, (option, command, err[-400:])
+        assert _cli_changed(option, json.load(open(out)), flags), (option, command)
+    else:
+        assert code == 2 and flags[0].split("=")[0] in err, (option, command, code, err[-400:])

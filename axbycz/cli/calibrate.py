@@ -91,8 +91,11 @@ def _calibrate_dataset(ds, args):
     noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
     kw = fit_options(args)
     kw["guess"] = guess or None
-    if ds.kind == "joints" and getattr(args, "scale", None):
-        raise UsageError("--scale applies to pose files (A, B, C), not to joint readings")
+    if getattr(args, "scale", None):
+        kw["scale"] = args.scale
+    if ds.kind == "joints" and getattr(args, "correspondence", "known") == "unknown":
+        raise UsageError(f"{ds.path}: --correspondence unknown applies to pose files (A, B, C): the pairing of "
+                         f"rows is recovered for AXB=YCZ poses only")
     if ds.kind != "joints":
         given = [f for f, v in (("--encoder-sigma", getattr(args, "encoder_sigma", None)),
                                 ("--kinematic-sigma", getattr(args, "kinematic_sigma", None)),
@@ -136,8 +139,7 @@ def _calibrate_dataset(ds, args):
         groups["correspondence"] = "unknown"
     elif getattr(args, "group_column", None):
         raise UsageError("--group-column applies with --correspondence unknown")
-    return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, scale=getattr(args, "scale", None),
-                            **groups, **kw)
+    return axbycz.calibrate(ds.poses["A"], ds.poses["B"], ds.poses["C"], **covs, **groups, **kw)
 
 
 #: (loop, pose inverted as asked) -> (the fix that fits exactly as well, what it would mean): an
@@ -278,7 +280,7 @@ def add_calibrate_parser(sub, name: str, help_text: str, epilog: str, problem: s
     exit codes)."""
     full = problem == "AXB=YCZ"
     poses = ("A", "B", "C") if full else ("A", "B")
-    unknowns = {"AXB=YCZ": "XYZ", "hand-eye": "X", "robot-world": "XY"}[problem]
+    unknowns = {"AXB=YCZ": "XYZ", "hand-eye": "XY", "robot-world": "XY"}[problem]
     c = sub.add_parser(name, help=help_text, epilog=epilog, formatter_class=HelpFormatter)
     c.add_argument("data", nargs="?", help="CSV (poses or joint readings) or JSON measurement file")
     if full:

@@ -73,14 +73,41 @@ def _refuse_pose_options(args) -> None:
     if set(getattr(args, "invert", None) or []) - {"A", "C"}:
         raise UsageError("--invert B: B is measured from the images; --invert A (or C) inverts the arms' poses, "
                          "--mount the other mount")
-    for attr in ("scale", "stream", "noise", "guess_X", "guess_Y", "guess_Z",
-                 "placement_column", "robot_column", "tool_column", "arm1", "arm2", "encoder_sigma"):
+    for attr in ("hold", "prior"):
+        if getattr(args, attr, None):
+            raise UsageError(f"--{attr} holds an unknown's component or prior for pose files; from images hold "
+                             f"intrinsics with --hold-intrinsics")
+    for attr in ("scale", "stream", "placement_column", "robot_column", "tool_column", "arm1", "arm2",
+                 "encoder_sigma"):
         if getattr(args, attr, None):
             raise UsageError(f"--{attr.replace('_', '-')} applies to pose files, not to a calibration from images")
     if getattr(args, "pairs", "none") != "none":
         raise UsageError("--pairs applies to pose files; from images every image is used once")
     if args.method != "mle":
-        raise UsageError("--method linear applies to pose files; from images the fit is maximum likelihood")
+        raise UsageError(f"--method {args.method} applies to pose files; from images the fit is maximum likelihood")
+    from axbycz.engine.option_contract import IMAGE_REFUSALS
+    if getattr(args, "noise_model", None) is not None:
+        raise UsageError(f"--noise-model applies to pose files: {IMAGE_REFUSALS['noise_model'][1]}")
+    if args.covariance not in ("auto", "model"):
+        raise UsageError(f"--covariance {args.covariance} applies to pose files: {IMAGE_REFUSALS['covariance'][1]}")
+
+
+def _arm_options(args, full: bool) -> dict:
+    """The guesses (--guess-*) and the arms' noise (--noise A=..., C=...) of a calibration from
+    images; B's noise comes from the corners (--noise B=... refused, naming why)."""
+    from axbycz.cli.args import parse_noise, pose_arg
+    out: dict = {}
+    guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}") for k in "XYZ"
+             if getattr(args, f"guess_{k}", None)}
+    if guess:
+        out["guess"] = guess
+    if args.noise:
+        noise = parse_noise(args.noise, ("A", "B", "C") if full else ("A", "B"))
+        if "B" in noise:
+            raise UsageError("--noise B=...: from images B's noise comes from the corners (each image's PnP "
+                             "covariance); --noise gives the arms' (A, C)")
+        out.update({f"cov_{k}": v for k, v in noise.items() if not isinstance(v, str)})
+    return out
 
 
 def _image_column_of(path: str) -> str | None:
@@ -150,6 +177,7 @@ def cmd_images(args, out=None) -> int:
         options["noise_model"] = args.noise_model
     if args.max_iterations is not None:
         options["max_iterations"] = args.max_iterations
+    options.update(_arm_options(args, full))
     with progress(f"calibrating from {len(obs.images)} images", args.quiet):
         result = calibrate_from_observations(ds.poses["A"], obs, problem=problem,
                                              C=ds.poses.get("C"), camera=args.camera,
@@ -168,7 +196,8 @@ def cmd_images(args, out=None) -> int:
         for w in result.warnings:
             print(f"warning: {in_words(w, 'cli')}", file=sys.stderr)
     else:
-        print(format_image_report(result, source=source, truth=truth, audience="cli"), file=report_to)
+        print(format_image_report(result, source=source, truth=truth, audience="cli",
+                                  details=getattr(args, "details", False)), file=report_to)
     extra = {"input": os.path.basename(args.poses), "images": os.path.abspath(source),
              "board": board.spec(), "elapsed_s": time.perf_counter() - t0, "frames": frames}
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)

@@ -11,7 +11,7 @@ import numpy as np
 
 from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, print_report,
                                progress, write_page)
-from axbycz.cli.args import fit_options, parse_noise, truth_for
+from axbycz.cli.args import fit_options, parse_noise, pose_arg, truth_for
 
 __all__ = ["calibrate_streams_command"]
 
@@ -61,12 +61,20 @@ def calibrate_streams_command(args, out):
         specs[name] = spec
     if "B" not in specs:
         raise UsageError("--stream: the sensor stream B (the clock) is needed")
+    if getattr(args, "correspondence", "known") == "unknown":
+        raise UsageError("--correspondence unknown applies to pose files: streams are paired by their time stamps")
+    if args.method == "fixed":
+        raise UsageError("--method fixed holds every unknown at the guess, but the streams' clock offsets are "
+                         "estimated (give pose files to evaluate a calibration: axbycz verify)")
     offset, start = ("estimate", None) if args.time_offset is None else _time_offset_arg(args.time_offset)
     if isinstance(offset, float):
         offset = {k: offset for k in specs if k != "B"}
     noise = parse_noise(args.noise, tuple(specs))
     kw = fit_options(args)
     kw.update({f"cov_{k}": v for k, v in noise.items()})
+    guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}") for k in "XYZ" if getattr(args, f"guess_{k}", None)}
+    if guess:
+        kw["guess"] = guess
     if getattr(args, "scale", None):
         kw["scale"] = args.scale
     inputs = [v.split(":")[0] for v in specs.values()]

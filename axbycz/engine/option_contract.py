@@ -8,12 +8,19 @@ rendered (:func:`markdown`; tests/test_docs.py holds the two equal).
 """
 from __future__ import annotations
 
-__all__ = ["ENTRY_POINTS", "OPTIONS", "CONTRACT", "IMAGE_REFUSALS", "markdown"]
+__all__ = ["ENTRY_POINTS", "CLI_COMMANDS", "OPTIONS", "CONTRACT", "IMAGE_REFUSALS", "markdown"]
 
 #: the public calls (``calibrate(placement=...)``: several placements, robots or tools)
 ENTRY_POINTS = ("calibrate", "calibrate_axxb", "calibrate_axyb", "calibrate_axby", "hand_eye", "robot_world",
                 "calibrate_streams", "calibrate_joints", "calibrate(placement=...)", "calibrate_from_observations",
                 "OnlineCalibration")
+
+#: each command of the command line -> the call whose contract it follows (its options as flags:
+#: guess as --guess-X..., cov_<pose> as --noise POSE=..., hold as --hold (from images
+#: --hold-intrinsics), prior as --prior U=RESULT; CalibrationParams' fields are flags of their own)
+CLI_COMMANDS = {"calibrate FILE": "calibrate", "hand-eye FILE": "hand_eye", "robot-world FILE": "robot_world",
+                "calibrate --stream": "calibrate_streams", "calibrate JOINTS": "calibrate_joints",
+                "hand-eye --images": "calibrate_from_observations"}
 
 #: option (as the test sets it) -> what it does
 OPTIONS = {
@@ -115,4 +122,7 @@ def markdown() -> str:
                 cells.append(f"no [{reasons.setdefault(why, len(reasons) + 1)}]")
         rows.append(f"| `{o}` | {what} | " + " | ".join(cells) + " |")
     foot = "\n".join(f"[{k}] {why}" + "  " for why, k in reasons.items())
-    return head + "\n".join(rows) + "\n\n" + foot + "\n"
+    cli = ("\n\nThe command line follows the same table, each command its call's column (a refused flag exits 2 "
+           "naming it; tests/test_option_contract.py walks every command and flag too): "
+           + "; ".join(f"`axbycz {c}`: {e}" for c, e in CLI_COMMANDS.items()) + ".\n")
+    return head + "\n".join(rows) + "\n\n" + foot + cli

@@ -225,10 +225,12 @@ def _closing(result, truth: dict | None, audience: str = "python") -> list:
     return out
 
 
-def format_image_report(result, *, source: str = "", truth: dict | None = None, audience: str = "python") -> str:
+def format_image_report(result, *, source: str = "", truth: dict | None = None, audience: str = "python",
+                        details: bool = False) -> str:
     """The text report of a calibration from images (axbycz.vision.image_calibration.ImageCalibrationResult):
     the unknowns and the camera with their 1-sigma, the pixel fit, the images left out (``audience``:
-    as :func:`format_report`)."""
+    as :func:`format_report`); with ``details`` the pose stage's statistics (each image's PnP
+    pose through the pose engine: its noise components and tests) under "Details:"."""
     from axbycz.factors.reprojection import INTRINSICS
 
     out = [f"axbycz {result.problem} calibration from images" + (f" of {source}" if source else ""),
@@ -260,4 +262,7 @@ def format_image_report(result, *, source: str = "", truth: dict | None = None, 
     if result.outlier_corners:
         out.append(f"   corners left out: {sum(len(v) for v in result.outlier_corners.values())} in "
                    f"{len(result.outlier_corners)} image(s)")
-    return "\n".join(out + _closing(result, truth, audience))
+    out += _closing(result, truth, audience)
+    if details and getattr(result, "pose_result", None) is not None:
+        out += ["", "Details (the pose stage, on each image's PnP pose):"] + _noise_lines(result.pose_result)
+    return "\n".join(out)
