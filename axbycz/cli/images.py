@@ -123,16 +123,41 @@ def _image_column_of(path: str) -> str | None:
 
 
 def cmd_images(args, out=None) -> int:
+    """Calibrate from images: check the options, read the poses and the detections, fit, then
+    report and write (a failed run writes nothing)."""
     out = out or sys.stdout
-    import axbycz
-    from axbycz.io.robot_exports import parse_frames
     from axbycz.vision.image_calibration import calibrate_from_observations
-    from axbycz.io.pose_files import PoseFormat, load_dataset
-    from axbycz.report.text_report import format_image_report
-    from axbycz.io.result_files import image_result_to_dict
-    from axbycz.vision.targets import detect, parse_board, read_corners
 
     t0 = time.perf_counter()
+    board, frames, hold, size = _checked_image_options(args)
+    fmt = check_outputs(args, [args.poses] + [p for p in (args.corners, args.camera) if p])
+    report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
+    full = args.problem == "AXB=YCZ"
+    ds, obs, names = _poses_and_detections(args, board, size, full)
+    options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
+                   outlier_alpha=args.outlier_alpha, check_plausibility=not args.no_plausibility)
+    if args.noise_model is not None:
+        options["noise_model"] = args.noise_model
+    if args.max_iterations is not None:
+        options["max_iterations"] = args.max_iterations
+    options.update(_arm_options(args, full))
+    with progress(f"calibrating from {len(obs.images)} images", args.quiet):
+        result = calibrate_from_observations(ds.poses["A"], obs, problem="AXB=YCZ" if full else args.mount,
+                                             C=ds.poses.get("C"), camera=args.camera,
+                                             intrinsics=args.intrinsics, image_names=names, hold=hold, **options)
+    if ds.notes:
+        result = dataclasses.replace(result, notes=list(ds.notes) + list(result.notes))
+    _report_and_write(args, result, ds, obs, board, fmt, report_to,
+                      {"frames": frames, "elapsed_s": time.perf_counter() - t0})
+    return EXIT_OK
+
+
+def _checked_image_options(args) -> tuple:
+    """(board, frames, intrinsics held, image size) from the options, every combination that
+    means nothing for images refused (UsageError naming the flag)."""
+    from axbycz.io.robot_exports import parse_frames
+    from axbycz.vision.camera import INTRINSICS
+    from axbycz.vision.targets import parse_board
     if args.data:
         raise UsageError("give either a pose file or --images / --corners with --poses, not both")
     if args.images and args.corners:
@@ -147,19 +172,23 @@ def cmd_images(args, out=None) -> int:
     try:
         board = parse_board(args.board)
         frames = parse_frames(getattr(args, "frames", None))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    hold = tuple(h.strip() for h in (args.hold_intrinsics or "").split(",") if h.strip())
+    if any(h not in INTRINSICS for h in hold):
+        raise UsageError(f"--hold-intrinsics: expected names from {','.join(INTRINSICS)}, got {args.hold_intrinsics!r}")
+    return board, frames, hold, _image_size(args.image_size)
+
+
+def _poses_and_detections(args, board, size, full: bool) -> tuple:
+    """(the poses file's Dataset, inversions applied; the board's detections; the image name of
+    each pose row or None)."""
+    from axbycz.io.pose_files import PoseFormat, load_dataset
+    from axbycz.vision.targets import detect, read_corners
+    try:
         fmt_in = PoseFormat(args.units, args.rotation, args.quat_order)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    size = _image_size(args.image_size)
-    hold = tuple(h.strip() for h in (args.hold_intrinsics or "").split(",") if h.strip())
-    from axbycz.vision.camera import INTRINSICS
-    if any(h not in INTRINSICS for h in hold):
-        raise UsageError(f"--hold-intrinsics: expected names from {','.join(INTRINSICS)}, got {args.hold_intrinsics!r}")
-    inputs = [args.poses] + [p for p in (args.corners, args.camera) if p]
-    fmt = check_outputs(args, inputs)
-    report_to = sys.stderr if (args.out == "-" or (args.format and not args.out)) else out
-    full = args.problem == "AXB=YCZ"
-    problem = "AXB=YCZ" if full else args.mount
     column = args.image_column or _image_column_of(args.poses)
     ds = load_dataset(args.poses, parse_prefixes(args.prefix), ("A", "C") if full else ("A",), fmt_in,
                       (column,) if column else ())
@@ -168,22 +197,18 @@ def cmd_images(args, out=None) -> int:
             read_corners(args.corners, board, size)
     if size is not None and obs.size is None:
         obs.size = size
-    names = list(ds.labels[column]) if column else None
     for pose in apply_inversions(ds, getattr(args, "invert", None)):
         ds.notes.append(f"{pose} inverted as asked (--invert {pose})")
-    options = dict(robust=None if args.robust == "none" else args.robust, covariance=args.covariance,
-                   outlier_alpha=args.outlier_alpha, check_plausibility=not args.no_plausibility)
-    if args.noise_model is not None:
-        options["noise_model"] = args.noise_model
-    if args.max_iterations is not None:
-        options["max_iterations"] = args.max_iterations
-    options.update(_arm_options(args, full))
-    with progress(f"calibrating from {len(obs.images)} images", args.quiet):
-        result = calibrate_from_observations(ds.poses["A"], obs, problem=problem,
-                                             C=ds.poses.get("C"), camera=args.camera,
-                                             intrinsics=args.intrinsics, image_names=names, hold=hold, **options)
-    if ds.notes:
-        result = dataclasses.replace(result, notes=list(ds.notes) + list(result.notes))
+    return ds, obs, (list(ds.labels[column]) if column else None)
+
+
+def _report_and_write(args, result, ds, obs, board, fmt: str, report_to, extra: dict) -> None:
+    """The report (or with --quiet the warnings), the result file, the HTML page and the plot."""
+    import axbycz
+    from axbycz.findings import in_words
+    from axbycz.io.result_files import image_result_to_dict
+    from axbycz.report.html_report import worst_images
+    from axbycz.report.text_report import format_image_report
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
     truth = None
@@ -192,21 +217,17 @@ def cmd_images(args, out=None) -> int:
         truth = read_truth(args.truth)
     source = args.images or args.corners
     if args.quiet:
-        from axbycz.findings import in_words
         for w in result.warnings:
             print(f"warning: {in_words(w, 'cli')}", file=sys.stderr)
     else:
         print(format_image_report(result, source=source, truth=truth, audience="cli",
                                   details=getattr(args, "details", False)), file=report_to)
-    extra = {"input": os.path.basename(args.poses), "images": os.path.abspath(source),
-             "board": board.spec(), "elapsed_s": time.perf_counter() - t0, "frames": frames}
+    extra = {"input": os.path.basename(args.poses), "images": os.path.abspath(source), "board": board.spec(), **extra}
     data = image_result_to_dict(result, input_sha256=ds.sha256, version=axbycz.__version__, extra=extra)
     emit_result(args, data, fmt, report_to)
-    from axbycz.report.html_report import worst_images
     write_page(args, data, {"A": ds.poses["A"]}, report_to, corners=worst_images(result, obs), result=result)
     if args.plot:
         from axbycz.report.plots import plot_image_residuals
         plot_image_residuals(result, obs, args.plot, images=args.images)
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)
-    return EXIT_OK
