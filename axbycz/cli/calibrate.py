@@ -165,10 +165,10 @@ def _has_pose_columns(path: str, pose: str) -> bool:
 
 
 def cmd_calibrate(args, out=None) -> int:
+    """Calibrate a measurement file (or streams, or images): read it, fit, report, write (a
+    failed run writes nothing)."""
     out = out or sys.stdout
-    import axbycz
     from axbycz.io.pose_files import load_dataset
-    from axbycz.io.result_files import result_to_dict
     from axbycz.cli.images import cmd_images, uses_images
     if uses_images(args):
         return cmd_images(args, out)
@@ -218,26 +218,7 @@ def cmd_calibrate(args, out=None) -> int:
         with progress(f"calibrating {len(ds)} measurements of {ds.path}", args.quiet):
             result = _calibrate_dataset(ds, args) if problem == "AXB=YCZ" else _special_case(ds, args, problem)
     except ValueError as exc:
-        msg = message_of(exc)
-        undone = [n for n in inverted if getattr(exc, "cause", None) == f"invert {n}"]
-        if undone:
-            # the fix named is the inversion the user asked for: the pose was right as given
-            n = undone[0]
-            msg = (f"implausible data with --invert {n}: the loop fits {exc.factor:.3g}x better without it, "  # type: ignore[attr-defined]
-                   f"so {n} was right as given; drop --invert {n}")
-        if getattr(exc, "findings", None) is not None and getattr(exc, "cause", None) is None:
-            from axbycz.io.euler_sequence import better_euler_sequence
-            loop = "AXB=YCZ" if problem == "AXB=YCZ" else "AXB=Y"
-            found = better_euler_sequence(ds.path, loop, fmt_in, parse_prefixes(args.prefix), tuple(ds.poses))
-            if found is not None:
-                msg += (f" The angles fit as Euler sequence {found[0].split(':')[1]!r} ({found[1]:.3g}x better than "
-                        f"{fmt_in.rotation.split(':')[1]!r}): pass --rotation {found[0]}")
-        if problem != "AXB=YCZ" and getattr(exc, "findings", None) and _has_pose_columns(ds.path, "C"):
-            msg += (f" The file also has C columns (a second arm): for two arms use 'axbycz calibrate "
-                    f"{ds.path}'")
-        msg = msg if msg.startswith(ds.path) else f"{ds.path}: {msg}"
-        # hand-eye residuals are motions between rows, not rows: no line hints
-        raise CommandError(exit_code(exc), _line_hint(msg, ds) if problem != "hand-eye" else msg) from exc
+        raise CommandError(exit_code(exc), _refusal_message(exc, ds, args, problem, fmt_in, inverted)) from exc
     for w in ds.warnings:
         print(f"warning: {w}", file=sys.stderr)
     if ds.notes:
@@ -248,7 +229,40 @@ def cmd_calibrate(args, out=None) -> int:
     if not result.converged:
         print("error: the optimization did not converge; no output written", file=sys.stderr)
         return EXIT_NO_CONVERGENCE
-    extra = {"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0, "frames": frames}
+    _write_outputs(args, result, ds, lines, fmt, report_to,
+                   {"input": os.path.basename(ds.path), "elapsed_s": time.perf_counter() - t0, "frames": frames})
+    return EXIT_OK
+
+
+def _refusal_message(exc: ValueError, ds, args, problem: str, fmt_in, inverted: list) -> str:
+    """A refusal of the library in the command's own words: an --invert the data say was wrong,
+    a better Euler sequence, a two-arm file given to a one-arm command, the file's lines."""
+    msg = message_of(exc)
+    undone = [n for n in inverted if getattr(exc, "cause", None) == f"invert {n}"]
+    if undone:
+        # the fix named is the inversion the user asked for: the pose was right as given
+        n = undone[0]
+        msg = (f"implausible data with --invert {n}: the loop fits {exc.factor:.3g}x better without it, "  # type: ignore[attr-defined]
+               f"so {n} was right as given; drop --invert {n}")
+    if getattr(exc, "findings", None) is not None and getattr(exc, "cause", None) is None:
+        from axbycz.io.euler_sequence import better_euler_sequence
+        loop = "AXB=YCZ" if problem == "AXB=YCZ" else "AXB=Y"
+        found = better_euler_sequence(ds.path, loop, fmt_in, parse_prefixes(args.prefix), tuple(ds.poses))
+        if found is not None:
+            msg += (f" The angles fit as Euler sequence {found[0].split(':')[1]!r} ({found[1]:.3g}x better than "
+                    f"{fmt_in.rotation.split(':')[1]!r}): pass --rotation {found[0]}")
+    if problem != "AXB=YCZ" and getattr(exc, "findings", None) and _has_pose_columns(ds.path, "C"):
+        msg += (f" The file also has C columns (a second arm): for two arms use 'axbycz calibrate "
+                f"{ds.path}'")
+    msg = msg if msg.startswith(ds.path) else f"{ds.path}: {msg}"
+    # hand-eye residuals are motions between rows, not rows: no line hints
+    return _line_hint(msg, ds) if problem != "hand-eye" else msg
+
+
+def _write_outputs(args, result, ds, lines, fmt: str, report_to, extra: dict) -> None:
+    """The result file (with the joint readings' arms), the HTML page and the plot."""
+    import axbycz
+    from axbycz.io.result_files import result_to_dict
     if ds.kind == "joints":
         from axbycz.kinematics import Arm
         arms = {k: Arm.by_name(getattr(args, k)) for k in ("arm1", "arm2")}
@@ -266,7 +280,6 @@ def cmd_calibrate(args, out=None) -> int:
         plot_residuals(result, args.plot, lines=lines)
         if not args.quiet:
             print(f"residual plot written to {args.plot}", file=report_to)
-    return EXIT_OK
 
 
 #: The options ``--help`` shows (the dests); ``--help-all`` shows every one.
