@@ -538,3 +538,17 @@ def test_body_velocities_do_not_reach_across_a_gap():
     poses = np.array([gtsam.Pose3.Expmap(twist * (s if s < 1.1 else s + 0.3)).matrix() for s in stamps])
     v = body_velocities(Stream(stamps, poses), np.array([0.98, 0.99, 1.21, 1.22]))
     np.testing.assert_allclose(v, np.tile(twist, (4, 1)), atol=1e-6)
+
+
+def test_stamps_in_milliseconds_are_named():
+    """Issue 38 item 5: stamps written in milliseconds (a robot's 125 Hz stream 8 'seconds'
+    apart) are named with the unit and the fix, not taken as a 23 s clock offset (both streams in
+    ms) or refused as degenerate (one stream)."""
+    sim = simulate_streams(6.0, seed=1, problem="AX=YB")
+    ms = {k: Stream(1e3 * s.stamps, s.poses, s.source) for k, s in sim.streams.items()}
+    for streams in (ms, {"A": ms["A"], "B": sim.streams["B"]}):
+        with pytest.raises(DataFormatError, match=r"stream [AB] .* the stamps look like milliseconds.*divide by 1000"):
+            calibrate_streams(streams)
+    us = {"A": Stream(1e6 * sim.streams["A"].stamps, sim.streams["A"].poses), "B": sim.streams["B"]}
+    with pytest.raises(DataFormatError, match="microseconds"):
+        calibrate_streams(us)

@@ -23,7 +23,7 @@ import numpy as np
 
 from axbycz.engine.threads import blas_limited
 from axbycz.engine import GROSS_ADEQUACY_P, GROSS_NOISE_FRACTION, calibrate_shifted, loop_misfit, resolve_params
-from axbycz.errors import DegenerateDataError, ImplausibleDataError
+from axbycz.errors import DataFormatError, DegenerateDataError, ImplausibleDataError
 from axbycz.findings import ANYWAY, Fix, refusal
 from axbycz.result import CalibrationResult
 from axbycz.streams.pose_streams import (MAX_GAP_PERIODS, Stream, correlation_offset, overlap_seconds, read_stream, synchronize,
@@ -88,6 +88,7 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
             raise TypeError(f"streams[{k!r}]: expected a Stream or a file spec (a path, or BAG:TOPIC), got "
                             f"{type(v).__name__}")
     streams = {k: (v if isinstance(v, Stream) else read_stream(os.fspath(v))) for k, v in streams.items()}
+    check_stamp_units(streams)
     if offset_start is not None:
         robots = set(streams) - {"B"}
         if time_offset != "estimate" or not isinstance(offset_start, dict) or set(offset_start) - robots or \
@@ -120,6 +121,31 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
                              f"(adequacy p = {(r.noise.adequacy or {}).get('p_value', 0.0):.2g}) and the noise sits "
                              f"near its limits", given, max_gap_periods)
     return r
+
+
+#: a pose stream sampled more slowly than this (median period, s) is no stream: its stamps are
+#: in another unit (a robot controller or a camera reports 10-1000 Hz; interpolating an arm's
+#: motion over seconds between samples would mean nothing)
+MAX_STREAM_PERIOD_S = 1.0
+
+
+def check_stamp_units(streams: dict) -> None:
+    """DataFormatError naming the stream and the likely unit (milliseconds, microseconds,
+    nanoseconds) where a stream's samples are MAX_STREAM_PERIOD_S or more apart: time stamps are
+    seconds, and a stream that slow holds a unit mistake (otherwise the offsets come out 1000x
+    off, or the streams do not overlap and look degenerate)."""
+    for name, s in streams.items():
+        if len(s.stamps) < 2:
+            continue
+        period = s.period
+        if period >= MAX_STREAM_PERIOD_S:
+            unit, factor = next(((u, f) for u, f in (("nanoseconds", 1e9), ("microseconds", 1e6),
+                                                     ("milliseconds", 1e3)) if period >= f / 1000.0),
+                                ("milliseconds", 1e3))
+            raise DataFormatError(f"stream {name} ({s.source or 'given'}): its samples are {period:.4g} apart "
+                                  f"(median), {1.0 / period:.3g} Hz if that were seconds: the stamps look like "
+                                  f"{unit} (a pose stream runs at 10-1000 Hz); write them in seconds (divide by "
+                                  f"{factor:g})")
 
 
 def _noise_fraction(r: CalibrationResult, limits) -> float:
