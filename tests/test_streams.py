@@ -552,3 +552,12 @@ def test_stamps_in_milliseconds_are_named():
     us = {"A": Stream(1e6 * sim.streams["A"].stamps, sim.streams["A"].poses), "B": sim.streams["B"]}
     with pytest.raises(DataFormatError, match="microseconds"):
         calibrate_streams(us)
+
+
+def test_a_two_arm_recording_without_arm_2s_stream_says_so():
+    """Issue 38 item 5: the streams of an AXB=YCZ recording given without C fit no robot-world
+    loop; the refusal says that C may be missing."""
+    cov = isotropic_covariance(np.radians(0.02), 1e-4)
+    sim = simulate_streams(20.0, seed=2, problem="AXB=YCZ", cov_robot=cov, cov_sensor=cov)
+    with pytest.raises(axbycz.ImplausibleDataError, match="give that arm's stream as C"):
+        calibrate_streams({"A": sim.streams["A"], "B": sim.streams["B"]})

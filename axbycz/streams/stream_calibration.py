@@ -105,6 +105,13 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
         if check and exc.cause not in ("swap A B", "swap A C"):
             _refuse_if_exchanged(streams, run, kwargs, None, "; ".join(exc.findings) or str(exc), given,
                                  max_gap_periods)
+        if "C" not in streams and exc.cause is None:
+            # A and B alone are the robot-world loop: a recording of two arms without arm 2's
+            # stream fits no such loop, and only the user knows whether one was left out
+            raise ImplausibleDataError(_with_hint(exc.args[0], " With streams A and B only the loop is "
+                                                  "robot-world's (A X B = Y, a fixed target): if the target moved on "
+                                                  "a second arm, give that arm's stream as C"),
+                                       cause=exc.cause, factor=exc.factor, findings=exc.findings) from None
         raise
     except DegenerateDataError:
         # exchanged streams whose loop does not close can also look degenerate (their noise
@@ -121,6 +128,15 @@ def calibrate_streams(streams: dict, *, time_offset="estimate", max_gap_periods:
                              f"(adequacy p = {(r.noise.adequacy or {}).get('p_value', 0.0):.2g}) and the noise sits "
                              f"near its limits", given, max_gap_periods)
     return r
+
+
+def _with_hint(message, hint: str):
+    """``message`` (a Finding, kept one so that each audience reads its fixes in its own words, or
+    text) with ``hint`` appended."""
+    from axbycz.findings import Finding
+    if isinstance(message, Finding):
+        return Finding(message.template + hint, kind=message.kind, code=message.code, fixes=message.fixes, **message.quantities)
+    return f"{message}{hint}"
 
 
 #: a pose stream sampled more slowly than this (median period, s) is no stream: its stamps are
