@@ -192,3 +192,22 @@ def test_estimates_cover_every_measurement_added_and_pending_is_public():
     assert oc.pending == 0
     for k in "XYZ":
         assert _sigma_distance(oc.estimates[k], before[k], oc.covariance(k)) < 0.05
+
+
+def test_online_with_b_inverted_names_it_and_keeps_saying_so():
+    """Issue 38 item 5: B inverted, added one by one: every readiness try names B inverted (or its
+    exact equivalent, A and C swapped), never a shift of B's rows (no shift is a candidate below
+    10 rows, where the closed forms fit nearly any pairs), and result() says the same."""
+    from axbycz.sim.dataset import simulate
+    s = simulate(40, seed=1, noise="medium")
+    B = np.linalg.inv(s.B)
+    oc = OnlineCalibration("AXB=YCZ")
+    said = []
+    for i in range(40):
+        try:
+            oc.add(s.A[i], B[i], s.C[i])
+        except axbycz.ImplausibleDataError as exc:
+            said.append(str(exc))
+    assert said and all("B looks inverted" in m and "shifted" not in m for m in said)
+    with pytest.raises(axbycz.ImplausibleDataError, match="not ready after 40 measurement.*B looks inverted"):
+        oc.result()

@@ -210,11 +210,17 @@ def _mistakes(poses: tuple) -> list:
     return out
 
 
-def shift_mistakes(poses: tuple, sensor: str) -> list:
+#: rows a set needs before a shift by one is a candidate: a shifted set compares n - 1 pairs,
+#: and with fewer than this the closed forms fit nearly any pairs (AXB=YCZ's 18 parameters
+#: against 6 (n - 1) equations), so a better fit of the shifted rows says nothing
+MIN_SHIFT_ROWS = 10
+
+
+def shift_mistakes(poses: tuple, sensor: str, n: int | None = None) -> list:
     """The sensor's rows shifted by one against the others' (an image missing or a header read
     as data at the top of one column): the loop fits with the sensor's row i +- 1 paired with
-    the others' row i (one row fewer)."""
-    if sensor not in poses or len(poses) < 2:
+    the others' row i (one row fewer); none for fewer than MIN_SHIFT_ROWS rows (``n``)."""
+    if sensor not in poses or len(poses) < 2 or (n is not None and n < MIN_SHIFT_ROWS):
         return []
     others = ", ".join(p for p in poses if p != sensor)
 
@@ -334,7 +340,8 @@ def diagnose(arrays: Mapping, misfit: Callable[[dict], tuple], limits: Plausibil
         return max(r / rot_lim, t / trans_lim)
 
     base = badness(dict(arrays), known=base_misfit)
-    candidates = (_mistakes(poses) + unit_mistakes(arrays, poses, sensor) + shift_mistakes(poses, sensor)
+    n_rows = len(next(iter(arrays.values()))) if arrays else 0
+    candidates = (_mistakes(poses) + unit_mistakes(arrays, poses, sensor) + shift_mistakes(poses, sensor, n_rows)
                   + list(extra))
     if scale_of is not None and sensor in poses:
         try:

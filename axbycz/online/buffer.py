@@ -91,12 +91,12 @@ class Readiness:
     def __init__(self, least: int):
         self.least = int(least)
         self.next_try = self.least
-        self.error: DegenerateDataError | None = None
+        self.error: ValueError | None = None      # DegenerateDataError or ImplausibleDataError
 
     def due(self, n: int) -> bool:
         return n >= self.next_try
 
-    def failed(self, n: int, exc: DegenerateDataError) -> None:
+    def failed(self, n: int, exc: ValueError) -> None:
         self.error = exc
         self.next_try = max(n + 1, math.ceil(READY_GROWTH * n))
 

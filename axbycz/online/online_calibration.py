@@ -61,7 +61,7 @@ from axbycz.engine.threads import blas_limited
 from axbycz.calibration import calibrate, calibrate_axxb, calibrate_axyb
 from axbycz.engine import SPECS, resolve_params, residual_scale, scaled_model
 from axbycz.engine.params import refuse_constraints
-from axbycz.errors import DegenerateDataError
+from axbycz.errors import DegenerateDataError, ImplausibleDataError
 from axbycz.factors.batch import whitened_batch_factor
 from axbycz.factors.loop import SCALE, parameter_names
 from axbycz.factors.evaluation import residual_covariances
@@ -232,6 +232,10 @@ class OnlineCalibration(PoseEstimates):
         except DegenerateDataError as exc:
             self._readiness.failed(self.n, exc)
             return
+        except ImplausibleDataError as exc:
+            # kept too, so that result() says why (not an earlier try's reason), then raised
+            self._readiness.failed(self.n, exc)
+            raise
         self._readiness.passed()
         self._rebuild(r)
 
@@ -441,6 +445,9 @@ class OnlineCalibration(PoseEstimates):
     def _require_ready(self) -> None:
         if self._solver is None:
             err = self._readiness.error
+            if isinstance(err, ImplausibleDataError):
+                raise ImplausibleDataError(f"not ready after {self.n} measurement(s): {err}", cause=err.cause,
+                                           factor=err.factor, findings=err.findings)
             if err is not None:
                 raise DegenerateDataError(f"not ready after {self.n} measurement(s): {err}", err.directions)
             raise DegenerateDataError(
