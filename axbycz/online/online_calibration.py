@@ -449,7 +449,7 @@ class OnlineCalibration(PoseEstimates):
                 raise ImplausibleDataError(f"not ready after {self.n} measurement(s): {err}", cause=err.cause,
                                            factor=err.factor, findings=err.findings)
             if err is not None:
-                raise DegenerateDataError(f"not ready after {self.n} measurement(s): {err}", err.directions)
+                raise DegenerateDataError(f"not ready after {self.n} measurement(s): {err}", getattr(err, "directions", []))
             raise DegenerateDataError(
                 f"{self.problem}: not ready: {self.n} measurement(s), at least {self._readiness.least} needed", [])
 
