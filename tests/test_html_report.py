@@ -64,6 +64,8 @@ def test_scene_places_every_record_in_arm_1s_base():
                                                  "Z": ("flange2", "tool")}.items()}))
     scene = scene_of(r, ds.poses)
     assert set(scene["points"]) == {"flange", "sensor", "seen", "flange2", "tool"}
+    assert set(scene["records"]) == {"flange1", "sensor", "flange2", "tool"}
+    assert np.allclose(scene["records"]["flange1"][9], ds.poses["A"][9], atol=1e-9)
     assert np.allclose(scene["points"]["flange"], ds.poses["A"][:, :3, 3])
     assert np.allclose(scene["points"]["tool"], ds.poses["C"][:, :3, 3])      # Y = Z = I
     assert "base1" in scene["frames"] and "base2" in scene["frames"]
@@ -131,6 +133,11 @@ def test_page_in_a_browser(two_arm_page, tmp_path):
     assert turned > 0.002, "the 3D view does not turn"
     elsewhere = shots[0.7][:y] == shots[2.2][:y]
     assert elsewhere.all(), "only the 3D view changes with its angle"
+    png = str(tmp_path / "record.png")
+    assert _chromium(f"{url}#yaw=0.7&record=9", f"--screenshot={png}").returncode == 0
+    other = _png_pixels(png)
+    moved = np.mean(np.any(other[y:y + h, x:x + w] != shots[0.7][y:y + h, x:x + w], axis=2))
+    assert moved > 0.0005 and (other[:y] == shots[0.7][:y]).all(), "the record slider moves the drawn frames"
 
 
 def test_the_page_of_a_command_says_its_fixes_as_flags(tmp_path):

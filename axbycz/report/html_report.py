@@ -42,23 +42,25 @@ def _label(data: dict, name: str, role: int, default: str) -> str:
 
 def scene_of(data: dict, poses: dict | None = None) -> dict:
     """The 3D view's content in the frame of Y's parent (the base of arm 1; metres): ``frames``
-    (name -> 4x4 as nested lists) and ``points`` (set name -> (n, 3) lists): the flange at each
-    A_i, X's child at A_i X, arm 2's flange at Y C_i and Z's child at Y C_i Z, and the target as
-    the sensor saw it (A_i X B_i, or Y B_i for a fixed sensor)."""
+    (name -> 4x4 as nested lists: the fixed ones), ``records`` (name -> (n, 4, 4) lists: the
+    frames that move with each record, one drawn at a time) and ``points`` (set name -> (n, 3)
+    lists): the flange at each A_i, X's child at A_i X, arm 2's flange at Y C_i and Z's child at
+    Y C_i Z, and the target as the sensor saw it (A_i X B_i, or Y B_i for a fixed sensor)."""
     X, Y, Z = (_pose(data, k) for k in ("X", "Y", "Z"))
     base = _label(data, "Y", 0, _label(data, "X", 0, "base").replace("flange", "base"))
     frames = {base: np.eye(4)}
     if Y is not None:
         frames[_label(data, "Y", 1, "Y")] = Y
     points: dict = {}
+    records: dict = {}
     poses = poses or {}
     A, B, C = (None if poses.get(k) is None else np.asarray(poses[k], dtype=float) for k in ("A", "B", "C"))
     if A is not None and A.ndim == 3 and data.get("problem") != "AX=XB":
-        frames[_label(data, "X", 0, "flange") + " (record 0)"] = A[0]
+        records[_label(data, "X", 0, "flange")] = A
         points["flange"] = A[:, :3, 3]
         if X is not None:
             AX = A @ X
-            frames[_label(data, "X", 1, "X") + " (record 0)"] = AX[0]
+            records[_label(data, "X", 1, "X")] = AX
             points["sensor"] = AX[:, :3, 3]
             if B is not None and Y is not None:
                 fixed = (data.get("X") or {}).get("child") == "target"   # a fixed sensor: Y is base -> sensor
@@ -67,11 +69,12 @@ def scene_of(data: dict, poses: dict | None = None) -> dict:
                 points["seen"] = seen[:, :3, 3]
     if C is not None and Y is not None and Z is not None:
         YC = Y @ C
-        frames[_label(data, "Z", 0, "flange2") + " (record 0)"] = YC[0]
-        frames[_label(data, "Z", 1, "Z") + " (record 0)"] = (YC @ Z)[0]
+        records[_label(data, "Z", 0, "flange2")] = YC
+        records[_label(data, "Z", 1, "Z")] = YC @ Z
         points["flange2"] = YC[:, :3, 3]
         points["tool"] = (YC @ Z)[:, :3, 3]
     return {"frames": {k: np.asarray(v).tolist() for k, v in frames.items()},
+            "records": {k: np.round(np.asarray(v), 9).tolist() for k, v in records.items()},
             "points": {k: np.asarray(v).tolist() for k, v in points.items()},
             "colours": _COLOURS}
 
@@ -281,10 +284,17 @@ var body=document.body;
 window.addEventListener('error',function(e){body.dataset.errors=(body.dataset.errors||'')+e.message+';';});
 var S=JSON.parse(document.getElementById('scene').textContent);
 var cv=document.getElementById('view3d'),g=cv.getContext('2d');
-var yaw=0.7,pitch=0.45,zoom=1,drag=null;
+var yaw=0.7,pitch=0.45,zoom=1,drag=null,rec=0;
+var names=Object.keys(S.records),nrec=names.length?S.records[names[0]].length:0;
 location.hash.slice(1).split('&').forEach(function(kv){var p=kv.split('=');var v=parseFloat(p[1]);
- if(!isNaN(v)){if(p[0]==='yaw')yaw=v;if(p[0]==='pitch')pitch=v;if(p[0]==='zoom')zoom=v;}});
+ if(!isNaN(v)){if(p[0]==='yaw')yaw=v;if(p[0]==='pitch')pitch=v;if(p[0]==='zoom')zoom=v;
+  if(p[0]==='record')rec=Math.max(0,Math.min(nrec-1,Math.round(v)));}});
+var slider=document.getElementById('record'),shown=document.getElementById('record-shown');
+if(nrec){slider.max=nrec-1;slider.value=rec;}else{slider.style.display='none';}
+function frames(){var F=Object.assign({},S.frames);names.forEach(function(n){F[n+' ('+rec+')']=S.records[n][rec];});
+ shown.textContent=nrec?('record '+rec+' of '+nrec):'';return F;}
 var all=[];Object.values(S.frames).forEach(function(T){all.push([T[0][3],T[1][3],T[2][3]]);});
+names.forEach(function(n){S.records[n].forEach(function(T){all.push([T[0][3],T[1][3],T[2][3]]);});});
 Object.values(S.points).forEach(function(P){P.forEach(function(p){all.push(p);});});
 var c=[0,0,0];all.forEach(function(p){for(var k=0;k<3;k++)c[k]+=p[k]/all.length;});
 var r=1e-3;all.forEach(function(p){r=Math.max(r,Math.hypot(p[0]-c[0],p[1]-c[1],p[2]-c[2]));});
@@ -296,7 +306,8 @@ function draw(){g.fillStyle='#fff';g.fillRect(0,0,cv.width,cv.height);
  Object.keys(S.points).forEach(function(k){g.fillStyle=S.colours[k]||'#000';
   S.points[k].forEach(function(p){var q=proj(p);g.fillRect(q[0]-2,q[1]-2,4,4);});});
  var L=0.25*r;g.lineWidth=2;g.font='12px sans-serif';
- Object.keys(S.frames).forEach(function(name){var T=S.frames[name],o=[T[0][3],T[1][3],T[2][3]],q0=proj(o);
+ var F=frames();
+ Object.keys(F).forEach(function(name){var T=F[name],o=[T[0][3],T[1][3],T[2][3]],q0=proj(o);
   ['#d62728','#2ca02c','#1f77b4'].forEach(function(col,j){var e=[o[0]+L*T[0][j],o[1]+L*T[1][j],o[2]+L*T[2][j]];
    var q=proj(e);g.strokeStyle=col;g.beginPath();g.moveTo(q0[0],q0[1]);g.lineTo(q[0],q[1]);g.stroke();});
   g.fillStyle='#000';g.fillText(name,q0[0]+4,q0[1]-4);});
@@ -307,6 +318,7 @@ cv.addEventListener('pointerup',function(){drag=null;});
 cv.addEventListener('pointermove',function(e){if(!drag)return;yaw+=(e.clientX-drag[0])*0.01;
  pitch+=(e.clientY-drag[1])*0.01;drag=[e.clientX,e.clientY];draw();});
 cv.addEventListener('wheel',function(e){e.preventDefault();zoom*=e.deltaY<0?1.1:1/1.1;draw();},{passive:false});
+slider.addEventListener('input',function(){rec=parseInt(slider.value,10);draw();});
 draw();
 document.querySelectorAll('.figure').forEach(function(el){var b=el.getBoundingClientRect();
  el.dataset.box=JSON.stringify([b.left+window.scrollX,b.top+window.scrollY,b.width,b.height]);});
@@ -328,8 +340,11 @@ def html_report(data: dict, poses: dict | None = None, *, corners: dict | None =
         ("Verdict", _verdict(data)),
         ("Findings", _findings(data)),
         ("Frames and captured poses", "<canvas class='figure' id='view3d' width='760' height='480'></canvas>"
-         "<p class='small'>Drag to rotate, wheel to zoom. Axes: x red, y green, z blue; the frame of record 0 "
-         "drawn, every record's positions as points (metres, in the first frame listed).</p>"),
+         "<p><input type='range' id='record' min='0' max='0' value='0' style='width:600px'> "
+         "<span id='record-shown' class='small'></span></p>"
+         "<p class='small'>Drag to rotate, wheel to zoom; the slider picks the record whose frames are drawn. "
+         "Axes: x red, y green, z blue; every record's positions as points (metres, in the first frame "
+         "listed).</p>"),
         ("Residuals", _residual_chart(data) if data.get("residuals") or not data.get("pixels") else
          _image_chart(data) + _corner_views(corners, (data.get("camera") or {}).get("size"))),
         ("Uncertainty of each unknown", _uncertainty_bars(data)),
