@@ -122,6 +122,12 @@ def pose_arg(text: str, what: str) -> np.ndarray:
     return matrix_from_xyzq(v)
 
 
+def guesses(args, unknowns: str = "XYZ") -> dict:
+    """The --guess-X, --guess-Y, --guess-Z given (of ``unknowns``): name -> 4x4."""
+    return {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}") for k in unknowns
+            if getattr(args, f"guess_{k}", None)}
+
+
 def parse_noise(items: list | None, poses=("A", "B", "C")) -> dict:
     """--noise values -> {pose: covariance | 'estimate' | None} (empty: estimate the default)."""
     from axbycz.presets import PAPER_LEVELS, isotropic_covariance, paper_covariances

@@ -14,7 +14,7 @@ import numpy as np
 from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, CommandError, UsageError, check_outputs, emit_result,
                             apply_inversions, exit_code, message_of, parse_prefixes, write_page,
                             print_report, progress)
-from axbycz.cli.args import (SIGMA, HelpFormatter, brief_help, fit_options, mm_deg, parse_noise, pose_arg, ranged,
+from axbycz.cli.args import (SIGMA, HelpFormatter, brief_help, fit_options, guesses, mm_deg, parse_noise, ranged,
                              truth_for)
 from axbycz.cli.streams import calibrate_streams_command
 from axbycz.engine import METHODS
@@ -67,8 +67,7 @@ def _line_hint(msg: str, ds) -> str:
 def _special_case(ds, args, problem: str):
     """hand-eye (AX=XB from absolute poses) or robot-world (A X B = Y) on a pose file."""
     from axbycz.calibration import hand_eye, robot_world
-    guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
-             for k in "XY" if getattr(args, f"guess_{k}", None)}
+    guess = guesses(args, "XY")
     noise = parse_noise(args.noise, ("A", "B"))
     kw = fit_options(args)
     kw["guess"] = guess or None
@@ -86,8 +85,7 @@ def _special_case(ds, args, problem: str):
 
 def _calibrate_dataset(ds, args):
     import axbycz
-    guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}")
-             for k in "XYZ" if getattr(args, f"guess_{k}", None)}
+    guess = guesses(args)
     noise = parse_noise(args.noise, ("B",) if ds.kind == "joints" else ("A", "B", "C"))
     kw = fit_options(args)
     kw["guess"] = guess or None

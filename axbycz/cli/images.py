@@ -95,10 +95,9 @@ def _refuse_pose_options(args) -> None:
 def _arm_options(args, full: bool) -> dict:
     """The guesses (--guess-*) and the arms' noise (--noise A=..., C=...) of a calibration from
     images; B's noise comes from the corners (--noise B=... refused, naming why)."""
-    from axbycz.cli.args import parse_noise, pose_arg
+    from axbycz.cli.args import guesses, parse_noise
     out: dict = {}
-    guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}") for k in "XYZ"
-             if getattr(args, f"guess_{k}", None)}
+    guess = guesses(args)
     if guess:
         out["guess"] = guess
     if args.noise:

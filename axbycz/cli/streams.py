@@ -11,7 +11,7 @@ import numpy as np
 
 from axbycz.cli.common import (EXIT_NO_CONVERGENCE, EXIT_OK, UsageError, check_outputs, emit_result, print_report,
                                progress, write_page)
-from axbycz.cli.args import fit_options, parse_noise, pose_arg, truth_for
+from axbycz.cli.args import fit_options, guesses, parse_noise, truth_for
 
 __all__ = ["calibrate_streams_command"]
 
@@ -72,7 +72,7 @@ def calibrate_streams_command(args, out):
     noise = parse_noise(args.noise, tuple(specs))
     kw = fit_options(args)
     kw.update({f"cov_{k}": v for k, v in noise.items()})
-    guess = {k: pose_arg(getattr(args, f"guess_{k}"), f"--guess-{k}") for k in "XYZ" if getattr(args, f"guess_{k}", None)}
+    guess = guesses(args)
     if guess:
         kw["guess"] = guess
     if getattr(args, "scale", None):
